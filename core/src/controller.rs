@@ -1,0 +1,360 @@
+//! The one trait every full controller implements (the paper's, the QP
+//! variants, the baselines), and the data that crosses it.
+//!
+//! A step takes the state estimate, the accelerometer, the task setpoint and
+//! the time since the previous step, and returns a [`Command`] for the
+//! flight-stack adapter (thrust and attitude setpoint, paper section IV-A) and
+//! for the servo adapter (servo angles and torque caps, section IV-B). Bad
+//! input is a [`StepError`] and leaves the controller exactly as it was; how a
+//! step ended (nominal, saturated, constrained, fallback) is a [`Status`].
+
+use crate::kinematics::ArmPose;
+use crate::scalar::{lit, Real};
+use core::fmt;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+/// State estimate of the flying base (motion capture plus estimator).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BaseState<T: Real> {
+    /// Position of the CoM, world frame `W p_B`, m.
+    pub position_world: Vector3<T>,
+    /// Velocity of the CoM, world frame `W v_B`, m/s.
+    pub velocity_world: Vector3<T>,
+    /// Attitude `W R_B` as a quaternion (w, x, y, z); must be unit to within
+    /// [`QUATERNION_NORM_TOLERANCE`].
+    pub attitude: Quaternion<T>,
+    /// Angular velocity in the body frame, rad/s.
+    pub angular_velocity_body: Vector3<T>,
+}
+
+/// Everything a controller reads at one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Measurements<T: Real> {
+    /// The base's state estimate.
+    pub state: BaseState<T>,
+    /// Accelerometer output `B a_B`: specific force in the body frame, m/s²
+    /// (reads `+g e3` in hover).
+    pub specific_force_body: Vector3<T>,
+    /// Present servo load torques, N·m, when the servo adapter reports them
+    /// (Dynamixel present current mapped through the authors' fit).
+    pub servo_torques_nm: Option<[T; 3]>,
+}
+
+/// The task: the base's desired flat outputs and the arm's desired pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Setpoint<T: Real> {
+    /// Desired position `W p_B^d`, m.
+    pub position_world: Vector3<T>,
+    /// Desired velocity, m/s.
+    pub velocity_world: Vector3<T>,
+    /// Desired acceleration (feed-forward of eq. 9), m/s².
+    pub acceleration_world: Vector3<T>,
+    /// Desired yaw ψ^d, rad.
+    pub yaw: T,
+    /// Desired end-effector pose in the manipulator frame; `None` keeps the
+    /// controller's configured default pose.
+    pub ee_desired: Option<ArmPose<T>>,
+}
+
+impl<T: Real> Setpoint<T> {
+    /// Hover at `position_world` with yaw `yaw`.
+    pub fn hover(position_world: Vector3<T>, yaw: T) -> Self {
+        Self {
+            position_world,
+            velocity_world: Vector3::zeros(),
+            acceleration_world: Vector3::zeros(),
+            yaw,
+            ee_desired: None,
+        }
+    }
+
+    /// Rejects any non-finite entry (for controllers that, unlike PX4's,
+    /// give NaN no meaning).
+    pub fn check_finite(&self) -> Result<(), StepError<T>> {
+        check_vec("setpoint.position_world", &self.position_world)?;
+        check_vec("setpoint.velocity_world", &self.velocity_world)?;
+        check_vec("setpoint.acceleration_world", &self.acceleration_world)?;
+        check("setpoint.yaw", self.yaw)?;
+        if let Some(ee) = &self.ee_desired {
+            check("setpoint.ee_desired.z_e", ee.z_e)?;
+            check("setpoint.ee_desired.theta_e", ee.theta_e)?;
+            check("setpoint.ee_desired.psi_e", ee.psi_e)?;
+        }
+        Ok(())
+    }
+}
+
+/// How a step ended. Not an error: the command is valid in every case.
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Status {
+    /// The law's own output, nothing limited.
+    Nominal,
+    /// The thrust vector was limited (magnitude or tilt) by the documented
+    /// safe output of the decomposition.
+    Saturated,
+    /// The desired arm pose is unreachable: the last valid servo angles are
+    /// held.
+    ArmHeld,
+    /// A constraint layer changed the command (one or more constraints active).
+    Constrained,
+    /// The constraint layer's solver failed; the saturated analytic command
+    /// was sent instead.
+    Fallback,
+}
+
+impl Status {
+    /// Stable lower-case name used in JSON output.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Nominal => "nominal",
+            Status::Saturated => "saturated",
+            Status::ArmHeld => "arm-held",
+            Status::Constrained => "constrained",
+            Status::Fallback => "fallback",
+        }
+    }
+}
+
+/// Bit set of the constraints that were active at a step (QP variants; the
+/// paper's law reports saturation through the same bits).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct ActiveSet(pub u16);
+
+impl ActiveSet {
+    /// ‖Λ‖ <= λ_max.
+    pub const THRUST_MAGNITUDE: u16 = 1 << 0;
+    /// Tilt of Λ <= α_max.
+    pub const THRUST_TILT: u16 = 1 << 1;
+    /// Workspace box on (z_e, θ_e, ψ_e).
+    pub const WORKSPACE: u16 = 1 << 2;
+    /// Arm rate limit.
+    pub const ARM_RATE: u16 = 1 << 3;
+    /// Servo torque caps.
+    pub const SERVO_TORQUE: u16 = 1 << 4;
+    /// Servo angle range.
+    pub const SERVO_RANGE: u16 = 1 << 5;
+    /// Minimum thrust.
+    pub const THRUST_MIN: u16 = 1 << 6;
+    /// Names of the bits, in bit order.
+    pub const NAMES: [&'static str; 7] = [
+        "thrust_magnitude",
+        "thrust_tilt",
+        "workspace",
+        "arm_rate",
+        "servo_torque",
+        "servo_range",
+        "thrust_min",
+    ];
+
+    /// Whether `bit` is set.
+    pub fn contains(self, bit: u16) -> bool {
+        self.0 & bit != 0
+    }
+    /// Sets `bit`.
+    pub fn insert(&mut self, bit: u16) {
+        self.0 |= bit;
+    }
+    /// Whether no constraint is active.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+}
+
+/// What a controller sends to the flight stack and to the servos.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Command<T: Real> {
+    /// How the step ended.
+    pub status: Status,
+    /// Constraints active at this step.
+    pub active: ActiveSet,
+    /// Thrust scalar λ = ‖Λ‖, N.
+    pub thrust_n: T,
+    /// Attitude setpoint (φ_d, θ_d, ψ_d), rad, Z-Y-X.
+    pub attitude_rpy: [T; 3],
+    /// Thrust vector Λ, world frame, N.
+    pub thrust_vector_world: Vector3<T>,
+    /// Reference position `p_r` the PD tracked, world frame, m.
+    pub reference_position_world: Vector3<T>,
+    /// Reference velocity, world frame, m/s.
+    pub reference_velocity_world: Vector3<T>,
+    /// Reference yaw ψ_r, rad.
+    pub reference_yaw: T,
+    /// Filtered external force estimate f̃_e, world frame, N.
+    pub force_estimate_world: Vector3<T>,
+    /// External torque estimate τ̃_e = R d × f̃_e (eq. 8), world frame, N·m.
+    pub torque_estimate_world: Vector3<T>,
+    /// Commanded arm pose (manipulator frame).
+    pub arm_pose: ArmPose<T>,
+    /// Servo angle setpoints Θ_1..3, rad.
+    pub servo_angles_rad: [T; 3],
+    /// Servo torque caps, N·m.
+    pub torque_caps_nm: [T; 3],
+}
+
+/// The tolerance on `|‖q‖ - 1|` above which an attitude is rejected.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// Bad live input. The controller's state is untouched when a step returns it.
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StepError<T> {
+    /// A measured or commanded quantity is NaN or infinite.
+    NonFinite {
+        /// Which field.
+        field: &'static str,
+        /// The offending value.
+        value: T,
+    },
+    /// The time step is not in `(0, max]`.
+    TimeStep {
+        /// The offending time step, s.
+        dt: T,
+        /// The configured bound, s.
+        max: T,
+    },
+    /// The attitude quaternion is not unit.
+    NonUnitQuaternion {
+        /// Its norm.
+        norm: T,
+    },
+    /// The computed command is not finite (a numerical failure that the
+    /// checks above did not anticipate); nothing was committed.
+    NonFiniteOutput {
+        /// Which output.
+        field: &'static str,
+    },
+}
+
+impl<T: fmt::Display> fmt::Display for StepError<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StepError::NonFinite { field, value } => write!(f, "{field} is not finite ({value})"),
+            StepError::TimeStep { dt, max } => write!(f, "time step {dt} s is not in (0, {max}] s"),
+            StepError::NonUnitQuaternion { norm } => {
+                write!(f, "attitude quaternion has norm {norm}, not 1")
+            }
+            StepError::NonFiniteOutput { field } => write!(f, "computed {field} is not finite"),
+        }
+    }
+}
+
+impl<T: fmt::Debug + fmt::Display> core::error::Error for StepError<T> {}
+
+#[inline]
+fn check<T: Real>(field: &'static str, value: T) -> Result<(), StepError<T>> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(StepError::NonFinite { field, value })
+    }
+}
+
+#[inline]
+fn check_vec<T: Real>(field: &'static str, v: &Vector3<T>) -> Result<(), StepError<T>> {
+    for &x in v.iter() {
+        check(field, x)?;
+    }
+    Ok(())
+}
+
+impl<T: Real> Measurements<T> {
+    /// Checks every field and returns the attitude as a unit quaternion
+    /// (renormalised: the tolerance admits estimator round-off only).
+    pub fn validate(&self) -> Result<UnitQuaternion<T>, StepError<T>> {
+        check_vec("state.position_world", &self.state.position_world)?;
+        check_vec("state.velocity_world", &self.state.velocity_world)?;
+        check_vec("state.angular_velocity_body", &self.state.angular_velocity_body)?;
+        for &x in self.state.attitude.coords.iter() {
+            check("state.attitude", x)?;
+        }
+        check_vec("specific_force_body", &self.specific_force_body)?;
+        if let Some(t) = &self.servo_torques_nm {
+            for &x in t {
+                check("servo_torques_nm", x)?;
+            }
+        }
+        let norm = self.state.attitude.norm();
+        if (norm - T::one()).abs() > lit(QUATERNION_NORM_TOLERANCE) {
+            return Err(StepError::NonUnitQuaternion { norm });
+        }
+        Ok(UnitQuaternion::new_normalize(self.state.attitude))
+    }
+
+    /// Hovering, level, at rest at `position_world`: the accelerometer reads
+    /// `g e3`.
+    pub fn at_rest(position_world: Vector3<T>, gravity: T) -> Self {
+        Self {
+            state: BaseState {
+                position_world,
+                velocity_world: Vector3::zeros(),
+                attitude: Quaternion::identity(),
+                angular_velocity_body: Vector3::zeros(),
+            },
+            specific_force_body: Vector3::new(T::zero(), T::zero(), gravity),
+            servo_torques_nm: None,
+        }
+    }
+}
+
+/// Checks `0 < dt <= max` (and finiteness).
+#[inline]
+pub fn check_dt<T: Real>(dt: T, max: T) -> Result<(), StepError<T>> {
+    if dt.is_finite() && dt > T::zero() && dt <= max {
+        Ok(())
+    } else {
+        Err(StepError::TimeStep { dt, max })
+    }
+}
+
+/// A full shared-compliance controller: one step per outer-loop tick.
+///
+/// Implementations never allocate in [`Controller::step`], never panic, and
+/// leave their state untouched when they return an error.
+pub trait Controller<T: Real = f64> {
+    /// One control step over `dt` seconds.
+    fn step(
+        &mut self,
+        measurements: &Measurements<T>,
+        setpoint: &Setpoint<T>,
+        dt: T,
+    ) -> Result<Command<T>, StepError<T>>;
+
+    /// Forgets all internal state (filters, integrators, held angles).
+    fn reset(&mut self);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rejects_non_unit_quaternion_with_its_norm() {
+        let mut m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        m.state.attitude = Quaternion::new(1.1, 0.0, 0.0, 0.0);
+        match m.validate() {
+            Err(StepError::NonUnitQuaternion { norm }) => assert!((norm - 1.1).abs() < 1e-12),
+            other => panic!("expected NonUnitQuaternion, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn rejects_nan_naming_the_field() {
+        let mut m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        m.specific_force_body.y = f64::NAN;
+        assert!(matches!(
+            m.validate(),
+            Err(StepError::NonFinite { field: "specific_force_body", .. })
+        ));
+    }
+
+    #[test]
+    fn dt_bounds() {
+        assert!(check_dt(0.01, 0.05).is_ok());
+        assert!(check_dt(0.05, 0.05).is_ok());
+        assert_eq!(check_dt(0.0, 0.05), Err(StepError::TimeStep { dt: 0.0, max: 0.05 }));
+        assert!(check_dt(-1e-3, 0.05).is_err());
+        assert!(check_dt(0.06, 0.05).is_err());
+        assert!(check_dt(f64::NAN, 0.05).is_err());
+    }
+}

@@ -1,0 +1,1 @@
+//! Control laws of the paper, section IV.

@@ -1,0 +1,29 @@
+//! # apm-core
+//!
+//! Control laws, kinematics, estimation and plant model of the aerial parallel
+//! manipulator with *shared compliance* (Stephens, Orr, Kocer, Nguyen, Kovac,
+//! "An Aerial Parallel Manipulator with Shared Compliance"): an underactuated
+//! quadrotor whose translational and attitude layers run admittance control
+//! (paper eqs. 9-12), carrying a 2PRU+1PRS parallel arm whose servos are
+//! torque-limited.
+//!
+//! The crate is `no_std` when built without its default `std` feature (float
+//! maths then come from `libm`), generic over the float type
+//! `T: RealField + Copy` (f64 by default, f32 for microcontrollers), and none
+//! of its step functions allocate.
+//!
+//! Conventions: SI units; world frame z-up, body frame z-up (paper eq. 5:
+//! `m v̇ = -m g e3 + λ R e3 + f_e`); `R = R_z(ψ) R_y(θ) R_x(φ)`. Field names
+//! carry their frame (`_world`, `_body`, `_manipulator`).
+#![cfg_attr(not(feature = "std"), no_std)]
+
+pub mod controller;
+pub mod kinematics;
+pub mod laws;
+pub mod paper;
+pub mod plant;
+pub mod rotation;
+pub mod scalar;
+
+pub use controller::{Command, Controller, Measurements, Setpoint, Status, StepError};
+pub use scalar::Real;
