@@ -1,1 +1,619 @@
-//! The paper's controller.
+//! The paper's full controller (section IV, fig. 5): force estimate →
+//! admittance shaping of the references → translational PD (eq. 9) →
+//! thrust decomposition, and the arm's IK with torque caps.
+//!
+//! Modes, as flown in section V:
+//!
+//! | name | base | paper |
+//! | --- | --- | --- |
+//! | [`PaperConfig::stiff`] | admittance off | the "stiff" base `b_s` of fig. 9 |
+//! | [`PaperConfig::compliant`] | `M_v = I`, `B_v = 10 I`, `K_v = 25 I` | fig. 6 "stiff", fig. 9 `b_c` |
+//! | [`PaperConfig::soft`] | `K_v = 5 I` | fig. 6 "soft" |
+//!
+//! plus yaw attitude admittance (`K` 50 or 25, fig. 7), yaw state shaping
+//! (eq. 12, figs. 8 and 10) and the arm's compliant (0.06 N·m) or stiff
+//! (0.28 N·m) torque caps.
+//!
+//! The step is split in two so that a constraint layer can sit between the
+//! nominal law and its output ([`PaperController::plan`], then
+//! [`PaperController::finish`]); [`Controller::step`] is the two with nothing
+//! in between, the paper's law.
+
+use crate::controller::{check_dt, Command, Controller, Measurements, Setpoint, Status, StepError};
+use crate::kinematics::{ArmPose, GeometryConfig, Preset};
+use crate::laws::admittance::{Attitude, Reference, Translational, TranslationalConfig};
+use crate::laws::decomposition::{decompose, ThrustLimits, ThrustLimitsError};
+use crate::laws::force_estimator::{contact_torque, ForceEstimator};
+use crate::laws::manipulator::{
+    ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM, STIFF_TORQUE_CAP_NM,
+};
+use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
+use crate::laws::second_order::{SecondOrderError, SecondOrderParams};
+use crate::laws::shaping::{ShapingError, StateShaping};
+use crate::rotation::yaw_of;
+use crate::scalar::{lit, Real};
+use core::fmt;
+use nalgebra::{Matrix3, Vector3};
+
+/// A second-order law that can be switched off.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Switched<C> {
+    /// Whether the law runs.
+    pub enabled: bool,
+    /// Its parameters (kept when disabled, so a config round-trips).
+    #[serde(flatten)]
+    pub params: C,
+}
+
+/// Configuration of [`PaperController`]; TOML through serde, validated by
+/// [`PaperController::new`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperConfig<T: Real> {
+    /// Take-off mass `m`, kg (paper: 3.53).
+    pub mass_kg: T,
+    /// Gravity `g`, m/s².
+    pub gravity_mps2: T,
+    /// The outer-loop step the gains are checked at, s.
+    pub nominal_dt_s: T,
+    /// The largest step accepted, s.
+    pub max_dt_s: T,
+    /// Eq. 9 gains.
+    pub position_pd: PositionPdConfig<T>,
+    /// Limits of the decomposition's safe output.
+    pub thrust: ThrustLimits<T>,
+    /// Low-pass smoothing factor α of the force estimate, per step, in [0, 1].
+    pub force_estimator_alpha: T,
+    /// Translational admittance, eq. 10 (`M_v`, `B_v`, `K_v` diagonals).
+    pub translational_admittance: Switched<TranslationalConfig<T>>,
+    /// Yaw attitude admittance, eq. 10 on ψ driven by τ̃_e,z.
+    pub yaw_admittance: Switched<SecondOrderParams<T>>,
+    /// Yaw state shaping, eq. 12.
+    pub yaw_shaping: Switched<SecondOrderParams<T>>,
+    /// The arm.
+    pub manipulator: ManipulatorConfig<T>,
+}
+
+impl<T: Real> PaperConfig<T> {
+    /// Admittance off (the paper's "stiff" base, `b_s`), compliant arm.
+    ///
+    /// Gains not given by the paper (assumptions): `K_p = diag(25, 25, 35)`
+    /// N/m, `K_d = diag(16, 16, 20)` N·s/m (damping ratio ≈ 0.85 on x, y for
+    /// 3.53 kg), α = 0.1 per 10 ms step, tilt ≤ 0.6 rad, thrust in
+    /// [0.1, 2.2] m g, 100 Hz outer loop (the motion capture's rate).
+    pub fn stiff() -> Self {
+        let l = lit::<T>;
+        let m = l(3.53);
+        let g = l(9.81);
+        Self {
+            mass_kg: m,
+            gravity_mps2: g,
+            nominal_dt_s: l(0.01),
+            max_dt_s: l(0.05),
+            position_pd: PositionPdConfig::diagonal([l(25.0), l(25.0), l(35.0)], [l(16.0), l(16.0), l(20.0)]),
+            thrust: ThrustLimits { min_thrust_n: l(0.1) * m * g, max_thrust_n: l(2.2) * m * g, max_tilt_rad: l(0.6) },
+            force_estimator_alpha: l(0.1),
+            translational_admittance: Switched {
+                enabled: false,
+                params: TranslationalConfig::isotropic(l(1.0), l(10.0), l(25.0)),
+            },
+            yaw_admittance: Switched { enabled: false, params: SecondOrderParams::new(l(1.0), l(10.0), l(50.0)) },
+            yaw_shaping: Switched { enabled: false, params: SecondOrderParams::new(l(1.0), l(4.0), l(1.5)) },
+            manipulator: ManipulatorConfig {
+                geometry: GeometryConfig::preset(Preset::Default),
+                torque_cap_nm: [l(COMPLIANT_TORQUE_CAP_NM); 3],
+                default_pose: ArmPose::workspace_centre(),
+            },
+        }
+    }
+
+    /// Translational admittance `M_v = I, B_v = 10 I, K_v = 25 I` (fig. 6's
+    /// "stiff" and fig. 9's compliant base `b_c`).
+    pub fn compliant() -> Self {
+        let mut c = Self::stiff();
+        c.translational_admittance.enabled = true;
+        c
+    }
+
+    /// `K_v = 5 I` (fig. 6's "soft").
+    pub fn soft() -> Self {
+        let mut c = Self::compliant();
+        c.translational_admittance.params.stiffness = [lit(5.0); 3];
+        c
+    }
+
+    /// Yaw attitude admittance on with stiffness `k` (fig. 7: 50 or 25).
+    pub fn with_yaw_admittance(mut self, k: T) -> Self {
+        self.yaw_admittance.enabled = true;
+        self.yaw_admittance.params.stiffness = k;
+        self.yaw_shaping.enabled = false;
+        self
+    }
+
+    /// Yaw state shaping (eq. 12) on with stiffness `k` (> 1).
+    pub fn with_yaw_shaping(mut self, k: T) -> Self {
+        self.yaw_shaping.enabled = true;
+        self.yaw_shaping.params.stiffness = k;
+        self.yaw_admittance.enabled = false;
+        self
+    }
+
+    /// The arm's torque caps: stiff 0.28 N·m or compliant 0.06 N·m.
+    pub fn with_stiff_arm(mut self, stiff: bool) -> Self {
+        let cap = if stiff { STIFF_TORQUE_CAP_NM } else { COMPLIANT_TORQUE_CAP_NM };
+        self.manipulator.torque_cap_nm = [lit(cap); 3];
+        self
+    }
+}
+
+/// Why a [`PaperConfig`] was refused; each variant carries the value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PaperConfigError<T> {
+    /// Mass not positive.
+    Mass(T),
+    /// Gravity not positive.
+    Gravity(T),
+    /// `0 < nominal_dt <= max_dt` violated.
+    TimeStep {
+        /// Nominal step, s.
+        nominal: T,
+        /// Largest step, s.
+        max: T,
+    },
+    /// α outside [0, 1].
+    Alpha(T),
+    /// Position gains.
+    PositionPd(PdError<T>),
+    /// Thrust limits.
+    Thrust(ThrustLimitsError<T>),
+    /// Translational admittance, with the axis.
+    TranslationalAdmittance(usize, SecondOrderError<T>),
+    /// Yaw admittance.
+    YawAdmittance(SecondOrderError<T>),
+    /// Yaw shaping.
+    YawShaping(ShapingError<T>),
+    /// Yaw admittance and yaw shaping both define ψ_r: enable one.
+    YawConflict,
+    /// The arm.
+    Manipulator(ManipulatorError<T>),
+}
+
+impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PaperConfigError::Mass(v) => write!(f, "mass_kg {v} must be positive"),
+            PaperConfigError::Gravity(v) => write!(f, "gravity_mps2 {v} must be positive"),
+            PaperConfigError::TimeStep { nominal, max } => {
+                write!(f, "need 0 < nominal_dt_s ({nominal}) <= max_dt_s ({max})")
+            }
+            PaperConfigError::Alpha(v) => write!(f, "force_estimator_alpha {v} is not in [0, 1]"),
+            PaperConfigError::PositionPd(e) => write!(f, "position_pd: {e}"),
+            PaperConfigError::Thrust(e) => write!(f, "thrust: {e}"),
+            PaperConfigError::TranslationalAdmittance(i, e) => {
+                write!(f, "translational_admittance axis {}: {e}", ["x", "y", "z"][*i % 3])
+            }
+            PaperConfigError::YawAdmittance(e) => write!(f, "yaw_admittance: {e}"),
+            PaperConfigError::YawShaping(e) => write!(f, "yaw_shaping: {e}"),
+            PaperConfigError::YawConflict => {
+                write!(f, "yaw_admittance and yaw_shaping both enabled: they both set the reference yaw")
+            }
+            PaperConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
+        }
+    }
+}
+
+impl<T: fmt::Display + fmt::Debug> core::error::Error for PaperConfigError<T> {}
+
+/// Everything a step advances; `Copy`, so a step works on a copy and commits
+/// it only when nothing failed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PaperState<T: Real> {
+    estimator: ForceEstimator<T>,
+    translational: Option<Translational<T>>,
+    yaw_admittance: Option<Attitude<T>>,
+    yaw_shaping: Option<StateShaping<T>>,
+    arm: ManipulatorCommand<T>,
+    last_thrust_n: T,
+}
+
+/// The nominal law of one step, before the output stage; see
+/// [`PaperController::plan`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plan<T: Real> {
+    /// `W R_B` from the measured attitude.
+    pub rotation: Matrix3<T>,
+    /// Measured yaw ψ, rad.
+    pub yaw: T,
+    /// The admittance reference `p_r, ṗ_r, p̈_r`.
+    pub reference: Reference<T>,
+    /// ψ_r, rad.
+    pub reference_yaw: T,
+    /// f̃_e, world, N.
+    pub force_estimate_world: Vector3<T>,
+    /// τ̃_e (eq. 8), world, N·m.
+    pub torque_estimate_world: Vector3<T>,
+    /// Eq. 9 on the reference: Λ_nom, world, N.
+    pub thrust_vector_nominal: Vector3<T>,
+    /// The arm pose the task asks for (setpoint, or the configured default).
+    pub arm_pose_desired: ArmPose<T>,
+    /// The arm pose commanded at the previous step.
+    pub arm_pose_previous: ArmPose<T>,
+    next: PaperState<T>,
+}
+
+/// The paper's controller.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PaperController<T: Real> {
+    config: PaperConfig<T>,
+    pd: PositionPd<T>,
+    initial: PaperState<T>,
+    state: PaperState<T>,
+}
+
+impl<T: Real> PaperController<T> {
+    /// Validates `config` (module doc of each law) and builds the controller.
+    pub fn new(config: PaperConfig<T>) -> Result<Self, PaperConfigError<T>> {
+        let c = &config;
+        if !(c.mass_kg.is_finite() && c.mass_kg > T::zero()) {
+            return Err(PaperConfigError::Mass(c.mass_kg));
+        }
+        if !(c.gravity_mps2.is_finite() && c.gravity_mps2 > T::zero()) {
+            return Err(PaperConfigError::Gravity(c.gravity_mps2));
+        }
+        if !(c.nominal_dt_s > T::zero() && c.nominal_dt_s <= c.max_dt_s && c.max_dt_s.is_finite()) {
+            return Err(PaperConfigError::TimeStep { nominal: c.nominal_dt_s, max: c.max_dt_s });
+        }
+        if !(c.force_estimator_alpha >= T::zero() && c.force_estimator_alpha <= T::one()) {
+            return Err(PaperConfigError::Alpha(c.force_estimator_alpha));
+        }
+        let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2).map_err(PaperConfigError::PositionPd)?;
+        pd.check_rate(c.nominal_dt_s).map_err(PaperConfigError::PositionPd)?;
+        c.thrust.validate().map_err(PaperConfigError::Thrust)?;
+        let dt = c.nominal_dt_s;
+        // Parameters are validated even when the law is disabled, so a
+        // config that switches it on later is known to be good.
+        let translational = Translational::new(&c.translational_admittance.params, dt)
+            .map_err(|(i, e)| PaperConfigError::TranslationalAdmittance(i, e))?;
+        let yaw_admittance = Attitude::new(c.yaw_admittance.params, dt).map_err(PaperConfigError::YawAdmittance)?;
+        let yaw_shaping = StateShaping::new(c.yaw_shaping.params, dt).map_err(PaperConfigError::YawShaping)?;
+        if c.yaw_admittance.enabled && c.yaw_shaping.enabled {
+            return Err(PaperConfigError::YawConflict);
+        }
+        let arm = ManipulatorCommand::new(&c.manipulator).map_err(PaperConfigError::Manipulator)?;
+        let state = PaperState {
+            estimator: ForceEstimator::new(c.force_estimator_alpha, c.mass_kg),
+            translational: c.translational_admittance.enabled.then_some(translational),
+            yaw_admittance: c.yaw_admittance.enabled.then_some(yaw_admittance),
+            yaw_shaping: c.yaw_shaping.enabled.then_some(yaw_shaping),
+            arm,
+            last_thrust_n: c.mass_kg * c.gravity_mps2,
+        };
+        Ok(Self { config, pd, initial: state, state })
+    }
+
+    /// The validated configuration.
+    pub fn config(&self) -> &PaperConfig<T> {
+        &self.config
+    }
+
+    /// The position PD of eq. 9.
+    pub fn position_pd(&self) -> &PositionPd<T> {
+        &self.pd
+    }
+
+    /// The arm command (geometry, caps, last pose).
+    pub fn manipulator(&self) -> &ManipulatorCommand<T> {
+        &self.state.arm
+    }
+
+    /// The present internal state (for tests and logging).
+    pub fn state(&self) -> &PaperState<T> {
+        &self.state
+    }
+
+    /// The nominal law of one step, with nothing committed: checks the
+    /// input, updates the force estimate, runs the admittance and shaping
+    /// filters on a copy of the state, and evaluates eq. 9 on the reference.
+    pub fn plan(&self, m: &Measurements<T>, sp: &Setpoint<T>, dt: T) -> Result<Plan<T>, StepError<T>> {
+        check_dt(dt, self.config.max_dt_s)?;
+        let q = m.validate()?;
+        sp.check_finite()?;
+        let mut next = self.state;
+        let rotation = q.to_rotation_matrix().into_inner();
+        let yaw = yaw_of(&q);
+
+        let force = next.estimator.update(&rotation, &m.specific_force_body, next.last_thrust_n);
+        let arm_prev = next.arm.last_pose();
+        let g = next.arm.geometry();
+        let lever_body = g.mount_position_body() + g.mount_rotation_body() * g.tip_position_manipulator(&arm_prev);
+        let torque = contact_torque(&rotation, &lever_body, &force);
+
+        let reference = match next.translational.as_mut() {
+            Some(a) => a.step(&force, &sp.position_world, &sp.velocity_world, &sp.acceleration_world, dt),
+            None => Reference {
+                position_world: sp.position_world,
+                velocity_world: sp.velocity_world,
+                acceleration_world: sp.acceleration_world,
+            },
+        };
+        let reference_yaw = if let Some(a) = next.yaw_admittance.as_mut() {
+            a.step(torque.z, sp.yaw, dt).0
+        } else if let Some(s) = next.yaw_shaping.as_mut() {
+            s.step(yaw, sp.yaw, dt).0
+        } else {
+            sp.yaw
+        };
+        let thrust_vector_nominal = self.pd.thrust_vector(
+            &m.state.position_world,
+            &m.state.velocity_world,
+            &reference.position_world,
+            &reference.velocity_world,
+            &reference.acceleration_world,
+        );
+        Ok(Plan {
+            rotation,
+            yaw,
+            reference,
+            reference_yaw,
+            force_estimate_world: force,
+            torque_estimate_world: torque,
+            thrust_vector_nominal,
+            arm_pose_desired: sp.ee_desired.unwrap_or(self.config.manipulator.default_pose),
+            arm_pose_previous: arm_prev,
+            next,
+        })
+    }
+
+    /// The output stage: decomposes `thrust_vector` (the plan's nominal one,
+    /// or a constraint layer's) for ψ_r, turns `arm_pose` into servo angles,
+    /// and commits the step. Fails only on a non-finite output, committing
+    /// nothing.
+    pub fn finish(
+        &mut self,
+        plan: &Plan<T>,
+        thrust_vector: &Vector3<T>,
+        arm_pose: &ArmPose<T>,
+    ) -> Result<Command<T>, StepError<T>> {
+        let mut next = plan.next;
+        let d = decompose(thrust_vector, plan.reference_yaw, &self.config.thrust)
+            .ok_or(StepError::NonFiniteOutput { field: "thrust_vector" })?;
+        let arm = next.arm.command(Some(arm_pose));
+        if !(plan.reference.position_world.iter().all(|v| v.is_finite()) && plan.force_estimate_world.iter().all(|v| v.is_finite())) {
+            return Err(StepError::NonFiniteOutput { field: "reference" });
+        }
+        next.arm.commit(&arm);
+        next.last_thrust_n = d.thrust_n;
+        let status = if arm.held {
+            Status::ArmHeld
+        } else if !d.active.is_empty() {
+            Status::Saturated
+        } else {
+            Status::Nominal
+        };
+        self.state = next;
+        Ok(Command {
+            status,
+            active: d.active,
+            thrust_n: d.thrust_n,
+            attitude_rpy: d.attitude_rpy,
+            thrust_vector_world: d.thrust_vector_world,
+            reference_position_world: plan.reference.position_world,
+            reference_velocity_world: plan.reference.velocity_world,
+            reference_yaw: plan.reference_yaw,
+            force_estimate_world: plan.force_estimate_world,
+            torque_estimate_world: plan.torque_estimate_world,
+            arm_pose: arm.pose,
+            servo_angles_rad: arm.servo_angles_rad,
+            torque_caps_nm: next.arm.torque_caps_nm(),
+        })
+    }
+}
+
+impl<T: Real> Controller<T> for PaperController<T> {
+    fn step(&mut self, m: &Measurements<T>, sp: &Setpoint<T>, dt: T) -> Result<Command<T>, StepError<T>> {
+        let plan = self.plan(m, sp, dt)?;
+        let lam = plan.thrust_vector_nominal;
+        let pose = plan.arm_pose_desired;
+        self.finish(&plan, &lam, &pose)
+    }
+
+    fn reset(&mut self) {
+        self.state = self.initial;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::laws::position_pd::PositionPd;
+    use nalgebra::{Quaternion, UnitQuaternion};
+
+    fn hover_meas(c: &PaperConfig<f64>) -> Measurements<f64> {
+        Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), c.gravity_mps2)
+    }
+
+    /// Steps `ctrl` with an accelerometer consistent with eq. 5 for a base
+    /// held at the setpoint under an external force `f` and the previous
+    /// command's thrust.
+    fn settle(ctrl: &mut PaperController<f64>, f: Vector3<f64>, steps: usize) -> Command<f64> {
+        let c = *ctrl.config();
+        let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
+        let mut m = hover_meas(&c);
+        let mut cmd = ctrl.step(&m, &sp, 0.01).unwrap();
+        for _ in 0..steps {
+            m.specific_force_body = (Vector3::z() * cmd.thrust_n + f) / c.mass_kg;
+            cmd = ctrl.step(&m, &sp, 0.01).unwrap();
+        }
+        cmd
+    }
+
+    #[test]
+    fn constant_force_shifts_the_reference_by_force_over_stiffness() {
+        for (cfg, k) in [(PaperConfig::compliant(), 25.0), (PaperConfig::soft(), 5.0)] {
+            let mut ctrl = PaperController::new(cfg).unwrap();
+            let f = Vector3::new(0.0, 4.0, 0.0);
+            let cmd = settle(&mut ctrl, f, 3000);
+            let shift = cmd.reference_position_world - Vector3::new(0.0, 0.0, 1.0);
+            assert!((shift.y - 4.0 / k).abs() < 1e-6, "K_v {k}: shift {}", shift.y);
+            assert!(shift.x.abs() < 1e-9 && shift.z.abs() < 1e-9);
+            assert!((cmd.force_estimate_world - f).norm() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn admittance_off_is_the_bare_pd_and_decomposition() {
+        let cfg = PaperConfig::<f64>::stiff();
+        let mut ctrl = PaperController::new(cfg).unwrap();
+        let pd = PositionPd::new(&cfg.position_pd, cfg.mass_kg, cfg.gravity_mps2).unwrap();
+        let mut m = hover_meas(&cfg);
+        m.state.position_world = Vector3::new(0.2, -0.1, 0.9);
+        m.state.velocity_world = Vector3::new(0.1, 0.3, -0.2);
+        m.specific_force_body = Vector3::new(0.5, -2.0, 10.0);
+        let sp = Setpoint {
+            position_world: Vector3::new(0.0, 0.0, 1.0),
+            velocity_world: Vector3::new(0.05, 0.0, 0.0),
+            acceleration_world: Vector3::new(0.0, 0.2, 0.0),
+            yaw: 0.4,
+            ee_desired: None,
+        };
+        let cmd = ctrl.step(&m, &sp, 0.01).unwrap();
+        let lam = pd.thrust_vector(
+            &m.state.position_world,
+            &m.state.velocity_world,
+            &sp.position_world,
+            &sp.velocity_world,
+            &sp.acceleration_world,
+        );
+        let d = decompose(&lam, 0.4, &cfg.thrust).unwrap();
+        assert_eq!(cmd.thrust_vector_world, lam);
+        assert_eq!(cmd.thrust_n, d.thrust_n);
+        assert_eq!(cmd.attitude_rpy, d.attitude_rpy);
+        assert_eq!(cmd.reference_position_world, sp.position_world);
+        assert_eq!(cmd.status, Status::Nominal);
+    }
+
+    #[test]
+    fn large_admittance_stiffness_approaches_the_stiff_law() {
+        let f = Vector3::new(3.0, 0.0, 0.0);
+        let mut stiff = PaperController::new(PaperConfig::stiff()).unwrap();
+        let a = settle(&mut stiff, f, 500);
+        let mut prev = f64::INFINITY;
+        for k in [25.0, 250.0, 2500.0, 25000.0] {
+            let mut cfg = PaperConfig::compliant();
+            cfg.translational_admittance.params.stiffness = [k; 3];
+            cfg.translational_admittance.params.damping = [2.0 * k.sqrt(); 3];
+            let mut ctrl = PaperController::new(cfg).unwrap();
+            let b = settle(&mut ctrl, f, 3000);
+            let gap = (a.thrust_vector_world - b.thrust_vector_world).norm();
+            assert!(gap < prev, "gap {gap} did not shrink at K_v = {k}");
+            prev = gap;
+        }
+        assert!(prev < 1e-2, "{prev}");
+    }
+
+    #[test]
+    fn bad_input_leaves_the_state_exactly_as_it_was() {
+        let mut ctrl = PaperController::new(PaperConfig::compliant().with_yaw_admittance(50.0)).unwrap();
+        settle(&mut ctrl, Vector3::new(0.0, 2.0, 0.0), 50);
+        let before = ctrl;
+        let good = hover_meas(ctrl.config());
+        let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
+        let mut nan = good;
+        nan.state.velocity_world.x = f64::NAN;
+        assert!(matches!(ctrl.step(&nan, &sp, 0.01), Err(StepError::NonFinite { .. })));
+        assert_eq!(ctrl, before);
+        let mut q = good;
+        q.state.attitude = Quaternion::new(0.9, 0.0, 0.0, 0.0);
+        assert!(matches!(ctrl.step(&q, &sp, 0.01), Err(StepError::NonUnitQuaternion { .. })));
+        assert_eq!(ctrl, before);
+        for dt in [0.0, -0.01, 0.2, f64::INFINITY] {
+            assert!(matches!(ctrl.step(&good, &sp, dt), Err(StepError::TimeStep { .. })));
+            assert_eq!(ctrl, before);
+        }
+        let mut bad_sp = sp;
+        bad_sp.yaw = f64::NAN;
+        assert!(ctrl.step(&good, &bad_sp, 0.01).is_err());
+        assert_eq!(ctrl, before);
+        // And a good step does change it.
+        ctrl.step(&good, &sp, 0.01).unwrap();
+        assert_ne!(ctrl, before);
+    }
+
+    #[test]
+    fn yaw_admittance_yields_to_the_contact_torque() {
+        let mut ctrl = PaperController::new(PaperConfig::stiff().with_yaw_admittance(25.0)).unwrap();
+        // A force in +y at the tool tip (forward of the CoM) turns the base +z.
+        let cmd = settle(&mut ctrl, Vector3::new(0.0, 1.0, 0.0), 3000);
+        assert!(cmd.torque_estimate_world.z > 0.0);
+        let expect = cmd.torque_estimate_world.z / 25.0;
+        assert!((cmd.reference_yaw - expect).abs() < 1e-6, "{} vs {expect}", cmd.reference_yaw);
+        assert_eq!(cmd.attitude_rpy[2], cmd.reference_yaw);
+    }
+
+    #[test]
+    fn yaw_shaping_follows_the_measured_yaw() {
+        let mut ctrl = PaperController::new(PaperConfig::stiff().with_yaw_shaping(2.0)).unwrap();
+        let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
+        let mut m = hover_meas(ctrl.config());
+        m.state.attitude = *UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2).quaternion();
+        let mut cmd = ctrl.step(&m, &sp, 0.01).unwrap();
+        for _ in 0..3000 {
+            cmd = ctrl.step(&m, &sp, 0.01).unwrap();
+        }
+        assert!((cmd.reference_yaw - 0.1).abs() < 1e-6, "{}", cmd.reference_yaw);
+    }
+
+    #[test]
+    fn config_errors_carry_the_value() {
+        let mut c = PaperConfig::<f64>::compliant();
+        c.force_estimator_alpha = 1.5;
+        assert_eq!(PaperController::new(c).err(), Some(PaperConfigError::Alpha(1.5)));
+        let mut c = PaperConfig::<f64>::compliant();
+        c.mass_kg = -3.0;
+        assert_eq!(PaperController::new(c).err(), Some(PaperConfigError::Mass(-3.0)));
+        let mut c = PaperConfig::<f64>::compliant();
+        c.translational_admittance.params.mass[1] = 0.0;
+        assert_eq!(
+            PaperController::new(c).err(),
+            Some(PaperConfigError::TranslationalAdmittance(1, SecondOrderError::Mass(0.0)))
+        );
+        let mut c = PaperConfig::<f64>::compliant().with_yaw_admittance(50.0);
+        c.yaw_shaping.enabled = true;
+        assert_eq!(PaperController::new(c).err(), Some(PaperConfigError::YawConflict));
+        let mut c = PaperConfig::<f64>::compliant();
+        c.nominal_dt_s = 0.5;
+        c.max_dt_s = 0.5;
+        assert!(matches!(
+            PaperController::new(c).err(),
+            Some(PaperConfigError::PositionPd(PdError::UnstableAtRate { .. }))
+        ));
+        let mut c = PaperConfig::<f64>::compliant();
+        c.yaw_shaping.params.stiffness = 0.8;
+        assert_eq!(
+            PaperController::new(c).err(),
+            Some(PaperConfigError::YawShaping(ShapingError::UnstableStiffness(0.8)))
+        );
+    }
+
+    #[test]
+    fn unreachable_arm_pose_holds_the_last_angles() {
+        let mut ctrl = PaperController::new(PaperConfig::<f64>::compliant()).unwrap();
+        let m = hover_meas(ctrl.config());
+        let mut sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
+        let first = ctrl.step(&m, &sp, 0.01).unwrap();
+        sp.ee_desired = Some(ArmPose { z_e: 0.5, theta_e: 0.0, psi_e: 0.0 });
+        let held = ctrl.step(&m, &sp, 0.01).unwrap();
+        assert_eq!(held.status, Status::ArmHeld);
+        assert_eq!(held.servo_angles_rad, first.servo_angles_rad);
+        assert!(held.thrust_n.is_finite());
+    }
+
+    #[test]
+    fn runs_in_f32() {
+        let mut ctrl = PaperController::<f32>::new(PaperConfig::compliant()).unwrap();
+        let m = Measurements::at_rest(Vector3::new(0.0f32, 0.0, 1.0), 9.81);
+        let sp = Setpoint::hover(Vector3::new(0.0f32, 0.0, 1.0), 0.0);
+        let cmd = ctrl.step(&m, &sp, 0.01).unwrap();
+        assert!((cmd.thrust_n - 3.53 * 9.81).abs() < 1e-3);
+    }
+}

@@ -1,0 +1,299 @@
+//! Closed-form inverse kinematics (paper section III-A-2, with the a_2 of
+//! KINEMATICS.md) and the parasitic translation (eq. 3).
+//!
+//! Per leg, the loop closure `|A_i - B_i| = L` with
+//! `B_i = C_i + l (cos Θ_i ê_i + sin Θ_i ẑ)` reduces to
+//!
+//! ```text
+//! a_i sin Θ_i + b_i cos Θ_i = c_i,   c_i = (L² - a_i² - b_i² - l²) / (2 l)
+//! a_1 = -z_e + r sθ_e            b_1 = b - r (cθ_e - sψ_e sθ_e)
+//! a_2 = -z_e - r cθ_e sψ_e       b_2 = b - r cψ_e          (paper's a_2 is wrong)
+//! a_3 = -z_e - r sθ_e            b_3 = b - r (cθ_e + sψ_e sθ_e)
+//! ```
+//!
+//! With `ρ² = a² + b²` and `s = sqrt(ρ² - c²)`, the two roots
+//! `Θ = atan2(a, b) ± acos(c/ρ)` are, without the acos and without the
+//! paper's special case b_i = 0,
+//!
+//! ```text
+//! Θ₊ = atan2(a c + b s, b c - a s)      ("+" root, the paper's n = 0)
+//! Θ₋ = atan2(a c - b s, b c + a s)
+//! ```
+//!
+//! **Branch choice.** The arm is assembled in the working mode of the "+"
+//! root (for both presets it is the root inside [-π/2, π/2] at every
+//! reachable pose of the box), and that mode is the one FK, the Jacobian and
+//! the torque maps assume. So the "+" root is the answer; it is never swapped
+//! for the "−" root, which would be a different working mode reachable only
+//! through the leg's stretched-out (serial) singularity. Where the "−" root
+//! also lies in the servo range, the leg could have been pushed into the
+//! other mode (the servos are torque-limited and back-drivable), and IK
+//! cannot tell which mode the arm is in: it returns
+//! [`IkError::Ambiguous`] instead of guessing, as KINEMATICS.md asks. Where
+//! the "+" root lies outside the range the pose is unreachable
+//! ([`IkError::OutOfRange`]), whatever the "−" root does.
+
+use super::geometry::{Geometry, Leg};
+use super::ArmPose;
+use crate::scalar::Real;
+use core::fmt;
+
+/// Servo angles for one pose.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct IkSolution<T: Real> {
+    /// Θ_1..3, rad, each in the servo range.
+    pub servo_angles_rad: [T; 3],
+    /// Parasitic translation `x_e = -r sθ_e sψ_e` (eq. 3 with
+    /// KINEMATICS.md's sign), m.
+    pub x_e: T,
+}
+
+/// Why a pose has no servo angles. Every variant names the leg and the value.
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum IkError<T> {
+    /// A pose coordinate is NaN or infinite.
+    NonFinite {
+        /// `z_e`, `theta_e` or `psi_e`.
+        field: &'static str,
+        /// The offending value.
+        value: T,
+    },
+    /// The leg cannot close: `|c_i| / sqrt(a_i² + b_i²) > 1` (the platform
+    /// joint is out of the leg's reach, too near or too far).
+    NoRealRoot {
+        /// The leg.
+        leg: Leg,
+        /// `|c_i| / sqrt(a_i² + b_i²)`, > 1.
+        ratio: T,
+    },
+    /// The leg closes but its "+" root is outside the servo range.
+    OutOfRange {
+        /// The leg.
+        leg: Leg,
+        /// The "+" root, rad, in (-π, π].
+        angle: T,
+    },
+    /// Both roots lie in the servo range: the leg's working mode cannot be
+    /// told from the pose (module docs).
+    Ambiguous {
+        /// The leg.
+        leg: Leg,
+        /// The "+" root, rad (the assembled working mode).
+        plus: T,
+        /// The "−" root, rad.
+        minus: T,
+    },
+    /// `A_i = C_i`: the leg's angle is undetermined (only when L = l).
+    Degenerate {
+        /// The leg.
+        leg: Leg,
+    },
+}
+
+impl<T> IkError<T> {
+    /// The leg at fault, if the error is a leg's.
+    pub fn leg(&self) -> Option<Leg> {
+        match self {
+            IkError::NonFinite { .. } => None,
+            IkError::NoRealRoot { leg, .. }
+            | IkError::OutOfRange { leg, .. }
+            | IkError::Ambiguous { leg, .. }
+            | IkError::Degenerate { leg } => Some(*leg),
+        }
+    }
+}
+
+impl<T: fmt::Display> fmt::Display for IkError<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            IkError::NonFinite { field, value } => write!(f, "pose {field} is not finite ({value})"),
+            IkError::NoRealRoot { leg, ratio } => write!(
+                f,
+                "{leg} cannot close: |c|/sqrt(a^2+b^2) = {ratio} > 1"
+            ),
+            IkError::OutOfRange { leg, angle } => {
+                write!(f, "{leg} servo angle {angle} rad is outside the servo range")
+            }
+            IkError::Ambiguous { leg, plus, minus } => write!(
+                f,
+                "{leg} is ambiguous: both roots {plus} and {minus} rad are in the servo range"
+            ),
+            IkError::Degenerate { leg } => write!(f, "{leg} is degenerate (A_i = C_i)"),
+        }
+    }
+}
+
+impl<T: fmt::Debug + fmt::Display> core::error::Error for IkError<T> {}
+
+/// Sines and cosines of a pose's angles, computed once per pose.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PoseTrig<T> {
+    pub st: T,
+    pub ct: T,
+    pub sp: T,
+    pub cp: T,
+}
+
+impl<T: Real> PoseTrig<T> {
+    #[inline]
+    pub fn new(pose: &ArmPose<T>) -> Self {
+        let (st, ct) = pose.theta_e.sin_cos();
+        let (sp, cp) = pose.psi_e.sin_cos();
+        Self { st, ct, sp, cp }
+    }
+}
+
+/// The roots of one leg's closure equation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum LegRoots<T> {
+    /// Real roots: the "+" root angle, and the "−" root when the "+" root
+    /// and it are both in the servo range.
+    Real { plus: T, minus_in_range: Option<T> },
+    /// `|c|/ρ > 1`.
+    NoRoot { ratio: T },
+    /// ρ = 0 (A_i = C_i).
+    Degenerate,
+}
+
+impl<T: Real> Geometry<T> {
+    /// The coefficients `(a_i, b_i)` of the three legs (module docs), from
+    /// the pose's extension and its precomputed sines and cosines.
+    #[inline]
+    pub(crate) fn coefficients(&self, z_e: T, t: &PoseTrig<T>) -> ([T; 3], [T; 3]) {
+        let (r, b) = (self.r(), self.b());
+        let a = [-z_e + r * t.st, -z_e - r * t.ct * t.sp, -z_e - r * t.st];
+        let sp_st = t.sp * t.st;
+        let bb = [b - r * (t.ct - sp_st), b - r * t.cp, b - r * (t.ct + sp_st)];
+        (a, bb)
+    }
+
+    /// The coefficients `(a_i, b_i, c_i)` of leg `leg` at `pose` (module
+    /// docs; KINEMATICS.md's corrected a_2). For tests and inspection.
+    pub fn leg_coefficients(&self, pose: &ArmPose<T>, leg: Leg) -> (T, T, T) {
+        let (a, b) = self.coefficients(pose.z_e, &PoseTrig::new(pose));
+        let (a, b) = (a[leg.index()], b[leg.index()]);
+        let (l, big_l) = (self.l(), self.big_l());
+        (a, b, (big_l * big_l - l * l - a * a - b * b) / (l + l))
+    }
+
+    /// Whether `angle` is in the servo range (inclusive).
+    #[inline]
+    pub(crate) fn in_servo_range(&self, angle: T) -> bool {
+        angle >= self.config().servo_min_rad && angle <= self.config().servo_max_rad
+    }
+
+    /// Signed distance of `angle` to the servo range: positive inside (to the
+    /// nearer limit), negative outside.
+    #[inline]
+    pub(crate) fn servo_margin(&self, angle: T) -> T {
+        (angle - self.config().servo_min_rad).min(self.config().servo_max_rad - angle)
+    }
+
+    /// Roots of leg `(a, b)`.
+    #[inline]
+    pub(crate) fn leg_roots(&self, a: T, b: T) -> LegRoots<T> {
+        let (l, big_l) = (self.l(), self.big_l());
+        let rho2 = a * a + b * b;
+        let c = (big_l * big_l - l * l - rho2) / (l + l);
+        let disc = rho2 - c * c;
+        if !(disc >= T::zero()) {
+            // disc < 0 (NaN inputs are rejected before).
+            return LegRoots::NoRoot { ratio: c.abs() / rho2.sqrt() };
+        }
+        if rho2 == T::zero() {
+            return LegRoots::Degenerate;
+        }
+        let s = disc.sqrt();
+        let plus = (a * c + b * s).atan2(b * c - a * s);
+        let minus_in_range = if self.in_servo_range(plus) {
+            let minus = (a * c - b * s).atan2(b * c + a * s);
+            self.in_servo_range(minus).then_some(minus)
+        } else {
+            None
+        };
+        LegRoots::Real { plus, minus_in_range }
+    }
+
+    /// The three legs' roots at `pose` (finite pose assumed).
+    #[inline]
+    pub(crate) fn all_roots(&self, pose: &ArmPose<T>) -> ([LegRoots<T>; 3], PoseTrig<T>) {
+        let t = PoseTrig::new(pose);
+        let (a, b) = self.coefficients(pose.z_e, &t);
+        ([self.leg_roots(a[0], b[0]), self.leg_roots(a[1], b[1]), self.leg_roots(a[2], b[2])], t)
+    }
+
+    /// Parasitic translation `x_e = -r sθ_e sψ_e` (eq. 3; the paper prints
+    /// `+r sθ_e sψ_e` in its own sign convention). Keeps A_2 in the plane x = 0.
+    #[inline]
+    pub fn parasitic_x(&self, pose: &ArmPose<T>) -> T {
+        -self.r() * pose.theta_e.sin() * pose.psi_e.sin()
+    }
+
+    /// Inverse kinematics: servo angles Θ_1..3 for `pose` (paper section
+    /// III-A-2, KINEMATICS.md's coefficients), closed form, "+" root (module
+    /// docs). Legs are checked in order 1, 2, 3; the first failure is
+    /// returned.
+    pub fn inverse(&self, pose: &ArmPose<T>) -> Result<IkSolution<T>, IkError<T>> {
+        check_pose(pose)?;
+        let (roots, t) = self.all_roots(pose);
+        let mut angles = [T::zero(); 3];
+        for leg in Leg::ALL {
+            angles[leg.index()] = leg_angle(self, leg, roots[leg.index()])?;
+        }
+        Ok(IkSolution { servo_angles_rad: angles, x_e: -self.r() * t.st * t.sp })
+    }
+
+    /// Whether `pose` is reachable (IK succeeds).
+    #[inline]
+    pub fn is_reachable(&self, pose: &ArmPose<T>) -> bool {
+        self.inverse(pose).is_ok()
+    }
+}
+
+/// The servo angle of one leg from its roots, or why there is none.
+#[inline]
+pub(crate) fn leg_angle<T: Real>(g: &Geometry<T>, leg: Leg, roots: LegRoots<T>) -> Result<T, IkError<T>> {
+    match roots {
+        LegRoots::NoRoot { ratio } => Err(IkError::NoRealRoot { leg, ratio }),
+        LegRoots::Degenerate => Err(IkError::Degenerate { leg }),
+        LegRoots::Real { plus, minus_in_range } => {
+            if !g.in_servo_range(plus) {
+                Err(IkError::OutOfRange { leg, angle: plus })
+            } else if let Some(minus) = minus_in_range {
+                Err(IkError::Ambiguous { leg, plus, minus })
+            } else {
+                Ok(plus)
+            }
+        }
+    }
+}
+
+/// Rejects a non-finite pose, naming the coordinate.
+#[inline]
+pub(crate) fn check_pose<T: Real>(pose: &ArmPose<T>) -> Result<(), IkError<T>> {
+    for (field, value) in [("z_e", pose.z_e), ("theta_e", pose.theta_e), ("psi_e", pose.psi_e)] {
+        if !value.is_finite() {
+            return Err(IkError::NonFinite { field, value });
+        }
+    }
+    Ok(())
+}
+
+impl<T: Real> Geometry<T> {
+    /// Both roots `(Θ₊, Θ₋)` of leg `leg` at `pose` in (-π, π], regardless
+    /// of the servo range, or `None` if the leg cannot close.
+    pub fn leg_roots_rad(&self, pose: &ArmPose<T>, leg: Leg) -> Option<(T, T)> {
+        if check_pose(pose).is_err() {
+            return None;
+        }
+        let (a, b, c) = self.leg_coefficients(pose, leg);
+        let rho2 = a * a + b * b;
+        let disc = rho2 - c * c;
+        if !(disc >= T::zero()) || rho2 == T::zero() {
+            return None;
+        }
+        let s = disc.sqrt();
+        Some(((a * c + b * s).atan2(b * c - a * s), (a * c - b * s).atan2(b * c + a * s)))
+    }
+}

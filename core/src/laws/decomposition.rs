@@ -1,0 +1,197 @@
+//! Thrust-vector decomposition (paper section IV-A, after eq. 9, following
+//! its ref. [29]):
+//!
+//! ```text
+//! λ = ‖Λ‖,   Λ̂ = R_z(ψ_d)ᵀ Λ / λ,   φ_d = -asin(Λ̂₂),   θ_d = atan2(Λ̂₁, Λ̂₃)
+//! ```
+//!
+//! so that `R_z(ψ_d) R_y(θ_d) R_x(φ_d) e3 λ = Λ` (the paper writes
+//! `tan⁻¹(Λ̂₁/Λ̂₃)`; atan2 is the same on `Λ̂₃ > 0` and defined everywhere).
+//!
+//! # Where the paper is silent: λ → 0 and Λ_z <= 0
+//!
+//! A quadrotor cannot push down, and the attitude of a zero vector is
+//! undefined. The documented safe output, never NaN:
+//!
+//! - `λ < λ_min` (including `Λ = 0`): thrust `λ_min` along a level attitude
+//!   (`φ_d = θ_d = 0`) with the commanded yaw;
+//! - a tilt of Λ above `α_max` (which includes every `Λ_z <= 0`): the vector is
+//!   turned, in its own vertical plane, to the tilt `α_max`, keeping its
+//!   magnitude and horizontal direction;
+//! - `λ > λ_max`: scaled down to `λ_max`, direction kept.
+//!
+//! Each case sets its bit in the returned [`ActiveSet`] (and the step's
+//! status to `Saturated`). Inside the limits the output is the paper's exactly.
+
+use crate::controller::ActiveSet;
+use crate::scalar::Real;
+use core::fmt;
+use nalgebra::Vector3;
+
+/// Limits of the safe output.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ThrustLimits<T> {
+    /// λ_min, N (> 0).
+    pub min_thrust_n: T,
+    /// λ_max, N (> λ_min).
+    pub max_thrust_n: T,
+    /// α_max, rad, in (0, π/2).
+    pub max_tilt_rad: T,
+}
+
+/// Which limit is invalid, with its value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ThrustLimitsError<T> {
+    /// λ_min not positive.
+    MinThrust(T),
+    /// λ_max not above λ_min.
+    MaxThrust(T),
+    /// α_max not in (0, π/2).
+    MaxTilt(T),
+}
+
+impl<T: fmt::Display> fmt::Display for ThrustLimitsError<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ThrustLimitsError::MinThrust(v) => write!(f, "min thrust {v} N must be positive"),
+            ThrustLimitsError::MaxThrust(v) => write!(f, "max thrust {v} N must exceed min thrust"),
+            ThrustLimitsError::MaxTilt(v) => write!(f, "max tilt {v} rad must be in (0, pi/2)"),
+        }
+    }
+}
+
+impl<T: Real> ThrustLimits<T> {
+    /// Checks `0 < λ_min < λ_max` and `0 < α_max < π/2`.
+    pub fn validate(&self) -> Result<(), ThrustLimitsError<T>> {
+        if !(self.min_thrust_n.is_finite() && self.min_thrust_n > T::zero()) {
+            return Err(ThrustLimitsError::MinThrust(self.min_thrust_n));
+        }
+        if !(self.max_thrust_n.is_finite() && self.max_thrust_n > self.min_thrust_n) {
+            return Err(ThrustLimitsError::MaxThrust(self.max_thrust_n));
+        }
+        if !(self.max_tilt_rad > T::zero() && self.max_tilt_rad < T::frac_pi_2()) {
+            return Err(ThrustLimitsError::MaxTilt(self.max_tilt_rad));
+        }
+        Ok(())
+    }
+
+    /// Whether Λ lies strictly inside every limit (the region where the
+    /// decomposition is the paper's, untouched).
+    pub fn strictly_inside(&self, lam: &Vector3<T>) -> bool {
+        let n = lam.norm();
+        n > self.min_thrust_n
+            && n < self.max_thrust_n
+            && lam.z > T::zero()
+            && lam.xy().norm() < self.max_tilt_rad.tan() * lam.z
+    }
+
+    /// The limited vector the safe output flies (module doc) and the limits hit.
+    pub fn limit(&self, lam: &Vector3<T>) -> (Vector3<T>, ActiveSet) {
+        let mut active = ActiveSet::default();
+        let n = lam.norm();
+        if !(n >= self.min_thrust_n) {
+            active.insert(ActiveSet::THRUST_MIN);
+            return (Vector3::new(T::zero(), T::zero(), self.min_thrust_n), active);
+        }
+        let mut v = *lam;
+        let h = v.xy().norm();
+        let (st, ct) = self.max_tilt_rad.sin_cos();
+        if !(h <= self.max_tilt_rad.tan() * v.z) {
+            active.insert(ActiveSet::THRUST_TILT);
+            // h > 0 here (n >= λ_min > 0 and the tilt exceeds α_max < π/2).
+            v = Vector3::new(v.x / h * st * n, v.y / h * st * n, ct * n);
+        }
+        if n > self.max_thrust_n {
+            active.insert(ActiveSet::THRUST_MAGNITUDE);
+            v *= self.max_thrust_n / n;
+        }
+        (v, active)
+    }
+}
+
+/// The attitude setpoint and thrust the inner loop receives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decomposed<T: Real> {
+    /// λ, N.
+    pub thrust_n: T,
+    /// (φ_d, θ_d, ψ_d), rad.
+    pub attitude_rpy: [T; 3],
+    /// The thrust vector actually decomposed (limited), world, N.
+    pub thrust_vector_world: Vector3<T>,
+    /// Limits hit (empty inside them).
+    pub active: ActiveSet,
+}
+
+/// Decomposes `Λ` for yaw `ψ_d`; `None` only for non-finite input.
+#[inline]
+pub fn decompose<T: Real>(lam: &Vector3<T>, yaw: T, limits: &ThrustLimits<T>) -> Option<Decomposed<T>> {
+    if !(lam.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
+        return None;
+    }
+    let (v, active) = limits.limit(lam);
+    let thrust = v.norm();
+    let (s, c) = yaw.sin_cos();
+    // Λ̂ = R_z(ψ)ᵀ Λ / λ.
+    let hx = (c * v.x + s * v.y) / thrust;
+    let hy = (-s * v.x + c * v.y) / thrust;
+    let hz = v.z / thrust;
+    let roll = -(hy.max(-T::one()).min(T::one())).asin();
+    let pitch = hx.atan2(hz);
+    Some(Decomposed { thrust_n: thrust, attitude_rpy: [roll, pitch, yaw], thrust_vector_world: v, active })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rotation::from_rpy;
+
+    fn limits() -> ThrustLimits<f64> {
+        ThrustLimits { min_thrust_n: 2.0, max_thrust_n: 80.0, max_tilt_rad: 0.7 }
+    }
+
+    #[test]
+    fn inverts_inside_the_limits() {
+        let lam = Vector3::new(3.0, -4.0, 33.0);
+        let d = decompose(&lam, 0.8, &limits()).unwrap();
+        assert!(d.active.is_empty());
+        let [r, p, y] = d.attitude_rpy;
+        let back = from_rpy(r, p, y) * Vector3::z() * d.thrust_n;
+        assert!((back - lam).norm() < 1e-12);
+    }
+
+    #[test]
+    fn zero_vector_gives_min_thrust_level() {
+        let d = decompose(&Vector3::zeros(), 0.3, &limits()).unwrap();
+        assert_eq!(d.thrust_n, 2.0);
+        assert_eq!(d.attitude_rpy, [0.0, 0.0, 0.3]);
+        assert!(d.active.contains(ActiveSet::THRUST_MIN));
+    }
+
+    #[test]
+    fn downward_vector_is_tilt_limited_not_nan() {
+        let d = decompose(&Vector3::new(10.0, 0.0, -5.0), 0.0, &limits()).unwrap();
+        assert!(d.active.contains(ActiveSet::THRUST_TILT));
+        assert!((d.attitude_rpy[1] - 0.7).abs() < 1e-12, "{:?}", d.attitude_rpy);
+        assert!((d.thrust_n - 125f64.sqrt()).abs() < 1e-12);
+        assert!(d.attitude_rpy.iter().all(|a| a.is_finite()));
+    }
+
+    #[test]
+    fn magnitude_is_capped() {
+        let d = decompose(&Vector3::new(0.0, 0.0, 200.0), 0.0, &limits()).unwrap();
+        assert_eq!(d.thrust_n, 80.0);
+        assert!(d.active.contains(ActiveSet::THRUST_MAGNITUDE));
+    }
+
+    #[test]
+    fn non_finite_is_none() {
+        assert!(decompose(&Vector3::new(f64::NAN, 0.0, 1.0), 0.0, &limits()).is_none());
+    }
+
+    #[test]
+    fn limits_validate_with_values() {
+        let mut l = limits();
+        l.max_tilt_rad = 2.0;
+        assert_eq!(l.validate(), Err(ThrustLimitsError::MaxTilt(2.0)));
+    }
+}

@@ -1,0 +1,277 @@
+//! Translational PD with feed-forward (paper eq. 9):
+//!
+//! ```text
+//! Λ = m a_d + m g e3 - K_d ė - K_p e,     e = p - p_d
+//! ```
+//!
+//! the thrust vector that, on the hover-linearised eq. 5, gives the error
+//! dynamics `m ë + K_d ė + K_p e = 0`. With admittance on, `p_d, v_d, a_d`
+//! are the admittance reference `p_r, ṗ_r, p̈_r`.
+//!
+//! The gains may be full symmetric positive-definite matrices. The outer loop
+//! is sampled: [`PositionPd::check_rate`] refuses gains that make the sampled
+//! loop (ZOH double integrator of mass `m` under this PD) unstable at the
+//! configured step.
+
+use crate::scalar::{lit, Real};
+use core::fmt;
+use nalgebra::{Matrix2, Matrix3, SymmetricEigen, Vector3};
+
+/// Gains of eq. 9 (row-major 3×3).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PositionPdConfig<T> {
+    /// `K_p`, N/m, symmetric positive definite.
+    pub kp: [[T; 3]; 3],
+    /// `K_d`, N·s/m, symmetric positive definite.
+    pub kd: [[T; 3]; 3],
+}
+
+impl<T: Real> PositionPdConfig<T> {
+    /// Diagonal gains.
+    pub fn diagonal(kp: [T; 3], kd: [T; 3]) -> Self {
+        let z = T::zero();
+        Self {
+            kp: [[kp[0], z, z], [z, kp[1], z], [z, z, kp[2]]],
+            kd: [[kd[0], z, z], [z, kd[1], z], [z, z, kd[2]]],
+        }
+    }
+}
+
+/// Which gain is invalid, and why.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PdError<T> {
+    /// Not symmetric: the largest asymmetry |K_ij - K_ji|.
+    NotSymmetric {
+        /// "kp" or "kd".
+        gain: &'static str,
+        /// Largest asymmetry.
+        asymmetry: T,
+    },
+    /// Not positive definite: its smallest eigenvalue.
+    NotPositiveDefinite {
+        /// "kp" or "kd".
+        gain: &'static str,
+        /// Smallest eigenvalue.
+        min_eigenvalue: T,
+    },
+    /// The sampled loop is unstable at this step: the spectral radius.
+    UnstableAtRate {
+        /// The outer-loop step, s.
+        dt: T,
+        /// Spectral radius of the sampled closed loop (>= 1).
+        spectral_radius: T,
+    },
+    /// Mass not positive.
+    Mass(T),
+}
+
+impl<T: fmt::Display> fmt::Display for PdError<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PdError::NotSymmetric { gain, asymmetry } => {
+                write!(f, "{gain} is not symmetric (asymmetry {asymmetry})")
+            }
+            PdError::NotPositiveDefinite { gain, min_eigenvalue } => {
+                write!(f, "{gain} is not positive definite (smallest eigenvalue {min_eigenvalue})")
+            }
+            PdError::UnstableAtRate { dt, spectral_radius } => write!(
+                f,
+                "position gains are unstable at dt = {dt} s (sampled spectral radius {spectral_radius})"
+            ),
+            PdError::Mass(m) => write!(f, "mass {m} kg must be positive and finite"),
+        }
+    }
+}
+
+/// Eq. 9.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PositionPd<T: Real> {
+    kp: Matrix3<T>,
+    kd: Matrix3<T>,
+    mass: T,
+    gravity: T,
+}
+
+fn spd_check<T: Real>(gain: &'static str, k: &Matrix3<T>) -> Result<(T, T), PdError<T>> {
+    let asym = (k - k.transpose()).abs().max();
+    if !(asym <= lit::<T>(1e-9) * (T::one() + k.abs().max())) {
+        return Err(PdError::NotSymmetric { gain, asymmetry: asym });
+    }
+    let eig = SymmetricEigen::new(*k).eigenvalues;
+    let (min, max) = (eig.min(), eig.max());
+    if !(min > T::zero()) || !max.is_finite() {
+        return Err(PdError::NotPositiveDefinite { gain, min_eigenvalue: min });
+    }
+    Ok((min, max))
+}
+
+impl<T: Real> PositionPd<T> {
+    /// Validated gains for a base of `mass` kg under `gravity` m/s².
+    pub fn new(config: &PositionPdConfig<T>, mass: T, gravity: T) -> Result<Self, PdError<T>> {
+        if !(mass.is_finite() && mass > T::zero()) {
+            return Err(PdError::Mass(mass));
+        }
+        let kp = Matrix3::from_fn(|i, j| config.kp[i][j]);
+        let kd = Matrix3::from_fn(|i, j| config.kd[i][j]);
+        spd_check("kp", &kp)?;
+        spd_check("kd", &kd)?;
+        Ok(Self { kp, kd, mass, gravity })
+    }
+
+    /// Refuses gains whose sampled loop is unstable at step `dt`.
+    ///
+    /// The check runs on the axes of `K_p` when `K_p` and `K_d` commute
+    /// (diagonal or isotropic gains: exact); otherwise on the worst pairing of
+    /// their extreme eigenvalues (a sufficient check for the usual
+    /// near-diagonal gains). For one axis with gains `(kp, kd)` the ZOH double
+    /// integrator under the held PD is
+    /// `[[1 - kp h²/2m, h - kd h²/2m], [-kp h/m, 1 - kd h/m]]`.
+    pub fn check_rate(&self, dt: T) -> Result<(), PdError<T>> {
+        let h = dt;
+        let m = self.mass;
+        let two = lit::<T>(2.0);
+        let radius = |kp: T, kd: T| {
+            let a = Matrix2::new(
+                T::one() - kp * h * h / (two * m),
+                h - kd * h * h / (two * m),
+                -kp * h / m,
+                T::one() - kd * h / m,
+            );
+            // Eigenvalues of a real 2×2: tr/2 ± sqrt(tr²/4 - det).
+            let tr = a.trace();
+            let det = a.determinant();
+            let disc = tr * tr / lit(4.0) - det;
+            if disc >= T::zero() {
+                let s = disc.sqrt();
+                ((tr / two) + s).abs().max(((tr / two) - s).abs())
+            } else {
+                det.abs().sqrt()
+            }
+        };
+        let commute = (self.kp * self.kd - self.kd * self.kp).abs().max()
+            <= lit::<T>(1e-9) * (T::one() + self.kp.abs().max() * self.kd.abs().max());
+        let mut worst = T::zero();
+        if commute {
+            let eig = SymmetricEigen::new(self.kp);
+            for i in 0..3 {
+                let v = eig.eigenvectors.column(i);
+                let kd_i = (v.transpose() * self.kd * v)[(0, 0)];
+                worst = worst.max(radius(eig.eigenvalues[i], kd_i));
+            }
+        } else {
+            let ep = SymmetricEigen::new(self.kp).eigenvalues;
+            let ed = SymmetricEigen::new(self.kd).eigenvalues;
+            for &kp in &[ep.min(), ep.max()] {
+                for &kd in &[ed.min(), ed.max()] {
+                    worst = worst.max(radius(kp, kd));
+                }
+            }
+        }
+        if worst < T::one() {
+            Ok(())
+        } else {
+            Err(PdError::UnstableAtRate { dt, spectral_radius: worst })
+        }
+    }
+
+    /// `K_p`.
+    pub fn kp(&self) -> &Matrix3<T> {
+        &self.kp
+    }
+
+    /// `K_d`.
+    pub fn kd(&self) -> &Matrix3<T> {
+        &self.kd
+    }
+
+    /// The mass `m`, kg.
+    pub fn mass(&self) -> T {
+        self.mass
+    }
+
+    /// The gravity `g`, m/s².
+    pub fn gravity(&self) -> T {
+        self.gravity
+    }
+
+    /// Eq. 9: `Λ = m a_d + m g e3 - K_d (v - v_d) - K_p (p - p_d)`, world, N.
+    #[inline]
+    pub fn thrust_vector(
+        &self,
+        position: &Vector3<T>,
+        velocity: &Vector3<T>,
+        desired_position: &Vector3<T>,
+        desired_velocity: &Vector3<T>,
+        desired_acceleration: &Vector3<T>,
+    ) -> Vector3<T> {
+        let e = position - desired_position;
+        let e_dot = velocity - desired_velocity;
+        let mut lam = desired_acceleration * self.mass - self.kd * e_dot - self.kp * e;
+        lam.z += self.mass * self.gravity;
+        lam
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pd() -> PositionPd<f64> {
+        PositionPd::new(&PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]), 3.53, 9.81).unwrap()
+    }
+
+    #[test]
+    fn hover_is_weight() {
+        let p = Vector3::new(1.0, 2.0, 3.0);
+        let z = Vector3::zeros();
+        let lam = pd().thrust_vector(&p, &z, &p, &z, &z);
+        assert!((lam - Vector3::new(0.0, 0.0, 3.53 * 9.81)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn error_and_feed_forward_terms() {
+        let z = Vector3::zeros();
+        let lam = pd().thrust_vector(
+            &Vector3::new(0.1, 0.0, -0.2),
+            &Vector3::new(0.0, 0.5, 0.0),
+            &z,
+            &z,
+            &Vector3::new(1.0, 0.0, 0.0),
+        );
+        assert!((lam.x - (3.53 - 30.0 * 0.1)).abs() < 1e-12);
+        assert!((lam.y - (-20.0 * 0.5)).abs() < 1e-12);
+        assert!((lam.z - (3.53 * 9.81 + 40.0 * 0.2)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn refuses_indefinite_and_asymmetric_gains() {
+        let mut c = PositionPdConfig::diagonal([30.0, -1.0, 40.0], [20.0, 20.0, 24.0]);
+        match PositionPd::new(&c, 3.53, 9.81) {
+            Err(PdError::NotPositiveDefinite { gain: "kp", min_eigenvalue }) => {
+                assert!((min_eigenvalue + 1.0).abs() < 1e-12)
+            }
+            other => panic!("{other:?}"),
+        }
+        c = PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]);
+        c.kd[0][1] = 3.0;
+        assert!(matches!(PositionPd::new(&c, 3.53, 9.81), Err(PdError::NotSymmetric { gain: "kd", .. })));
+        assert_eq!(PositionPd::new(&c, 0.0, 9.81).err(), Some(PdError::Mass(0.0)));
+    }
+
+    #[test]
+    fn sampled_stability_check() {
+        let p = pd();
+        assert!(p.check_rate(0.01).is_ok());
+        // K_d h / m > ~4 destabilises the sampled loop.
+        match p.check_rate(0.8) {
+            Err(PdError::UnstableAtRate { spectral_radius, .. }) => assert!(spectral_radius >= 1.0),
+            other => panic!("{other:?}"),
+        }
+        // Full (non-diagonal) SPD gains are accepted.
+        let mut c = PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]);
+        c.kp[0][1] = 5.0;
+        c.kp[1][0] = 5.0;
+        let full = PositionPd::new(&c, 3.53, 9.81).unwrap();
+        assert!(full.check_rate(0.01).is_ok());
+    }
+}
