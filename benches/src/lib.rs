@@ -1,1 +1,3 @@
 //! placeholder
+pub mod registry;
+pub mod cli_control;

@@ -330,7 +330,7 @@ mod tests {
 
     #[test]
     fn rejects_non_unit_quaternion_with_its_norm() {
-        let mut m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        let mut m = Measurements::at_rest(Vector3::zeros(), 9.81f64);
         m.state.attitude = Quaternion::new(1.1, 0.0, 0.0, 0.0);
         match m.validate() {
             Err(StepError::NonUnitQuaternion { norm }) => assert!((norm - 1.1).abs() < 1e-12),
@@ -340,7 +340,7 @@ mod tests {
 
     #[test]
     fn rejects_nan_naming_the_field() {
-        let mut m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        let mut m = Measurements::at_rest(Vector3::zeros(), 9.81f64);
         m.specific_force_body.y = f64::NAN;
         assert!(matches!(
             m.validate(),

@@ -498,7 +498,7 @@ mod tests {
         let mut stiff = PaperController::new(PaperConfig::stiff()).unwrap();
         let a = settle(&mut stiff, f, 500);
         let mut prev = f64::INFINITY;
-        for k in [25.0, 250.0, 2500.0, 25000.0] {
+        for k in [25.0f64, 250.0, 2500.0, 25000.0] {
             let mut cfg = PaperConfig::compliant();
             cfg.translational_admittance.params.stiffness = [k; 3];
             cfg.translational_admittance.params.damping = [2.0 * k.sqrt(); 3];

@@ -76,7 +76,7 @@ mod tests {
 
     #[test]
     fn rpy_round_trip() {
-        let (r, p, y) = (0.3, -0.4, 2.5);
+        let (r, p, y) = (0.3f64, -0.4, 2.5);
         let m = from_rpy(r, p, y);
         let e = to_rpy(&m);
         assert!((e[0] - r).abs() < 1e-12 && (e[1] - p).abs() < 1e-12 && (e[2] - y).abs() < 1e-12);

@@ -209,6 +209,8 @@ pub struct Geometry<T: Real> {
     config: GeometryConfig<T>,
     mount_rotation_body: Matrix3<T>,
     max_condition: T,
+    /// cos and sin of the servo range's midpoint, cos of its half width.
+    servo_mid_trig: (T, T, T),
 }
 
 impl<T: Real> Geometry<T> {
@@ -252,15 +254,26 @@ impl<T: Real> Geometry<T> {
         if !(c.servo_min_rad > -T::pi() && c.servo_min_rad < c.servo_max_rad && c.servo_max_rad <= T::pi()) {
             return Err(GeometryError::ServoRange { min: c.servo_min_rad, max: c.servo_max_rad });
         }
-        let [roll, pitch, yaw] = c.mount_rpy_body;
-        Ok(Self { config, mount_rotation_body: from_rpy(roll, pitch, yaw), max_condition: lit(DEFAULT_MAX_CONDITION) })
+        Ok(Self::from_checked(config))
     }
 
     /// The validated geometry of a preset (presets always validate).
     pub fn preset(preset: Preset) -> Self {
-        let config = GeometryConfig::preset(preset);
+        Self::from_checked(GeometryConfig::preset(preset))
+    }
+
+    fn from_checked(config: GeometryConfig<T>) -> Self {
         let [roll, pitch, yaw] = config.mount_rpy_body;
-        Self { config, mount_rotation_body: from_rpy(roll, pitch, yaw), max_condition: lit(DEFAULT_MAX_CONDITION) }
+        let half = lit::<T>(0.5);
+        let mid = (config.servo_min_rad + config.servo_max_rad) * half;
+        let half_width = (config.servo_max_rad - config.servo_min_rad) * half;
+        let (sin_mid, cos_mid) = mid.sin_cos();
+        Self {
+            config,
+            mount_rotation_body: from_rpy(roll, pitch, yaw),
+            max_condition: lit(DEFAULT_MAX_CONDITION),
+            servo_mid_trig: (cos_mid, sin_mid, half_width.cos()),
+        }
     }
 
     /// The same geometry with another singularity threshold for the torque
@@ -271,6 +284,12 @@ impl<T: Real> Geometry<T> {
         }
         self.max_condition = max_condition;
         Ok(self)
+    }
+
+    /// `(cos mid, sin mid, cos half-width)` of the servo range.
+    #[inline]
+    pub(crate) fn servo_mid_trig(&self) -> (T, T, T) {
+        self.servo_mid_trig
     }
 
     /// The configuration this geometry was built from.

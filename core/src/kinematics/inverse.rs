@@ -33,6 +33,7 @@
 //! the "+" root lies outside the range the pose is unreachable
 //! ([`IkError::OutOfRange`]), whatever the "−" root does.
 
+use super::fast_atan::atan2;
 use super::geometry::{Geometry, Leg};
 use super::ArmPose;
 use crate::scalar::Real;
@@ -149,7 +150,16 @@ impl<T: Real> PoseTrig<T> {
 pub(crate) enum LegRoots<T> {
     /// Real roots: the "+" root angle, and the "−" root when the "+" root
     /// and it are both in the servo range.
-    Real { plus: T, minus_in_range: Option<T> },
+    Real {
+        /// Θ₊, rad.
+        plus: T,
+        /// sin Θ₊.
+        sin: T,
+        /// cos Θ₊.
+        cos: T,
+        /// Θ₋ when it lies in the servo range too (and Θ₊ does).
+        minus_in_range: Option<T>,
+    },
     /// `|c|/ρ > 1`.
     NoRoot { ratio: T },
     /// ρ = 0 (A_i = C_i).
@@ -183,6 +193,15 @@ impl<T: Real> Geometry<T> {
         angle >= self.config().servo_min_rad && angle <= self.config().servo_max_rad
     }
 
+    /// Whether the angle with `(sin, cos) = (s, c) / ρ²` is in the servo
+    /// range, without computing it: `cos(Θ - mid) >= cos(half width)`. Agrees
+    /// with [`Self::in_servo_range`] up to rounding at the limits.
+    #[inline]
+    pub(crate) fn in_servo_range_sc(&self, s: T, c: T, rho2: T) -> bool {
+        let (cos_mid, sin_mid, cos_half) = self.servo_mid_trig();
+        c * cos_mid + s * sin_mid >= rho2 * cos_half
+    }
+
     /// Signed distance of `angle` to the servo range: positive inside (to the
     /// nearer limit), negative outside.
     #[inline]
@@ -205,14 +224,17 @@ impl<T: Real> Geometry<T> {
             return LegRoots::Degenerate;
         }
         let s = disc.sqrt();
-        let plus = (a * c + b * s).atan2(b * c - a * s);
-        let minus_in_range = if self.in_servo_range(plus) {
-            let minus = (a * c - b * s).atan2(b * c + a * s);
-            self.in_servo_range(minus).then_some(minus)
+        // (ρ² sin Θ₊, ρ² cos Θ₊) and the same for Θ₋.
+        let (sp, cp) = (a * c + b * s, b * c - a * s);
+        let (sm, cm) = (a * c - b * s, b * c + a * s);
+        let plus = atan2(sp, cp);
+        let minus_in_range = if self.in_servo_range(plus) && self.in_servo_range_sc(sm, cm, rho2) {
+            Some(atan2(sm, cm))
         } else {
             None
         };
-        LegRoots::Real { plus, minus_in_range }
+        let inv = T::one() / rho2;
+        LegRoots::Real { plus, sin: sp * inv, cos: cp * inv, minus_in_range }
     }
 
     /// The three legs' roots at `pose` (finite pose assumed).
@@ -257,7 +279,7 @@ pub(crate) fn leg_angle<T: Real>(g: &Geometry<T>, leg: Leg, roots: LegRoots<T>) 
     match roots {
         LegRoots::NoRoot { ratio } => Err(IkError::NoRealRoot { leg, ratio }),
         LegRoots::Degenerate => Err(IkError::Degenerate { leg }),
-        LegRoots::Real { plus, minus_in_range } => {
+        LegRoots::Real { plus, minus_in_range, .. } => {
             if !g.in_servo_range(plus) {
                 Err(IkError::OutOfRange { leg, angle: plus })
             } else if let Some(minus) = minus_in_range {
@@ -294,6 +316,6 @@ impl<T: Real> Geometry<T> {
             return None;
         }
         let s = disc.sqrt();
-        Some(((a * c + b * s).atan2(b * c - a * s), (a * c - b * s).atan2(b * c + a * s)))
+        Some((atan2(a * c + b * s, b * c - a * s), atan2(a * c - b * s, b * c + a * s)))
     }
 }

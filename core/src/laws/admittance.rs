@@ -159,7 +159,7 @@ mod tests {
     #[test]
     fn reference_yields_along_the_force() {
         // The sign the paper's experiments need (module doc): +y force, +y reference.
-        let cfg = TranslationalConfig::isotropic(1.0, 10.0, 25.0);
+        let cfg = TranslationalConfig::isotropic(1.0f64, 10.0, 25.0);
         let mut a = Translational::new(&cfg, 0.01).unwrap();
         let f = Vector3::new(0.0, 5.0, 0.0);
         let pd = Vector3::new(1.0, 2.0, 3.0);
@@ -177,7 +177,7 @@ mod tests {
 
     #[test]
     fn anisotropic_steady_state_is_inverse_stiffness() {
-        let cfg = TranslationalConfig { mass: [1.0, 2.0, 0.5], damping: [10.0, 8.0, 6.0], stiffness: [25.0, 5.0, 40.0] };
+        let cfg = TranslationalConfig { mass: [1.0f64, 2.0, 0.5], damping: [10.0, 8.0, 6.0], stiffness: [25.0, 5.0, 40.0] };
         let mut a = Translational::new(&cfg, 0.005).unwrap();
         let f = Vector3::new(-3.0, 2.0, 8.0);
         let z = Vector3::zeros();
@@ -192,8 +192,8 @@ mod tests {
 
     #[test]
     fn smaller_yaw_stiffness_deflects_more() {
-        let mut stiff = Attitude::new(SecondOrderParams::new(1.0, 10.0, 50.0), 0.01).unwrap();
-        let mut soft = Attitude::new(SecondOrderParams::new(1.0, 10.0, 25.0), 0.01).unwrap();
+        let mut stiff = Attitude::new(SecondOrderParams::new(1.0f64, 10.0, 50.0), 0.01).unwrap();
+        let mut soft = Attitude::new(SecondOrderParams::new(1.0f64, 10.0, 25.0), 0.01).unwrap();
         for _ in 0..3000 {
             stiff.step(2.0, 0.1, 0.01);
             soft.step(2.0, 0.1, 0.01);
@@ -204,7 +204,7 @@ mod tests {
 
     #[test]
     fn invalid_axis_is_named() {
-        let mut cfg = TranslationalConfig::isotropic(1.0, 10.0, 25.0);
+        let mut cfg = TranslationalConfig::isotropic(1.0f64, 10.0, 25.0);
         cfg.stiffness[2] = -1.0;
         assert_eq!(Translational::new(&cfg, 0.01).err(), Some((2, SecondOrderError::Stiffness(-1.0))));
     }

@@ -245,7 +245,7 @@ mod tests {
 
     #[test]
     fn refuses_indefinite_and_asymmetric_gains() {
-        let mut c = PositionPdConfig::diagonal([30.0, -1.0, 40.0], [20.0, 20.0, 24.0]);
+        let mut c = PositionPdConfig::diagonal([30.0f64, -1.0, 40.0], [20.0, 20.0, 24.0]);
         match PositionPd::new(&c, 3.53, 9.81) {
             Err(PdError::NotPositiveDefinite { gain: "kp", min_eigenvalue }) => {
                 assert!((min_eigenvalue + 1.0).abs() < 1e-12)

@@ -263,14 +263,14 @@ mod tests {
         // Not forward Euler: a 0.5 s step of a stiff system stays on the trajectory.
         check_against_closed_form(SecondOrderParams::new(1.0, 10.0, 25.0), 0.5, 1e-9);
         check_against_closed_form(SecondOrderParams::new(1.0, 1.0, 400.0), 0.25, 1e-9);
-        let mut f = SecondOrder::new(SecondOrderParams::new(1e-3, 1e3, 1e3), 10.0).unwrap();
+        let mut f = SecondOrder::new(SecondOrderParams::new(1e-3f64, 1e3, 1e3), 10.0).unwrap();
         let out = f.step(1.0, 10.0);
         assert!((out.value - 1e-3).abs() < 1e-9 && out.rate.abs() < 1e-6);
     }
 
     #[test]
     fn steady_state_is_input_over_stiffness() {
-        let mut f = SecondOrder::new(SecondOrderParams::new(1.0, 10.0, 5.0), 0.01).unwrap();
+        let mut f = SecondOrder::new(SecondOrderParams::new(1.0f64, 10.0, 5.0), 0.01).unwrap();
         let mut out = f.step(7.0, 0.01);
         for _ in 0..5000 {
             out = f.step(7.0, 0.01);
@@ -282,7 +282,7 @@ mod tests {
     #[test]
     fn unforced_energy_never_increases() {
         for &(m, b, k) in &[(1.0, 10.0, 25.0), (1.0, 0.1, 25.0), (2.0, 50.0, 1.0)] {
-            let mut f = SecondOrder::new(SecondOrderParams::new(m, b, k), 1e-3).unwrap();
+            let mut f = SecondOrder::new(SecondOrderParams::<f64>::new(m, b, k), 1e-3).unwrap();
             f.step(100.0, 0.3);
             let mut e = f.energy();
             assert!(e > 0.0);
@@ -298,8 +298,8 @@ mod tests {
 
     #[test]
     fn refuses_non_positive_parameters_with_value() {
-        assert_eq!(SecondOrderParams::new(0.0, 1.0, 1.0).validate(), Err(SecondOrderError::Mass(0.0)));
-        assert_eq!(SecondOrderParams::new(1.0, -2.0, 1.0).validate(), Err(SecondOrderError::Damping(-2.0)));
+        assert_eq!(SecondOrderParams::new(0.0f64, 1.0, 1.0).validate(), Err(SecondOrderError::Mass(0.0)));
+        assert_eq!(SecondOrderParams::new(1.0f64, -2.0, 1.0).validate(), Err(SecondOrderError::Damping(-2.0)));
         assert!(matches!(
             SecondOrderParams::new(1.0, 1.0, f64::NAN).validate(),
             Err(SecondOrderError::Stiffness(v)) if v.is_nan()

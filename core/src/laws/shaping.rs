@@ -89,7 +89,7 @@ mod tests {
 
     #[test]
     fn reference_follows_a_held_yaw_scaled_by_stiffness() {
-        let mut s = StateShaping::new(SecondOrderParams::new(1.0, 6.0, 2.0), 0.01).unwrap();
+        let mut s = StateShaping::new(SecondOrderParams::new(1.0f64, 6.0, 2.0), 0.01).unwrap();
         let mut r = (0.0, 0.0);
         for _ in 0..5000 {
             r = s.step(0.3, 0.0, 0.01);
@@ -100,7 +100,7 @@ mod tests {
     #[test]
     fn closed_with_a_perfect_attitude_loop_it_settles_back() {
         // ψ = ψ_r + disturbance offset d: K > 1 converges to d/(K-1).
-        let mut s = StateShaping::new(SecondOrderParams::new(1.0, 6.0, 1.5), 0.01).unwrap();
+        let mut s = StateShaping::new(SecondOrderParams::new(1.0f64, 6.0, 1.5), 0.01).unwrap();
         let d = 0.05;
         let mut psi_r = 0.0;
         for _ in 0..20_000 {
@@ -112,14 +112,14 @@ mod tests {
     #[test]
     fn refuses_stiffness_at_or_below_one() {
         assert_eq!(
-            StateShaping::new(SecondOrderParams::new(1.0, 6.0, 1.0), 0.01).err(),
+            StateShaping::new(SecondOrderParams::new(1.0f64, 6.0, 1.0), 0.01).err(),
             Some(ShapingError::UnstableStiffness(1.0))
         );
     }
 
     #[test]
     fn wraps_the_error() {
-        let mut s = StateShaping::new(SecondOrderParams::new(1.0, 6.0, 2.0), 0.01).unwrap();
+        let mut s = StateShaping::new(SecondOrderParams::new(1.0f64, 6.0, 2.0), 0.01).unwrap();
         // Measured yaw just across the ±π seam from the desired one: small deviation.
         let (r, _) = s.step(-3.1, 3.1, 0.5);
         let dev = r - 3.1;

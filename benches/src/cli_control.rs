@@ -1,0 +1,328 @@
+//! `apm config`, `apm step` and `apm bench-step`: the controllers of the
+//! registry, driven from the command line.
+
+use crate::registry::{self, BuildOptions, Compliance};
+use apm_core::controller::{BaseState, Command, Measurements, Setpoint};
+use apm_core::kinematics::ArmPose;
+use nalgebra::{Quaternion, Vector3};
+use serde::Deserialize;
+use std::io::{BufRead, Write};
+use std::time::Instant;
+
+/// Errors of the control commands (exit status 2).
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// Unknown controller.
+    #[error("unknown controller '{0}' (known: {1})")]
+    UnknownController(String, String),
+    /// Could not build it.
+    #[error("{0}")]
+    Build(#[from] registry::BuildError),
+    /// I/O.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// Anything else worth one line.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// Options shared by every command that builds a controller.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ControllerArgs {
+    /// Controller name (see `apm list`).
+    #[arg(long, default_value = "paper-compliant")]
+    pub controller: String,
+    /// A TOML configuration, as `apm config` prints it.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Base compliance, where the controller has one: stiff | compliant.
+    #[arg(long, value_parser = Compliance::parse)]
+    pub base: Option<Compliance>,
+    /// Arm compliance (servo torque caps 0.28 / 0.06 N·m): stiff | compliant.
+    #[arg(long, value_parser = Compliance::parse)]
+    pub arm: Option<Compliance>,
+}
+
+impl ControllerArgs {
+    /// The registry entry and the options these arguments ask for.
+    pub fn resolve(&self) -> Result<(&'static registry::Entry, BuildOptions), CliError> {
+        let entry = registry::find(&self.controller).ok_or_else(|| {
+            CliError::UnknownController(self.controller.clone(), registry::names().join(", "))
+        })?;
+        let config_toml = match &self.config {
+            Some(p) => Some(std::fs::read_to_string(p).map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?),
+            None => None,
+        };
+        Ok((entry, BuildOptions { config_toml, base: self.base, arm: self.arm, ..BuildOptions::default() }))
+    }
+}
+
+/// `apm config`: the full effective configuration as TOML.
+pub fn config(args: &ControllerArgs) -> Result<(), CliError> {
+    let (entry, options) = args.resolve()?;
+    let built = entry.build(&options)?;
+    print!("{}", built.config_toml);
+    Ok(())
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FrameState {
+    p: [f64; 3],
+    v: [f64; 3],
+    q: [f64; 4],
+    omega: [f64; 3],
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FrameReference {
+    p: [f64; 3],
+    #[serde(default)]
+    v: [f64; 3],
+    #[serde(default)]
+    a: [f64; 3],
+    #[serde(default)]
+    yaw: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FrameArm {
+    z_e: f64,
+    theta_e: f64,
+    psi_e: f64,
+}
+
+/// One `apm step` input line (README, "`apm step` frame format").
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Frame {
+    dt: f64,
+    state: FrameState,
+    accel_body: [f64; 3],
+    reference: FrameReference,
+    #[serde(default)]
+    ee_desired: Option<FrameArm>,
+    #[serde(default)]
+    servo_torques_nm: Option<[f64; 3]>,
+}
+
+impl Frame {
+    fn split(&self) -> (Measurements<f64>, Setpoint<f64>) {
+        let s = &self.state;
+        let m = Measurements {
+            state: BaseState {
+                position_world: Vector3::from(s.p),
+                velocity_world: Vector3::from(s.v),
+                attitude: Quaternion::new(s.q[0], s.q[1], s.q[2], s.q[3]),
+                angular_velocity_body: Vector3::from(s.omega),
+            },
+            specific_force_body: Vector3::from(self.accel_body),
+            servo_torques_nm: self.servo_torques_nm,
+        };
+        let r = &self.reference;
+        let sp = Setpoint {
+            position_world: Vector3::from(r.p),
+            velocity_world: Vector3::from(r.v),
+            acceleration_world: Vector3::from(r.a),
+            yaw: r.yaw,
+            ee_desired: self.ee_desired.as_ref().map(|e| ArmPose { z_e: e.z_e, theta_e: e.theta_e, psi_e: e.psi_e }),
+        };
+        (m, sp)
+    }
+}
+
+/// The JSON object of one command (README).
+pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
+    let v = |x: &Vector3<f64>| [x.x, x.y, x.z];
+    let active: Vec<&str> = apm_core::controller::ActiveSet::NAMES
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| cmd.active.contains(1 << i))
+        .map(|(_, n)| *n)
+        .collect();
+    serde_json::json!({
+        "status": cmd.status.as_str(),
+        "thrust_n": cmd.thrust_n,
+        "attitude_rpy": cmd.attitude_rpy,
+        "thrust_vector": v(&cmd.thrust_vector_world),
+        "reference_p": v(&cmd.reference_position_world),
+        "reference_yaw": cmd.reference_yaw,
+        "force_estimate": v(&cmd.force_estimate_world),
+        "torque_estimate": v(&cmd.torque_estimate_world),
+        "arm_pose": [cmd.arm_pose.z_e, cmd.arm_pose.theta_e, cmd.arm_pose.psi_e],
+        "servo_angles_rad": cmd.servo_angles_rad,
+        "torque_caps_nm": cmd.torque_caps_nm,
+        "active": active,
+    })
+}
+
+/// `apm step`: JSON lines in, JSON lines out, state kept across lines; a bad
+/// line is answered with `{"status":"rejected","error":...}` and changes
+/// nothing.
+pub fn step(args: &ControllerArgs, input: impl BufRead, mut out: impl Write) -> Result<(), CliError> {
+    let (entry, options) = args.resolve()?;
+    let mut controller = entry.build(&options)?.controller;
+    for line in input.lines() {
+        let line = line?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let reply = match serde_json::from_str::<Frame>(&line) {
+            Err(e) => serde_json::json!({"status": "rejected", "error": format!("bad frame: {e}")}),
+            Ok(frame) => {
+                let (m, sp) = frame.split();
+                match controller.step(&m, &sp, frame.dt) {
+                    Ok(cmd) => command_json(&cmd),
+                    Err(e) => serde_json::json!({"status": "rejected", "error": e.to_string()}),
+                }
+            }
+        };
+        writeln!(out, "{reply}")?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
+/// `apm bench-step` options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Print a JSON array instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Timed steps per controller (after warm-up).
+    #[arg(long, default_value_t = 100_000)]
+    pub steps: usize,
+    /// Only these controllers (comma-separated); all by default.
+    #[arg(long, value_delimiter = ',')]
+    pub controllers: Vec<String>,
+}
+
+/// One controller's timing.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchRow {
+    /// Registry name.
+    pub controller: String,
+    /// Median wall time of one `step`, ns (timer overhead subtracted).
+    pub median_ns: f64,
+    /// 99th percentile, ns.
+    pub p99_ns: f64,
+    /// Heap allocations per step (mean over the timed steps).
+    pub allocations_per_step: f64,
+}
+
+/// A seeded splitmix64 for varied inputs.
+struct SplitMix(u64);
+impl SplitMix {
+    fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn sym(&mut self, a: f64) -> f64 {
+        a * (2.0 * self.next_f64() - 1.0)
+    }
+}
+
+/// 1024 varied frames around hover (position and velocity errors, small
+/// tilts, accelerometer noise and contact-like forces, arm poses inside the
+/// box), the same for every controller.
+pub fn varied_inputs() -> Vec<(Measurements<f64>, Setpoint<f64>)> {
+    let mut r = SplitMix(0x5EED);
+    (0..1024)
+        .map(|_| {
+            let mut m = Measurements::at_rest(Vector3::new(r.sym(0.3), r.sym(0.3), 1.0 + r.sym(0.3)), 9.81);
+            m.state.velocity_world = Vector3::new(r.sym(0.5), r.sym(0.5), r.sym(0.3));
+            let q = nalgebra::UnitQuaternion::from_euler_angles(r.sym(0.15), r.sym(0.15), r.sym(0.5));
+            m.state.attitude = *q.quaternion();
+            m.state.angular_velocity_body = Vector3::new(r.sym(0.5), r.sym(0.5), r.sym(0.5));
+            m.specific_force_body = Vector3::new(r.sym(1.5), r.sym(1.5), 9.81 + r.sym(1.5));
+            let mut sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
+            sp.ee_desired = Some(ArmPose { z_e: 0.175 + r.sym(0.03), theta_e: r.sym(0.5), psi_e: r.sym(0.5) });
+            (m, sp)
+        })
+        .collect()
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let idx = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[idx.min(sorted.len() - 1)]
+}
+
+/// Times every selected controller in-process: `steps` timed steps after
+/// 2,000 warm-up steps, each step timed alone; `allocations` reads the
+/// process's allocation counter (the binary's counting allocator).
+pub fn bench_step(args: &BenchArgs, allocations: &dyn Fn() -> u64) -> Result<Vec<BenchRow>, CliError> {
+    let inputs = varied_inputs();
+    let dt = 0.01;
+    let entries: Vec<&registry::Entry> = if args.controllers.is_empty() {
+        registry::all().iter().collect()
+    } else {
+        args.controllers
+            .iter()
+            .map(|n| registry::find(n).ok_or_else(|| CliError::UnknownController(n.clone(), registry::names().join(", "))))
+            .collect::<Result<_, _>>()?
+    };
+    // Timer overhead: the median of back-to-back Instant pairs.
+    let mut overhead: Vec<f64> = (0..10_000)
+        .map(|_| {
+            let t = Instant::now();
+            t.elapsed().as_nanos() as f64
+        })
+        .collect();
+    overhead.sort_by(f64::total_cmp);
+    let overhead = percentile(&overhead, 0.5);
+    let mut rows = Vec::new();
+    let mut times = vec![0.0f64; args.steps.max(1)];
+    for (k, entry) in entries.iter().enumerate() {
+        eprint!("\rbench-step: {} ({}/{})        ", entry.name, k + 1, entries.len());
+        let mut c = entry.build(&BuildOptions::default())?.controller;
+        for i in 0..2000 {
+            let (m, sp) = &inputs[i % inputs.len()];
+            let _ = c.step(m, sp, dt);
+        }
+        let a0 = allocations();
+        for (i, slot) in times.iter_mut().enumerate() {
+            let (m, sp) = &inputs[i % inputs.len()];
+            let t = Instant::now();
+            let r = c.step(m, sp, dt);
+            let ns = t.elapsed().as_nanos() as f64;
+            std::hint::black_box(&r);
+            *slot = (ns - overhead).max(0.0);
+        }
+        let allocs = allocations() - a0;
+        let mut sorted = times.clone();
+        sorted.sort_by(f64::total_cmp);
+        rows.push(BenchRow {
+            controller: entry.name.to_string(),
+            median_ns: percentile(&sorted, 0.5),
+            p99_ns: percentile(&sorted, 0.99),
+            allocations_per_step: allocs as f64 / times.len() as f64,
+        });
+    }
+    eprintln!();
+    Ok(rows)
+}
+
+/// Prints bench rows as a table with the ratio to `paper-compliant`.
+pub fn print_bench(rows: &[BenchRow], json: bool) {
+    if json {
+        println!("{}", serde_json::to_string_pretty(rows).unwrap_or_default());
+        return;
+    }
+    let base = rows.iter().find(|r| r.controller == "paper-compliant").map(|r| r.median_ns);
+    println!("{:<20} {:>12} {:>12} {:>10} {:>14}", "controller", "median_ns", "p99_ns", "ratio", "allocs/step");
+    for r in rows {
+        let ratio = base.map(|b| r.median_ns / b).unwrap_or(f64::NAN);
+        println!(
+            "{:<20} {:>12.0} {:>12.0} {:>10.2} {:>14.3}",
+            r.controller, r.median_ns, r.p99_ns, ratio, r.allocations_per_step
+        );
+    }
+}

@@ -1,0 +1,238 @@
+//! Every controller `apm` and the benches know, in one list.
+//!
+//! Adding a controller is one constructor function and one [`Entry`] in
+//! [`ENTRIES`]; the CLI (`apm list`, `config`, `step`, `scenario`,
+//! `reproduce`, `bench-step`) and the tests that iterate over the registry
+//! pick it up from there.
+
+use apm_core::paper::{PaperConfig, PaperController};
+use apm_core::Controller;
+
+/// A boxed controller as the CLI and the simulator drive it.
+pub type BoxedController = Box<dyn Controller<f64> + Send>;
+
+/// Stiff or compliant, for the base (admittance off/on) or the arm (torque
+/// caps 0.28 / 0.06 N·m), as in the paper's fig. 9.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Compliance {
+    /// Base: admittance off. Arm: 0.28 N·m caps.
+    Stiff,
+    /// Base: translational admittance on. Arm: 0.06 N·m caps.
+    Compliant,
+}
+
+impl Compliance {
+    /// `"stiff"` or `"compliant"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Compliance::Stiff => "stiff",
+            Compliance::Compliant => "compliant",
+        }
+    }
+
+    /// Parses `"stiff"` / `"compliant"`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "stiff" => Ok(Compliance::Stiff),
+            "compliant" => Ok(Compliance::Compliant),
+            other => Err(format!("'{other}' is neither 'stiff' nor 'compliant'")),
+        }
+    }
+}
+
+/// Overrides a scenario or the CLI applies on top of an entry's defaults.
+/// A controller that has no such mode refuses it with
+/// [`BuildError::Unsupported`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BuildOptions {
+    /// A full TOML configuration, as `apm config` prints it.
+    pub config_toml: Option<String>,
+    /// Base compliance (paper controllers: admittance off/on).
+    pub base: Option<Compliance>,
+    /// Arm compliance (torque caps).
+    pub arm: Option<Compliance>,
+    /// Yaw attitude admittance on, with this stiffness.
+    pub yaw_stiffness: Option<f64>,
+    /// Yaw state shaping on (`Some(true)`) with this entry's stiffness, or off.
+    pub yaw_shaping: Option<bool>,
+    /// Yaw state shaping stiffness `K_ψ`, when shaping is on.
+    pub yaw_shaping_stiffness: Option<f64>,
+    /// Translational admittance stiffness `K_v` (turns it on).
+    pub translational_stiffness: Option<f64>,
+}
+
+/// Why a controller could not be built.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BuildError {
+    /// The TOML does not parse or does not fit the controller's config.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// The configuration parses but is invalid.
+    #[error("invalid configuration: {0}")]
+    Invalid(String),
+    /// The controller has no such mode.
+    #[error("controller '{controller}' has no {option} option")]
+    Unsupported {
+        /// The entry's name.
+        controller: &'static str,
+        /// The option it lacks.
+        option: &'static str,
+    },
+}
+
+/// A built controller and the full effective configuration it runs.
+pub struct Built {
+    /// The controller.
+    pub controller: BoxedController,
+    /// Its configuration as TOML (`--config` accepts it back unchanged).
+    pub config_toml: String,
+}
+
+/// One registered controller.
+pub struct Entry {
+    /// The name used on the command line.
+    pub name: &'static str,
+    /// One line for `apm list`.
+    pub summary: &'static str,
+    /// `"paper"`, `"qp"` or `"baseline"`.
+    pub family: &'static str,
+    build: fn(&'static str, &BuildOptions) -> Result<Built, BuildError>,
+}
+
+impl Entry {
+    /// Builds the controller with `options` applied.
+    pub fn build(&self, options: &BuildOptions) -> Result<Built, BuildError> {
+        (self.build)(self.name, options)
+    }
+
+    /// The default configuration as TOML.
+    pub fn default_config_toml(&self) -> Result<String, BuildError> {
+        Ok(self.build(&BuildOptions::default())?.config_toml)
+    }
+}
+
+/// Parses `options.config_toml` or returns `default`.
+pub fn parse_config<C: serde::de::DeserializeOwned>(options: &BuildOptions, default: C) -> Result<C, BuildError> {
+    match &options.config_toml {
+        Some(text) => toml::from_str(text).map_err(|e| BuildError::Config(e.to_string())),
+        None => Ok(default),
+    }
+}
+
+/// Serialises a config to TOML.
+pub fn to_toml<C: serde::Serialize>(config: &C) -> Result<String, BuildError> {
+    toml::to_string(config).map_err(|e| BuildError::Config(e.to_string()))
+}
+
+/// Applies the paper-level options (base, arm, yaw) to a paper config. Used
+/// by every controller whose configuration embeds a [`PaperConfig`].
+pub fn apply_paper_options(mut c: PaperConfig<f64>, o: &BuildOptions) -> PaperConfig<f64> {
+    match o.base {
+        Some(Compliance::Stiff) => c.translational_admittance.enabled = false,
+        Some(Compliance::Compliant) => c.translational_admittance.enabled = true,
+        None => {}
+    }
+    if let Some(k) = o.translational_stiffness {
+        c.translational_admittance.enabled = true;
+        c.translational_admittance.params.stiffness = [k; 3];
+    }
+    if let Some(arm) = o.arm {
+        c = c.with_stiff_arm(arm == Compliance::Stiff);
+    }
+    if let Some(k) = o.yaw_stiffness {
+        c = c.with_yaw_admittance(k);
+    }
+    match o.yaw_shaping {
+        Some(true) => {
+            let k = o.yaw_shaping_stiffness.unwrap_or(c.yaw_shaping.params.stiffness);
+            c = c.with_yaw_shaping(k);
+        }
+        Some(false) => c.yaw_shaping.enabled = false,
+        None => {
+            if let Some(k) = o.yaw_shaping_stiffness {
+                c = c.with_yaw_shaping(k);
+            }
+        }
+    }
+    c
+}
+
+fn paper_with(_name: &'static str, o: &BuildOptions, default: PaperConfig<f64>) -> Result<Built, BuildError> {
+    let config = apply_paper_options(parse_config(o, default)?, o);
+    let controller = PaperController::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+}
+
+fn paper_stiff(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    paper_with(n, o, PaperConfig::stiff())
+}
+fn paper_compliant(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    paper_with(n, o, PaperConfig::compliant())
+}
+fn paper_soft(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    paper_with(n, o, PaperConfig::soft())
+}
+fn paper_yaw_k50(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    paper_with(n, o, PaperConfig::stiff().with_yaw_admittance(50.0))
+}
+fn paper_yaw_k25(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    paper_with(n, o, PaperConfig::stiff().with_yaw_admittance(25.0))
+}
+fn paper_yaw_shaping(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    paper_with(n, o, PaperConfig::stiff().with_yaw_shaping(1.5))
+}
+
+/// The registry. Order is the order of `apm list` and of the report's rows.
+pub static ENTRIES: &[Entry] = &[
+    Entry {
+        name: "paper-stiff",
+        summary: "paper's cascaded PD, admittance off (the paper's own baseline, b_s in fig. 9)",
+        family: "paper",
+        build: paper_stiff,
+    },
+    Entry {
+        name: "paper-compliant",
+        summary: "paper's translational admittance M_v=I, B_v=10I, K_v=25I (fig. 6 'stiff', b_c in fig. 9)",
+        family: "paper",
+        build: paper_compliant,
+    },
+    Entry {
+        name: "paper-soft",
+        summary: "paper's translational admittance with K_v=5I (fig. 6 'soft')",
+        family: "paper",
+        build: paper_soft,
+    },
+    Entry {
+        name: "paper-yaw-k50",
+        summary: "paper's yaw attitude admittance, K=50 (fig. 7)",
+        family: "paper",
+        build: paper_yaw_k50,
+    },
+    Entry {
+        name: "paper-yaw-k25",
+        summary: "paper's yaw attitude admittance, K=25 (fig. 7)",
+        family: "paper",
+        build: paper_yaw_k25,
+    },
+    Entry {
+        name: "paper-yaw-shaping",
+        summary: "paper's yaw state shaping, eq. 12, K_psi=1.5 (figs. 8, 10)",
+        family: "paper",
+        build: paper_yaw_shaping,
+    },
+];
+
+/// Every registered controller.
+pub fn all() -> &'static [Entry] {
+    ENTRIES
+}
+
+/// The entry called `name`.
+pub fn find(name: &str) -> Option<&'static Entry> {
+    ENTRIES.iter().find(|e| e.name == name)
+}
+
+/// The names, for error messages.
+pub fn names() -> Vec<&'static str> {
+    ENTRIES.iter().map(|e| e.name).collect()
+}

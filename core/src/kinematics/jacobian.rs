@@ -1,0 +1,288 @@
+//! Differential kinematics and quasi-static torques (KINEMATICS.md,
+//! "Forward kinematics, Jacobian, static torques"; the paper treats the arm
+//! as quasi-static and gives no Jacobian).
+//!
+//! With `g_i(Θ_i, x) = |A_i(x) - B_i(Θ_i)|² - L²`, `x = (z_e, θ_e, ψ_e)`,
+//!
+//! ```text
+//! ∂g_i/∂x  = 2 (a_i + l sΘ_i) ∇a_i + 2 (b_i + l cΘ_i) ∇b_i      (row i of G_x)
+//! ∂g_i/∂Θ_i = 2 l (a_i cΘ_i - b_i sΘ_i)                          (G_Θ, diagonal)
+//! G_Θ Θ̇ + G_x ẋ = 0   ⇒   Θ̇ = J ẋ,   J = -G_Θ⁻¹ G_x
+//! ```
+//!
+//! On the "+" branch `G_Θ_i = -2 l ρ_i sin α_i <= 0`, zero on the
+//! reachability boundary (a serial singularity: J unbounded); `det G_x = 0`
+//! is a parallel singularity (J loses rank, `J⁻ᵀ` unbounded).
+//!
+//! Virtual work `τᵀ Θ̇ = Fᵀ ẋ` gives `τ = J⁻ᵀ F = -G_Θ G_x⁻ᵀ F`: the servo
+//! torques (positive in the direction of increasing Θ_i) that make the
+//! platform deliver the generalised force F to its surroundings. To hold an
+//! external load, pass its negative.
+
+use super::geometry::Geometry;
+use super::inverse::{check_pose, leg_angle, LegRoots, PoseTrig};
+use super::{ArmPose, KinematicsError};
+use crate::rotation::{rot_x, rot_y};
+use crate::scalar::{lit, Real};
+use nalgebra::{Matrix3, Vector3};
+
+/// The arm's Jacobian at one pose, with the constraint derivatives it is
+/// built from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmJacobian<T: Real> {
+    /// `J = -G_Θ⁻¹ G_x`: `Θ̇ = J ẋ`, `ẋ = (ż_e, θ̇_e, ψ̇_e)`; rad/m in the
+    /// first column, rad/rad in the others.
+    pub j: Matrix3<T>,
+    /// `G_x = ∂g/∂x` (m in the first column, m² in the others).
+    pub g_x: Matrix3<T>,
+    /// Diagonal of `G_Θ = ∂g/∂Θ`, m²/rad.
+    pub g_theta_diag: Vector3<T>,
+    /// 2-norm condition number of `J diag(1, 1/r, 1/r)` (angles scaled by
+    /// the platform radius r, so unitless): grows without bound at both the
+    /// reachability boundary (serial) and `det G_x = 0` (parallel).
+    pub condition: T,
+    /// The servo angles at the pose (IK), rad.
+    pub servo_angles_rad: [T; 3],
+}
+
+/// `∂g/∂x` and the diagonal of `∂g/∂Θ` from the pose's (a_i, b_i), trig and
+/// `(sin Θ_i, cos Θ_i)`.
+#[inline]
+pub(crate) fn constraint_derivatives<T: Real>(
+    g: &Geometry<T>,
+    t: &PoseTrig<T>,
+    a: &[T; 3],
+    b: &[T; 3],
+    sin_cos: &[(T, T); 3],
+) -> (Matrix3<T>, Vector3<T>) {
+    let (r, l) = (g.r(), g.l());
+    let (z, o) = (T::zero(), T::one());
+    // ∇a_i and ∇b_i with respect to (z_e, θ_e, ψ_e).
+    let grad_a = [[-o, r * t.ct, z], [-o, r * t.st * t.sp, -r * t.ct * t.cp], [-o, -r * t.ct, z]];
+    let grad_b = [
+        [z, r * (t.st + t.sp * t.ct), r * t.cp * t.st],
+        [z, z, r * t.sp],
+        [z, r * (t.st - t.sp * t.ct), -r * t.cp * t.st],
+    ];
+    let two = o + o;
+    let mut gx = Matrix3::zeros();
+    let mut gt = Vector3::zeros();
+    for i in 0..3 {
+        let (s, c) = sin_cos[i];
+        let pa = two * (a[i] + l * s);
+        let pb = two * (b[i] + l * c);
+        for k in 0..3 {
+            gx[(i, k)] = pa * grad_a[i][k] + pb * grad_b[i][k];
+        }
+        gt[i] = two * l * (a[i] * c - b[i] * s);
+    }
+    (gx, gt)
+}
+
+/// Largest eigenvalue of a symmetric 3×3 matrix (trigonometric method:
+/// `λ = q + 2 p cos(acos(det(M - qI) / (2 p³)) / 3)`).
+#[inline]
+fn max_eigenvalue_sym<T: Real>(m: &Matrix3<T>) -> T {
+    let p1 = m[(0, 1)] * m[(0, 1)] + m[(0, 2)] * m[(0, 2)] + m[(1, 2)] * m[(1, 2)];
+    let three = lit::<T>(3.0);
+    let q = m.trace() / three;
+    let (d0, d1, d2) = (m[(0, 0)] - q, m[(1, 1)] - q, m[(2, 2)] - q);
+    let p2 = d0 * d0 + d1 * d1 + d2 * d2 + (p1 + p1);
+    if !(p2 > T::zero()) {
+        return q;
+    }
+    let p2_6 = p2 / lit(6.0);
+    let p = p2_6.sqrt();
+    // det(M - qI), expanded.
+    let det = d0 * (d1 * d2 - m[(1, 2)] * m[(1, 2)]) - m[(0, 1)] * (m[(0, 1)] * d2 - m[(1, 2)] * m[(0, 2)])
+        + m[(0, 2)] * (m[(0, 1)] * m[(1, 2)] - d1 * m[(0, 2)]);
+    let half_det = (det / (lit::<T>(2.0) * p * p2_6)).max(-T::one()).min(T::one());
+    let phi = half_det.acos() / three;
+    q + (p + p) * phi.cos()
+}
+
+/// `+∞` in the working float type.
+#[inline]
+pub(crate) fn infinity<T: Real>() -> T {
+    T::one() / T::zero()
+}
+
+/// 2-norm condition number `σ_max / σ_min` of a 3×3 matrix M; `+∞` if M
+/// is singular or not finite.
+///
+/// With `λ_1 >= λ_2 >= λ_3` the eigenvalues of `MᵀM`: `λ_1` by the
+/// trigonometric method, then `λ_2 λ_3 = det(M)² / λ_1` and
+/// `λ_2 + λ_3 = tr(MᵀM) - λ_1` give `λ_2` as the larger root of a
+/// quadratic, and `κ² = λ_1 / λ_3 = λ_1² λ_2 / det(M)²`: one acos and one
+/// cos instead of an SVD, and no cancellation for the small eigenvalue.
+#[inline]
+pub(crate) fn condition_number<T: Real>(m: &Matrix3<T>) -> T {
+    let det = m.determinant();
+    if !(det != T::zero() && det.is_finite()) {
+        return infinity();
+    }
+    let gram = m.transpose() * m;
+    let l1 = max_eigenvalue_sym(&gram);
+    let sum23 = (gram.trace() - l1).max(T::zero());
+    let det2 = det * det;
+    // (λ_2 + λ_3)² - 4 λ_2 λ_3, times λ_1 to keep the division out.
+    let disc = (sum23 * sum23 * l1 - lit::<T>(4.0) * det2).max(T::zero());
+    let l2 = (sum23 + (disc / l1).sqrt()) * lit(0.5);
+    let k = l1 * l2.sqrt() / det.abs();
+    if k.is_finite() {
+        k.max(T::one())
+    } else {
+        infinity()
+    }
+}
+
+/// `J = -G_Θ⁻¹ G_x` and its scaled condition from the constraint
+/// derivatives; `None` when a `G_Θ_i` is zero (exactly on the reachability
+/// boundary, J unbounded).
+#[inline]
+pub(crate) fn jacobian_from<T: Real>(g: &Geometry<T>, gx: &Matrix3<T>, gt: &Vector3<T>) -> Option<(Matrix3<T>, T)> {
+    if gt.iter().any(|v| *v == T::zero()) {
+        return None;
+    }
+    let mut j = Matrix3::zeros();
+    for i in 0..3 {
+        let inv = -T::one() / gt[i];
+        for k in 0..3 {
+            j[(i, k)] = gx[(i, k)] * inv;
+        }
+    }
+    let inv_r = T::one() / g.r();
+    let mut scaled = j;
+    for i in 0..3 {
+        scaled[(i, 1)] *= inv_r;
+        scaled[(i, 2)] *= inv_r;
+    }
+    Some((j, condition_number(&scaled)))
+}
+
+impl<T: Real> Geometry<T> {
+    /// IK plus the constraint derivatives at `pose`.
+    #[inline]
+    pub(crate) fn solve_with_derivatives(
+        &self,
+        pose: &ArmPose<T>,
+    ) -> Result<([T; 3], Matrix3<T>, Vector3<T>), KinematicsError<T>> {
+        check_pose(pose)?;
+        let t = PoseTrig::new(pose);
+        let (a, b) = self.coefficients(pose.z_e, &t);
+        let mut angles = [T::zero(); 3];
+        let mut sc = [(T::zero(), T::one()); 3];
+        for leg in super::Leg::ALL {
+            let i = leg.index();
+            let roots = self.leg_roots(a[i], b[i]);
+            angles[i] = leg_angle(self, leg, roots)?;
+            if let LegRoots::Real { sin, cos, .. } = roots {
+                sc[i] = (sin, cos);
+            }
+        }
+        let (gx, gt) = constraint_derivatives(self, &t, &a, &b, &sc);
+        Ok((angles, gx, gt))
+    }
+
+    /// The Jacobian `J = -G_Θ⁻¹ G_x` at a reachable pose (KINEMATICS.md),
+    /// with `G_x`, `G_Θ` and the scaled condition number. Errors: the pose is
+    /// unreachable ([`KinematicsError::Ik`]), or J does not exist because the
+    /// pose is exactly on the reachability boundary
+    /// ([`KinematicsError::NearSingular`] with an infinite/maximal condition).
+    pub fn jacobian(&self, pose: &ArmPose<T>) -> Result<ArmJacobian<T>, KinematicsError<T>> {
+        let (angles, gx, gt) = self.solve_with_derivatives(pose)?;
+        let (j, condition) = jacobian_from(self, &gx, &gt)
+            .ok_or(KinematicsError::NearSingular { condition: infinity() })?;
+        Ok(ArmJacobian { j, g_x: gx, g_theta_diag: gt, condition, servo_angles_rad: angles })
+    }
+
+    /// `τ = J⁻ᵀ F` (virtual work, KINEMATICS.md): servo torques, N·m, that
+    /// make the platform deliver the generalised force
+    /// `F = (force along z_e [N], torque about θ_e [N·m], torque about ψ_e
+    /// [N·m])`. Refuses poses whose scaled condition exceeds
+    /// [`Geometry::max_condition`] (default
+    /// [`super::DEFAULT_MAX_CONDITION`]).
+    pub fn servo_torques(&self, pose: &ArmPose<T>, generalised_force: &Vector3<T>) -> Result<[T; 3], KinematicsError<T>> {
+        check_force("generalised_force", generalised_force)?;
+        let (_, gx, gt) = self.solve_with_derivatives(pose)?;
+        self.torques_from(&gx, &gt, generalised_force)
+    }
+
+    /// Servo torques, N·m, that make the tool tip deliver the force
+    /// `tip_force_manipulator` (N, frame M): `F = J_tipᵀ f`, then
+    /// `τ = J⁻ᵀ F`, with `J_tip = ∂p_tip/∂x` including the parasitic x_e
+    /// (see [`Geometry::tip_jacobian`]). Same refusal as
+    /// [`Geometry::servo_torques`].
+    pub fn servo_torques_for_tip_force(
+        &self,
+        pose: &ArmPose<T>,
+        tip_force_manipulator: &Vector3<T>,
+    ) -> Result<[T; 3], KinematicsError<T>> {
+        check_force("tip_force_manipulator", tip_force_manipulator)?;
+        let (_, gx, gt) = self.solve_with_derivatives(pose)?;
+        let f = self.tip_jacobian(pose).transpose() * tip_force_manipulator;
+        self.torques_from(&gx, &gt, &f)
+    }
+
+    fn torques_from(&self, gx: &Matrix3<T>, gt: &Vector3<T>, f: &Vector3<T>) -> Result<[T; 3], KinematicsError<T>> {
+        let (_, condition) =
+            jacobian_from(self, gx, gt).ok_or(KinematicsError::NearSingular { condition: infinity() })?;
+        if !(condition <= self.max_condition()) {
+            return Err(KinematicsError::NearSingular { condition });
+        }
+        let inv = gx.try_inverse().ok_or(KinematicsError::NearSingular { condition })?;
+        let w = inv.transpose() * f;
+        let tau = [-gt[0] * w[0], -gt[1] * w[1], -gt[2] * w[2]];
+        if tau.iter().all(|v| v.is_finite()) {
+            Ok(tau)
+        } else {
+            Err(KinematicsError::NearSingular { condition })
+        }
+    }
+
+    /// Platform centre E in M: `(x_e, 0, z_e)` (`M p_E` of eq. 1).
+    #[inline]
+    pub fn centre_position_manipulator(&self, pose: &ArmPose<T>) -> Vector3<T> {
+        Vector3::new(self.parasitic_x(pose), T::zero(), pose.z_e)
+    }
+
+    /// `M R_E = R_y(θ_e) R_x(ψ_e)` (eq. 2's last factor).
+    #[inline]
+    pub fn end_effector_rotation_manipulator(&self, pose: &ArmPose<T>) -> Matrix3<T> {
+        rot_y(pose.theta_e) * rot_x(pose.psi_e)
+    }
+
+    /// Tool tip in M: `(x_e, 0, z_e) + R_ME (0, 0, tool_length)`.
+    #[inline]
+    pub fn tip_position_manipulator(&self, pose: &ArmPose<T>) -> Vector3<T> {
+        let t = PoseTrig::new(pose);
+        let d = self.tool_length();
+        Vector3::new(-self.r() * t.st * t.sp + d * t.st * t.cp, -d * t.sp, pose.z_e + d * t.ct * t.cp)
+    }
+
+    /// `J_tip = ∂p_tip/∂x`, `ṗ_tip = J_tip ẋ` (tip in M, parasitic x_e
+    /// included), m/m and m/rad.
+    pub fn tip_jacobian(&self, pose: &ArmPose<T>) -> Matrix3<T> {
+        let t = PoseTrig::new(pose);
+        let (r, d) = (self.r(), self.tool_length());
+        let z = T::zero();
+        Matrix3::new(
+            z,
+            -r * t.ct * t.sp + d * t.ct * t.cp,
+            -r * t.st * t.cp - d * t.st * t.sp,
+            z,
+            z,
+            -d * t.cp,
+            T::one(),
+            -d * t.st * t.cp,
+            -d * t.ct * t.sp,
+        )
+    }
+}
+
+fn check_force<T: Real>(field: &'static str, f: &Vector3<T>) -> Result<(), KinematicsError<T>> {
+    match f.iter().find(|v| !v.is_finite()) {
+        Some(&value) => Err(KinematicsError::NonFinite { field, value }),
+        None => Ok(()),
+    }
+}

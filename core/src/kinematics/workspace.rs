@@ -1,0 +1,341 @@
+//! Workspace analysis (paper section III-B, fig. 4): which poses of the box
+//! `z_min <= z_e <= z_max`, `|θ_e|, |ψ_e| <= tilt_max` IK reaches, with the
+//! servo margin, the sign of `det G_x` (constant over a usable workspace,
+//! KINEMATICS.md "Singularities") and the scaled condition number at each.
+//!
+//! Allocation-free: [`sweep`] calls a visitor once per grid point and
+//! [`analyse`] folds the samples into a [`WorkspaceSummary`].
+
+use super::geometry::{Geometry, Leg};
+use super::inverse::{check_pose, leg_angle, LegRoots, PoseTrig};
+use super::jacobian::{condition_number, constraint_derivatives, infinity};
+use super::{ArmPose, IkError};
+use crate::scalar::{lit, Real};
+use nalgebra::Vector3;
+
+/// The pose box the controllers keep the arm in.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WorkspaceBox<T: Real> {
+    /// Lowest extension, m.
+    pub z_min: T,
+    /// Highest extension, m.
+    pub z_max: T,
+    /// Largest |θ_e| and |ψ_e|, rad.
+    pub tilt_max: T,
+}
+
+impl<T: Real> WorkspaceBox<T> {
+    /// The paper's box (section III-B): `0.13 <= z_e <= 0.22` m,
+    /// `|θ_e|, |ψ_e| <= π/4`.
+    pub fn paper() -> Self {
+        Self { z_min: lit(0.13), z_max: lit(0.22), tilt_max: T::frac_pi_4() }
+    }
+
+    /// Whether `pose` lies in the box (inclusive; NaN is outside).
+    #[inline]
+    pub fn contains(&self, pose: &ArmPose<T>) -> bool {
+        pose.z_e >= self.z_min
+            && pose.z_e <= self.z_max
+            && pose.theta_e.abs() <= self.tilt_max
+            && pose.psi_e.abs() <= self.tilt_max
+    }
+
+    /// `pose` with each coordinate clamped into the box (NaN stays NaN).
+    #[inline]
+    pub fn clamp(&self, pose: &ArmPose<T>) -> ArmPose<T> {
+        let c = |v: T, lo: T, hi: T| if v < lo { lo } else if v > hi { hi } else { v };
+        ArmPose {
+            z_e: c(pose.z_e, self.z_min, self.z_max),
+            theta_e: c(pose.theta_e, -self.tilt_max, self.tilt_max),
+            psi_e: c(pose.psi_e, -self.tilt_max, self.tilt_max),
+        }
+    }
+}
+
+impl<T: Real> Default for WorkspaceBox<T> {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+/// A regular grid over a box, endpoints included (`n = 1` takes the middle).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grid<T: Real> {
+    /// Points along z_e.
+    pub nz: usize,
+    /// Points along θ_e.
+    pub ntheta: usize,
+    /// Points along ψ_e.
+    pub npsi: usize,
+    /// The box (named `bounds`: `box` is a Rust keyword).
+    pub bounds: WorkspaceBox<T>,
+}
+
+impl<T: Real> Grid<T> {
+    /// `n` points along each axis of `bounds`.
+    pub fn cube(n: usize, bounds: WorkspaceBox<T>) -> Self {
+        Self { nz: n, ntheta: n, npsi: n, bounds }
+    }
+
+    /// Number of grid points (saturating).
+    pub fn points(&self) -> usize {
+        self.nz.saturating_mul(self.ntheta).saturating_mul(self.npsi)
+    }
+
+    /// The `k`-th z_e value.
+    #[inline]
+    pub fn z_at(&self, k: usize) -> T {
+        axis(self.bounds.z_min, self.bounds.z_max, self.nz, k)
+    }
+    /// The `j`-th θ_e value.
+    #[inline]
+    pub fn theta_at(&self, j: usize) -> T {
+        axis(-self.bounds.tilt_max, self.bounds.tilt_max, self.ntheta, j)
+    }
+    /// The `i`-th ψ_e value.
+    #[inline]
+    pub fn psi_at(&self, i: usize) -> T {
+        axis(-self.bounds.tilt_max, self.bounds.tilt_max, self.npsi, i)
+    }
+
+    /// The pose at index `[k (z_e), j (θ_e), i (ψ_e)]`.
+    pub fn pose(&self, index: [usize; 3]) -> ArmPose<T> {
+        ArmPose { z_e: self.z_at(index[0]), theta_e: self.theta_at(index[1]), psi_e: self.psi_at(index[2]) }
+    }
+}
+
+#[inline]
+fn axis<T: Real>(lo: T, hi: T, n: usize, k: usize) -> T {
+    if n <= 1 {
+        (lo + hi) * lit(0.5)
+    } else {
+        let f: T = nalgebra::convert(k as f64 / (n - 1) as f64);
+        lo + (hi - lo) * f
+    }
+}
+
+/// One evaluated pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample<T: Real> {
+    /// Grid index `[k (z_e), j (θ_e), i (ψ_e)]` (zeros from [`sample`]).
+    pub index: [usize; 3],
+    /// The pose.
+    pub pose: ArmPose<T>,
+    /// Whether IK succeeds (every leg closes, its "+" root in range, not
+    /// ambiguous).
+    pub reachable: bool,
+    /// Why not, when not reachable (the first failing leg).
+    pub failure: Option<IkError<T>>,
+    /// The "+" roots Θ_1..3, rad, when every leg closes (even out of range).
+    pub servo_angles_rad: Option<[T; 3]>,
+    /// Smallest signed distance of those angles to the servo range, rad
+    /// (negative: outside by that much).
+    pub servo_margin_rad: Option<T>,
+    /// Largest |τ_i|, N·m, to deliver a unit generalised force along z_e
+    /// (1 N): the torque cost of pushing along the extension axis.
+    pub unit_force_torque_nm: Option<T>,
+    /// Sign of `det G_x` at the "+" roots (0 when no angles or exactly zero).
+    pub det_sign: i8,
+    /// Scaled condition number of J ([`super::ArmJacobian::condition`]),
+    /// when every leg closes; `+∞` on the reachability boundary.
+    pub condition: Option<T>,
+}
+
+/// Folded figures of a sweep (paper fig. 4).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct WorkspaceSummary<T: Real> {
+    /// Grid points.
+    pub points: usize,
+    /// Reachable points.
+    pub reachable: usize,
+    /// `reachable / points` (0 for an empty grid).
+    pub reachable_fraction: T,
+    /// Reachable points with `det G_x > 0`.
+    pub det_sign_positive: usize,
+    /// Reachable points with `det G_x < 0`.
+    pub det_sign_negative: usize,
+    /// Reachable points with `det G_x = 0` exactly.
+    pub det_sign_zero: usize,
+    /// Whether the reachable set meets both signs of `det G_x` (or zero): it
+    /// crosses a parallel singularity, and FK / torques cannot be trusted
+    /// over all of it.
+    pub crosses_singularity: bool,
+    /// Points whose legs close with the "+" root in range but where the "−"
+    /// root is in range too (refused by IK as ambiguous).
+    pub ambiguous: usize,
+    /// Largest scaled condition number over reachable points.
+    pub max_condition: Option<T>,
+    /// Smallest servo margin over reachable points, rad.
+    pub min_servo_margin: Option<T>,
+    /// Largest [`Sample::unit_force_torque_nm`] over reachable points.
+    pub max_unit_force_torque_nm: Option<T>,
+}
+
+/// Evaluates one pose (IK, margins, det sign, condition).
+pub fn sample<T: Real>(geometry: &Geometry<T>, pose: &ArmPose<T>) -> Sample<T> {
+    if let Err(e) = check_pose(pose) {
+        return unreachable_sample([0; 3], *pose, e);
+    }
+    eval(geometry, [0; 3], *pose, &PoseTrig::new(pose))
+}
+
+fn unreachable_sample<T: Real>(index: [usize; 3], pose: ArmPose<T>, e: IkError<T>) -> Sample<T> {
+    Sample {
+        index,
+        pose,
+        reachable: false,
+        failure: Some(e),
+        servo_angles_rad: None,
+        servo_margin_rad: None,
+        unit_force_torque_nm: None,
+        det_sign: 0,
+        condition: None,
+    }
+}
+
+#[inline]
+fn eval<T: Real>(g: &Geometry<T>, index: [usize; 3], pose: ArmPose<T>, t: &PoseTrig<T>) -> Sample<T> {
+    let (a, b) = g.coefficients(pose.z_e, t);
+    let roots = [g.leg_roots(a[0], b[0]), g.leg_roots(a[1], b[1]), g.leg_roots(a[2], b[2])];
+    let mut failure = None;
+    for leg in Leg::ALL {
+        if let Err(e) = leg_angle(g, leg, roots[leg.index()]) {
+            failure = Some(e);
+            break;
+        }
+    }
+    let mut angles = [T::zero(); 3];
+    let mut sc = [(T::zero(), T::one()); 3];
+    for i in 0..3 {
+        match roots[i] {
+            LegRoots::Real { plus, sin, cos, .. } => {
+                angles[i] = plus;
+                sc[i] = (sin, cos);
+            }
+            _ => return unreachable_sample(index, pose, failure.unwrap_or(IkError::Degenerate { leg: Leg::ALL[i] })),
+        }
+    }
+    let margin = g.servo_margin(angles[0]).min(g.servo_margin(angles[1])).min(g.servo_margin(angles[2]));
+    let (gx, gt) = constraint_derivatives(g, t, &a, &b, &sc);
+    let det = gx.determinant();
+    let det_sign = if det > T::zero() {
+        1
+    } else if det < T::zero() {
+        -1
+    } else {
+        0
+    };
+    // J̃ = -G_Θ⁻¹ G_x diag(1, 1/r, 1/r); τ for F = e_z: τ = -G_Θ G_x⁻ᵀ e_1.
+    let (condition, torque) = if gt.iter().all(|v| *v != T::zero()) {
+        let inv_r = T::one() / g.r();
+        let mut scaled = gx;
+        for i in 0..3 {
+            let k = -T::one() / gt[i];
+            scaled[(i, 0)] *= k;
+            scaled[(i, 1)] *= k * inv_r;
+            scaled[(i, 2)] *= k * inv_r;
+        }
+        let cond = condition_number(&scaled);
+        // J⁻¹ = diag(1, 1/r, 1/r) J̃⁻¹, so τ = J⁻ᵀ e_1 is row 0 of J̃⁻¹:
+        // the first row of the adjugate over the determinant.
+        let m = &scaled;
+        let det = m.determinant();
+        let torque = if cond.is_finite() {
+            let row = Vector3::new(
+                m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)],
+                m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],
+                m[(0, 1)] * m[(1, 2)] - m[(0, 2)] * m[(1, 1)],
+            ) / det;
+            Some(row.amax())
+        } else {
+            None
+        };
+        (cond, torque)
+    } else {
+        (infinity(), None)
+    };
+    Sample {
+        index,
+        pose,
+        reachable: failure.is_none(),
+        failure,
+        servo_angles_rad: Some(angles),
+        servo_margin_rad: Some(margin),
+        unit_force_torque_nm: torque,
+        det_sign,
+        condition: Some(condition),
+    }
+}
+
+/// Calls `visit` once for every point of `grid` (θ_e outermost, then ψ_e,
+/// then z_e innermost, so each (θ_e, ψ_e) pair's sines and cosines are
+/// computed once). Allocation-free; `grid.points()` calls.
+pub fn sweep<T: Real, F: FnMut(&Sample<T>)>(geometry: &Geometry<T>, grid: &Grid<T>, mut visit: F) {
+    for j in 0..grid.ntheta {
+        let theta = grid.theta_at(j);
+        let (st, ct) = theta.sin_cos();
+        for i in 0..grid.npsi {
+            let psi = grid.psi_at(i);
+            let (sp, cp) = psi.sin_cos();
+            let t = PoseTrig { st, ct, sp, cp };
+            for k in 0..grid.nz {
+                let pose = ArmPose { z_e: grid.z_at(k), theta_e: theta, psi_e: psi };
+                let s = match check_pose(&pose) {
+                    Ok(()) => eval(geometry, [k, j, i], pose, &t),
+                    Err(e) => unreachable_sample([k, j, i], pose, e),
+                };
+                visit(&s);
+            }
+        }
+    }
+}
+
+/// Sweeps `grid` and folds the samples (paper fig. 4's figures).
+pub fn analyse<T: Real>(geometry: &Geometry<T>, grid: &Grid<T>) -> WorkspaceSummary<T> {
+    let mut s = WorkspaceSummary {
+        points: 0,
+        reachable: 0,
+        reachable_fraction: T::zero(),
+        det_sign_positive: 0,
+        det_sign_negative: 0,
+        det_sign_zero: 0,
+        crosses_singularity: false,
+        ambiguous: 0,
+        max_condition: None,
+        min_servo_margin: None,
+        max_unit_force_torque_nm: None,
+    };
+    let max = |acc: Option<T>, v: Option<T>| match (acc, v) {
+        (Some(a), Some(v)) => Some(a.max(v)),
+        (None, v) => v,
+        (a, None) => a,
+    };
+    let min = |acc: Option<T>, v: Option<T>| match (acc, v) {
+        (Some(a), Some(v)) => Some(a.min(v)),
+        (None, v) => v,
+        (a, None) => a,
+    };
+    sweep(geometry, grid, |p| {
+        s.points += 1;
+        if matches!(p.failure, Some(IkError::Ambiguous { .. })) {
+            s.ambiguous += 1;
+        }
+        if !p.reachable {
+            return;
+        }
+        s.reachable += 1;
+        match p.det_sign {
+            1 => s.det_sign_positive += 1,
+            -1 => s.det_sign_negative += 1,
+            _ => s.det_sign_zero += 1,
+        }
+        s.max_condition = max(s.max_condition, p.condition);
+        s.min_servo_margin = min(s.min_servo_margin, p.servo_margin_rad);
+        s.max_unit_force_torque_nm = max(s.max_unit_force_torque_nm, p.unit_force_torque_nm);
+    });
+    if s.points > 0 {
+        s.reachable_fraction = nalgebra::convert(s.reachable as f64 / s.points as f64);
+    }
+    s.crosses_singularity = s.det_sign_zero > 0 || (s.det_sign_positive > 0 && s.det_sign_negative > 0);
+    s
+}
