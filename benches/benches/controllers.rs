@@ -1,1 +1,86 @@
-fn main() {}
+//! One full `Controller::step` per registered controller (every entry of
+//! `registry::all()`, so a new controller is benched without a new bench), on
+//! seeded, varied near-hover inputs at the 100 Hz outer-loop step.
+//!
+//! `iter_batched` hands each timed call a fresh input copied out of the
+//! pre-generated set, so drawing inputs stays out of the timing; the
+//! controller itself keeps its state across calls, as in flight.
+//!
+//! Run: `cargo bench -p apm-benches --bench controllers`; criterion writes
+//! each median to `target/criterion/controller_step/<name>/new/estimates.json`.
+
+use apm_benches::registry::{self, BuildOptions};
+use apm_core::kinematics::ArmPose;
+use apm_core::{Measurements, Setpoint};
+use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion};
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// Seeded generator (SplitMix64).
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+    fn vec(&mut self, a: f64) -> Vector3<f64> {
+        Vector3::new(self.range(-a, a), self.range(-a, a), self.range(-a, a))
+    }
+}
+
+/// Near-hover states and setpoints with reachable arm poses.
+fn inputs(seed: u64, n: usize) -> Vec<(Measurements<f64>, Setpoint<f64>)> {
+    let mut rng = Rng(seed);
+    (0..n)
+        .map(|_| {
+            let mut m = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0) + rng.vec(0.3), 9.81);
+            m.state.velocity_world = rng.vec(0.5);
+            let q = UnitQuaternion::from_euler_angles(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-1.0, 1.0));
+            m.state.attitude = *q.quaternion();
+            m.state.angular_velocity_body = rng.vec(0.5);
+            m.specific_force_body = Vector3::new(0.0, 0.0, 9.81) + rng.vec(1.5);
+            let mut sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0) + rng.vec(0.3), rng.range(-0.5, 0.5));
+            sp.velocity_world = rng.vec(0.3);
+            sp.acceleration_world = rng.vec(0.5);
+            sp.ee_desired = Some(ArmPose {
+                z_e: rng.range(0.15, 0.20),
+                theta_e: rng.range(-0.2, 0.2),
+                psi_e: rng.range(-0.2, 0.2),
+            });
+            (m, sp)
+        })
+        .collect()
+}
+
+fn controller_step(c: &mut Criterion) {
+    let set = inputs(0x5EED, 512);
+    let mut group = c.benchmark_group("controller_step");
+    for entry in registry::all() {
+        let mut built = entry.build(&BuildOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", entry.name));
+        let controller = built.controller.as_mut();
+        for (m, sp) in set.iter().take(16) {
+            let _ = controller.step(m, sp, 0.01);
+        }
+        let mut k = 0usize;
+        group.bench_function(entry.name, |b| {
+            b.iter_batched(
+                || {
+                    k = (k + 1) % set.len();
+                    set[k]
+                },
+                |(m, sp)| black_box(controller.step(black_box(&m), black_box(&sp), 0.01)),
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, controller_step);
+criterion_main!(benches);

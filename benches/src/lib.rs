@@ -1,3 +1,5 @@
 //! placeholder
 pub mod registry;
 pub mod cli_control;
+pub mod scenarios;
+pub mod sim;

@@ -5,6 +5,7 @@
 //! `reproduce`, `bench-step`) and the tests that iterate over the registry
 //! pick it up from there.
 
+use apm_baselines::{ForcePi, ForcePiConfig, LeeSe3, LeeSe3Config, Px4Cascade, Px4CascadeConfig};
 use apm_core::paper::{PaperConfig, PaperController};
 use apm_core::Controller;
 
@@ -182,6 +183,53 @@ fn paper_yaw_shaping(n: &'static str, o: &BuildOptions) -> Result<Built, BuildEr
     paper_with(n, o, PaperConfig::stiff().with_yaw_shaping(1.5))
 }
 
+/// Refuses the paper-only options a baseline lacks (it has no admittance
+/// or yaw law); returns the arm option (`Some(true)`: stiff caps).
+fn baseline_options(name: &'static str, o: &BuildOptions) -> Result<Option<bool>, BuildError> {
+    let refuse = |option| Err(BuildError::Unsupported { controller: name, option });
+    if o.base == Some(Compliance::Compliant) {
+        return refuse("compliant-base (admittance)");
+    }
+    if o.translational_stiffness.is_some() {
+        return refuse("translational admittance");
+    }
+    if o.yaw_stiffness.is_some() {
+        return refuse("yaw admittance");
+    }
+    if o.yaw_shaping == Some(true) || o.yaw_shaping_stiffness.is_some() {
+        return refuse("yaw shaping");
+    }
+    Ok(o.arm.map(|a| a == Compliance::Stiff))
+}
+
+fn px4_cascade(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    let stiff_arm = baseline_options(name, o)?;
+    let mut config = parse_config(o, Px4CascadeConfig::default())?;
+    if let Some(stiff) = stiff_arm {
+        config = config.with_stiff_arm(stiff);
+    }
+    let controller = Px4Cascade::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+}
+fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    let stiff_arm = baseline_options(name, o)?;
+    let mut config = parse_config(o, LeeSe3Config::default())?;
+    if let Some(stiff) = stiff_arm {
+        config = config.with_stiff_arm(stiff);
+    }
+    let controller = LeeSe3::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+}
+fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    let stiff_arm = baseline_options(name, o)?;
+    let mut config = parse_config(o, ForcePiConfig::default())?;
+    if let Some(stiff) = stiff_arm {
+        config = config.with_stiff_arm(stiff);
+    }
+    let controller = ForcePi::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+}
+
 /// The registry. Order is the order of `apm list` and of the report's rows.
 pub static ENTRIES: &[Entry] = &[
     Entry {
@@ -219,6 +267,24 @@ pub static ENTRIES: &[Entry] = &[
         summary: "paper's yaw state shaping, eq. 12, K_psi=1.5 (figs. 8, 10)",
         family: "paper",
         build: paper_yaw_shaping,
+    },
+    Entry {
+        name: "px4-cascade",
+        summary: "PX4 position cascade: P position, PID velocity, tilt limit, vertical priority, NaN = not controlled",
+        family: "baseline",
+        build: px4_cascade,
+    },
+    Entry {
+        name: "lee-se3",
+        summary: "Lee-Leok-McClamroch geometric SE(3) tracking: thrust on the current body z, SO(3) attitude error",
+        family: "baseline",
+        build: lee_se3,
+    },
+    Entry {
+        name: "force-pi",
+        summary: "explicit force PI along the contact normal (+x, 3 N) in contact, eq. 9 PD outside it",
+        family: "baseline",
+        build: force_pi,
     },
 ];
 

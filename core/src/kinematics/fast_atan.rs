@@ -12,11 +12,11 @@ use crate::scalar::{lit, Real};
 // atan(0.5), atan(1) split into high and low parts (fdlibm atanhi/atanlo).
 const ATAN_HALF_HI: f64 = 0.463_647_609_000_806_1;
 const ATAN_HALF_LO: f64 = 2.269_877_745_296_168_7e-17;
-const ATAN_ONE_HI: f64 = 0.785_398_163_397_448_3;
+const ATAN_ONE_HI: f64 = core::f64::consts::FRAC_PI_4;
 const ATAN_ONE_LO: f64 = 3.061_616_997_868_383e-17;
-const PI_2_HI: f64 = 1.570_796_326_794_896_6;
+const PI_2_HI: f64 = core::f64::consts::FRAC_PI_2;
 const PI_2_LO: f64 = 6.123_233_995_736_766e-17;
-const PI_HI: f64 = 3.141_592_653_589_793;
+const PI_HI: f64 = core::f64::consts::PI;
 const PI_LO: f64 = 1.224_646_799_147_353_2e-16;
 // fdlibm aT[0..11]: atan(x) = x - x (s1 + s2) on |x| < 7/16.
 const AT: [f64; 11] = [
@@ -44,9 +44,19 @@ fn atan_ratio<T: Real>(num: T, den: T) -> T {
     let (x, hi, lo, reduced) = if num < lit::<T>(0.4375) * den {
         (num / den, T::zero(), T::zero(), false)
     } else if num < lit::<T>(0.6875) * den {
-        ((two_num - den) / (two_den + num), lit(ATAN_HALF_HI), lit(ATAN_HALF_LO), true)
+        (
+            (two_num - den) / (two_den + num),
+            lit(ATAN_HALF_HI),
+            lit(ATAN_HALF_LO),
+            true,
+        )
     } else {
-        ((num - den) / (num + den), lit(ATAN_ONE_HI), lit(ATAN_ONE_LO), true)
+        (
+            (num - den) / (num + den),
+            lit(ATAN_ONE_HI),
+            lit(ATAN_ONE_LO),
+            true,
+        )
     };
     let z = x * x;
     let w = z * z;
@@ -64,7 +74,11 @@ fn atan_ratio<T: Real>(num: T, den: T) -> T {
 #[inline]
 pub(crate) fn atan2<T: Real>(y: T, x: T) -> T {
     let (ay, ax) = (y.abs(), x.abs());
-    let (num, den, swapped) = if ay <= ax { (ay, ax, false) } else { (ax, ay, true) };
+    let (num, den, swapped) = if ay <= ax {
+        (ay, ax, false)
+    } else {
+        (ax, ay, true)
+    };
     if den == T::zero() {
         return T::zero();
     }
@@ -107,8 +121,19 @@ mod tests {
             worst = worst.max(e);
         }
         assert!(worst <= 4.5e-16, "worst error {worst:e}");
-        for (y, x) in [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 1.0), (-1.0, -1.0), (1e-300, -1.0)] {
-            assert!((atan2(y, x) - libm::atan2(y, x)).abs() <= 4.5e-16, "{y} {x}");
+        for (y, x) in [
+            (0.0, 1.0),
+            (1.0, 0.0),
+            (0.0, -1.0),
+            (-1.0, 0.0),
+            (1.0, 1.0),
+            (-1.0, -1.0),
+            (1e-300, -1.0),
+        ] {
+            assert!(
+                (atan2(y, x) - libm::atan2(y, x)).abs() <= 4.5e-16,
+                "{y} {x}"
+            );
         }
         assert_eq!(atan2(0.0, 0.0), 0.0);
         // (-π, π]: the negative x axis with y = +0 is +π.

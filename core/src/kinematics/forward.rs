@@ -21,7 +21,7 @@
 
 use super::geometry::{Geometry, Leg};
 use super::inverse::PoseTrig;
-use super::jacobian::constraint_derivatives;
+use super::jacobian::{constraint_derivatives, is_nan};
 use super::ArmPose;
 use crate::scalar::{lit, Real};
 use core::fmt;
@@ -110,21 +110,34 @@ impl<T: Real> Geometry<T> {
     /// Newton from `initial` (the workspace centre, or better the last
     /// solution). See [`Geometry::forward_detailed`].
     #[inline]
-    pub fn forward(&self, servo_angles_rad: &[T; 3], initial: &ArmPose<T>) -> Result<ArmPose<T>, FkError<T>> {
-        self.forward_detailed(servo_angles_rad, initial).map(|s| s.pose)
+    pub fn forward(
+        &self,
+        servo_angles_rad: &[T; 3],
+        initial: &ArmPose<T>,
+    ) -> Result<ArmPose<T>, FkError<T>> {
+        self.forward_detailed(servo_angles_rad, initial)
+            .map(|s| s.pose)
     }
 
     /// Forward kinematics with iteration count and residual (module docs).
     /// The servo range is not checked: any angles some pose closes are
     /// accepted.
-    pub fn forward_detailed(&self, servo_angles_rad: &[T; 3], initial: &ArmPose<T>) -> Result<FkSolution<T>, FkError<T>> {
+    pub fn forward_detailed(
+        &self,
+        servo_angles_rad: &[T; 3],
+        initial: &ArmPose<T>,
+    ) -> Result<FkSolution<T>, FkError<T>> {
         const NAMES: [&str; 3] = ["theta1", "theta2", "theta3"];
         for (field, value) in NAMES.into_iter().zip(*servo_angles_rad) {
             if !value.is_finite() {
                 return Err(FkError::NonFinite { field, value });
             }
         }
-        for (field, value) in [("initial.z_e", initial.z_e), ("initial.theta_e", initial.theta_e), ("initial.psi_e", initial.psi_e)] {
+        for (field, value) in [
+            ("initial.z_e", initial.z_e),
+            ("initial.theta_e", initial.theta_e),
+            ("initial.psi_e", initial.psi_e),
+        ] {
             if !value.is_finite() {
                 return Err(FkError::NonFinite { field, value });
             }
@@ -152,17 +165,30 @@ impl<T: Real> Geometry<T> {
             if scaled > max_step {
                 dx *= max_step / scaled;
             }
-            x = ArmPose { z_e: x.z_e + dx[0], theta_e: x.theta_e + dx[1], psi_e: x.psi_e + dx[2] };
+            x = ArmPose {
+                z_e: x.z_e + dx[0],
+                theta_e: x.theta_e + dx[1],
+                psi_e: x.psi_e + dx[2],
+            };
             if scaled <= tol {
                 return self.finish(x, iteration + 1, &sc);
             }
         }
         let t = PoseTrig::new(&x);
         let (a, b) = self.coefficients(x.z_e, &t);
-        Err(FkError::NoConvergence { iterations: FK_MAX_ITERATIONS, residual_m: max_residual_m(l, big_l, &a, &b, &sc), last: x })
+        Err(FkError::NoConvergence {
+            iterations: FK_MAX_ITERATIONS,
+            residual_m: max_residual_m(l, big_l, &a, &b, &sc),
+            last: x,
+        })
     }
 
-    fn finish(&self, x: ArmPose<T>, iterations: usize, sc: &[(T, T); 3]) -> Result<FkSolution<T>, FkError<T>> {
+    fn finish(
+        &self,
+        x: ArmPose<T>,
+        iterations: usize,
+        sc: &[(T, T); 3],
+    ) -> Result<FkSolution<T>, FkError<T>> {
         let t = PoseTrig::new(&x);
         let (a, b) = self.coefficients(x.z_e, &t);
         let (l, big_l) = (self.l(), self.big_l());
@@ -176,7 +202,12 @@ impl<T: Real> Geometry<T> {
                 return Err(FkError::WrongBranch { leg, pose: x });
             }
         }
-        Ok(FkSolution { pose: x, x_e: -self.r() * t.st * t.sp, iterations, residual_m: max_residual_m(l, big_l, &a, &b, sc) })
+        Ok(FkSolution {
+            pose: x,
+            x_e: -self.r() * t.st * t.sp,
+            iterations,
+            residual_m: max_residual_m(l, big_l, &a, &b, sc),
+        })
     }
 
     /// Largest loop-closure residual `| |A_i - B_i| - L |` (m) of the three
@@ -188,7 +219,11 @@ impl<T: Real> Geometry<T> {
         let rot = self.end_effector_rotation_manipulator(pose);
         let centre = self.centre_position_manipulator(pose);
         let z = T::zero();
-        let radial = [Vector3::new(T::one(), z, z), Vector3::new(z, T::one(), z), Vector3::new(-T::one(), z, z)];
+        let radial = [
+            Vector3::new(T::one(), z, z),
+            Vector3::new(z, T::one(), z),
+            Vector3::new(-T::one(), z, z),
+        ];
         let mut out = [z; 3];
         for i in 0..3 {
             let a_i = centre + rot * (radial[i] * r);
@@ -214,7 +249,13 @@ fn max_residual_m<T: Real>(l: T, big_l: T, a: &[T; 3], b: &[T; 3], sc: &[(T, T);
     let g = residuals(l, big_l, a, b, sc);
     let mut worst = T::zero();
     for i in 0..3 {
-        worst = worst.max(((g[i] + big_l * big_l).max(T::zero()).sqrt() - big_l).abs());
+        let r = ((g[i] + big_l * big_l).max(T::zero()).sqrt() - big_l).abs();
+        // NaN only from overflow far from any solution.
+        worst = if is_nan(r) {
+            super::jacobian::infinity()
+        } else {
+            worst.max(r)
+        };
     }
     worst
 }
@@ -231,7 +272,7 @@ fn invert_checked<T: Real>(gx: &Matrix3<T>, r: T, rel: T) -> Option<Matrix3<T>> 
     }
     let hadamard = s.row(0).norm() * s.row(1).norm() * s.row(2).norm();
     let det = s.determinant();
-    if !(det.abs() > rel * hadamard) {
+    if is_nan(det) || det.abs() <= rel * hadamard {
         return None;
     }
     gx.try_inverse().filter(|m| m.iter().all(|v| v.is_finite()))

@@ -11,13 +11,13 @@ use crate::scalar::{lit, Real};
 use core::fmt;
 use nalgebra::{Matrix3, Vector3};
 
-/// The scaled condition number (see [`crate::kinematics::ArmJacobian::condition`])
-/// above which [`Geometry::servo_torques`] and
-/// [`Geometry::servo_torques_for_tip_force`] refuse a pose. Over the paper's
-/// box the Default preset stays below about 30 away from the reachability
-/// boundary; 1e3 leaves room for the boundary layer while refusing torques
-/// amplified a thousandfold by a near-singular arm. Change it per geometry
-/// with [`Geometry::with_max_condition`].
+/// The scaled condition number of `G_x` (see
+/// [`crate::kinematics::ArmJacobian::condition`]) above which
+/// [`Geometry::servo_torques`] and [`Geometry::servo_torques_for_tip_force`]
+/// refuse a pose. Over its reachable part of the paper's box the Default
+/// preset stays below 30 and the Authors preset below 150; 1e3 refuses
+/// torques amplified a thousandfold by a nearly parallel-singular arm.
+/// Change it per geometry with [`Geometry::with_max_condition`].
 pub const DEFAULT_MAX_CONDITION: f64 = 1e3;
 
 /// A named link set.
@@ -245,14 +245,26 @@ impl<T: Real> Geometry<T> {
             }
         }
         if c.tool_length < T::zero() {
-            return Err(GeometryError::NegativeToolLength { value: c.tool_length });
+            return Err(GeometryError::NegativeToolLength {
+                value: c.tool_length,
+            });
         }
         let min_exclusive = (c.r - c.b).abs() - c.l;
         if c.big_l <= min_exclusive {
-            return Err(GeometryError::DistalTooShort { big_l: c.big_l, min_exclusive });
+            return Err(GeometryError::DistalTooShort {
+                big_l: c.big_l,
+                min_exclusive,
+            });
         }
-        if !(c.servo_min_rad > -T::pi() && c.servo_min_rad < c.servo_max_rad && c.servo_max_rad <= T::pi()) {
-            return Err(GeometryError::ServoRange { min: c.servo_min_rad, max: c.servo_max_rad });
+        // (Finite already.)
+        if c.servo_min_rad <= -T::pi()
+            || c.servo_min_rad >= c.servo_max_rad
+            || c.servo_max_rad > T::pi()
+        {
+            return Err(GeometryError::ServoRange {
+                min: c.servo_min_rad,
+                max: c.servo_max_rad,
+            });
         }
         Ok(Self::from_checked(config))
     }
@@ -279,8 +291,10 @@ impl<T: Real> Geometry<T> {
     /// The same geometry with another singularity threshold for the torque
     /// maps (default [`DEFAULT_MAX_CONDITION`]); must be finite and >= 1.
     pub fn with_max_condition(mut self, max_condition: T) -> Result<Self, GeometryError<T>> {
-        if !(max_condition.is_finite() && max_condition >= T::one()) {
-            return Err(GeometryError::MaxCondition { value: max_condition });
+        if !max_condition.is_finite() || max_condition < T::one() {
+            return Err(GeometryError::MaxCondition {
+                value: max_condition,
+            });
         }
         self.max_condition = max_condition;
         Ok(self)
@@ -410,34 +424,101 @@ mod tests {
     fn errors_carry_the_offending_value() {
         let base = GeometryConfig::<f64>::preset(Preset::Default);
         let e = Geometry::new(GeometryConfig { l: -0.01, ..base }).unwrap_err();
-        assert_eq!(e, GeometryError::NonPositiveLength { field: "l", value: -0.01 });
+        assert_eq!(
+            e,
+            GeometryError::NonPositiveLength {
+                field: "l",
+                value: -0.01
+            }
+        );
         let e = Geometry::new(GeometryConfig { r: 0.0, ..base }).unwrap_err();
-        assert_eq!(e, GeometryError::NonPositiveLength { field: "r", value: 0.0 });
-        let e = Geometry::new(GeometryConfig { b: f64::INFINITY, ..base }).unwrap_err();
-        assert_eq!(e, GeometryError::NonFinite { field: "b", value: f64::INFINITY });
-        match Geometry::new(GeometryConfig { mount_rpy_body: [0.0, f64::NAN, 0.0], ..base }) {
-            Err(GeometryError::NonFinite { field: "mount_rpy_body[1]", value }) => assert!(value.is_nan()),
+        assert_eq!(
+            e,
+            GeometryError::NonPositiveLength {
+                field: "r",
+                value: 0.0
+            }
+        );
+        let e = Geometry::new(GeometryConfig {
+            b: f64::INFINITY,
+            ..base
+        })
+        .unwrap_err();
+        assert_eq!(
+            e,
+            GeometryError::NonFinite {
+                field: "b",
+                value: f64::INFINITY
+            }
+        );
+        match Geometry::new(GeometryConfig {
+            mount_rpy_body: [0.0, f64::NAN, 0.0],
+            ..base
+        }) {
+            Err(GeometryError::NonFinite {
+                field: "mount_rpy_body[1]",
+                value,
+            }) => assert!(value.is_nan()),
             other => panic!("expected NonFinite, got {other:?}"),
         }
-        let e = Geometry::new(GeometryConfig { tool_length: -0.001, ..base }).unwrap_err();
+        let e = Geometry::new(GeometryConfig {
+            tool_length: -0.001,
+            ..base
+        })
+        .unwrap_err();
         assert_eq!(e, GeometryError::NegativeToolLength { value: -0.001 });
         // |r - b| = 0.3, l = 0.1: L must exceed 0.2.
-        let far = GeometryConfig { r: 0.4, b: 0.1, l: 0.1, big_l: 0.2, ..base };
+        let far = GeometryConfig {
+            r: 0.4,
+            b: 0.1,
+            l: 0.1,
+            big_l: 0.2,
+            ..base
+        };
         match Geometry::new(far) {
-            Err(GeometryError::DistalTooShort { big_l, min_exclusive }) => {
+            Err(GeometryError::DistalTooShort {
+                big_l,
+                min_exclusive,
+            }) => {
                 assert_eq!(big_l, 0.2);
                 assert!((min_exclusive - 0.2).abs() < 1e-15);
             }
             other => panic!("expected DistalTooShort, got {other:?}"),
         }
-        assert!(Geometry::new(GeometryConfig { big_l: 0.2001, ..far }).is_ok());
-        let e = Geometry::new(GeometryConfig { servo_min_rad: 0.5, servo_max_rad: 0.5, ..base }).unwrap_err();
+        assert!(Geometry::new(GeometryConfig {
+            big_l: 0.2001,
+            ..far
+        })
+        .is_ok());
+        let e = Geometry::new(GeometryConfig {
+            servo_min_rad: 0.5,
+            servo_max_rad: 0.5,
+            ..base
+        })
+        .unwrap_err();
         assert_eq!(e, GeometryError::ServoRange { min: 0.5, max: 0.5 });
-        let e = Geometry::new(GeometryConfig { servo_min_rad: -core::f64::consts::PI, ..base }).unwrap_err();
-        assert_eq!(e, GeometryError::ServoRange { min: -core::f64::consts::PI, max: core::f64::consts::FRAC_PI_2 });
-        assert!(Geometry::new(GeometryConfig { servo_max_rad: core::f64::consts::PI, ..base }).is_ok());
+        let e = Geometry::new(GeometryConfig {
+            servo_min_rad: -core::f64::consts::PI,
+            ..base
+        })
+        .unwrap_err();
+        assert_eq!(
+            e,
+            GeometryError::ServoRange {
+                min: -core::f64::consts::PI,
+                max: core::f64::consts::FRAC_PI_2
+            }
+        );
+        assert!(Geometry::new(GeometryConfig {
+            servo_max_rad: core::f64::consts::PI,
+            ..base
+        })
+        .is_ok());
         let g = Geometry::new(base).unwrap();
-        assert_eq!(g.with_max_condition(0.5).unwrap_err(), GeometryError::MaxCondition { value: 0.5 });
+        assert_eq!(
+            g.with_max_condition(0.5).unwrap_err(),
+            GeometryError::MaxCondition { value: 0.5 }
+        );
         assert_eq!(g.with_max_condition(50.0).unwrap().max_condition(), 50.0);
     }
 
@@ -445,7 +526,11 @@ mod tests {
     #[test]
     fn errors_display_the_value() {
         let base = GeometryConfig::<f64>::preset(Preset::Default);
-        let e = Geometry::new(GeometryConfig { big_l: -2.5, ..base }).unwrap_err();
+        let e = Geometry::new(GeometryConfig {
+            big_l: -2.5,
+            ..base
+        })
+        .unwrap_err();
         let s = std::format!("{e}");
         assert!(s.contains("big_l") && s.contains("-2.5"), "{s}");
     }

@@ -35,6 +35,7 @@
 
 use super::fast_atan::atan2;
 use super::geometry::{Geometry, Leg};
+use super::jacobian::{infinity, is_nan};
 use super::ArmPose;
 use crate::scalar::Real;
 use core::fmt;
@@ -108,13 +109,17 @@ impl<T> IkError<T> {
 impl<T: fmt::Display> fmt::Display for IkError<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            IkError::NonFinite { field, value } => write!(f, "pose {field} is not finite ({value})"),
-            IkError::NoRealRoot { leg, ratio } => write!(
-                f,
-                "{leg} cannot close: |c|/sqrt(a^2+b^2) = {ratio} > 1"
-            ),
+            IkError::NonFinite { field, value } => {
+                write!(f, "pose {field} is not finite ({value})")
+            }
+            IkError::NoRealRoot { leg, ratio } => {
+                write!(f, "{leg} cannot close: |c|/sqrt(a^2+b^2) = {ratio} > 1")
+            }
             IkError::OutOfRange { leg, angle } => {
-                write!(f, "{leg} servo angle {angle} rad is outside the servo range")
+                write!(
+                    f,
+                    "{leg} servo angle {angle} rad is outside the servo range"
+                )
             }
             IkError::Ambiguous { leg, plus, minus } => write!(
                 f,
@@ -209,24 +214,42 @@ impl<T: Real> Geometry<T> {
         (angle - self.config().servo_min_rad).min(self.config().servo_max_rad - angle)
     }
 
-    /// Roots of leg `(a, b)`.
-    #[inline]
-    pub(crate) fn leg_roots(&self, a: T, b: T) -> LegRoots<T> {
+    /// `(ρ² sin Θ₊, ρ² cos Θ₊, ρ² sin Θ₋, ρ² cos Θ₋, ρ²)` of leg `(a, b)`,
+    /// or why it has no roots.
+    #[inline(always)]
+    fn root_vectors(&self, a: T, b: T) -> Result<(T, T, T, T, T), LegRoots<T>> {
         let (l, big_l) = (self.l(), self.big_l());
         let rho2 = a * a + b * b;
         let c = (big_l * big_l - l * l - rho2) / (l + l);
         let disc = rho2 - c * c;
-        if !(disc >= T::zero()) {
-            // disc < 0 (NaN inputs are rejected before).
-            return LegRoots::NoRoot { ratio: c.abs() / rho2.sqrt() };
+        if is_nan(disc) || disc < T::zero() {
+            // NaN only from overflow (a finite but huge pose): report an
+            // infinite ratio rather than NaN.
+            let ratio = c.abs() / rho2.sqrt();
+            return Err(LegRoots::NoRoot {
+                ratio: if is_nan(ratio) { infinity() } else { ratio },
+            });
         }
         if rho2 == T::zero() {
-            return LegRoots::Degenerate;
+            return Err(LegRoots::Degenerate);
         }
         let s = disc.sqrt();
-        // (ρ² sin Θ₊, ρ² cos Θ₊) and the same for Θ₋.
-        let (sp, cp) = (a * c + b * s, b * c - a * s);
-        let (sm, cm) = (a * c - b * s, b * c + a * s);
+        Ok((
+            a * c + b * s,
+            b * c - a * s,
+            a * c - b * s,
+            b * c + a * s,
+            rho2,
+        ))
+    }
+
+    /// Roots of leg `(a, b)`.
+    #[inline]
+    pub(crate) fn leg_roots(&self, a: T, b: T) -> LegRoots<T> {
+        let (sp, cp, sm, cm, rho2) = match self.root_vectors(a, b) {
+            Ok(v) => v,
+            Err(e) => return e,
+        };
         let plus = atan2(sp, cp);
         let minus_in_range = if self.in_servo_range(plus) && self.in_servo_range_sc(sm, cm, rho2) {
             Some(atan2(sm, cm))
@@ -234,7 +257,12 @@ impl<T: Real> Geometry<T> {
             None
         };
         let inv = T::one() / rho2;
-        LegRoots::Real { plus, sin: sp * inv, cos: cp * inv, minus_in_range }
+        LegRoots::Real {
+            plus,
+            sin: sp * inv,
+            cos: cp * inv,
+            minus_in_range,
+        }
     }
 
     /// The three legs' roots at `pose` (finite pose assumed).
@@ -242,7 +270,14 @@ impl<T: Real> Geometry<T> {
     pub(crate) fn all_roots(&self, pose: &ArmPose<T>) -> ([LegRoots<T>; 3], PoseTrig<T>) {
         let t = PoseTrig::new(pose);
         let (a, b) = self.coefficients(pose.z_e, &t);
-        ([self.leg_roots(a[0], b[0]), self.leg_roots(a[1], b[1]), self.leg_roots(a[2], b[2])], t)
+        (
+            [
+                self.leg_roots(a[0], b[0]),
+                self.leg_roots(a[1], b[1]),
+                self.leg_roots(a[2], b[2]),
+            ],
+            t,
+        )
     }
 
     /// Parasitic translation `x_e = -r sθ_e sψ_e` (eq. 3; the paper prints
@@ -263,7 +298,10 @@ impl<T: Real> Geometry<T> {
         for leg in Leg::ALL {
             angles[leg.index()] = leg_angle(self, leg, roots[leg.index()])?;
         }
-        Ok(IkSolution { servo_angles_rad: angles, x_e: -self.r() * t.st * t.sp })
+        Ok(IkSolution {
+            servo_angles_rad: angles,
+            x_e: -self.r() * t.st * t.sp,
+        })
     }
 
     /// Whether `pose` is reachable (IK succeeds).
@@ -275,11 +313,19 @@ impl<T: Real> Geometry<T> {
 
 /// The servo angle of one leg from its roots, or why there is none.
 #[inline]
-pub(crate) fn leg_angle<T: Real>(g: &Geometry<T>, leg: Leg, roots: LegRoots<T>) -> Result<T, IkError<T>> {
+pub(crate) fn leg_angle<T: Real>(
+    g: &Geometry<T>,
+    leg: Leg,
+    roots: LegRoots<T>,
+) -> Result<T, IkError<T>> {
     match roots {
         LegRoots::NoRoot { ratio } => Err(IkError::NoRealRoot { leg, ratio }),
         LegRoots::Degenerate => Err(IkError::Degenerate { leg }),
-        LegRoots::Real { plus, minus_in_range, .. } => {
+        LegRoots::Real {
+            plus,
+            minus_in_range,
+            ..
+        } => {
             if !g.in_servo_range(plus) {
                 Err(IkError::OutOfRange { leg, angle: plus })
             } else if let Some(minus) = minus_in_range {
@@ -294,7 +340,11 @@ pub(crate) fn leg_angle<T: Real>(g: &Geometry<T>, leg: Leg, roots: LegRoots<T>) 
 /// Rejects a non-finite pose, naming the coordinate.
 #[inline]
 pub(crate) fn check_pose<T: Real>(pose: &ArmPose<T>) -> Result<(), IkError<T>> {
-    for (field, value) in [("z_e", pose.z_e), ("theta_e", pose.theta_e), ("psi_e", pose.psi_e)] {
+    for (field, value) in [
+        ("z_e", pose.z_e),
+        ("theta_e", pose.theta_e),
+        ("psi_e", pose.psi_e),
+    ] {
         if !value.is_finite() {
             return Err(IkError::NonFinite { field, value });
         }
@@ -304,18 +354,13 @@ pub(crate) fn check_pose<T: Real>(pose: &ArmPose<T>) -> Result<(), IkError<T>> {
 
 impl<T: Real> Geometry<T> {
     /// Both roots `(Θ₊, Θ₋)` of leg `leg` at `pose` in (-π, π], regardless
-    /// of the servo range, or `None` if the leg cannot close.
+    /// of the servo range, or `None` if the pose is not finite or the leg
+    /// cannot close. Bit-identical to the angles [`Geometry::inverse`] and
+    /// [`IkError::Ambiguous`] report.
     pub fn leg_roots_rad(&self, pose: &ArmPose<T>, leg: Leg) -> Option<(T, T)> {
-        if check_pose(pose).is_err() {
-            return None;
-        }
-        let (a, b, c) = self.leg_coefficients(pose, leg);
-        let rho2 = a * a + b * b;
-        let disc = rho2 - c * c;
-        if !(disc >= T::zero()) || rho2 == T::zero() {
-            return None;
-        }
-        let s = disc.sqrt();
-        Some((atan2(a * c + b * s, b * c - a * s), atan2(a * c - b * s, b * c + a * s)))
+        check_pose(pose).ok()?;
+        let (a, b) = self.coefficients(pose.z_e, &PoseTrig::new(pose));
+        let (sp, cp, sm, cm, _) = self.root_vectors(a[leg.index()], b[leg.index()]).ok()?;
+        Some((atan2(sp, cp), atan2(sm, cm)))
     }
 }

@@ -10,9 +10,13 @@
 //! G_Θ Θ̇ + G_x ẋ = 0   ⇒   Θ̇ = J ẋ,   J = -G_Θ⁻¹ G_x
 //! ```
 //!
-//! On the "+" branch `G_Θ_i = -2 l ρ_i sin α_i <= 0`, zero on the
-//! reachability boundary (a serial singularity: J unbounded); `det G_x = 0`
-//! is a parallel singularity (J loses rank, `J⁻ᵀ` unbounded).
+//! On the "+" branch `G_Θ_i = -2 l ρ_i sin α_i <= 0`, zero where leg i is
+//! stretched or folded (a serial singularity: J unbounded, but `τ = J⁻ᵀ F`
+//! goes to zero there, and IK's ambiguity rule keeps reachable poses away
+//! from it). `det G_x = 0` is a parallel singularity: J loses rank and
+//! `J⁻ᵀ` is unbounded, so the torque maps measure the distance to it by the
+//! condition number of `G̃_x = G_x diag(1, 1/r, 1/r)` (angles scaled by the
+//! platform radius, so unitless) and refuse poses above a threshold.
 //!
 //! Virtual work `τᵀ Θ̇ = Fᵀ ẋ` gives `τ = J⁻ᵀ F = -G_Θ G_x⁻ᵀ F`: the servo
 //! torques (positive in the direction of increasing Θ_i) that make the
@@ -37,13 +41,22 @@ pub struct ArmJacobian<T: Real> {
     pub g_x: Matrix3<T>,
     /// Diagonal of `G_Θ = ∂g/∂Θ`, m²/rad.
     pub g_theta_diag: Vector3<T>,
-    /// 2-norm condition number of `J diag(1, 1/r, 1/r)` (angles scaled by
-    /// the platform radius r, so unitless): grows without bound at both the
-    /// reachability boundary (serial) and `det G_x = 0` (parallel).
+    /// 2-norm condition number of `G̃_x = G_x diag(1, 1/r, 1/r)` (angles
+    /// scaled by the platform radius r, so unitless): the distance to a
+    /// parallel singularity, where `τ = J⁻ᵀ F` grows without bound
+    /// (KINEMATICS.md's "scaled condition number"; about 28 at most over the
+    /// Default preset's reachable box). The torque maps refuse poses above
+    /// [`Geometry::max_condition`].
     pub condition: T,
+    /// 2-norm condition number of `J̃ = J diag(1, 1/r, 1/r)`: also grows at
+    /// serial singularities (a leg stretched or folded). Informative only.
+    pub condition_j: T,
     /// The servo angles at the pose (IK), rad.
     pub servo_angles_rad: [T; 3],
 }
+
+/// Servo angles, `G_x` and the diagonal of `G_Θ` at a pose.
+pub(crate) type Derivatives<T> = ([T; 3], Matrix3<T>, Vector3<T>);
 
 /// `∂g/∂x` and the diagonal of `∂g/∂Θ` from the pose's (a_i, b_i), trig and
 /// `(sin Θ_i, cos Θ_i)`.
@@ -58,7 +71,11 @@ pub(crate) fn constraint_derivatives<T: Real>(
     let (r, l) = (g.r(), g.l());
     let (z, o) = (T::zero(), T::one());
     // ∇a_i and ∇b_i with respect to (z_e, θ_e, ψ_e).
-    let grad_a = [[-o, r * t.ct, z], [-o, r * t.st * t.sp, -r * t.ct * t.cp], [-o, -r * t.ct, z]];
+    let grad_a = [
+        [-o, r * t.ct, z],
+        [-o, r * t.st * t.sp, -r * t.ct * t.cp],
+        [-o, -r * t.ct, z],
+    ];
     let grad_b = [
         [z, r * (t.st + t.sp * t.ct), r * t.cp * t.st],
         [z, z, r * t.sp],
@@ -88,17 +105,26 @@ fn max_eigenvalue_sym<T: Real>(m: &Matrix3<T>) -> T {
     let q = m.trace() / three;
     let (d0, d1, d2) = (m[(0, 0)] - q, m[(1, 1)] - q, m[(2, 2)] - q);
     let p2 = d0 * d0 + d1 * d1 + d2 * d2 + (p1 + p1);
-    if !(p2 > T::zero()) {
+    if is_nan(p2) || p2 <= T::zero() {
         return q;
     }
     let p2_6 = p2 / lit(6.0);
     let p = p2_6.sqrt();
     // det(M - qI), expanded.
-    let det = d0 * (d1 * d2 - m[(1, 2)] * m[(1, 2)]) - m[(0, 1)] * (m[(0, 1)] * d2 - m[(1, 2)] * m[(0, 2)])
+    let det = d0 * (d1 * d2 - m[(1, 2)] * m[(1, 2)])
+        - m[(0, 1)] * (m[(0, 1)] * d2 - m[(1, 2)] * m[(0, 2)])
         + m[(0, 2)] * (m[(0, 1)] * m[(1, 2)] - d1 * m[(0, 2)]);
-    let half_det = (det / (lit::<T>(2.0) * p * p2_6)).max(-T::one()).min(T::one());
+    let half_det = (det / (lit::<T>(2.0) * p * p2_6))
+        .max(-T::one())
+        .min(T::one());
     let phi = half_det.acos() / three;
     q + (p + p) * phi.cos()
+}
+
+/// Whether `x` is NaN (RealField has no `is_nan`).
+#[inline(always)]
+pub(crate) fn is_nan<T: Real>(x: T) -> bool {
+    x.partial_cmp(&x).is_none()
 }
 
 /// `+∞` in the working float type.
@@ -118,7 +144,7 @@ pub(crate) fn infinity<T: Real>() -> T {
 #[inline]
 pub(crate) fn condition_number<T: Real>(m: &Matrix3<T>) -> T {
     let det = m.determinant();
-    if !(det != T::zero() && det.is_finite()) {
+    if det == T::zero() || !det.is_finite() {
         return infinity();
     }
     let gram = m.transpose() * m;
@@ -136,11 +162,22 @@ pub(crate) fn condition_number<T: Real>(m: &Matrix3<T>) -> T {
     }
 }
 
-/// `J = -G_Θ⁻¹ G_x` and its scaled condition from the constraint
-/// derivatives; `None` when a `G_Θ_i` is zero (exactly on the reachability
-/// boundary, J unbounded).
+/// `G̃_x = G_x diag(1, 1/r, 1/r)`.
 #[inline]
-pub(crate) fn jacobian_from<T: Real>(g: &Geometry<T>, gx: &Matrix3<T>, gt: &Vector3<T>) -> Option<(Matrix3<T>, T)> {
+pub(crate) fn scaled_g_x<T: Real>(gx: &Matrix3<T>, r: T) -> Matrix3<T> {
+    let inv_r = T::one() / r;
+    let mut m = *gx;
+    for i in 0..3 {
+        m[(i, 1)] *= inv_r;
+        m[(i, 2)] *= inv_r;
+    }
+    m
+}
+
+/// `J = -G_Θ⁻¹ G_x`, or `None` when a `G_Θ_i` is zero (a leg exactly
+/// stretched or folded, J unbounded).
+#[inline]
+pub(crate) fn jacobian_from<T: Real>(gx: &Matrix3<T>, gt: &Vector3<T>) -> Option<Matrix3<T>> {
     if gt.iter().any(|v| *v == T::zero()) {
         return None;
     }
@@ -151,13 +188,7 @@ pub(crate) fn jacobian_from<T: Real>(g: &Geometry<T>, gx: &Matrix3<T>, gt: &Vect
             j[(i, k)] = gx[(i, k)] * inv;
         }
     }
-    let inv_r = T::one() / g.r();
-    let mut scaled = j;
-    for i in 0..3 {
-        scaled[(i, 1)] *= inv_r;
-        scaled[(i, 2)] *= inv_r;
-    }
-    Some((j, condition_number(&scaled)))
+    Some(j)
 }
 
 impl<T: Real> Geometry<T> {
@@ -166,7 +197,7 @@ impl<T: Real> Geometry<T> {
     pub(crate) fn solve_with_derivatives(
         &self,
         pose: &ArmPose<T>,
-    ) -> Result<([T; 3], Matrix3<T>, Vector3<T>), KinematicsError<T>> {
+    ) -> Result<Derivatives<T>, KinematicsError<T>> {
         check_pose(pose)?;
         let t = PoseTrig::new(pose);
         let (a, b) = self.coefficients(pose.z_e, &t);
@@ -185,24 +216,37 @@ impl<T: Real> Geometry<T> {
     }
 
     /// The Jacobian `J = -G_Θ⁻¹ G_x` at a reachable pose (KINEMATICS.md),
-    /// with `G_x`, `G_Θ` and the scaled condition number. Errors: the pose is
-    /// unreachable ([`KinematicsError::Ik`]), or J does not exist because the
-    /// pose is exactly on the reachability boundary
-    /// ([`KinematicsError::NearSingular`] with an infinite/maximal condition).
+    /// with `G_x`, `G_Θ` and the scaled condition numbers. Errors: the pose
+    /// is unreachable ([`KinematicsError::Ik`]), or a leg is exactly
+    /// stretched or folded so that J does not exist
+    /// ([`KinematicsError::NearSingular`] with an infinite condition).
     pub fn jacobian(&self, pose: &ArmPose<T>) -> Result<ArmJacobian<T>, KinematicsError<T>> {
         let (angles, gx, gt) = self.solve_with_derivatives(pose)?;
-        let (j, condition) = jacobian_from(self, &gx, &gt)
-            .ok_or(KinematicsError::NearSingular { condition: infinity() })?;
-        Ok(ArmJacobian { j, g_x: gx, g_theta_diag: gt, condition, servo_angles_rad: angles })
+        let j = jacobian_from(&gx, &gt).ok_or(KinematicsError::NearSingular {
+            condition: infinity(),
+        })?;
+        let r = self.r();
+        Ok(ArmJacobian {
+            j,
+            g_x: gx,
+            g_theta_diag: gt,
+            condition: condition_number(&scaled_g_x(&gx, r)),
+            condition_j: condition_number(&scaled_g_x(&j, r)),
+            servo_angles_rad: angles,
+        })
     }
 
     /// `τ = J⁻ᵀ F` (virtual work, KINEMATICS.md): servo torques, N·m, that
     /// make the platform deliver the generalised force
     /// `F = (force along z_e [N], torque about θ_e [N·m], torque about ψ_e
-    /// [N·m])`. Refuses poses whose scaled condition exceeds
-    /// [`Geometry::max_condition`] (default
-    /// [`super::DEFAULT_MAX_CONDITION`]).
-    pub fn servo_torques(&self, pose: &ArmPose<T>, generalised_force: &Vector3<T>) -> Result<[T; 3], KinematicsError<T>> {
+    /// [N·m])`. Refuses poses whose scaled condition number
+    /// ([`ArmJacobian::condition`]) exceeds [`Geometry::max_condition`]
+    /// (default [`super::DEFAULT_MAX_CONDITION`]).
+    pub fn servo_torques(
+        &self,
+        pose: &ArmPose<T>,
+        generalised_force: &Vector3<T>,
+    ) -> Result<[T; 3], KinematicsError<T>> {
         check_force("generalised_force", generalised_force)?;
         let (_, gx, gt) = self.solve_with_derivatives(pose)?;
         self.torques_from(&gx, &gt, generalised_force)
@@ -224,19 +268,29 @@ impl<T: Real> Geometry<T> {
         self.torques_from(&gx, &gt, &f)
     }
 
-    fn torques_from(&self, gx: &Matrix3<T>, gt: &Vector3<T>, f: &Vector3<T>) -> Result<[T; 3], KinematicsError<T>> {
-        let (_, condition) =
-            jacobian_from(self, gx, gt).ok_or(KinematicsError::NearSingular { condition: infinity() })?;
-        if !(condition <= self.max_condition()) {
+    /// `τ = J⁻ᵀ F = -G_Θ G_x⁻ᵀ F`, refused when `cond(G̃_x)` exceeds the
+    /// threshold.
+    fn torques_from(
+        &self,
+        gx: &Matrix3<T>,
+        gt: &Vector3<T>,
+        f: &Vector3<T>,
+    ) -> Result<[T; 3], KinematicsError<T>> {
+        let condition = condition_number(&scaled_g_x(gx, self.r()));
+        if is_nan(condition) || condition > self.max_condition() {
             return Err(KinematicsError::NearSingular { condition });
         }
-        let inv = gx.try_inverse().ok_or(KinematicsError::NearSingular { condition })?;
+        let inv = gx.try_inverse().ok_or(KinematicsError::NearSingular {
+            condition: infinity(),
+        })?;
         let w = inv.transpose() * f;
         let tau = [-gt[0] * w[0], -gt[1] * w[1], -gt[2] * w[2]];
         if tau.iter().all(|v| v.is_finite()) {
             Ok(tau)
         } else {
-            Err(KinematicsError::NearSingular { condition })
+            Err(KinematicsError::NearSingular {
+                condition: infinity(),
+            })
         }
     }
 
@@ -257,7 +311,11 @@ impl<T: Real> Geometry<T> {
     pub fn tip_position_manipulator(&self, pose: &ArmPose<T>) -> Vector3<T> {
         let t = PoseTrig::new(pose);
         let d = self.tool_length();
-        Vector3::new(-self.r() * t.st * t.sp + d * t.st * t.cp, -d * t.sp, pose.z_e + d * t.ct * t.cp)
+        Vector3::new(
+            -self.r() * t.st * t.sp + d * t.st * t.cp,
+            -d * t.sp,
+            pose.z_e + d * t.ct * t.cp,
+        )
     }
 
     /// `J_tip = ∂p_tip/∂x`, `ṗ_tip = J_tip ẋ` (tip in M, parasitic x_e

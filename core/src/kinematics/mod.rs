@@ -51,13 +51,21 @@ impl<T: Real> ArmPose<T> {
     /// A pose from its coordinates.
     #[inline]
     pub fn new(z_e: T, theta_e: T, psi_e: T) -> Self {
-        Self { z_e, theta_e, psi_e }
+        Self {
+            z_e,
+            theta_e,
+            psi_e,
+        }
     }
 
     /// The centre of the paper's box (section III-B): z_e = 0.175 m, no tilt.
     #[inline]
     pub fn workspace_centre() -> Self {
-        Self { z_e: lit(0.175), theta_e: T::zero(), psi_e: T::zero() }
+        Self {
+            z_e: lit(0.175),
+            theta_e: T::zero(),
+            psi_e: T::zero(),
+        }
     }
 
     /// `(z_e, θ_e, ψ_e)` as a vector.
@@ -69,7 +77,11 @@ impl<T: Real> ArmPose<T> {
     /// The pose with coordinates `v = (z_e, θ_e, ψ_e)`.
     #[inline]
     pub fn from_vector(v: &Vector3<T>) -> Self {
-        Self { z_e: v[0], theta_e: v[1], psi_e: v[2] }
+        Self {
+            z_e: v[0],
+            theta_e: v[1],
+            psi_e: v[2],
+        }
     }
 }
 
@@ -79,9 +91,9 @@ impl<T: Real> ArmPose<T> {
 pub enum KinematicsError<T> {
     /// The pose is unreachable or not finite.
     Ik(IkError<T>),
-    /// The scaled condition number ([`ArmJacobian::condition`]) exceeds the
-    /// geometry's [`Geometry::max_condition`], or is infinite (the pose is
-    /// exactly on the reachability boundary or on a parallel singularity).
+    /// The scaled condition number of `G_x` ([`ArmJacobian::condition`])
+    /// exceeds the geometry's [`Geometry::max_condition`], or J or `G_x⁻¹`
+    /// does not exist (a leg exactly stretched or folded, or `det G_x = 0`).
     NearSingular {
         /// The condition number (`+∞` if J or `G_x⁻¹` does not exist).
         condition: T,
@@ -106,9 +118,14 @@ impl<T: fmt::Display> fmt::Display for KinematicsError<T> {
         match self {
             KinematicsError::Ik(e) => write!(f, "unreachable pose: {e}"),
             KinematicsError::NearSingular { condition } => {
-                write!(f, "pose is near a singularity (scaled condition number {condition})")
+                write!(
+                    f,
+                    "pose is near a singularity (scaled condition number {condition})"
+                )
             }
-            KinematicsError::NonFinite { field, value } => write!(f, "{field} is not finite ({value})"),
+            KinematicsError::NonFinite { field, value } => {
+                write!(f, "{field} is not finite ({value})")
+            }
         }
     }
 }

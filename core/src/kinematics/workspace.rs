@@ -8,7 +8,7 @@
 
 use super::geometry::{Geometry, Leg};
 use super::inverse::{check_pose, leg_angle, LegRoots, PoseTrig};
-use super::jacobian::{condition_number, constraint_derivatives, infinity};
+use super::jacobian::{condition_number, constraint_derivatives, scaled_g_x};
 use super::{ArmPose, IkError};
 use crate::scalar::{lit, Real};
 use nalgebra::Vector3;
@@ -28,7 +28,11 @@ impl<T: Real> WorkspaceBox<T> {
     /// The paper's box (section III-B): `0.13 <= z_e <= 0.22` m,
     /// `|θ_e|, |ψ_e| <= π/4`.
     pub fn paper() -> Self {
-        Self { z_min: lit(0.13), z_max: lit(0.22), tilt_max: T::frac_pi_4() }
+        Self {
+            z_min: lit(0.13),
+            z_max: lit(0.22),
+            tilt_max: T::frac_pi_4(),
+        }
     }
 
     /// Whether `pose` lies in the box (inclusive; NaN is outside).
@@ -43,7 +47,15 @@ impl<T: Real> WorkspaceBox<T> {
     /// `pose` with each coordinate clamped into the box (NaN stays NaN).
     #[inline]
     pub fn clamp(&self, pose: &ArmPose<T>) -> ArmPose<T> {
-        let c = |v: T, lo: T, hi: T| if v < lo { lo } else if v > hi { hi } else { v };
+        let c = |v: T, lo: T, hi: T| {
+            if v < lo {
+                lo
+            } else if v > hi {
+                hi
+            } else {
+                v
+            }
+        };
         ArmPose {
             z_e: c(pose.z_e, self.z_min, self.z_max),
             theta_e: c(pose.theta_e, -self.tilt_max, self.tilt_max),
@@ -74,12 +86,19 @@ pub struct Grid<T: Real> {
 impl<T: Real> Grid<T> {
     /// `n` points along each axis of `bounds`.
     pub fn cube(n: usize, bounds: WorkspaceBox<T>) -> Self {
-        Self { nz: n, ntheta: n, npsi: n, bounds }
+        Self {
+            nz: n,
+            ntheta: n,
+            npsi: n,
+            bounds,
+        }
     }
 
     /// Number of grid points (saturating).
     pub fn points(&self) -> usize {
-        self.nz.saturating_mul(self.ntheta).saturating_mul(self.npsi)
+        self.nz
+            .saturating_mul(self.ntheta)
+            .saturating_mul(self.npsi)
     }
 
     /// The `k`-th z_e value.
@@ -100,7 +119,11 @@ impl<T: Real> Grid<T> {
 
     /// The pose at index `[k (z_e), j (θ_e), i (ψ_e)]`.
     pub fn pose(&self, index: [usize; 3]) -> ArmPose<T> {
-        ArmPose { z_e: self.z_at(index[0]), theta_e: self.theta_at(index[1]), psi_e: self.psi_at(index[2]) }
+        ArmPose {
+            z_e: self.z_at(index[0]),
+            theta_e: self.theta_at(index[1]),
+            psi_e: self.psi_at(index[2]),
+        }
     }
 }
 
@@ -136,8 +159,8 @@ pub struct Sample<T: Real> {
     pub unit_force_torque_nm: Option<T>,
     /// Sign of `det G_x` at the "+" roots (0 when no angles or exactly zero).
     pub det_sign: i8,
-    /// Scaled condition number of J ([`super::ArmJacobian::condition`]),
-    /// when every leg closes; `+∞` on the reachability boundary.
+    /// Scaled condition number of `G_x` ([`super::ArmJacobian::condition`]),
+    /// when every leg closes (`+∞` where `det G_x = 0`).
     pub condition: Option<T>,
 }
 
@@ -194,9 +217,18 @@ fn unreachable_sample<T: Real>(index: [usize; 3], pose: ArmPose<T>, e: IkError<T
 }
 
 #[inline]
-fn eval<T: Real>(g: &Geometry<T>, index: [usize; 3], pose: ArmPose<T>, t: &PoseTrig<T>) -> Sample<T> {
+fn eval<T: Real>(
+    g: &Geometry<T>,
+    index: [usize; 3],
+    pose: ArmPose<T>,
+    t: &PoseTrig<T>,
+) -> Sample<T> {
     let (a, b) = g.coefficients(pose.z_e, t);
-    let roots = [g.leg_roots(a[0], b[0]), g.leg_roots(a[1], b[1]), g.leg_roots(a[2], b[2])];
+    let roots = [
+        g.leg_roots(a[0], b[0]),
+        g.leg_roots(a[1], b[1]),
+        g.leg_roots(a[2], b[2]),
+    ];
     let mut failure = None;
     for leg in Leg::ALL {
         if let Err(e) = leg_angle(g, leg, roots[leg.index()]) {
@@ -212,10 +244,19 @@ fn eval<T: Real>(g: &Geometry<T>, index: [usize; 3], pose: ArmPose<T>, t: &PoseT
                 angles[i] = plus;
                 sc[i] = (sin, cos);
             }
-            _ => return unreachable_sample(index, pose, failure.unwrap_or(IkError::Degenerate { leg: Leg::ALL[i] })),
+            _ => {
+                return unreachable_sample(
+                    index,
+                    pose,
+                    failure.unwrap_or(IkError::Degenerate { leg: Leg::ALL[i] }),
+                )
+            }
         }
     }
-    let margin = g.servo_margin(angles[0]).min(g.servo_margin(angles[1])).min(g.servo_margin(angles[2]));
+    let margin = g
+        .servo_margin(angles[0])
+        .min(g.servo_margin(angles[1]))
+        .min(g.servo_margin(angles[2]));
     let (gx, gt) = constraint_derivatives(g, t, &a, &b, &sc);
     let det = gx.determinant();
     let det_sign = if det > T::zero() {
@@ -225,34 +266,22 @@ fn eval<T: Real>(g: &Geometry<T>, index: [usize; 3], pose: ArmPose<T>, t: &PoseT
     } else {
         0
     };
-    // J̃ = -G_Θ⁻¹ G_x diag(1, 1/r, 1/r); τ for F = e_z: τ = -G_Θ G_x⁻ᵀ e_1.
-    let (condition, torque) = if gt.iter().all(|v| *v != T::zero()) {
-        let inv_r = T::one() / g.r();
-        let mut scaled = gx;
-        for i in 0..3 {
-            let k = -T::one() / gt[i];
-            scaled[(i, 0)] *= k;
-            scaled[(i, 1)] *= k * inv_r;
-            scaled[(i, 2)] *= k * inv_r;
-        }
-        let cond = condition_number(&scaled);
-        // J⁻¹ = diag(1, 1/r, 1/r) J̃⁻¹, so τ = J⁻ᵀ e_1 is row 0 of J̃⁻¹:
-        // the first row of the adjugate over the determinant.
-        let m = &scaled;
-        let det = m.determinant();
-        let torque = if cond.is_finite() {
-            let row = Vector3::new(
-                m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)],
-                m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],
-                m[(0, 1)] * m[(1, 2)] - m[(0, 2)] * m[(1, 1)],
-            ) / det;
-            Some(row.amax())
-        } else {
-            None
-        };
-        (cond, torque)
+    // cond(G̃_x), G̃_x = G_x diag(1, 1/r, 1/r); τ for F = e_1 (1 N along
+    // z_e): τ = -G_Θ G_x⁻ᵀ e_1, and row 0 of G_x⁻¹ is row 0 of G̃_x⁻¹, the
+    // first row of its adjugate over its determinant.
+    let m = scaled_g_x(&gx, g.r());
+    let condition = condition_number(&m);
+    let torque = if condition.is_finite() {
+        let inv_det = T::one() / m.determinant();
+        let row = [
+            m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)],
+            m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],
+            m[(0, 1)] * m[(1, 2)] - m[(0, 2)] * m[(1, 1)],
+        ];
+        let t = Vector3::new(gt[0] * row[0], gt[1] * row[1], gt[2] * row[2]) * inv_det;
+        Some(t.amax())
     } else {
-        (infinity(), None)
+        None
     };
     Sample {
         index,
@@ -279,7 +308,11 @@ pub fn sweep<T: Real, F: FnMut(&Sample<T>)>(geometry: &Geometry<T>, grid: &Grid<
             let (sp, cp) = psi.sin_cos();
             let t = PoseTrig { st, ct, sp, cp };
             for k in 0..grid.nz {
-                let pose = ArmPose { z_e: grid.z_at(k), theta_e: theta, psi_e: psi };
+                let pose = ArmPose {
+                    z_e: grid.z_at(k),
+                    theta_e: theta,
+                    psi_e: psi,
+                };
                 let s = match check_pose(&pose) {
                     Ok(()) => eval(geometry, [k, j, i], pose, &t),
                     Err(e) => unreachable_sample([k, j, i], pose, e),
@@ -336,6 +369,7 @@ pub fn analyse<T: Real>(geometry: &Geometry<T>, grid: &Grid<T>) -> WorkspaceSumm
     if s.points > 0 {
         s.reachable_fraction = nalgebra::convert(s.reachable as f64 / s.points as f64);
     }
-    s.crosses_singularity = s.det_sign_zero > 0 || (s.det_sign_positive > 0 && s.det_sign_negative > 0);
+    s.crosses_singularity =
+        s.det_sign_zero > 0 || (s.det_sign_positive > 0 && s.det_sign_negative > 0);
     s
 }

@@ -1,0 +1,315 @@
+//! What the baselines share: the configuration error, the vehicle checks, and
+//! the output stage (thrust decomposition, arm command, status, finiteness
+//! check) that makes every baseline's [`Command`] the same kind of data as the
+//! paper controller's.
+
+use apm_core::controller::ActiveSet;
+use apm_core::kinematics::ArmPose;
+use apm_core::laws::decomposition::{decompose, Decomposed, ThrustLimits, ThrustLimitsError};
+use apm_core::laws::manipulator::{
+    ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM, STIFF_TORQUE_CAP_NM,
+};
+use apm_core::laws::position_pd::PdError;
+use apm_core::scalar::{lit, Real};
+use apm_core::{Command, Setpoint, Status, StepError};
+use core::fmt;
+use nalgebra::Vector3;
+
+/// Why a baseline's configuration was refused; every variant carries the
+/// offending value.
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ConfigError<T> {
+    /// A quantity that must be positive and finite is not.
+    NotPositive {
+        /// The config field.
+        field: &'static str,
+        /// Its value.
+        value: T,
+    },
+    /// A quantity outside its documented range `[min, max]` (or `[min, max)`
+    /// where the field's doc says so).
+    OutOfRange {
+        /// The config field.
+        field: &'static str,
+        /// Its value.
+        value: T,
+        /// Lower bound.
+        min: T,
+        /// Upper bound.
+        max: T,
+    },
+    /// `0 < nominal_dt_s <= max_dt_s` violated.
+    TimeStep {
+        /// Nominal step, s.
+        nominal: T,
+        /// Largest step, s.
+        max: T,
+    },
+    /// Thrust limits.
+    Thrust(ThrustLimitsError<T>),
+    /// Translational PD gains (eq. 9 form).
+    PositionPd(PdError<T>),
+    /// The arm.
+    Manipulator(ManipulatorError<T>),
+    /// Contact-detection thresholds: need `0 <= off < on < set force`.
+    Hysteresis {
+        /// Leave-contact threshold, N.
+        off: T,
+        /// Enter-contact threshold, N.
+        on: T,
+        /// Set force, N.
+        set_force: T,
+    },
+    /// The contact normal is zero or not finite: its norm.
+    ContactNormal {
+        /// ‖n‖.
+        norm: T,
+    },
+    /// A sampled loop is unstable at the nominal step: its spectral radius.
+    UnstableLoop {
+        /// Which loop.
+        field: &'static str,
+        /// Spectral radius (>= 1).
+        spectral_radius: T,
+    },
+}
+
+impl<T: fmt::Display + fmt::Debug> fmt::Display for ConfigError<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ConfigError::NotPositive { field, value } => write!(f, "{field} {value} must be positive and finite"),
+            ConfigError::OutOfRange { field, value, min, max } => {
+                write!(f, "{field} {value} is not in [{min}, {max}]")
+            }
+            ConfigError::TimeStep { nominal, max } => {
+                write!(f, "need 0 < nominal_dt_s ({nominal}) <= max_dt_s ({max})")
+            }
+            ConfigError::Thrust(e) => write!(f, "thrust: {e}"),
+            ConfigError::PositionPd(e) => write!(f, "position_pd: {e}"),
+            ConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
+            ConfigError::Hysteresis { off, on, set_force } => write!(
+                f,
+                "need 0 <= contact_off_n ({off}) < contact_on_n ({on}) < set_force_n ({set_force})"
+            ),
+            ConfigError::ContactNormal { norm } => {
+                write!(f, "contact_normal_world has norm {norm}; it must be finite and non-zero")
+            }
+            ConfigError::UnstableLoop { field, spectral_radius } => write!(
+                f,
+                "{field}: the sampled loop is unstable at nominal_dt_s (spectral radius {spectral_radius})"
+            ),
+        }
+    }
+}
+
+impl<T: fmt::Display + fmt::Debug> core::error::Error for ConfigError<T> {}
+
+/// Positive and finite, else [`ConfigError::NotPositive`].
+pub(crate) fn positive<T: Real>(field: &'static str, value: T) -> Result<T, ConfigError<T>> {
+    if value.is_finite() && value > T::zero() {
+        Ok(value)
+    } else {
+        Err(ConfigError::NotPositive { field, value })
+    }
+}
+
+/// In `[min, max]`, else [`ConfigError::OutOfRange`] (NaN is out of range).
+pub(crate) fn in_range<T: Real>(field: &'static str, value: T, min: T, max: T) -> Result<T, ConfigError<T>> {
+    if value >= min && value <= max {
+        Ok(value)
+    } else {
+        Err(ConfigError::OutOfRange { field, value, min, max })
+    }
+}
+
+/// The vehicle figures every baseline carries.
+pub(crate) fn validate_vehicle<T: Real>(
+    mass_kg: T,
+    gravity_mps2: T,
+    nominal_dt_s: T,
+    max_dt_s: T,
+    thrust: &ThrustLimits<T>,
+) -> Result<(), ConfigError<T>> {
+    positive("mass_kg", mass_kg)?;
+    positive("gravity_mps2", gravity_mps2)?;
+    if !(nominal_dt_s > T::zero() && nominal_dt_s <= max_dt_s && max_dt_s.is_finite()) {
+        return Err(ConfigError::TimeStep { nominal: nominal_dt_s, max: max_dt_s });
+    }
+    thrust.validate().map_err(ConfigError::Thrust)
+}
+
+/// The arm command for a config, validated.
+pub(crate) fn arm<T: Real>(config: &ManipulatorConfig<T>) -> Result<ManipulatorCommand<T>, ConfigError<T>> {
+    ManipulatorCommand::new(config).map_err(ConfigError::Manipulator)
+}
+
+/// The paper's torque caps: stiff 0.28 N·m or compliant 0.06 N·m on all
+/// three servos.
+pub fn arm_caps<T: Real>(stiff: bool) -> [T; 3] {
+    [lit(if stiff { STIFF_TORQUE_CAP_NM } else { COMPLIANT_TORQUE_CAP_NM }); 3]
+}
+
+/// Rejects a non-finite desired arm pose (the only part of the setpoint a
+/// NaN-tolerant law still checks).
+pub(crate) fn check_arm_setpoint<T: Real>(sp: &Setpoint<T>) -> Result<(), StepError<T>> {
+    if let Some(ee) = &sp.ee_desired {
+        for (field, value) in [
+            ("setpoint.ee_desired.z_e", ee.z_e),
+            ("setpoint.ee_desired.theta_e", ee.theta_e),
+            ("setpoint.ee_desired.psi_e", ee.psi_e),
+        ] {
+            if !value.is_finite() {
+                return Err(StepError::NonFinite { field, value });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The status of a step, with the paper controller's precedence: arm held,
+/// then saturated, else nominal.
+pub(crate) fn status(arm_held: bool, active: ActiveSet) -> Status {
+    if arm_held {
+        Status::ArmHeld
+    } else if !active.is_empty() {
+        Status::Saturated
+    } else {
+        Status::Nominal
+    }
+}
+
+/// Whether `Λ` points straight down (no horizontal part, `Λ_z <= 0`): the one
+/// input whose tilt limiting has no horizontal direction to keep (core's
+/// `ThrustLimits::limit` divides by `‖Λ_xy‖ = 0` there).
+fn straight_down<T: Real>(lam: &Vector3<T>) -> bool {
+    lam.x == T::zero() && lam.y == T::zero() && lam.z <= T::zero()
+}
+
+/// [`ThrustLimits::limit`], with a straight-down `Λ` mapped to the level
+/// minimum thrust (bits: minimum thrust and tilt).
+pub(crate) fn safe_limit<T: Real>(limits: &ThrustLimits<T>, lam: &Vector3<T>) -> (Vector3<T>, ActiveSet) {
+    if straight_down(lam) {
+        let mut active = ActiveSet::default();
+        active.insert(ActiveSet::THRUST_MIN);
+        active.insert(ActiveSet::THRUST_TILT);
+        (Vector3::new(T::zero(), T::zero(), limits.min_thrust_n), active)
+    } else {
+        limits.limit(lam)
+    }
+}
+
+/// The decomposition of `Λ` for `yaw` (the same inner-loop interface as the
+/// paper's), or the typed output error; a straight-down `Λ` gives the level
+/// minimum thrust (see [`safe_limit`]).
+pub(crate) fn decompose_or_err<T: Real>(
+    lam: &Vector3<T>,
+    yaw: T,
+    limits: &ThrustLimits<T>,
+) -> Result<Decomposed<T>, StepError<T>> {
+    let down = straight_down(lam);
+    let input = if down { Vector3::zeros() } else { *lam };
+    let mut d = decompose(&input, yaw, limits).ok_or(StepError::NonFiniteOutput { field: "thrust_vector" })?;
+    if down {
+        d.active.insert(ActiveSet::THRUST_TILT);
+    }
+    Ok(d)
+}
+
+/// The arm output for the setpoint's desired pose (or the default one).
+pub(crate) fn arm_output<T: Real>(arm: &ManipulatorCommand<T>, sp: &Setpoint<T>) -> ArmOutput<T> {
+    arm.command(sp.ee_desired.as_ref())
+}
+
+fn finite3<T: Real>(v: &Vector3<T>) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+fn finite_pose<T: Real>(p: &ArmPose<T>) -> bool {
+    p.z_e.is_finite() && p.theta_e.is_finite() && p.psi_e.is_finite()
+}
+
+/// Every field of a command finite, else the first that is not (the step then
+/// commits nothing).
+pub(crate) fn check_command<T: Real>(c: &Command<T>) -> Result<(), StepError<T>> {
+    let checks: [(&'static str, bool); 10] = [
+        ("thrust_n", c.thrust_n.is_finite()),
+        ("attitude_rpy", c.attitude_rpy.iter().all(|x| x.is_finite())),
+        ("thrust_vector_world", finite3(&c.thrust_vector_world)),
+        ("reference_position_world", finite3(&c.reference_position_world)),
+        ("reference_velocity_world", finite3(&c.reference_velocity_world)),
+        ("reference_yaw", c.reference_yaw.is_finite()),
+        ("force_estimate_world", finite3(&c.force_estimate_world)),
+        ("torque_estimate_world", finite3(&c.torque_estimate_world)),
+        ("arm_pose", finite_pose(&c.arm_pose)),
+        (
+            "servo_angles_rad",
+            c.servo_angles_rad.iter().chain(c.torque_caps_nm.iter()).all(|x| x.is_finite()),
+        ),
+    ];
+    for (field, ok) in checks {
+        if !ok {
+            return Err(StepError::NonFiniteOutput { field });
+        }
+    }
+    Ok(())
+}
+
+/// Spectral radius of a real 2×2 matrix `[[a, b], [c, d]]`.
+pub(crate) fn spectral_radius_2x2<T: Real>(a: T, b: T, c: T, d: T) -> T {
+    let two = lit::<T>(2.0);
+    let tr = a + d;
+    let det = a * d - b * c;
+    let disc = tr * tr / lit(4.0) - det;
+    if disc >= T::zero() {
+        let s = disc.sqrt();
+        ((tr / two) + s).abs().max(((tr / two) - s).abs())
+    } else {
+        det.abs().sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_checks_carry_the_value() {
+        assert_eq!(positive("x", -1.0), Err(ConfigError::NotPositive { field: "x", value: -1.0 }));
+        assert!(positive("x", f64::INFINITY).is_err());
+        assert!(in_range("y", f64::NAN, 0.0, 1.0).is_err());
+        assert_eq!(in_range("y", 0.5, 0.0, 1.0), Ok(0.5));
+    }
+
+    #[test]
+    fn spectral_radius_of_known_matrices() {
+        assert!((spectral_radius_2x2(0.5f64, 0.0, 0.0, -0.9) - 0.9).abs() < 1e-12);
+        // Rotation by any angle scaled by 0.7: complex pair of modulus 0.7.
+        let (s, c) = 0.3f64.sin_cos();
+        assert!((spectral_radius_2x2(0.7 * c, -0.7 * s, 0.7 * s, 0.7 * c) - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn straight_down_thrust_is_the_level_minimum_not_nan() {
+        let limits = ThrustLimits { min_thrust_n: 3.0, max_thrust_n: 80.0, max_tilt_rad: 0.6 };
+        let d = decompose_or_err(&Vector3::new(0.0, 0.0, -50.0), 0.4, &limits).unwrap();
+        assert_eq!(d.thrust_n, 3.0);
+        assert_eq!(d.attitude_rpy, [0.0, 0.0, 0.4]);
+        assert!(d.active.contains(ActiveSet::THRUST_TILT) && d.active.contains(ActiveSet::THRUST_MIN));
+        let (v, a) = safe_limit(&limits, &Vector3::new(0.0, 0.0, -50.0));
+        assert_eq!(v, Vector3::new(0.0, 0.0, 3.0));
+        assert!(a.contains(ActiveSet::THRUST_TILT));
+        // Anything else is core's limit, untouched.
+        let lam = Vector3::new(1.0, 2.0, 30.0);
+        assert_eq!(safe_limit(&limits, &lam), limits.limit(&lam));
+    }
+
+    #[test]
+    fn status_precedence() {
+        let mut a = ActiveSet::default();
+        assert_eq!(status(false, a), Status::Nominal);
+        a.insert(ActiveSet::THRUST_TILT);
+        assert_eq!(status(false, a), Status::Saturated);
+        assert_eq!(status(true, a), Status::ArmHeld);
+    }
+}

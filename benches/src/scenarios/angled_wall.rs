@@ -1,0 +1,89 @@
+//! `angled-wall` (paper section V-C, fig. 10): the `wall` turned 15° about z
+//! through the point the tip first touches, with a magnetic tip, approached
+//! along x; yaw state shaping (eq. 12) lets the base turn towards it.
+//!
+//! Timeline (assumed, after fig. 10): the `wall` approach (x_d 0.2 m behind
+//! the touching point over 3-12 s, hold to 25 s, back over 25-30 s); the
+//! magnet (5 N pull-off) holds until the retreat pulls harder; the run ends
+//! at 36 s. Steady yaw is the mean over 18-25 s.
+
+use super::wall::{approach_setpoint, contact_metrics, label_suffix, wall_plant, BEHIND_M, MAGNET_DEFAULT_N};
+use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
+use crate::registry::Entry;
+use crate::sim::{max_over, mean_over, simulate, true_rpy};
+use apm_core::rotation::wrap_pi;
+
+/// Scenario name.
+pub const NAME: &str = "angled-wall";
+/// One line.
+pub const SUMMARY: &str = "the wall turned 15° about z, magnetic tip, yaw shaping (fig. 10: steady yaw ≈6°)";
+/// The wall's turn about z, rad.
+pub const WALL_YAW_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+/// Steady window, s.
+pub const STEADY: (f64, f64) = (18.0, 25.0);
+/// Run length, s.
+pub const DURATION_S: f64 = 36.0;
+
+/// The paper's figure: ≈6° of the wall's ≈15° (fig. 10).
+pub const PAPER: &[(&str, &str)] = &[("steady_yaw_rad", "≈0.105 (6° of 15°, fig. 10)")];
+
+/// Report columns.
+pub const REPORT: &[&str] = &[
+    "steady_yaw_rad",
+    "steady_reference_yaw_rad",
+    "yaw_fraction_of_wall",
+    "contact_x_minus_xd_m",
+    "mean_contact_force_n",
+    "magnet_release_s",
+    "max_abs_yaw_after_release_rad",
+];
+
+/// Every controller as registered; controllers with yaw shaping also with
+/// K_ψ 1.2 and 3 (a lower K_ψ should turn further).
+pub fn variants(entry: &'static Entry) -> Vec<ScenarioOptions> {
+    let mut v = vec![ScenarioOptions::default()];
+    if has_yaw_shaping(entry) {
+        for k in [1.2, 3.0] {
+            v.push(ScenarioOptions { yaw_shaping_stiffness: Some(k), ..ScenarioOptions::default() });
+        }
+    }
+    v
+}
+
+/// Whether the entry's default configuration has yaw shaping switched on.
+pub fn has_yaw_shaping(entry: &'static Entry) -> bool {
+    let Ok(text) = entry.default_config_toml() else { return false };
+    let Ok(v) = text.parse::<toml::Table>() else { return false };
+    v.get("yaw_shaping").and_then(|s| s.get("enabled")).and_then(|e| e.as_bool()).unwrap_or(false)
+}
+
+/// Runs the scenario.
+pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
+    let mut controller = build(entry, options)?;
+    let (plant, setup) = wall_plant(options.seed, WALL_YAW_RAD, Some(MAGNET_DEFAULT_N))?;
+    let x_final = setup.x_touch + BEHIND_M;
+    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |t| approach_setpoint(x_final, t), |_, _| {})?;
+    let r = &run.records;
+    let (a, b) = STEADY;
+    let yaw = mean_over(r, a, b, |r| true_rpy(r)[2]);
+    let release = r
+        .windows(2)
+        .find(|w| w[0].magnet_attached && !w[1].magnet_attached && w[1].time_s > b)
+        .map_or(f64::NAN, |w| w[1].time_s);
+    let after = if release.is_finite() {
+        max_over(r, release, release + 3.0, |r| wrap_pi(true_rpy(r)[2]).abs())
+    } else {
+        f64::NAN
+    };
+    let mut metrics = vec![
+        ("wall_yaw_rad", WALL_YAW_RAD),
+        ("steady_yaw_rad", yaw),
+        ("steady_reference_yaw_rad", mean_over(r, a, b, |r| r.command.reference_yaw)),
+        ("yaw_fraction_of_wall", yaw / WALL_YAW_RAD),
+        ("magnet_release_s", release),
+        ("max_abs_yaw_after_release_rad", after),
+    ];
+    metrics.extend(contact_metrics(&run));
+    let label = format!("angled-wall{}", label_suffix(options));
+    Ok(outcome(NAME, entry, options, metrics, vec![(label, run)]))
+}

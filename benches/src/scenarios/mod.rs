@@ -1,0 +1,271 @@
+//! The paper's experiments (section V) as closed-loop scenarios, one file
+//! each. Every scenario runs one registered controller against the plant of
+//! [`apm_core::plant`] and returns named metrics in SI units plus the time
+//! series it was computed from.
+//!
+//! | name | paper | what is measured |
+//! | --- | --- | --- |
+//! | `string-pull` | fig. 6 | force in y at the CoM while hovering |
+//! | `yaw-pull` | fig. 7 | string at the tool tip, a torque about z |
+//! | `yaw-shaping` | fig. 8 | ψ_r shaped by ψ under a yaw torque |
+//! | `wall` | fig. 9 | vertical wall, x_d behind it, base × arm compliance |
+//! | `angled-wall` | fig. 10 | the wall turned 15° about z |
+//! | `tracking` | Table I | 16 approaches to a vertical target |
+
+pub mod angled_wall;
+pub mod string_pull;
+pub mod tracking;
+pub mod wall;
+pub mod yaw_pull;
+pub mod yaw_shaping;
+
+use crate::registry::{BuildError, BuildOptions, Compliance, Entry};
+use crate::sim::{Run, SimError};
+use apm_core::plant::StepRecord;
+
+/// Options of one scenario run (the CLI's flags).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ScenarioOptions {
+    /// Seed of the plant's random streams.
+    pub seed: u64,
+    /// Base compliance override (`wall`, `angled-wall`).
+    pub base: Option<Compliance>,
+    /// Arm compliance override.
+    pub arm: Option<Compliance>,
+    /// A TOML configuration for the controller.
+    pub config_toml: Option<String>,
+    /// Yaw-shaping stiffness K_ψ override (turns shaping on).
+    pub yaw_shaping_stiffness: Option<f64>,
+}
+
+impl ScenarioOptions {
+    /// The default seed of every scenario.
+    pub const DEFAULT_SEED: u64 = 1;
+
+    /// The registry options these scenario options ask for.
+    pub fn build_options(&self) -> BuildOptions {
+        BuildOptions {
+            config_toml: self.config_toml.clone(),
+            base: self.base,
+            arm: self.arm,
+            yaw_shaping: self.yaw_shaping_stiffness.map(|_| true),
+            yaw_shaping_stiffness: self.yaw_shaping_stiffness,
+            ..BuildOptions::default()
+        }
+    }
+
+    /// A short label of the overrides, e.g. `"base stiff, arm compliant"`
+    /// (empty without overrides).
+    pub fn variant_label(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(b) = self.base {
+            parts.push(format!("base {}", b.as_str()));
+        }
+        if let Some(a) = self.arm {
+            parts.push(format!("arm {}", a.as_str()));
+        }
+        if let Some(k) = self.yaw_shaping_stiffness {
+            parts.push(format!("K_psi {k}"));
+        }
+        parts.join(", ")
+    }
+}
+
+/// A labelled time series (one simulation) of a scenario.
+#[derive(Clone, Debug)]
+pub struct Trace {
+    /// Label, used in file names (`[a-z0-9-]`).
+    pub label: String,
+    /// The records.
+    pub records: Vec<StepRecord<f64>>,
+}
+
+/// What one scenario run produced.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// Scenario name.
+    pub scenario: &'static str,
+    /// Controller name.
+    pub controller: &'static str,
+    /// Overrides applied (see [`ScenarioOptions::variant_label`]).
+    pub variant: String,
+    /// Seed.
+    pub seed: u64,
+    /// Named metrics, SI units, in a stable order.
+    pub metrics: Vec<(&'static str, f64)>,
+    /// The simulations behind the metrics.
+    pub traces: Vec<Trace>,
+    /// Simulated seconds, all simulations together.
+    pub sim_s: f64,
+    /// Wall-clock seconds spent simulating.
+    pub wall_s: f64,
+}
+
+impl Outcome {
+    /// The metric called `name`.
+    pub fn metric(&self, name: &str) -> Option<f64> {
+        self.metrics.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+    }
+
+    /// The `--json` object: scenario, controller, seed, variant, metrics
+    /// (a flat map of numbers; non-finite values become null).
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        for (k, v) in &self.metrics {
+            m.insert((*k).to_string(), serde_json::Number::from_f64(*v).map_or(serde_json::Value::Null, Into::into));
+        }
+        serde_json::json!({
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "seed": self.seed,
+            "variant": self.variant,
+            "metrics": m,
+        })
+    }
+}
+
+/// Why a scenario did not produce metrics.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The controller refused the options (or its configuration).
+    #[error("{0}")]
+    Build(#[from] BuildError),
+    /// The simulation failed.
+    #[error("{0}")]
+    Sim(#[from] SimError),
+}
+
+impl ScenarioError {
+    /// Whether the controller simply lacks the mode asked for (skipped, not
+    /// a failure, in `apm reproduce`).
+    pub fn is_unsupported(&self) -> bool {
+        matches!(self, ScenarioError::Build(BuildError::Unsupported { .. }))
+    }
+}
+
+/// One scenario of the list.
+pub struct Scenario {
+    /// Name on the command line.
+    pub name: &'static str,
+    /// One line for `apm list` and the report.
+    pub summary: &'static str,
+    /// The paper's figure or table.
+    pub figure: &'static str,
+    /// The paper's own figures for our metrics, where it gives one.
+    pub paper_values: &'static [(&'static str, &'static str)],
+    /// The metric columns the report shows, in order.
+    pub report_metrics: &'static [&'static str],
+    /// The option sets `apm reproduce` runs for a controller (the seed is
+    /// set by the caller).
+    pub reproduce_variants: fn(&'static Entry) -> Vec<ScenarioOptions>,
+    run: fn(&'static Entry, &ScenarioOptions) -> Result<Outcome, ScenarioError>,
+}
+
+impl Scenario {
+    /// Runs the scenario for `entry`.
+    pub fn run(&self, entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
+        (self.run)(entry, options)
+    }
+}
+
+fn defaults_only(_: &'static Entry) -> Vec<ScenarioOptions> {
+    vec![ScenarioOptions::default()]
+}
+
+/// Every scenario, in report order.
+pub static SCENARIOS: &[Scenario] = &[
+    Scenario {
+        name: string_pull::NAME,
+        summary: string_pull::SUMMARY,
+        figure: "fig. 6",
+        paper_values: string_pull::PAPER,
+        report_metrics: string_pull::REPORT,
+        reproduce_variants: defaults_only,
+        run: string_pull::run,
+    },
+    Scenario {
+        name: yaw_pull::NAME,
+        summary: yaw_pull::SUMMARY,
+        figure: "fig. 7",
+        paper_values: yaw_pull::PAPER,
+        report_metrics: yaw_pull::REPORT,
+        reproduce_variants: defaults_only,
+        run: yaw_pull::run,
+    },
+    Scenario {
+        name: yaw_shaping::NAME,
+        summary: yaw_shaping::SUMMARY,
+        figure: "fig. 8",
+        paper_values: yaw_shaping::PAPER,
+        report_metrics: yaw_shaping::REPORT,
+        reproduce_variants: defaults_only,
+        run: yaw_shaping::run,
+    },
+    Scenario {
+        name: wall::NAME,
+        summary: wall::SUMMARY,
+        figure: "fig. 9",
+        paper_values: wall::PAPER,
+        report_metrics: wall::REPORT,
+        reproduce_variants: wall::variants,
+        run: wall::run,
+    },
+    Scenario {
+        name: angled_wall::NAME,
+        summary: angled_wall::SUMMARY,
+        figure: "fig. 10",
+        paper_values: angled_wall::PAPER,
+        report_metrics: angled_wall::REPORT,
+        reproduce_variants: angled_wall::variants,
+        run: angled_wall::run,
+    },
+    Scenario {
+        name: tracking::NAME,
+        summary: tracking::SUMMARY,
+        figure: "Table I",
+        paper_values: tracking::PAPER,
+        report_metrics: tracking::REPORT,
+        reproduce_variants: defaults_only,
+        run: tracking::run,
+    },
+];
+
+/// Every scenario.
+pub fn all() -> &'static [Scenario] {
+    SCENARIOS
+}
+
+/// The scenario called `name`.
+pub fn find(name: &str) -> Option<&'static Scenario> {
+    SCENARIOS.iter().find(|s| s.name == name)
+}
+
+/// Builds `entry` with `options`.
+pub(crate) fn build(
+    entry: &'static Entry,
+    options: &ScenarioOptions,
+) -> Result<crate::registry::BoxedController, ScenarioError> {
+    Ok(entry.build(&options.build_options())?.controller)
+}
+
+/// An [`Outcome`] from the runs and metrics.
+pub(crate) fn outcome(
+    scenario: &'static str,
+    entry: &'static Entry,
+    options: &ScenarioOptions,
+    metrics: Vec<(&'static str, f64)>,
+    runs: Vec<(String, Run)>,
+) -> Outcome {
+    let sim_s = runs.iter().map(|(_, r)| r.sim_s).sum();
+    let wall_s = runs.iter().map(|(_, r)| r.wall_s).sum();
+    Outcome {
+        scenario,
+        controller: entry.name,
+        variant: options.variant_label(),
+        seed: options.seed,
+        metrics,
+        traces: runs.into_iter().map(|(label, r)| Trace { label, records: r.records }).collect(),
+        sim_s,
+        wall_s,
+    }
+}

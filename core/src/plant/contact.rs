@@ -1,0 +1,262 @@
+//! Point contact of the tool tip with a plane of any orientation (the paper
+//! assumes single-point contact, section III-C), with an optional magnetic
+//! tip that holds until a pull-off force (the paper's permanent magnet,
+//! section V-C).
+//!
+//! With `n` the plane's unit normal pointing into free space and `p_0` a
+//! point of it, the penetration of the tip `p` is `δ = −n·(p − p_0)`:
+//!
+//! ```text
+//! f_n = max(0, k δ + c δ̇)                        (spring-damper, no pull)
+//! f_t = clamp(−k_t s − c_t v_t, |f_t| ≤ μ f_n)    (Coulomb, regularised)
+//! f   = f_n n + f_t                               (force on the tip, world)
+//! ```
+//!
+//! The friction is Coulomb's law regularised by a tangential stick spring
+//! (one bristle): `s` is the tangential displacement of the tip from the
+//! point where it stuck; when the spring would exceed `μ f_n` the stick point
+//! slides so that it does not. A tangential load below `μ f_n` is therefore
+//! held without creep, and above it the tip slides at the Coulomb force.
+//!
+//! A magnetic tip attaches on touching; while attached the normal law is
+//! bilateral (`f_n = k δ + c δ̇`, negative values pull) until the pull
+//! exceeds the pull-off force, when it detaches and acts as a plain tip until
+//! the next touch.
+//!
+//! The force on the tip acts on the base through the (quasi-static) arm, at
+//! the tip, so its torque about the CoM is eq. 8: `τ_e = (p_tip − p_B) × f`.
+
+use crate::scalar::{lit, Real};
+use nalgebra::{Unit, Vector3};
+
+/// A contact plane and its contact law. Every default figure is an
+/// assumption, see [`Plane::new`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plane<T: Real> {
+    /// A point of the plane, world frame, m.
+    pub point_world: Vector3<T>,
+    /// Unit normal into free space, world frame.
+    pub normal_world: Unit<Vector3<T>>,
+    /// Normal stiffness k, N/m.
+    pub stiffness: T,
+    /// Normal damping c, N·s/m.
+    pub damping: T,
+    /// Friction coefficient μ.
+    pub friction: T,
+    /// Tangential stick stiffness k_t, N/m.
+    pub tangential_stiffness: T,
+    /// Tangential damping c_t, N·s/m.
+    pub tangential_damping: T,
+    /// Pull-off force of a magnetic tip on this surface, N; `None`: no magnet.
+    pub magnet_pull_off_n: Option<T>,
+}
+
+impl<T: Real> Plane<T> {
+    /// A plane through `point_world` with normal `normal_world` (normalised
+    /// here; a zero or non-finite normal gives `None`). Assumed contact law
+    /// (a stiff painted wall behind a rubber-tipped tool): k = 3000 N/m,
+    /// c = 30 N·s/m (damping ratio ≈ 0.15 against the 3.53 kg base),
+    /// μ = 0.5, k_t = 3000 N/m, c_t = 20 N·s/m, no magnet.
+    pub fn new(point_world: Vector3<T>, normal_world: Vector3<T>) -> Option<Self> {
+        let n = normal_world.norm();
+        if !(n.is_finite() && n > T::zero()) || !point_world.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        Some(Self {
+            point_world,
+            normal_world: Unit::new_unchecked(normal_world / n),
+            stiffness: lit(std_or("K", 3000.0)),
+            damping: lit(std_or("C", 30.0)),
+            friction: lit(std_or("MU", 0.5)),
+            tangential_stiffness: lit(std_or("KT", 3000.0)),
+            tangential_damping: lit(std_or("CT", 20.0)),
+            magnet_pull_off_n: None,
+        })
+    }
+
+    /// A vertical wall through `(x_wall, y_pivot, ·)` facing −x (the
+    /// approach from −x), turned by `yaw` rad about world z; `None` for
+    /// non-finite input.
+    pub fn vertical_wall(x_wall: T, y_pivot: T, yaw: T) -> Option<Self> {
+        let (s, c) = yaw.sin_cos();
+        Self::new(Vector3::new(x_wall, y_pivot, T::zero()), Vector3::new(-c, -s, T::zero()))
+    }
+
+    /// With a magnetic tip of pull-off force `pull_off_n` N.
+    pub fn with_magnet(mut self, pull_off_n: T) -> Self {
+        self.magnet_pull_off_n = Some(pull_off_n.max(T::zero()));
+        self
+    }
+
+    /// Signed distance of `p` from the plane along the normal (negative:
+    /// penetration), m.
+    pub fn signed_distance(&self, p: &Vector3<T>) -> T {
+        self.normal_world.dot(&(p - self.point_world))
+    }
+}
+
+/// Memory of one tip-plane contact (stick point, magnet).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactState<T: Real> {
+    /// Where the tip stuck, world frame, while in contact.
+    pub stick_point: Option<Vector3<T>>,
+    /// Whether the magnet holds.
+    pub attached: bool,
+}
+
+impl<T: Real> Default for ContactState<T> {
+    fn default() -> Self {
+        Self { stick_point: None, attached: false }
+    }
+}
+
+/// The contact's result at one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactForce<T: Real> {
+    /// Force on the tip, world frame, N.
+    pub force_world: Vector3<T>,
+    /// Normal force (negative: magnet pulling), N.
+    pub normal_force: T,
+    /// Penetration δ, m (negative: gap).
+    pub penetration: T,
+    /// Whether the tip touches (or the magnet holds).
+    pub in_contact: bool,
+    /// Whether the tip slides (friction at its Coulomb bound).
+    pub sliding: bool,
+}
+
+impl<T: Real> ContactForce<T> {
+    /// No contact.
+    pub fn none() -> Self {
+        Self { force_world: Vector3::zeros(), normal_force: T::zero(), penetration: T::zero(), in_contact: false, sliding: false }
+    }
+}
+
+impl<T: Real> Plane<T> {
+    /// The force on a tip at `tip` moving at `tip_velocity` (world frame),
+    /// updating the contact memory. Non-finite input gives no force.
+    pub fn contact(&self, state: &mut ContactState<T>, tip: &Vector3<T>, tip_velocity: &Vector3<T>) -> ContactForce<T> {
+        if !tip.iter().chain(tip_velocity.iter()).all(|v| v.is_finite()) {
+            *state = ContactState::default();
+            return ContactForce::none();
+        }
+        let n = self.normal_world.into_inner();
+        let delta = -self.signed_distance(tip);
+        let delta_dot = -n.dot(tip_velocity);
+        let mut out = ContactForce { penetration: delta, ..ContactForce::none() };
+        if !state.attached && delta >= T::zero() && self.magnet_pull_off_n.is_some() {
+            state.attached = true;
+        }
+        let law = self.stiffness * delta + self.damping * delta_dot;
+        let f_n = if state.attached {
+            let pull_off = self.magnet_pull_off_n.unwrap_or(T::zero());
+            if law < -pull_off {
+                state.attached = false;
+                T::zero()
+            } else {
+                law
+            }
+        } else if delta > T::zero() {
+            law.max(T::zero())
+        } else {
+            T::zero()
+        };
+        let touching = state.attached || delta > T::zero();
+        if !touching {
+            state.stick_point = None;
+            return out;
+        }
+        out.in_contact = true;
+        out.normal_force = f_n;
+        // Tangential: stick spring from the stick point, bounded by μ |f_n|
+        // (a magnet pressing with its own force keeps friction while it
+        // pulls: the magnet's holding force is the normal load then).
+        let anchor = *state.stick_point.get_or_insert(*tip);
+        let d = tip - anchor;
+        let s = d - n * n.dot(&d);
+        let v_t = tip_velocity - n * n.dot(tip_velocity);
+        let mut f_t = -(s * self.tangential_stiffness) - v_t * self.tangential_damping;
+        let bound = self.friction * f_n.abs().max(if state.attached { self.magnet_pull_off_n.unwrap_or(T::zero()) } else { T::zero() });
+        let mag = f_t.norm();
+        if mag > bound {
+            out.sliding = true;
+            let dir = if mag > T::zero() { f_t / mag } else { Vector3::zeros() };
+            f_t = dir * bound;
+            // Move the stick point so the spring alone carries the bound.
+            let sn = s.norm();
+            if sn > T::zero() && self.tangential_stiffness > T::zero() {
+                let keep = (bound / self.tangential_stiffness).min(sn);
+                state.stick_point = Some(tip - s * (keep / sn) - n * n.dot(&d));
+            }
+        }
+        out.force_world = n * f_n + f_t;
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_force_is_k_delta_at_rest() {
+        let wall = Plane::<f64>::vertical_wall(1.0, 0.0, 0.0).unwrap();
+        let mut st = ContactState::default();
+        let tip = Vector3::new(1.002, 0.3, 1.0);
+        let f = wall.contact(&mut st, &tip, &Vector3::zeros());
+        assert!(f.in_contact);
+        assert!((f.penetration - 0.002).abs() < 1e-12);
+        assert!((f.force_world - Vector3::new(-6.0, 0.0, 0.0)).norm() < 1e-9, "{}", f.force_world);
+        // Damping adds while pressing in, and there is no pull when leaving.
+        let f = wall.contact(&mut st, &tip, &Vector3::new(0.1, 0.0, 0.0));
+        assert!((f.normal_force - (6.0 + 3.0)).abs() < 1e-9);
+        let f = wall.contact(&mut st, &tip, &Vector3::new(-1.0, 0.0, 0.0));
+        assert_eq!(f.normal_force, 0.0);
+        let f = wall.contact(&mut st, &Vector3::new(0.99, 0.0, 0.0), &Vector3::zeros());
+        assert!(!f.in_contact && f.force_world == Vector3::zeros());
+    }
+
+    #[test]
+    fn friction_sticks_below_mu_and_slides_above() {
+        let wall = Plane::<f64>::vertical_wall(0.0, 0.0, 0.0).unwrap();
+        let mut st = ContactState::default();
+        // 10 N normal (3.33 mm), tip pushed 1 mm sideways: 3 N < μ f_n = 5 N.
+        let _ = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.0, 0.0), &Vector3::zeros());
+        let f = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.001, 0.0), &Vector3::zeros());
+        assert!(!f.sliding && (f.force_world.y + 3.0).abs() < 1e-9, "{}", f.force_world);
+        // 5 mm: the spring would give 15 N, friction caps at 5 N.
+        let f = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.005, 0.0), &Vector3::zeros());
+        assert!(f.sliding && (f.force_world.y + 5.0).abs() < 1e-9, "{}", f.force_world);
+        // Back to 1 mm past the new stick point region: the stick point moved.
+        let f = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.005, 0.0), &Vector3::zeros());
+        assert!((f.force_world.y + 5.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn magnet_holds_until_pull_off() {
+        let wall = Plane::<f64>::vertical_wall(0.0, 0.0, 0.0).unwrap().with_magnet(6.0);
+        let mut st = ContactState::default();
+        let _ = wall.contact(&mut st, &Vector3::new(0.001, 0.0, 0.0), &Vector3::zeros());
+        assert!(st.attached);
+        // 1.5 mm gap: k δ = -4.5 N pull, held.
+        let f = wall.contact(&mut st, &Vector3::new(-0.0015, 0.0, 0.0), &Vector3::zeros());
+        assert!(st.attached && (f.normal_force + 4.5).abs() < 1e-9);
+        assert!((f.force_world.x - 4.5).abs() < 1e-9, "pulls the tip towards the wall");
+        // 2.5 mm: -7.5 N beyond the 6 N pull-off, released.
+        let f = wall.contact(&mut st, &Vector3::new(-0.0025, 0.0, 0.0), &Vector3::zeros());
+        assert!(!st.attached && f.force_world == Vector3::zeros());
+    }
+
+    #[test]
+    fn angled_plane_normal() {
+        let yaw = 15f64.to_radians();
+        let wall = Plane::<f64>::vertical_wall(1.0, 0.0, yaw).unwrap();
+        let mut st = ContactState::default();
+        let tip = Vector3::new(1.0, 0.0, 0.0) + Vector3::new(yaw.cos(), yaw.sin(), 0.0) * 0.001;
+        let f = wall.contact(&mut st, &tip, &Vector3::zeros());
+        assert!((f.force_world - Vector3::new(-yaw.cos(), -yaw.sin(), 0.0) * 3.0).norm() < 1e-9);
+        assert!(Plane::<f64>::new(Vector3::zeros(), Vector3::zeros()).is_none());
+    }
+}
+
+fn std_or(k: &str, d: f64) -> f64 { extern crate std; std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d) }

@@ -1,0 +1,401 @@
+//! Simulated sensors: the flight controller's IMU (accelerometer, gyroscope)
+//! at the inner rate, and motion capture (the paper's Vicon, 100 Hz, section
+//! II) with millimetre noise and latency through a fixed-size delay line.
+//!
+//! The accelerometer reads specific force `Rᵀ (v̇ + g e3)` (so `+g e3` at rest
+//! in hover), the quantity the paper's force estimate uses (section IV-A-2):
+//! `f_e = m R a_B − Λ`. All figures below are assumptions (the paper gives
+//! none); each is on its `assumed()` constructor.
+
+use super::rigid_body::RigidBodyState;
+use super::rng::Rng;
+use crate::scalar::{lit, Real};
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// Accelerometer noise and bias.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AccelerometerParams<T: Real> {
+    /// White noise per sample (each axis), m/s².
+    pub noise_std: T,
+    /// Constant bias, body frame, m/s².
+    pub bias_body: Vector3<T>,
+}
+
+impl<T: Real> AccelerometerParams<T> {
+    /// Assumed: 0.1 m/s² per 1 kHz sample (sensor noise ≈ 0.02 m/s² plus
+    /// propeller vibration), bias (0.015, −0.010, 0.020) m/s².
+    pub fn assumed() -> Self {
+        Self { noise_std: lit(0.1), bias_body: Vector3::new(lit(0.015), lit(-0.010), lit(0.020)) }
+    }
+
+    /// No noise, no bias.
+    pub fn ideal() -> Self {
+        Self { noise_std: T::zero(), bias_body: Vector3::zeros() }
+    }
+}
+
+/// Accelerometer at the IMU (inner-loop) rate. The controller receives the
+/// mean of the samples since its previous step, as PX4 hands over integrated
+/// (delta-velocity) IMU data.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Accelerometer<T: Real> {
+    params: AccelerometerParams<T>,
+    rng: Rng,
+    sum: Vector3<T>,
+    count: u32,
+    last: Vector3<T>,
+}
+
+impl<T: Real> Accelerometer<T> {
+    /// Draws from its own random stream.
+    pub fn new(params: AccelerometerParams<T>, rng: Rng) -> Self {
+        Self { params, rng, sum: Vector3::zeros(), count: 0, last: Vector3::zeros() }
+    }
+
+    /// One sample of the true specific force (body frame): adds bias and
+    /// noise, accumulates it for [`Accelerometer::take_mean`], returns it.
+    pub fn sample(&mut self, specific_force_body: &Vector3<T>) -> Vector3<T> {
+        let s: f64 = nalgebra::try_convert(self.params.noise_std).unwrap_or(0.0);
+        let n = Vector3::new(lit::<T>(self.rng.gaussian(s)), lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)));
+        let m = specific_force_body + self.params.bias_body + n;
+        self.sum += m;
+        self.count = self.count.saturating_add(1);
+        self.last = m;
+        m
+    }
+
+    /// Mean of the samples since the previous call (the last sample if there
+    /// were none).
+    pub fn take_mean(&mut self) -> Vector3<T> {
+        if self.count == 0 {
+            return self.last;
+        }
+        let m = self.sum / lit::<T>(f64::from(self.count));
+        self.sum = Vector3::zeros();
+        self.count = 0;
+        m
+    }
+}
+
+/// Gyroscope white noise, rad/s per sample. Assumed 0.002 rad/s; no bias (the
+/// flight controller's estimator removes it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gyroscope<T: Real> {
+    /// White noise per sample (each axis), rad/s.
+    pub noise_std: T,
+    rng: Rng,
+}
+
+impl<T: Real> Gyroscope<T> {
+    /// The assumed noise figure.
+    pub const ASSUMED_NOISE_STD: f64 = 0.002;
+
+    /// With `noise_std` rad/s from its own random stream.
+    pub fn new(noise_std: T, rng: Rng) -> Self {
+        Self { noise_std, rng }
+    }
+
+    /// One noisy sample of the body rate.
+    pub fn sample(&mut self, rate_body: &Vector3<T>) -> Vector3<T> {
+        let s: f64 = nalgebra::try_convert(self.noise_std).unwrap_or(0.0);
+        rate_body + Vector3::new(lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)))
+    }
+}
+
+/// A fixed-size delay line: values go in with the step at which they become
+/// visible and come out in order once that step is reached. When full, the
+/// oldest pending value is dropped (never panics, never allocates).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DelayLine<S: Copy, const N: usize> {
+    slots: [Option<(u64, S)>; N],
+    head: usize,
+    len: usize,
+}
+
+impl<S: Copy, const N: usize> Default for DelayLine<S, N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<S: Copy, const N: usize> DelayLine<S, N> {
+    /// Empty.
+    pub const fn new() -> Self {
+        Self { slots: [None; N], head: 0, len: 0 }
+    }
+
+    /// Number of pending values.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is pending.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Queues `value`, visible from step `release_step` on.
+    pub fn push(&mut self, release_step: u64, value: S) {
+        if N == 0 {
+            return;
+        }
+        if self.len == N {
+            self.head = (self.head + 1) % N;
+            self.len -= 1;
+        }
+        let tail = (self.head + self.len) % N;
+        self.slots[tail] = Some((release_step, value));
+        self.len += 1;
+    }
+
+    /// Removes and returns the newest value whose release step is `<= step`
+    /// (older released values are discarded).
+    pub fn pop_released(&mut self, step: u64) -> Option<S> {
+        let mut out = None;
+        while self.len > 0 {
+            match self.slots[self.head] {
+                Some((release, v)) if release <= step => {
+                    out = Some(v);
+                    self.slots[self.head] = None;
+                    self.head = (self.head + 1) % N;
+                    self.len -= 1;
+                }
+                _ => break,
+            }
+        }
+        out
+    }
+}
+
+/// Motion-capture noise, rate and latency.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MocapParams<T: Real> {
+    /// Sample rate, Hz (the paper's Vicon: 100).
+    pub rate_hz: T,
+    /// Position white noise (each axis), m.
+    pub position_noise_m: T,
+    /// Attitude white noise (each axis of a small rotation), rad.
+    pub attitude_noise_rad: T,
+    /// Noise on the velocity the estimator reports, m/s.
+    pub velocity_noise_mps: T,
+    /// Latency from capture to the controller, s.
+    pub latency_s: T,
+}
+
+impl<T: Real> MocapParams<T> {
+    /// 100 Hz (paper section II); assumed: 1 mm position noise, 0.002 rad
+    /// attitude noise, velocity (the estimator's, modelled as the delayed
+    /// true velocity plus noise) 5 mm/s, latency 10 ms.
+    pub fn assumed() -> Self {
+        Self {
+            rate_hz: lit(100.0),
+            position_noise_m: lit(0.001),
+            attitude_noise_rad: lit(0.002),
+            velocity_noise_mps: lit(0.005),
+            latency_s: lit(0.010),
+        }
+    }
+
+    /// 100 Hz, no noise, no latency.
+    pub fn ideal() -> Self {
+        Self {
+            rate_hz: lit(100.0),
+            position_noise_m: T::zero(),
+            attitude_noise_rad: T::zero(),
+            velocity_noise_mps: T::zero(),
+            latency_s: T::zero(),
+        }
+    }
+}
+
+/// One motion-capture sample (noisy, as the controller sees it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MocapSample<T: Real> {
+    /// Position, world, m.
+    pub position_world: Vector3<T>,
+    /// Velocity, world, m/s.
+    pub velocity_world: Vector3<T>,
+    /// Attitude `W R_B`.
+    pub attitude: UnitQuaternion<T>,
+    /// Inner step at which it was captured.
+    pub captured_step: u64,
+}
+
+/// Invalid sensor figures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SensorError {
+    /// Rate not positive or not a whole number of inner steps, or noise
+    /// negative/non-finite.
+    Parameter(&'static str),
+    /// The latency needs more pending samples than the delay line holds.
+    LatencyTooLong,
+}
+
+impl core::fmt::Display for SensorError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SensorError::Parameter(p) => write!(f, "sensor parameter {p} is not valid"),
+            SensorError::LatencyTooLong => write!(f, "mocap latency exceeds the delay line"),
+        }
+    }
+}
+
+/// Motion capture sampled every `period_steps` inner steps, released
+/// `latency_steps` later; `N` bounds the samples in flight.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotionCapture<T: Real, const N: usize = 8> {
+    params: MocapParams<T>,
+    period_steps: u64,
+    latency_steps: u64,
+    line: DelayLine<MocapSample<T>, N>,
+    latest: Option<MocapSample<T>>,
+    rng: Rng,
+}
+
+impl<T: Real, const N: usize> MotionCapture<T, N> {
+    /// Checks the figures against the inner step `inner_dt` (the period must
+    /// be a whole number of inner steps, to within 1e-6).
+    pub fn new(params: MocapParams<T>, inner_dt: T, rng: Rng) -> Result<Self, SensorError> {
+        let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(f64::NAN);
+        let (rate, dt, lat) = (f(params.rate_hz), f(inner_dt), f(params.latency_s));
+        if !(rate.is_finite() && rate > 0.0 && dt.is_finite() && dt > 0.0) {
+            return Err(SensorError::Parameter("rate_hz"));
+        }
+        let period = 1.0 / (rate * dt);
+        let period_steps = libm::round(period);
+        if period_steps < 1.0 || libm::fabs(period - period_steps) > 1e-6 * period_steps {
+            return Err(SensorError::Parameter("rate_hz"));
+        }
+        for (name, v) in [
+            ("position_noise_m", params.position_noise_m),
+            ("attitude_noise_rad", params.attitude_noise_rad),
+            ("velocity_noise_mps", params.velocity_noise_mps),
+        ] {
+            let v = f(v);
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(SensorError::Parameter(name));
+            }
+        }
+        if !(lat.is_finite() && lat >= 0.0) {
+            return Err(SensorError::Parameter("latency_s"));
+        }
+        let latency_steps = libm::round(lat / dt);
+        if latency_steps / period_steps + 1.0 > N as f64 {
+            return Err(SensorError::LatencyTooLong);
+        }
+        Ok(Self {
+            params,
+            period_steps: period_steps as u64,
+            latency_steps: latency_steps as u64,
+            line: DelayLine::new(),
+            latest: None,
+            rng,
+        })
+    }
+
+    /// Sampling period in inner steps.
+    pub fn period_steps(&self) -> u64 {
+        self.period_steps
+    }
+
+    /// Latency in inner steps.
+    pub fn latency_steps(&self) -> u64 {
+        self.latency_steps
+    }
+
+    /// At inner step `step` with the true state: captures a sample when one
+    /// is due, then releases whatever has waited out its latency.
+    pub fn step(&mut self, step: u64, truth: &RigidBodyState<T>) {
+        if step % self.period_steps == 0 {
+            let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(0.0);
+            let (sp, sa, sv) =
+                (f(self.params.position_noise_m), f(self.params.attitude_noise_rad), f(self.params.velocity_noise_mps));
+            let mut g = |s: f64| Vector3::new(lit::<T>(self.rng.gaussian(s)), lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)));
+            let dp = g(sp);
+            let da = g(sa);
+            let dv = g(sv);
+            let sample = MocapSample {
+                position_world: truth.position_world + dp,
+                velocity_world: truth.velocity_world + dv,
+                attitude: truth.attitude * UnitQuaternion::from_scaled_axis(da),
+                captured_step: step,
+            };
+            self.line.push(step + self.latency_steps, sample);
+        }
+        if let Some(s) = self.line.pop_released(step) {
+            self.latest = Some(s);
+        }
+    }
+
+    /// The newest released sample, if any has been released yet.
+    pub fn latest(&self) -> Option<&MocapSample<T>> {
+        self.latest.as_ref()
+    }
+
+    /// Forgets everything pending and released.
+    pub fn clear(&mut self) {
+        self.line = DelayLine::new();
+        self.latest = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn delay_line_releases_in_order_and_drops_oldest_when_full() {
+        let mut d: DelayLine<u32, 2> = DelayLine::new();
+        d.push(5, 1);
+        d.push(6, 2);
+        assert_eq!(d.pop_released(4), None);
+        assert_eq!(d.pop_released(5), Some(1));
+        d.push(7, 3);
+        d.push(8, 4); // full: drops 2
+        assert_eq!(d.len(), 2);
+        assert_eq!(d.pop_released(100), Some(4));
+        assert!(d.is_empty());
+    }
+
+    #[test]
+    fn accelerometer_reads_g_at_rest_plus_bias() {
+        let p = AccelerometerParams::<f64>::assumed();
+        let mut a = Accelerometer::new(p, Rng::new(3));
+        let truth = Vector3::new(0.0, 0.0, 9.81);
+        for _ in 0..10_000 {
+            a.sample(&truth);
+        }
+        let m = a.take_mean();
+        let expect = truth + p.bias_body;
+        // Mean of 10^4 samples of σ 0.1: standard error 1e-3.
+        assert!((m - expect).amax() < 5e-3, "{m}");
+        let mut ideal = Accelerometer::new(AccelerometerParams::ideal(), Rng::new(3));
+        assert_eq!(ideal.sample(&truth), truth);
+    }
+
+    #[test]
+    fn mocap_is_delayed_by_its_latency() {
+        let mut m: MotionCapture<f64> = MotionCapture::new(MocapParams::assumed(), 1e-3, Rng::new(9)).unwrap();
+        assert_eq!((m.period_steps(), m.latency_steps()), (10, 10));
+        let mut s = RigidBodyState::at_rest(Vector3::zeros());
+        for k in 0..=25u64 {
+            s.position_world.x = k as f64; // 1 m per step, to read the stamp
+            m.step(k, &s);
+            let latest = m.latest().map(|x| x.captured_step);
+            let expect = if k < 10 { None } else { Some((k - 10) / 10 * 10) };
+            assert_eq!(latest, expect, "step {k}");
+        }
+        let l = m.latest().unwrap();
+        assert!((l.position_world.x - 10.0).abs() < 0.01, "mm noise: {}", l.position_world.x);
+    }
+
+    #[test]
+    fn mocap_rejects_bad_figures() {
+        let mut p = MocapParams::<f64>::assumed();
+        p.rate_hz = 300.0; // 3.33 inner steps
+        assert!(MotionCapture::<f64>::new(p, 1e-3, Rng::new(1)).is_err());
+        let mut p = MocapParams::<f64>::assumed();
+        p.latency_s = 1.0;
+        assert_eq!(MotionCapture::<f64, 8>::new(p, 1e-3, Rng::new(1)), Err(SensorError::LatencyTooLong));
+    }
+}

@@ -1,0 +1,758 @@
+//! The whole plant: base, rotors, inner loop, sensors, arm, contact and
+//! disturbances, advanced one inner step (1 kHz by default) at a time.
+//!
+//! One inner step from `t = k dt`:
+//!
+//! 1. arm: the pose from FK of the servo angles (warm-started Newton), the
+//!    tool tip in the world by eq. 1;
+//! 2. contact: the force on the tip from every plane ([`super::contact`]);
+//! 3. servos: each steps towards its goal angle under its torque cap against
+//!    the load `τ = J⁻ᵀ F` of the tip force at the present pose;
+//! 4. flight controller: gyro sample, PX4-style attitude and rate loop
+//!    ([`super::attitude`]), saturating mixer and rotor lag
+//!    ([`super::quadrotor`]);
+//! 5. base: RK4 on eqs. 5-7 with `f_e` = tip force + string force and
+//!    `τ_e = (p_tip − p_B) × f_tip` (eq. 8) + disturbance torque;
+//! 6. sensors at `t + dt`: accelerometer sample, motion capture.
+//!
+//! The arm is quasi-static for the base (paper section III-C): it adds no
+//! inertia, its weight is part of the total mass, and the tip force reaches
+//! the base unchanged (whether the servos or their end stops carry it).
+//! Gravity loads on the light links are neglected (assumption).
+
+use super::attitude::{quaternion_from_rpy, AttitudeController, AttitudeGains};
+use super::contact::{ContactForce, ContactState, Plane};
+use super::disturbance::{Disturbance, ForcePoint};
+use super::quadrotor::{MixerSaturation, Quadrotor, QuadrotorError, QuadrotorParams};
+use super::rigid_body::{BodyInput, RigidBody, RigidBodyState};
+use super::rng::Rng;
+use super::sensors::{
+    Accelerometer, AccelerometerParams, Gyroscope, MocapParams, MocapSample, MotionCapture, SensorError,
+};
+use super::servo::{Servo, ServoParams};
+use crate::controller::{BaseState, Measurements};
+use crate::kinematics::{ArmPose, Geometry, Preset};
+use crate::scalar::{lit, Real};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+/// Most contact planes a plant holds.
+pub const MAX_PLANES: usize = 4;
+
+/// Everything that defines a plant. [`PlantConfig::paper`] gives the paper's
+/// mass with the documented assumptions for everything else.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantConfig<T: Real> {
+    /// Mass properties (eqs. 5, 6).
+    pub body: RigidBody<T>,
+    /// Rotors and allocation (eq. 7).
+    pub rotors: QuadrotorParams<T>,
+    /// Inner attitude/rate loop.
+    pub attitude: AttitudeGains<T>,
+    /// The three servos (their own end stops at the geometry's servo range).
+    pub servo: ServoParams<T>,
+    /// The arm's mechanical stops in pose space.
+    pub arm_stops: ArmStops<T>,
+    /// Arm geometry and mounting (eqs. 1, 2).
+    pub geometry: Geometry<T>,
+    /// Accelerometer.
+    pub accelerometer: AccelerometerParams<T>,
+    /// Gyroscope white noise, rad/s.
+    pub gyro_noise_std: T,
+    /// Motion capture.
+    pub mocap: MocapParams<T>,
+    /// Inner-loop (and IMU) rate, Hz.
+    pub inner_rate_hz: T,
+    /// Seed of every random stream.
+    pub seed: u64,
+}
+
+impl<T: Real> PlantConfig<T> {
+    /// The paper's vehicle (3.53 kg) with the assumed inertia, rotors, PX4
+    /// gains, XH430 servos, default arm geometry, sensor noise and latency,
+    /// a 1 kHz inner loop, seed `seed`.
+    pub fn paper(seed: u64) -> Self {
+        Self {
+            body: RigidBody::paper(),
+            rotors: QuadrotorParams::assumed(),
+            attitude: AttitudeGains::assumed(),
+            servo: ServoParams::xh430(),
+            arm_stops: ArmStops::assumed(),
+            geometry: Geometry::preset(Preset::Default),
+            accelerometer: AccelerometerParams::assumed(),
+            gyro_noise_std: lit(Gyroscope::<T>::ASSUMED_NOISE_STD),
+            mocap: MocapParams::assumed(),
+            inner_rate_hz: lit(1000.0),
+            seed,
+        }
+    }
+
+    /// The same with noise-free, latency-free sensors.
+    pub fn ideal_sensors(mut self) -> Self {
+        self.accelerometer = AccelerometerParams::ideal();
+        self.gyro_noise_std = T::zero();
+        self.mocap = MocapParams::ideal();
+        self
+    }
+}
+
+/// The arm's mechanical limits in pose space (linkage collisions and the
+/// spherical joint's range, paper section III-B), as stiff spring-dampers
+/// on `(z_e, θ_e, ψ_e)` whose generalised force reaches the servos through
+/// `J⁻ᵀ`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmStops<T: Real> {
+    /// Extension range, m.
+    pub z_range_m: (T, T),
+    /// Largest |θ_e| and |ψ_e|, rad.
+    pub tilt_max_rad: T,
+    /// Stiffness on z_e, N/m.
+    pub z_stiffness: T,
+    /// Damping on z_e, N·s/m.
+    pub z_damping: T,
+    /// Stiffness on θ_e, ψ_e, N·m/rad.
+    pub tilt_stiffness: T,
+    /// Damping on θ_e, ψ_e, N·m·s/rad.
+    pub tilt_damping: T,
+}
+
+impl<T: Real> ArmStops<T> {
+    /// Assumed: just outside the paper's box (0.13 ≤ z_e ≤ 0.22 m,
+    /// |θ_e|, |ψ_e| ≤ π/4): z_e in [0.12, 0.23] m, tilt ≤ π/4 + 0.05 rad;
+    /// 5000 N/m, 50 N·s/m, 5 N·m/rad, 0.05 N·m·s/rad.
+    pub fn assumed() -> Self {
+        Self {
+            z_range_m: (lit(0.12), lit(0.23)),
+            tilt_max_rad: T::frac_pi_4() + lit(0.05),
+            z_stiffness: lit(5000.0),
+            z_damping: lit(50.0),
+            tilt_stiffness: lit(5.0),
+            tilt_damping: lit(0.05),
+        }
+    }
+
+    /// The generalised stop force on `(z_e, θ_e, ψ_e)` at `pose` moving at
+    /// `rate` (zero inside the limits).
+    pub fn force(&self, pose: &ArmPose<T>, rate: &Vector3<T>) -> Vector3<T> {
+        let one = |q: T, lo: T, hi: T, k: T, c: T, v: T| {
+            if q < lo {
+                k * (lo - q) - c * v.min(T::zero())
+            } else if q > hi {
+                k * (hi - q) - c * v.max(T::zero())
+            } else {
+                T::zero()
+            }
+        };
+        let t = self.tilt_max_rad;
+        Vector3::new(
+            one(pose.z_e, self.z_range_m.0, self.z_range_m.1, self.z_stiffness, self.z_damping, rate.x),
+            one(pose.theta_e, -t, t, self.tilt_stiffness, self.tilt_damping, rate.y),
+            one(pose.psi_e, -t, t, self.tilt_stiffness, self.tilt_damping, rate.z),
+        )
+    }
+}
+
+/// Why a plant could not be built or configured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PlantError {
+    /// Rotor figures.
+    Rotors(QuadrotorError),
+    /// Sensor figures.
+    Sensors(SensorError),
+    /// A named figure is invalid.
+    Parameter(&'static str),
+    /// The arm pose has no servo angles (IK failed) or the stops do not.
+    ArmPose,
+    /// All [`MAX_PLANES`] plane slots are taken.
+    TooManyPlanes,
+}
+
+impl core::fmt::Display for PlantError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            PlantError::Rotors(e) => write!(f, "{e}"),
+            PlantError::Sensors(e) => write!(f, "{e}"),
+            PlantError::Parameter(p) => write!(f, "plant parameter {p} is not valid"),
+            PlantError::ArmPose => write!(f, "arm pose is not reachable"),
+            PlantError::TooManyPlanes => write!(f, "at most {MAX_PLANES} contact planes"),
+        }
+    }
+}
+
+impl From<QuadrotorError> for PlantError {
+    fn from(e: QuadrotorError) -> Self {
+        PlantError::Rotors(e)
+    }
+}
+
+impl From<SensorError> for PlantError {
+    fn from(e: SensorError) -> Self {
+        PlantError::Sensors(e)
+    }
+}
+
+/// What the inner loop and the servos receive from the outer controller
+/// (paper section IV: `[λ ψ_d θ_d φ_d]` to the flight stack, angles and
+/// torque caps to the servos).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InnerCommand<T: Real> {
+    /// Thrust λ, N.
+    pub thrust_n: T,
+    /// Attitude setpoint.
+    pub attitude: UnitQuaternion<T>,
+    /// Servo goal angles, rad.
+    pub servo_angles_rad: [T; 3],
+    /// Servo torque caps, N·m.
+    pub torque_caps_nm: [T; 3],
+}
+
+impl<T: Real> InnerCommand<T> {
+    /// From thrust, Z-Y-X attitude setpoint (φ, θ, ψ), servo goals and caps.
+    pub fn new(thrust_n: T, attitude_rpy: [T; 3], servo_angles_rad: [T; 3], torque_caps_nm: [T; 3]) -> Self {
+        Self { thrust_n, attitude: quaternion_from_rpy(&attitude_rpy), servo_angles_rad, torque_caps_nm }
+    }
+}
+
+/// Contact bookkeeping of one plane slot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct PlaneSlot<T: Real> {
+    plane: Plane<T>,
+    state: ContactState<T>,
+    last: ContactForce<T>,
+}
+
+/// Diagnostics counters of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PlantDiagnostics {
+    /// Inner steps at which FK failed (the previous pose was kept).
+    pub fk_failures: u64,
+    /// Inner steps at which the torque map refused the pose (the previous
+    /// load torques were kept).
+    pub torque_map_failures: u64,
+    /// Inner steps at which the mixer saturated.
+    pub mixer_saturations: u64,
+}
+
+/// The plant. Build with [`Plant::new`], place with [`Plant::reset_hover`],
+/// advance with [`Plant::step`], read the controller's inputs with
+/// [`Plant::measurements`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plant<T: Real> {
+    config: PlantConfig<T>,
+    dt: T,
+    step: u64,
+    state: RigidBodyState<T>,
+    quad: Quadrotor<T>,
+    attitude: AttitudeController<T>,
+    servos: [Servo<T>; 3],
+    arm_pose: ArmPose<T>,
+    arm_fresh: bool,
+    tip_manipulator: Vector3<T>,
+    tip_manipulator_step: Option<u64>,
+    previous_pose: ArmPose<T>,
+    tip_world: Vector3<T>,
+    tip_velocity_world: Vector3<T>,
+    reach_m: T,
+    planes: [Option<PlaneSlot<T>>; MAX_PLANES],
+    disturbance: Disturbance<T>,
+    accelerometer: Accelerometer<T>,
+    gyro: Gyroscope<T>,
+    mocap: MotionCapture<T>,
+    last_gyro: Vector3<T>,
+    initial_sample: MocapSample<T>,
+    tip_force_world: Vector3<T>,
+    external_force_world: Vector3<T>,
+    external_torque_world: Vector3<T>,
+    last_rotor_commands: [T; 4],
+    last_saturation: MixerSaturation,
+    torque_over_cap_max: T,
+    caps: [T; 3],
+    diagnostics: PlantDiagnostics,
+}
+
+impl<T: Real> Plant<T> {
+    /// Validates `config` and builds a plant hovering level at the origin
+    /// with the arm at the workspace centre.
+    pub fn new(config: PlantConfig<T>) -> Result<Self, PlantError> {
+        let rate = config.inner_rate_hz;
+        if !(rate.is_finite() && rate > T::zero()) {
+            return Err(PlantError::Parameter("inner_rate_hz"));
+        }
+        if !config.attitude.is_valid() {
+            return Err(PlantError::Parameter("attitude"));
+        }
+        if !config.servo.is_valid() {
+            return Err(PlantError::Parameter("servo"));
+        }
+        if !(config.gyro_noise_std.is_finite() && config.gyro_noise_std >= T::zero()) {
+            return Err(PlantError::Parameter("gyro_noise_std"));
+        }
+        let a = &config.accelerometer;
+        if !(a.noise_std.is_finite() && a.noise_std >= T::zero() && a.bias_body.iter().all(|v| v.is_finite())) {
+            return Err(PlantError::Parameter("accelerometer"));
+        }
+        let dt = T::one() / rate;
+        let body = config.body;
+        let mg = body.mass() * body.gravity();
+        let quad = Quadrotor::new(config.rotors, mg)?;
+        let mocap = MotionCapture::new(config.mocap, dt, Rng::stream(config.seed, 3))?;
+        // The servos' own end stops at the geometry's servo range.
+        let g = &config.geometry;
+        let (lo, hi) = g.servo_range_rad();
+        let mut servo_params = [config.servo; 3];
+        for p in servo_params.iter_mut() {
+            p.angle_min = lo;
+            p.angle_max = hi;
+        }
+        // |tip| <= |C_i| + l + L + r + tool (triangle inequality), plus margin.
+        let reach_m = g.b() + g.l() + g.big_l() + g.r() + g.tool_length() + lit(0.02);
+        let centre = ArmPose::workspace_centre();
+        let ik = g.inverse(&centre).map_err(|_| PlantError::ArmPose)?;
+        let servos = [
+            Servo::new(servo_params[0], ik.servo_angles_rad[0]),
+            Servo::new(servo_params[1], ik.servo_angles_rad[1]),
+            Servo::new(servo_params[2], ik.servo_angles_rad[2]),
+        ];
+        let state = RigidBodyState::at_rest(Vector3::zeros());
+        let mut plant = Self {
+            config,
+            dt,
+            step: 0,
+            state,
+            quad,
+            attitude: AttitudeController::new(config.attitude, *body.inertia()),
+            servos,
+            arm_pose: centre,
+            arm_fresh: true,
+            tip_manipulator: g.tip_position_manipulator(&centre),
+            tip_manipulator_step: None,
+            previous_pose: centre,
+            tip_world: Vector3::zeros(),
+            tip_velocity_world: Vector3::zeros(),
+            reach_m,
+            planes: [None; MAX_PLANES],
+            disturbance: Disturbance::none(),
+            accelerometer: Accelerometer::new(config.accelerometer, Rng::stream(config.seed, 1)),
+            gyro: Gyroscope::new(config.gyro_noise_std, Rng::stream(config.seed, 2)),
+            mocap,
+            last_gyro: Vector3::zeros(),
+            initial_sample: MocapSample {
+                position_world: state.position_world,
+                velocity_world: state.velocity_world,
+                attitude: state.attitude,
+                captured_step: 0,
+            },
+            tip_force_world: Vector3::zeros(),
+            external_force_world: Vector3::zeros(),
+            external_torque_world: Vector3::zeros(),
+            last_rotor_commands: [mg / lit(4.0); 4],
+            last_saturation: MixerSaturation::default(),
+            torque_over_cap_max: lit(-1e300),
+            caps: [lit(0.28); 3],
+            diagnostics: PlantDiagnostics::default(),
+        };
+        plant.reset_hover(Vector3::zeros(), T::zero(), &centre)?;
+        Ok(plant)
+    }
+
+    /// Puts the base at rest, level at `position_world` with yaw `yaw`, the
+    /// rotors at hover speed, the arm at `arm_pose` (servos at its IK angles),
+    /// time at 0, integrators and sensors cleared (the random streams keep
+    /// going), no contact memory. The mocap and IMU start with the exact
+    /// state.
+    pub fn reset_hover(&mut self, position_world: Vector3<T>, yaw: T, arm_pose: &ArmPose<T>) -> Result<(), PlantError> {
+        if !(position_world.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
+            return Err(PlantError::Parameter("position_world/yaw"));
+        }
+        let ik = self.config.geometry.inverse(arm_pose).map_err(|_| PlantError::ArmPose)?;
+        self.step = 0;
+        self.state = RigidBodyState {
+            position_world,
+            velocity_world: Vector3::zeros(),
+            attitude: quaternion_from_rpy(&[T::zero(), T::zero(), yaw]),
+            angular_velocity_body: Vector3::zeros(),
+        };
+        let mg = self.config.body.mass() * self.config.body.gravity();
+        self.quad.set_hover(mg);
+        self.last_rotor_commands = [mg / lit(4.0); 4];
+        self.attitude.reset();
+        for i in 0..3 {
+            self.servos[i].set_angle(ik.servo_angles_rad[i]);
+        }
+        self.arm_pose = *arm_pose;
+        self.arm_fresh = true;
+        self.tip_manipulator = self.config.geometry.tip_position_manipulator(arm_pose);
+        self.tip_manipulator_step = None;
+        self.update_tip_world();
+        self.tip_velocity_world = Vector3::zeros();
+        for slot in self.planes.iter_mut().flatten() {
+            slot.state = ContactState::default();
+            slot.last = ContactForce::none();
+        }
+        self.tip_force_world = Vector3::zeros();
+        self.external_force_world = Vector3::zeros();
+        self.external_torque_world = Vector3::zeros();
+        self.mocap.clear();
+        // Seed the sensors with the exact initial state.
+        let g = self.config.body.gravity();
+        let _ = self.accelerometer.take_mean();
+        self.accelerometer.sample(&Vector3::new(T::zero(), T::zero(), g));
+        self.last_gyro = self.gyro.sample(&Vector3::zeros());
+        self.mocap.step(0, &self.state);
+        self.initial_sample = MocapSample {
+            position_world: self.state.position_world,
+            velocity_world: self.state.velocity_world,
+            attitude: self.state.attitude,
+            captured_step: 0,
+        };
+        self.torque_over_cap_max = lit(-1e300);
+        self.diagnostics = PlantDiagnostics::default();
+        Ok(())
+    }
+
+    /// Inner step length, s.
+    pub fn dt(&self) -> T {
+        self.dt
+    }
+
+    /// Inner steps taken since the last reset.
+    pub fn step_index(&self) -> u64 {
+        self.step
+    }
+
+    /// Simulated time since the last reset, s.
+    pub fn time_s(&self) -> T {
+        lit::<T>(self.step as f64) * self.dt
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PlantConfig<T> {
+        &self.config
+    }
+
+    /// The true state of the base.
+    pub fn state(&self) -> &RigidBodyState<T> {
+        &self.state
+    }
+
+    /// Overwrites the true state of the base (tests, scenario set-up).
+    pub fn set_state(&mut self, state: RigidBodyState<T>) {
+        if state.is_finite() {
+            self.state = state;
+            self.update_tip_world();
+        }
+    }
+
+    /// Replaces the disturbances.
+    pub fn set_disturbance(&mut self, disturbance: Disturbance<T>) {
+        self.disturbance = disturbance;
+    }
+
+    /// The disturbances.
+    pub fn disturbance(&self) -> &Disturbance<T> {
+        &self.disturbance
+    }
+
+    /// Adds a contact plane; returns its slot.
+    pub fn add_plane(&mut self, plane: Plane<T>) -> Result<usize, PlantError> {
+        for (i, slot) in self.planes.iter_mut().enumerate() {
+            if slot.is_none() {
+                *slot = Some(PlaneSlot { plane, state: ContactState::default(), last: ContactForce::none() });
+                return Ok(i);
+            }
+        }
+        Err(PlantError::TooManyPlanes)
+    }
+
+    /// Removes every contact plane.
+    pub fn clear_planes(&mut self) {
+        self.planes = [None; MAX_PLANES];
+    }
+
+    /// The plane in slot `i` with its contact memory and last result.
+    pub fn plane(&self, i: usize) -> Option<(&Plane<T>, &ContactState<T>, &ContactForce<T>)> {
+        self.planes.get(i).and_then(|s| s.as_ref()).map(|s| (&s.plane, &s.state, &s.last))
+    }
+
+    /// Mutable access to the plane in slot `i` (e.g. to change its magnet).
+    pub fn plane_mut(&mut self, i: usize) -> Option<&mut Plane<T>> {
+        self.planes.get_mut(i).and_then(|s| s.as_mut()).map(|s| &mut s.plane)
+    }
+
+    /// The servos.
+    pub fn servos(&self) -> &[Servo<T>; 3] {
+        &self.servos
+    }
+
+    /// Servo angles, rad.
+    pub fn servo_angles_rad(&self) -> [T; 3] {
+        [self.servos[0].angle(), self.servos[1].angle(), self.servos[2].angle()]
+    }
+
+    /// Servo motor torques of the last step (present current), N·m.
+    pub fn servo_motor_torques_nm(&self) -> [T; 3] {
+        [self.servos[0].motor_torque(), self.servos[1].motor_torque(), self.servos[2].motor_torque()]
+    }
+
+    /// Servo load torques (tip force through `J⁻ᵀ`) of the last step, N·m.
+    pub fn servo_load_torques_nm(&self) -> [T; 3] {
+        [self.servos[0].load_torque(), self.servos[1].load_torque(), self.servos[2].load_torque()]
+    }
+
+    /// Torque caps of the last step, N·m.
+    pub fn torque_caps_nm(&self) -> [T; 3] {
+        self.caps
+    }
+
+    /// Largest `|τ_motor| − cap` over the servos and the inner steps since
+    /// the last call, N·m (≤ 0 when the caps held); resets the maximum.
+    pub fn take_torque_over_cap_max(&mut self) -> T {
+        let m = self.torque_over_cap_max;
+        self.torque_over_cap_max = lit(-1e300);
+        m
+    }
+
+    /// The arm pose (FK of the servo angles; refreshed here if stale).
+    pub fn arm_pose(&mut self) -> ArmPose<T> {
+        self.refresh_arm();
+        self.arm_pose
+    }
+
+    /// The tool tip in the world (eq. 1), refreshed here if stale.
+    pub fn tip_world(&mut self) -> Vector3<T> {
+        self.refresh_arm();
+        self.tip_world
+    }
+
+    /// Velocity of the tool tip of the last step, world, m/s.
+    pub fn tip_velocity_world(&self) -> Vector3<T> {
+        self.tip_velocity_world
+    }
+
+    /// Force on the tool tip from all planes at the last step, world, N.
+    pub fn tip_force_world(&self) -> Vector3<T> {
+        self.tip_force_world
+    }
+
+    /// Total external force on the base at the last step (`f_e`), world, N.
+    pub fn external_force_world(&self) -> Vector3<T> {
+        self.external_force_world
+    }
+
+    /// Total external torque about the CoM at the last step (`τ_e`), world,
+    /// N·m.
+    pub fn external_torque_world(&self) -> Vector3<T> {
+        self.external_torque_world
+    }
+
+    /// Whether the tip touched any plane at the last step.
+    pub fn in_contact(&self) -> bool {
+        self.planes.iter().flatten().any(|s| s.last.in_contact)
+    }
+
+    /// Whether a magnetic tip holds on any plane.
+    pub fn magnet_attached(&self) -> bool {
+        self.planes.iter().flatten().any(|s| s.state.attached)
+    }
+
+    /// Per-rotor thrusts, N.
+    pub fn rotor_thrusts_n(&self) -> [T; 4] {
+        self.quad.rotor_thrusts()
+    }
+
+    /// Per-rotor thrust commands of the last step (after the mixer), N.
+    pub fn rotor_commands_n(&self) -> [T; 4] {
+        self.last_rotor_commands
+    }
+
+    /// Which mixer limits were hit at the last step.
+    pub fn mixer_saturation(&self) -> MixerSaturation {
+        self.last_saturation
+    }
+
+    /// The rotors.
+    pub fn quadrotor(&self) -> &Quadrotor<T> {
+        &self.quad
+    }
+
+    /// Counters of failures kept quiet during the run.
+    pub fn diagnostics(&self) -> PlantDiagnostics {
+        self.diagnostics
+    }
+
+    /// What the controller reads now: the newest released motion-capture
+    /// sample (delayed, noisy) for position, velocity and attitude, the last
+    /// gyro sample for the body rate, the mean accelerometer reading since
+    /// the previous call, and the servos' present torques.
+    pub fn measurements(&mut self) -> Measurements<T> {
+        let m = *self.mocap.latest().unwrap_or(&self.initial_sample);
+        Measurements {
+            state: BaseState {
+                position_world: m.position_world,
+                velocity_world: m.velocity_world,
+                attitude: m.attitude.into_inner(),
+                angular_velocity_body: self.last_gyro,
+            },
+            specific_force_body: self.accelerometer.take_mean(),
+            servo_torques_nm: Some(self.servo_motor_torques_nm()),
+        }
+    }
+
+    fn mount(&self) -> (Vector3<T>, Matrix3<T>) {
+        let g = &self.config.geometry;
+        let r_b = self.state.attitude.to_rotation_matrix().into_inner();
+        (self.state.position_world + r_b * g.mount_position_body(), r_b * g.mount_rotation_body())
+    }
+
+    fn update_tip_world(&mut self) {
+        let (o, r_wm) = self.mount();
+        self.tip_world = o + r_wm * self.tip_manipulator;
+    }
+
+    /// FK of the present servo angles if they changed since the last FK.
+    fn refresh_arm(&mut self) {
+        if self.arm_fresh {
+            return;
+        }
+        let angles = self.servo_angles_rad();
+        let g = self.config.geometry;
+        let pose = match g.forward(&angles, &self.arm_pose) {
+            Ok(p) => Some(p),
+            Err(_) => g.forward(&angles, &ArmPose::workspace_centre()).ok(),
+        };
+        match pose {
+            Some(p) => {
+                self.arm_pose = p;
+                self.tip_manipulator = g.tip_position_manipulator(&p);
+            }
+            None => self.diagnostics.fk_failures += 1,
+        }
+        self.arm_fresh = true;
+        self.update_tip_world();
+    }
+
+    /// Whether the tip can reach any plane from where the arm is mounted.
+    fn near_a_plane(&self) -> bool {
+        let (o, _) = self.mount();
+        self.planes.iter().flatten().any(|s| s.plane.signed_distance(&o) < self.reach_m)
+    }
+
+    /// Advances the plant by one inner step under `cmd`.
+    pub fn step(&mut self, cmd: &InnerCommand<T>) {
+        let dt = self.dt;
+        let t = self.time_s();
+        let g = self.config.geometry;
+
+        // Disturbances at t; a string at the tool tip acts like a contact.
+        let (f_d, tau_d) = self.disturbance.at(t);
+        let string_at_tip = self.disturbance.force_point == ForcePoint::ToolTip && f_d != Vector3::zeros();
+
+        // 1-2. Arm pose, tip, contact.
+        let mut tip_force = Vector3::zeros();
+        if string_at_tip {
+            self.refresh_arm();
+        }
+        let mut pose_rate: Option<Vector3<T>> = None;
+        if self.near_a_plane() {
+            let prev_tip_m = self.tip_manipulator;
+            let prev_pose = self.arm_pose;
+            let prev_step = self.tip_manipulator_step;
+            self.refresh_arm();
+            self.tip_manipulator_step = Some(self.step);
+            let (_, r_wm) = self.mount();
+            let omega_world = self.state.attitude.transform_vector(&self.state.angular_velocity_body);
+            let arm_rate = match prev_step {
+                Some(k) if k + 1 == self.step => {
+                    pose_rate = Some((self.arm_pose.to_vector() - prev_pose.to_vector()) / dt);
+                    (self.tip_manipulator - prev_tip_m) / dt
+                }
+                _ => Vector3::zeros(),
+            };
+            self.tip_velocity_world = self.state.velocity_world
+                + omega_world.cross(&(self.tip_world - self.state.position_world))
+                + r_wm * arm_rate;
+            let (tip, vel) = (self.tip_world, self.tip_velocity_world);
+            for slot in self.planes.iter_mut().flatten() {
+                slot.last = slot.plane.contact(&mut slot.state, &tip, &vel);
+                tip_force += slot.last.force_world;
+            }
+        } else {
+            self.tip_manipulator_step = None;
+            for slot in self.planes.iter_mut().flatten() {
+                slot.state = ContactState::default();
+                slot.last = ContactForce::none();
+            }
+        }
+        self.tip_force_world = tip_force;
+        let tip_load = if string_at_tip { tip_force + f_d } else { tip_force };
+
+        // 3. Servos against the tip load and the arm's stops (τ = J⁻ᵀ F at
+        // the present pose).
+        let mut load = [T::zero(); 3];
+        let stop = if self.arm_fresh {
+            self.config.arm_stops.force(&self.arm_pose, &pose_rate.unwrap_or_else(Vector3::zeros))
+        } else {
+            Vector3::zeros()
+        };
+        if tip_load != Vector3::zeros() || stop != Vector3::zeros() {
+            let (_, r_wm) = self.mount();
+            let f_m = r_wm.transpose() * tip_load;
+            let generalised = g.tip_jacobian(&self.arm_pose).transpose() * f_m + stop;
+            match g.servo_torques(&self.arm_pose, &generalised) {
+                Ok(tau) => load = tau,
+                Err(_) => {
+                    self.diagnostics.torque_map_failures += 1;
+                    load = self.servo_load_torques_nm();
+                }
+            }
+        }
+        let before = self.servo_angles_rad();
+        for i in 0..3 {
+            self.servos[i].step(cmd.servo_angles_rad[i], cmd.torque_caps_nm[i], load[i], dt);
+            let cap = if cmd.torque_caps_nm[i].is_finite() { cmd.torque_caps_nm[i].max(T::zero()) } else { T::zero() };
+            self.caps[i] = cap;
+            let over = self.servos[i].motor_torque().abs() - cap;
+            if over > self.torque_over_cap_max {
+                self.torque_over_cap_max = over;
+            }
+        }
+        if self.servo_angles_rad() != before {
+            self.arm_fresh = false;
+        }
+
+        // 4. Inner loop, mixer, rotors.
+        self.last_gyro = self.gyro.sample(&self.state.angular_velocity_body);
+        let torque_sp = self.attitude.update(&self.state.attitude, &self.last_gyro, &cmd.attitude, dt);
+        let (f_cmd, sat) = self.quad.mix(cmd.thrust_n, &torque_sp);
+        if sat != MixerSaturation::default() {
+            self.diagnostics.mixer_saturations += 1;
+        }
+        self.last_saturation = sat;
+        self.last_rotor_commands = f_cmd;
+        self.quad.step(&f_cmd, dt);
+        let (lambda, tau) = self.quad.wrench();
+
+        // 5. Base: eqs. 5-7 with the contact wrench of eq. 8.
+        let d = self.tip_world - self.state.position_world;
+        self.external_force_world = tip_force + f_d;
+        self.external_torque_world = d.cross(&tip_load) + tau_d;
+        let input = BodyInput {
+            force_body: Vector3::new(T::zero(), T::zero(), lambda),
+            torque_body: tau,
+            force_world: self.external_force_world,
+            torque_world: self.external_torque_world,
+        };
+        let next = self.config.body.step_rk4(&self.state, &input, dt);
+        if next.is_finite() {
+            self.state = next;
+        }
+        self.step += 1;
+        // Keep the tip in step with the base (the arm part updates lazily).
+        self.update_tip_world();
+
+        // 6. Sensors at t + dt.
+        let sf = self.config.body.specific_force_body(&self.state, &input);
+        self.accelerometer.sample(&sf);
+        let state = self.state;
+        self.mocap.step(self.step, &state);
+    }
+}

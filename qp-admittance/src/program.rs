@@ -1,0 +1,628 @@
+//! The convex program of one step, in a solver-neutral form: a fixed
+//! sparsity pattern whose values, bounds and linear cost are rewritten in
+//! place every step (nothing here allocates after [`Program::new`]).
+//!
+//! # Variables (scaled)
+//!
+//! ```text
+//! x = [ Λ̃ (3) = Λ / λ_h ,  q (3) = (z_e, θ_e, ψ_e) ,  σ (3) = s / τ_max ]
+//! ```
+//!
+//! with `λ_h = m g` (hover thrust) and `s_i >= 0` the torque slack of servo
+//! i in N·m.
+//!
+//! # Objective
+//!
+//! ```text
+//! ½ (Λ − Λ_nom)ᵀ W_Λ (Λ − Λ_nom) + ½ (q − q_des)ᵀ W_q (q − q_des) + Σ_i (ρ₁ s_i + ½ ρ₂ s_i²)
+//! ```
+//!
+//! The thrust block shares no constraint with the arm block, so the program
+//! is two independent programs posed as one; each block's objective is
+//! divided by its largest diagonal weight (`c_Λ`, `c_q`), which changes no
+//! minimiser and keeps the solvers' absolute tolerances meaningful.
+//!
+//! # Constraints
+//!
+//! | rows | constraint | hard/soft | tag |
+//! | --- | --- | --- | --- |
+//! | 1 | `Λ_z >= λ_min` (convex inner bound of `‖Λ‖ >= λ_min`) | hard | `THRUST_MIN` |
+//! | SOC 4 / facets | `‖Λ‖ <= λ_max` | hard | `THRUST_MAGNITUDE` |
+//! | SOC 3 / facets | `‖(Λ_x, Λ_y)‖ <= tan α_max Λ_z` | hard | `THRUST_TILT` |
+//! | 3 | `max(box_lo, q_p − q̇_max dt) <= q <= min(box_hi, q_p + q̇_max dt)` | hard | `WORKSPACE` or `ARM_RATE`, whichever bound binds |
+//! | 3 | `Θ_min + m_Θ <= Θ_p + J Δ <= Θ_max − m_Θ` (each side relaxed to `Θ_p` if `Θ_p` is already inside the margin) | hard | `SERVO_RANGE` |
+//! | 3 | `κ_p + ∇κ Δ >= κ_min` (leg closure, relaxed to `κ_p` likewise) | hard | `SERVO_RANGE` |
+//! | 6 | `−τ_max − s <= τ_p + T Δ <= τ_max + s` | soft (slack s) | `SERVO_TORQUE` |
+//! | 3 | `s >= 0` | hard | — |
+//!
+//! (`Δ = q − q_p`; [`crate::linearise`] gives `Θ_p, J, κ_p, ∇κ, τ_p, T`.)
+//! With `q_p` inside the box, `q = q_p, s = |τ_p| − τ_max` is feasible for
+//! every row and any thrust inside the cones is feasible, so the program is
+//! feasible by construction; only numerical failure ends in the fallback.
+//!
+//! # Cones
+//!
+//! [`ConeModel::Exact`] (Clarabel): the two second-order cones as they are.
+//! [`ConeModel::Polyhedral`] (OSQP; Clarabel accepts it too): inner
+//! approximations, so that a polyhedral solution is always inside the exact
+//! cones and the decomposition never has to saturate it. With `N` facets:
+//!
+//! ```text
+//! tilt:  cos φ_k Λ_x + sin φ_k Λ_y <= tan α cos(π/N) Λ_z,     φ_k = 2πk/N
+//! ball:  n_jkᵀ Λ <= λ_max cos ω,   n_jk = (sin β_j cos φ_k, sin β_j sin φ_k, cos β_j)
+//!        β_j = j α / R (j = 0..R, one facet at j = 0),  R = ceil(N α / π)
+//!        ω = sin α · π/N + α/(2R)  (covering radius of the n_jk over the cone)
+//! ```
+//!
+//! The inscribed polygon of the tilt cone loses at most `1 − cos(π/N)` of the
+//! tilt radius (1.9 % at N = 16); every direction of the tilt cone lies
+//! within ω of some `n_jk`, so `‖Λ‖ cos ω <= max n_jkᵀ Λ <= λ_max cos ω`
+//! gives `‖Λ‖ <= λ_max` (magnitude loss at most `1 − cos ω`, 1.6 % at N = 16,
+//! α = 0.6).
+
+use crate::linearise::ArmLinearisation;
+use apm_core::controller::ActiveSet;
+use apm_core::kinematics::WorkspaceBox;
+use apm_core::laws::decomposition::ThrustLimits;
+use nalgebra::{Matrix3, Vector3};
+
+/// Number of decision variables.
+pub const N_VARS: usize = 9;
+/// Offset of Λ̃ in x.
+pub const THRUST: usize = 0;
+/// Offset of q in x.
+pub const POSE: usize = 3;
+/// Offset of σ in x.
+pub const SLACK: usize = 6;
+
+/// How the thrust cones enter the program (module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConeModel {
+    /// Second-order cones, exactly (Clarabel only).
+    Exact,
+    /// Inner polyhedral approximations with the spec's facet count.
+    Polyhedral,
+}
+
+/// The program's fixed data: weights and limits.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ProgramSpec {
+    /// `W_Λ`, 1/N², symmetric positive definite.
+    pub thrust_weight: [[f64; 3]; 3],
+    /// `W_q` on (z_e [m], θ_e [rad], ψ_e [rad]), symmetric positive definite.
+    pub pose_weight: [[f64; 3]; 3],
+    /// `λ_h`, the thrust scale, N (the hover thrust m g).
+    pub thrust_scale_n: f64,
+    /// The program's thrust limits (equal to or inside the decomposition's).
+    pub thrust: ThrustLimits<f64>,
+    /// The workspace box.
+    pub workspace: WorkspaceBox<f64>,
+    /// Servo range `[Θ_min, Θ_max]`, rad.
+    pub servo_range_rad: [f64; 2],
+    /// `m_Θ`, rad.
+    pub servo_margin_rad: f64,
+    /// `κ_min` in (0, 1).
+    pub closure_margin: f64,
+    /// `τ_max` per servo, N·m.
+    pub torque_cap_nm: [f64; 3],
+    /// `ρ₁`, per N·m of slack.
+    pub slack_linear: f64,
+    /// `ρ₂`, per (N·m)² of slack.
+    pub slack_quadratic: f64,
+    /// `N` of the polyhedral model (>= 3).
+    pub facets: usize,
+    /// The cone model.
+    pub model: ConeModel,
+}
+
+/// The data of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepData {
+    /// Λ_nom (eq. 9 on the admittance reference), world, N.
+    pub thrust_nominal_n: Vector3<f64>,
+    /// q_e,des.
+    pub pose_desired: Vector3<f64>,
+    /// `q̇_max dt` per coordinate.
+    pub max_step: Vector3<f64>,
+    /// The arm linearised at q_p = q_e,prev.
+    pub arm: ArmLinearisation,
+}
+
+/// Why a step's data could not be written into the program.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum ProgramError {
+    /// A value is NaN or infinite.
+    #[error("program data {field} is not finite ({value})")]
+    NonFinite {
+        /// Which datum.
+        field: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// The box and the rate limit do not intersect (q_p outside the box).
+    #[error("pose bounds are empty on coordinate {coordinate}: [{lower}, {upper}]")]
+    EmptyPoseBounds {
+        /// 0 = z_e, 1 = θ_e, 2 = ψ_e.
+        coordinate: usize,
+        /// Lower bound.
+        lower: f64,
+        /// Upper bound.
+        upper: f64,
+    },
+}
+
+/// One linear row `lower <= a x <= upper` (either side may be infinite; which
+/// sides are finite is fixed at construction).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Row {
+    /// Lower bound (`-∞` if none).
+    pub lower: f64,
+    /// Upper bound (`+∞` if none).
+    pub upper: f64,
+    /// [`ActiveSet`] bit reported when the lower side binds.
+    pub tag_lower: u16,
+    /// [`ActiveSet`] bit reported when the upper side binds.
+    pub tag_upper: u16,
+    /// Unit the row's margin is measured in (margins are divided by it).
+    pub scale: f64,
+}
+
+/// A compressed-sparse-column matrix with a fixed pattern.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Csc {
+    /// Rows.
+    pub nrows: usize,
+    /// Columns.
+    pub ncols: usize,
+    /// Column pointers (ncols + 1).
+    pub colptr: Vec<usize>,
+    /// Row index of each entry.
+    pub rowval: Vec<usize>,
+    /// Value of each entry.
+    pub nzval: Vec<f64>,
+}
+
+/// Builds a [`Csc`] from entries given in any order; each entry gets a
+/// handle that maps to its position in `nzval`.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct PatternBuilder {
+    entries: Vec<(usize, usize, f64)>,
+}
+
+impl PatternBuilder {
+    pub(crate) fn push(&mut self, row: usize, col: usize, value: f64) -> usize {
+        self.entries.push((row, col, value));
+        self.entries.len() - 1
+    }
+
+    /// The matrix and `position[handle]`.
+    pub(crate) fn build(&self, nrows: usize, ncols: usize) -> (Csc, Vec<usize>) {
+        let mut order: Vec<usize> = (0..self.entries.len()).collect();
+        order.sort_by_key(|&h| (self.entries[h].1, self.entries[h].0));
+        let mut position = vec![0; self.entries.len()];
+        let mut colptr = vec![0; ncols + 1];
+        let mut rowval = Vec::with_capacity(order.len());
+        let mut nzval = Vec::with_capacity(order.len());
+        for (k, &h) in order.iter().enumerate() {
+            let (r, c, v) = self.entries[h];
+            position[h] = k;
+            rowval.push(r);
+            nzval.push(v);
+            colptr[c + 1] += 1;
+        }
+        for c in 0..ncols {
+            colptr[c + 1] += colptr[c];
+        }
+        (Csc { nrows, ncols, colptr, rowval, nzval }, position)
+    }
+}
+
+/// A second-order cone block of the exact model: `(t, u) ∈ SOC`, with
+/// `t = t0 + g·Λ̃` and `u = Λ̃` restricted to `components`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SocBlock {
+    /// Constant part of the cone's head, scaled units.
+    pub head_constant: f64,
+    /// Coefficients of Λ̃ in the head.
+    pub head_thrust: [f64; 3],
+    /// Which components of Λ̃ form the tail (2 or 3 of them).
+    pub tail: &'static [usize],
+    /// The tag when the cone binds.
+    pub tag: u16,
+}
+
+/// Where the dynamic entries of A live, by handle.
+#[derive(Clone, Debug)]
+struct Handles {
+    servo: [[usize; 3]; 3],
+    closure: [[usize; 3]; 3],
+    torque_plus: [[usize; 3]; 3],
+    torque_minus: [[usize; 3]; 3],
+}
+
+/// How well a point satisfies the program.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Evaluation {
+    /// Largest scaled violation over every row and cone (0 if none).
+    pub max_violation: f64,
+    /// Constraints whose scaled margin is at most the active tolerance.
+    pub active: ActiveSet,
+    /// Largest torque slack, N·m.
+    pub torque_excess_nm: f64,
+}
+
+/// The program, its pattern and its per-step data.
+#[derive(Clone, Debug)]
+pub struct Program {
+    spec: ProgramSpec,
+    /// Upper triangle of the objective's Hessian (constant).
+    p: Csc,
+    q: [f64; N_VARS],
+    a: Csc,
+    rows: Vec<Row>,
+    socs: Vec<SocBlock>,
+    handles: Handles,
+    a_position: Vec<usize>,
+    /// Index of the first pose-bound row (then servo, closure, torque+, torque−, slack).
+    arm_row: usize,
+    /// Scaled objective factors (c_Λ, c_q).
+    block_scale: (f64, f64),
+    ax: Vec<f64>,
+    pose_bounds: [(f64, f64); 3],
+}
+
+const POSE_ROWS: usize = 0;
+const SERVO_ROWS: usize = 3;
+const CLOSURE_ROWS: usize = 6;
+const TORQUE_PLUS_ROWS: usize = 9;
+const TORQUE_MINUS_ROWS: usize = 12;
+const SLACK_ROWS: usize = 15;
+const ARM_ROWS: usize = 18;
+
+/// Row unit of the z_e bounds, m (margins of 0.1 µm at tolerance 1e-6).
+const Z_SCALE_M: f64 = 0.1;
+
+fn mat(m: &[[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| m[i][j])
+}
+
+impl Program {
+    /// Builds the pattern for `spec` (validated by the caller's config).
+    pub fn new(spec: ProgramSpec) -> Self {
+        let lh = spec.thrust_scale_n;
+        let w_l = mat(&spec.thrust_weight) * (lh * lh);
+        let w_q = mat(&spec.pose_weight);
+        let c_l = 1.0 / w_l.diagonal().max();
+        let c_q = 1.0 / w_q.diagonal().max();
+
+        // P: upper triangles of c_Λ λ_h² W_Λ, c_q W_q, c_q ρ₂ τ_max².
+        let mut pb = PatternBuilder::default();
+        for j in 0..3 {
+            for i in 0..=j {
+                pb.push(THRUST + i, THRUST + j, c_l * w_l[(i, j)]);
+                pb.push(POSE + i, POSE + j, c_q * w_q[(i, j)]);
+            }
+            let cap = spec.torque_cap_nm[j];
+            pb.push(SLACK + j, SLACK + j, c_q * spec.slack_quadratic * cap * cap);
+        }
+        let (p, _) = pb.build(N_VARS, N_VARS);
+
+        let inf = f64::INFINITY;
+        let mut rows = Vec::new();
+        let mut ab = PatternBuilder::default();
+        let lmax = spec.thrust.max_thrust_n / lh;
+        let tan_a = spec.thrust.max_tilt_rad.tan();
+        // Λ_z >= λ_min.
+        ab.push(rows.len(), THRUST + 2, 1.0);
+        rows.push(Row {
+            lower: spec.thrust.min_thrust_n / lh,
+            upper: inf,
+            tag_lower: ActiveSet::THRUST_MIN,
+            tag_upper: 0,
+            scale: 1.0,
+        });
+        let mut socs = Vec::new();
+        match spec.model {
+            ConeModel::Exact => {
+                socs.push(SocBlock {
+                    head_constant: lmax,
+                    head_thrust: [0.0; 3],
+                    tail: &[0, 1, 2],
+                    tag: ActiveSet::THRUST_MAGNITUDE,
+                });
+                socs.push(SocBlock {
+                    head_constant: 0.0,
+                    head_thrust: [0.0, 0.0, tan_a],
+                    tail: &[0, 1],
+                    tag: ActiveSet::THRUST_TILT,
+                });
+            }
+            ConeModel::Polyhedral => {
+                let n = spec.facets;
+                let nf = n as f64;
+                let pi = core::f64::consts::PI;
+                for k in 0..n {
+                    let (s, c) = (2.0 * pi * k as f64 / nf).sin_cos();
+                    let r = rows.len();
+                    ab.push(r, THRUST, c);
+                    ab.push(r, THRUST + 1, s);
+                    ab.push(r, THRUST + 2, -tan_a * (pi / nf).cos());
+                    rows.push(Row { lower: -inf, upper: 0.0, tag_lower: 0, tag_upper: ActiveSet::THRUST_TILT, scale: 1.0 });
+                }
+                let alpha = spec.thrust.max_tilt_rad;
+                let rings = ((nf * alpha / pi).ceil() as usize).max(1);
+                let omega = alpha.sin() * pi / nf + alpha / (2.0 * rings as f64);
+                let h = lmax * omega.cos();
+                let mut facet = |n: Vector3<f64>, rows: &mut Vec<Row>| {
+                    let r = rows.len();
+                    for i in 0..3 {
+                        if n[i] != 0.0 {
+                            ab.push(r, THRUST + i, n[i]);
+                        }
+                    }
+                    rows.push(Row {
+                        lower: -inf,
+                        upper: h,
+                        tag_lower: 0,
+                        tag_upper: ActiveSet::THRUST_MAGNITUDE,
+                        scale: 1.0,
+                    });
+                };
+                facet(Vector3::z(), &mut rows);
+                for j in 1..=rings {
+                    let (sb, cb) = (alpha * j as f64 / rings as f64).sin_cos();
+                    for k in 0..n {
+                        let (s, c) = (2.0 * pi * k as f64 / nf).sin_cos();
+                        facet(Vector3::new(sb * c, sb * s, cb), &mut rows);
+                    }
+                }
+            }
+        }
+
+        // Arm rows; dynamic entries start at zero, bounds are written per step.
+        let arm_row = rows.len();
+        let mut handles = Handles {
+            servo: [[0; 3]; 3],
+            closure: [[0; 3]; 3],
+            torque_plus: [[0; 3]; 3],
+            torque_minus: [[0; 3]; 3],
+        };
+        for i in 0..3 {
+            ab.push(arm_row + POSE_ROWS + i, POSE + i, 1.0);
+        }
+        for i in 0..3 {
+            for k in 0..3 {
+                handles.servo[i][k] = ab.push(arm_row + SERVO_ROWS + i, POSE + k, 0.0);
+                handles.closure[i][k] = ab.push(arm_row + CLOSURE_ROWS + i, POSE + k, 0.0);
+                handles.torque_plus[i][k] = ab.push(arm_row + TORQUE_PLUS_ROWS + i, POSE + k, 0.0);
+                handles.torque_minus[i][k] = ab.push(arm_row + TORQUE_MINUS_ROWS + i, POSE + k, 0.0);
+            }
+            ab.push(arm_row + TORQUE_PLUS_ROWS + i, SLACK + i, -1.0);
+            ab.push(arm_row + TORQUE_MINUS_ROWS + i, SLACK + i, 1.0);
+            ab.push(arm_row + SLACK_ROWS + i, SLACK + i, 1.0);
+        }
+        let blank = Row { lower: 0.0, upper: 0.0, tag_lower: 0, tag_upper: 0, scale: 1.0 };
+        for i in 0..3 {
+            let scale = if i == 0 { Z_SCALE_M } else { 1.0 };
+            rows.push(Row { scale, ..blank });
+        }
+        for _ in 0..3 {
+            rows.push(Row { tag_lower: ActiveSet::SERVO_RANGE, tag_upper: ActiveSet::SERVO_RANGE, ..blank });
+        }
+        for _ in 0..3 {
+            rows.push(Row { upper: inf, tag_lower: ActiveSet::SERVO_RANGE, ..blank });
+        }
+        for _ in 0..3 {
+            rows.push(Row { lower: -inf, upper: 1.0, tag_upper: ActiveSet::SERVO_TORQUE, ..blank });
+        }
+        for _ in 0..3 {
+            rows.push(Row { lower: -1.0, upper: inf, tag_lower: ActiveSet::SERVO_TORQUE, ..blank });
+        }
+        for _ in 0..3 {
+            rows.push(Row { lower: 0.0, upper: inf, ..blank });
+        }
+        debug_assert_eq!(rows.len(), arm_row + ARM_ROWS);
+        let (a, a_position) = ab.build(rows.len(), N_VARS);
+        let ax = vec![0.0; rows.len()];
+        Self {
+            spec,
+            p,
+            q: [0.0; N_VARS],
+            a,
+            rows,
+            socs,
+            handles,
+            a_position,
+            arm_row,
+            block_scale: (c_l, c_q),
+            ax,
+            pose_bounds: [(0.0, 0.0); 3],
+        }
+    }
+
+    /// The fixed data.
+    pub fn spec(&self) -> &ProgramSpec {
+        &self.spec
+    }
+    /// Upper triangle of the objective's Hessian.
+    pub fn p(&self) -> &Csc {
+        &self.p
+    }
+    /// The linear cost of the present step.
+    pub fn q(&self) -> &[f64; N_VARS] {
+        &self.q
+    }
+    /// The linear rows' matrix.
+    pub fn a(&self) -> &Csc {
+        &self.a
+    }
+    /// The linear rows' bounds and tags.
+    pub fn rows(&self) -> &[Row] {
+        &self.rows
+    }
+    /// The second-order cones (exact model; empty for the polyhedral one).
+    pub fn socs(&self) -> &[SocBlock] {
+        &self.socs
+    }
+    /// The present step's pose bounds (box ∩ rate), (lower, upper) per coordinate.
+    pub fn pose_bounds(&self) -> [(f64, f64); 3] {
+        self.pose_bounds
+    }
+
+    /// Writes one step's data: the linear cost, the arm rows' values and
+    /// every bound. Allocation-free.
+    pub fn update(&mut self, d: &StepData) -> Result<(), ProgramError> {
+        check("thrust_nominal_n", d.thrust_nominal_n.as_slice())?;
+        check("pose_desired", d.pose_desired.as_slice())?;
+        check("max_step", d.max_step.as_slice())?;
+        let arm = &d.arm;
+        check("arm.pose", arm.pose.as_slice())?;
+        check("arm.servo_angles_rad", arm.servo_angles_rad.as_slice())?;
+        check("arm.servo_jacobian", arm.servo_jacobian.as_slice())?;
+        check("arm.closure", arm.closure.as_slice())?;
+        check("arm.closure_gradient", arm.closure_gradient.as_slice())?;
+        check("arm.torque_nm", arm.torque_nm.as_slice())?;
+        check("arm.torque_jacobian", arm.torque_jacobian.as_slice())?;
+
+        let s = &self.spec;
+        let lh = s.thrust_scale_n;
+        let (c_l, c_q) = self.block_scale;
+        // q = −c P_block x_nom for Λ̃ and q; c_q ρ₁ τ_max for σ.
+        let w_l = mat(&s.thrust_weight) * (lh * lh * c_l);
+        let w_q = mat(&s.pose_weight) * c_q;
+        let ql = -(w_l * (d.thrust_nominal_n / lh));
+        let qq = -(w_q * d.pose_desired);
+        for i in 0..3 {
+            self.q[THRUST + i] = ql[i];
+            self.q[POSE + i] = qq[i];
+            self.q[SLACK + i] = c_q * s.slack_linear * s.torque_cap_nm[i];
+        }
+
+        let base = self.arm_row;
+        let qp = arm.pose;
+        let box_lo = [s.workspace.z_min, -s.workspace.tilt_max, -s.workspace.tilt_max];
+        let box_hi = [s.workspace.z_max, s.workspace.tilt_max, s.workspace.tilt_max];
+        for i in 0..3 {
+            let rate_lo = qp[i] - d.max_step[i];
+            let rate_hi = qp[i] + d.max_step[i];
+            let row = &mut self.rows[base + POSE_ROWS + i];
+            (row.lower, row.tag_lower) =
+                if rate_lo > box_lo[i] { (rate_lo, ActiveSet::ARM_RATE) } else { (box_lo[i], ActiveSet::WORKSPACE) };
+            (row.upper, row.tag_upper) =
+                if rate_hi < box_hi[i] { (rate_hi, ActiveSet::ARM_RATE) } else { (box_hi[i], ActiveSet::WORKSPACE) };
+            if !(row.lower <= row.upper) {
+                return Err(ProgramError::EmptyPoseBounds { coordinate: i, lower: row.lower, upper: row.upper });
+            }
+            self.pose_bounds[i] = (row.lower, row.upper);
+        }
+
+        let [t_min, t_max] = s.servo_range_rad;
+        let jq = arm.servo_jacobian * qp;
+        let kq = arm.closure_gradient * qp;
+        let (tj, tq, tp) = if arm.torque_valid {
+            (arm.torque_jacobian, arm.torque_jacobian * qp, arm.torque_nm)
+        } else {
+            (Matrix3::zeros(), Vector3::zeros(), Vector3::zeros())
+        };
+        for i in 0..3 {
+            let cap = s.torque_cap_nm[i];
+            for k in 0..3 {
+                let h = &self.handles;
+                self.a.nzval[self.a_position[h.servo[i][k]]] = arm.servo_jacobian[(i, k)];
+                self.a.nzval[self.a_position[h.closure[i][k]]] = arm.closure_gradient[(i, k)];
+                self.a.nzval[self.a_position[h.torque_plus[i][k]]] = tj[(i, k)] / cap;
+                self.a.nzval[self.a_position[h.torque_minus[i][k]]] = tj[(i, k)] / cap;
+            }
+            // Θ_p + J (q − q_p) ∈ [lo, hi]  ⇔  J q ∈ [lo − Θ_p + J q_p, hi − Θ_p + J q_p].
+            let th = arm.servo_angles_rad[i];
+            let lo = (t_min + s.servo_margin_rad).min(th);
+            let hi = (t_max - s.servo_margin_rad).max(th);
+            let row = &mut self.rows[base + SERVO_ROWS + i];
+            row.lower = lo - th + jq[i];
+            row.upper = hi - th + jq[i];
+            // κ_p + ∇κ (q − q_p) >= min(κ_min, κ_p).
+            let kp = arm.closure[i];
+            self.rows[base + CLOSURE_ROWS + i].lower = s.closure_margin.min(kp) - kp + kq[i];
+            // (T q)/τ_max − σ <= 1 − (τ_p − T q_p)/τ_max ;  (T q)/τ_max + σ >= −1 − (τ_p − T q_p)/τ_max.
+            let off = (tp[i] - tq[i]) / cap;
+            self.rows[base + TORQUE_PLUS_ROWS + i].upper = 1.0 - off;
+            self.rows[base + TORQUE_MINUS_ROWS + i].lower = -1.0 - off;
+        }
+        Ok(())
+    }
+
+    /// `x` (scaled variables) as (Λ [N], q, s [N·m]).
+    pub fn unscale(&self, x: &[f64]) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let lh = self.spec.thrust_scale_n;
+        let c = &self.spec.torque_cap_nm;
+        (
+            Vector3::new(x[0], x[1], x[2]) * lh,
+            Vector3::new(x[3], x[4], x[5]),
+            Vector3::new(x[6] * c[0], x[7] * c[1], x[8] * c[2]),
+        )
+    }
+
+    /// Scaled variables of (Λ [N], q, s [N·m]).
+    pub fn scale(&self, thrust_n: &Vector3<f64>, pose: &Vector3<f64>, slack_nm: &Vector3<f64>) -> [f64; N_VARS] {
+        let lh = self.spec.thrust_scale_n;
+        let c = &self.spec.torque_cap_nm;
+        [
+            thrust_n[0] / lh,
+            thrust_n[1] / lh,
+            thrust_n[2] / lh,
+            pose[0],
+            pose[1],
+            pose[2],
+            slack_nm[0] / c[0],
+            slack_nm[1] / c[1],
+            slack_nm[2] / c[2],
+        ]
+    }
+
+    /// Margins of every row and cone at `x`: the largest violation and the
+    /// constraints within `active_tolerance` of binding (scaled units).
+    /// Allocation-free (uses a buffer sized at construction).
+    pub fn evaluate(&mut self, x: &[f64; N_VARS], active_tolerance: f64) -> Evaluation {
+        self.ax.iter_mut().for_each(|v| *v = 0.0);
+        for c in 0..N_VARS {
+            for k in self.a.colptr[c]..self.a.colptr[c + 1] {
+                self.ax[self.a.rowval[k]] += self.a.nzval[k] * x[c];
+            }
+        }
+        let mut out = Evaluation { max_violation: 0.0, active: ActiveSet::default(), torque_excess_nm: 0.0 };
+        let margin = |m: f64, tag: u16, out: &mut Evaluation| {
+            if !(m >= -out.max_violation) {
+                out.max_violation = if m.is_nan() { f64::INFINITY } else { -m };
+            }
+            if m <= active_tolerance && tag != 0 {
+                out.active.insert(tag);
+            }
+        };
+        for (r, row) in self.rows.iter().enumerate() {
+            let v = self.ax[r];
+            if row.lower.is_finite() {
+                margin((v - row.lower) / row.scale, row.tag_lower, &mut out);
+            }
+            if row.upper.is_finite() {
+                margin((row.upper - v) / row.scale, row.tag_upper, &mut out);
+            }
+        }
+        for soc in &self.socs {
+            let head = soc.head_constant + (0..3).map(|i| soc.head_thrust[i] * x[THRUST + i]).sum::<f64>();
+            let tail = soc.tail.iter().map(|&i| x[THRUST + i] * x[THRUST + i]).sum::<f64>().sqrt();
+            margin(head - tail, soc.tag, &mut out);
+        }
+        for i in 0..3 {
+            out.torque_excess_nm = out.torque_excess_nm.max(x[SLACK + i] * self.spec.torque_cap_nm[i]);
+        }
+        out
+    }
+}
+
+fn check(field: &'static str, values: &[f64]) -> Result<(), ProgramError> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(&value) => Err(ProgramError::NonFinite { field, value }),
+        None => Ok(()),
+    }
+}
