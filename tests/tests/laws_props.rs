@@ -15,14 +15,14 @@ fn limits() -> ThrustLimits<f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(10_000))]
+    #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
 
     /// R_z(ψ_d) R_y(θ_d) R_x(φ_d) e3 λ = Λ for every Λ inside the limits.
     #[test]
-    fn decomposition_inverts(x in -20.0..20.0f64, y in -20.0..20.0f64, z in 5.0..70.0f64, yaw in -3.14..3.14f64) {
-        let lam = Vector3::new(x, y, z);
+    fn decomposition_inverts(tilt in 0.0..0.599f64, azimuth in -3.14..3.14f64, n in 3.47..76.1f64, yaw in -3.14..3.14f64) {
+        let lam = Vector3::new(tilt.sin() * azimuth.cos(), tilt.sin() * azimuth.sin(), tilt.cos()) * n;
         let l = limits();
-        prop_assume!(l.strictly_inside(&lam));
+        prop_assert!(l.strictly_inside(&lam), "{:?}", lam);
         let d = decompose(&lam, yaw, &l).unwrap();
         prop_assert!(d.active.is_empty());
         let [r, p, w] = d.attitude_rpy;

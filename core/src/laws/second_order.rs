@@ -263,8 +263,9 @@ mod tests {
         // Not forward Euler: a 0.5 s step of a stiff system stays on the trajectory.
         check_against_closed_form(SecondOrderParams::new(1.0, 10.0, 25.0), 0.5, 1e-9);
         check_against_closed_form(SecondOrderParams::new(1.0, 1.0, 400.0), 0.25, 1e-9);
-        let mut f = SecondOrder::new(SecondOrderParams::new(1e-3f64, 1e3, 1e3), 10.0).unwrap();
-        let out = f.step(1.0, 10.0);
+        // Overdamped, slow pole at -k/b ≈ -1/s: one 50 s step lands at rest.
+        let mut f = SecondOrder::new(SecondOrderParams::new(1e-3f64, 1e3, 1e3), 50.0).unwrap();
+        let out = f.step(1.0, 50.0);
         assert!((out.value - 1e-3).abs() < 1e-9 && out.rate.abs() < 1e-6);
     }
 

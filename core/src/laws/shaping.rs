@@ -91,7 +91,7 @@ mod tests {
     fn reference_follows_a_held_yaw_scaled_by_stiffness() {
         let mut s = StateShaping::new(SecondOrderParams::new(1.0f64, 6.0, 2.0), 0.01).unwrap();
         let mut r = (0.0, 0.0);
-        for _ in 0..5000 {
+        for _ in 0..10_000 {
             r = s.step(0.3, 0.0, 0.01);
         }
         assert!((r.0 - 0.3 / 2.0).abs() < 1e-9);
