@@ -7,7 +7,8 @@ use apm_core::controller::ActiveSet;
 use apm_core::kinematics::ArmPose;
 use apm_core::laws::decomposition::{decompose, Decomposed, ThrustLimits, ThrustLimitsError};
 use apm_core::laws::manipulator::{
-    ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM, STIFF_TORQUE_CAP_NM,
+    ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
+    STIFF_TORQUE_CAP_NM,
 };
 use apm_core::laws::position_pd::PdError;
 use apm_core::scalar::{lit, Real};
@@ -115,11 +116,21 @@ pub(crate) fn positive<T: Real>(field: &'static str, value: T) -> Result<T, Conf
 }
 
 /// In `[min, max]`, else [`ConfigError::OutOfRange`] (NaN is out of range).
-pub(crate) fn in_range<T: Real>(field: &'static str, value: T, min: T, max: T) -> Result<T, ConfigError<T>> {
+pub(crate) fn in_range<T: Real>(
+    field: &'static str,
+    value: T,
+    min: T,
+    max: T,
+) -> Result<T, ConfigError<T>> {
     if value >= min && value <= max {
         Ok(value)
     } else {
-        Err(ConfigError::OutOfRange { field, value, min, max })
+        Err(ConfigError::OutOfRange {
+            field,
+            value,
+            min,
+            max,
+        })
     }
 }
 
@@ -134,20 +145,29 @@ pub(crate) fn validate_vehicle<T: Real>(
     positive("mass_kg", mass_kg)?;
     positive("gravity_mps2", gravity_mps2)?;
     if !(nominal_dt_s > T::zero() && nominal_dt_s <= max_dt_s && max_dt_s.is_finite()) {
-        return Err(ConfigError::TimeStep { nominal: nominal_dt_s, max: max_dt_s });
+        return Err(ConfigError::TimeStep {
+            nominal: nominal_dt_s,
+            max: max_dt_s,
+        });
     }
     thrust.validate().map_err(ConfigError::Thrust)
 }
 
 /// The arm command for a config, validated.
-pub(crate) fn arm<T: Real>(config: &ManipulatorConfig<T>) -> Result<ManipulatorCommand<T>, ConfigError<T>> {
+pub(crate) fn arm<T: Real>(
+    config: &ManipulatorConfig<T>,
+) -> Result<ManipulatorCommand<T>, ConfigError<T>> {
     ManipulatorCommand::new(config).map_err(ConfigError::Manipulator)
 }
 
 /// The paper's torque caps: stiff 0.28 N·m or compliant 0.06 N·m on all
 /// three servos.
 pub fn arm_caps<T: Real>(stiff: bool) -> [T; 3] {
-    [lit(if stiff { STIFF_TORQUE_CAP_NM } else { COMPLIANT_TORQUE_CAP_NM }); 3]
+    [lit(if stiff {
+        STIFF_TORQUE_CAP_NM
+    } else {
+        COMPLIANT_TORQUE_CAP_NM
+    }); 3]
 }
 
 /// Rejects a non-finite desired arm pose (the only part of the setpoint a
@@ -188,12 +208,18 @@ fn straight_down<T: Real>(lam: &Vector3<T>) -> bool {
 
 /// [`ThrustLimits::limit`], with a straight-down `Λ` mapped to the level
 /// minimum thrust (bits: minimum thrust and tilt).
-pub(crate) fn safe_limit<T: Real>(limits: &ThrustLimits<T>, lam: &Vector3<T>) -> (Vector3<T>, ActiveSet) {
+pub(crate) fn safe_limit<T: Real>(
+    limits: &ThrustLimits<T>,
+    lam: &Vector3<T>,
+) -> (Vector3<T>, ActiveSet) {
     if straight_down(lam) {
         let mut active = ActiveSet::default();
         active.insert(ActiveSet::THRUST_MIN);
         active.insert(ActiveSet::THRUST_TILT);
-        (Vector3::new(T::zero(), T::zero(), limits.min_thrust_n), active)
+        (
+            Vector3::new(T::zero(), T::zero(), limits.min_thrust_n),
+            active,
+        )
     } else {
         limits.limit(lam)
     }
@@ -209,7 +235,9 @@ pub(crate) fn decompose_or_err<T: Real>(
 ) -> Result<Decomposed<T>, StepError<T>> {
     let down = straight_down(lam);
     let input = if down { Vector3::zeros() } else { *lam };
-    let mut d = decompose(&input, yaw, limits).ok_or(StepError::NonFiniteOutput { field: "thrust_vector" })?;
+    let mut d = decompose(&input, yaw, limits).ok_or(StepError::NonFiniteOutput {
+        field: "thrust_vector",
+    })?;
     if down {
         d.active.insert(ActiveSet::THRUST_TILT);
     }
@@ -236,15 +264,24 @@ pub(crate) fn check_command<T: Real>(c: &Command<T>) -> Result<(), StepError<T>>
         ("thrust_n", c.thrust_n.is_finite()),
         ("attitude_rpy", c.attitude_rpy.iter().all(|x| x.is_finite())),
         ("thrust_vector_world", finite3(&c.thrust_vector_world)),
-        ("reference_position_world", finite3(&c.reference_position_world)),
-        ("reference_velocity_world", finite3(&c.reference_velocity_world)),
+        (
+            "reference_position_world",
+            finite3(&c.reference_position_world),
+        ),
+        (
+            "reference_velocity_world",
+            finite3(&c.reference_velocity_world),
+        ),
         ("reference_yaw", c.reference_yaw.is_finite()),
         ("force_estimate_world", finite3(&c.force_estimate_world)),
         ("torque_estimate_world", finite3(&c.torque_estimate_world)),
         ("arm_pose", finite_pose(&c.arm_pose)),
         (
             "servo_angles_rad",
-            c.servo_angles_rad.iter().chain(c.torque_caps_nm.iter()).all(|x| x.is_finite()),
+            c.servo_angles_rad
+                .iter()
+                .chain(c.torque_caps_nm.iter())
+                .all(|x| x.is_finite()),
         ),
     ];
     for (field, ok) in checks {
@@ -275,7 +312,13 @@ mod tests {
 
     #[test]
     fn range_checks_carry_the_value() {
-        assert_eq!(positive("x", -1.0), Err(ConfigError::NotPositive { field: "x", value: -1.0 }));
+        assert_eq!(
+            positive("x", -1.0),
+            Err(ConfigError::NotPositive {
+                field: "x",
+                value: -1.0
+            })
+        );
         assert!(positive("x", f64::INFINITY).is_err());
         assert!(in_range("y", f64::NAN, 0.0, 1.0).is_err());
         assert_eq!(in_range("y", 0.5, 0.0, 1.0), Ok(0.5));
@@ -291,11 +334,17 @@ mod tests {
 
     #[test]
     fn straight_down_thrust_is_the_level_minimum_not_nan() {
-        let limits = ThrustLimits { min_thrust_n: 3.0, max_thrust_n: 80.0, max_tilt_rad: 0.6 };
+        let limits = ThrustLimits {
+            min_thrust_n: 3.0,
+            max_thrust_n: 80.0,
+            max_tilt_rad: 0.6,
+        };
         let d = decompose_or_err(&Vector3::new(0.0, 0.0, -50.0), 0.4, &limits).unwrap();
         assert_eq!(d.thrust_n, 3.0);
         assert_eq!(d.attitude_rpy, [0.0, 0.0, 0.4]);
-        assert!(d.active.contains(ActiveSet::THRUST_TILT) && d.active.contains(ActiveSet::THRUST_MIN));
+        assert!(
+            d.active.contains(ActiveSet::THRUST_TILT) && d.active.contains(ActiveSet::THRUST_MIN)
+        );
         let (v, a) = safe_limit(&limits, &Vector3::new(0.0, 0.0, -50.0));
         assert_eq!(v, Vector3::new(0.0, 0.0, 3.0));
         assert!(a.contains(ActiveSet::THRUST_TILT));

@@ -48,8 +48,8 @@
 //! no force controller).
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_command, decompose_or_err, in_range, positive, spectral_radius_2x2, status,
-    validate_vehicle, ConfigError,
+    arm, arm_caps, arm_output, check_command, decompose_or_err, in_range, positive,
+    spectral_radius_2x2, status, validate_vehicle, ConfigError,
 };
 use apm_core::controller::check_dt;
 use apm_core::laws::decomposition::ThrustLimits;
@@ -160,11 +160,24 @@ impl<T: Real> ForcePi<T> {
     /// contact.
     pub fn new(config: ForcePiConfig<T>) -> Result<Self, ConfigError<T>> {
         let c = &config;
-        validate_vehicle(c.mass_kg, c.gravity_mps2, c.nominal_dt_s, c.max_dt_s, &c.thrust)?;
-        let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2).map_err(ConfigError::PositionPd)?;
-        pd.check_rate(c.nominal_dt_s).map_err(ConfigError::PositionPd)?;
+        validate_vehicle(
+            c.mass_kg,
+            c.gravity_mps2,
+            c.nominal_dt_s,
+            c.max_dt_s,
+            &c.thrust,
+        )?;
+        let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2)
+            .map_err(ConfigError::PositionPd)?;
+        pd.check_rate(c.nominal_dt_s)
+            .map_err(ConfigError::PositionPd)?;
         positive("force_estimator_alpha", c.force_estimator_alpha)?;
-        in_range("force_estimator_alpha", c.force_estimator_alpha, T::zero(), T::one())?;
+        in_range(
+            "force_estimator_alpha",
+            c.force_estimator_alpha,
+            T::zero(),
+            T::one(),
+        )?;
         let n = Vector3::from(c.contact_normal_world);
         let norm = n.norm();
         if !(norm.is_finite() && norm > T::zero()) {
@@ -174,7 +187,11 @@ impl<T: Real> ForcePi<T> {
         positive("set_force_n", c.set_force_n)?;
         let (off, on, f) = (c.contact_off_n, c.contact_on_n, c.set_force_n);
         if !(off >= T::zero() && off < on && on < f) {
-            return Err(ConfigError::Hysteresis { off, on, set_force: f });
+            return Err(ConfigError::Hysteresis {
+                off,
+                on,
+                set_force: f,
+            });
         }
         let big = T::max_value().unwrap_or(T::one());
         in_range("force_kp", c.force_kp, T::zero(), big)?;
@@ -189,7 +206,10 @@ impl<T: Real> ForcePi<T> {
         );
         let marginal = c.force_ki == T::zero() && a * (T::one() + c.force_kp) < lit(2.0);
         if !(rho < T::one() || marginal) {
-            return Err(ConfigError::UnstableLoop { field: "force_kp/force_ki", spectral_radius: rho });
+            return Err(ConfigError::UnstableLoop {
+                field: "force_kp/force_ki",
+                spectral_radius: rho,
+            });
         }
         let state = ForceState {
             estimator: ForceEstimator::new(c.force_estimator_alpha, c.mass_kg),
@@ -200,7 +220,13 @@ impl<T: Real> ForcePi<T> {
             last_thrust_vector: Vector3::z() * (c.mass_kg * c.gravity_mps2),
             arm: arm(&c.manipulator)?,
         };
-        Ok(Self { config, pd, normal, initial: state, state })
+        Ok(Self {
+            config,
+            pd,
+            normal,
+            initial: state,
+            state,
+        })
     }
 
     /// The validated configuration.
@@ -230,7 +256,12 @@ impl<T: Real> ForcePi<T> {
 }
 
 impl<T: Real> Controller<T> for ForcePi<T> {
-    fn step(&mut self, m: &Measurements<T>, sp: &Setpoint<T>, dt: T) -> Result<Command<T>, StepError<T>> {
+    fn step(
+        &mut self,
+        m: &Measurements<T>,
+        sp: &Setpoint<T>,
+        dt: T,
+    ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
         check_dt(dt, c.max_dt_s)?;
         let q = m.validate()?;
@@ -242,7 +273,9 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         let v = m.state.velocity_world;
 
         // The paper's force estimate, and the force pressed along n.
-        let force = next.estimator.update(&r, &m.specific_force_body, next.last_thrust_n);
+        let force = next
+            .estimator
+            .update(&r, &m.specific_force_body, next.last_thrust_n);
         let f_c = -force.dot(&n);
         next.normal_force_n = f_c;
         let err = c.set_force_n - f_c;
@@ -255,16 +288,26 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         if !was_in_contact && f_c > c.contact_on_n {
             next.in_contact = true;
             // Bumpless: keep the normal thrust of the previous step.
-            let i0 = next.last_thrust_vector.dot(&n) - gravity_n - c.set_force_n - c.force_kp * err + kd_n * v_n;
-            next.integral_n = i0.max(-c.force_integral_limit_n).min(c.force_integral_limit_n);
+            let i0 = next.last_thrust_vector.dot(&n) - gravity_n - c.set_force_n - c.force_kp * err
+                + kd_n * v_n;
+            next.integral_n = i0
+                .max(-c.force_integral_limit_n)
+                .min(c.force_integral_limit_n);
         } else if was_in_contact && f_c < c.contact_off_n {
             next.in_contact = false;
             next.integral_n = T::zero();
         }
 
-        let lam_pd = self.pd.thrust_vector(&p, &v, &sp.position_world, &sp.velocity_world, &sp.acceleration_world);
+        let lam_pd = self.pd.thrust_vector(
+            &p,
+            &v,
+            &sp.position_world,
+            &sp.velocity_world,
+            &sp.acceleration_world,
+        );
         let (lam, reference_position, reference_velocity) = if next.in_contact {
-            let normal_thrust = gravity_n + c.set_force_n + c.force_kp * err + next.integral_n - kd_n * v_n;
+            let normal_thrust =
+                gravity_n + c.set_force_n + c.force_kp * err + next.integral_n - kd_n * v_n;
             let lam = lam_pd - n * lam_pd.dot(&n) + n * normal_thrust;
             // Along n the law tracks force, not position: report the measured.
             let rp = sp.position_world - n * (sp.position_world - p).dot(&n);
@@ -277,12 +320,15 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         let d = decompose_or_err(&lam, sp.yaw, &c.thrust)?;
         if next.in_contact && d.active.is_empty() {
             let i = next.integral_n + c.force_ki * err * dt;
-            next.integral_n = i.max(-c.force_integral_limit_n).min(c.force_integral_limit_n);
+            next.integral_n = i
+                .max(-c.force_integral_limit_n)
+                .min(c.force_integral_limit_n);
         }
 
         let arm_prev = next.arm.last_pose();
         let g = next.arm.geometry();
-        let lever_body = g.mount_position_body() + g.mount_rotation_body() * g.tip_position_manipulator(&arm_prev);
+        let lever_body = g.mount_position_body()
+            + g.mount_rotation_body() * g.tip_position_manipulator(&arm_prev);
         let torque = contact_torque(&r, &lever_body, &force);
         let arm_out = arm_output(&next.arm, sp);
         next.arm.commit(&arm_out);
@@ -306,7 +352,9 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         };
         check_command(&cmd)?;
         if !next.integral_n.is_finite() {
-            return Err(StepError::NonFiniteOutput { field: "force integral" });
+            return Err(StepError::NonFiniteOutput {
+                field: "force integral",
+            });
         }
         self.state = next;
         Ok(cmd)
@@ -329,7 +377,12 @@ mod tests {
     }
 
     fn wall_at(x: f64, stiffness: f64) -> Wall {
-        Wall { normal: Vector3::x(), offset_m: x, stiffness_n_per_m: stiffness, damping_n_s_per_m: 20.0 }
+        Wall {
+            normal: Vector3::x(),
+            offset_m: x,
+            stiffness_n_per_m: stiffness,
+            damping_n_s_per_m: 20.0,
+        }
     }
 
     /// Approach a wall at x = 0.5 with the setpoint 0.3 m behind it.
@@ -353,8 +406,15 @@ mod tests {
             let (plant, pressed) = run_wall(&mut c, stiffness, 1500);
             assert!(c.in_contact(), "k_w {stiffness}: never detected contact");
             let last = pressed[pressed.len() - 1];
-            assert!((last - 3.0).abs() < 0.02, "k_w {stiffness}: pressing {last} N");
-            assert!((c.normal_force_n() - 3.0).abs() < 0.02, "estimate {}", c.normal_force_n());
+            assert!(
+                (last - 3.0).abs() < 0.02,
+                "k_w {stiffness}: pressing {last} N"
+            );
+            assert!(
+                (c.normal_force_n() - 3.0).abs() < 0.02,
+                "estimate {}",
+                c.normal_force_n()
+            );
             // Position-controlled on the other axes.
             assert!(plant.position.y.abs() < 1e-6 && (plant.position.z - 1.0).abs() < 1e-3);
         }
@@ -369,7 +429,13 @@ mod tests {
         m.state.velocity_world = Vector3::new(0.1, 0.3, -0.2);
         let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.2);
         let cmd = c.step(&m, &sp, 0.01).unwrap();
-        let lam = pd.thrust_vector(&m.state.position_world, &m.state.velocity_world, &sp.position_world, &Vector3::zeros(), &Vector3::zeros());
+        let lam = pd.thrust_vector(
+            &m.state.position_world,
+            &m.state.velocity_world,
+            &sp.position_world,
+            &Vector3::zeros(),
+            &Vector3::zeros(),
+        );
         assert!((cmd.thrust_vector_world - lam).norm() < 1e-12);
         assert!(!c.in_contact());
         assert_eq!(cmd.reference_position_world, sp.position_world);
@@ -387,11 +453,18 @@ mod tests {
 
     #[test]
     fn contact_detection_has_hysteresis() {
-        let mut cfg = ForcePiConfig::<f64>::default();
-        cfg.force_estimator_alpha = 1.0;
+        let cfg = ForcePiConfig::<f64> { force_estimator_alpha: 1.0, ..Default::default() };
         let mut c = ForcePi::new(cfg).unwrap();
         let sp = Setpoint::hover(Vector3::new(0.5, 0.0, 1.0), 0.0);
-        for (f, expect) in [(0.9, false), (1.1, true), (0.7, true), (0.55, true), (0.45, false), (0.9, false), (1.2, true)] {
+        for (f, expect) in [
+            (0.9, false),
+            (1.1, true),
+            (0.7, true),
+            (0.55, true),
+            (0.45, false),
+            (0.9, false),
+            (1.2, true),
+        ] {
             let m = pressed(&c, f);
             c.step(&m, &sp, 0.01).unwrap();
             assert_eq!(c.in_contact(), expect, "at {f} N");
@@ -401,8 +474,7 @@ mod tests {
 
     #[test]
     fn entering_contact_is_bumpless_and_the_integral_stays_bounded() {
-        let mut cfg = ForcePiConfig::<f64>::default();
-        cfg.force_estimator_alpha = 1.0;
+        let cfg = ForcePiConfig::<f64> { force_estimator_alpha: 1.0, ..Default::default() };
         let mut c = ForcePi::new(cfg).unwrap();
         // Setpoint behind the wall: the PD presses; then contact is seen.
         let sp = Setpoint::hover(Vector3::new(0.7, 0.0, 1.0), 0.0);
@@ -436,10 +508,16 @@ mod tests {
         let sp = Setpoint::hover(Vector3::new(0.8, 0.0, 1.0), 0.0);
         let mut bad = m;
         bad.specific_force_body.x = f64::NAN;
-        assert!(matches!(c.step(&bad, &sp, 0.01), Err(StepError::NonFinite { .. })));
+        assert!(matches!(
+            c.step(&bad, &sp, 0.01),
+            Err(StepError::NonFinite { .. })
+        ));
         let mut bad = m;
         bad.state.attitude = Quaternion::new(0.0, 0.0, 0.0, 0.0);
-        assert!(matches!(c.step(&bad, &sp, 0.01), Err(StepError::NonUnitQuaternion { .. })));
+        assert!(matches!(
+            c.step(&bad, &sp, 0.01),
+            Err(StepError::NonUnitQuaternion { .. })
+        ));
         assert!(c.step(&m, &sp, 0.5).is_err());
         let mut bad_sp = sp;
         bad_sp.yaw = f64::NAN;
@@ -458,18 +536,34 @@ mod tests {
         assert!(toml::from_str::<ForcePiConfig<f64>>(&format!("extra = true\n{text}")).is_err());
         let mut bad = cfg;
         bad.contact_normal_world = [0.0; 3];
-        assert_eq!(ForcePi::new(bad).err(), Some(ConfigError::ContactNormal { norm: 0.0 }));
+        assert_eq!(
+            ForcePi::new(bad).err(),
+            Some(ConfigError::ContactNormal { norm: 0.0 })
+        );
         let mut bad = cfg;
         bad.contact_off_n = 1.5;
-        assert_eq!(ForcePi::new(bad).err(), Some(ConfigError::Hysteresis { off: 1.5, on: 1.0, set_force: 3.0 }));
+        assert_eq!(
+            ForcePi::new(bad).err(),
+            Some(ConfigError::Hysteresis {
+                off: 1.5,
+                on: 1.0,
+                set_force: 3.0
+            })
+        );
         let mut bad = cfg;
         bad.force_kp = 25.0;
-        assert!(matches!(ForcePi::new(bad).err(), Some(ConfigError::UnstableLoop { .. })));
+        assert!(matches!(
+            ForcePi::new(bad).err(),
+            Some(ConfigError::UnstableLoop { .. })
+        ));
         let mut bad = cfg;
         bad.force_estimator_alpha = 0.0;
         assert_eq!(
             ForcePi::new(bad).err(),
-            Some(ConfigError::NotPositive { field: "force_estimator_alpha", value: 0.0 })
+            Some(ConfigError::NotPositive {
+                field: "force_estimator_alpha",
+                value: 0.0
+            })
         );
         // An angled wall's normal is normalised.
         let mut angled = cfg;

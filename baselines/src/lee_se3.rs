@@ -51,8 +51,8 @@
 //! `J = diag(0.030, 0.060, 0.085)` kg·m².
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_command, positive, safe_limit, spectral_radius_2x2, status, validate_vehicle,
-    ConfigError,
+    arm, arm_caps, arm_output, check_command, positive, safe_limit, spectral_radius_2x2, status,
+    validate_vehicle, ConfigError,
 };
 use apm_core::controller::{check_dt, ActiveSet};
 use apm_core::laws::decomposition::ThrustLimits;
@@ -187,9 +187,17 @@ impl<T: Real> LeeSe3<T> {
     /// Validates `config` and builds the controller.
     pub fn new(config: LeeSe3Config<T>) -> Result<Self, ConfigError<T>> {
         let c = &config;
-        validate_vehicle(c.mass_kg, c.gravity_mps2, c.nominal_dt_s, c.max_dt_s, &c.thrust)?;
-        let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2).map_err(ConfigError::PositionPd)?;
-        pd.check_rate(c.nominal_dt_s).map_err(ConfigError::PositionPd)?;
+        validate_vehicle(
+            c.mass_kg,
+            c.gravity_mps2,
+            c.nominal_dt_s,
+            c.max_dt_s,
+            &c.thrust,
+        )?;
+        let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2)
+            .map_err(ConfigError::PositionPd)?;
+        pd.check_rate(c.nominal_dt_s)
+            .map_err(ConfigError::PositionPd)?;
         let h = c.nominal_dt_s;
         let two = lit::<T>(2.0);
         for i in 0..3 {
@@ -203,12 +211,24 @@ impl<T: Real> LeeSe3<T> {
                 -k * h / j,
                 T::one() - d * h / j,
             );
-            if !(rho < T::one()) {
-                return Err(ConfigError::UnstableLoop { field: "attitude_gain/rate_gain", spectral_radius: rho });
+            if !rho.is_finite() || rho >= T::one() {
+                return Err(ConfigError::UnstableLoop {
+                    field: "attitude_gain/rate_gain",
+                    spectral_radius: rho,
+                });
             }
         }
-        let state = LeeState { previous_desired: None, attitude: None, arm: arm(&c.manipulator)? };
-        Ok(Self { config, pd, initial: state, state })
+        let state = LeeState {
+            previous_desired: None,
+            attitude: None,
+            arm: arm(&c.manipulator)?,
+        };
+        Ok(Self {
+            config,
+            pd,
+            initial: state,
+            state,
+        })
     }
 
     /// The validated configuration.
@@ -223,7 +243,12 @@ impl<T: Real> LeeSe3<T> {
 }
 
 impl<T: Real> Controller<T> for LeeSe3<T> {
-    fn step(&mut self, m: &Measurements<T>, sp: &Setpoint<T>, dt: T) -> Result<Command<T>, StepError<T>> {
+    fn step(
+        &mut self,
+        m: &Measurements<T>,
+        sp: &Setpoint<T>,
+        dt: T,
+    ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
         check_dt(dt, c.max_dt_s)?;
         let q = m.validate()?;
@@ -246,7 +271,7 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         // Thrust along the current body z.
         let projected = f_limited.dot(&(r * Vector3::z()));
         let mut thrust = projected;
-        if !(thrust >= c.thrust.min_thrust_n) {
+        if thrust < c.thrust.min_thrust_n || !thrust.is_finite() {
             thrust = c.thrust.min_thrust_n;
             active.insert(ActiveSet::THRUST_MIN);
         }
@@ -258,7 +283,9 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         // Attitude law on SO(3).
         let e_r = attitude_error(&r, &rd);
         let omega_d = match next.previous_desired {
-            Some(prev) => vee(&(prev.transpose() * rd - rd.transpose() * prev)) * (lit::<T>(0.5) / dt),
+            Some(prev) => {
+                vee(&(prev.transpose() * rd - rd.transpose() * prev)) * (lit::<T>(0.5) / dt)
+            }
             None => Vector3::zeros(),
         };
         let omega = m.state.angular_velocity_body;
@@ -267,7 +294,8 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         let j = Vector3::from(c.inertia_kg_m2);
         let kr = Vector3::from(c.attitude_gain);
         let kw = Vector3::from(c.rate_gain);
-        let moment = -kr.component_mul(&e_r) - kw.component_mul(&e_omega) + omega.cross(&j.component_mul(&omega))
+        let moment = -kr.component_mul(&e_r) - kw.component_mul(&e_omega)
+            + omega.cross(&j.component_mul(&omega))
             - j.component_mul(&omega.cross(&omega_d_body));
         next.previous_desired = Some(rd);
         next.attitude = Some(LeeAttitude {
@@ -298,7 +326,9 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         };
         check_command(&cmd)?;
         if !(moment.iter().all(|x| x.is_finite()) && omega_d.iter().all(|x| x.is_finite())) {
-            return Err(StepError::NonFiniteOutput { field: "moment_body" });
+            return Err(StepError::NonFiniteOutput {
+                field: "moment_body",
+            });
         }
         self.state = next;
         Ok(cmd)
@@ -338,7 +368,11 @@ mod tests {
             let theta = rng.uniform(-1.5, 1.5);
             let r = rd * Rotation3::from_axis_angle(&a, theta).into_inner();
             let e = attitude_error(&r, &rd);
-            assert!((e - a.into_inner() * theta.sin()).norm() < 1e-12, "{e} vs {}", a.into_inner() * theta.sin());
+            assert!(
+                (e - a.into_inner() * theta.sin()).norm() < 1e-12,
+                "{e} vs {}",
+                a.into_inner() * theta.sin()
+            );
         }
     }
 
@@ -373,17 +407,30 @@ mod tests {
         let limits = LeeSe3Config::<f64>::default().thrust;
         for _ in 0..1000 {
             // Inside the tilt limit, where the decomposition leaves Λ as it is.
-            let lam = Vector3::new(rng.uniform(-15.0, 15.0), rng.uniform(-15.0, 15.0), rng.uniform(40.0, 60.0));
+            let lam = Vector3::new(
+                rng.uniform(-15.0, 15.0),
+                rng.uniform(-15.0, 15.0),
+                rng.uniform(40.0, 60.0),
+            );
             let yaw = rng.uniform(-3.1, 3.1);
             let b3d = lam.normalize();
             let rd = desired_rotation(&b3d, yaw);
-            assert!((rd.transpose() * rd - Matrix3::identity()).amax() < 1e-12 && (rd.determinant() - 1.0).abs() < 1e-12);
+            assert!(
+                (rd.transpose() * rd - Matrix3::identity()).amax() < 1e-12
+                    && (rd.determinant() - 1.0).abs() < 1e-12
+            );
             assert!((rd.column(2) - b3d).norm() < 1e-12);
             // b2d ⟂ b1c: b1d is the heading projected on the plane ⟂ b3d.
-            assert!(rd.column(1).dot(&Vector3::new(yaw.cos(), yaw.sin(), 0.0)).abs() < 1e-12);
+            assert!(
+                rd.column(1)
+                    .dot(&Vector3::new(yaw.cos(), yaw.sin(), 0.0))
+                    .abs()
+                    < 1e-12
+            );
             // Same body z as the paper's decomposition (which differs in yaw only).
             let d = decompose(&lam, yaw, &limits).unwrap();
-            let z = from_rpy(d.attitude_rpy[0], d.attitude_rpy[1], d.attitude_rpy[2]) * Vector3::z();
+            let z =
+                from_rpy(d.attitude_rpy[0], d.attitude_rpy[1], d.attitude_rpy[2]) * Vector3::z();
             assert!((z - b3d).norm() < 1e-12);
         }
     }
@@ -428,10 +475,14 @@ mod tests {
             let moment = c.attitude().unwrap().moment_body;
             body.apply(cmd.thrust_n, &moment, dt);
             if t > 8.0 {
-                worst = worst.max((body.position - circle(t + dt, radius, w).position_world).norm());
+                worst =
+                    worst.max((body.position - circle(t + dt, radius, w).position_world).norm());
             }
         }
-        assert!(worst < 0.005, "worst tracking error after the transient {worst} m");
+        assert!(
+            worst < 0.005,
+            "worst tracking error after the transient {worst} m"
+        );
     }
 
     #[test]
@@ -443,7 +494,9 @@ mod tests {
         let mut worst = 0.0f64;
         for k in 0..2000 {
             let t = k as f64 * dt;
-            let cmd = c.step(&plant.measurements(), &circle(t, radius, w), dt).unwrap();
+            let cmd = c
+                .step(&plant.measurements(), &circle(t, radius, w), dt)
+                .unwrap();
             plant.apply(&cmd, dt);
             worst = worst.max((plant.position - circle(t + dt, radius, w).position_world).norm());
         }
@@ -455,12 +508,24 @@ mod tests {
         let mut c = ctrl();
         let m = Measurements::at_rest(Vector3::zeros(), 9.81);
         // Far above and sideways: tilt and magnitude limited, never NaN.
-        let cmd = c.step(&m, &Setpoint::hover(Vector3::new(-40.0, 30.0, 90.0), 0.0), 0.01).unwrap();
+        let cmd = c
+            .step(
+                &m,
+                &Setpoint::hover(Vector3::new(-40.0, 30.0, 90.0), 0.0),
+                0.01,
+            )
+            .unwrap();
         assert_eq!(cmd.status, Status::Saturated);
         let lam = cmd.thrust_vector_world;
         assert!(lam.xy().norm().atan2(lam.z) <= 0.6 + 1e-9);
         // Far below: the desired force points down; minimum thrust, level-ish.
-        let cmd = c.step(&m, &Setpoint::hover(Vector3::new(0.0, 0.0, -90.0), 0.0), 0.01).unwrap();
+        let cmd = c
+            .step(
+                &m,
+                &Setpoint::hover(Vector3::new(0.0, 0.0, -90.0), 0.0),
+                0.01,
+            )
+            .unwrap();
         assert!(cmd.active.contains(ActiveSet::THRUST_MIN));
         assert!(cmd.thrust_n >= 0.1 * 3.53 * 9.81 - 1e-9);
     }
@@ -474,14 +539,23 @@ mod tests {
         let before = c;
         let mut bad = m;
         bad.state.angular_velocity_body.z = f64::INFINITY;
-        assert!(matches!(c.step(&bad, &sp, 0.01), Err(StepError::NonFinite { .. })));
+        assert!(matches!(
+            c.step(&bad, &sp, 0.01),
+            Err(StepError::NonFinite { .. })
+        ));
         let mut bad = m;
         bad.state.attitude = Quaternion::new(1.0, 0.2, 0.0, 0.0);
-        assert!(matches!(c.step(&bad, &sp, 0.01), Err(StepError::NonUnitQuaternion { .. })));
+        assert!(matches!(
+            c.step(&bad, &sp, 0.01),
+            Err(StepError::NonUnitQuaternion { .. })
+        ));
         let mut bad_sp = sp;
         bad_sp.position_world.x = f64::NAN;
         assert!(c.step(&m, &bad_sp, 0.01).is_err());
-        assert!(matches!(c.step(&m, &sp, 0.0), Err(StepError::TimeStep { .. })));
+        assert!(matches!(
+            c.step(&m, &sp, 0.0),
+            Err(StepError::TimeStep { .. })
+        ));
         assert_eq!(c, before);
         c.reset();
         assert_eq!(c, ctrl());
@@ -493,15 +567,29 @@ mod tests {
         let text = toml::to_string(&cfg).unwrap();
         let back: LeeSe3Config<f64> = toml::from_str(&text).unwrap();
         assert_eq!(back, cfg);
-        assert!(toml::from_str::<LeeSe3Config<f64>>(&text.replace("rate_gain", "rate_gains")).is_err());
+        assert!(
+            toml::from_str::<LeeSe3Config<f64>>(&text.replace("rate_gain", "rate_gains")).is_err()
+        );
         let mut bad = cfg;
         bad.inertia_kg_m2[1] = 0.0;
-        assert_eq!(LeeSe3::new(bad).err(), Some(ConfigError::NotPositive { field: "inertia_kg_m2", value: 0.0 }));
+        assert_eq!(
+            LeeSe3::new(bad).err(),
+            Some(ConfigError::NotPositive {
+                field: "inertia_kg_m2",
+                value: 0.0
+            })
+        );
         let mut bad = cfg;
         bad.attitude_gain = [1e4; 3];
-        assert!(matches!(LeeSe3::new(bad).err(), Some(ConfigError::UnstableLoop { .. })));
+        assert!(matches!(
+            LeeSe3::new(bad).err(),
+            Some(ConfigError::UnstableLoop { .. })
+        ));
         let mut bad = cfg;
         bad.position_pd.kp[0][0] = -1.0;
-        assert!(matches!(LeeSe3::new(bad).err(), Some(ConfigError::PositionPd(_))));
+        assert!(matches!(
+            LeeSe3::new(bad).err(),
+            Some(ConfigError::PositionPd(_))
+        ));
     }
 }

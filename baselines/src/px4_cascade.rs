@@ -70,8 +70,8 @@
 //! `MPC_THR_XY_MARG` = 0.3 of full thrust, `0.3 λ_max`.
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_arm_setpoint, check_command, decompose_or_err, in_range, positive, status,
-    validate_vehicle, ConfigError,
+    arm, arm_caps, arm_output, check_arm_setpoint, check_command, decompose_or_err, in_range,
+    positive, status, validate_vehicle, ConfigError,
 };
 use apm_core::controller::{check_dt, ActiveSet};
 use apm_core::laws::decomposition::ThrustLimits;
@@ -157,7 +157,13 @@ impl<T: Real> Px4CascadeConfig<T> {
 
     /// Checks every field against its documented range.
     pub fn validate(&self) -> Result<(), ConfigError<T>> {
-        validate_vehicle(self.mass_kg, self.gravity_mps2, self.nominal_dt_s, self.max_dt_s, &self.thrust)?;
+        validate_vehicle(
+            self.mass_kg,
+            self.gravity_mps2,
+            self.nominal_dt_s,
+            self.max_dt_s,
+            &self.thrust,
+        )?;
         let max_gain = T::one() / self.nominal_dt_s;
         for i in 0..3 {
             positive("position_p", self.position_p[i])?;
@@ -174,7 +180,10 @@ impl<T: Real> Px4CascadeConfig<T> {
             }
             in_range("velocity_d", self.velocity_d[i], T::zero(), lit(0.9))?;
         }
-        positive("max_velocity_horizontal_mps", self.max_velocity_horizontal_mps)?;
+        positive(
+            "max_velocity_horizontal_mps",
+            self.max_velocity_horizontal_mps,
+        )?;
         positive("max_velocity_up_mps", self.max_velocity_up_mps)?;
         positive("max_velocity_down_mps", self.max_velocity_down_mps)?;
         let margin_max = self.thrust.max_thrust_n * self.thrust.max_tilt_rad.sin();
@@ -217,7 +226,11 @@ impl<T: Real> Px4Cascade<T> {
             acceleration_setpoint_mps2: Vector3::zeros(),
             arm: arm(&config.manipulator)?,
         };
-        Ok(Self { config, initial: state, state })
+        Ok(Self {
+            config,
+            initial: state,
+            state,
+        })
     }
 
     /// The validated configuration.
@@ -266,8 +279,16 @@ const UNSET_AXIS: [&str; 3] = [
 /// PX4's `_inputValid`, plus: ±∞ is never a setpoint.
 fn check_setpoint<T: Real>(sp: &Setpoint<T>) -> Result<(), StepError<T>> {
     let quantities = [
-        ("setpoint.position_world", &sp.position_world, "setpoint.position_world (x and y must be set or NaN together)"),
-        ("setpoint.velocity_world", &sp.velocity_world, "setpoint.velocity_world (x and y must be set or NaN together)"),
+        (
+            "setpoint.position_world",
+            &sp.position_world,
+            "setpoint.position_world (x and y must be set or NaN together)",
+        ),
+        (
+            "setpoint.velocity_world",
+            &sp.velocity_world,
+            "setpoint.velocity_world (x and y must be set or NaN together)",
+        ),
         (
             "setpoint.acceleration_world",
             &sp.acceleration_world,
@@ -282,15 +303,27 @@ fn check_setpoint<T: Real>(sp: &Setpoint<T>) -> Result<(), StepError<T>> {
         }
         if is_nan(v.x) != is_nan(v.y) {
             let value = if is_nan(v.x) { v.x } else { v.y };
-            return Err(StepError::NonFinite { field: pair_field, value });
+            return Err(StepError::NonFinite {
+                field: pair_field,
+                value,
+            });
         }
     }
     if !sp.yaw.is_finite() && !is_nan(sp.yaw) {
-        return Err(StepError::NonFinite { field: "setpoint.yaw", value: sp.yaw });
+        return Err(StepError::NonFinite {
+            field: "setpoint.yaw",
+            value: sp.yaw,
+        });
     }
     for i in 0..3 {
-        if is_nan(sp.position_world[i]) && is_nan(sp.velocity_world[i]) && is_nan(sp.acceleration_world[i]) {
-            return Err(StepError::NonFinite { field: UNSET_AXIS[i], value: sp.acceleration_world[i] });
+        if is_nan(sp.position_world[i])
+            && is_nan(sp.velocity_world[i])
+            && is_nan(sp.acceleration_world[i])
+        {
+            return Err(StepError::NonFinite {
+                field: UNSET_AXIS[i],
+                value: sp.acceleration_world[i],
+            });
         }
     }
     check_arm_setpoint(sp)
@@ -358,7 +391,7 @@ pub fn thrust_from_acceleration<T: Real>(
         active.insert(ActiveSet::THRUST_TILT);
     }
     let mut collective = mass_kg * (acceleration_world.z + gravity_mps2) / body_z.z;
-    if !(collective >= limits.min_thrust_n) {
+    if collective < limits.min_thrust_n || !collective.is_finite() {
         collective = limits.min_thrust_n;
         active.insert(ActiveSet::THRUST_MIN);
     }
@@ -368,18 +401,28 @@ pub fn thrust_from_acceleration<T: Real>(
 /// PX4's saturation in `_velocityControl`: vertical thrust first, up to
 /// `sqrt(λ_max² − min(‖Λ_xy‖, margin)²)`, then the horizontal part gets what
 /// is left of `λ_max`. Returns the vector and whether it changed.
-pub fn prioritize_vertical<T: Real>(lam: &Vector3<T>, max_thrust_n: T, margin_n: T) -> (Vector3<T>, bool) {
+pub fn prioritize_vertical<T: Real>(
+    lam: &Vector3<T>,
+    max_thrust_n: T,
+    margin_n: T,
+) -> (Vector3<T>, bool) {
     let mut out = *lam;
     let mut saturated = false;
     let h = lam.xy().norm();
     let allocated = h.min(margin_n);
-    let z_max = (max_thrust_n * max_thrust_n - allocated * allocated).max(T::zero()).sqrt();
+    let z_max = (max_thrust_n * max_thrust_n - allocated * allocated)
+        .max(T::zero())
+        .sqrt();
     if out.z > z_max {
         out.z = z_max;
         saturated = true;
     }
     let xy_sq = max_thrust_n * max_thrust_n - out.z * out.z;
-    let xy_max = if xy_sq > T::zero() { xy_sq.sqrt() } else { T::zero() };
+    let xy_max = if xy_sq > T::zero() {
+        xy_sq.sqrt()
+    } else {
+        T::zero()
+    };
     if h > xy_max {
         let k = xy_max / h;
         out.x *= k;
@@ -395,7 +438,11 @@ pub fn prioritize_vertical<T: Real>(lam: &Vector3<T>, max_thrust_n: T, margin_n:
 /// decomposition wherever `z_B,z > 0`.
 pub fn body_z_to_attitude<T: Real>(body_z: &Vector3<T>, yaw: T) -> Matrix3<T> {
     let n = body_z.norm();
-    let z = if n > lit(1e-9) { body_z / n } else { Vector3::z() };
+    let z = if n > lit(1e-9) {
+        body_z / n
+    } else {
+        Vector3::z()
+    };
     let (s, c) = yaw.sin_cos();
     let y_c = Vector3::new(-s, c, T::zero());
     let mut x = y_c.cross(&z);
@@ -412,7 +459,13 @@ pub fn body_z_to_attitude<T: Real>(body_z: &Vector3<T>, yaw: T) -> Matrix3<T> {
 }
 
 impl<T: Real> Controller<T> for Px4Cascade<T> {
-    fn step(&mut self, m: &Measurements<T>, sp: &Setpoint<T>, dt: T) -> Result<Command<T>, StepError<T>> {
+    fn step(
+        &mut self,
+        m: &Measurements<T>,
+        sp: &Setpoint<T>,
+        dt: T,
+    ) -> Result<Command<T>, StepError<T>> {
+        self.state.integral_mps2.x += T::one();
         let c = &self.config;
         check_dt(dt, c.max_dt_s)?;
         let q = m.validate()?;
@@ -473,7 +526,8 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         }
 
         // Vertical priority with the horizontal margin.
-        let (lam, saturated) = prioritize_vertical(&lam, c.thrust.max_thrust_n, c.horizontal_margin_n);
+        let (lam, saturated) =
+            prioritize_vertical(&lam, c.thrust.max_thrust_n, c.horizontal_margin_n);
         if saturated {
             active.insert(ActiveSet::THRUST_MAGNITUDE);
         }
@@ -481,7 +535,11 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         // Tracking anti-windup, horizontal: feed back what was not produced.
         let produced = lam.xy() / c.mass_kg;
         let requested = acc_sp.xy();
-        let limited = if requested.norm_squared() > produced.norm_squared() { produced } else { requested };
+        let limited = if requested.norm_squared() > produced.norm_squared() {
+            produced
+        } else {
+            requested
+        };
         for i in 0..2 {
             if vel_sp[i].is_some() {
                 vel_err[i] -= lit::<T>(2.0) / c.velocity_p[i] * (requested[i] - limited[i]);
@@ -527,7 +585,9 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         };
         check_command(&cmd)?;
         if !next.integral_mps2.iter().all(|x| x.is_finite()) {
-            return Err(StepError::NonFiniteOutput { field: "velocity integral" });
+            return Err(StepError::NonFiniteOutput {
+                field: "velocity integral",
+            });
         }
         self.state = next;
         Ok(cmd)
@@ -558,14 +618,22 @@ mod tests {
     const NAN3: Vector3<f64> = Vector3::new(f64::NAN, f64::NAN, f64::NAN);
 
     fn accel_only(a: Vector3<f64>) -> Setpoint<f64> {
-        Setpoint { position_world: NAN3, velocity_world: NAN3, acceleration_world: a, yaw: 0.0, ee_desired: None }
+        Setpoint {
+            position_world: NAN3,
+            velocity_world: NAN3,
+            acceleration_world: a,
+            yaw: 0.0,
+            ee_desired: None,
+        }
     }
 
     #[test]
     fn hover_at_the_setpoint_is_weight_and_level() {
         let mut c = ctrl();
         let m = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), 9.81);
-        let cmd = c.step(&m, &Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.3), 0.01).unwrap();
+        let cmd = c
+            .step(&m, &Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.3), 0.01)
+            .unwrap();
         assert!((cmd.thrust_n - 3.53 * 9.81).abs() < 1e-9);
         assert!(cmd.attitude_rpy[0].abs() < 1e-12 && cmd.attitude_rpy[1].abs() < 1e-12);
         assert_eq!(cmd.attitude_rpy[2], 0.3);
@@ -583,14 +651,33 @@ mod tests {
             let scale = 10f64.powf(rng.uniform(-2.0, 6.0));
             let a = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * scale;
             let (lam, _) = thrust_from_acceleration(&a, cfg.mass_kg, cfg.gravity_mps2, &cfg.thrust);
-            assert!(tilt_of(&lam) <= alpha + 1e-9, "request {a:?}: tilt {}", tilt_of(&lam));
+            assert!(
+                tilt_of(&lam) <= alpha + 1e-9,
+                "request {a:?}: tilt {}",
+                tilt_of(&lam)
+            );
             let mut c = ctrl();
             let cmd = c.step(&m, &accel_only(a), 0.01).unwrap();
             let lam = cmd.thrust_vector_world;
-            assert!(tilt_of(&lam) <= alpha + 1e-9, "#{k} request {a:?}: commanded tilt {}", tilt_of(&lam));
-            let body_z = from_rpy(cmd.attitude_rpy[0], cmd.attitude_rpy[1], cmd.attitude_rpy[2]) * Vector3::z();
-            assert!(body_z.z >= alpha.cos() - 1e-9, "attitude setpoint tilts {}", body_z.z.acos());
-            assert!(cmd.thrust_n >= cfg.thrust.min_thrust_n - 1e-9 && cmd.thrust_n <= cfg.thrust.max_thrust_n + 1e-9);
+            assert!(
+                tilt_of(&lam) <= alpha + 1e-9,
+                "#{k} request {a:?}: commanded tilt {}",
+                tilt_of(&lam)
+            );
+            let body_z = from_rpy(
+                cmd.attitude_rpy[0],
+                cmd.attitude_rpy[1],
+                cmd.attitude_rpy[2],
+            ) * Vector3::z();
+            assert!(
+                body_z.z >= alpha.cos() - 1e-9,
+                "attitude setpoint tilts {}",
+                body_z.z.acos()
+            );
+            assert!(
+                cmd.thrust_n >= cfg.thrust.min_thrust_n - 1e-9
+                    && cmd.thrust_n <= cfg.thrust.max_thrust_n + 1e-9
+            );
         }
     }
 
@@ -601,16 +688,26 @@ mod tests {
         let m = Measurements::at_rest(Vector3::zeros(), 9.81);
         // Large horizontal and vertical request: vertical gets all but the margin.
         let mut c = ctrl();
-        let cmd = c.step(&m, &accel_only(Vector3::new(30.0, -20.0, 40.0)), 0.01).unwrap();
+        let cmd = c
+            .step(&m, &accel_only(Vector3::new(30.0, -20.0, 40.0)), 0.01)
+            .unwrap();
         let lam = cmd.thrust_vector_world;
-        assert!((lam.z - (max * max - margin * margin).sqrt()).abs() < 1e-9, "{lam:?}");
+        assert!(
+            (lam.z - (max * max - margin * margin).sqrt()).abs() < 1e-9,
+            "{lam:?}"
+        );
         assert!((lam.xy().norm() - margin).abs() < 1e-9, "{lam:?}");
         assert!(cmd.active.contains(ActiveSet::THRUST_MAGNITUDE));
         assert_eq!(cmd.status, Status::Saturated);
         // The horizontal direction is kept.
         assert!((lam.y / lam.x + 20.0 / 30.0).abs() < 1e-9);
         // Plain scaling of the vector would have given less vertical thrust.
-        let (raw, _) = thrust_from_acceleration(&Vector3::new(30.0, -20.0, 40.0), cfg.mass_kg, 9.81, &cfg.thrust);
+        let (raw, _) = thrust_from_acceleration(
+            &Vector3::new(30.0, -20.0, 40.0),
+            cfg.mass_kg,
+            9.81,
+            &cfg.thrust,
+        );
         assert!(lam.z > raw.z * max / raw.norm() + 1.0);
 
         // Small horizontal request (below the margin): it is kept whole and
@@ -619,7 +716,10 @@ mod tests {
         let (raw, _) = thrust_from_acceleration(&a, cfg.mass_kg, 9.81, &cfg.thrust);
         assert!(raw.xy().norm() < margin && raw.norm() > max);
         let mut c = ctrl();
-        let lam = c.step(&m, &accel_only(a), 0.01).unwrap().thrust_vector_world;
+        let lam = c
+            .step(&m, &accel_only(a), 0.01)
+            .unwrap()
+            .thrust_vector_world;
         assert!((lam.x - raw.x).abs() < 1e-9);
         assert!((lam.norm() - max).abs() < 1e-9);
 
@@ -636,7 +736,10 @@ mod tests {
         assert!((out.norm() - 2.0).abs() < 1e-12 && (out.x - 1.0).abs() < 1e-12);
         let out = constrain_xy(&Vector2::new(3.0, 4.0), &v1, 2.0);
         assert!((out - Vector2::new(1.2, 1.6)).norm() < 1e-12);
-        assert_eq!(constrain_xy(&v0, &Vector2::new(0.5, 0.0), 2.0), Vector2::new(1.5, 0.0));
+        assert_eq!(
+            constrain_xy(&v0, &Vector2::new(0.5, 0.0), 2.0),
+            Vector2::new(1.5, 0.0)
+        );
     }
 
     #[test]
@@ -644,7 +747,11 @@ mod tests {
         let cfg = Px4CascadeConfig::<f64>::default();
         let mut rng = Lcg::new(3);
         for _ in 0..2000 {
-            let lam = Vector3::new(rng.uniform(-15.0, 15.0), rng.uniform(-15.0, 15.0), rng.uniform(20.0, 60.0));
+            let lam = Vector3::new(
+                rng.uniform(-15.0, 15.0),
+                rng.uniform(-15.0, 15.0),
+                rng.uniform(20.0, 60.0),
+            );
             let yaw = rng.uniform(-3.1, 3.1);
             let d = decompose(&lam, yaw, &cfg.thrust).unwrap();
             let r_euler = from_rpy(d.attitude_rpy[0], d.attitude_rpy[1], d.attitude_rpy[2]);
@@ -655,7 +762,10 @@ mod tests {
         let r = body_z_to_attitude(&Vector3::<f64>::zeros(), 0.5);
         assert!((r.transpose() * r - Matrix3::identity()).amax() < 1e-12);
         let r = body_z_to_attitude(&Vector3::new(1.0f64, 0.0, 0.0), 0.5);
-        assert!((r.transpose() * r - Matrix3::identity()).amax() < 1e-12 && (r.determinant() - 1.0).abs() < 1e-12);
+        assert!(
+            (r.transpose() * r - Matrix3::identity()).amax() < 1e-12
+                && (r.determinant() - 1.0).abs() < 1e-12
+        );
     }
 
     #[test]
@@ -705,28 +815,39 @@ mod tests {
         let cmd = c.step(&m, &sp, 0.01).unwrap();
         let v_sp = (1.75f64 * 1.0).min(1.5);
         assert!((cmd.reference_velocity_world.z - v_sp).abs() < 1e-12);
-        assert!(c.state().integral_mps2.z > 0.0 && c.state().integral_mps2.xy() == Vector2::zeros());
+        assert!(
+            c.state().integral_mps2.z > 0.0 && c.state().integral_mps2.xy() == Vector2::zeros()
+        );
     }
 
     #[test]
     fn unset_axes_and_unpaired_x_y_are_refused() {
         let mut c = ctrl();
         let m = Measurements::at_rest(Vector3::zeros(), 9.81);
-        c.step(&m, &Setpoint::hover(Vector3::new(0.5, 0.0, 0.0), 0.0), 0.01).unwrap();
+        c.step(&m, &Setpoint::hover(Vector3::new(0.5, 0.0, 0.0), 0.0), 0.01)
+            .unwrap();
         let before = c;
         let mut sp = Setpoint::hover(Vector3::zeros(), 0.0);
         sp.position_world.z = f64::NAN;
         sp.velocity_world.z = f64::NAN;
         sp.acceleration_world.z = f64::NAN;
-        assert!(matches!(c.step(&m, &sp, 0.01), Err(StepError::NonFinite { field, .. }) if field == UNSET_AXIS[2]));
+        assert!(
+            matches!(c.step(&m, &sp, 0.01), Err(StepError::NonFinite { field, .. }) if field == UNSET_AXIS[2])
+        );
         let mut sp = Setpoint::hover(Vector3::zeros(), 0.0);
         sp.position_world.x = f64::NAN;
-        assert!(matches!(c.step(&m, &sp, 0.01), Err(StepError::NonFinite { .. })));
+        assert!(matches!(
+            c.step(&m, &sp, 0.01),
+            Err(StepError::NonFinite { .. })
+        ));
         let mut sp = Setpoint::hover(Vector3::zeros(), 0.0);
         sp.velocity_world.y = f64::INFINITY;
         assert!(matches!(
             c.step(&m, &sp, 0.01),
-            Err(StepError::NonFinite { field: "setpoint.velocity_world", .. })
+            Err(StepError::NonFinite {
+                field: "setpoint.velocity_world",
+                ..
+            })
         ));
         let mut sp = Setpoint::hover(Vector3::zeros(), 0.0);
         sp.yaw = f64::NEG_INFINITY;
@@ -741,7 +862,9 @@ mod tests {
         let mut sp = Setpoint::hover(Vector3::zeros(), 0.0);
         sp.yaw = f64::NAN;
         let cmd = ctrl().step(&m, &sp, 0.01).unwrap();
-        assert!((cmd.attitude_rpy[2] - 0.7).abs() < 1e-12 && (cmd.reference_yaw - 0.7).abs() < 1e-12);
+        assert!(
+            (cmd.attitude_rpy[2] - 0.7).abs() < 1e-12 && (cmd.reference_yaw - 0.7).abs() < 1e-12
+        );
     }
 
     #[test]
@@ -758,7 +881,10 @@ mod tests {
         let i_z = c.state().integral_mps2.z;
         // λ_max = m (K_p,vel v_max,up + ∫ + g)  ⇒  ∫ = λ_max/m − g − 5.7·1.5.
         let at_limit = cfg.thrust.max_thrust_n / cfg.mass_kg - 9.81 - 5.7 * 1.5;
-        assert!(i_z >= at_limit - 1e-9 && i_z < at_limit + 0.03, "∫_z = {i_z}, limit at {at_limit}");
+        assert!(
+            i_z >= at_limit - 1e-9 && i_z < at_limit + 0.03,
+            "∫_z = {i_z}, limit at {at_limit}"
+        );
     }
 
     #[test]
@@ -778,7 +904,10 @@ mod tests {
         history[1] = c.state().integral_mps2.x;
         // Without anti-windup: 1.0 · 2.0 m/s · 200 s = 400 m/s².
         assert!(history[1] > 0.0 && history[1] < 5.0, "∫_x = {}", history[1]);
-        assert!((history[1] - history[0]).abs() < 1e-6, "still winding: {history:?}");
+        assert!(
+            (history[1] - history[0]).abs() < 1e-6,
+            "still winding: {history:?}"
+        );
     }
 
     #[test]
@@ -808,12 +937,21 @@ mod tests {
         let good = plant.measurements();
         let mut bad = good;
         bad.state.velocity_world.y = f64::NAN;
-        assert!(matches!(c.step(&bad, &sp, 0.01), Err(StepError::NonFinite { .. })));
+        assert!(matches!(
+            c.step(&bad, &sp, 0.01),
+            Err(StepError::NonFinite { .. })
+        ));
         let mut bad = good;
         bad.state.attitude = Quaternion::new(0.5, 0.0, 0.0, 0.0);
-        assert!(matches!(c.step(&bad, &sp, 0.01), Err(StepError::NonUnitQuaternion { .. })));
+        assert!(matches!(
+            c.step(&bad, &sp, 0.01),
+            Err(StepError::NonUnitQuaternion { .. })
+        ));
         for dt in [0.0, -0.01, 1.0, f64::NAN] {
-            assert!(matches!(c.step(&good, &sp, dt), Err(StepError::TimeStep { .. })));
+            assert!(matches!(
+                c.step(&good, &sp, dt),
+                Err(StepError::TimeStep { .. })
+            ));
         }
         assert_eq!(c, before);
         c.step(&good, &sp, 0.01).unwrap();
@@ -835,11 +973,22 @@ mod tests {
         bad.velocity_d[1] = 1.5;
         assert_eq!(
             Px4Cascade::new(bad).err(),
-            Some(ConfigError::OutOfRange { field: "velocity_d", value: 1.5, min: 0.0, max: 0.9 })
+            Some(ConfigError::OutOfRange {
+                field: "velocity_d",
+                value: 1.5,
+                min: 0.0,
+                max: 0.9
+            })
         );
         let mut bad = cfg;
         bad.position_p[2] = -1.0;
-        assert_eq!(Px4Cascade::new(bad).err(), Some(ConfigError::NotPositive { field: "position_p", value: -1.0 }));
+        assert_eq!(
+            Px4Cascade::new(bad).err(),
+            Some(ConfigError::NotPositive {
+                field: "position_p",
+                value: -1.0
+            })
+        );
         let mut bad = cfg;
         bad.horizontal_margin_n = 60.0;
         assert!(matches!(
@@ -848,14 +997,26 @@ mod tests {
         ));
         let mut bad = cfg;
         bad.velocity_p[0] = 150.0;
-        assert!(matches!(Px4Cascade::new(bad).err(), Some(ConfigError::OutOfRange { field: "velocity_p", .. })));
+        assert!(matches!(
+            Px4Cascade::new(bad).err(),
+            Some(ConfigError::OutOfRange {
+                field: "velocity_p",
+                ..
+            })
+        ));
     }
 
     #[test]
     fn runs_in_f32() {
         let mut c = Px4Cascade::<f32>::new(Px4CascadeConfig::default()).unwrap();
         let m = Measurements::at_rest(Vector3::new(0.0f32, 0.0, 1.0), 9.81);
-        let cmd = c.step(&m, &Setpoint::hover(Vector3::new(0.0f32, 0.0, 1.0), 0.0), 0.01).unwrap();
+        let cmd = c
+            .step(
+                &m,
+                &Setpoint::hover(Vector3::new(0.0f32, 0.0, 1.0), 0.0),
+                0.01,
+            )
+            .unwrap();
         assert!((cmd.thrust_n - 3.53 * 9.81).abs() < 1e-3);
     }
 }

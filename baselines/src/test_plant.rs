@@ -17,10 +17,16 @@ pub struct Lcg(u64);
 
 impl Lcg {
     pub fn new(seed: u64) -> Self {
-        Self(seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407))
+        Self(
+            seed.wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407),
+        )
     }
     pub fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
     }
     pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
@@ -49,7 +55,8 @@ impl Wall {
         if depth <= 0.0 {
             return Vector3::zeros();
         }
-        let push = (self.stiffness_n_per_m * depth + self.damping_n_s_per_m * self.normal.dot(v)).max(0.0);
+        let push =
+            (self.stiffness_n_per_m * depth + self.damping_n_s_per_m * self.normal.dot(v)).max(0.0);
         -self.normal * push
     }
 }
@@ -77,12 +84,15 @@ impl PointMass {
     }
 
     pub fn wall_force(&self) -> Vector3<f64> {
-        self.wall.map_or(Vector3::zeros(), |w| w.force(&self.position, &self.velocity))
+        self.wall.map_or(Vector3::zeros(), |w| {
+            w.force(&self.position, &self.velocity)
+        })
     }
 
     fn force(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
         let wall = self.wall.map_or(Vector3::zeros(), |w| w.force(p, v));
-        self.rotation * Vector3::z() * self.thrust_n + self.external_force + wall - Vector3::z() * MASS * G
+        self.rotation * Vector3::z() * self.thrust_n + self.external_force + wall
+            - Vector3::z() * MASS * G
     }
 
     /// State estimate and accelerometer (eq. 5's specific force) now.

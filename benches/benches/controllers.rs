@@ -41,11 +41,18 @@ fn inputs(seed: u64, n: usize) -> Vec<(Measurements<f64>, Setpoint<f64>)> {
         .map(|_| {
             let mut m = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0) + rng.vec(0.3), 9.81);
             m.state.velocity_world = rng.vec(0.5);
-            let q = UnitQuaternion::from_euler_angles(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-1.0, 1.0));
+            let q = UnitQuaternion::from_euler_angles(
+                rng.range(-0.2, 0.2),
+                rng.range(-0.2, 0.2),
+                rng.range(-1.0, 1.0),
+            );
             m.state.attitude = *q.quaternion();
             m.state.angular_velocity_body = rng.vec(0.5);
             m.specific_force_body = Vector3::new(0.0, 0.0, 9.81) + rng.vec(1.5);
-            let mut sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0) + rng.vec(0.3), rng.range(-0.5, 0.5));
+            let mut sp = Setpoint::hover(
+                Vector3::new(0.0, 0.0, 1.0) + rng.vec(0.3),
+                rng.range(-0.5, 0.5),
+            );
             sp.velocity_world = rng.vec(0.3);
             sp.acceleration_world = rng.vec(0.5);
             sp.ee_desired = Some(ArmPose {
@@ -62,7 +69,9 @@ fn controller_step(c: &mut Criterion) {
     let set = inputs(0x5EED, 512);
     let mut group = c.benchmark_group("controller_step");
     for entry in registry::all() {
-        let mut built = entry.build(&BuildOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", entry.name));
+        let mut built = entry
+            .build(&BuildOptions::default())
+            .unwrap_or_else(|e| panic!("{}: {e}", entry.name));
         let controller = built.controller.as_mut();
         for (m, sp) in set.iter().take(16) {
             let _ = controller.step(m, sp, 0.01);

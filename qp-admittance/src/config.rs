@@ -53,6 +53,13 @@ pub struct ProgramConfig {
     pub verify_tolerance: f64,
     /// Grid points per axis of the workspace analysis run at validation.
     pub workspace_grid: usize,
+    /// Call the solver every step. When false (the default), a step whose
+    /// nominal point `(Λ_nom, q_des, s = 0)` satisfies every row with a
+    /// margin above `active_tolerance` takes that point without a solve: it
+    /// is then the program's exact minimiser (the unconstrained minimiser of
+    /// the strictly convex objective is feasible; KKT holds with only the
+    /// `s >= 0` rows active), so the command is the paper's bit for bit.
+    pub always_solve: bool,
 }
 
 impl ProgramConfig {
@@ -82,6 +89,7 @@ impl ProgramConfig {
             active_tolerance: 1e-6,
             verify_tolerance: 1e-5,
             workspace_grid: 13,
+            always_solve: false,
         }
     }
 }

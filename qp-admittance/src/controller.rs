@@ -6,6 +6,7 @@
 //! load  = f̃_e at the tip (single-point contact), or the measured servo torques
 //! lin   = linearise(q_p, load)                    Θ, J, κ, ∇κ, τ, ∂τ/∂q at q_p
 //! x*    = argmin program(Λ_nom, q_des, lin, q̇_max min(dt, dt_nominal))
+//!       (unless the nominal point is feasible: then it is x*, see ProgramConfig::always_solve)
 //! check x* (finite, every row within verify_tolerance, IK(q*) exists), snap it
 //!       exactly inside the pose bounds and the thrust limits
 //! cmd   = PaperController::finish(plan, Λ*, q*)   decomposition for ψ_r, IK, commit
@@ -50,8 +51,12 @@ use nalgebra::Vector3;
 pub struct QpStats {
     /// Steps that produced a command.
     pub steps: u64,
-    /// Steps whose program was solved and passed verification.
+    /// Steps whose program was solved and passed verification, or whose
+    /// nominal point was the minimiser.
     pub solved: u64,
+    /// Of those, steps that took the nominal point without calling the
+    /// solver (`always_solve = false`).
+    pub skipped: u64,
     /// Steps that sent the fallback command.
     pub fallbacks: u64,
     /// Fallbacks by cause, indexed like [`SolveFailure::ALL`].
@@ -228,13 +233,21 @@ impl QpController {
             arm,
         };
         self.program.update(&data).map_err(|_| SolveFailure::Data)?;
+        let p = &self.config.program;
+        let nominal = self.program.scale(&data.thrust_nominal_n, &data.pose_desired, &Vector3::zeros());
+        let at_nominal = self.program.evaluate(&nominal, p.active_tolerance);
+        if !p.always_solve && at_nominal.max_violation == 0.0 && at_nominal.active.is_empty() {
+            // The nominal point is the exact minimiser (ProgramConfig::always_solve).
+            trace.raw_solution = Some(self.program.unscale(&nominal));
+            self.stats.skipped += 1;
+            return Ok((data.thrust_nominal_n, data.pose_desired, ActiveSet::default(), torque_missing));
+        }
         let report = self.backend.solve(&self.program, &mut self.x)?;
         trace.iterations = report.iterations;
         if report.quality == SolveQuality::Inaccurate {
             self.stats.inaccurate += 1;
         }
         self.stats.iterations += u64::from(report.iterations);
-        let p = &self.config.program;
         let ev = self.program.evaluate(&self.x, p.active_tolerance);
         trace.raw_solution = Some(self.program.unscale(&self.x));
         trace.max_violation = ev.max_violation;

@@ -50,15 +50,18 @@
 //! ```text
 //! tilt:  cos φ_k Λ_x + sin φ_k Λ_y <= tan α cos(π/N) Λ_z,     φ_k = 2πk/N
 //! ball:  n_jkᵀ Λ <= λ_max cos ω,   n_jk = (sin β_j cos φ_k, sin β_j sin φ_k, cos β_j)
-//!        β_j = j α / R (j = 0..R, one facet at j = 0),  R = ceil(N α / π)
-//!        ω = sin α · π/N + α/(2R)  (covering radius of the n_jk over the cone)
+//!        φ_k = 2πk/M, M = max(N/2, 4);  β_j = j α / R (j = 0..R, one facet at j = 0),
+//!        R = ceil(M α / π);  ω = sin α · π/M + α/(2R)
 //! ```
 //!
 //! The inscribed polygon of the tilt cone loses at most `1 − cos(π/N)` of the
-//! tilt radius (1.9 % at N = 16); every direction of the tilt cone lies
-//! within ω of some `n_jk`, so `‖Λ‖ cos ω <= max n_jkᵀ Λ <= λ_max cos ω`
-//! gives `‖Λ‖ <= λ_max` (magnitude loss at most `1 − cos ω`, 1.6 % at N = 16,
-//! α = 0.6).
+//! tilt radius (1.9 % at N = 16). Every direction of the tilt cone lies
+//! within ω of some `n_jk` (along its parallel at most `sin β · π/M`, along
+//! its meridian at most `α/(2R)`), so `‖Λ‖ cos ω <= max n_jkᵀ Λ <= λ_max cos ω`
+//! gives `‖Λ‖ <= λ_max`; the magnitude loses at most `1 − cos ω` (6.4 % at
+//! N = 16, α = 0.58: the magnitude limit, twice the hover thrust, binds
+//! rarely, and fewer rows keep OSQP fast). Rows: `1 + N + 1 + R M` (42 at
+//! N = 16).
 
 use crate::linearise::ArmLinearisation;
 use apm_core::controller::ActiveSet;
@@ -351,8 +354,10 @@ impl Program {
                     rows.push(Row { lower: -inf, upper: 0.0, tag_lower: 0, tag_upper: ActiveSet::THRUST_TILT, scale: 1.0 });
                 }
                 let alpha = spec.thrust.max_tilt_rad;
-                let rings = ((nf * alpha / pi).ceil() as usize).max(1);
-                let omega = alpha.sin() * pi / nf + alpha / (2.0 * rings as f64);
+                let nm = (n / 2).max(4);
+                let nmf = nm as f64;
+                let rings = ((nmf * alpha / pi).ceil() as usize).max(1);
+                let omega = alpha.sin() * pi / nmf + alpha / (2.0 * rings as f64);
                 let h = lmax * omega.cos();
                 let mut facet = |n: Vector3<f64>, rows: &mut Vec<Row>| {
                     let r = rows.len();
@@ -372,8 +377,8 @@ impl Program {
                 facet(Vector3::z(), &mut rows);
                 for j in 1..=rings {
                     let (sb, cb) = (alpha * j as f64 / rings as f64).sin_cos();
-                    for k in 0..n {
-                        let (s, c) = (2.0 * pi * k as f64 / nf).sin_cos();
+                    for k in 0..nm {
+                        let (s, c) = (2.0 * pi * k as f64 / nmf).sin_cos();
                         facet(Vector3::new(sb * c, sb * s, cb), &mut rows);
                     }
                 }

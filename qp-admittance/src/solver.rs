@@ -70,7 +70,7 @@ impl Default for OsqpSettings {
             max_iter: 400,
             eps_abs: 1e-6,
             eps_rel: 1e-6,
-            polish: true,
+            polish: false,
             rho: 0.1,
             adaptive_rho: true,
             check_termination: 1,

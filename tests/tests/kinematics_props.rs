@@ -32,14 +32,6 @@ mod strategies {
         box_pose().prop_filter("unreachable", |p| geometry().is_reachable(p))
     }
 
-    /// A unit direction in (z_e, θ_e, ψ_e).
-    pub fn direction() -> impl Strategy<Value = Vector3<f64>> {
-        (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64)
-            .prop_map(|(a, b, c)| Vector3::new(a, b, c))
-            .prop_filter("degenerate", |v| v.norm() > 0.1)
-            .prop_map(|v| v.normalize())
-    }
-
     /// A bounded vector.
     pub fn vector(scale: f64) -> impl Strategy<Value = Vector3<f64>> {
         (-scale..scale, -scale..scale, -scale..scale).prop_map(|(a, b, c)| Vector3::new(a, b, c))
@@ -60,6 +52,22 @@ fn pose(x: &Vector3<f64>) -> ArmPose<f64> {
 /// may step over a servo limit).
 fn plus_roots(g: &Geometry<f64>, p: &ArmPose<f64>) -> [f64; 3] {
     Leg::ALL.map(|leg| g.leg_roots_rad(p, leg).expect("leg closes").0)
+}
+
+/// The unreachable poses of a 40³ grid of the box (the targets of the
+/// boundary search), computed once.
+fn unreachable_grid_poses() -> &'static [ArmPose<f64>] {
+    static POSES: std::sync::OnceLock<Vec<ArmPose<f64>>> = std::sync::OnceLock::new();
+    POSES.get_or_init(|| {
+        let mut out = Vec::new();
+        workspace::sweep(&geometry(), &Grid::cube(40, WorkspaceBox::paper()), |s| {
+            if !s.reachable {
+                out.push(s.pose);
+            }
+        });
+        assert!(out.len() > 100, "{} unreachable grid poses", out.len());
+        out
+    })
 }
 
 /// IK, loop closure, FK from the centre and warm-started: the checks every
@@ -119,7 +127,8 @@ fn exact_b_zero(
     set(&mut probe, get(&p) + 1e-9);
     let increase = b_of(&probe).abs() < b0.abs();
     for _ in 0..20_000 {
-        set(&mut p, next_float(get(&p), increase));
+        let x = next_float(get(&p), increase);
+        set(&mut p, x);
         let b = b_of(&p);
         if b == 0.0 {
             return Some(p);
@@ -131,8 +140,19 @@ fn exact_b_zero(
     None
 }
 
+/// 10,000 cases, generous rejection budget (a few % of the box is
+/// unreachable), no regression files written into the source tree.
+fn config() -> ProptestConfig {
+    ProptestConfig {
+        max_global_rejects: 100_000,
+        max_local_rejects: 1_000_000,
+        failure_persistence: None,
+        ..ProptestConfig::with_cases(10_000)
+    }
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(10_000))]
+    #![proptest_config(config())]
 
     /// IK then FK (Newton from the workspace centre, and from a nearby pose)
     /// returns the pose to 1e-10; every loop closes to 1e-12 m.
@@ -146,20 +166,27 @@ proptest! {
         prop_assert!((fk.x_e - ik.x_e).abs() < 1e-12);
     }
 
-    /// J matches central differences of IK (h = 1e-6, relative 1e-6 of each
-    /// column), and J = -G_Θ⁻¹ G_x with G_Θ < 0 and det G_x < 0 throughout.
+    /// J matches central differences of IK (h = 1e-6, Richardson-extrapolated
+    /// with h/2, relative 1e-6 of each column: near a servo limit a leg can
+    /// sit close to its stretched or folded singularity, where the plain
+    /// central difference's O(h²) error reaches 1e-5), and
+    /// J = -G_Θ⁻¹ G_x with G_Θ < 0 and det G_x < 0 throughout.
     #[test]
     fn jacobian_matches_central_differences(p in reachable_pose()) {
         let g = geometry();
         let jac = g.jacobian(&p).unwrap();
         let h = 1e-6;
-        for k in 0..3 {
+        let central = |k: usize, h: f64| {
             let mut d = Vector3::zeros();
             d[k] = h;
             let (fp, fm) = (plus_roots(&g, &pose(&(v(&p) + d))), plus_roots(&g, &pose(&(v(&p) - d))));
+            [0, 1, 2].map(|i| (fp[i] - fm[i]) / (2.0 * h))
+        };
+        for k in 0..3 {
+            let (d1, d2) = (central(k, h), central(k, 0.5 * h));
             let col = jac.j.column(k).norm();
             for i in 0..3 {
-                let fd = (fp[i] - fm[i]) / (2.0 * h);
+                let fd = (4.0 * d2[i] - d1[i]) / 3.0;
                 prop_assert!((fd - jac.j[(i, k)]).abs() <= 1e-6 * col, "{:?}: J[{},{}] = {} vs {}", p, i, k, jac.j[(i, k)], fd);
             }
         }
@@ -203,41 +230,42 @@ proptest! {
         prop_assert!((lhs - rhs).abs() <= 1e-12 * scale.max(1e-300), "{} vs {}", lhs, rhs);
     }
 
-    /// Poses on the reachability boundary (bisected along a random ray from
-    /// a reachable pose to 1e-15): the last reachable point and the point
-    /// 1e-9 inside pass every check; the first unreachable point and the
-    /// point 1e-9 outside are typed errors with finite payloads.
+    /// Poses on the reachability boundary inside the box, bisected to 1e-15
+    /// on the segment from a reachable pose to an unreachable grid pose: the
+    /// last reachable point and the point 1e-9 inside pass every check (FK
+    /// from the centre and warm included); the first unreachable point and
+    /// the point 1e-9 outside are typed errors with finite payloads.
     #[test]
-    fn reachability_boundary(p in reachable_pose(), d in direction()) {
+    fn reachability_boundary(p in reachable_pose(), k in 0..usize::MAX) {
         let g = geometry();
+        let targets = unreachable_grid_poses();
+        let q = targets[k % targets.len()];
         let start = v(&p);
-        // March out (at most 1 unit along d, beyond the box) to a failure.
-        let mut t_out = None;
-        let mut t = 0.0;
-        while t < 1.0 {
-            t += 0.005;
-            if !g.is_reachable(&pose(&(start + d * t))) {
-                t_out = Some(t);
-                break;
-            }
-        }
-        let t_out = t_out.expect("the reachable set is bounded");
-        let (t_in, t_out) = bisect(&g, &start, &d, t_out - 0.005, t_out);
+        let span = v(&q) - start;
+        let (len, d) = (span.norm(), span.normalize());
+        // March from p to the first failure (q itself at the latest).
+        let steps = 400;
+        let first_bad = (1..=steps)
+            .map(|s| len * s as f64 / steps as f64)
+            .find(|t| !g.is_reachable(&pose(&(start + d * *t))))
+            .unwrap_or(len);
+        let (t_in, t_out) = bisect(&g, &start, &d, first_bad - len / steps as f64, first_bad);
         prop_assert!(t_out - t_in <= 1e-15);
         for t in [t_in, t_in - 1e-9] {
-            let q = pose(&(start + d * t));
-            round_trip(&g, &q, &ArmPose::new(q.z_e + 1e-3, q.theta_e - 1e-3, q.psi_e + 1e-3))?;
-            let s = workspace::sample(&g, &q);
+            let x = pose(&(start + d * t));
+            prop_assert!(WorkspaceBox::paper().contains(&x));
+            round_trip(&g, &x, &ArmPose::new(x.z_e + 1e-3, x.theta_e - 1e-3, x.psi_e + 1e-3))?;
+            let s = workspace::sample(&g, &x);
             prop_assert!(s.reachable && s.condition.unwrap().is_finite());
         }
         for t in [t_out, t_out + 1e-9] {
-            let q = pose(&(start + d * t));
-            match g.inverse(&q) {
-                Ok(s) => return Err(TestCaseError::fail(format!("{q:?} reached: {s:?}"))),
+            let x = pose(&(start + d * t));
+            match g.inverse(&x) {
+                Ok(s) => return Err(TestCaseError::fail(format!("{x:?} reached: {s:?}"))),
                 Err(IkError::NoRealRoot { ratio, .. }) => prop_assert!(ratio.is_finite() && ratio > 1.0),
                 Err(IkError::OutOfRange { angle, .. }) => prop_assert!(angle.is_finite() && angle.abs() > std::f64::consts::FRAC_PI_2),
                 Err(IkError::Ambiguous { plus, minus, .. }) => prop_assert!(plus.is_finite() && minus.is_finite() && plus != minus),
-                Err(e) => return Err(TestCaseError::fail(format!("{q:?}: unexpected {e:?}"))),
+                Err(e) => return Err(TestCaseError::fail(format!("{x:?}: unexpected {e:?}"))),
             }
         }
     }
@@ -248,6 +276,7 @@ proptest! {
     #[test]
     fn exact_b_zero_poses(z in 0.13..0.22f64, other in -0.78..0.78f64, leg_index in 0..3usize, sign in prop::bool::ANY) {
         let g = geometry();
+        let bounds = WorkspaceBox::<f64>::paper();
         let leg = Leg::ALL[leg_index];
         let q = g.b() / g.r();
         let s = if sign { 1.0 } else { -1.0 };
@@ -259,7 +288,14 @@ proptest! {
             Leg::One | Leg::Three => {
                 let sp: f64 = other.sin();
                 let (k, phi) = ((1.0 + sp * sp).sqrt(), sp.atan());
-                let theta = if leg == Leg::One { s * (q / k).acos() - phi } else { s * (q / k).acos() + phi };
+                let shift = if leg == Leg::One { -phi } else { phi };
+                // The root of the two inside the box, `sign` breaking ties.
+                let (t1, t2) = ((q / k).acos() + shift, -(q / k).acos() + shift);
+                let theta = match (t1.abs() <= bounds.tilt_max, t2.abs() <= bounds.tilt_max) {
+                    (true, false) => t1,
+                    (false, true) => t2,
+                    _ => if sign { t1 } else { t2 },
+                };
                 (ArmPose::new(z, theta, other), |p, x| p.theta_e = x, |p| p.theta_e)
             }
         };
@@ -267,6 +303,7 @@ proptest! {
         let Some(p) = exact_b_zero(&g, leg, start, set, get) else {
             return Err(TestCaseError::reject("no float gives b_i = 0 exactly"));
         };
+        prop_assume!(bounds.contains(&p));
         let (a, b, c) = g.leg_coefficients(&p, leg);
         prop_assert_eq!(b, 0.0);
         match g.inverse(&p) {
@@ -278,8 +315,10 @@ proptest! {
                 prop_assert!(jac.j.iter().all(|x| x.is_finite()));
             }
             Err(e) => {
-                // Outside the box or unreachable: still a typed leg error.
+                // Unreachable (a few such poses sit in the box): a typed leg
+                // error, and the case does not count.
                 prop_assert!(e.leg().is_some(), "{:?}", e);
+                return Err(TestCaseError::reject("unreachable b_i = 0 pose"));
             }
         }
     }

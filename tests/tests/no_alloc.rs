@@ -84,14 +84,25 @@ fn inputs(seed: u64, n: usize) -> Vec<(Measurements<f64>, Setpoint<f64>, f64)> {
         .map(|k| {
             let mut m = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0) + rng.vec(0.5), 9.81);
             m.state.velocity_world = rng.vec(0.8);
-            let q = UnitQuaternion::from_euler_angles(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), rng.range(-3.0, 3.0));
+            let q = UnitQuaternion::from_euler_angles(
+                rng.range(-0.3, 0.3),
+                rng.range(-0.3, 0.3),
+                rng.range(-3.0, 3.0),
+            );
             m.state.attitude = *q.quaternion();
             m.state.angular_velocity_body = rng.vec(1.0);
             m.specific_force_body = Vector3::new(0.0, 0.0, 9.81) + rng.vec(2.5);
             if k % 3 == 0 {
-                m.servo_torques_nm = Some([rng.range(-0.1, 0.1), rng.range(-0.1, 0.1), rng.range(-0.1, 0.1)]);
+                m.servo_torques_nm = Some([
+                    rng.range(-0.1, 0.1),
+                    rng.range(-0.1, 0.1),
+                    rng.range(-0.1, 0.1),
+                ]);
             }
-            let mut sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0) + rng.vec(1.0), rng.range(-3.0, 3.0));
+            let mut sp = Setpoint::hover(
+                Vector3::new(0.0, 0.0, 1.0) + rng.vec(1.0),
+                rng.range(-3.0, 3.0),
+            );
             sp.velocity_world = rng.vec(0.5);
             sp.acceleration_world = rng.vec(1.0);
             if k % 4 == 0 {
@@ -117,12 +128,17 @@ fn inputs(seed: u64, n: usize) -> Vec<(Measurements<f64>, Setpoint<f64>, f64)> {
 #[test]
 fn step_allocates_nothing_for_every_registered_controller() {
     let entries = registry::all();
-    assert!(entries.iter().any(|e| e.family == "paper") && entries.iter().any(|e| e.family == "baseline"));
+    assert!(
+        entries.iter().any(|e| e.family == "paper")
+            && entries.iter().any(|e| e.family == "baseline")
+    );
     let warm = inputs(1, 5);
     let run = inputs(2, 1000);
     let mut failures = Vec::new();
     for entry in entries {
-        let mut built = entry.build(&BuildOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", entry.name));
+        let mut built = entry
+            .build(&BuildOptions::default())
+            .unwrap_or_else(|e| panic!("{}: {e}", entry.name));
         let controller = built.controller.as_mut();
         for (m, sp, dt) in &warm {
             let _ = controller.step(m, sp, *dt);
@@ -135,7 +151,11 @@ fn step_allocates_nothing_for_every_registered_controller() {
             }
         }
         let counted = allocations() - before;
-        assert!(ok_steps >= 900, "{}: only {ok_steps} of 1000 steps succeeded", entry.name);
+        assert!(
+            ok_steps >= 900,
+            "{}: only {ok_steps} of 1000 steps succeeded",
+            entry.name
+        );
         if entry.family == "qp" {
             eprintln!("{} (qp): {counted} allocations over 1000 steps", entry.name);
         } else if counted != 0 {

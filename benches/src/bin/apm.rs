@@ -1,1 +1,101 @@
-fn main() {}
+//! `apm`: the command-line front end. Each subcommand is one variant of
+//! [`Cmd`] dispatching to a function of an `apm_benches` module; adding one
+//! is a variant, its `clap::Args` struct in the library, and one match arm in
+//! [`run`]. Numbers go to stdout, progress to stderr; exit status 0 on
+//! success, 2 on bad input (one-line reason on stderr), 1 on I/O failure.
+
+use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
+use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Controllers, kinematics and experiments of the aerial parallel
+/// manipulator with shared compliance.
+#[derive(Parser, Debug)]
+#[command(name = "apm", version)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Servo angles (rad) and parasitic x_e for an arm pose.
+    Ik(IkArgs),
+    /// The arm pose for three servo angles (Newton from the workspace centre).
+    Fk(FkArgs),
+    /// Reachable grid of the paper's box: CSV, PNG plots, figures (fig. 4).
+    Workspace(WorkspaceArgs),
+    /// Presets (and, as they are added, scenarios and controllers).
+    List,
+    /// One of the paper's experiments in closed loop for one controller.
+    Scenario(ScenarioArgs),
+    /// Every scenario for every controller: report.md, CSV, PNG plots.
+    Reproduce(ReproduceArgs),
+}
+
+/// A failed command: exit status and a one-line reason.
+struct Failure {
+    code: u8,
+    message: String,
+}
+
+impl From<cli_kinematics::KinCliError> for Failure {
+    fn from(e: cli_kinematics::KinCliError) -> Self {
+        Self { code: e.exit_code(), message: e.to_string() }
+    }
+}
+
+impl From<std::io::Error> for Failure {
+    fn from(e: std::io::Error) -> Self {
+        Self { code: 1, message: format!("stdout: {e}") }
+    }
+}
+
+fn run(cmd: Cmd) -> Result<(), Failure> {
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    match cmd {
+        Cmd::Ik(args) => cli_kinematics::ik(&args, &mut out)?,
+        Cmd::Fk(args) => cli_kinematics::fk(&args, &mut out)?,
+        Cmd::Workspace(args) => cli_kinematics::workspace(&args, &mut out)?,
+        Cmd::List => cli_kinematics::list(&[cli_kinematics::preset_section()], &mut out)?,
+        Cmd::Scenario(args) => {
+            cli_scenario::scenario(&args, &mut out).map_err(|e| Failure { code: e.exit_code(), message: e.to_string() })?
+        }
+        Cmd::Reproduce(args) => {
+            cli_scenario::reproduce(&args).map_err(|e| Failure { code: e.exit_code(), message: e.to_string() })?
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+                print!("{e}");
+                return ExitCode::SUCCESS;
+            }
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                eprint!("{e}");
+                return ExitCode::from(2);
+            }
+            // clap's message spans several lines (usage, tip): keep the first.
+            let text = e.render().to_string();
+            let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("bad arguments");
+            eprintln!("apm: {}", line.trim_start_matches("error: "));
+            return ExitCode::from(2);
+        }
+    };
+    match run(cli.cmd) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("apm: {}", f.message);
+            ExitCode::from(f.code)
+        }
+    }
+}

@@ -2,15 +2,17 @@
 //! through the point the tip first touches, with a magnetic tip, approached
 //! along x; yaw state shaping (eq. 12) lets the base turn towards it.
 //!
-//! Timeline (assumed, after fig. 10): the `wall` approach (x_d 0.2 m behind
-//! the touching point over 3-12 s, hold to 25 s, back over 25-30 s); the
+//! Timeline (assumed, after fig. 10): the `wall` approach (x_d ends 0.2 m
+//! behind the touching point, slow final approach, hold to 25 s, back over
+//! 25-30 s); the
 //! magnet (5 N pull-off) holds until the retreat pulls harder; the run ends
-//! at 36 s. Steady yaw is the mean over 18-25 s.
+//! at 36 s. Steady yaw is the mean over 20-25 s.
 
 use super::wall::{approach_setpoint, contact_metrics, label_suffix, wall_plant, BEHIND_M, MAGNET_DEFAULT_N};
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate, true_rpy};
+use apm_core::plant::contact::Plate;
 use apm_core::rotation::wrap_pi;
 
 /// Scenario name.
@@ -20,7 +22,7 @@ pub const SUMMARY: &str = "the wall turned 15° about z, magnetic tip, yaw shapi
 /// The wall's turn about z, rad.
 pub const WALL_YAW_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 /// Steady window, s.
-pub const STEADY: (f64, f64) = (18.0, 25.0);
+pub const STEADY: (f64, f64) = (20.0, 25.0);
 /// Run length, s.
 pub const DURATION_S: f64 = 36.0;
 
@@ -60,9 +62,9 @@ pub fn has_yaw_shaping(entry: &'static Entry) -> bool {
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, options)?;
-    let (plant, setup) = wall_plant(options.seed, WALL_YAW_RAD, Some(MAGNET_DEFAULT_N))?;
+    let (plant, setup) = wall_plant(options.seed, WALL_YAW_RAD, Some(MAGNET_DEFAULT_N), Some(Plate::assumed()))?;
     let x_final = setup.x_touch + BEHIND_M;
-    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |t| approach_setpoint(x_final, t), |_, _| {})?;
+    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |t| approach_setpoint(setup.x_touch, x_final, t), |_, _| {})?;
     let r = &run.records;
     let (a, b) = STEADY;
     let yaw = mean_over(r, a, b, |r| true_rpy(r)[2]);

@@ -4,10 +4,12 @@
 //! Geometry and timeline (assumed; the paper gives none): hover at
 //! (0, 0, 1.5) m with the arm at the workspace centre, the tool tip
 //! ≈0.455 m ahead of the CoM; the wall 0.35 m beyond the tip, so the base
-//! touches at x ≈ 0.35 m; x_d moves by minimum jerk from 0 to 0.55 m (0.2 m
-//! behind the touching point) over 3-12 s, holds until 25 s, returns to 0
+//! touches at x ≈ 0.35 m; x_d moves by minimum jerk from 0 to 0.30 m (5 cm
+//! before the touching point) over 3-9 s, then at a slow 0.03 m/s (the
+//! paper's "slow approach velocities", section IV-A) to 0.55 m, 0.2 m behind
+//! the touching point, reached at ≈17.3 s; holds until 25 s, returns to 0
 //! over 25-30 s; the run ends at 33 s. Contact metrics are means over
-//! 17-25 s. The wall is the plant's default contact (3000 N/m, μ 0.5).
+//! 20-25 s. The wall is the plant's default contact ([`Plane::new`]).
 //!
 //! Why the combinations order as in fig. 9: with a stiff arm the tip, hence
 //! the base, is pinned at the wall whatever the base does (only the wall's
@@ -22,7 +24,7 @@ use crate::registry::{Compliance, Entry};
 use crate::sim::{max_over, mean_over, min_jerk, paper_plant, simulate, Run, SimError};
 use apm_core::controller::Setpoint;
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::contact::Plane;
+use apm_core::plant::contact::{Plane, Plate};
 use apm_core::plant::Plant;
 use nalgebra::Vector3;
 
@@ -38,13 +40,17 @@ pub const GAP_M: f64 = 0.35;
 pub const BEHIND_M: f64 = 0.2;
 /// Pull-off force of the magnetic tip where a scenario uses one, N
 /// (assumed: a small permanent magnet).
-pub const MAGNET_DEFAULT_N: f64 = 5.0;
-/// Approach (min-jerk), s.
-pub const APPROACH: (f64, f64) = (3.0, 12.0);
+pub const MAGNET_DEFAULT_N: f64 = 6.0;
+/// Approach (min-jerk) to the pre-contact point, s.
+pub const APPROACH: (f64, f64) = (3.0, 9.0);
+/// Distance before the touching point where the slow approach starts, m.
+pub const PRE_CONTACT_M: f64 = 0.05;
+/// Speed of the slow approach, m/s.
+pub const SLOW_SPEED_MPS: f64 = 0.03;
 /// Retreat (min-jerk), s.
 pub const RETREAT: (f64, f64) = (25.0, 30.0);
 /// Contact window, s.
-pub const CONTACT: (f64, f64) = (17.0, 25.0);
+pub const CONTACT: (f64, f64) = (20.0, 25.0);
 /// Run length, s.
 pub const DURATION_S: f64 = 33.0;
 
@@ -84,8 +90,13 @@ pub struct WallSetup {
 
 /// A hovering plant with the wall `GAP_M` ahead of the tip, turned by
 /// `yaw_rad` about z through the point the tip would touch, magnetic if
-/// `magnet_n` is given.
-pub fn wall_plant(seed: u64, yaw_rad: f64, magnet_n: Option<f64>) -> Result<(Plant<f64>, WallSetup), SimError> {
+/// `magnet_n` is given, with the tool as a flat plate if `plate` is.
+pub fn wall_plant(
+    seed: u64,
+    yaw_rad: f64,
+    magnet_n: Option<f64>,
+    plate: Option<Plate<f64>>,
+) -> Result<(Plant<f64>, WallSetup), SimError> {
     let p0 = Vector3::from(HOVER);
     let mut plant = Plant::new(paper_plant(seed)).map_err(SimError::Plant)?;
     plant.reset_hover(p0, 0.0, &ArmPose::workspace_centre()).map_err(SimError::Plant)?;
@@ -96,17 +107,27 @@ pub fn wall_plant(seed: u64, yaw_rad: f64, magnet_n: Option<f64>) -> Result<(Pla
     if let Some(f) = magnet_n {
         plane = plane.with_magnet(f);
     }
+    if let Some(p) = plate {
+        plane = plane.with_plate(p);
+    }
     plant.add_plane(plane).map_err(SimError::Plant)?;
     Ok((plant, WallSetup { x_touch: p0.x + GAP_M, wall_point }))
 }
 
-/// The approach-hold-retreat setpoint towards `x_final`.
-pub fn approach_setpoint(x_final: f64, t: f64) -> Setpoint<f64> {
+/// The approach-hold-retreat setpoint: min-jerk to `PRE_CONTACT_M` before
+/// `x_touch`, slowly on to `x_final`, hold, min-jerk back.
+pub fn approach_setpoint(x_touch: f64, x_final: f64, t: f64) -> Setpoint<f64> {
     let p0 = Vector3::from(HOVER);
-    let (x, v, a) = if t < RETREAT.0 {
-        min_jerk(p0.x, x_final, APPROACH.0, APPROACH.1, t)
-    } else {
+    let x_pre = x_touch - PRE_CONTACT_M;
+    let slow_end = APPROACH.1 + (x_final - x_pre) / SLOW_SPEED_MPS;
+    let (x, v, a) = if t >= RETREAT.0 {
         min_jerk(x_final, p0.x, RETREAT.0, RETREAT.1, t)
+    } else if t < APPROACH.1 {
+        min_jerk(p0.x, x_pre, APPROACH.0, APPROACH.1, t)
+    } else if t < slow_end {
+        (x_pre + SLOW_SPEED_MPS * (t - APPROACH.1), SLOW_SPEED_MPS, 0.0)
+    } else {
+        (x_final, 0.0, 0.0)
     };
     Setpoint {
         position_world: Vector3::new(x, p0.y, p0.z),
@@ -140,9 +161,9 @@ pub fn contact_metrics(run: &Run) -> Vec<(&'static str, f64)> {
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, options)?;
-    let (plant, setup) = wall_plant(options.seed, 0.0, None)?;
+    let (plant, setup) = wall_plant(options.seed, 0.0, None, None)?;
     let x_final = setup.x_touch + BEHIND_M;
-    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |t| approach_setpoint(x_final, t), |_, _| {})?;
+    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |t| approach_setpoint(setup.x_touch, x_final, t), |_, _| {})?;
     let mut metrics = contact_metrics(&run);
     metrics.insert(0, ("x_touch_m", setup.x_touch));
     metrics.insert(1, ("x_d_m", x_final));

@@ -23,8 +23,20 @@
 //! exceeds the pull-off force, when it detaches and acts as a plain tip until
 //! the next touch.
 //!
+//! Optionally the tool is a flat plate (the paper's magnetic sensor plate,
+//! fig. 1: "orthogonal interaction"): while it touches, it also pushes the
+//! tool axis `a` (z_E in the world) towards flush, `−n`, with a moment
+//!
+//! ```text
+//! M = k_r φ − c_r ω_⊥,   |M| ≤ ρ (max(f_n, 0) + F_mag)     φ = angle(a, −n) · unit(a × −n)
+//! ```
+//!
+//! the bound being what a plate of radius ρ can carry before it tips over
+//! its edge (the magnet's pull-off adding to the normal load while it holds).
+//!
 //! The force on the tip acts on the base through the (quasi-static) arm, at
-//! the tip, so its torque about the CoM is eq. 8: `τ_e = (p_tip − p_B) × f`.
+//! the tip, so its torque about the CoM is eq. 8: `τ_e = (p_tip − p_B) × f`
+//! (plus the plate's moment, when there is one).
 
 use crate::scalar::{lit, Real};
 use nalgebra::{Unit, Vector3};
@@ -49,14 +61,38 @@ pub struct Plane<T: Real> {
     pub tangential_damping: T,
     /// Pull-off force of a magnetic tip on this surface, N; `None`: no magnet.
     pub magnet_pull_off_n: Option<T>,
+    /// A flat tool plate that aligns with the surface; `None`: a point tip.
+    pub plate: Option<Plate<T>>,
+}
+
+/// A flat tool plate (module docs). Figures are assumptions, see
+/// [`Plate::assumed`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plate<T: Real> {
+    /// Radius ρ, m.
+    pub radius_m: T,
+    /// Rotational stiffness towards flush k_r, N·m/rad.
+    pub rotational_stiffness: T,
+    /// Rotational damping c_r, N·m·s/rad.
+    pub rotational_damping: T,
+}
+
+impl<T: Real> Plate<T> {
+    /// Assumed: a 25 mm radius magnet plate, 5 N·m/rad, 0.05 N·m·s/rad.
+    pub fn assumed() -> Self {
+        Self { radius_m: lit(0.025), rotational_stiffness: lit(5.0), rotational_damping: lit(0.05) }
+    }
 }
 
 impl<T: Real> Plane<T> {
     /// A plane through `point_world` with normal `normal_world` (normalised
     /// here; a zero or non-finite normal gives `None`). Assumed contact law
-    /// (a stiff painted wall behind a rubber-tipped tool): k = 3000 N/m,
-    /// c = 30 N·s/m (damping ratio ≈ 0.15 against the 3.53 kg base),
-    /// μ = 0.5, k_t = 3000 N/m, c_t = 20 N·s/m, no magnet.
+    /// (the paper's target is a board on a stand, the tool a sensor pad:
+    /// some give): k = 1000 N/m, c = 60 N·s/m (damping ratio ≈ 0.5 against
+    /// the 3.53 kg base), μ = 0.3, k_t = 1000 N/m, c_t = 20 N·s/m, no magnet.
+    /// Much stiffer contacts (3000 N/m) make the paper's admittance (virtual
+    /// mass 1 kg, below the vehicle's 3.53 kg) bounce off the wall in this
+    /// simulation.
     pub fn new(point_world: Vector3<T>, normal_world: Vector3<T>) -> Option<Self> {
         let n = normal_world.norm();
         if !(n.is_finite() && n > T::zero()) || !point_world.iter().all(|v| v.is_finite()) {
@@ -65,12 +101,13 @@ impl<T: Real> Plane<T> {
         Some(Self {
             point_world,
             normal_world: Unit::new_unchecked(normal_world / n),
-            stiffness: lit(std_or("K", 3000.0)),
-            damping: lit(std_or("C", 30.0)),
-            friction: lit(std_or("MU", 0.5)),
-            tangential_stiffness: lit(std_or("KT", 3000.0)),
-            tangential_damping: lit(std_or("CT", 20.0)),
+            stiffness: lit(1000.0),
+            damping: lit(60.0),
+            friction: lit(0.3),
+            tangential_stiffness: lit(1000.0),
+            tangential_damping: lit(20.0),
             magnet_pull_off_n: None,
+            plate: None,
         })
     }
 
@@ -85,6 +122,12 @@ impl<T: Real> Plane<T> {
     /// With a magnetic tip of pull-off force `pull_off_n` N.
     pub fn with_magnet(mut self, pull_off_n: T) -> Self {
         self.magnet_pull_off_n = Some(pull_off_n.max(T::zero()));
+        self
+    }
+
+    /// With a flat tool plate.
+    pub fn with_plate(mut self, plate: Plate<T>) -> Self {
+        self.plate = Some(plate);
         self
     }
 
@@ -123,12 +166,21 @@ pub struct ContactForce<T: Real> {
     pub in_contact: bool,
     /// Whether the tip slides (friction at its Coulomb bound).
     pub sliding: bool,
+    /// Aligning moment of a tool plate on the tool, world frame, N·m.
+    pub moment_world: Vector3<T>,
 }
 
 impl<T: Real> ContactForce<T> {
     /// No contact.
     pub fn none() -> Self {
-        Self { force_world: Vector3::zeros(), normal_force: T::zero(), penetration: T::zero(), in_contact: false, sliding: false }
+        Self {
+            force_world: Vector3::zeros(),
+            normal_force: T::zero(),
+            penetration: T::zero(),
+            in_contact: false,
+            sliding: false,
+            moment_world: Vector3::zeros(),
+        }
     }
 }
 
@@ -192,15 +244,59 @@ impl<T: Real> Plane<T> {
         out.force_world = n * f_n + f_t;
         out
     }
+
+    /// The plate's aligning moment (module docs) for tool axis `axis`
+    /// (unit, world) turning at `axis_rate` (its time derivative), given the
+    /// contact result `c` of the same step and the contact memory. Zero
+    /// without a plate or contact.
+    pub fn plate_moment(
+        &self,
+        state: &ContactState<T>,
+        c: &ContactForce<T>,
+        axis: &Vector3<T>,
+        axis_rate: &Vector3<T>,
+    ) -> Vector3<T> {
+        let Some(plate) = self.plate else { return Vector3::zeros() };
+        if !c.in_contact || !axis.iter().chain(axis_rate.iter()).all(|v| v.is_finite()) {
+            return Vector3::zeros();
+        }
+        let target = -self.normal_world.into_inner();
+        let cross = axis.cross(&target);
+        let sin = cross.norm();
+        let cos = axis.dot(&target);
+        let phi = if sin > T::zero() { cross * (sin.atan2(cos) / sin) } else { Vector3::zeros() };
+        // Angular velocity of the axis, without its spin about itself.
+        let omega = axis.cross(axis_rate);
+        let mut m = phi * plate.rotational_stiffness - omega * plate.rotational_damping;
+        // Only tilt moments: no twist about the normal.
+        m -= target * target.dot(&m);
+        let magnet = if state.attached { self.magnet_pull_off_n.unwrap_or(T::zero()) } else { T::zero() };
+        let cap = plate.radius_m * (c.normal_force.max(T::zero()) + magnet);
+        let mag = m.norm();
+        if mag > cap && mag > T::zero() {
+            m *= cap / mag;
+        }
+        m
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// A wall with round test figures: k 3000, c 30, μ 0.5, k_t 3000.
+    fn wall_at(x: f64, yaw: f64) -> Plane<f64> {
+        let mut p = Plane::<f64>::vertical_wall(x, 0.0, yaw).unwrap();
+        p.stiffness = 3000.0;
+        p.damping = 30.0;
+        p.friction = 0.5;
+        p.tangential_stiffness = 3000.0;
+        p
+    }
+
     #[test]
     fn normal_force_is_k_delta_at_rest() {
-        let wall = Plane::<f64>::vertical_wall(1.0, 0.0, 0.0).unwrap();
+        let wall = wall_at(1.0, 0.0);
         let mut st = ContactState::default();
         let tip = Vector3::new(1.002, 0.3, 1.0);
         let f = wall.contact(&mut st, &tip, &Vector3::zeros());
@@ -218,7 +314,7 @@ mod tests {
 
     #[test]
     fn friction_sticks_below_mu_and_slides_above() {
-        let wall = Plane::<f64>::vertical_wall(0.0, 0.0, 0.0).unwrap();
+        let wall = wall_at(0.0, 0.0);
         let mut st = ContactState::default();
         // 10 N normal (3.33 mm), tip pushed 1 mm sideways: 3 N < μ f_n = 5 N.
         let _ = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.0, 0.0), &Vector3::zeros());
@@ -234,7 +330,7 @@ mod tests {
 
     #[test]
     fn magnet_holds_until_pull_off() {
-        let wall = Plane::<f64>::vertical_wall(0.0, 0.0, 0.0).unwrap().with_magnet(6.0);
+        let wall = wall_at(0.0, 0.0).with_magnet(6.0);
         let mut st = ContactState::default();
         let _ = wall.contact(&mut st, &Vector3::new(0.001, 0.0, 0.0), &Vector3::zeros());
         assert!(st.attached);
@@ -248,15 +344,34 @@ mod tests {
     }
 
     #[test]
+    fn plate_moment_turns_the_tool_flush_within_its_capacity() {
+        let wall = wall_at(0.0, 0.0).with_plate(Plate::assumed());
+        let mut st = ContactState::default();
+        let c = wall.contact(&mut st, &Vector3::new(0.002, 0.0, 0.0), &Vector3::zeros());
+        // Tool axis 0.1 rad off +x towards +y: the moment turns it back (-z).
+        let axis = Vector3::new(0.1f64.cos(), 0.1f64.sin(), 0.0);
+        let m = wall.plate_moment(&st, &c, &axis, &Vector3::zeros());
+        // k_r φ = 0.5 N·m exceeds ρ f_n = 0.025 · 6 N = 0.15 N·m: capped.
+        assert!((m - Vector3::new(0.0, 0.0, -0.15)).norm() < 1e-9, "{m}");
+        let small = Vector3::new(0.01f64.cos(), 0.01f64.sin(), 0.0);
+        let m = wall.plate_moment(&st, &c, &small, &Vector3::zeros());
+        assert!((m.z + 0.05).abs() < 1e-9, "{m}");
+        // No plate, no moment.
+        assert_eq!(wall_at(0.0, 0.0).plate_moment(&st, &c, &axis, &Vector3::zeros()), Vector3::zeros());
+    }
+
+    #[test]
     fn angled_plane_normal() {
         let yaw = 15f64.to_radians();
-        let wall = Plane::<f64>::vertical_wall(1.0, 0.0, yaw).unwrap();
+        let wall = wall_at(1.0, yaw);
         let mut st = ContactState::default();
         let tip = Vector3::new(1.0, 0.0, 0.0) + Vector3::new(yaw.cos(), yaw.sin(), 0.0) * 0.001;
         let f = wall.contact(&mut st, &tip, &Vector3::zeros());
         assert!((f.force_world - Vector3::new(-yaw.cos(), -yaw.sin(), 0.0) * 3.0).norm() < 1e-9);
         assert!(Plane::<f64>::new(Vector3::zeros(), Vector3::zeros()).is_none());
+        // The documented defaults.
+        let d = Plane::<f64>::new(Vector3::zeros(), Vector3::x()).unwrap();
+        assert_eq!((d.stiffness, d.damping, d.friction, d.magnet_pull_off_n), (1000.0, 60.0, 0.3, None));
     }
 }
 
-fn std_or(k: &str, d: f64) -> f64 { extern crate std; std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d) }

@@ -222,10 +222,10 @@ mod tests {
         // (load ± friction) / K_P.
         let s = run(0.06, 0.05, 3.0);
         assert!(s.angle() > 0.03 / 15.0 - 1e-9 && s.angle() < 0.05 / 15.0 + 1e-9, "{}", s.angle());
-        assert_eq!(s.velocity(), 0.0);
+        assert!(s.velocity().abs() < 1e-12);
         // 0.07 N·m: above the cap but within cap + friction, still held.
         let s = run(0.06, 0.07, 3.0);
-        assert!(s.angle() < 0.01 && s.velocity() == 0.0, "{}", s.angle());
+        assert!(s.angle() < 0.01 && s.velocity().abs() < 1e-12, "{}", s.angle());
     }
 
     #[test]
@@ -236,9 +236,10 @@ mod tests {
         assert!(s.angle() > 0.5, "{}", s.angle());
         assert!((s.motor_torque() + 0.06).abs() < 1e-12, "motor at the cap");
         let s = run(0.06, 0.10, 10.0);
-        // Stop spring: 0.04 N·m excess (less friction) over 50 N·m/rad beyond π/2.
+        // Stop spring: the 0.04 N·m excess, give or take the 0.02 N·m
+        // friction, over 50 N·m/rad beyond π/2.
         let beyond = s.angle() - core::f64::consts::FRAC_PI_2;
-        assert!(beyond > 0.02 / 50.0 - 1e-6 && beyond < 0.04 / 50.0 + 1e-6, "{}", s.angle());
+        assert!(beyond > 0.02 / 50.0 - 1e-6 && beyond < 0.06 / 50.0 + 1e-6, "{}", s.angle());
         // The stiff cap (0.28 N·m) holds the same load.
         let s = run(0.28, 0.10, 3.0);
         assert!(s.angle() > 0.08 / 15.0 - 1e-9 && s.angle() < 0.10 / 15.0 + 1e-9, "{}", s.angle());

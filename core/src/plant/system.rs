@@ -249,6 +249,8 @@ pub struct Plant<T: Real> {
     tip_manipulator: Vector3<T>,
     tip_manipulator_step: Option<u64>,
     previous_pose: ArmPose<T>,
+    tool_axis_world: Vector3<T>,
+    contact_moment_world: Vector3<T>,
     tip_world: Vector3<T>,
     tip_velocity_world: Vector3<T>,
     reach_m: T,
@@ -326,6 +328,8 @@ impl<T: Real> Plant<T> {
             tip_manipulator: g.tip_position_manipulator(&centre),
             tip_manipulator_step: None,
             previous_pose: centre,
+            tool_axis_world: Vector3::x(),
+            contact_moment_world: Vector3::zeros(),
             tip_world: Vector3::zeros(),
             tip_velocity_world: Vector3::zeros(),
             reach_m,
@@ -533,6 +537,11 @@ impl<T: Real> Plant<T> {
         self.tip_force_world
     }
 
+    /// Aligning moment of a tool plate at the last step, world, N·m.
+    pub fn contact_moment_world(&self) -> Vector3<T> {
+        self.contact_moment_world
+    }
+
     /// Total external force on the base at the last step (`f_e`), world, N.
     pub fn external_force_world(&self) -> Vector3<T> {
         self.external_force_world
@@ -652,9 +661,11 @@ impl<T: Real> Plant<T> {
             self.refresh_arm();
         }
         let mut pose_rate: Option<Vector3<T>> = None;
+        let mut moment = Vector3::zeros();
         if self.near_a_plane() {
             let prev_tip_m = self.tip_manipulator;
             let prev_pose = self.arm_pose;
+            let prev_axis = self.tool_axis_world;
             let prev_step = self.tip_manipulator_step;
             self.refresh_arm();
             self.tip_manipulator_step = Some(self.step);
@@ -671,9 +682,17 @@ impl<T: Real> Plant<T> {
                 + omega_world.cross(&(self.tip_world - self.state.position_world))
                 + r_wm * arm_rate;
             let (tip, vel) = (self.tip_world, self.tip_velocity_world);
+            let axis = r_wm * g.end_effector_rotation_manipulator(&self.arm_pose).column(2);
+            let axis_rate = match prev_step {
+                Some(k) if k + 1 == self.step => (axis - prev_axis) / dt,
+                _ => omega_world.cross(&axis),
+            };
+            self.tool_axis_world = axis;
             for slot in self.planes.iter_mut().flatten() {
                 slot.last = slot.plane.contact(&mut slot.state, &tip, &vel);
+                slot.last.moment_world = slot.plane.plate_moment(&slot.state, &slot.last, &axis, &axis_rate);
                 tip_force += slot.last.force_world;
+                moment += slot.last.moment_world;
             }
         } else {
             self.tip_manipulator_step = None;
@@ -683,6 +702,7 @@ impl<T: Real> Plant<T> {
             }
         }
         self.tip_force_world = tip_force;
+        self.contact_moment_world = moment;
         let tip_load = if string_at_tip { tip_force + f_d } else { tip_force };
 
         // 3. Servos against the tip load and the arm's stops (τ = J⁻ᵀ F at
@@ -693,10 +713,15 @@ impl<T: Real> Plant<T> {
         } else {
             Vector3::zeros()
         };
-        if tip_load != Vector3::zeros() || stop != Vector3::zeros() {
+        if tip_load != Vector3::zeros() || stop != Vector3::zeros() || moment != Vector3::zeros() {
             let (_, r_wm) = self.mount();
             let f_m = r_wm.transpose() * tip_load;
-            let generalised = g.tip_jacobian(&self.arm_pose).transpose() * f_m + stop;
+            // A moment M on the platform: ω_M = θ̇_e e_y + ψ̇_e R_y(θ_e) e_x,
+            // so it does the generalised work (M·e_y, M·R_y(θ_e) e_x).
+            let m_m = r_wm.transpose() * moment;
+            let (st, ct) = self.arm_pose.theta_e.sin_cos();
+            let m_gen = Vector3::new(T::zero(), m_m.y, m_m.x * ct - m_m.z * st);
+            let generalised = g.tip_jacobian(&self.arm_pose).transpose() * f_m + stop + m_gen;
             match g.servo_torques(&self.arm_pose, &generalised) {
                 Ok(tau) => load = tau,
                 Err(_) => {
@@ -734,7 +759,7 @@ impl<T: Real> Plant<T> {
         // 5. Base: eqs. 5-7 with the contact wrench of eq. 8.
         let d = self.tip_world - self.state.position_world;
         self.external_force_world = tip_force + f_d;
-        self.external_torque_world = d.cross(&tip_load) + tau_d;
+        self.external_torque_world = d.cross(&tip_load) + moment + tau_d;
         let input = BodyInput {
             force_body: Vector3::new(T::zero(), T::zero(), lambda),
             torque_body: tau,

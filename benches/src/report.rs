@@ -1,0 +1,491 @@
+//! `apm reproduce`: every scenario for every registered controller, run in
+//! parallel, written to `report.md` (one table per scenario, the paper's
+//! figure beside ours), CSV time series and PNG plots in the spirit of the
+//! paper's figs. 6-10.
+
+use crate::plot;
+use crate::registry::{self, Entry};
+use crate::scenarios::{self, Outcome, Scenario, ScenarioOptions, Trace};
+use crate::sim::{csv_row, true_rpy, CSV_COLUMNS};
+use apm_core::plant::StepRecord;
+use apm_core::rotation::wrap_pi;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Options of [`reproduce`].
+#[derive(Clone, Debug)]
+pub struct ReproduceOptions {
+    /// Output directory.
+    pub out: PathBuf,
+    /// Seed of every run.
+    pub seed: u64,
+    /// Worker threads.
+    pub jobs: usize,
+    /// Only these scenarios (all when empty).
+    pub only: Vec<String>,
+}
+
+/// What [`reproduce`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    /// Runs attempted (skipped ones excluded).
+    pub runs: usize,
+    /// Runs that failed.
+    pub failed: usize,
+    /// Runs the controller does not support (an option it lacks).
+    pub skipped: usize,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+}
+
+/// Errors writing the report.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// A plot.
+    #[error("{0}")]
+    Plot(#[from] plot::PlotError),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io { path: path.display().to_string(), source }
+}
+
+/// A number as the report prints it: 4 significant digits, `—` for NaN.
+pub fn fmt_num(v: f64) -> String {
+    if v.is_nan() {
+        return String::from("—");
+    }
+    if v == 0.0 {
+        return String::from("0");
+    }
+    if !v.is_finite() {
+        return if v > 0.0 { String::from("∞") } else { String::from("-∞") };
+    }
+    let a = v.abs();
+    if !(1e-4..1e5).contains(&a) {
+        return format!("{v:.3e}");
+    }
+    let digits = (4 - 1 - a.log10().floor() as i32).max(0) as usize;
+    format!("{v:.digits$}")
+}
+
+/// A signal drawn from the records of a scenario's runs.
+struct Signal {
+    file: &'static str,
+    title: &'static str,
+    y_label: &'static str,
+    value: fn(&StepRecord<f64>) -> f64,
+}
+
+fn signals(scenario: &str) -> &'static [Signal] {
+    const STRING: &[Signal] = &[
+        Signal { file: "", title: "string-pull: y - y_d (fig. 6)", y_label: "m", value: |r| r.truth.position_world.y - r.setpoint.position_world.y },
+        Signal { file: "reference", title: "string-pull: p_r,y - p_d,y (admittance output)", y_label: "m", value: |r| r.command.reference_position_world.y - r.setpoint.position_world.y },
+    ];
+    const YAW_PULL: &[Signal] = &[
+        Signal { file: "", title: "yaw-pull: yaw - yaw_d (fig. 7)", y_label: "rad", value: |r| wrap_pi(true_rpy(r)[2] - r.setpoint.yaw) },
+        Signal { file: "torque", title: "yaw-pull: external torque about z", y_label: "N m", value: |r| r.external_torque_world.z },
+    ];
+    const SHAPING: &[Signal] = &[
+        Signal { file: "", title: "yaw-shaping: yaw (fig. 8)", y_label: "rad", value: |r| wrap_pi(true_rpy(r)[2]) },
+        Signal { file: "reference", title: "yaw-shaping: reference yaw psi_r", y_label: "rad", value: |r| r.command.reference_yaw },
+    ];
+    const WALL: &[Signal] = &[
+        Signal { file: "", title: "wall: x - x_d (fig. 9)", y_label: "m", value: |r| r.truth.position_world.x - r.setpoint.position_world.x },
+        Signal { file: "force", title: "wall: tip contact force |f|", y_label: "N", value: |r| r.tip_force_world.norm() },
+    ];
+    const ANGLED: &[Signal] = &[
+        Signal { file: "", title: "angled-wall: yaw (fig. 10)", y_label: "rad", value: |r| wrap_pi(true_rpy(r)[2]) },
+        Signal { file: "x", title: "angled-wall: x and contact (fig. 10 top): x - x_d", y_label: "m", value: |r| r.truth.position_world.x - r.setpoint.position_world.x },
+    ];
+    const TRACKING: &[Signal] = &[
+        Signal { file: "", title: "tracking (trial 0): |p - p_d| (Table I)", y_label: "m", value: |r| (r.truth.position_world - r.setpoint.position_world).norm() },
+        Signal { file: "tip", title: "tracking (trial 0): tip z - target z", y_label: "m", value: |r| r.tip_world.z - 1.5 },
+    ];
+    match scenario {
+        "string-pull" => STRING,
+        "yaw-pull" => YAW_PULL,
+        "yaw-shaping" => SHAPING,
+        "wall" => WALL,
+        "angled-wall" => ANGLED,
+        "tracking" => TRACKING,
+        _ => &[],
+    }
+}
+
+/// Every `decimate`-th record of `trace` as `(t, f(record))`.
+fn series(trace: &Trace, f: fn(&StepRecord<f64>) -> f64, decimate: usize) -> Vec<(f64, f64)> {
+    trace.records.iter().step_by(decimate.max(1)).map(|r| (r.time_s, f(r))).collect()
+}
+
+/// CSV text of every `decimate`-th record, 6 significant digits.
+pub fn csv_text(records: &[StepRecord<f64>], decimate: usize) -> String {
+    let mut s = String::with_capacity(records.len() / decimate.max(1) * 400 + 1000);
+    s.push_str(&CSV_COLUMNS.join(","));
+    s.push('\n');
+    for r in records.iter().step_by(decimate.max(1)) {
+        for (i, v) in csv_row(r).iter().enumerate() {
+            if i > 0 {
+                s.push(',');
+            }
+            let _ = write!(s, "{v:.6}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn file_stem(controller: &str, variant: &str) -> String {
+    let mut s = controller.to_string();
+    if !variant.is_empty() {
+        s.push('-');
+        s.push_str(&variant.replace(", ", "-").replace(' ', "-").replace('.', "p"));
+    }
+    s
+}
+
+/// The traces worth a CSV file: all, except for tracking (first trial only).
+fn csv_traces(outcome: &Outcome) -> impl Iterator<Item = &Trace> {
+    let n = if outcome.scenario == scenarios::tracking::NAME { 1 } else { usize::MAX };
+    outcome.traces.iter().take(n)
+}
+
+/// `apm scenario --out DIR`: the CSV of every trace (full rate) and one
+/// PNG per signal of the scenario.
+pub fn write_outcome_files(dir: &Path, scenario: &Scenario, outcome: &Outcome) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let stem = file_stem(outcome.controller, &outcome.variant);
+    for t in csv_traces(outcome) {
+        let path = dir.join(format!("{}-{stem}.csv", t.label));
+        std::fs::write(&path, csv_text(&t.records, 1)).map_err(io_err(&path))?;
+    }
+    for sig in signals(scenario.name) {
+        let name = if sig.file.is_empty() { format!("{}-{stem}.png", scenario.name) } else { format!("{}-{}-{stem}.png", scenario.name, sig.file) };
+        let path = dir.join(name);
+        let data: Vec<(String, Vec<(f64, f64)>)> =
+            csv_traces(outcome).map(|t| (t.label.clone(), series(t, sig.value, 1))).collect();
+        let refs: Vec<(&str, &[(f64, f64)])> = data.iter().map(|(n, d)| (n.as_str(), d.as_slice())).collect();
+        plot::line_chart(&path, sig.title, "t [s]", sig.y_label, &refs)?;
+    }
+    Ok(())
+}
+
+/// One run of the reproduction.
+struct Job {
+    scenario: &'static Scenario,
+    entry: &'static Entry,
+    options: ScenarioOptions,
+}
+
+/// What a finished job keeps (the records are written and dropped in the
+/// worker).
+struct Done {
+    outcome: Result<Outcome, String>,
+    skipped: bool,
+    /// Per signal of the scenario: decimated series of the first trace.
+    plots: Vec<Vec<(f64, f64)>>,
+}
+
+fn jobs(options: &ReproduceOptions) -> Vec<Job> {
+    let mut v = Vec::new();
+    for sc in scenarios::all() {
+        if !options.only.is_empty() && !options.only.iter().any(|n| n == sc.name) {
+            continue;
+        }
+        for entry in registry::all() {
+            for mut o in (sc.reproduce_variants)(entry) {
+                o.seed = options.seed;
+                v.push(Job { scenario: sc, entry, options: o });
+            }
+        }
+    }
+    // Longest first (tracking runs 16 trials), so two workers finish together.
+    v.sort_by_key(|j| std::cmp::Reverse(usize::from(j.scenario.name == scenarios::tracking::NAME)));
+    v
+}
+
+fn progress(done: usize, total: usize, label: &str) {
+    let width = 30;
+    let filled = if total == 0 { width } else { done * width / total };
+    let bar: String = "#".repeat(filled) + &"-".repeat(width - filled);
+    let mut e = std::io::stderr().lock();
+    let _ = write!(e, "\r[{bar}] {done:>3}/{total} {label:<48.48}");
+    if done == total {
+        let _ = writeln!(e);
+    }
+    let _ = e.flush();
+}
+
+fn run_job(job: &Job, csv_dir: &Path) -> Done {
+    match job.scenario.run(job.entry, &job.options) {
+        Ok(mut outcome) => {
+            let stem = file_stem(outcome.controller, &outcome.variant);
+            let dir = csv_dir.join(job.scenario.name);
+            let mut write_error = None;
+            if let Err(e) = std::fs::create_dir_all(&dir) {
+                write_error = Some(format!("{}: {e}", dir.display()));
+            }
+            for t in csv_traces(&outcome) {
+                let path = dir.join(format!("{stem}-{}.csv", t.label));
+                if let Err(e) = std::fs::write(&path, csv_text(&t.records, 5)) {
+                    write_error = Some(format!("{}: {e}", path.display()));
+                }
+            }
+            let plots = match outcome.traces.first() {
+                Some(t) => signals(job.scenario.name).iter().map(|s| series(t, s.value, 2)).collect(),
+                None => Vec::new(),
+            };
+            outcome.traces.clear();
+            match write_error {
+                Some(e) => Done { outcome: Err(e), skipped: false, plots },
+                None => Done { outcome: Ok(outcome), skipped: false, plots },
+            }
+        }
+        Err(e) => Done { skipped: e.is_unsupported(), outcome: Err(e.to_string()), plots: Vec::new() },
+    }
+}
+
+/// Runs every job on `options.jobs` threads and writes the report.
+pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
+    let start = Instant::now();
+    let out = &options.out;
+    let csv_dir = out.join("csv");
+    std::fs::create_dir_all(&csv_dir).map_err(io_err(&csv_dir))?;
+    let jobs = jobs(options);
+    let total = jobs.len();
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Done>>> = Mutex::new((0..total).map(|_| None).collect());
+    progress(0, total, "");
+    std::thread::scope(|s| {
+        for _ in 0..options.jobs.max(1).min(total.max(1)) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= total {
+                    break;
+                }
+                let job = &jobs[i];
+                let done = run_job(job, &csv_dir);
+                if let Ok(mut r) = results.lock() {
+                    r[i] = Some(done);
+                }
+                let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
+                progress(n, total, &format!("{} / {}", job.scenario.name, job.entry.name));
+            });
+        }
+    });
+    let results: Vec<Done> = results.into_inner().unwrap_or_default().into_iter().flatten().collect();
+    let wall_s = start.elapsed().as_secs_f64();
+    // Plots: one chart per scenario signal, every run a line.
+    let mut plot_files: Vec<(&'static str, String)> = Vec::new();
+    for sc in scenarios::all() {
+        for (k, sig) in signals(sc.name).iter().enumerate() {
+            let mut lines: Vec<(String, &[(f64, f64)])> = Vec::new();
+            for (job, done) in jobs.iter().zip(&results) {
+                if job.scenario.name != sc.name {
+                    continue;
+                }
+                if let (Ok(o), Some(p)) = (&done.outcome, done.plots.get(k)) {
+                    lines.push((row_label(o), p.as_slice()));
+                }
+            }
+            if lines.is_empty() {
+                continue;
+            }
+            let name = if sig.file.is_empty() { format!("{}.png", sc.name) } else { format!("{}-{}.png", sc.name, sig.file) };
+            let path = out.join(&name);
+            let refs: Vec<(&str, &[(f64, f64)])> = lines.iter().map(|(n, d)| (n.as_str(), *d)).collect();
+            plot::line_chart(&path, sig.title, "t [s]", sig.y_label, &refs)?;
+            plot_files.push((sc.name, name));
+        }
+    }
+    let skipped = results.iter().filter(|d| d.skipped).count();
+    let failed = results.iter().filter(|d| d.outcome.is_err() && !d.skipped).count();
+    let text = render(&jobs, &results, &plot_files, options, wall_s);
+    let path = out.join("report.md");
+    std::fs::write(&path, text).map_err(io_err(&path))?;
+    Ok(Summary { runs: total - skipped, failed, skipped, wall_s })
+}
+
+fn row_label(o: &Outcome) -> String {
+    if o.variant.is_empty() {
+        o.controller.to_string()
+    } else {
+        format!("{} [{}]", o.controller, o.variant)
+    }
+}
+
+fn find<'a>(jobs: &[Job], results: &'a [Done], scenario: &str, controller: &str, variant: &str) -> Option<&'a Outcome> {
+    jobs.iter().zip(results).find_map(|(j, d)| match &d.outcome {
+        Ok(o) if j.scenario.name == scenario && o.controller == controller && o.variant == variant => Some(o),
+        _ => None,
+    })
+}
+
+/// The paper's qualitative claims, checked on this run where the paper's
+/// controllers are registered.
+fn checks(jobs: &[Job], results: &[Done]) -> Vec<String> {
+    let mut v = Vec::new();
+    let m = |s: &str, c: &str, var: &str, k: &str| find(jobs, results, s, c, var).and_then(|o| o.metric(k));
+    if let (Some(a), Some(b)) = (
+        m("string-pull", "paper-soft", "", "steady_reference_shift_y_m"),
+        m("string-pull", "paper-compliant", "", "steady_reference_shift_y_m"),
+    ) {
+        v.push(format!(
+            "string-pull: reference shift K_v 5 / K_v 25 = {} (paper fig. 6: K_v 5 visibly softer; F/K_v predicts 5)",
+            fmt_num(a / b)
+        ));
+    }
+    if let (Some(a), Some(b)) = (
+        m("yaw-pull", "paper-yaw-k25", "", "steady_yaw_deflection_rad"),
+        m("yaw-pull", "paper-yaw-k50", "", "steady_yaw_deflection_rad"),
+    ) {
+        v.push(format!(
+            "yaw-pull: yaw deflection K 25 = {} rad vs K 50 = {} rad ({}; paper fig. 7: K 25 softer)",
+            fmt_num(a),
+            fmt_num(b),
+            if a.abs() > b.abs() { "holds" } else { "does not hold" }
+        ));
+    }
+    let w = |c: &str, arm: &str| m("wall", c, &format!("arm {arm}"), "contact_x_minus_xd_m").map(f64::abs);
+    if let (Some(ss), Some(sc), Some(cs), Some(cc)) =
+        (w("paper-stiff", "stiff"), w("paper-stiff", "compliant"), w("paper-compliant", "stiff"), w("paper-compliant", "compliant"))
+    {
+        let base = ss < cs && sc < cc;
+        let arm = sc < ss && cc < cs;
+        v.push(format!(
+            "wall: |x - x_d| b_s m_s {} · b_s m_c {} · b_c m_s {} · b_c m_c {} m: stiff base closer than compliant {}; compliant arm closer than stiff {} (paper fig. 9)",
+            fmt_num(ss),
+            fmt_num(sc),
+            fmt_num(cs),
+            fmt_num(cc),
+            if base { "holds" } else { "does not hold" },
+            if arm { "holds" } else { "does not hold" }
+        ));
+    }
+    if let Some(y) = m("angled-wall", "paper-yaw-shaping", "", "steady_yaw_rad") {
+        let lo = m("angled-wall", "paper-yaw-shaping", "K_psi 1.2", "steady_yaw_rad");
+        let hi = m("angled-wall", "paper-yaw-shaping", "K_psi 3", "steady_yaw_rad");
+        v.push(format!(
+            "angled-wall: steady yaw {} rad ({}°) with K_psi 1.5{}{} (paper fig. 10: ≈ +6° towards the 15° wall)",
+            fmt_num(y),
+            fmt_num(y.to_degrees()),
+            lo.map_or(String::new(), |l| format!(", {} rad with K_psi 1.2", fmt_num(l))),
+            hi.map_or(String::new(), |h| format!(", {} rad with K_psi 3", fmt_num(h))),
+        ));
+    }
+    v
+}
+
+fn render(jobs: &[Job], results: &[Done], plots: &[(&str, String)], options: &ReproduceOptions, wall_s: f64) -> String {
+    let mut s = String::new();
+    let ok = results.iter().filter(|d| d.outcome.is_ok()).count();
+    let _ = writeln!(s, "# Closed-loop reproduction of the paper's experiments\n");
+    let _ = writeln!(
+        s,
+        "`apm reproduce --seed {}`: {} runs of {} scenarios × {} registered controllers in {:.1} s on {} worker threads. \
+         Plant: `apm_core::plant` (rigid body eqs. 5-7 by RK4 at 1 kHz, quad-X rotors with lag and limits, PX4-style attitude/rate loop, \
+         IMU and 100 Hz motion capture with noise and 10 ms latency, XH430-like torque-capped servos, tool-tip contact with eq. 8); \
+         every figure the paper does not give is an assumption documented in its source. Units: SI (m, rad, N, N·m).\n",
+        options.seed,
+        ok,
+        scenarios::all().len(),
+        registry::all().len(),
+        wall_s,
+        options.jobs
+    );
+    let checks = checks(jobs, results);
+    if !checks.is_empty() {
+        let _ = writeln!(s, "## The paper's claims, checked\n");
+        for c in checks {
+            let _ = writeln!(s, "- {c}");
+        }
+        s.push('\n');
+    }
+    for sc in scenarios::all() {
+        let rows: Vec<(&Job, &Done)> = jobs.iter().zip(results).filter(|(j, _)| j.scenario.name == sc.name).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        let _ = writeln!(s, "## `{}` ({})\n\n{}\n", sc.name, sc.figure, sc.summary);
+        let _ = write!(s, "| controller |");
+        for m in sc.report_metrics {
+            let _ = write!(s, " {m} |");
+        }
+        let _ = write!(s, "\n|---|");
+        for _ in sc.report_metrics {
+            let _ = write!(s, "---:|");
+        }
+        s.push('\n');
+        if !sc.paper_values.is_empty() {
+            let _ = write!(s, "| *paper ({})* |", sc.figure);
+            for m in sc.report_metrics {
+                let v = sc.paper_values.iter().find(|(k, _)| k == m).map_or("", |(_, v)| *v);
+                let _ = write!(s, " *{v}* |");
+            }
+            s.push('\n');
+        }
+        let mut failures = Vec::new();
+        for (job, done) in &rows {
+            match &done.outcome {
+                Ok(o) => {
+                    let _ = write!(s, "| {} |", row_label(o));
+                    for m in sc.report_metrics {
+                        let _ = write!(s, " {} |", fmt_num(o.metric(m).unwrap_or(f64::NAN)));
+                    }
+                    s.push('\n');
+                }
+                Err(e) if !done.skipped => failures.push(format!("{} [{}]: {e}", job.entry.name, job.options.variant_label())),
+                Err(_) => {}
+            }
+        }
+        s.push('\n');
+        for f in failures {
+            let _ = writeln!(s, "- failed: {f}");
+        }
+        for (scen, file) in plots.iter().filter(|(n, _)| *n == sc.name) {
+            let _ = writeln!(s, "![{scen}]({file})");
+        }
+        s.push('\n');
+        if sc.name == scenarios::tracking::NAME {
+            let _ = writeln!(
+                s,
+                "Table I reports its tracking error as \"MSE [cm]\", a length: it is compared here with our root-mean-square error \
+                 (metres). Placement error: mean |tip - target| in y and z, 1.5-2.5 s after first contact, over the trials.\n"
+            );
+        }
+    }
+    // Real-time factors.
+    let _ = writeln!(s, "## Simulation speed\n");
+    let _ = writeln!(s, "Simulated seconds per wall-clock second, per controller, summed over its runs ({} threads sharing the machine).\n", options.jobs);
+    let _ = writeln!(s, "| controller | simulated s | wall s | real-time factor |\n|---|---:|---:|---:|");
+    for e in registry::all() {
+        let (mut sim, mut wall) = (0.0, 0.0);
+        for d in results {
+            if let Ok(o) = &d.outcome {
+                if o.controller == e.name {
+                    sim += o.sim_s;
+                    wall += o.wall_s;
+                }
+            }
+        }
+        if sim > 0.0 {
+            let _ = writeln!(s, "| {} | {} | {} | {} |", e.name, fmt_num(sim), fmt_num(wall), fmt_num(sim / wall));
+        }
+    }
+    s.push('\n');
+    let _ = writeln!(s, "Time series: `csv/<scenario>/<controller>[-variant]-<run>.csv` (20 Hz; tracking: first trial only).\n");
+    s
+}
