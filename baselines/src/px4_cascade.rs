@@ -465,7 +465,6 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         sp: &Setpoint<T>,
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
-        self.state.integral_mps2.x += T::one();
         let c = &self.config;
         check_dt(dt, c.max_dt_s)?;
         let q = m.validate()?;

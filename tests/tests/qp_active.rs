@@ -227,9 +227,10 @@ fn active_strategy() -> impl Strategy<Value = (u64, [f64; 3], [f64; 3], [f64; 3]
 }
 
 fn run(osqp: bool) {
-    let mut compliant = controller(PaperConfig::compliant(), osqp, true);
-    let mut stiff = controller(PaperConfig::compliant().with_stiff_arm(true), osqp, true);
+    let compliant = controller(PaperConfig::compliant(), osqp, true);
+    let stiff = controller(PaperConfig::compliant().with_stiff_arm(true), osqp, true);
     let g = *compliant.paper().manipulator().geometry();
+    let cells = std::cell::RefCell::new((compliant, stiff));
     let mut runner = TestRunner::new(Config { cases: 2000, max_global_rejects: 10_000, failure_persistence: None, ..Config::default() });
     let mut seen = [0u64; 7];
     let seen_ref = std::cell::RefCell::new(&mut seen);
@@ -238,7 +239,9 @@ fn run(osqp: bool) {
         let qp = interior_pose(&mut rng, &g);
         let sign = |v: f64| if rng.next_u64() & 1 == 0 { v } else { -v };
         let q_des = Vector3::new(0.175 + sign(qoff[0]) * 0.2, sign(qoff[1] + qoff[2] * 2.0), sign(qoff[2] * 2.0 + qoff[1]));
-        let c = if arm_stiff { &mut stiff } else { &mut compliant };
+        let mut guard = cells.borrow_mut();
+        let pair = &mut *guard;
+        let c = if arm_stiff { &mut pair.1 } else { &mut pair.0 };
         let mass = c.config().paper.mass_kg;
         let p0 = Vector3::new(0.0, 0.0, 1.0);
         let case = Case {

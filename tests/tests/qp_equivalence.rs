@@ -83,10 +83,13 @@ fn case_strategy() -> impl Strategy<Value = (u64, [f64; 3], [f64; 3], [f64; 3], 
 
 /// Runs `cases` accepted cases on `c`, comparing with the paper's step from
 /// the same state; `check` asserts the comparison.
-fn run(mut c: QpController, polyhedral: bool, check: impl Fn(&Command<f64>, &Command<f64>) -> Result<(), TestCaseError>) {
+fn run(c: QpController, polyhedral: bool, check: impl Fn(&Command<f64>, &Command<f64>) -> Result<(), TestCaseError>) {
     let g = *c.paper().manipulator().geometry();
+    let cell = std::cell::RefCell::new(c);
     let mut runner = TestRunner::new(Config { cases: 2000, max_global_rejects: 100_000, failure_persistence: None, ..Config::default() });
     let result = runner.run(&case_strategy(), |(seed, perr, vel, rpy, off, force, dt, yaw)| {
+        let mut guard = cell.borrow_mut();
+        let c: &mut QpController = &mut guard;
         let mut rng = Rng(seed);
         let qp = interior_pose(&mut rng, &g);
         let step = Vector3::from(c.config().program.max_rate) * dt.min(c.config().paper.nominal_dt_s);
@@ -106,7 +109,7 @@ fn run(mut c: QpController, polyhedral: bool, check: impl Fn(&Command<f64>, &Com
             force_world: Vector3::from(force),
             dt,
         };
-        let Some(_) = approach(&mut c, &case, 60) else { return Err(TestCaseError::reject("approach")) };
+        let Some(_) = approach(c, &case, 60) else { return Err(TestCaseError::reject("approach")) };
         // The state both controllers step from.
         let mut paper = *c.paper();
         let mut m = case.measurements;
@@ -114,7 +117,7 @@ fn run(mut c: QpController, polyhedral: bool, check: impl Fn(&Command<f64>, &Com
         let last_thrust = c.last_trace().map(|t| t.sent.0.norm()).unwrap_or(mass * 9.81);
         m.specific_force_body = rot.transpose() * (rot * Vector3::z() * last_thrust + case.force_world) / mass;
         let plan = paper.plan(&m, &case.setpoint, dt).map_err(|e| TestCaseError::fail(e.to_string()))?;
-        if !strictly_inside(&c, &case, &plan.thrust_vector_nominal, &q_des, &plan.force_estimate_world, polyhedral) {
+        if !strictly_inside(c, &case, &plan.thrust_vector_nominal, &q_des, &plan.force_estimate_world, polyhedral) {
             return Err(TestCaseError::reject("a constraint is near or active"));
         }
         let want = paper.step(&m, &case.setpoint, dt).map_err(|e| TestCaseError::fail(e.to_string()))?;

@@ -12,10 +12,10 @@ use apm_qp_admittance::{QpConfig, QpController};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 /// Central-difference step of the tests' own derivatives.
-pub const H: f64 = 1e-6;
+pub(crate) const H: f64 = 1e-6;
 
 /// `κ_i = 1 − c_i²/ρ_i²` from core's coefficients (no gradient formula).
-pub fn closure_fd(g: &Geometry<f64>, q: &Vector3<f64>) -> Vector3<f64> {
+pub(crate) fn closure_fd(g: &Geometry<f64>, q: &Vector3<f64>) -> Vector3<f64> {
     let p = ArmPose::from_vector(q);
     Vector3::from_fn(|i, _| {
         let (a, b, c) = g.leg_coefficients(&p, Leg::ALL[i]);
@@ -24,7 +24,7 @@ pub fn closure_fd(g: &Geometry<f64>, q: &Vector3<f64>) -> Vector3<f64> {
 }
 
 /// Central-difference Jacobian of `f` at `q`.
-pub fn jacobian_fd(q: &Vector3<f64>, f: impl Fn(&Vector3<f64>) -> Option<Vector3<f64>>) -> Option<Matrix3<f64>> {
+pub(crate) fn jacobian_fd(q: &Vector3<f64>, f: impl Fn(&Vector3<f64>) -> Option<Vector3<f64>>) -> Option<Matrix3<f64>> {
     let mut j = Matrix3::zeros();
     for k in 0..3 {
         let mut hi = *q;
@@ -37,7 +37,7 @@ pub fn jacobian_fd(q: &Vector3<f64>, f: impl Fn(&Vector3<f64>) -> Option<Vector3
 }
 
 /// Servo torques for a load, from core (the tests' own dispatch).
-pub fn torque_of(g: &Geometry<f64>, q: &Vector3<f64>, load: &TipLoad) -> Option<Vector3<f64>> {
+pub(crate) fn torque_of(g: &Geometry<f64>, q: &Vector3<f64>, load: &TipLoad) -> Option<Vector3<f64>> {
     let p = ArmPose::from_vector(q);
     match load {
         TipLoad::None => Some(Vector3::zeros()),
@@ -48,18 +48,18 @@ pub fn torque_of(g: &Geometry<f64>, q: &Vector3<f64>, load: &TipLoad) -> Option<
 
 /// The tests' independent linearisation at `q_p`.
 #[derive(Clone, Copy, Debug)]
-pub struct Lin {
-    pub qp: Vector3<f64>,
-    pub theta: Vector3<f64>,
-    pub j: Matrix3<f64>,
-    pub kappa: Vector3<f64>,
-    pub dkappa: Matrix3<f64>,
-    pub tau: Vector3<f64>,
-    pub dtau: Matrix3<f64>,
+pub(crate) struct Lin {
+    pub(crate) qp: Vector3<f64>,
+    pub(crate) theta: Vector3<f64>,
+    pub(crate) j: Matrix3<f64>,
+    pub(crate) kappa: Vector3<f64>,
+    pub(crate) dkappa: Matrix3<f64>,
+    pub(crate) tau: Vector3<f64>,
+    pub(crate) dtau: Matrix3<f64>,
 }
 
 /// Linearises with core's Jacobian and finite differences of core's maps.
-pub fn lin_fd(g: &Geometry<f64>, qp: &Vector3<f64>, load: &TipLoad) -> Option<Lin> {
+pub(crate) fn lin_fd(g: &Geometry<f64>, qp: &Vector3<f64>, load: &TipLoad) -> Option<Lin> {
     let jac = g.jacobian(&ArmPose::from_vector(qp)).ok()?;
     let dkappa = jacobian_fd(qp, |q| Some(closure_fd(g, q)))?;
     let (tau, dtau) = match load {
@@ -71,7 +71,7 @@ pub fn lin_fd(g: &Geometry<f64>, qp: &Vector3<f64>, load: &TipLoad) -> Option<Li
 
 /// The load the controller should see for `f̃_e` (world) at attitude `r`:
 /// the tip carries `R_Mᵀ Rᵀ f̃_e` and delivers its negative.
-pub fn expected_load(g: &Geometry<f64>, r: &Matrix3<f64>, force_world: &Vector3<f64>, threshold: f64) -> TipLoad {
+pub(crate) fn expected_load(g: &Geometry<f64>, r: &Matrix3<f64>, force_world: &Vector3<f64>, threshold: f64) -> TipLoad {
     if force_world.norm() < threshold {
         TipLoad::None
     } else {
@@ -81,30 +81,30 @@ pub fn expected_load(g: &Geometry<f64>, r: &Matrix3<f64>, force_world: &Vector3<
 
 /// A seeded case: the state, the task and the previous pose to start from.
 #[derive(Clone, Copy, Debug)]
-pub struct Case {
-    pub previous_pose: Vector3<f64>,
-    pub measurements: Measurements<f64>,
-    pub setpoint: Setpoint<f64>,
+pub(crate) struct Case {
+    pub(crate) previous_pose: Vector3<f64>,
+    pub(crate) measurements: Measurements<f64>,
+    pub(crate) setpoint: Setpoint<f64>,
     /// Raw external force the accelerometer shows during the approach, world, N.
-    pub force_world: Vector3<f64>,
-    pub dt: f64,
+    pub(crate) force_world: Vector3<f64>,
+    pub(crate) dt: f64,
 }
 
 /// Small deterministic generator (SplitMix64) for the cases.
-pub struct Rng(pub u64);
+pub(crate) struct Rng(pub u64);
 
 impl Rng {
-    pub fn next_u64(&mut self) -> u64 {
+    pub(crate) fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+    pub(crate) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
-    pub fn vec(&mut self, r: f64) -> Vector3<f64> {
+    pub(crate) fn vec(&mut self, r: f64) -> Vector3<f64> {
         Vector3::new(self.uniform(-r, r), self.uniform(-r, r), self.uniform(-r, r))
     }
 }
@@ -112,7 +112,7 @@ impl Rng {
 /// Measurements at `p`, attitude (roll, pitch, yaw), velocity `v`, with an
 /// accelerometer consistent with thrust `thrust_n` along the body z axis
 /// plus an external force `f` (world).
-pub fn measurements(p: Vector3<f64>, rpy: [f64; 3], v: Vector3<f64>, thrust_n: f64, f: Vector3<f64>, mass: f64) -> Measurements<f64> {
+pub(crate) fn measurements(p: Vector3<f64>, rpy: [f64; 3], v: Vector3<f64>, thrust_n: f64, f: Vector3<f64>, mass: f64) -> Measurements<f64> {
     let q = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]);
     let r = q.to_rotation_matrix().into_inner();
     let mut m = Measurements::at_rest(p, 9.81);
@@ -126,7 +126,7 @@ pub fn measurements(p: Vector3<f64>, rpy: [f64; 3], v: Vector3<f64>, thrust_n: f
 /// pose is `target` (the rate limit moves it a bounded amount per step),
 /// with the case's measurements and the external force applied; returns the
 /// number of steps, or `None` if it did not get there within `max_steps`.
-pub fn approach(c: &mut QpController, case: &Case, max_steps: usize) -> Option<usize> {
+pub(crate) fn approach(c: &mut QpController, case: &Case, max_steps: usize) -> Option<usize> {
     c.reset();
     let mass = c.config().paper.mass_kg;
     let mut sp = case.setpoint;
@@ -148,7 +148,7 @@ pub fn approach(c: &mut QpController, case: &Case, max_steps: usize) -> Option<u
 
 /// A random previous pose near the workspace centre, reachable well inside
 /// the servo range and away from the reachability edge.
-pub fn interior_pose(rng: &mut Rng, g: &Geometry<f64>) -> Vector3<f64> {
+pub(crate) fn interior_pose(rng: &mut Rng, g: &Geometry<f64>) -> Vector3<f64> {
     loop {
         let q = Vector3::new(0.175 + rng.uniform(-0.02, 0.02), rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2));
         if let Ok(j) = g.jacobian(&ArmPose::from_vector(&q)) {
@@ -162,7 +162,7 @@ pub fn interior_pose(rng: &mut Rng, g: &Geometry<f64>) -> Vector3<f64> {
 }
 
 /// Builds a QP controller (Clarabel or OSQP) over `paper`.
-pub fn controller(paper: PaperConfig<f64>, osqp: bool, always_solve: bool) -> QpController {
+pub(crate) fn controller(paper: PaperConfig<f64>, osqp: bool, always_solve: bool) -> QpController {
     let mut c = if osqp { QpConfig::osqp(paper) } else { QpConfig::clarabel(paper) };
     c.program.always_solve = always_solve;
     QpController::new(c).expect("default QP config validates")

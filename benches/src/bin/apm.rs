@@ -6,8 +6,38 @@
 
 use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
 use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
+use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
 use clap::{Parser, Subcommand};
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Counts heap allocations so `apm bench-step` can report them per step.
+struct CountingAllocator;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: defers to the system allocator; only adds a relaxed counter.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Controllers, kinematics and experiments of the aerial parallel
 /// manipulator with shared compliance.
@@ -33,6 +63,12 @@ enum Cmd {
     Scenario(ScenarioArgs),
     /// Every scenario for every controller: report.md, CSV, PNG plots.
     Reproduce(ReproduceArgs),
+    /// The full effective configuration of a controller, as TOML.
+    Config(ControllerArgs),
+    /// JSON-lines frames on stdin to JSON-lines commands on stdout.
+    Step(ControllerArgs),
+    /// In-process median and p99 ns per step of every registered controller.
+    BenchStep(BenchArgs),
 }
 
 /// A failed command: exit status and a one-line reason.
@@ -44,6 +80,13 @@ struct Failure {
 impl From<cli_kinematics::KinCliError> for Failure {
     fn from(e: cli_kinematics::KinCliError) -> Self {
         Self { code: e.exit_code(), message: e.to_string() }
+    }
+}
+
+impl From<cli_control::CliError> for Failure {
+    fn from(e: cli_control::CliError) -> Self {
+        let code = if matches!(e, cli_control::CliError::Io(_)) { 1 } else { 2 };
+        Self { code, message: e.to_string() }
     }
 }
 
@@ -63,6 +106,12 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
         Cmd::List => cli_kinematics::list(&[cli_kinematics::preset_section()], &mut out)?,
         Cmd::Scenario(args) => {
             cli_scenario::scenario(&args, &mut out).map_err(|e| Failure { code: e.exit_code(), message: e.to_string() })?
+        }
+        Cmd::Config(args) => cli_control::config(&args).map_err(Failure::from)?,
+        Cmd::Step(args) => cli_control::step(&args, std::io::stdin().lock(), &mut out).map_err(Failure::from)?,
+        Cmd::BenchStep(args) => {
+            let rows = cli_control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed)).map_err(Failure::from)?;
+            cli_control::print_bench(&rows, args.json);
         }
         Cmd::Reproduce(args) => {
             cli_scenario::reproduce(&args).map_err(|e| Failure { code: e.exit_code(), message: e.to_string() })?
