@@ -28,7 +28,7 @@ use crate::laws::manipulator::{
     ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM, STIFF_TORQUE_CAP_NM,
 };
 use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
-use crate::laws::second_order::{SecondOrderError, SecondOrderParams};
+use crate::laws::second_order::{SecondOrderError, SecondOrderOutput, SecondOrderParams};
 use crate::laws::shaping::{ShapingError, StateShaping};
 use crate::rotation::yaw_of;
 use crate::scalar::{lit, Real};
@@ -41,7 +41,6 @@ pub struct Switched<C> {
     /// Whether the law runs.
     pub enabled: bool,
     /// Its parameters (kept when disabled, so a config round-trips).
-    #[serde(flatten)]
     pub params: C,
 }
 
@@ -204,15 +203,15 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
 
 impl<T: fmt::Display + fmt::Debug> core::error::Error for PaperConfigError<T> {}
 
-/// Everything a step advances; `Copy`, so a step works on a copy and commits
-/// it only when nothing failed.
+/// The laws a step advances (their constants and their state). A step
+/// evaluates them without mutation ([`PaperController::plan`]) and commits
+/// the few numbers that change only once nothing failed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PaperState<T: Real> {
     estimator: ForceEstimator<T>,
     translational: Option<Translational<T>>,
     yaw_admittance: Option<Attitude<T>>,
     yaw_shaping: Option<StateShaping<T>>,
-    arm: ManipulatorCommand<T>,
     last_thrust_n: T,
 }
 
@@ -238,16 +237,34 @@ pub struct Plan<T: Real> {
     pub arm_pose_desired: ArmPose<T>,
     /// The arm pose commanded at the previous step.
     pub arm_pose_previous: ArmPose<T>,
-    next: PaperState<T>,
+    update: Update<T>,
+}
+
+/// What a committed step writes into the laws: the filters' new outputs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Update<T: Real> {
+    dt: T,
+    force_world: Vector3<T>,
+    translational: [SecondOrderOutput<T>; 3],
+    yaw: SecondOrderOutput<T>,
 }
 
 /// The paper's controller.
+///
+/// The filters live in a small `Copy` state that a step advances on a copy
+/// and commits at the end; the arm command (geometry, caps, the last
+/// angles) lives beside it and is committed in place, because the arm stage
+/// cannot fail once the input has been checked.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PaperController<T: Real> {
     config: PaperConfig<T>,
     pd: PositionPd<T>,
     initial: PaperState<T>,
     state: PaperState<T>,
+    arm: ManipulatorCommand<T>,
+    /// Tool tip relative to the CoM, body frame (`d` of eq. 8), for the last
+    /// commanded arm pose; recomputed only when that pose changes.
+    lever_body: Vector3<T>,
 }
 
 impl<T: Real> PaperController<T> {
@@ -285,10 +302,10 @@ impl<T: Real> PaperController<T> {
             translational: c.translational_admittance.enabled.then_some(translational),
             yaw_admittance: c.yaw_admittance.enabled.then_some(yaw_admittance),
             yaw_shaping: c.yaw_shaping.enabled.then_some(yaw_shaping),
-            arm,
             last_thrust_n: c.mass_kg * c.gravity_mps2,
         };
-        Ok(Self { config, pd, initial: state, state })
+        let lever_body = lever_of(&arm, &arm.last_pose());
+        Ok(Self { config, pd, initial: state, state, arm, lever_body })
     }
 
     /// The validated configuration.
@@ -303,7 +320,7 @@ impl<T: Real> PaperController<T> {
 
     /// The arm command (geometry, caps, last pose).
     pub fn manipulator(&self) -> &ManipulatorCommand<T> {
-        &self.state.arm
+        &self.arm
     }
 
     /// The present internal state (for tests and logging).
@@ -318,31 +335,34 @@ impl<T: Real> PaperController<T> {
         check_dt(dt, self.config.max_dt_s)?;
         let q = m.validate()?;
         sp.check_finite()?;
-        let mut next = self.state;
+        let st = &self.state;
         let rotation = q.to_rotation_matrix().into_inner();
         let yaw = yaw_of(&q);
 
-        let force = next.estimator.update(&rotation, &m.specific_force_body, next.last_thrust_n);
-        let arm_prev = next.arm.last_pose();
-        let g = next.arm.geometry();
-        let lever_body = g.mount_position_body() + g.mount_rotation_body() * g.tip_position_manipulator(&arm_prev);
-        let torque = contact_torque(&rotation, &lever_body, &force);
+        let force = st.estimator.advance(&rotation, &m.specific_force_body, st.last_thrust_n);
+        let arm_prev = self.arm.last_pose();
+        let torque = contact_torque(&rotation, &self.lever_body, &force);
 
-        let reference = match next.translational.as_mut() {
-            Some(a) => a.step(&force, &sp.position_world, &sp.velocity_world, &sp.acceleration_world, dt),
-            None => Reference {
-                position_world: sp.position_world,
-                velocity_world: sp.velocity_world,
-                acceleration_world: sp.acceleration_world,
-            },
+        let rest = SecondOrderOutput { value: T::zero(), rate: T::zero(), acceleration: T::zero() };
+        let (reference, translational) = match st.translational.as_ref() {
+            Some(a) => a.advance(&force, &sp.position_world, &sp.velocity_world, &sp.acceleration_world, dt),
+            None => (
+                Reference {
+                    position_world: sp.position_world,
+                    velocity_world: sp.velocity_world,
+                    acceleration_world: sp.acceleration_world,
+                },
+                [rest; 3],
+            ),
         };
-        let reference_yaw = if let Some(a) = next.yaw_admittance.as_mut() {
-            a.step(torque.z, sp.yaw, dt).0
-        } else if let Some(s) = next.yaw_shaping.as_mut() {
-            s.step(yaw, sp.yaw, dt).0
+        let yaw_out = if let Some(a) = st.yaw_admittance.as_ref() {
+            a.advance(torque.z, dt)
+        } else if let Some(s) = st.yaw_shaping.as_ref() {
+            s.advance(yaw, sp.yaw, dt)
         } else {
-            sp.yaw
+            rest
         };
+        let reference_yaw = sp.yaw + yaw_out.value;
         let thrust_vector_nominal = self.pd.thrust_vector(
             &m.state.position_world,
             &m.state.velocity_world,
@@ -360,7 +380,7 @@ impl<T: Real> PaperController<T> {
             thrust_vector_nominal,
             arm_pose_desired: sp.ee_desired.unwrap_or(self.config.manipulator.default_pose),
             arm_pose_previous: arm_prev,
-            next,
+            update: Update { dt, force_world: force, translational, yaw: yaw_out },
         })
     }
 
@@ -374,15 +394,31 @@ impl<T: Real> PaperController<T> {
         thrust_vector: &Vector3<T>,
         arm_pose: &ArmPose<T>,
     ) -> Result<Command<T>, StepError<T>> {
-        let mut next = plan.next;
         let d = decompose(thrust_vector, plan.reference_yaw, &self.config.thrust)
             .ok_or(StepError::NonFiniteOutput { field: "thrust_vector" })?;
-        let arm = next.arm.command(Some(arm_pose));
-        if !(plan.reference.position_world.iter().all(|v| v.is_finite()) && plan.force_estimate_world.iter().all(|v| v.is_finite())) {
+        if !(plan.reference.position_world.iter().all(|v| v.is_finite())
+            && plan.force_estimate_world.iter().all(|v| v.is_finite()))
+        {
             return Err(StepError::NonFiniteOutput { field: "reference" });
         }
-        next.arm.commit(&arm);
-        next.last_thrust_n = d.thrust_n;
+        let arm = self.arm.command(Some(arm_pose));
+        if arm.pose != self.arm.last_pose() {
+            self.lever_body = lever_of(&self.arm, &arm.pose);
+        }
+        self.arm.commit(&arm);
+        let u = &plan.update;
+        let st = &mut self.state;
+        st.estimator.commit(&u.force_world);
+        if let Some(a) = st.translational.as_mut() {
+            a.commit(&u.translational, u.dt);
+        }
+        if let Some(a) = st.yaw_admittance.as_mut() {
+            a.commit(&u.yaw, u.dt);
+        }
+        if let Some(s) = st.yaw_shaping.as_mut() {
+            s.commit(&u.yaw, u.dt);
+        }
+        st.last_thrust_n = d.thrust_n;
         let status = if arm.held {
             Status::ArmHeld
         } else if !d.active.is_empty() {
@@ -390,7 +426,6 @@ impl<T: Real> PaperController<T> {
         } else {
             Status::Nominal
         };
-        self.state = next;
         Ok(Command {
             status,
             active: d.active,
@@ -404,9 +439,16 @@ impl<T: Real> PaperController<T> {
             torque_estimate_world: plan.torque_estimate_world,
             arm_pose: arm.pose,
             servo_angles_rad: arm.servo_angles_rad,
-            torque_caps_nm: next.arm.torque_caps_nm(),
+            torque_caps_nm: self.arm.torque_caps_nm(),
         })
     }
+}
+
+/// `d` of eq. 8: the tool tip relative to the CoM in the body frame,
+/// `p_M + R_M p_tip^M(pose)` (eq. 1 without the base's pose).
+fn lever_of<T: Real>(arm: &ManipulatorCommand<T>, pose: &ArmPose<T>) -> Vector3<T> {
+    let g = arm.geometry();
+    g.mount_position_body() + g.mount_rotation_body() * g.tip_position_manipulator(pose)
 }
 
 impl<T: Real> Controller<T> for PaperController<T> {
@@ -419,6 +461,8 @@ impl<T: Real> Controller<T> for PaperController<T> {
 
     fn reset(&mut self) {
         self.state = self.initial;
+        self.arm.reset();
+        self.lever_body = lever_of(&self.arm, &self.arm.last_pose());
     }
 }
 

@@ -33,67 +33,62 @@ const AT: [f64; 11] = [
     0.016_285_820_115_365_782,
 ];
 
-/// `atan(num / den)` for `0 <= num <= den`, `den > 0`, with one division:
-/// the fdlibm reductions `(2t - 1) / (2 + t)` and `(t - 1) / (t + 1)` are
-/// formed from `num` and `den` directly.
+/// `atan2(y_i, x_i)` in (-π, π] for finite inputs, lane by lane; 0 for
+/// (0, 0). Branch-free per lane (the reductions and quadrant fixes are
+/// selects), so the lanes of the three legs interleave and the compiler can
+/// pair them in vector registers: the polynomial's latency chain is paid
+/// once for all lanes instead of once per leg.
+///
+/// fdlibm: `t = min(|y|, |x|) / max(|y|, |x|)` in [0, 1]; `t < 7/16` as is,
+/// `t < 11/16` reduced about 1/2 by `(2t - 1) / (2 + t)`, else about 1 by
+/// `(t - 1) / (t + 1)`, each formed from the numerator and denominator with
+/// a single division; `atan = hi - ((x (s1 + s2) - lo) - x)` with
+/// `hi = lo = 0` for the unreduced case.
 #[inline(always)]
-fn atan_ratio<T: Real>(num: T, den: T) -> T {
-    let two_num = num + num;
-    let two_den = den + den;
-    // Reduce: t < 7/16 as is; t < 11/16 about 1/2; else about 1.
-    let (x, hi, lo, reduced) = if num < lit::<T>(0.4375) * den {
-        (num / den, T::zero(), T::zero(), false)
-    } else if num < lit::<T>(0.6875) * den {
-        (
-            (two_num - den) / (two_den + num),
-            lit(ATAN_HALF_HI),
-            lit(ATAN_HALF_LO),
-            true,
-        )
-    } else {
-        (
-            (num - den) / (num + den),
-            lit(ATAN_ONE_HI),
-            lit(ATAN_ONE_LO),
-            true,
-        )
-    };
-    let z = x * x;
-    let w = z * z;
+pub(crate) fn atan2_lanes<T: Real, const N: usize>(y: [T; N], x: [T; N]) -> [T; N] {
+    let zero = T::zero();
     let a = |k: usize| lit::<T>(AT[k]);
-    let s1 = z * (a(0) + w * (a(2) + w * (a(4) + w * (a(6) + w * (a(8) + w * a(10))))));
-    let s2 = w * (a(1) + w * (a(3) + w * (a(5) + w * (a(7) + w * a(9)))));
-    if reduced {
-        hi - ((x * (s1 + s2) - lo) - x)
-    } else {
-        x - x * (s1 + s2)
+    let mut out = [zero; N];
+    for i in 0..N {
+        let (ay, ax) = (y[i].abs(), x[i].abs());
+        let swapped = ay > ax;
+        let (num, den) = if swapped { (ax, ay) } else { (ay, ax) };
+        let small = num <= lit::<T>(0.4375) * den;
+        let mid = num < lit::<T>(0.6875) * den;
+        let (p, q, hi, lo) = if small {
+            (num, den, zero, zero)
+        } else if mid {
+            (
+                num + num - den,
+                den + den + num,
+                lit(ATAN_HALF_HI),
+                lit(ATAN_HALF_LO),
+            )
+        } else {
+            (num - den, den + num, lit(ATAN_ONE_HI), lit(ATAN_ONE_LO))
+        };
+        // den = 0 only for (0, 0): answer 0.
+        let r = if den > zero { p / q } else { zero };
+        let z = r * r;
+        let w = z * z;
+        let s1 = z * (a(0) + w * (a(2) + w * (a(4) + w * (a(6) + w * (a(8) + w * a(10))))));
+        let s2 = w * (a(1) + w * (a(3) + w * (a(5) + w * (a(7) + w * a(9)))));
+        let mut t = hi - ((r * (s1 + s2) - lo) - r);
+        if swapped {
+            t = lit::<T>(PI_2_HI) - (t - lit::<T>(PI_2_LO));
+        }
+        if x[i] < zero {
+            t = lit::<T>(PI_HI) - (t - lit::<T>(PI_LO));
+        }
+        out[i] = if y[i] < zero { -t } else { t };
     }
+    out
 }
 
 /// `atan2(y, x)` in (-π, π] for finite `y`, `x`; 0 for (0, 0).
 #[inline]
 pub(crate) fn atan2<T: Real>(y: T, x: T) -> T {
-    let (ay, ax) = (y.abs(), x.abs());
-    let (num, den, swapped) = if ay <= ax {
-        (ay, ax, false)
-    } else {
-        (ax, ay, true)
-    };
-    if den == T::zero() {
-        return T::zero();
-    }
-    let mut a = atan_ratio(num, den);
-    if swapped {
-        a = lit::<T>(PI_2_HI) - (a - lit::<T>(PI_2_LO));
-    }
-    if x < T::zero() {
-        a = lit::<T>(PI_HI) - (a - lit::<T>(PI_LO));
-    }
-    if y < T::zero() {
-        -a
-    } else {
-        a
-    }
+    atan2_lanes([y], [x])[0]
 }
 
 #[cfg(test)]
@@ -136,6 +131,13 @@ mod tests {
             );
         }
         assert_eq!(atan2(0.0, 0.0), 0.0);
+        let lanes = atan2_lanes([0.3, -2.0, 1e-3], [-0.7, -1e-9, 5.0]);
+        for (k, (y, x)) in [(0.3, -0.7), (-2.0, -1e-9), (1e-3, 5.0)]
+            .into_iter()
+            .enumerate()
+        {
+            assert_eq!(lanes[k], atan2(y, x));
+        }
         // (-π, π]: the negative x axis with y = +0 is +π.
         assert!((atan2(0.0, -2.0) - core::f64::consts::PI).abs() < 1e-16);
     }

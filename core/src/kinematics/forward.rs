@@ -265,15 +265,29 @@ fn max_residual_m<T: Real>(l: T, big_l: T, a: &[T; 3], b: &[T; 3], sc: &[(T, T);
 /// bound), i.e. the rows are nearly dependent.
 #[inline]
 fn invert_checked<T: Real>(gx: &Matrix3<T>, r: T, rel: T) -> Option<Matrix3<T>> {
-    let mut s = *gx;
-    for i in 0..3 {
-        s[(i, 1)] /= r;
-        s[(i, 2)] /= r;
-    }
-    let hadamard = s.row(0).norm() * s.row(1).norm() * s.row(2).norm();
-    let det = s.determinant();
-    if is_nan(det) || det.abs() <= rel * hadamard {
+    // det and the adjugate of G_x; scaling columns 1 and 2 by 1/r scales
+    // det by 1/r² and leaves the row-norm test scale-free.
+    let m = gx;
+    let adj = Matrix3::new(
+        m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)],
+        m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],
+        m[(0, 1)] * m[(1, 2)] - m[(0, 2)] * m[(1, 1)],
+        m[(1, 2)] * m[(2, 0)] - m[(1, 0)] * m[(2, 2)],
+        m[(0, 0)] * m[(2, 2)] - m[(0, 2)] * m[(2, 0)],
+        m[(0, 2)] * m[(1, 0)] - m[(0, 0)] * m[(1, 2)],
+        m[(1, 0)] * m[(2, 1)] - m[(1, 1)] * m[(2, 0)],
+        m[(0, 1)] * m[(2, 0)] - m[(0, 0)] * m[(2, 1)],
+        m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)],
+    );
+    let det = m[(0, 0)] * adj[(0, 0)] + m[(0, 1)] * adj[(1, 0)] + m[(0, 2)] * adj[(2, 0)];
+    let inv_r2 = T::one() / (r * r);
+    let row2 =
+        |i: usize| m[(i, 0)] * m[(i, 0)] + (m[(i, 1)] * m[(i, 1)] + m[(i, 2)] * m[(i, 2)]) * inv_r2;
+    // |det G̃_x| <= rel ∏ |row_i(G̃_x)|, squared to avoid the square roots.
+    let scaled_det = det * inv_r2;
+    if is_nan(det) || scaled_det * scaled_det <= rel * rel * row2(0) * row2(1) * row2(2) {
         return None;
     }
-    gx.try_inverse().filter(|m| m.iter().all(|v| v.is_finite()))
+    let inv = adj / det;
+    inv.iter().all(|v| v.is_finite()).then_some(inv)
 }

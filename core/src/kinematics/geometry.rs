@@ -211,6 +211,8 @@ pub struct Geometry<T: Real> {
     max_condition: T,
     /// cos and sin of the servo range's midpoint, cos of its half width.
     servo_mid_trig: (T, T, T),
+    /// `(L² - l², 1 / (2 l))` for `c_i = (L² - l² - a_i² - b_i²) / (2 l)`.
+    closure_constants: (T, T),
 }
 
 impl<T: Real> Geometry<T> {
@@ -285,6 +287,10 @@ impl<T: Real> Geometry<T> {
             mount_rotation_body: from_rpy(roll, pitch, yaw),
             max_condition: lit(DEFAULT_MAX_CONDITION),
             servo_mid_trig: (cos_mid, sin_mid, half_width.cos()),
+            closure_constants: (
+                config.big_l * config.big_l - config.l * config.l,
+                T::one() / (config.l + config.l),
+            ),
         }
     }
 
@@ -304,6 +310,12 @@ impl<T: Real> Geometry<T> {
     #[inline]
     pub(crate) fn servo_mid_trig(&self) -> (T, T, T) {
         self.servo_mid_trig
+    }
+
+    /// `(L² - l², 1 / (2 l))`.
+    #[inline]
+    pub(crate) fn closure_constants(&self) -> (T, T) {
+        self.closure_constants
     }
 
     /// The configuration this geometry was built from.

@@ -21,19 +21,29 @@
 //! ```
 //!
 //! **Branch choice.** The arm is assembled in the working mode of the "+"
-//! root (for both presets it is the root inside [-π/2, π/2] at every
-//! reachable pose of the box), and that mode is the one FK, the Jacobian and
-//! the torque maps assume. So the "+" root is the answer; it is never swapped
-//! for the "−" root, which would be a different working mode reachable only
-//! through the leg's stretched-out (serial) singularity. Where the "−" root
-//! also lies in the servo range, the leg could have been pushed into the
-//! other mode (the servos are torque-limited and back-drivable), and IK
-//! cannot tell which mode the arm is in: it returns
-//! [`IkError::Ambiguous`] instead of guessing, as KINEMATICS.md asks. Where
-//! the "+" root lies outside the range the pose is unreachable
-//! ([`IkError::OutOfRange`]), whatever the "−" root does.
+//! root (`Θ₊ - atan2(a, b) = +acos(c/ρ) ∈ [0, π]`, so `G_Θ <= 0`), the one
+//! FK, the Jacobian and the torque maps assume, and over the box it is the
+//! root in [-π/2, π/2] wherever the pose is reachable. So the answer is
+//! always Θ₊, never swapped for Θ₋: that is the other working mode, reached
+//! only through a leg's stretched (`acos = π`) or folded (`acos = 0`) serial
+//! singularity, where the two roots meet. Where Θ₋ lies in the servo range
+//! too, the arm could be in either mode (the servos are torque-limited and
+//! back-drivable), and IK says so with [`IkError::Ambiguous`] rather than
+//! guessing (KINEMATICS.md). Because the roots meet at the serial
+//! singularities, this rule also fences them off: inside the servo range a
+//! leg becomes ambiguous before it can stretch or fold, so every boundary of
+//! the reachable set in the box is a servo limit ([`IkError::OutOfRange`])
+//! or an ambiguity surface (tested). Where Θ₊ is out of range the pose is
+//! unreachable whatever Θ₋ does. A servo range wider than π would make most
+//! poses ambiguous: with both working modes in reach, the pose alone does
+//! not determine the servo angles.
+//!
+//! **Cost.** One `sin_cos` per pose angle (shared by the legs), and per leg
+//! one `sqrt` and one `atan2` (an fdlibm-accurate version with a single
+//! division, in `fast_atan.rs`); the "−" root's range test needs no
+//! trigonometry.
 
-use super::fast_atan::atan2;
+use super::fast_atan::{atan2, atan2_lanes};
 use super::geometry::{Geometry, Leg};
 use super::jacobian::{infinity, is_nan};
 use super::ArmPose;
@@ -188,8 +198,7 @@ impl<T: Real> Geometry<T> {
     pub fn leg_coefficients(&self, pose: &ArmPose<T>, leg: Leg) -> (T, T, T) {
         let (a, b) = self.coefficients(pose.z_e, &PoseTrig::new(pose));
         let (a, b) = (a[leg.index()], b[leg.index()]);
-        let (l, big_l) = (self.l(), self.big_l());
-        (a, b, (big_l * big_l - l * l - a * a - b * b) / (l + l))
+        (a, b, self.closure(a, b).1)
     }
 
     /// Whether `angle` is in the servo range (inclusive).
@@ -214,55 +223,62 @@ impl<T: Real> Geometry<T> {
         (angle - self.config().servo_min_rad).min(self.config().servo_max_rad - angle)
     }
 
-    /// `(ρ² sin Θ₊, ρ² cos Θ₊, ρ² sin Θ₋, ρ² cos Θ₋, ρ²)` of leg `(a, b)`,
-    /// or why it has no roots.
+    /// `c_i` and the discriminant `ρ² - c²` of leg `(a, b)`, with `ρ²`.
     #[inline(always)]
-    fn root_vectors(&self, a: T, b: T) -> Result<(T, T, T, T, T), LegRoots<T>> {
-        let (l, big_l) = (self.l(), self.big_l());
+    fn closure(&self, a: T, b: T) -> (T, T, T) {
+        let (k, inv_2l) = self.closure_constants();
         let rho2 = a * a + b * b;
-        let c = (big_l * big_l - l * l - rho2) / (l + l);
-        let disc = rho2 - c * c;
-        if is_nan(disc) || disc < T::zero() {
-            // NaN only from overflow (a finite but huge pose): report an
-            // infinite ratio rather than NaN.
-            let ratio = c.abs() / rho2.sqrt();
-            return Err(LegRoots::NoRoot {
-                ratio: if is_nan(ratio) { infinity() } else { ratio },
-            });
-        }
-        if rho2 == T::zero() {
-            return Err(LegRoots::Degenerate);
-        }
-        let s = disc.sqrt();
-        Ok((
-            a * c + b * s,
-            b * c - a * s,
-            a * c - b * s,
-            b * c + a * s,
-            rho2,
-        ))
+        let c = (k - rho2) * inv_2l;
+        (rho2, c, rho2 - c * c)
     }
 
-    /// Roots of leg `(a, b)`.
-    #[inline]
-    pub(crate) fn leg_roots(&self, a: T, b: T) -> LegRoots<T> {
-        let (sp, cp, sm, cm, rho2) = match self.root_vectors(a, b) {
-            Ok(v) => v,
-            Err(e) => return e,
-        };
-        let plus = atan2(sp, cp);
-        let minus_in_range = if self.in_servo_range(plus) && self.in_servo_range_sc(sm, cm, rho2) {
-            Some(atan2(sm, cm))
-        } else {
-            None
-        };
-        let inv = T::one() / rho2;
-        LegRoots::Real {
-            plus,
-            sin: sp * inv,
-            cos: cp * inv,
-            minus_in_range,
+    /// The roots of the three legs from their `(a_i, b_i)`. The legs are
+    /// computed in lockstep (arrays, branch-free `atan2` lanes) so their
+    /// latency chains overlap.
+    #[inline(always)]
+    pub(crate) fn legs_roots(&self, a: &[T; 3], b: &[T; 3]) -> [LegRoots<T>; 3] {
+        let zero = T::zero();
+        let mut rho2 = [zero; 3];
+        let mut disc = [zero; 3];
+        let (mut sp, mut cp, mut sm, mut cm) = ([zero; 3], [zero; 3], [zero; 3], [zero; 3]);
+        let mut c = [zero; 3];
+        for i in 0..3 {
+            (rho2[i], c[i], disc[i]) = self.closure(a[i], b[i]);
+            let s = disc[i].max(zero).sqrt();
+            // (ρ² sin Θ₊, ρ² cos Θ₊) and the same for Θ₋.
+            (sp[i], cp[i]) = (a[i] * c[i] + b[i] * s, b[i] * c[i] - a[i] * s);
+            (sm[i], cm[i]) = (a[i] * c[i] - b[i] * s, b[i] * c[i] + a[i] * s);
         }
+        let plus = atan2_lanes(sp, cp);
+        let mut out = [LegRoots::Degenerate; 3];
+        for i in 0..3 {
+            out[i] = if is_nan(disc[i]) || disc[i] < zero {
+                // NaN only from overflow (a finite but huge pose): report an
+                // infinite ratio rather than NaN.
+                let ratio = c[i].abs() / rho2[i].sqrt();
+                LegRoots::NoRoot {
+                    ratio: if is_nan(ratio) { infinity() } else { ratio },
+                }
+            } else if rho2[i] == zero {
+                LegRoots::Degenerate
+            } else {
+                let minus_in_range = if self.in_servo_range(plus[i])
+                    && self.in_servo_range_sc(sm[i], cm[i], rho2[i])
+                {
+                    Some(atan2(sm[i], cm[i]))
+                } else {
+                    None
+                };
+                let inv = T::one() / rho2[i];
+                LegRoots::Real {
+                    plus: plus[i],
+                    sin: sp[i] * inv,
+                    cos: cp[i] * inv,
+                    minus_in_range,
+                }
+            };
+        }
+        out
     }
 
     /// The three legs' roots at `pose` (finite pose assumed).
@@ -270,14 +286,7 @@ impl<T: Real> Geometry<T> {
     pub(crate) fn all_roots(&self, pose: &ArmPose<T>) -> ([LegRoots<T>; 3], PoseTrig<T>) {
         let t = PoseTrig::new(pose);
         let (a, b) = self.coefficients(pose.z_e, &t);
-        (
-            [
-                self.leg_roots(a[0], b[0]),
-                self.leg_roots(a[1], b[1]),
-                self.leg_roots(a[2], b[2]),
-            ],
-            t,
-        )
+        (self.legs_roots(&a, &b), t)
     }
 
     /// Parasitic translation `x_e = -r sθ_e sψ_e` (eq. 3; the paper prints
@@ -360,7 +369,15 @@ impl<T: Real> Geometry<T> {
     pub fn leg_roots_rad(&self, pose: &ArmPose<T>, leg: Leg) -> Option<(T, T)> {
         check_pose(pose).ok()?;
         let (a, b) = self.coefficients(pose.z_e, &PoseTrig::new(pose));
-        let (sp, cp, sm, cm, _) = self.root_vectors(a[leg.index()], b[leg.index()]).ok()?;
-        Some((atan2(sp, cp), atan2(sm, cm)))
+        let (a, b) = (a[leg.index()], b[leg.index()]);
+        let (rho2, c, disc) = self.closure(a, b);
+        if is_nan(disc) || disc < T::zero() || rho2 == T::zero() {
+            return None;
+        }
+        let s = disc.sqrt();
+        Some((
+            atan2(a * c + b * s, b * c - a * s),
+            atan2(a * c - b * s, b * c + a * s),
+        ))
     }
 }

@@ -143,7 +143,12 @@ pub(crate) fn infinity<T: Real>() -> T {
 /// cos instead of an SVD, and no cancellation for the small eigenvalue.
 #[inline]
 pub(crate) fn condition_number<T: Real>(m: &Matrix3<T>) -> T {
-    let det = m.determinant();
+    condition_number_with_det(m, m.determinant())
+}
+
+/// [`condition_number`] with `det(M)` already known.
+#[inline]
+pub(crate) fn condition_number_with_det<T: Real>(m: &Matrix3<T>, det: T) -> T {
     if det == T::zero() || !det.is_finite() {
         return infinity();
     }
@@ -201,13 +206,13 @@ impl<T: Real> Geometry<T> {
         check_pose(pose)?;
         let t = PoseTrig::new(pose);
         let (a, b) = self.coefficients(pose.z_e, &t);
+        let roots = self.legs_roots(&a, &b);
         let mut angles = [T::zero(); 3];
         let mut sc = [(T::zero(), T::one()); 3];
         for leg in super::Leg::ALL {
             let i = leg.index();
-            let roots = self.leg_roots(a[i], b[i]);
-            angles[i] = leg_angle(self, leg, roots)?;
-            if let LegRoots::Real { sin, cos, .. } = roots {
+            angles[i] = leg_angle(self, leg, roots[i])?;
+            if let LegRoots::Real { sin, cos, .. } = roots[i] {
                 sc[i] = (sin, cos);
             }
         }

@@ -8,7 +8,7 @@
 
 use super::geometry::{Geometry, Leg};
 use super::inverse::{check_pose, leg_angle, LegRoots, PoseTrig};
-use super::jacobian::{condition_number, constraint_derivatives, scaled_g_x};
+use super::jacobian::{condition_number_with_det, constraint_derivatives, scaled_g_x};
 use super::{ArmPose, IkError};
 use crate::scalar::{lit, Real};
 use nalgebra::Vector3;
@@ -224,11 +224,7 @@ fn eval<T: Real>(
     t: &PoseTrig<T>,
 ) -> Sample<T> {
     let (a, b) = g.coefficients(pose.z_e, t);
-    let roots = [
-        g.leg_roots(a[0], b[0]),
-        g.leg_roots(a[1], b[1]),
-        g.leg_roots(a[2], b[2]),
-    ];
+    let roots = g.legs_roots(&a, &b);
     let mut failure = None;
     for leg in Leg::ALL {
         if let Err(e) = leg_angle(g, leg, roots[leg.index()]) {
@@ -258,7 +254,12 @@ fn eval<T: Real>(
         .min(g.servo_margin(angles[1]))
         .min(g.servo_margin(angles[2]));
     let (gx, gt) = constraint_derivatives(g, t, &a, &b, &sc);
-    let det = gx.determinant();
+    // cond(G̃_x), G̃_x = G_x diag(1, 1/r, 1/r) (det G̃_x = det G_x / r²,
+    // same sign); τ for F = e_1 (1 N along z_e): τ = -G_Θ G_x⁻ᵀ e_1, and row
+    // 0 of G_x⁻¹ is row 0 of G̃_x⁻¹, the first row of its adjugate over its
+    // determinant.
+    let m = scaled_g_x(&gx, g.r());
+    let det = m.determinant();
     let det_sign = if det > T::zero() {
         1
     } else if det < T::zero() {
@@ -266,13 +267,9 @@ fn eval<T: Real>(
     } else {
         0
     };
-    // cond(G̃_x), G̃_x = G_x diag(1, 1/r, 1/r); τ for F = e_1 (1 N along
-    // z_e): τ = -G_Θ G_x⁻ᵀ e_1, and row 0 of G_x⁻¹ is row 0 of G̃_x⁻¹, the
-    // first row of its adjugate over its determinant.
-    let m = scaled_g_x(&gx, g.r());
-    let condition = condition_number(&m);
+    let condition = condition_number_with_det(&m, det);
     let torque = if condition.is_finite() {
-        let inv_det = T::one() / m.determinant();
+        let inv_det = T::one() / det;
         let row = [
             m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)],
             m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],

@@ -98,6 +98,35 @@ impl<T: Real> Translational<T> {
         self.axes.iter_mut().for_each(SecondOrder::reset);
     }
 
+    /// What [`Translational::step`] would return and the per-axis outputs to
+    /// [`commit`](Translational::commit), without advancing.
+    #[inline]
+    pub fn advance(
+        &self,
+        force_world: &Vector3<T>,
+        desired_position: &Vector3<T>,
+        desired_velocity: &Vector3<T>,
+        desired_acceleration: &Vector3<T>,
+        dt: T,
+    ) -> (Reference<T>, [SecondOrderOutput<T>; 3]) {
+        let o: [SecondOrderOutput<T>; 3] = [0, 1, 2].map(|i| self.axes[i].advance(force_world[i], dt));
+        let r = Reference {
+            position_world: desired_position + Vector3::new(o[0].value, o[1].value, o[2].value),
+            velocity_world: desired_velocity + Vector3::new(o[0].rate, o[1].rate, o[2].rate),
+            acceleration_world: desired_acceleration
+                + Vector3::new(o[0].acceleration, o[1].acceleration, o[2].acceleration),
+        };
+        (r, o)
+    }
+
+    /// Takes the outputs of an [`advance`](Translational::advance) over `dt`.
+    #[inline]
+    pub fn commit(&mut self, outputs: &[SecondOrderOutput<T>; 3], dt: T) {
+        for (axis, out) in self.axes.iter_mut().zip(outputs) {
+            axis.commit(out, dt);
+        }
+    }
+
     /// Advances by `dt` under the force estimate `f̃_e` (world) and returns the
     /// reference around the desired `p_d, v_d, a_d`.
     #[inline]
@@ -149,6 +178,19 @@ impl<T: Real> Attitude<T> {
     pub fn step(&mut self, torque: T, desired: T, dt: T) -> (T, T) {
         let o = self.filter.step(torque, dt);
         (desired + o.value, o.rate)
+    }
+
+    /// The filter output of one step, without advancing (see
+    /// [`SecondOrder::advance`]); the reference angle is `desired + value`.
+    #[inline]
+    pub fn advance(&self, torque: T, dt: T) -> SecondOrderOutput<T> {
+        self.filter.advance(torque, dt)
+    }
+
+    /// Takes an [`advance`](Attitude::advance)'s output.
+    #[inline]
+    pub fn commit(&mut self, out: &SecondOrderOutput<T>, dt: T) {
+        self.filter.commit(out, dt);
     }
 }
 

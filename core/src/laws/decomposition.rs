@@ -17,7 +17,8 @@
 //!   (`φ_d = θ_d = 0`) with the commanded yaw;
 //! - a tilt of Λ above `α_max` (which includes every `Λ_z <= 0`): the vector is
 //!   turned, in its own vertical plane, to the tilt `α_max`, keeping its
-//!   magnitude and horizontal direction;
+//!   magnitude and horizontal direction; a vector pointing straight down has
+//!   no such plane and gives the level `λ_min` as above;
 //! - `λ > λ_max`: scaled down to `λ_max`, direction kept.
 //!
 //! Each case sets its bit in the returned [`ActiveSet`] (and the step's
@@ -98,7 +99,12 @@ impl<T: Real> ThrustLimits<T> {
         let (st, ct) = self.max_tilt_rad.sin_cos();
         if !(h <= self.max_tilt_rad.tan() * v.z) {
             active.insert(ActiveSet::THRUST_TILT);
-            // h > 0 here (n >= λ_min > 0 and the tilt exceeds α_max < π/2).
+            if !(h > T::zero()) {
+                // Straight down: no horizontal direction to tilt towards.
+                // The only safe output is the level minimum thrust.
+                active.insert(ActiveSet::THRUST_MIN);
+                return (Vector3::new(T::zero(), T::zero(), self.min_thrust_n), active);
+            }
             v = Vector3::new(v.x / h * st * n, v.y / h * st * n, ct * n);
         }
         if n > self.max_thrust_n {
@@ -174,6 +180,16 @@ mod tests {
         assert!((d.attitude_rpy[1] - 0.7).abs() < 1e-12, "{:?}", d.attitude_rpy);
         assert!((d.thrust_n - 125f64.sqrt()).abs() < 1e-12);
         assert!(d.attitude_rpy.iter().all(|a| a.is_finite()));
+    }
+
+    #[test]
+    fn straight_down_gives_level_min_thrust() {
+        for z in [-5.0, -300.0] {
+            let d = decompose(&Vector3::new(0.0, 0.0, z), 0.2, &limits()).unwrap();
+            assert_eq!(d.thrust_n, 2.0);
+            assert_eq!(d.attitude_rpy, [0.0, 0.0, 0.2]);
+            assert!(d.active.contains(ActiveSet::THRUST_TILT));
+        }
     }
 
     #[test]

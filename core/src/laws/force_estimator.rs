@@ -50,6 +50,19 @@ impl<T: Real> ForceEstimator<T> {
         rotation * (specific_force_body * self.mass - Vector3::z() * thrust_n)
     }
 
+    /// The filtered estimate one update would give, without updating.
+    #[inline]
+    pub fn advance(&self, rotation: &Matrix3<T>, specific_force_body: &Vector3<T>, thrust_n: T) -> Vector3<T> {
+        let f = self.raw(rotation, specific_force_body, thrust_n);
+        f * self.alpha + self.filtered_world * (T::one() - self.alpha)
+    }
+
+    /// Takes an [`advance`](ForceEstimator::advance)'s estimate.
+    #[inline]
+    pub fn commit(&mut self, filtered_world: &Vector3<T>) {
+        self.filtered_world = *filtered_world;
+    }
+
     /// One filter update; returns f̃_e.
     #[inline]
     pub fn update(&mut self, rotation: &Matrix3<T>, specific_force_body: &Vector3<T>, thrust_n: T) -> Vector3<T> {

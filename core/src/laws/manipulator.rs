@@ -143,7 +143,7 @@ impl<T: Real> ManipulatorCommand<T> {
 /// `I [A] = 0.66733 |τ| + 0.05492` (KINEMATICS.md, "Servo current limits").
 pub fn goal_current_units(torque_cap_nm: f64) -> u16 {
     let amps = 0.66733 * torque_cap_nm.abs() + 0.05492;
-    let units = (amps / 2.69e-3).round();
+    let units = libm::round(amps / 2.69e-3);
     if units.is_finite() {
         units.clamp(0.0, 1193.0) as u16
     } else {

@@ -195,19 +195,42 @@ impl<T: Real> SecondOrder<T> {
         self.rate = T::zero();
     }
 
-    /// Advances by `dt > 0` (the caller checks it) with the input `u` held.
+    /// The output one step of `dt > 0` (the caller checks it) with the input
+    /// `u` held would give, without advancing: a controller evaluates its
+    /// step on this and [`SecondOrder::commit`]s it once nothing failed.
     #[inline]
-    pub fn step(&mut self, u: T, dt: T) -> SecondOrderOutput<T> {
+    pub fn advance(&self, u: T, dt: T) -> SecondOrderOutput<T> {
+        let fresh;
+        let d = if self.cache.dt == dt {
+            &self.cache
+        } else {
+            fresh = self.params.discretise(dt);
+            &fresh
+        };
+        let (phi, gamma) = (&d.phi, &d.gamma);
+        let value = phi[0][0] * self.value + phi[0][1] * self.rate + gamma[0] * u;
+        let rate = phi[1][0] * self.value + phi[1][1] * self.rate + gamma[1] * u;
+        let p = &self.params;
+        SecondOrderOutput { value, rate, acceleration: (u - p.damping * rate - p.stiffness * value) / p.mass }
+    }
+
+    /// Takes the state an [`advance`](SecondOrder::advance) over `dt` gave,
+    /// caching the transition for `dt`.
+    #[inline]
+    pub fn commit(&mut self, out: &SecondOrderOutput<T>, dt: T) {
         if self.cache.dt != dt {
             self.cache = self.params.discretise(dt);
         }
-        let Discretisation { phi, gamma, .. } = self.cache;
-        let value = phi[0][0] * self.value + phi[0][1] * self.rate + gamma[0] * u;
-        let rate = phi[1][0] * self.value + phi[1][1] * self.rate + gamma[1] * u;
-        self.value = value;
-        self.rate = rate;
-        let p = &self.params;
-        SecondOrderOutput { value, rate, acceleration: (u - p.damping * rate - p.stiffness * value) / p.mass }
+        self.value = out.value;
+        self.rate = out.rate;
+    }
+
+    /// Advances by `dt > 0` (the caller checks it) with the input `u` held.
+    #[inline]
+    pub fn step(&mut self, u: T, dt: T) -> SecondOrderOutput<T> {
+        let out = self.advance(u, dt);
+        self.commit(&out, dt);
+        out
     }
 }
 

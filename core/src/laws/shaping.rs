@@ -23,7 +23,7 @@
 //!   stiffness `k_att` sees an effective stiffness `k_att (1 - 1/K_ψ)`: a lower
 //!   `K_ψ` turns the base further towards an angled wall (fig. 10's ≈6° of 15°).
 
-use super::second_order::{SecondOrder, SecondOrderError, SecondOrderParams};
+use super::second_order::{SecondOrder, SecondOrderError, SecondOrderOutput, SecondOrderParams};
 use crate::rotation::wrap_pi;
 use crate::scalar::Real;
 use core::fmt;
@@ -73,6 +73,19 @@ impl<T: Real> StateShaping<T> {
     /// Back to rest (`ψ_r = ψ_d`).
     pub fn reset(&mut self) {
         self.filter.reset();
+    }
+
+    /// The filter output of one step, without advancing; the reference is
+    /// `desired + value`.
+    #[inline]
+    pub fn advance(&self, measured: T, desired: T, dt: T) -> SecondOrderOutput<T> {
+        self.filter.advance(wrap_pi(measured - desired), dt)
+    }
+
+    /// Takes an [`advance`](StateShaping::advance)'s output.
+    #[inline]
+    pub fn commit(&mut self, out: &SecondOrderOutput<T>, dt: T) {
+        self.filter.commit(out, dt);
     }
 
     /// Advances by `dt` with the measured angle and returns `(ψ_r, ψ̇_r)`.

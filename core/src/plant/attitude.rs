@@ -149,11 +149,10 @@ impl<T: Real> AttitudeController<T> {
         if q_mix.w < T::zero() {
             q_mix = UnitQuaternion::new_unchecked(-q_mix.into_inner());
         }
-        let w = q_mix.w.max(-T::one()).min(T::one());
-        let z = q_mix.k.max(-T::one()).min(T::one());
-        let half_angle_c = yaw_w * w.acos();
-        let half_angle_s = yaw_w * z.asin();
-        let yaw_part = Quaternion::new(half_angle_c.cos(), T::zero(), T::zero(), half_angle_s.sin());
+        // q_mix is a rotation about z by α (w = cos α/2, z = sin α/2, w >= 0);
+        // PX4 takes (cos(k acos w), sin(k asin z)) = the same rotation by k α.
+        let (s, c) = (yaw_w * q_mix.k.atan2(q_mix.w)).sin_cos();
+        let yaw_part = Quaternion::new(c, T::zero(), T::zero(), s);
         let qd = UnitQuaternion::new_normalize(qd_red.into_inner() * yaw_part);
         let qe = q.inverse() * qd;
         let two: T = lit(2.0);

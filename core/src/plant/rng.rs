@@ -1,5 +1,6 @@
 //! Seeded pseudo-random numbers for the simulated sensors: xoshiro256**
-//! (Blackman and Vigna) seeded through splitmix64, with Box-Muller normals.
+//! (Blackman and Vigna) seeded through splitmix64, with Box-Muller normals
+//! (Marsaglia's polar form).
 //!
 //! Every draw is integer arithmetic followed by f64 operations from `libm`
 //! (in `std` builds too), so a seed gives the same sequence bit for bit on
@@ -70,19 +71,24 @@ impl Rng {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// Standard normal N(0, 1) by the Box-Muller transform; the second value
-    /// of each pair is cached for the next call.
+    /// Standard normal N(0, 1) by the Box-Muller transform in Marsaglia's
+    /// polar form (no trigonometry: a point uniform in the unit disc, kept
+    /// with probability π/4); the second value of each pair is cached for
+    /// the next call.
     pub fn normal(&mut self) -> f64 {
         if let Some(z) = self.spare_normal.take() {
             return z;
         }
-        // u1 in (0, 1]: ln(u1) is finite.
-        let u1 = 1.0 - self.uniform();
-        let u2 = self.uniform();
-        let r = libm::sqrt(-2.0 * libm::log(u1));
-        let (s, c) = (libm::sin(core::f64::consts::TAU * u2), libm::cos(core::f64::consts::TAU * u2));
-        self.spare_normal = Some(r * s);
-        r * c
+        loop {
+            let u = 2.0 * self.uniform() - 1.0;
+            let v = 2.0 * self.uniform() - 1.0;
+            let s = u * u + v * v;
+            if s > 0.0 && s < 1.0 {
+                let f = libm::sqrt(-2.0 * libm::log(s) / s);
+                self.spare_normal = Some(v * f);
+                return u * f;
+            }
+        }
     }
 
     /// Normal with standard deviation `sigma` (0 gives 0 without drawing).

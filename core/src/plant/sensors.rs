@@ -77,8 +77,10 @@ impl<T: Real> Accelerometer<T> {
     }
 }
 
-/// Gyroscope white noise, rad/s per sample. Assumed 0.002 rad/s; no bias (the
-/// flight controller's estimator removes it).
+/// Gyroscope white noise, rad/s per sample; no bias (the flight controller's
+/// estimator removes it). Off by default ([`Gyroscope::ASSUMED_NOISE_STD`]):
+/// at the ≈0.002 rad/s of a MEMS gyro it changes nothing visible in the
+/// closed loop and costs three normal draws per inner step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Gyroscope<T: Real> {
     /// White noise per sample (each axis), rad/s.
@@ -87,8 +89,8 @@ pub struct Gyroscope<T: Real> {
 }
 
 impl<T: Real> Gyroscope<T> {
-    /// The assumed noise figure.
-    pub const ASSUMED_NOISE_STD: f64 = 0.002;
+    /// The default noise figure, rad/s (0: off; a MEMS gyro has ≈0.002).
+    pub const ASSUMED_NOISE_STD: f64 = 0.0;
 
     /// With `noise_std` rad/s from its own random stream.
     pub fn new(noise_std: T, rng: Rng) -> Self {

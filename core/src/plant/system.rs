@@ -251,6 +251,10 @@ pub struct Plant<T: Real> {
     previous_pose: ArmPose<T>,
     tool_axis_world: Vector3<T>,
     contact_moment_world: Vector3<T>,
+    mount_origin: Vector3<T>,
+    mount_rotation: Matrix3<T>,
+    fk_angles: [T; 3],
+    torque_map: Option<(ArmPose<T>, Matrix3<T>)>,
     tip_world: Vector3<T>,
     tip_velocity_world: Vector3<T>,
     reach_m: T,
@@ -330,6 +334,10 @@ impl<T: Real> Plant<T> {
             previous_pose: centre,
             tool_axis_world: Vector3::x(),
             contact_moment_world: Vector3::zeros(),
+            mount_origin: Vector3::zeros(),
+            mount_rotation: Matrix3::identity(),
+            fk_angles: ik.servo_angles_rad,
+            torque_map: None,
             tip_world: Vector3::zeros(),
             tip_velocity_world: Vector3::zeros(),
             reach_m,
@@ -384,6 +392,8 @@ impl<T: Real> Plant<T> {
         }
         self.arm_pose = *arm_pose;
         self.arm_fresh = true;
+        self.fk_angles = ik.servo_angles_rad;
+        self.torque_map = None;
         self.tip_manipulator = self.config.geometry.tip_position_manipulator(arm_pose);
         self.tip_manipulator_step = None;
         self.update_tip_world();
@@ -606,15 +616,54 @@ impl<T: Real> Plant<T> {
         }
     }
 
+    /// `(W p_M, W R_M)` of the present base pose (cached per step).
     fn mount(&self) -> (Vector3<T>, Matrix3<T>) {
-        let g = &self.config.geometry;
-        let r_b = self.state.attitude.to_rotation_matrix().into_inner();
-        (self.state.position_world + r_b * g.mount_position_body(), r_b * g.mount_rotation_body())
+        (self.mount_origin, self.mount_rotation)
     }
 
+    /// Recomputes the mount cache and the tip from the base state.
     fn update_tip_world(&mut self) {
-        let (o, r_wm) = self.mount();
-        self.tip_world = o + r_wm * self.tip_manipulator;
+        let g = &self.config.geometry;
+        let r_b = self.state.attitude.to_rotation_matrix().into_inner();
+        self.mount_origin = self.state.position_world + r_b * g.mount_position_body();
+        self.mount_rotation = r_b * g.mount_rotation_body();
+        self.tip_world = self.mount_origin + self.mount_rotation * self.tip_manipulator;
+    }
+
+    /// `τ = J⁻ᵀ F` for a generalised force on `(z_e, θ_e, ψ_e)`, through a
+    /// matrix cached per pose (rebuilt when the pose moved by more than
+    /// 0.2 mm or 2 mrad: J changes on scales of centimetres and tenths of a
+    /// radian, so the error stays below a percent).
+    fn servo_loads(&mut self, generalised: &Vector3<T>) -> Option<[T; 3]> {
+        let pose = self.arm_pose;
+        let stale = match &self.torque_map {
+            Some((p, _)) => {
+                (p.z_e - pose.z_e).abs() > lit(2e-4)
+                    || (p.theta_e - pose.theta_e).abs() > lit(2e-3)
+                    || (p.psi_e - pose.psi_e).abs() > lit(2e-3)
+            }
+            None => true,
+        };
+        if stale {
+            let g = &self.config.geometry;
+            let mut m = Matrix3::zeros();
+            for k in 0..3 {
+                let mut e = Vector3::zeros();
+                e[k] = T::one();
+                match g.servo_torques(&pose, &e) {
+                    Ok(t) => {
+                        for i in 0..3 {
+                            m[(i, k)] = t[i];
+                        }
+                    }
+                    Err(_) => return None,
+                }
+            }
+            self.torque_map = Some((pose, m));
+        }
+        let (_, m) = self.torque_map.as_ref()?;
+        let t = m * generalised;
+        Some([t[0], t[1], t[2]])
     }
 
     /// FK of the present servo angles if they changed since the last FK.
@@ -635,6 +684,7 @@ impl<T: Real> Plant<T> {
             }
             None => self.diagnostics.fk_failures += 1,
         }
+        self.fk_angles = angles;
         self.arm_fresh = true;
         self.update_tip_world();
     }
@@ -722,15 +772,14 @@ impl<T: Real> Plant<T> {
             let (st, ct) = self.arm_pose.theta_e.sin_cos();
             let m_gen = Vector3::new(T::zero(), m_m.y, m_m.x * ct - m_m.z * st);
             let generalised = g.tip_jacobian(&self.arm_pose).transpose() * f_m + stop + m_gen;
-            match g.servo_torques(&self.arm_pose, &generalised) {
-                Ok(tau) => load = tau,
-                Err(_) => {
+            match self.servo_loads(&generalised) {
+                Some(tau) => load = tau,
+                None => {
                     self.diagnostics.torque_map_failures += 1;
                     load = self.servo_load_torques_nm();
                 }
             }
         }
-        let before = self.servo_angles_rad();
         for i in 0..3 {
             self.servos[i].step(cmd.servo_angles_rad[i], cmd.torque_caps_nm[i], load[i], dt);
             let cap = if cmd.torque_caps_nm[i].is_finite() { cmd.torque_caps_nm[i].max(T::zero()) } else { T::zero() };
@@ -740,7 +789,10 @@ impl<T: Real> Plant<T> {
                 self.torque_over_cap_max = over;
             }
         }
-        if self.servo_angles_rad() != before {
+        // FK again once the servos moved by more than 1e-10 rad in all
+        // (a 7e-12 m tip error) since the last one.
+        let now = self.servo_angles_rad();
+        if (0..3).any(|i| (now[i] - self.fk_angles[i]).abs() > lit(1e-10)) {
             self.arm_fresh = false;
         }
 
