@@ -453,7 +453,10 @@ mod tests {
 
     #[test]
     fn contact_detection_has_hysteresis() {
-        let cfg = ForcePiConfig::<f64> { force_estimator_alpha: 1.0, ..Default::default() };
+        let cfg = ForcePiConfig::<f64> {
+            force_estimator_alpha: 1.0,
+            ..Default::default()
+        };
         let mut c = ForcePi::new(cfg).unwrap();
         let sp = Setpoint::hover(Vector3::new(0.5, 0.0, 1.0), 0.0);
         for (f, expect) in [
@@ -474,7 +477,10 @@ mod tests {
 
     #[test]
     fn entering_contact_is_bumpless_and_the_integral_stays_bounded() {
-        let cfg = ForcePiConfig::<f64> { force_estimator_alpha: 1.0, ..Default::default() };
+        let cfg = ForcePiConfig::<f64> {
+            force_estimator_alpha: 1.0,
+            ..Default::default()
+        };
         let mut c = ForcePi::new(cfg).unwrap();
         // Setpoint behind the wall: the PD presses; then contact is seen.
         let sp = Setpoint::hover(Vector3::new(0.7, 0.0, 1.0), 0.0);

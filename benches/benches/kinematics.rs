@@ -11,7 +11,7 @@
 
 use apm_core::kinematics::workspace::{self, Grid};
 use apm_core::kinematics::{ArmPose, Geometry, Preset, WorkspaceBox};
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::{black_box, criterion_main, Criterion};
 use nalgebra::Vector3;
 use std::time::Duration;
 
@@ -34,10 +34,14 @@ impl Rng {
 /// 1024 reachable poses of the paper's box, with their servo angles.
 fn inputs(g: &Geometry<f64>) -> Vec<(ArmPose<f64>, [f64; 3])> {
     let b = WorkspaceBox::<f64>::paper();
-    let mut rng = Rng(0x5eed_0f_a9);
+    let mut rng = Rng(0x5eed_0fa9);
     let mut out = Vec::with_capacity(1024);
     while out.len() < 1024 {
-        let p = ArmPose::new(rng.range(b.z_min, b.z_max), rng.range(-b.tilt_max, b.tilt_max), rng.range(-b.tilt_max, b.tilt_max));
+        let p = ArmPose::new(
+            rng.range(b.z_min, b.z_max),
+            rng.range(-b.tilt_max, b.tilt_max),
+            rng.range(-b.tilt_max, b.tilt_max),
+        );
         if let Ok(ik) = g.inverse(&p) {
             out.push((p, ik.servo_angles_rad));
         }
@@ -67,7 +71,10 @@ fn kinematics(c: &mut Criterion) {
     });
     // Warm start: the last solution of a 100 Hz loop moving the pose by
     // ~1e-3 per step.
-    let warm: Vec<ArmPose<f64>> = data.iter().map(|(p, _)| ArmPose::new(p.z_e + 5e-4, p.theta_e - 1e-3, p.psi_e + 1e-3)).collect();
+    let warm: Vec<ArmPose<f64>> = data
+        .iter()
+        .map(|(p, _)| ArmPose::new(p.z_e + 5e-4, p.theta_e - 1e-3, p.psi_e + 1e-3))
+        .collect();
     group.bench_function("fk_warm", |bch| {
         bch.iter(|| {
             k = (k + 1) % n;
@@ -90,11 +97,19 @@ fn kinematics(c: &mut Criterion) {
     group.finish();
 
     let mut group = c.benchmark_group("kinematics_sweep");
-    group.sample_size(10).measurement_time(Duration::from_secs(8));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(8));
     let grid = Grid::cube(100, WorkspaceBox::paper());
-    group.bench_function("analyse_100x100x100", |bch| bch.iter(|| black_box(workspace::analyse(&g, black_box(&grid)))));
+    group.bench_function("analyse_100x100x100", |bch| {
+        bch.iter(|| black_box(workspace::analyse(&g, black_box(&grid))))
+    });
     group.finish();
 }
 
-criterion_group!(benches, kinematics);
-criterion_main!(benches);
+// In a private module, so the `pub fn` criterion_group! generates needs no
+// doc comment.
+mod group {
+    criterion::criterion_group!(benches, super::kinematics);
+}
+criterion_main!(group::benches);

@@ -4,7 +4,9 @@
 //! [`KinCliError`] with exit status 2.
 
 use apm_core::kinematics::workspace::{self, Grid, Sample};
-use apm_core::kinematics::{ArmPose, FkError, Geometry, GeometryConfig, IkError, Preset, WorkspaceBox};
+use apm_core::kinematics::{
+    ArmPose, FkError, Geometry, GeometryConfig, IkError, Preset, WorkspaceBox,
+};
 use serde_json::json;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -60,7 +62,11 @@ impl PresetArg {
     pub fn resolve(&self) -> Result<(Preset, Geometry<f64>), KinCliError> {
         let preset = Preset::from_name(&self.preset).ok_or_else(|| {
             let known: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
-            KinCliError::BadInput(format!("unknown preset '{}' (known: {})", self.preset, known.join(", ")))
+            KinCliError::BadInput(format!(
+                "unknown preset '{}' (known: {})",
+                self.preset,
+                known.join(", ")
+            ))
         })?;
         Ok((preset, Geometry::preset(preset)))
     }
@@ -148,7 +154,9 @@ fn finite(name: &str, x: f64) -> Result<f64, KinCliError> {
     if x.is_finite() {
         Ok(x)
     } else {
-        Err(KinCliError::BadInput(format!("--{name} must be a finite number, got {x}")))
+        Err(KinCliError::BadInput(format!(
+            "--{name} must be a finite number, got {x}"
+        )))
     }
 }
 
@@ -157,7 +165,11 @@ fn finite(name: &str, x: f64) -> Result<f64, KinCliError> {
 /// condition, geometry: {r, b, l, L, ...}}`.
 pub fn ik(args: &IkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     let (preset, g) = args.preset.resolve()?;
-    let pose = ArmPose::new(finite("z-e", args.z_e)?, finite("theta-e", args.theta_e)?, finite("psi-e", args.psi_e)?);
+    let pose = ArmPose::new(
+        finite("z-e", args.z_e)?,
+        finite("theta-e", args.theta_e)?,
+        finite("psi-e", args.psi_e)?,
+    );
     let ik = g.inverse(&pose).map_err(KinCliError::Unreachable)?;
     let condition = g.jacobian(&pose).ok().map(|j| j.condition);
     let deg = ik.servo_angles_rad.map(f64::to_degrees);
@@ -176,7 +188,12 @@ pub fn ik(args: &IkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     } else {
         let [a, b, c] = ik.servo_angles_rad;
         writeln!(out, "servo_angles_rad  {a:.12} {b:.12} {c:.12}").map_err(w)?;
-        writeln!(out, "servo_angles_deg  {:.6} {:.6} {:.6}", deg[0], deg[1], deg[2]).map_err(w)?;
+        writeln!(
+            out,
+            "servo_angles_deg  {:.6} {:.6} {:.6}",
+            deg[0], deg[1], deg[2]
+        )
+        .map_err(w)?;
         // (+ 0.0 prints -0.0 as 0.)
         writeln!(out, "x_e_m             {:.12}", ik.x_e + 0.0).map_err(w)?;
         if let Some(k) = condition {
@@ -191,8 +208,14 @@ pub fn ik(args: &IkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
 /// `--json` prints one object with those, the iterations and the residual.
 pub fn fk(args: &FkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     let (preset, g) = args.preset.resolve()?;
-    let angles = [finite("theta1", args.theta1)?, finite("theta2", args.theta2)?, finite("theta3", args.theta3)?];
-    let s = g.forward_detailed(&angles, &ArmPose::workspace_centre()).map_err(KinCliError::Forward)?;
+    let angles = [
+        finite("theta1", args.theta1)?,
+        finite("theta2", args.theta2)?,
+        finite("theta3", args.theta3)?,
+    ];
+    let s = g
+        .forward_detailed(&angles, &ArmPose::workspace_centre())
+        .map_err(KinCliError::Forward)?;
     let p = s.pose;
     let w = |e: std::io::Error| KinCliError::Io(format!("stdout: {e}"));
     if args.json {
@@ -211,43 +234,60 @@ pub fn fk(args: &FkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
         writeln!(out, "theta_e_rad  {:.12}", p.theta_e + 0.0).map_err(w)?;
         writeln!(out, "psi_e_rad    {:.12}", p.psi_e + 0.0).map_err(w)?;
         writeln!(out, "x_e_m        {:.12}", s.x_e + 0.0).map_err(w)?;
-        writeln!(out, "iterations   {} (residual {:.2e} m)", s.iterations, s.residual_m).map_err(w)?;
+        writeln!(
+            out,
+            "iterations   {} (residual {:.2e} m)",
+            s.iterations, s.residual_m
+        )
+        .map_err(w)?;
         writeln!(out, "geometry     {}", geometry_line(preset, &g)).map_err(w)?;
     }
     Ok(())
 }
 
-/// Progress on stderr for steps that may take over a second: a start line,
-/// percentages at most every half second, and the elapsed time.
+/// Progress on stderr for steps that may take over a second: percentages
+/// every half second (rewritten in place on a terminal, one line each every
+/// two seconds otherwise), then the elapsed time.
 struct Progress {
     label: String,
     start: Instant,
     last: Instant,
     shown: bool,
+    tty: bool,
 }
 
 impl Progress {
     fn new(label: impl Into<String>) -> Self {
+        use std::io::IsTerminal;
         let now = Instant::now();
-        Self { label: label.into(), start: now, last: now, shown: false }
+        Self {
+            label: label.into(),
+            start: now,
+            last: now,
+            shown: false,
+            tty: std::io::stderr().is_terminal(),
+        }
     }
 
     fn tick(&mut self, done: usize, total: usize) {
         let now = Instant::now();
-        if now.duration_since(self.last).as_secs_f64() >= 0.5 {
+        let every = if self.tty { 0.5 } else { 2.0 };
+        if now.duration_since(self.last).as_secs_f64() >= every {
             self.last = now;
-            self.shown = true;
-            eprint!("\r{}: {:3.0} %", self.label, 100.0 * done as f64 / total.max(1) as f64);
+            let pct = 100.0 * done as f64 / total.max(1) as f64;
+            if self.tty {
+                self.shown = true;
+                eprint!("\r{}: {pct:3.0} %", self.label);
+            } else {
+                eprintln!("{}: {pct:3.0} %", self.label);
+            }
         }
     }
 
     fn finish(self, detail: &str) {
         let dt = self.start.elapsed().as_secs_f64();
-        if self.shown {
-            eprintln!("\r{}: done in {dt:.2} s {detail}", self.label);
-        } else {
-            eprintln!("{}: {dt:.2} s {detail}", self.label);
-        }
+        let lead = if self.shown { "\r" } else { "" };
+        eprintln!("{lead}{}: {dt:.2} s {detail}", self.label);
     }
 }
 
@@ -274,7 +314,10 @@ pub fn csv_row(s: &Sample<f64>) -> String {
         None => ",,".to_string(),
     };
     let (failure, leg) = match &s.failure {
-        Some(e) => (failure_name(e), e.leg().map(|l| l.number().to_string()).unwrap_or_default()),
+        Some(e) => (
+            failure_name(e),
+            e.leg().map(|l| l.number().to_string()).unwrap_or_default(),
+        ),
         None => ("", String::new()),
     };
     format!(
@@ -300,14 +343,23 @@ pub fn csv_row(s: &Sample<f64>) -> String {
 pub fn workspace(args: &WorkspaceArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     let (preset, g) = args.preset.resolve()?;
     if !(2..=200).contains(&args.n) {
-        return Err(KinCliError::BadInput(format!("--n must be in 2..=200, got {}", args.n)));
+        return Err(KinCliError::BadInput(format!(
+            "--n must be in 2..=200, got {}",
+            args.n
+        )));
     }
     run_workspace(preset.name(), &g, args.n, &args.out, out)
 }
 
 /// The body of `apm workspace` for any geometry (tests use it on the
 /// crossing geometry of KINEMATICS.md).
-pub fn run_workspace(name: &str, g: &Geometry<f64>, n: usize, dir: &Path, out: &mut impl Write) -> Result<(), KinCliError> {
+pub fn run_workspace(
+    name: &str,
+    g: &Geometry<f64>,
+    n: usize,
+    dir: &Path,
+    out: &mut impl Write,
+) -> Result<(), KinCliError> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     let grid = Grid::cube(n, WorkspaceBox::paper());
     let total = grid.points();
@@ -348,7 +400,8 @@ pub fn run_workspace(name: &str, g: &Geometry<f64>, n: usize, dir: &Path, out: &
         "grid": {"n": n, "z_e": [grid.bounds.z_min, grid.bounds.z_max], "tilt_max_rad": grid.bounds.tilt_max},
         "summary": summary,
     });
-    std::fs::write(&summary_path, format!("{summary_json:#}\n")).map_err(|e| io_err(&summary_path, e))?;
+    std::fs::write(&summary_path, format!("{summary_json:#}\n"))
+        .map_err(|e| io_err(&summary_path, e))?;
 
     let mut progress = Progress::new(format!("workspace {name}: plots"));
     plot_slices(name, g, &grid, &samples, dir)?;
@@ -370,10 +423,27 @@ pub fn run_workspace(name: &str, g: &Geometry<f64>, n: usize, dir: &Path, out: &
     progress.finish(&format!("({})", dir.display()));
 
     let w = |e: std::io::Error| KinCliError::Io(format!("stdout: {e}"));
-    let opt = |v: Option<f64>, prec: usize| v.map(|x| format!("{x:.prec$}")).unwrap_or_else(|| "-".into());
-    writeln!(out, "geometry              {}", geometry_line_named(name, g)).map_err(w)?;
-    writeln!(out, "grid                  {n}^3 = {total} poses, z_e 0.13..0.22 m, |θ_e|, |ψ_e| <= π/4").map_err(w)?;
-    writeln!(out, "reachable_fraction    {:.6} ({} poses)", summary.reachable_fraction, summary.reachable).map_err(w)?;
+    let opt = |v: Option<f64>, prec: usize| {
+        v.map(|x| format!("{x:.prec$}"))
+            .unwrap_or_else(|| "-".into())
+    };
+    writeln!(
+        out,
+        "geometry              {}",
+        geometry_line_named(name, g)
+    )
+    .map_err(w)?;
+    writeln!(
+        out,
+        "grid                  {n}^3 = {total} poses, z_e 0.13..0.22 m, |θ_e|, |ψ_e| <= π/4"
+    )
+    .map_err(w)?;
+    writeln!(
+        out,
+        "reachable_fraction    {:.6} ({} poses)",
+        summary.reachable_fraction, summary.reachable
+    )
+    .map_err(w)?;
     writeln!(
         out,
         "det_gx_sign           negative {} positive {} zero {}",
@@ -382,9 +452,24 @@ pub fn run_workspace(name: &str, g: &Geometry<f64>, n: usize, dir: &Path, out: &
     .map_err(w)?;
     writeln!(out, "crosses_singularity   {}", summary.crosses_singularity).map_err(w)?;
     writeln!(out, "ambiguous             {}", summary.ambiguous).map_err(w)?;
-    writeln!(out, "max_condition         {}", opt(summary.max_condition, 3)).map_err(w)?;
-    writeln!(out, "min_servo_margin_rad  {}", opt(summary.min_servo_margin, 5)).map_err(w)?;
-    writeln!(out, "max_torque_per_n_nm   {}", opt(summary.max_unit_force_torque_nm, 5)).map_err(w)?;
+    writeln!(
+        out,
+        "max_condition         {}",
+        opt(summary.max_condition, 3)
+    )
+    .map_err(w)?;
+    writeln!(
+        out,
+        "min_servo_margin_rad  {}",
+        opt(summary.min_servo_margin, 5)
+    )
+    .map_err(w)?;
+    writeln!(
+        out,
+        "max_torque_per_n_nm   {}",
+        opt(summary.max_unit_force_torque_nm, 5)
+    )
+    .map_err(w)?;
     writeln!(out, "output                {}", dir.display()).map_err(w)?;
     Ok(())
 }
@@ -392,16 +477,36 @@ pub fn run_workspace(name: &str, g: &Geometry<f64>, n: usize, dir: &Path, out: &
 fn geometry_line_named(name: &str, g: &Geometry<f64>) -> String {
     match Preset::from_name(name) {
         Some(p) => geometry_line(p, g),
-        None => format!("{name}: r {} b {} l {} L {} m", g.r(), g.b(), g.l(), g.big_l()),
+        None => format!(
+            "{name}: r {} b {} l {} L {} m",
+            g.r(),
+            g.b(),
+            g.l(),
+            g.big_l()
+        ),
     }
 }
 
 /// Six z_e slices of the (θ_e, ψ_e) plane: servo margin of the reachable
 /// cells, and the condition number where every leg closes.
-fn plot_slices(name: &str, _g: &Geometry<f64>, grid: &Grid<f64>, samples: &[Sample<f64>], dir: &Path) -> Result<(), KinCliError> {
+fn plot_slices(
+    name: &str,
+    _g: &Geometry<f64>,
+    grid: &Grid<f64>,
+    samples: &[Sample<f64>],
+    dir: &Path,
+) -> Result<(), KinCliError> {
     let per_slice = grid.ntheta * grid.npsi;
     let count = grid.nz.min(6);
-    let picks: Vec<usize> = (0..count).map(|k| if count > 1 { k * (grid.nz - 1) / (count - 1) } else { 0 }).collect();
+    let picks: Vec<usize> = (0..count)
+        .map(|k| {
+            if count > 1 {
+                k * (grid.nz - 1) / (count - 1)
+            } else {
+                0
+            }
+        })
+        .collect();
     // Cells: x = θ_e (index j), y = ψ_e (index i); samples are z, θ, ψ-major.
     let cells = |k: usize, f: &dyn Fn(&Sample<f64>) -> Option<f64>| -> Vec<Option<f64>> {
         let slice = &samples[k * per_slice..(k + 1) * per_slice];
@@ -411,11 +516,26 @@ fn plot_slices(name: &str, _g: &Geometry<f64>, grid: &Grid<f64>, samples: &[Samp
         }
         v
     };
-    let margins: Vec<Vec<Option<f64>>> =
-        picks.iter().map(|&k| cells(k, &|s| if s.reachable { s.servo_margin_rad } else { None })).collect();
-    let conditions: Vec<Vec<Option<f64>>> =
-        picks.iter().map(|&k| cells(k, &|s| if s.reachable { s.condition } else { None })).collect();
-    let titles: Vec<String> = picks.iter().map(|&k| format!("z_e = {:.3} m", grid.z_at(k))).collect();
+    let margins: Vec<Vec<Option<f64>>> = picks
+        .iter()
+        .map(|&k| {
+            cells(k, &|s| {
+                if s.reachable {
+                    s.servo_margin_rad
+                } else {
+                    None
+                }
+            })
+        })
+        .collect();
+    let conditions: Vec<Vec<Option<f64>>> = picks
+        .iter()
+        .map(|&k| cells(k, &|s| if s.reachable { s.condition } else { None }))
+        .collect();
+    let titles: Vec<String> = picks
+        .iter()
+        .map(|&k| format!("z_e = {:.3} m", grid.z_at(k)))
+        .collect();
     let t = grid.bounds.tilt_max;
     let style = HeatMapStyle {
         title: "",
@@ -429,16 +549,42 @@ fn plot_slices(name: &str, _g: &Geometry<f64>, grid: &Grid<f64>, samples: &[Samp
         columns: 3,
         ..HeatMapStyle::default()
     };
-    fn panels<'a>(values: &'a [Vec<Option<f64>>], titles: &'a [String], nx: usize, ny: usize) -> Vec<HeatPanel<'a>> {
-        values.iter().zip(titles).map(|(v, t)| HeatPanel { title: t, values: v, nx, ny }).collect()
+    fn panels<'a>(
+        values: &'a [Vec<Option<f64>>],
+        titles: &'a [String],
+        nx: usize,
+        ny: usize,
+    ) -> Vec<HeatPanel<'a>> {
+        values
+            .iter()
+            .zip(titles)
+            .map(|(v, t)| HeatPanel {
+                title: t,
+                values: v,
+                nx,
+                ny,
+            })
+            .collect()
     }
     let (nx, ny) = (grid.ntheta, grid.npsi);
     let title = format!("{name}: reachable poses (grey: unreachable), servo margin to [-π/2, π/2]");
-    plot::heat_maps(&dir.join("reachable_slices.png"), &HeatMapStyle { title: &title, ..style.clone() }, &panels(&margins, &titles, nx, ny))?;
+    plot::heat_maps(
+        &dir.join("reachable_slices.png"),
+        &HeatMapStyle {
+            title: &title,
+            ..style.clone()
+        },
+        &panels(&margins, &titles, nx, ny),
+    )?;
     let title = format!("{name}: scaled condition number of G_x (grey: unreachable)");
     plot::heat_maps(
         &dir.join("condition_slices.png"),
-        &HeatMapStyle { title: &title, colour_label: "condition", log_colour: true, ..style },
+        &HeatMapStyle {
+            title: &title,
+            colour_label: "condition",
+            log_colour: true,
+            ..style
+        },
         &panels(&conditions, &titles, nx, ny),
     )?;
     Ok(())
@@ -457,7 +603,10 @@ pub struct ListSection {
 pub fn preset_section() -> ListSection {
     ListSection {
         title: "presets".into(),
-        items: Preset::ALL.iter().map(|p| (p.name().to_string(), p.description().to_string())).collect(),
+        items: Preset::ALL
+            .iter()
+            .map(|p| (p.name().to_string(), p.description().to_string()))
+            .collect(),
     }
 }
 
@@ -469,7 +618,12 @@ pub fn list(sections: &[ListSection], out: &mut impl Write) -> std::io::Result<(
             writeln!(out)?;
         }
         writeln!(out, "{}:", section.title)?;
-        let width = section.items.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
+        let width = section
+            .items
+            .iter()
+            .map(|(n, _)| n.len())
+            .max()
+            .unwrap_or(0);
         for (name, description) in &section.items {
             writeln!(out, "  {name:width$}  {description}")?;
         }
@@ -480,8 +634,14 @@ pub fn list(sections: &[ListSection], out: &mut impl Write) -> std::io::Result<(
 /// The crossing geometry of KINEMATICS.md (r 0.04, b 0.05, l 0.08,
 /// L 0.16 m), for comparisons.
 pub fn crossing_geometry() -> Geometry<f64> {
-    Geometry::new(GeometryConfig { r: 0.04, b: 0.05, l: 0.08, big_l: 0.16, ..GeometryConfig::preset(Preset::Default) })
-        .expect("valid geometry")
+    Geometry::new(GeometryConfig {
+        r: 0.04,
+        b: 0.05,
+        l: 0.08,
+        big_l: 0.16,
+        ..GeometryConfig::preset(Preset::Default)
+    })
+    .expect("valid geometry")
 }
 
 #[cfg(test)]
@@ -489,7 +649,15 @@ mod tests {
     use super::*;
 
     fn ik_args(z: f64, t: f64, p: f64, json: bool) -> IkArgs {
-        IkArgs { z_e: z, theta_e: t, psi_e: p, preset: PresetArg { preset: "default".into() }, json }
+        IkArgs {
+            z_e: z,
+            theta_e: t,
+            psi_e: p,
+            preset: PresetArg {
+                preset: "default".into(),
+            },
+            json,
+        }
     }
 
     #[test]
@@ -512,7 +680,12 @@ mod tests {
         assert!(e.to_string().contains("leg 1"), "{e}");
         let e = ik(&ik_args(f64::NAN, 0.0, 0.0, false), &mut Vec::new()).unwrap_err();
         assert_eq!(e.exit_code(), 2);
-        let bad = IkArgs { preset: PresetArg { preset: "nope".into() }, ..ik_args(0.17, 0.0, 0.0, false) };
+        let bad = IkArgs {
+            preset: PresetArg {
+                preset: "nope".into(),
+            },
+            ..ik_args(0.17, 0.0, 0.0, false)
+        };
         let e = ik(&bad, &mut Vec::new()).unwrap_err();
         assert!(e.to_string().contains("default, authors"), "{e}");
     }
@@ -522,7 +695,15 @@ mod tests {
         let g = Geometry::<f64>::preset(Preset::Default);
         let pose = ArmPose::new(0.19, 0.3, -0.4);
         let a = g.inverse(&pose).unwrap().servo_angles_rad;
-        let args = FkArgs { theta1: a[0], theta2: a[1], theta3: a[2], preset: PresetArg { preset: "default".into() }, json: true };
+        let args = FkArgs {
+            theta1: a[0],
+            theta2: a[1],
+            theta3: a[2],
+            preset: PresetArg {
+                preset: "default".into(),
+            },
+            json: true,
+        };
         let mut out = Vec::new();
         fk(&args, &mut out).unwrap();
         let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
@@ -547,6 +728,9 @@ mod tests {
         let mut out = Vec::new();
         list(&[preset_section()], &mut out).unwrap();
         let s = String::from_utf8(out).unwrap();
-        assert!(s.starts_with("presets:\n  default  ") && s.contains("\n  authors  "), "{s}");
+        assert!(
+            s.starts_with("presets:\n  default  ") && s.contains("\n  authors  "),
+            "{s}"
+        );
     }
 }

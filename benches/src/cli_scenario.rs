@@ -2,8 +2,8 @@
 //! (every scenario for every registered controller, written to a report).
 
 use crate::cli_control::{CliError, ControllerArgs};
-use crate::registry::BuildError;
 use crate::cli_kinematics::ListSection;
+use crate::registry::BuildError;
 use crate::report::{self, ReproduceOptions};
 use crate::scenarios::{self, ScenarioOptions};
 use std::io::Write;
@@ -88,7 +88,10 @@ pub struct ReproduceArgs {
 pub fn scenario_section() -> ListSection {
     ListSection {
         title: "scenarios".into(),
-        items: scenarios::all().iter().map(|s| (s.name.to_string(), format!("{} ({})", s.summary, s.figure))).collect(),
+        items: scenarios::all()
+            .iter()
+            .map(|s| (s.name.to_string(), format!("{} ({})", s.summary, s.figure)))
+            .collect(),
     }
 }
 
@@ -96,7 +99,10 @@ pub fn scenario_section() -> ListSection {
 pub fn controller_section() -> ListSection {
     ListSection {
         title: "controllers".into(),
-        items: crate::registry::all().iter().map(|e| (e.name.to_string(), e.summary.to_string())).collect(),
+        items: crate::registry::all()
+            .iter()
+            .map(|e| (e.name.to_string(), e.summary.to_string()))
+            .collect(),
     }
 }
 
@@ -105,12 +111,18 @@ pub fn controller_section() -> ListSection {
 pub fn scenario(args: &ScenarioArgs, out: &mut impl Write) -> Result<(), ScenarioCliError> {
     let sc = scenarios::find(&args.name).ok_or_else(|| {
         let names: Vec<_> = scenarios::all().iter().map(|s| s.name).collect();
-        ScenarioCliError::BadInput(format!("unknown scenario '{}' (known: {})", args.name, names.join(", ")))
+        ScenarioCliError::BadInput(format!(
+            "unknown scenario '{}' (known: {})",
+            args.name,
+            names.join(", ")
+        ))
     })?;
     let (entry, build) = args.controller.resolve()?;
     if let Some(k) = args.k_psi {
         if !(k.is_finite() && k > 1.0) {
-            return Err(ScenarioCliError::BadInput(format!("--k-psi {k} must be finite and > 1")));
+            return Err(ScenarioCliError::BadInput(format!(
+                "--k-psi {k} must be finite and > 1"
+            )));
         }
     }
     let options = ScenarioOptions {
@@ -121,22 +133,35 @@ pub fn scenario(args: &ScenarioArgs, out: &mut impl Write) -> Result<(), Scenari
         yaw_shaping_stiffness: args.k_psi,
     };
     let outcome = sc.run(entry, &options).map_err(|e| match e {
-        scenarios::ScenarioError::Build(b @ (BuildError::Config(_) | BuildError::Invalid(_) | BuildError::Unsupported { .. })) => {
-            ScenarioCliError::BadInput(b.to_string())
-        }
+        scenarios::ScenarioError::Build(
+            b @ (BuildError::Config(_) | BuildError::Invalid(_) | BuildError::Unsupported { .. }),
+        ) => ScenarioCliError::BadInput(b.to_string()),
         other => ScenarioCliError::Failed(other.to_string()),
     })?;
     if args.json {
         writeln!(out, "{}", outcome.to_json())?;
     } else {
-        writeln!(out, "{} / {} (seed {}){}", outcome.scenario, outcome.controller, outcome.seed, variant(&outcome.variant))?;
-        let width = outcome.metrics.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
+        writeln!(
+            out,
+            "{} / {} (seed {}){}",
+            outcome.scenario,
+            outcome.controller,
+            outcome.seed,
+            variant(&outcome.variant)
+        )?;
+        let width = outcome
+            .metrics
+            .iter()
+            .map(|(n, _)| n.len())
+            .max()
+            .unwrap_or(0);
         for (name, value) in &outcome.metrics {
             writeln!(out, "  {name:width$}  {}", report::fmt_num(*value))?;
         }
     }
     if let Some(dir) = &args.out {
-        report::write_outcome_files(dir, sc, &outcome).map_err(|e| ScenarioCliError::Failed(e.to_string()))?;
+        report::write_outcome_files(dir, sc, &outcome)
+            .map_err(|e| ScenarioCliError::Failed(e.to_string()))?;
         eprintln!("apm: wrote {}", dir.display());
     }
     Ok(())
@@ -154,15 +179,29 @@ fn variant(v: &str) -> String {
 pub fn reproduce(args: &ReproduceArgs) -> Result<(), ScenarioCliError> {
     for name in &args.only {
         if scenarios::find(name).is_none() {
-            return Err(ScenarioCliError::BadInput(format!("unknown scenario '{name}'")));
+            return Err(ScenarioCliError::BadInput(format!(
+                "unknown scenario '{name}'"
+            )));
         }
     }
-    let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()).min(8));
+    let jobs = args.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map_or(2, |n| n.get())
+            .min(8)
+    });
     if jobs == 0 {
-        return Err(ScenarioCliError::BadInput(String::from("--jobs must be at least 1")));
+        return Err(ScenarioCliError::BadInput(String::from(
+            "--jobs must be at least 1",
+        )));
     }
-    let options = ReproduceOptions { out: args.out.clone(), seed: args.seed, jobs, only: args.only.clone() };
-    let summary = report::reproduce(&options).map_err(|e| ScenarioCliError::Failed(e.to_string()))?;
+    let options = ReproduceOptions {
+        out: args.out.clone(),
+        seed: args.seed,
+        jobs,
+        only: args.only.clone(),
+    };
+    let summary =
+        report::reproduce(&options).map_err(|e| ScenarioCliError::Failed(e.to_string()))?;
     eprintln!(
         "apm: {} runs ({} failed, {} skipped) in {:.1} s; wrote {}",
         summary.runs,

@@ -29,7 +29,10 @@ pub struct PlotError {
 
 impl PlotError {
     fn new(path: &Path, message: impl ToString) -> Self {
-        Self { path: path.display().to_string(), message: message.to_string() }
+        Self {
+            path: path.display().to_string(),
+            message: message.to_string(),
+        }
     }
 }
 
@@ -61,7 +64,8 @@ pub const SERIES_COLOURS: [RGBColor; 10] = [
 pub const LINE_CHART_SIZE: (u32, u32) = (1000, 600);
 
 fn is_svg(path: &Path) -> bool {
-    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("svg"))
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("svg"))
 }
 
 /// Range of the finite values among `values`, widened when empty or flat.
@@ -94,9 +98,21 @@ pub fn line_chart(
 ) -> Result<(), PlotError> {
     ensure_font();
     let result = if is_svg(path) {
-        draw_lines(SVGBackend::new(path, LINE_CHART_SIZE).into_drawing_area(), title, x_label, y_label, series)
+        draw_lines(
+            SVGBackend::new(path, LINE_CHART_SIZE).into_drawing_area(),
+            title,
+            x_label,
+            y_label,
+            series,
+        )
     } else {
-        draw_lines(BitMapBackend::new(path, LINE_CHART_SIZE).into_drawing_area(), title, x_label, y_label, series)
+        draw_lines(
+            BitMapBackend::new(path, LINE_CHART_SIZE).into_drawing_area(),
+            title,
+            x_label,
+            y_label,
+            series,
+        )
     };
     result.map_err(|m| PlotError::new(path, m))
 }
@@ -111,8 +127,16 @@ fn draw_lines<DB: DrawingBackend>(
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(err)?;
     let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
-    let (x0, x1) = finite_range(series.iter().flat_map(|(_, s)| s.iter().filter(finite).map(|p| p.0)));
-    let (y0, y1) = finite_range(series.iter().flat_map(|(_, s)| s.iter().filter(finite).map(|p| p.1)));
+    let (x0, x1) = finite_range(
+        series
+            .iter()
+            .flat_map(|(_, s)| s.iter().filter(finite).map(|p| p.0)),
+    );
+    let (y0, y1) = finite_range(
+        series
+            .iter()
+            .flat_map(|(_, s)| s.iter().filter(finite).map(|p| p.1)),
+    );
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 26))
         .margin(18)
@@ -132,10 +156,15 @@ fn draw_lines<DB: DrawingBackend>(
     for (k, (name, points)) in series.iter().enumerate() {
         let colour = SERIES_COLOURS[k % SERIES_COLOURS.len()];
         chart
-            .draw_series(LineSeries::new(points.iter().filter(finite).copied(), colour.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                points.iter().filter(finite).copied(),
+                colour.stroke_width(2),
+            ))
             .map_err(err)?
             .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+            });
     }
     if series.len() > 1 || series.first().is_some_and(|(n, _)| !n.is_empty()) {
         chart
@@ -163,7 +192,11 @@ pub fn viridis(t: f64) -> RGBColor {
         (170, 220, 50),
         (253, 231, 37),
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let x = t * (STOPS.len() - 1) as f64;
     let i = (x.floor() as usize).min(STOPS.len() - 2);
     let f = x - i as f64;
@@ -231,19 +264,42 @@ impl Default for HeatMapStyle<'_> {
 
 /// A grid of heat-map panels sharing axes and one colour bar (workspace
 /// slices, paper fig. 4). PNG, or SVG for a `.svg` path.
-pub fn heat_maps(path: &Path, style: &HeatMapStyle<'_>, panels: &[HeatPanel<'_>]) -> Result<(), PlotError> {
+pub fn heat_maps(
+    path: &Path,
+    style: &HeatMapStyle<'_>,
+    panels: &[HeatPanel<'_>],
+) -> Result<(), PlotError> {
     ensure_font();
-    if panels.is_empty() || panels.iter().any(|p| p.values.len() != p.nx * p.ny || p.nx == 0 || p.ny == 0) {
-        return Err(PlotError::new(path, "heat map panels must be non-empty nx × ny grids"));
+    if panels.is_empty()
+        || panels
+            .iter()
+            .any(|p| p.values.len() != p.nx * p.ny || p.nx == 0 || p.ny == 0)
+    {
+        return Err(PlotError::new(
+            path,
+            "heat map panels must be non-empty nx × ny grids",
+        ));
     }
     let columns = style.columns.clamp(1, panels.len());
     let rows = panels.len().div_ceil(columns);
     let (panel_w, panel_h) = (420u32, 400u32);
     let size = (panel_w * columns as u32 + 180, panel_h * rows as u32 + 70);
     let result = if is_svg(path) {
-        draw_heat(SVGBackend::new(path, size).into_drawing_area(), style, panels, columns, rows)
+        draw_heat(
+            SVGBackend::new(path, size).into_drawing_area(),
+            style,
+            panels,
+            columns,
+            rows,
+        )
     } else {
-        draw_heat(BitMapBackend::new(path, size).into_drawing_area(), style, panels, columns, rows)
+        draw_heat(
+            BitMapBackend::new(path, size).into_drawing_area(),
+            style,
+            panels,
+            columns,
+            rows,
+        )
     };
     result.map_err(|m| PlotError::new(path, m))
 }
@@ -264,14 +320,24 @@ fn draw_heat<DB: DrawingBackend>(
     let (c0, c1) = match style.colour_range {
         Some((a, b)) => (map(a), map(b)),
         None => {
-            let r = finite_range(panels.iter().flat_map(|p| p.values.iter().flatten().map(|v| map(*v))));
+            let r = finite_range(
+                panels
+                    .iter()
+                    .flat_map(|p| p.values.iter().flatten().map(|v| map(*v))),
+            );
             (r.0, r.1)
         }
     };
     let span = if c1 > c0 { c1 - c0 } else { 1.0 };
     let colour = |v: f64| viridis((map(v) - c0) / span);
     // Cell edges: centres ± half a step.
-    let half = |(a, b): (f64, f64), n: usize| if n > 1 { 0.5 * (b - a) / (n - 1) as f64 } else { 0.5 };
+    let half = |(a, b): (f64, f64), n: usize| {
+        if n > 1 {
+            0.5 * (b - a) / (n - 1) as f64
+        } else {
+            0.5
+        }
+    };
     for (area, panel) in grid_area.split_evenly((rows, columns)).iter().zip(panels) {
         let (hx, hy) = (half(style.x_range, panel.nx), half(style.y_range, panel.ny));
         let (x0, x1) = (style.x_range.0 - hx, style.x_range.1 + hx);
@@ -294,17 +360,25 @@ fn draw_heat<DB: DrawingBackend>(
             .axis_desc_style(("sans-serif", 15))
             .draw()
             .map_err(err)?;
-        let step = |(a, b): (f64, f64), n: usize| if n > 1 { (b - a) / (n - 1) as f64 } else { 0.0 };
+        let step =
+            |(a, b): (f64, f64), n: usize| if n > 1 { (b - a) / (n - 1) as f64 } else { 0.0 };
         let (sx, sy) = (step(style.x_range, panel.nx), step(style.y_range, panel.ny));
         chart
-            .draw_series((0..panel.ny).flat_map(|iy| (0..panel.nx).map(move |ix| (ix, iy))).map(|(ix, iy)| {
-                let (cx, cy) = (style.x_range.0 + sx * ix as f64, style.y_range.0 + sy * iy as f64);
-                let fill = match panel.values[iy * panel.nx + ix] {
-                    Some(v) if v.is_finite() && (!style.log_colour || v > 0.0) => colour(v),
-                    _ => style.missing,
-                };
-                Rectangle::new([(cx - hx, cy - hy), (cx + hx, cy + hy)], fill.filled())
-            }))
+            .draw_series(
+                (0..panel.ny)
+                    .flat_map(|iy| (0..panel.nx).map(move |ix| (ix, iy)))
+                    .map(|(ix, iy)| {
+                        let (cx, cy) = (
+                            style.x_range.0 + sx * ix as f64,
+                            style.y_range.0 + sy * iy as f64,
+                        );
+                        let fill = match panel.values[iy * panel.nx + ix] {
+                            Some(v) if v.is_finite() && (!style.log_colour || v > 0.0) => colour(v),
+                            _ => style.missing,
+                        };
+                        Rectangle::new([(cx - hx, cy - hy), (cx + hx, cy + hy)], fill.filled())
+                    }),
+            )
             .map_err(err)?;
     }
     // Colour bar.
@@ -316,7 +390,11 @@ fn draw_heat<DB: DrawingBackend>(
         .y_label_area_size(75)
         .build_cartesian_2d(0.0..1.0, c0..(c0 + span))
         .map_err(err)?;
-    let label = if style.log_colour { format!("log10 {}", style.colour_label) } else { style.colour_label.to_string() };
+    let label = if style.log_colour {
+        format!("log10 {}", style.colour_label)
+    } else {
+        style.colour_label.to_string()
+    };
     bar.configure_mesh()
         .disable_mesh()
         .disable_x_axis()
@@ -328,8 +406,14 @@ fn draw_heat<DB: DrawingBackend>(
         .map_err(err)?;
     let n = 100;
     bar.draw_series((0..n).map(|k| {
-        let (a, b) = (c0 + span * k as f64 / n as f64, c0 + span * (k + 1) as f64 / n as f64);
-        Rectangle::new([(0.0, a), (1.0, b)], viridis((k as f64 + 0.5) / n as f64).filled())
+        let (a, b) = (
+            c0 + span * k as f64 / n as f64,
+            c0 + span * (k + 1) as f64 / n as f64,
+        );
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            viridis((k as f64 + 0.5) / n as f64).filled(),
+        )
     }))
     .map_err(err)?;
     root.present().map_err(err)
@@ -359,17 +443,41 @@ mod tests {
     fn writes_png_and_svg() {
         let dir = std::env::temp_dir().join(format!("apm-plot-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let a: Vec<(f64, f64)> = (0..50).map(|k| (k as f64 * 0.1, (k as f64 * 0.1).sin())).collect();
+        let a: Vec<(f64, f64)> = (0..50)
+            .map(|k| (k as f64 * 0.1, (k as f64 * 0.1).sin()))
+            .collect();
         let b: Vec<(f64, f64)> = (0..50).map(|k| (k as f64 * 0.1, f64::NAN)).collect();
         for name in ["lines.png", "lines.svg"] {
-            line_chart(&dir.join(name), "t", "time (s)", "y", &[("sin", &a), ("nan", &b)]).unwrap();
+            line_chart(
+                &dir.join(name),
+                "t",
+                "time (s)",
+                "y",
+                &[("sin", &a), ("nan", &b)],
+            )
+            .unwrap();
             assert!(std::fs::metadata(dir.join(name)).unwrap().len() > 1000);
         }
-        let values: Vec<Option<f64>> = (0..12).map(|k| if k % 5 == 0 { None } else { Some(k as f64) }).collect();
-        let panel = HeatPanel { title: "p", values: &values, nx: 4, ny: 3 };
-        let style = HeatMapStyle { title: "heat", ..HeatMapStyle::default() };
+        let values: Vec<Option<f64>> = (0..12)
+            .map(|k| if k % 5 == 0 { None } else { Some(k as f64) })
+            .collect();
+        let panel = HeatPanel {
+            title: "p",
+            values: &values,
+            nx: 4,
+            ny: 3,
+        };
+        let style = HeatMapStyle {
+            title: "heat",
+            ..HeatMapStyle::default()
+        };
         heat_maps(&dir.join("heat.png"), &style, &[panel, panel]).unwrap();
-        assert!(heat_maps(&dir.join("bad.png"), &style, &[HeatPanel { nx: 5, ..panel }]).is_err());
+        assert!(heat_maps(
+            &dir.join("bad.png"),
+            &style,
+            &[HeatPanel { nx: 5, ..panel }]
+        )
+        .is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -59,7 +59,10 @@ pub enum ReportError {
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
-    move |source| ReportError::Io { path: path.display().to_string(), source }
+    move |source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    }
 }
 
 /// A number as the report prints it: 4 significant digits, `—` for NaN.
@@ -71,7 +74,11 @@ pub fn fmt_num(v: f64) -> String {
         return String::from("0");
     }
     if !v.is_finite() {
-        return if v > 0.0 { String::from("∞") } else { String::from("-∞") };
+        return if v > 0.0 {
+            String::from("∞")
+        } else {
+            String::from("-∞")
+        };
     }
     let a = v.abs();
     if !(1e-4..1e5).contains(&a) {
@@ -91,28 +98,88 @@ struct Signal {
 
 fn signals(scenario: &str) -> &'static [Signal] {
     const STRING: &[Signal] = &[
-        Signal { file: "", title: "string-pull: y - y_d (fig. 6)", y_label: "m", value: |r| r.truth.position_world.y - r.setpoint.position_world.y },
-        Signal { file: "reference", title: "string-pull: p_r,y - p_d,y (admittance output)", y_label: "m", value: |r| r.command.reference_position_world.y - r.setpoint.position_world.y },
+        Signal {
+            file: "",
+            title: "string-pull: y - y_d (fig. 6)",
+            y_label: "m",
+            value: |r| r.truth.position_world.y - r.setpoint.position_world.y,
+        },
+        Signal {
+            file: "reference",
+            title: "string-pull: p_r,y - p_d,y (admittance output)",
+            y_label: "m",
+            value: |r| r.command.reference_position_world.y - r.setpoint.position_world.y,
+        },
     ];
     const YAW_PULL: &[Signal] = &[
-        Signal { file: "", title: "yaw-pull: yaw - yaw_d (fig. 7)", y_label: "rad", value: |r| wrap_pi(true_rpy(r)[2] - r.setpoint.yaw) },
-        Signal { file: "torque", title: "yaw-pull: external torque about z", y_label: "N m", value: |r| r.external_torque_world.z },
+        Signal {
+            file: "",
+            title: "yaw-pull: yaw - yaw_d (fig. 7)",
+            y_label: "rad",
+            value: |r| wrap_pi(true_rpy(r)[2] - r.setpoint.yaw),
+        },
+        Signal {
+            file: "torque",
+            title: "yaw-pull: external torque about z",
+            y_label: "N m",
+            value: |r| r.external_torque_world.z,
+        },
     ];
     const SHAPING: &[Signal] = &[
-        Signal { file: "", title: "yaw-shaping: yaw (fig. 8)", y_label: "rad", value: |r| wrap_pi(true_rpy(r)[2]) },
-        Signal { file: "reference", title: "yaw-shaping: reference yaw psi_r", y_label: "rad", value: |r| r.command.reference_yaw },
+        Signal {
+            file: "",
+            title: "yaw-shaping: yaw (fig. 8)",
+            y_label: "rad",
+            value: |r| wrap_pi(true_rpy(r)[2]),
+        },
+        Signal {
+            file: "reference",
+            title: "yaw-shaping: reference yaw psi_r",
+            y_label: "rad",
+            value: |r| r.command.reference_yaw,
+        },
     ];
     const WALL: &[Signal] = &[
-        Signal { file: "", title: "wall: x - x_d (fig. 9)", y_label: "m", value: |r| r.truth.position_world.x - r.setpoint.position_world.x },
-        Signal { file: "force", title: "wall: tip contact force |f|", y_label: "N", value: |r| r.tip_force_world.norm() },
+        Signal {
+            file: "",
+            title: "wall: x - x_d (fig. 9)",
+            y_label: "m",
+            value: |r| r.truth.position_world.x - r.setpoint.position_world.x,
+        },
+        Signal {
+            file: "force",
+            title: "wall: tip contact force |f|",
+            y_label: "N",
+            value: |r| r.tip_force_world.norm(),
+        },
     ];
     const ANGLED: &[Signal] = &[
-        Signal { file: "", title: "angled-wall: yaw (fig. 10)", y_label: "rad", value: |r| wrap_pi(true_rpy(r)[2]) },
-        Signal { file: "x", title: "angled-wall: x and contact (fig. 10 top): x - x_d", y_label: "m", value: |r| r.truth.position_world.x - r.setpoint.position_world.x },
+        Signal {
+            file: "",
+            title: "angled-wall: yaw (fig. 10)",
+            y_label: "rad",
+            value: |r| wrap_pi(true_rpy(r)[2]),
+        },
+        Signal {
+            file: "x",
+            title: "angled-wall: x and contact (fig. 10 top): x - x_d",
+            y_label: "m",
+            value: |r| r.truth.position_world.x - r.setpoint.position_world.x,
+        },
     ];
     const TRACKING: &[Signal] = &[
-        Signal { file: "", title: "tracking (trial 0): |p - p_d| (Table I)", y_label: "m", value: |r| (r.truth.position_world - r.setpoint.position_world).norm() },
-        Signal { file: "tip", title: "tracking (trial 0): tip z - target z", y_label: "m", value: |r| r.tip_world.z - 1.5 },
+        Signal {
+            file: "",
+            title: "tracking (trial 0): |p - p_d| (Table I)",
+            y_label: "m",
+            value: |r| (r.truth.position_world - r.setpoint.position_world).norm(),
+        },
+        Signal {
+            file: "tip",
+            title: "tracking (trial 0): tip z - target z",
+            y_label: "m",
+            value: |r| r.tip_world.z - 1.5,
+        },
     ];
     match scenario {
         "string-pull" => STRING,
@@ -127,7 +194,12 @@ fn signals(scenario: &str) -> &'static [Signal] {
 
 /// Every `decimate`-th record of `trace` as `(t, f(record))`.
 fn series(trace: &Trace, f: fn(&StepRecord<f64>) -> f64, decimate: usize) -> Vec<(f64, f64)> {
-    trace.records.iter().step_by(decimate.max(1)).map(|r| (r.time_s, f(r))).collect()
+    trace
+        .records
+        .iter()
+        .step_by(decimate.max(1))
+        .map(|r| (r.time_s, f(r)))
+        .collect()
 }
 
 /// CSV text of every `decimate`-th record, 6 significant digits.
@@ -151,20 +223,33 @@ fn file_stem(controller: &str, variant: &str) -> String {
     let mut s = controller.to_string();
     if !variant.is_empty() {
         s.push('-');
-        s.push_str(&variant.replace(", ", "-").replace(' ', "-").replace('.', "p"));
+        s.push_str(
+            &variant
+                .replace(", ", "-")
+                .replace(' ', "-")
+                .replace('.', "p"),
+        );
     }
     s
 }
 
 /// The traces worth a CSV file: all, except for tracking (first trial only).
 fn csv_traces(outcome: &Outcome) -> impl Iterator<Item = &Trace> {
-    let n = if outcome.scenario == scenarios::tracking::NAME { 1 } else { usize::MAX };
+    let n = if outcome.scenario == scenarios::tracking::NAME {
+        1
+    } else {
+        usize::MAX
+    };
     outcome.traces.iter().take(n)
 }
 
 /// `apm scenario --out DIR`: the CSV of every trace (full rate) and one
 /// PNG per signal of the scenario.
-pub fn write_outcome_files(dir: &Path, scenario: &Scenario, outcome: &Outcome) -> Result<(), ReportError> {
+pub fn write_outcome_files(
+    dir: &Path,
+    scenario: &Scenario,
+    outcome: &Outcome,
+) -> Result<(), ReportError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let stem = file_stem(outcome.controller, &outcome.variant);
     for t in csv_traces(outcome) {
@@ -172,11 +257,19 @@ pub fn write_outcome_files(dir: &Path, scenario: &Scenario, outcome: &Outcome) -
         std::fs::write(&path, csv_text(&t.records, 1)).map_err(io_err(&path))?;
     }
     for sig in signals(scenario.name) {
-        let name = if sig.file.is_empty() { format!("{}-{stem}.png", scenario.name) } else { format!("{}-{}-{stem}.png", scenario.name, sig.file) };
+        let name = if sig.file.is_empty() {
+            format!("{}-{stem}.png", scenario.name)
+        } else {
+            format!("{}-{}-{stem}.png", scenario.name, sig.file)
+        };
         let path = dir.join(name);
-        let data: Vec<(String, Vec<(f64, f64)>)> =
-            csv_traces(outcome).map(|t| (t.label.clone(), series(t, sig.value, 1))).collect();
-        let refs: Vec<(&str, &[(f64, f64)])> = data.iter().map(|(n, d)| (n.as_str(), d.as_slice())).collect();
+        let data: Vec<(String, Vec<(f64, f64)>)> = csv_traces(outcome)
+            .map(|t| (t.label.clone(), series(t, sig.value, 1)))
+            .collect();
+        let refs: Vec<(&str, &[(f64, f64)])> = data
+            .iter()
+            .map(|(n, d)| (n.as_str(), d.as_slice()))
+            .collect();
         plot::line_chart(&path, sig.title, "t [s]", sig.y_label, &refs)?;
     }
     Ok(())
@@ -207,7 +300,11 @@ fn jobs(options: &ReproduceOptions) -> Vec<Job> {
         for entry in registry::all() {
             for mut o in (sc.reproduce_variants)(entry) {
                 o.seed = options.seed;
-                v.push(Job { scenario: sc, entry, options: o });
+                v.push(Job {
+                    scenario: sc,
+                    entry,
+                    options: o,
+                });
             }
         }
     }
@@ -218,7 +315,10 @@ fn jobs(options: &ReproduceOptions) -> Vec<Job> {
 
 fn progress(done: usize, total: usize, label: &str) {
     let width = 30;
-    let filled = if total == 0 { width } else { done * width / total };
+    let filled = (done * width)
+        .checked_div(total)
+        .unwrap_or(width)
+        .min(width);
     let bar: String = "#".repeat(filled) + &"-".repeat(width - filled);
     let mut e = std::io::stderr().lock();
     let _ = write!(e, "\r[{bar}] {done:>3}/{total} {label:<48.48}");
@@ -244,16 +344,31 @@ fn run_job(job: &Job, csv_dir: &Path) -> Done {
                 }
             }
             let plots = match outcome.traces.first() {
-                Some(t) => signals(job.scenario.name).iter().map(|s| series(t, s.value, 2)).collect(),
+                Some(t) => signals(job.scenario.name)
+                    .iter()
+                    .map(|s| series(t, s.value, 2))
+                    .collect(),
                 None => Vec::new(),
             };
             outcome.traces.clear();
             match write_error {
-                Some(e) => Done { outcome: Err(e), skipped: false, plots },
-                None => Done { outcome: Ok(outcome), skipped: false, plots },
+                Some(e) => Done {
+                    outcome: Err(e),
+                    skipped: false,
+                    plots,
+                },
+                None => Done {
+                    outcome: Ok(outcome),
+                    skipped: false,
+                    plots,
+                },
             }
         }
-        Err(e) => Done { skipped: e.is_unsupported(), outcome: Err(e.to_string()), plots: Vec::new() },
+        Err(e) => Done {
+            skipped: e.is_unsupported(),
+            outcome: Err(e.to_string()),
+            plots: Vec::new(),
+        },
     }
 }
 
@@ -282,11 +397,20 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
                     r[i] = Some(done);
                 }
                 let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
-                progress(n, total, &format!("{} / {}", job.scenario.name, job.entry.name));
+                progress(
+                    n,
+                    total,
+                    &format!("{} / {}", job.scenario.name, job.entry.name),
+                );
             });
         }
     });
-    let results: Vec<Done> = results.into_inner().unwrap_or_default().into_iter().flatten().collect();
+    let results: Vec<Done> = results
+        .into_inner()
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect();
     let wall_s = start.elapsed().as_secs_f64();
     // Plots: one chart per scenario signal, every run a line.
     let mut plot_files: Vec<(&'static str, String)> = Vec::new();
@@ -304,19 +428,32 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
             if lines.is_empty() {
                 continue;
             }
-            let name = if sig.file.is_empty() { format!("{}.png", sc.name) } else { format!("{}-{}.png", sc.name, sig.file) };
+            let name = if sig.file.is_empty() {
+                format!("{}.png", sc.name)
+            } else {
+                format!("{}-{}.png", sc.name, sig.file)
+            };
             let path = out.join(&name);
-            let refs: Vec<(&str, &[(f64, f64)])> = lines.iter().map(|(n, d)| (n.as_str(), *d)).collect();
+            let refs: Vec<(&str, &[(f64, f64)])> =
+                lines.iter().map(|(n, d)| (n.as_str(), *d)).collect();
             plot::line_chart(&path, sig.title, "t [s]", sig.y_label, &refs)?;
             plot_files.push((sc.name, name));
         }
     }
     let skipped = results.iter().filter(|d| d.skipped).count();
-    let failed = results.iter().filter(|d| d.outcome.is_err() && !d.skipped).count();
+    let failed = results
+        .iter()
+        .filter(|d| d.outcome.is_err() && !d.skipped)
+        .count();
     let text = render(&jobs, &results, &plot_files, options, wall_s);
     let path = out.join("report.md");
     std::fs::write(&path, text).map_err(io_err(&path))?;
-    Ok(Summary { runs: total - skipped, failed, skipped, wall_s })
+    Ok(Summary {
+        runs: total - skipped,
+        failed,
+        skipped,
+        wall_s,
+    })
 }
 
 fn row_label(o: &Outcome) -> String {
@@ -327,21 +464,47 @@ fn row_label(o: &Outcome) -> String {
     }
 }
 
-fn find<'a>(jobs: &[Job], results: &'a [Done], scenario: &str, controller: &str, variant: &str) -> Option<&'a Outcome> {
-    jobs.iter().zip(results).find_map(|(j, d)| match &d.outcome {
-        Ok(o) if j.scenario.name == scenario && o.controller == controller && o.variant == variant => Some(o),
-        _ => None,
-    })
+fn find<'a>(
+    jobs: &[Job],
+    results: &'a [Done],
+    scenario: &str,
+    controller: &str,
+    variant: &str,
+) -> Option<&'a Outcome> {
+    jobs.iter()
+        .zip(results)
+        .find_map(|(j, d)| match &d.outcome {
+            Ok(o)
+                if j.scenario.name == scenario
+                    && o.controller == controller
+                    && o.variant == variant =>
+            {
+                Some(o)
+            }
+            _ => None,
+        })
 }
 
 /// The paper's qualitative claims, checked on this run where the paper's
 /// controllers are registered.
 fn checks(jobs: &[Job], results: &[Done]) -> Vec<String> {
     let mut v = Vec::new();
-    let m = |s: &str, c: &str, var: &str, k: &str| find(jobs, results, s, c, var).and_then(|o| o.metric(k));
+    let m = |s: &str, c: &str, var: &str, k: &str| {
+        find(jobs, results, s, c, var).and_then(|o| o.metric(k))
+    };
     if let (Some(a), Some(b)) = (
-        m("string-pull", "paper-soft", "", "steady_reference_shift_y_m"),
-        m("string-pull", "paper-compliant", "", "steady_reference_shift_y_m"),
+        m(
+            "string-pull",
+            "paper-soft",
+            "",
+            "steady_reference_shift_y_m",
+        ),
+        m(
+            "string-pull",
+            "paper-compliant",
+            "",
+            "steady_reference_shift_y_m",
+        ),
     ) {
         v.push(format!(
             "string-pull: reference shift K_v 5 / K_v 25 = {} (paper fig. 6: K_v 5 visibly softer; F/K_v predicts 5)",
@@ -359,10 +522,15 @@ fn checks(jobs: &[Job], results: &[Done]) -> Vec<String> {
             if a.abs() > b.abs() { "holds" } else { "does not hold" }
         ));
     }
-    let w = |c: &str, arm: &str| m("wall", c, &format!("arm {arm}"), "contact_x_minus_xd_m").map(f64::abs);
-    if let (Some(ss), Some(sc), Some(cs), Some(cc)) =
-        (w("paper-stiff", "stiff"), w("paper-stiff", "compliant"), w("paper-compliant", "stiff"), w("paper-compliant", "compliant"))
-    {
+    let w = |c: &str, arm: &str| {
+        m("wall", c, &format!("arm {arm}"), "contact_x_minus_xd_m").map(f64::abs)
+    };
+    if let (Some(ss), Some(sc), Some(cs), Some(cc)) = (
+        w("paper-stiff", "stiff"),
+        w("paper-stiff", "compliant"),
+        w("paper-compliant", "stiff"),
+        w("paper-compliant", "compliant"),
+    ) {
         let base = ss < cs && sc < cc;
         let arm = sc < ss && cc < cs;
         v.push(format!(
@@ -376,8 +544,18 @@ fn checks(jobs: &[Job], results: &[Done]) -> Vec<String> {
         ));
     }
     if let Some(y) = m("angled-wall", "paper-yaw-shaping", "", "steady_yaw_rad") {
-        let lo = m("angled-wall", "paper-yaw-shaping", "K_psi 1.2", "steady_yaw_rad");
-        let hi = m("angled-wall", "paper-yaw-shaping", "K_psi 3", "steady_yaw_rad");
+        let lo = m(
+            "angled-wall",
+            "paper-yaw-shaping",
+            "K_psi 1.2",
+            "steady_yaw_rad",
+        );
+        let hi = m(
+            "angled-wall",
+            "paper-yaw-shaping",
+            "K_psi 3",
+            "steady_yaw_rad",
+        );
         v.push(format!(
             "angled-wall: steady yaw {} rad ({}°) with K_psi 1.5{}{} (paper fig. 10: ≈ +6° towards the 15° wall)",
             fmt_num(y),
@@ -389,7 +567,13 @@ fn checks(jobs: &[Job], results: &[Done]) -> Vec<String> {
     v
 }
 
-fn render(jobs: &[Job], results: &[Done], plots: &[(&str, String)], options: &ReproduceOptions, wall_s: f64) -> String {
+fn render(
+    jobs: &[Job],
+    results: &[Done],
+    plots: &[(&str, String)],
+    options: &ReproduceOptions,
+    wall_s: f64,
+) -> String {
     let mut s = String::new();
     let ok = results.iter().filter(|d| d.outcome.is_ok()).count();
     let _ = writeln!(s, "# Closed-loop reproduction of the paper's experiments\n");
@@ -415,7 +599,11 @@ fn render(jobs: &[Job], results: &[Done], plots: &[(&str, String)], options: &Re
         s.push('\n');
     }
     for sc in scenarios::all() {
-        let rows: Vec<(&Job, &Done)> = jobs.iter().zip(results).filter(|(j, _)| j.scenario.name == sc.name).collect();
+        let rows: Vec<(&Job, &Done)> = jobs
+            .iter()
+            .zip(results)
+            .filter(|(j, _)| j.scenario.name == sc.name)
+            .collect();
         if rows.is_empty() {
             continue;
         }
@@ -432,7 +620,11 @@ fn render(jobs: &[Job], results: &[Done], plots: &[(&str, String)], options: &Re
         if !sc.paper_values.is_empty() {
             let _ = write!(s, "| *paper ({})* |", sc.figure);
             for m in sc.report_metrics {
-                let v = sc.paper_values.iter().find(|(k, _)| k == m).map_or("", |(_, v)| *v);
+                let v = sc
+                    .paper_values
+                    .iter()
+                    .find(|(k, _)| k == m)
+                    .map_or("", |(_, v)| *v);
                 let _ = write!(s, " *{v}* |");
             }
             s.push('\n');
@@ -447,7 +639,11 @@ fn render(jobs: &[Job], results: &[Done], plots: &[(&str, String)], options: &Re
                     }
                     s.push('\n');
                 }
-                Err(e) if !done.skipped => failures.push(format!("{} [{}]: {e}", job.entry.name, job.options.variant_label())),
+                Err(e) if !done.skipped => failures.push(format!(
+                    "{} [{}]: {e}",
+                    job.entry.name,
+                    job.options.variant_label()
+                )),
                 Err(_) => {}
             }
         }
@@ -470,7 +666,10 @@ fn render(jobs: &[Job], results: &[Done], plots: &[(&str, String)], options: &Re
     // Real-time factors.
     let _ = writeln!(s, "## Simulation speed\n");
     let _ = writeln!(s, "Simulated seconds per wall-clock second, per controller, summed over its runs ({} threads sharing the machine).\n", options.jobs);
-    let _ = writeln!(s, "| controller | simulated s | wall s | real-time factor |\n|---|---:|---:|---:|");
+    let _ = writeln!(
+        s,
+        "| controller | simulated s | wall s | real-time factor |\n|---|---:|---:|---:|"
+    );
     for e in registry::all() {
         let (mut sim, mut wall) = (0.0, 0.0);
         for d in results {
@@ -482,7 +681,14 @@ fn render(jobs: &[Job], results: &[Done], plots: &[(&str, String)], options: &Re
             }
         }
         if sim > 0.0 {
-            let _ = writeln!(s, "| {} | {} | {} | {} |", e.name, fmt_num(sim), fmt_num(wall), fmt_num(sim / wall));
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} |",
+                e.name,
+                fmt_num(sim),
+                fmt_num(wall),
+                fmt_num(sim / wall)
+            );
         }
     }
     s.push('\n');

@@ -74,7 +74,12 @@ where
         records.push(rec);
     }
     let wall_s = start.elapsed().as_secs_f64();
-    Ok(Run { records, sim_s: cl.time_s(), wall_s, diagnostics: cl.plant().diagnostics() })
+    Ok(Run {
+        records,
+        sim_s: cl.time_s(),
+        wall_s,
+        diagnostics: cl.plant().diagnostics(),
+    })
 }
 
 /// The plant of every scenario: the paper's vehicle with seed `seed`.
@@ -88,12 +93,23 @@ pub fn true_rpy(r: &StepRecord<f64>) -> [f64; 3] {
 }
 
 /// Records with `t0 <= time < t1`.
-pub fn window(records: &[StepRecord<f64>], t0: f64, t1: f64) -> impl Iterator<Item = &StepRecord<f64>> {
-    records.iter().filter(move |r| r.time_s >= t0 - 1e-9 && r.time_s < t1 - 1e-9)
+pub fn window(
+    records: &[StepRecord<f64>],
+    t0: f64,
+    t1: f64,
+) -> impl Iterator<Item = &StepRecord<f64>> {
+    records
+        .iter()
+        .filter(move |r| r.time_s >= t0 - 1e-9 && r.time_s < t1 - 1e-9)
 }
 
 /// Mean of `f` over the records with `t0 <= time < t1` (NaN if none).
-pub fn mean_over(records: &[StepRecord<f64>], t0: f64, t1: f64, f: impl Fn(&StepRecord<f64>) -> f64) -> f64 {
+pub fn mean_over(
+    records: &[StepRecord<f64>],
+    t0: f64,
+    t1: f64,
+    f: impl Fn(&StepRecord<f64>) -> f64,
+) -> f64 {
     let (mut s, mut n) = (0.0, 0usize);
     for r in window(records, t0, t1) {
         s += f(r);
@@ -107,12 +123,22 @@ pub fn mean_over(records: &[StepRecord<f64>], t0: f64, t1: f64, f: impl Fn(&Step
 }
 
 /// Largest `f` over the records with `t0 <= time < t1` (NaN if none).
-pub fn max_over(records: &[StepRecord<f64>], t0: f64, t1: f64, f: impl Fn(&StepRecord<f64>) -> f64) -> f64 {
+pub fn max_over(
+    records: &[StepRecord<f64>],
+    t0: f64,
+    t1: f64,
+    f: impl Fn(&StepRecord<f64>) -> f64,
+) -> f64 {
     window(records, t0, t1).map(f).fold(f64::NAN, f64::max)
 }
 
 /// Root mean square of `f` over the window (NaN if none).
-pub fn rms_over(records: &[StepRecord<f64>], t0: f64, t1: f64, f: impl Fn(&StepRecord<f64>) -> f64) -> f64 {
+pub fn rms_over(
+    records: &[StepRecord<f64>],
+    t0: f64,
+    t1: f64,
+    f: impl Fn(&StepRecord<f64>) -> f64,
+) -> f64 {
     mean_over(records, t0, t1, |r| f(r).powi(2)).sqrt()
 }
 

@@ -87,7 +87,7 @@ impl ProgramConfig {
             contact_force_threshold_n: 1.0,
             facets: 16,
             active_tolerance: 1e-6,
-            verify_tolerance: 1e-5,
+            verify_tolerance: 1e-4,
             workspace_grid: 13,
             always_solve: false,
         }

@@ -7,6 +7,7 @@
 //! lin   = linearise(q_p, load)                    Θ, J, κ, ∇κ, τ, ∂τ/∂q at q_p
 //! x*    = argmin program(Λ_nom, q_des, lin, q̇_max min(dt, dt_nominal))
 //!       (unless the nominal point is feasible: then it is x*, see ProgramConfig::always_solve)
+//! polish x* on its active set (exact equality-constrained solve per block)
 //! check x* (finite, every row within verify_tolerance, IK(q*) exists), snap it
 //!       exactly inside the pose bounds and the thrust limits
 //! cmd   = PaperController::finish(plan, Λ*, q*)   decomposition for ψ_r, IK, commit
@@ -38,7 +39,7 @@
 
 use crate::config::{QpConfig, QpConfigError, SolverConfig};
 use crate::linearise::{generalised_force_from_torques, linearise, LinearisationBounds, TipLoad};
-use crate::program::{Program, StepData, N_VARS, POSE, THRUST};
+use crate::program::{Program, StepData, N_VARS};
 use crate::solver::{Backend, ClarabelBackend, OsqpBackend, SolveFailure, SolveQuality};
 use apm_core::controller::{ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError};
 use apm_core::kinematics::ArmPose;
@@ -248,6 +249,7 @@ impl QpController {
             self.stats.inaccurate += 1;
         }
         self.stats.iterations += u64::from(report.iterations);
+        self.program.polish(&mut self.x, p.active_tolerance);
         let ev = self.program.evaluate(&self.x, p.active_tolerance);
         trace.raw_solution = Some(self.program.unscale(&self.x));
         trace.max_violation = ev.max_violation;
@@ -256,13 +258,18 @@ impl QpController {
         }
         // Snap exactly inside the pose bounds and the thrust limits.
         let bounds = self.program.pose_bounds();
+        let (raw, raw_q, _) = self.program.unscale(&self.x);
         let mut q = Vector3::zeros();
         for i in 0..3 {
-            q[i] = self.x[POSE + i].clamp(bounds[i].0, bounds[i].1);
+            q[i] = raw_q[i].clamp(bounds[i].0, bounds[i].1);
         }
-        let lh = self.program.spec().thrust_scale_n;
-        let raw = Vector3::new(self.x[THRUST], self.x[THRUST + 1], self.x[THRUST + 2]) * lh;
-        let lam = if inside(&self.limits, &raw) { raw } else { self.limits.limit(&raw).0 };
+        // Λ_z >= λ_min first (a change within the verify tolerance), then
+        // the tilt and magnitude (rotation in the vertical plane, scaling).
+        let mut lam = raw;
+        lam.z = lam.z.max(self.limits.min_thrust_n);
+        if !inside(&self.limits, &lam) {
+            lam = self.limits.limit(&lam).0;
+        }
         if geometry.inverse(&ArmPose::from_vector(&q)).is_err() {
             return Err(SolveFailure::Unreachable);
         }

@@ -11,6 +11,14 @@
 //! with `λ_h = m g` (hover thrust) and `s_i >= 0` the torque slack of servo
 //! i in N·m.
 //!
+//! # Scaling
+//!
+//! The solvers see `x = u ⊘ e` with `e_i = 1 / sqrt(P_ii)`, so that their
+//! Hessian has a unit diagonal (the columns of A and the linear cost are
+//! scaled to match; rows and their margins are unchanged). Without it the
+//! angles (weight 1e2 against z_e's 1e4) would converge two orders of
+//! magnitude less accurately than z_e under the same duality-gap tolerance.
+//!
 //! # Objective
 //!
 //! ```text
@@ -271,6 +279,8 @@ pub struct Program {
     arm_row: usize,
     /// Scaled objective factors (c_Λ, c_q).
     block_scale: (f64, f64),
+    /// `e`: solver variable x_i = u_i / e_i (module doc, "Scaling").
+    col_scale: [f64; N_VARS],
     ax: Vec<f64>,
     pose_bounds: [(f64, f64); 3],
 }
@@ -428,7 +438,25 @@ impl Program {
             rows.push(Row { lower: 0.0, upper: inf, ..blank });
         }
         debug_assert_eq!(rows.len(), arm_row + ARM_ROWS);
-        let (a, a_position) = ab.build(rows.len(), N_VARS);
+        let (mut a, a_position) = ab.build(rows.len(), N_VARS);
+        // Column scaling: unit diagonal of the solver's Hessian.
+        let mut col_scale = [1.0; N_VARS];
+        let mut p = p;
+        for c in 0..N_VARS {
+            for k in p.colptr[c]..p.colptr[c + 1] {
+                if p.rowval[k] == c {
+                    col_scale[c] = 1.0 / p.nzval[k].sqrt();
+                }
+            }
+        }
+        for c in 0..N_VARS {
+            for k in p.colptr[c]..p.colptr[c + 1] {
+                p.nzval[k] *= col_scale[p.rowval[k]] * col_scale[c];
+            }
+            for k in a.colptr[c]..a.colptr[c + 1] {
+                a.nzval[k] *= col_scale[c];
+            }
+        }
         let ax = vec![0.0; rows.len()];
         Self {
             spec,
@@ -441,6 +469,7 @@ impl Program {
             a_position,
             arm_row,
             block_scale: (c_l, c_q),
+            col_scale,
             ax,
             pose_bounds: [(0.0, 0.0); 3],
         }
@@ -499,9 +528,9 @@ impl Program {
         let ql = -(w_l * (d.thrust_nominal_n / lh));
         let qq = -(w_q * d.pose_desired);
         for i in 0..3 {
-            self.q[THRUST + i] = ql[i];
-            self.q[POSE + i] = qq[i];
-            self.q[SLACK + i] = c_q * s.slack_linear * s.torque_cap_nm[i];
+            self.q[THRUST + i] = ql[i] * self.col_scale[THRUST + i];
+            self.q[POSE + i] = qq[i] * self.col_scale[POSE + i];
+            self.q[SLACK + i] = c_q * s.slack_linear * s.torque_cap_nm[i] * self.col_scale[SLACK + i];
         }
 
         let base = self.arm_row;
@@ -534,10 +563,11 @@ impl Program {
             let cap = s.torque_cap_nm[i];
             for k in 0..3 {
                 let h = &self.handles;
-                self.a.nzval[self.a_position[h.servo[i][k]]] = arm.servo_jacobian[(i, k)];
-                self.a.nzval[self.a_position[h.closure[i][k]]] = arm.closure_gradient[(i, k)];
-                self.a.nzval[self.a_position[h.torque_plus[i][k]]] = tj[(i, k)] / cap;
-                self.a.nzval[self.a_position[h.torque_minus[i][k]]] = tj[(i, k)] / cap;
+                let e = self.col_scale[POSE + k];
+                self.a.nzval[self.a_position[h.servo[i][k]]] = arm.servo_jacobian[(i, k)] * e;
+                self.a.nzval[self.a_position[h.closure[i][k]]] = arm.closure_gradient[(i, k)] * e;
+                self.a.nzval[self.a_position[h.torque_plus[i][k]]] = tj[(i, k)] / cap * e;
+                self.a.nzval[self.a_position[h.torque_minus[i][k]]] = tj[(i, k)] / cap * e;
             }
             // Θ_p + J (q − q_p) ∈ [lo, hi]  ⇔  J q ∈ [lo − Θ_p + J q_p, hi − Θ_p + J q_p].
             let th = arm.servo_angles_rad[i];
@@ -557,22 +587,23 @@ impl Program {
         Ok(())
     }
 
-    /// `x` (scaled variables) as (Λ [N], q, s [N·m]).
+    /// `x` (the solver's variables) as (Λ [N], q, s [N·m]).
     pub fn unscale(&self, x: &[f64]) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
         let lh = self.spec.thrust_scale_n;
         let c = &self.spec.torque_cap_nm;
+        let u = |i: usize| x[i] * self.col_scale[i];
         (
-            Vector3::new(x[0], x[1], x[2]) * lh,
-            Vector3::new(x[3], x[4], x[5]),
-            Vector3::new(x[6] * c[0], x[7] * c[1], x[8] * c[2]),
+            Vector3::new(u(0), u(1), u(2)) * lh,
+            Vector3::new(u(3), u(4), u(5)),
+            Vector3::new(u(6) * c[0], u(7) * c[1], u(8) * c[2]),
         )
     }
 
-    /// Scaled variables of (Λ [N], q, s [N·m]).
+    /// The solver's variables of (Λ [N], q, s [N·m]).
     pub fn scale(&self, thrust_n: &Vector3<f64>, pose: &Vector3<f64>, slack_nm: &Vector3<f64>) -> [f64; N_VARS] {
         let lh = self.spec.thrust_scale_n;
         let c = &self.spec.torque_cap_nm;
-        [
+        let u = [
             thrust_n[0] / lh,
             thrust_n[1] / lh,
             thrust_n[2] / lh,
@@ -582,7 +613,17 @@ impl Program {
             slack_nm[0] / c[0],
             slack_nm[1] / c[1],
             slack_nm[2] / c[2],
-        ]
+        ];
+        let mut x = [0.0; N_VARS];
+        for i in 0..N_VARS {
+            x[i] = u[i] / self.col_scale[i];
+        }
+        x
+    }
+
+    /// `e`, the column scaling (`u = e ⊙ x`).
+    pub fn column_scale(&self) -> &[f64; N_VARS] {
+        &self.col_scale
     }
 
     /// Margins of every row and cone at `x`: the largest violation and the
@@ -614,14 +655,200 @@ impl Program {
             }
         }
         for soc in &self.socs {
-            let head = soc.head_constant + (0..3).map(|i| soc.head_thrust[i] * x[THRUST + i]).sum::<f64>();
-            let tail = soc.tail.iter().map(|&i| x[THRUST + i] * x[THRUST + i]).sum::<f64>().sqrt();
+            let u = |i: usize| x[THRUST + i] * self.col_scale[THRUST + i];
+            let head = soc.head_constant + (0..3).map(|i| soc.head_thrust[i] * u(i)).sum::<f64>();
+            let tail = soc.tail.iter().map(|&i| u(i) * u(i)).sum::<f64>().sqrt();
             margin(head - tail, soc.tag, &mut out);
         }
         for i in 0..3 {
-            out.torque_excess_nm = out.torque_excess_nm.max(x[SLACK + i] * self.spec.torque_cap_nm[i]);
+            out.torque_excess_nm =
+                out.torque_excess_nm.max(x[SLACK + i] * self.col_scale[SLACK + i] * self.spec.torque_cap_nm[i]);
         }
         out
+    }
+}
+
+/// What [`Program::polish`] did to each block.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PolishReport {
+    /// The thrust block was replaced by its active-set solution.
+    pub thrust: bool,
+    /// The arm block (q, s) was replaced by its active-set solution.
+    pub arm: bool,
+}
+
+/// Largest block (variables) the polish handles; it considers up to twice
+/// as many candidate rows and keeps at most as many as the block has
+/// variables.
+const POLISH_MAX: usize = 6;
+
+impl Program {
+    /// Active-set polish (as OSQP's, done here for both back ends): for each
+    /// block, take the rows within `100 tol` of binding at `x` (the
+    /// solvers' own accuracy is coarser than `tol`) as equalities and solve
+    /// that equality-constrained QP exactly,
+    ///
+    /// ```text
+    /// [ P_b  G_aᵀ ] [x_b]   [−q_b]
+    /// [ G_a  0    ] [ μ ] = [ h_a]      (G_a x <= h_a: the active sides)
+    /// ```
+    ///
+    /// dropping the most negative multiplier (or, with more candidates than
+    /// variables, the loosest candidate) and solving again, up to four
+    /// times; the result is kept only if every multiplier is non-negative
+    /// and the point satisfies every row to `tol`, otherwise the solver's
+    /// point stays. A block with an active second-order cone or a singular
+    /// system is left as it is. With no
+    /// active row the polished block is the unconstrained minimiser itself,
+    /// which is how an inactive step returns the nominal command exactly.
+    /// Allocation-free (fixed-size dense algebra).
+    pub fn polish(&mut self, x: &mut [f64; N_VARS], tol: f64) -> PolishReport {
+        let mut report = PolishReport::default();
+        let identify = 100.0 * tol;
+        self.row_values(x);
+        let soc_active = self.socs.iter().any(|soc| {
+            let u = |i: usize| x[THRUST + i] * self.col_scale[THRUST + i];
+            let head = soc.head_constant + (0..3).map(|i| soc.head_thrust[i] * u(i)).sum::<f64>();
+            let tail = soc.tail.iter().map(|&i| u(i) * u(i)).sum::<f64>().sqrt();
+            head - tail <= identify
+        });
+        for (start, len) in [(THRUST, 3usize), (POSE, 6usize)] {
+            if start == THRUST && soc_active {
+                continue;
+            }
+            // Candidate active sides touching this block: (row, sign), sign·a x <= sign·bound.
+            let mut active = [(0usize, 0.0f64); 2 * POLISH_MAX];
+            let mut n_active = 0;
+            let mut too_many = false;
+            for (r, row) in self.rows.iter().enumerate() {
+                let v = self.ax[r];
+                let touches =
+                    (start..start + len).any(|c| (self.a.colptr[c]..self.a.colptr[c + 1]).any(|k| self.a.rowval[k] == r));
+                if !touches {
+                    continue;
+                }
+                for (bound, sign) in [(row.upper, 1.0), (row.lower, -1.0)] {
+                    if bound.is_finite() && sign * (bound - v) / row.scale <= identify {
+                        if n_active == active.len() {
+                            too_many = true;
+                        } else {
+                            active[n_active] = (r, sign);
+                            n_active += 1;
+                        }
+                    }
+                }
+            }
+            if too_many {
+                continue;
+            }
+            // Drop the most negative multiplier until all are non-negative (a few passes).
+            for _pass in 0..4 {
+                if n_active > len {
+                    // More candidates than variables: drop the loosest one.
+                    let mut worst = 0;
+                    let mut worst_margin = f64::NEG_INFINITY;
+                    for (i, &(r, sign)) in active[..n_active].iter().enumerate() {
+                        let bound = if sign > 0.0 { self.rows[r].upper } else { self.rows[r].lower };
+                        let m = sign * (bound - self.ax[r]) / self.rows[r].scale;
+                        if m > worst_margin {
+                            worst_margin = m;
+                            worst = i;
+                        }
+                    }
+                    active.copy_within(worst + 1..n_active, worst);
+                    n_active -= 1;
+                    continue;
+                }
+                let Some(sol) = self.solve_block(x, start, len, &active[..n_active]) else { break };
+                let mut most_negative = None;
+                let mut value = -tol;
+                for i in 0..n_active {
+                    if sol[len + i] < value {
+                        value = sol[len + i];
+                        most_negative = Some(i);
+                    }
+                }
+                if let Some(i) = most_negative {
+                    active.copy_within(i + 1..n_active, i);
+                    n_active -= 1;
+                    continue;
+                }
+                let mut candidate = *x;
+                candidate[start..start + len].copy_from_slice(&sol.as_slice()[..len]);
+                let ev = self.evaluate(&candidate, 0.0);
+                if ev.max_violation <= tol {
+                    *x = candidate;
+                    if start == THRUST {
+                        report.thrust = true;
+                    } else {
+                        report.arm = true;
+                    }
+                }
+                break;
+            }
+            // evaluate() reuses the row buffer: refresh it for the next block.
+            self.row_values(x);
+        }
+        report
+    }
+
+    /// `ax = A x` into the row buffer.
+    fn row_values(&mut self, x: &[f64; N_VARS]) {
+        self.ax.iter_mut().for_each(|v| *v = 0.0);
+        for c in 0..N_VARS {
+            for k in self.a.colptr[c]..self.a.colptr[c + 1] {
+                self.ax[self.a.rowval[k]] += self.a.nzval[k] * x[c];
+            }
+        }
+    }
+
+    /// The equality-constrained block solve of [`Program::polish`]:
+    /// `(x_b, μ)` stacked, or `None` if the system is singular.
+    fn solve_block(
+        &self,
+        x: &[f64; N_VARS],
+        start: usize,
+        len: usize,
+        active: &[(usize, f64)],
+    ) -> Option<nalgebra::SVector<f64, 12>> {
+        let mut kkt = nalgebra::SMatrix::<f64, 12, 12>::identity();
+        let mut rhs = nalgebra::SVector::<f64, 12>::zeros();
+        for i in 0..len {
+            kkt[(i, i)] = 0.0;
+            rhs[i] = -self.q[start + i];
+        }
+        // P (upper triangle stored) restricted to the block.
+        for c in start..start + len {
+            for k in self.p.colptr[c]..self.p.colptr[c + 1] {
+                let r = self.p.rowval[k];
+                if r >= start && r < start + len {
+                    kkt[(r - start, c - start)] = self.p.nzval[k];
+                    kkt[(c - start, r - start)] = self.p.nzval[k];
+                }
+            }
+        }
+        for (a_i, &(r, sign)) in active.iter().enumerate() {
+            let i = len + a_i;
+            kkt[(i, i)] = 0.0;
+            // The other block's contribution to this row is a constant.
+            let mut other = 0.0;
+            for c in 0..N_VARS {
+                for k in self.a.colptr[c]..self.a.colptr[c + 1] {
+                    if self.a.rowval[k] == r {
+                        if c >= start && c < start + len {
+                            kkt[(i, c - start)] = sign * self.a.nzval[k];
+                            kkt[(c - start, i)] = sign * self.a.nzval[k];
+                        } else {
+                            other += self.a.nzval[k] * x[c];
+                        }
+                    }
+                }
+            }
+            let bound = if sign > 0.0 { self.rows[r].upper } else { self.rows[r].lower };
+            rhs[i] = sign * (bound - other);
+        }
+        let sol = kkt.lu().solve(&rhs)?;
+        sol.iter().all(|v| v.is_finite()).then_some(sol)
     }
 }
 

@@ -67,7 +67,7 @@ pub struct OsqpSettings {
 impl Default for OsqpSettings {
     fn default() -> Self {
         Self {
-            max_iter: 400,
+            max_iter: 4000,
             eps_abs: 1e-6,
             eps_rel: 1e-6,
             polish: false,
@@ -225,19 +225,21 @@ impl ClarabelBackend {
             }
         }
         let mut cones = vec![NonnegativeConeT(n_lin)];
+        let e = program.column_scale();
         for soc in program.socs() {
-            // s = (t0 + g·x, x_tail) = b − A x:  head row b = t0, A = −g; tail rows b = 0, A = −e_i.
+            // s = (t0 + g·u, u_tail) = b − A x with u = e ⊙ x: head row b = t0,
+            // A = −g e; tail rows b = 0, A = −e_i.
             let head = b_map.len();
             b_map.push(BoundSource::Constant(soc.head_constant));
             for (i, &g) in soc.head_thrust.iter().enumerate() {
                 if g != 0.0 {
-                    entries.push((i, head, usize::MAX, -g));
+                    entries.push((i, head, usize::MAX, -g * e[i]));
                 }
             }
             for &i in soc.tail {
                 let r = b_map.len();
                 b_map.push(BoundSource::Constant(0.0));
-                entries.push((i, r, usize::MAX, -1.0));
+                entries.push((i, r, usize::MAX, -e[i]));
             }
             cones.push(SecondOrderConeT(1 + soc.tail.len()));
         }

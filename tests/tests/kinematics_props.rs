@@ -23,7 +23,11 @@ mod strategies {
     /// Any pose of the paper's box (reachable or not).
     pub fn box_pose() -> impl Strategy<Value = ArmPose<f64>> {
         let b = WorkspaceBox::<f64>::paper();
-        (b.z_min..=b.z_max, -b.tilt_max..=b.tilt_max, -b.tilt_max..=b.tilt_max)
+        (
+            b.z_min..=b.z_max,
+            -b.tilt_max..=b.tilt_max,
+            -b.tilt_max..=b.tilt_max,
+        )
             .prop_map(|(z, t, p)| ArmPose::new(z, t, p))
     }
 
@@ -72,13 +76,25 @@ fn unreachable_grid_poses() -> &'static [ArmPose<f64>] {
 
 /// IK, loop closure, FK from the centre and warm-started: the checks every
 /// pose must pass.
-fn round_trip(g: &Geometry<f64>, p: &ArmPose<f64>, warm: &ArmPose<f64>) -> Result<(), TestCaseError> {
-    let ik = g.inverse(p).map_err(|e| TestCaseError::fail(format!("{p:?}: {e}")))?;
-    for (i, res) in g.loop_closure_residuals_m(p, &ik.servo_angles_rad).iter().enumerate() {
+fn round_trip(
+    g: &Geometry<f64>,
+    p: &ArmPose<f64>,
+    warm: &ArmPose<f64>,
+) -> Result<(), TestCaseError> {
+    let ik = g
+        .inverse(p)
+        .map_err(|e| TestCaseError::fail(format!("{p:?}: {e}")))?;
+    for (i, res) in g
+        .loop_closure_residuals_m(p, &ik.servo_angles_rad)
+        .iter()
+        .enumerate()
+    {
         prop_assert!(*res < 1e-12, "{:?} leg {} residual {:e}", p, i + 1, res);
     }
     for start in [ArmPose::workspace_centre(), *warm] {
-        let fk = g.forward(&ik.servo_angles_rad, &start).map_err(|e| TestCaseError::fail(format!("{p:?} from {start:?}: {e}")))?;
+        let fk = g
+            .forward(&ik.servo_angles_rad, &start)
+            .map_err(|e| TestCaseError::fail(format!("{p:?} from {start:?}: {e}")))?;
         let err = (v(&fk) - v(p)).amax();
         prop_assert!(err < 1e-10, "{:?} from {:?}: FK error {:e}", p, start, err);
     }
@@ -87,7 +103,13 @@ fn round_trip(g: &Geometry<f64>, p: &ArmPose<f64>, warm: &ArmPose<f64>) -> Resul
 
 /// Bisects the ray `start + t d` between a reachable `t_in` and an
 /// unreachable `t_out` to 1e-15.
-fn bisect(g: &Geometry<f64>, start: &Vector3<f64>, d: &Vector3<f64>, mut t_in: f64, mut t_out: f64) -> (f64, f64) {
+fn bisect(
+    g: &Geometry<f64>,
+    start: &Vector3<f64>,
+    d: &Vector3<f64>,
+    mut t_in: f64,
+    mut t_out: f64,
+) -> (f64, f64) {
     while t_out - t_in > 1e-15 {
         let mid = 0.5 * (t_in + t_out);
         if mid <= t_in || mid >= t_out {
@@ -102,10 +124,19 @@ fn bisect(g: &Geometry<f64>, start: &Vector3<f64>, d: &Vector3<f64>, mut t_in: f
     (t_in, t_out)
 }
 
+/// Sets one pose coordinate.
+type Setter = fn(&mut ArmPose<f64>, f64);
+/// Reads one pose coordinate.
+type Getter = fn(&ArmPose<f64>) -> f64;
+
 /// The float next to `x` (non-zero), larger if `increase`.
 fn next_float(x: f64, increase: bool) -> f64 {
     let bits = x.to_bits();
-    f64::from_bits(if (x > 0.0) == increase { bits + 1 } else { bits - 1 })
+    f64::from_bits(if (x > 0.0) == increase {
+        bits + 1
+    } else {
+        bits - 1
+    })
 }
 
 /// Walks a coordinate ulp by ulp from `start`, in the direction that shrinks
@@ -114,8 +145,8 @@ fn exact_b_zero(
     g: &Geometry<f64>,
     leg: Leg,
     start: ArmPose<f64>,
-    set: fn(&mut ArmPose<f64>, f64),
-    get: fn(&ArmPose<f64>) -> f64,
+    set: Setter,
+    get: Getter,
 ) -> Option<ArmPose<f64>> {
     let b_of = |p: &ArmPose<f64>| g.leg_coefficients(p, leg).1;
     let mut p = start;
@@ -283,7 +314,7 @@ proptest! {
         // b_2 = b - r cψ: ψ = ±acos(b/r), any θ. b_1, b_3 = b - r (cθ ∓ sψ sθ):
         // for a given ψ, cθ ∓ sψ sθ = k cos(θ ± φ) with k = sqrt(1 + sψ²),
         // φ = atan(sψ), so θ = ±acos(q/k) ∓ φ.
-        let (start, set, get): (ArmPose<f64>, fn(&mut ArmPose<f64>, f64), fn(&ArmPose<f64>) -> f64) = match leg {
+        let (start, set, get): (ArmPose<f64>, Setter, Getter) = match leg {
             Leg::Two => (ArmPose::new(z, other, s * q.acos()), |p, x| p.psi_e = x, |p| p.psi_e),
             Leg::One | Leg::Three => {
                 let sp: f64 = other.sin();
@@ -364,14 +395,24 @@ proptest! {
 fn fk_of_impossible_angles_is_a_typed_error() {
     let g = geometry();
     let centre = ArmPose::workspace_centre();
-    for angles in [[1.5, -1.5, 1.5], [-1.5, -1.5, -1.5], [3.0, 3.0, 3.0], [1e6, -1e6, 0.0]] {
+    for angles in [
+        [1.5, -1.5, 1.5],
+        [-1.5, -1.5, -1.5],
+        [3.0, 3.0, 3.0],
+        [1e6, -1e6, 0.0],
+    ] {
         match g.forward(&angles, &centre) {
             Ok(p) => {
                 // Some pose closes them after all: then it must be consistent.
                 let res = g.loop_closure_residuals_m(&p, &angles);
-                assert!(res.iter().all(|r| *r < 1e-12), "{angles:?} -> {p:?}: {res:?}");
+                assert!(
+                    res.iter().all(|r| *r < 1e-12),
+                    "{angles:?} -> {p:?}: {res:?}"
+                );
             }
-            Err(FkError::NoConvergence { residual_m, last, .. }) => {
+            Err(FkError::NoConvergence {
+                residual_m, last, ..
+            }) => {
                 assert!(!residual_m.is_nan() && last.z_e.is_finite(), "{angles:?}");
             }
             Err(FkError::Singular { at, .. }) => assert!(at.z_e.is_finite()),
@@ -409,14 +450,27 @@ fn workspace_figures() {
         assert!(!s.crosses_singularity, "{preset}: {s:?}");
         match preset {
             Preset::Default => {
-                assert!(s.reachable_fraction > 0.90 && s.reachable_fraction < 0.99, "{s:?}");
+                assert!(
+                    s.reachable_fraction > 0.90 && s.reachable_fraction < 0.99,
+                    "{s:?}"
+                );
                 assert_eq!(s.det_sign_positive + s.det_sign_zero, 0);
                 assert!(s.max_condition.unwrap() < 30.0);
             }
-            Preset::Authors => assert!(s.reachable_fraction > 0.4 && s.reachable_fraction < 0.6, "{s:?}"),
+            Preset::Authors => assert!(
+                s.reachable_fraction > 0.4 && s.reachable_fraction < 0.6,
+                "{s:?}"
+            ),
         }
     }
-    let crossing = Geometry::new(GeometryConfig { r: 0.04, b: 0.05, l: 0.08, big_l: 0.16, ..GeometryConfig::preset(Preset::Default) }).unwrap();
+    let crossing = Geometry::new(GeometryConfig {
+        r: 0.04,
+        b: 0.05,
+        l: 0.08,
+        big_l: 0.16,
+        ..GeometryConfig::preset(Preset::Default)
+    })
+    .unwrap();
     let s = workspace::analyse(&crossing, &grid);
     println!(
         "r 0.04 b 0.05 l 0.08 L 0.16: reachable {:.2} %, det > 0 at {}, < 0 at {}, crosses singularity: {}, max condition {:.3e}",
@@ -434,7 +488,14 @@ fn workspace_figures() {
 /// on the Default preset it never does (the property tests above).
 #[test]
 fn crossing_geometry_fk_from_centre_can_land_on_the_other_mode() {
-    let g = Geometry::new(GeometryConfig { r: 0.04, b: 0.05, l: 0.08, big_l: 0.16, ..GeometryConfig::preset(Preset::Default) }).unwrap();
+    let g = Geometry::new(GeometryConfig {
+        r: 0.04,
+        b: 0.05,
+        l: 0.08,
+        big_l: 0.16,
+        ..GeometryConfig::preset(Preset::Default)
+    })
+    .unwrap();
     let grid = Grid::cube(25, WorkspaceBox::paper());
     let mut worst = 0.0f64;
     workspace::sweep(&g, &grid, |s| {

@@ -20,7 +20,7 @@ use apm_core::{Command, Controller, Setpoint, Status};
 use apm_qp_admittance::QpController;
 use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestCaseError, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 use support::*;
 
 const MARGIN: f64 = 1e-4;
@@ -71,29 +71,42 @@ fn strictly_inside(c: &QpController, case: &Case, lam: &Vector3<f64>, q_des: &Ve
 fn case_strategy() -> impl Strategy<Value = (u64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], [f64; 3], f64, f64)> {
     (
         any::<u64>(),
-        prop::array::uniform3(-0.3f64..0.3),    // position error
-        prop::array::uniform3(-0.4f64..0.4),    // velocity
-        [-0.15f64..0.15, -0.15f64..0.15, -3.0f64..3.0], // attitude
-        prop::array::uniform3(-1.0f64..1.0),    // q_des offset in units of the rate step
-        prop::array::uniform3(-3.0f64..3.0),    // external force, N
-        0.004f64..0.02,                         // dt
-        -3.0f64..3.0,                           // yaw setpoint
+        prop::array::uniform3(-0.3f64..0.3),             // position error
+        prop::array::uniform3(-0.4f64..0.4),             // velocity
+        [-0.15f64..0.15, -0.15f64..0.15, -3.0f64..3.0],  // attitude
+        prop::array::uniform3(0.0f64..0.9),              // fraction of the rate step towards a target pose
+        prop::array::uniform3(-3.0f64..3.0),             // external force, N
+        0.004f64..0.02,                                  // dt
+        -3.0f64..3.0,                                    // yaw setpoint
     )
 }
 
-/// Runs `cases` accepted cases on `c`, comparing with the paper's step from
-/// the same state; `check` asserts the comparison.
+/// Runs 2,000 accepted cases on `c` as one continuing flight: each case
+/// starts from the state the previous one left (filters, thrust, the arm's
+/// previous pose), draws a state, a task and a force, moves the desired pose
+/// part of a rate step towards a random interior target (so the arm wanders
+/// over the interior), and compares the step with the paper's step from the
+/// same state. Cases with a constraint near or active are rejected (and
+/// still stepped, so the flight goes on). No shrinking: a case depends on
+/// the ones before it; the failure message carries the case.
 fn run(c: QpController, polyhedral: bool, check: impl Fn(&Command<f64>, &Command<f64>) -> Result<(), TestCaseError>) {
     let g = *c.paper().manipulator().geometry();
     let cell = std::cell::RefCell::new(c);
-    let mut runner = TestRunner::new(Config { cases: 2000, max_global_rejects: 100_000, failure_persistence: None, ..Config::default() });
-    let result = runner.run(&case_strategy(), |(seed, perr, vel, rpy, off, force, dt, yaw)| {
+    let mut runner = TestRunner::new_with_rng(Config {
+        cases: 2000,
+        max_global_rejects: 20_000,
+        max_shrink_iters: 0,
+        failure_persistence: None,
+        ..Config::default()
+    }, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
+    let result = runner.run(&case_strategy(), |(seed, perr, vel, rpy, frac, force, dt, yaw)| {
         let mut guard = cell.borrow_mut();
         let c: &mut QpController = &mut guard;
         let mut rng = Rng(seed);
-        let qp = interior_pose(&mut rng, &g);
+        let target = interior_pose(&mut rng, &g);
+        let qp = c.paper().manipulator().last_pose().to_vector();
         let step = Vector3::from(c.config().program.max_rate) * dt.min(c.config().paper.nominal_dt_s);
-        let q_des = qp + Vector3::new(off[0] * step[0], off[1] * step[1], off[2] * step[2]);
+        let q_des = Vector3::from_fn(|i, _| qp[i] + ((target[i] - qp[i]) / step[i]).clamp(-1.0, 1.0) * frac[i] * step[i]);
         let mass = c.config().paper.mass_kg;
         let p0 = Vector3::new(0.0, 0.0, 1.0);
         let case = Case {
@@ -109,21 +122,21 @@ fn run(c: QpController, polyhedral: bool, check: impl Fn(&Command<f64>, &Command
             force_world: Vector3::from(force),
             dt,
         };
-        let Some(_) = approach(c, &case, 60) else { return Err(TestCaseError::reject("approach")) };
-        // The state both controllers step from.
+        // The accelerometer shows `force` on top of the thrust last sent.
         let mut paper = *c.paper();
         let mut m = case.measurements;
         let rot = UnitQuaternion::new_normalize(m.state.attitude).to_rotation_matrix().into_inner();
         let last_thrust = c.last_trace().map(|t| t.sent.0.norm()).unwrap_or(mass * 9.81);
         m.specific_force_body = rot.transpose() * (rot * Vector3::z() * last_thrust + case.force_world) / mass;
         let plan = paper.plan(&m, &case.setpoint, dt).map_err(|e| TestCaseError::fail(e.to_string()))?;
-        if !strictly_inside(c, &case, &plan.thrust_vector_nominal, &q_des, &plan.force_estimate_world, polyhedral) {
-            return Err(TestCaseError::reject("a constraint is near or active"));
-        }
+        let inside = strictly_inside(c, &case, &plan.thrust_vector_nominal, &q_des, &plan.force_estimate_world, polyhedral);
         let want = paper.step(&m, &case.setpoint, dt).map_err(|e| TestCaseError::fail(e.to_string()))?;
         let got = c.step(&m, &case.setpoint, dt).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        if !inside {
+            return Err(TestCaseError::reject("a constraint is near or active"));
+        }
         prop_assert_eq!(want.status, Status::Nominal);
-        check(&got, &want)
+        check(&got, &want).map_err(|e| TestCaseError::fail(format!("{e}\ncase {case:?}")))
     });
     if let Err(e) = result {
         panic!("{e}");

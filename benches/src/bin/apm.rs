@@ -4,9 +4,9 @@
 //! [`run`]. Numbers go to stdout, progress to stderr; exit status 0 on
 //! success, 2 on bad input (one-line reason on stderr), 1 on I/O failure.
 
+use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
 use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
 use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
-use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
 use clap::{Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -79,20 +79,33 @@ struct Failure {
 
 impl From<cli_kinematics::KinCliError> for Failure {
     fn from(e: cli_kinematics::KinCliError) -> Self {
-        Self { code: e.exit_code(), message: e.to_string() }
+        Self {
+            code: e.exit_code(),
+            message: e.to_string(),
+        }
     }
 }
 
 impl From<cli_control::CliError> for Failure {
     fn from(e: cli_control::CliError) -> Self {
-        let code = if matches!(e, cli_control::CliError::Io(_)) { 1 } else { 2 };
-        Self { code, message: e.to_string() }
+        let code = if matches!(e, cli_control::CliError::Io(_)) {
+            1
+        } else {
+            2
+        };
+        Self {
+            code,
+            message: e.to_string(),
+        }
     }
 }
 
 impl From<std::io::Error> for Failure {
     fn from(e: std::io::Error) -> Self {
-        Self { code: 1, message: format!("stdout: {e}") }
+        Self {
+            code: 1,
+            message: format!("stdout: {e}"),
+        }
     }
 }
 
@@ -103,19 +116,27 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
         Cmd::Ik(args) => cli_kinematics::ik(&args, &mut out)?,
         Cmd::Fk(args) => cli_kinematics::fk(&args, &mut out)?,
         Cmd::Workspace(args) => cli_kinematics::workspace(&args, &mut out)?,
-        Cmd::List => cli_kinematics::list(&[cli_kinematics::preset_section()], &mut out)?,
-        Cmd::Scenario(args) => {
-            cli_scenario::scenario(&args, &mut out).map_err(|e| Failure { code: e.exit_code(), message: e.to_string() })?
-        }
+        Cmd::List => cli_kinematics::list(
+            &[cli_kinematics::preset_section(), cli_scenario::scenario_section(), cli_scenario::controller_section()],
+            &mut out,
+        )?,
+        Cmd::Scenario(args) => cli_scenario::scenario(&args, &mut out).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        })?,
         Cmd::Config(args) => cli_control::config(&args).map_err(Failure::from)?,
-        Cmd::Step(args) => cli_control::step(&args, std::io::stdin().lock(), &mut out).map_err(Failure::from)?,
+        Cmd::Step(args) => {
+            cli_control::step(&args, std::io::stdin().lock(), &mut out).map_err(Failure::from)?
+        }
         Cmd::BenchStep(args) => {
-            let rows = cli_control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed)).map_err(Failure::from)?;
+            let rows = cli_control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed))
+                .map_err(Failure::from)?;
             cli_control::print_bench(&rows, args.json);
         }
-        Cmd::Reproduce(args) => {
-            cli_scenario::reproduce(&args).map_err(|e| Failure { code: e.exit_code(), message: e.to_string() })?
-        }
+        Cmd::Reproduce(args) => cli_scenario::reproduce(&args).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        })?,
     }
     Ok(())
 }
@@ -135,7 +156,10 @@ fn main() -> ExitCode {
             }
             // clap's message spans several lines (usage, tip): keep the first.
             let text = e.render().to_string();
-            let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("bad arguments");
+            let line = text
+                .lines()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("bad arguments");
             eprintln!("apm: {}", line.trim_start_matches("error: "));
             return ExitCode::from(2);
         }

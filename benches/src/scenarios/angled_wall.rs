@@ -8,7 +8,9 @@
 //! magnet (5 N pull-off) holds until the retreat pulls harder; the run ends
 //! at 36 s. Steady yaw is the mean over 20-25 s.
 
-use super::wall::{approach_setpoint, contact_metrics, label_suffix, wall_plant, BEHIND_M, MAGNET_DEFAULT_N};
+use super::wall::{
+    approach_setpoint, contact_metrics, label_suffix, wall_plant, BEHIND_M, MAGNET_DEFAULT_N,
+};
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate, true_rpy};
@@ -18,7 +20,8 @@ use apm_core::rotation::wrap_pi;
 /// Scenario name.
 pub const NAME: &str = "angled-wall";
 /// One line.
-pub const SUMMARY: &str = "the wall turned 15° about z, magnetic tip, yaw shaping (fig. 10: steady yaw ≈6°)";
+pub const SUMMARY: &str =
+    "the wall turned 15° about z, magnetic tip, yaw shaping (fig. 10: steady yaw ≈6°)";
 /// The wall's turn about z, rad.
 pub const WALL_YAW_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 /// Steady window, s.
@@ -46,7 +49,10 @@ pub fn variants(entry: &'static Entry) -> Vec<ScenarioOptions> {
     let mut v = vec![ScenarioOptions::default()];
     if has_yaw_shaping(entry) {
         for k in [1.2, 3.0] {
-            v.push(ScenarioOptions { yaw_shaping_stiffness: Some(k), ..ScenarioOptions::default() });
+            v.push(ScenarioOptions {
+                yaw_shaping_stiffness: Some(k),
+                ..ScenarioOptions::default()
+            });
         }
     }
     v
@@ -54,17 +60,36 @@ pub fn variants(entry: &'static Entry) -> Vec<ScenarioOptions> {
 
 /// Whether the entry's default configuration has yaw shaping switched on.
 pub fn has_yaw_shaping(entry: &'static Entry) -> bool {
-    let Ok(text) = entry.default_config_toml() else { return false };
-    let Ok(v) = text.parse::<toml::Table>() else { return false };
-    v.get("yaw_shaping").and_then(|s| s.get("enabled")).and_then(|e| e.as_bool()).unwrap_or(false)
+    let Ok(text) = entry.default_config_toml() else {
+        return false;
+    };
+    let Ok(v) = text.parse::<toml::Table>() else {
+        return false;
+    };
+    v.get("yaw_shaping")
+        .and_then(|s| s.get("enabled"))
+        .and_then(|e| e.as_bool())
+        .unwrap_or(false)
 }
 
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, options)?;
-    let (plant, setup) = wall_plant(options.seed, WALL_YAW_RAD, Some(MAGNET_DEFAULT_N), Some(Plate::assumed()))?;
+    let (plant, setup) = wall_plant(
+        options.seed,
+        WALL_YAW_RAD,
+        Some(MAGNET_DEFAULT_N),
+        Some(Plate::assumed()),
+    )?;
     let x_final = setup.x_touch + BEHIND_M;
-    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |t| approach_setpoint(setup.x_touch, x_final, t), |_, _| {})?;
+    let run = simulate(
+        controller.as_mut(),
+        plant,
+        100.0,
+        DURATION_S,
+        |t| approach_setpoint(setup.x_touch, x_final, t),
+        |_, _| {},
+    )?;
     let r = &run.records;
     let (a, b) = STEADY;
     let yaw = mean_over(r, a, b, |r| true_rpy(r)[2]);
@@ -80,7 +105,10 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
     let mut metrics = vec![
         ("wall_yaw_rad", WALL_YAW_RAD),
         ("steady_yaw_rad", yaw),
-        ("steady_reference_yaw_rad", mean_over(r, a, b, |r| r.command.reference_yaw)),
+        (
+            "steady_reference_yaw_rad",
+            mean_over(r, a, b, |r| r.command.reference_yaw),
+        ),
         ("yaw_fraction_of_wall", yaw / WALL_YAW_RAD),
         ("magnet_release_s", release),
         ("max_abs_yaw_after_release_rad", after),

@@ -104,7 +104,10 @@ pub struct Outcome {
 impl Outcome {
     /// The metric called `name`.
     pub fn metric(&self, name: &str) -> Option<f64> {
-        self.metrics.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+        self.metrics
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, v)| *v)
     }
 
     /// The `--json` object: scenario, controller, seed, variant, metrics
@@ -112,7 +115,10 @@ impl Outcome {
     pub fn to_json(&self) -> serde_json::Value {
         let mut m = serde_json::Map::new();
         for (k, v) in &self.metrics {
-            m.insert((*k).to_string(), serde_json::Number::from_f64(*v).map_or(serde_json::Value::Null, Into::into));
+            m.insert(
+                (*k).to_string(),
+                serde_json::Number::from_f64(*v).map_or(serde_json::Value::Null, Into::into),
+            );
         }
         serde_json::json!({
             "scenario": self.scenario,
@@ -163,7 +169,11 @@ pub struct Scenario {
 
 impl Scenario {
     /// Runs the scenario for `entry`.
-    pub fn run(&self, entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
+    pub fn run(
+        &self,
+        entry: &'static Entry,
+        options: &ScenarioOptions,
+    ) -> Result<Outcome, ScenarioError> {
         (self.run)(entry, options)
     }
 }
@@ -264,7 +274,13 @@ pub(crate) fn outcome(
         variant: options.variant_label(),
         seed: options.seed,
         metrics,
-        traces: runs.into_iter().map(|(label, r)| Trace { label, records: r.records }).collect(),
+        traces: runs
+            .into_iter()
+            .map(|(label, r)| Trace {
+                label,
+                records: r.records,
+            })
+            .collect(),
         sim_s,
         wall_s,
     }

@@ -40,8 +40,10 @@ pub const DURATION_S: f64 = 30.0;
 
 /// The paper's figures: fig. 6 shows the K_v = 25 base moving less than the
 /// K_v = 5 one under the same (normalised) force; no absolute values.
-pub const PAPER: &[(&str, &str)] =
-    &[("steady_reference_shift_y_m", "K_v 5 shifts ≈5× K_v 25 (fig. 6, normalised)")];
+pub const PAPER: &[(&str, &str)] = &[(
+    "steady_reference_shift_y_m",
+    "K_v 5 shifts ≈5× K_v 25 (fig. 6, normalised)",
+)];
 
 /// Report columns.
 pub const REPORT: &[&str] = &[
@@ -59,20 +61,39 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
     let mut controller = build(entry, options)?;
     let p0 = Vector3::from(HOVER);
     let mut plant = Plant::new(paper_plant(options.seed)).map_err(crate::sim::SimError::Plant)?;
-    plant.reset_hover(p0, 0.0, &ArmPose::workspace_centre()).map_err(crate::sim::SimError::Plant)?;
+    plant
+        .reset_hover(p0, 0.0, &ArmPose::workspace_centre())
+        .map_err(crate::sim::SimError::Plant)?;
     plant.set_disturbance(Disturbance::string(
         Vector3::new(0.0, FORCE_Y_N, 0.0),
         Profile::ramp_hold_release(PULL_START_S, RAMP_S, RELEASE_S - PULL_START_S - RAMP_S, 0.0),
     ));
-    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |_| Setpoint::hover(p0, 0.0), |_, _| {})?;
+    let run = simulate(
+        controller.as_mut(),
+        plant,
+        100.0,
+        DURATION_S,
+        |_| Setpoint::hover(p0, 0.0),
+        |_, _| {},
+    )?;
     let r = &run.records;
     let (a, b) = STEADY;
-    let disp_y = mean_over(r, a, b, |r| r.truth.position_world.y - r.setpoint.position_world.y);
-    let shift_y = mean_over(r, a, b, |r| r.command.reference_position_world.y - r.setpoint.position_world.y);
+    let disp_y = mean_over(r, a, b, |r| {
+        r.truth.position_world.y - r.setpoint.position_world.y
+    });
+    let shift_y = mean_over(r, a, b, |r| {
+        r.command.reference_position_world.y - r.setpoint.position_world.y
+    });
     let f_est = mean_over(r, a, b, |r| r.command.force_estimate_world.y);
-    let max_x = max_over(r, 0.0, DURATION_S, |r| (r.truth.position_world.x - r.setpoint.position_world.x).abs());
-    let max_z = max_over(r, 0.0, DURATION_S, |r| (r.truth.position_world.z - r.setpoint.position_world.z).abs());
-    let residual = mean_over(r, DURATION_S - 3.0, DURATION_S, |r| r.truth.position_world.y - r.setpoint.position_world.y);
+    let max_x = max_over(r, 0.0, DURATION_S, |r| {
+        (r.truth.position_world.x - r.setpoint.position_world.x).abs()
+    });
+    let max_z = max_over(r, 0.0, DURATION_S, |r| {
+        (r.truth.position_world.z - r.setpoint.position_world.z).abs()
+    });
+    let residual = mean_over(r, DURATION_S - 3.0, DURATION_S, |r| {
+        r.truth.position_world.y - r.setpoint.position_world.y
+    });
     let metrics = vec![
         ("applied_force_y_n", FORCE_Y_N),
         ("steady_displacement_y_m", disp_y),
@@ -84,5 +105,11 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
         ("max_abs_displacement_z_m", max_z),
         ("residual_displacement_y_m", residual),
     ];
-    Ok(outcome(NAME, entry, options, metrics, vec![(String::from("string-pull"), run)]))
+    Ok(outcome(
+        NAME,
+        entry,
+        options,
+        metrics,
+        vec![(String::from("string-pull"), run)],
+    ))
 }

@@ -56,8 +56,14 @@ pub const PAPER: &[(&str, &str)] = &[
 ];
 
 /// Report columns.
-pub const REPORT: &[&str] =
-    &["rmse_x_m", "rmse_y_m", "rmse_z_m", "placement_error_y_m", "placement_error_z_m", "trials_in_contact"];
+pub const REPORT: &[&str] = &[
+    "rmse_x_m",
+    "rmse_y_m",
+    "rmse_z_m",
+    "placement_error_y_m",
+    "placement_error_z_m",
+    "trials_in_contact",
+];
 
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
@@ -73,7 +79,9 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
         let z0 = 0.6 * draw.uniform() - 0.3;
         let start = Vector3::new(START_X_M, y0, HOVER[2] + z0);
         let mut plant = Plant::new(paper_plant(seed)).map_err(SimError::Plant)?;
-        plant.reset_hover(start, 0.0, &ArmPose::workspace_centre()).map_err(SimError::Plant)?;
+        plant
+            .reset_hover(start, 0.0, &ArmPose::workspace_centre())
+            .map_err(SimError::Plant)?;
         let lever = plant.tip_world() - start;
         let target = Vector3::new(0.0, 0.0, HOVER[2]);
         let plane = Plane::vertical_wall(target.x, target.y, 0.0)
@@ -99,10 +107,23 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
                 ee_desired: None,
             }
         };
-        let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, setpoint, |_, _| {})?;
+        let run = simulate(
+            controller.as_mut(),
+            plant,
+            100.0,
+            DURATION_S,
+            setpoint,
+            |_, _| {},
+        )?;
         let r = &run.records;
-        let contact_t = r.iter().find(|r| r.in_contact).map_or(DURATION_S, |r| r.time_s);
-        for rec in r.iter().filter(|r| r.time_s >= TRAJECTORY.0 && r.time_s < contact_t) {
+        let contact_t = r
+            .iter()
+            .find(|r| r.in_contact)
+            .map_or(DURATION_S, |r| r.time_s);
+        for rec in r
+            .iter()
+            .filter(|r| r.time_s >= TRAJECTORY.0 && r.time_s < contact_t)
+        {
             let e = rec.truth.position_world - rec.setpoint.position_world;
             for k in 0..3 {
                 sq[k] += e[k] * e[k];
@@ -110,8 +131,12 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
             samples += 1;
         }
         if contact_t < DURATION_S - 2.5 {
-            let ty = mean_over(r, contact_t + 1.5, contact_t + 2.5, |r| r.tip_world.y - target.y);
-            let tz = mean_over(r, contact_t + 1.5, contact_t + 2.5, |r| r.tip_world.z - target.z);
+            let ty = mean_over(r, contact_t + 1.5, contact_t + 2.5, |r| {
+                r.tip_world.y - target.y
+            });
+            let tz = mean_over(r, contact_t + 1.5, contact_t + 2.5, |r| {
+                r.tip_world.z - target.z
+            });
             place_y += ty.abs();
             place_z += tz.abs();
             placed += 1;

@@ -75,7 +75,10 @@ pub const REPORT: &[&str] = &[
 pub fn variants(_: &'static Entry) -> Vec<ScenarioOptions> {
     [Compliance::Stiff, Compliance::Compliant]
         .into_iter()
-        .map(|a| ScenarioOptions { arm: Some(a), ..ScenarioOptions::default() })
+        .map(|a| ScenarioOptions {
+            arm: Some(a),
+            ..ScenarioOptions::default()
+        })
         .collect()
 }
 
@@ -99,7 +102,9 @@ pub fn wall_plant(
 ) -> Result<(Plant<f64>, WallSetup), SimError> {
     let p0 = Vector3::from(HOVER);
     let mut plant = Plant::new(paper_plant(seed)).map_err(SimError::Plant)?;
-    plant.reset_hover(p0, 0.0, &ArmPose::workspace_centre()).map_err(SimError::Plant)?;
+    plant
+        .reset_hover(p0, 0.0, &ArmPose::workspace_centre())
+        .map_err(SimError::Plant)?;
     let tip = plant.tip_world();
     let wall_point = Vector3::new(tip.x + GAP_M, tip.y, tip.z);
     let mut plane = Plane::vertical_wall(wall_point.x, wall_point.y, yaw_rad)
@@ -111,7 +116,13 @@ pub fn wall_plant(
         plane = plane.with_plate(p);
     }
     plant.add_plane(plane).map_err(SimError::Plant)?;
-    Ok((plant, WallSetup { x_touch: p0.x + GAP_M, wall_point }))
+    Ok((
+        plant,
+        WallSetup {
+            x_touch: p0.x + GAP_M,
+            wall_point,
+        },
+    ))
 }
 
 /// The approach-hold-retreat setpoint: min-jerk to `PRE_CONTACT_M` before
@@ -125,7 +136,11 @@ pub fn approach_setpoint(x_touch: f64, x_final: f64, t: f64) -> Setpoint<f64> {
     } else if t < APPROACH.1 {
         min_jerk(p0.x, x_pre, APPROACH.0, APPROACH.1, t)
     } else if t < slow_end {
-        (x_pre + SLOW_SPEED_MPS * (t - APPROACH.1), SLOW_SPEED_MPS, 0.0)
+        (
+            x_pre + SLOW_SPEED_MPS * (t - APPROACH.1),
+            SLOW_SPEED_MPS,
+            0.0,
+        )
     } else {
         (x_final, 0.0, 0.0)
     };
@@ -145,16 +160,52 @@ pub fn contact_metrics(run: &Run) -> Vec<(&'static str, f64)> {
     let z0 = r.first().map_or(f64::NAN, |r| r.arm_pose.z_e);
     let abs_max = |v: &[f64; 3]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     vec![
-        ("contact_x_minus_xd_m", mean_over(r, a, b, |r| r.truth.position_world.x - r.setpoint.position_world.x)),
-        ("mean_contact_force_n", mean_over(r, a, b, |r| r.tip_force_world.norm())),
-        ("peak_contact_force_n", max_over(r, 0.0, f64::INFINITY, |r| r.tip_force_peak_n)),
-        ("arm_retraction_m", z0 - mean_over(r, a, b, |r| r.arm_pose.z_e)),
-        ("max_servo_torque_nm", max_over(r, 0.0, f64::INFINITY, |r| abs_max(&r.servo_motor_torques_nm))),
-        ("max_servo_load_torque_nm", max_over(r, 0.0, f64::INFINITY, |r| abs_max(&r.servo_load_torques_nm))),
-        ("max_servo_torque_over_cap_nm", max_over(r, 0.0, f64::INFINITY, |r| r.servo_torque_over_cap_nm)),
-        ("torque_cap_nm", r.first().map_or(f64::NAN, |r| r.command.torque_caps_nm[0])),
-        ("contact_fraction", mean_over(r, a, b, |r| if r.in_contact { 1.0 } else { 0.0 })),
-        ("max_abs_y_m", max_over(r, 0.0, f64::INFINITY, |r| (r.truth.position_world.y - r.setpoint.position_world.y).abs())),
+        (
+            "contact_x_minus_xd_m",
+            mean_over(r, a, b, |r| {
+                r.truth.position_world.x - r.setpoint.position_world.x
+            }),
+        ),
+        (
+            "mean_contact_force_n",
+            mean_over(r, a, b, |r| r.tip_force_world.norm()),
+        ),
+        (
+            "peak_contact_force_n",
+            max_over(r, 0.0, f64::INFINITY, |r| r.tip_force_peak_n),
+        ),
+        (
+            "arm_retraction_m",
+            z0 - mean_over(r, a, b, |r| r.arm_pose.z_e),
+        ),
+        (
+            "max_servo_torque_nm",
+            max_over(r, 0.0, f64::INFINITY, |r| {
+                abs_max(&r.servo_motor_torques_nm)
+            }),
+        ),
+        (
+            "max_servo_load_torque_nm",
+            max_over(r, 0.0, f64::INFINITY, |r| abs_max(&r.servo_load_torques_nm)),
+        ),
+        (
+            "max_servo_torque_over_cap_nm",
+            max_over(r, 0.0, f64::INFINITY, |r| r.servo_torque_over_cap_nm),
+        ),
+        (
+            "torque_cap_nm",
+            r.first().map_or(f64::NAN, |r| r.command.torque_caps_nm[0]),
+        ),
+        (
+            "contact_fraction",
+            mean_over(r, a, b, |r| if r.in_contact { 1.0 } else { 0.0 }),
+        ),
+        (
+            "max_abs_y_m",
+            max_over(r, 0.0, f64::INFINITY, |r| {
+                (r.truth.position_world.y - r.setpoint.position_world.y).abs()
+            }),
+        ),
     ]
 }
 
@@ -163,7 +214,14 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
     let mut controller = build(entry, options)?;
     let (plant, setup) = wall_plant(options.seed, 0.0, None, None)?;
     let x_final = setup.x_touch + BEHIND_M;
-    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |t| approach_setpoint(setup.x_touch, x_final, t), |_, _| {})?;
+    let run = simulate(
+        controller.as_mut(),
+        plant,
+        100.0,
+        DURATION_S,
+        |t| approach_setpoint(setup.x_touch, x_final, t),
+        |_, _| {},
+    )?;
     let mut metrics = contact_metrics(&run);
     metrics.insert(0, ("x_touch_m", setup.x_touch));
     metrics.insert(1, ("x_d_m", x_final));

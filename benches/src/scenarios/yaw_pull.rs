@@ -25,7 +25,8 @@ use nalgebra::Vector3;
 /// Scenario name.
 pub const NAME: &str = "yaw-pull";
 /// One line.
-pub const SUMMARY: &str = "0.6 N string at the tool tip in +y: a torque about z (fig. 7: K 50 vs 25)";
+pub const SUMMARY: &str =
+    "0.6 N string at the tool tip in +y: a torque about z (fig. 7: K 50 vs 25)";
 /// String force, N.
 pub const FORCE_Y_N: f64 = 0.6;
 /// Hover point, m.
@@ -37,7 +38,10 @@ pub const DURATION_S: f64 = 30.0;
 
 /// The paper's figures: fig. 7 shows K = 25 turning further than K = 50
 /// under the same (normalised) torque; no absolute values.
-pub const PAPER: &[(&str, &str)] = &[("steady_yaw_deflection_rad", "K 25 turns further than K 50 (fig. 7, normalised)")];
+pub const PAPER: &[(&str, &str)] = &[(
+    "steady_yaw_deflection_rad",
+    "K 25 turns further than K 50 (fig. 7, normalised)",
+)];
 
 /// Report columns.
 pub const REPORT: &[&str] = &[
@@ -54,23 +58,60 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
     let mut controller = build(entry, options)?;
     let p0 = Vector3::from(HOVER);
     let mut plant = Plant::new(paper_plant(options.seed)).map_err(SimError::Plant)?;
-    plant.reset_hover(p0, 0.0, &ArmPose::workspace_centre()).map_err(SimError::Plant)?;
+    plant
+        .reset_hover(p0, 0.0, &ArmPose::workspace_centre())
+        .map_err(SimError::Plant)?;
     plant.set_disturbance(Disturbance::string_at_tip(
         Vector3::new(0.0, FORCE_Y_N, 0.0),
         Profile::ramp_hold_release(5.0, 2.0, 15.0, 0.0),
     ));
-    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |_| Setpoint::hover(p0, 0.0), |_, _| {})?;
+    let run = simulate(
+        controller.as_mut(),
+        plant,
+        100.0,
+        DURATION_S,
+        |_| Setpoint::hover(p0, 0.0),
+        |_, _| {},
+    )?;
     let r = &run.records;
     let (a, b) = STEADY;
     let metrics = vec![
         ("applied_force_y_n", FORCE_Y_N),
-        ("applied_torque_z_nm", mean_over(r, a, b, |r| r.external_torque_world.z)),
+        (
+            "applied_torque_z_nm",
+            mean_over(r, a, b, |r| r.external_torque_world.z),
+        ),
         ("steady_yaw_deflection_rad", mean_over(r, a, b, yaw_error)),
-        ("steady_reference_yaw_shift_rad", mean_over(r, a, b, |r| wrap_pi(r.command.reference_yaw - r.setpoint.yaw))),
-        ("steady_torque_estimate_z_nm", mean_over(r, a, b, |r| r.command.torque_estimate_world.z)),
-        ("max_abs_yaw_deflection_rad", max_over(r, 0.0, DURATION_S, |r| yaw_error(r).abs())),
-        ("steady_displacement_y_m", mean_over(r, a, b, |r| r.truth.position_world.y - r.setpoint.position_world.y)),
-        ("residual_yaw_rad", mean_over(r, DURATION_S - 3.0, DURATION_S, yaw_error)),
+        (
+            "steady_reference_yaw_shift_rad",
+            mean_over(r, a, b, |r| {
+                wrap_pi(r.command.reference_yaw - r.setpoint.yaw)
+            }),
+        ),
+        (
+            "steady_torque_estimate_z_nm",
+            mean_over(r, a, b, |r| r.command.torque_estimate_world.z),
+        ),
+        (
+            "max_abs_yaw_deflection_rad",
+            max_over(r, 0.0, DURATION_S, |r| yaw_error(r).abs()),
+        ),
+        (
+            "steady_displacement_y_m",
+            mean_over(r, a, b, |r| {
+                r.truth.position_world.y - r.setpoint.position_world.y
+            }),
+        ),
+        (
+            "residual_yaw_rad",
+            mean_over(r, DURATION_S - 3.0, DURATION_S, yaw_error),
+        ),
     ];
-    Ok(outcome(NAME, entry, options, metrics, vec![(String::from("yaw-pull"), run)]))
+    Ok(outcome(
+        NAME,
+        entry,
+        options,
+        metrics,
+        vec![(String::from("yaw-pull"), run)],
+    ))
 }

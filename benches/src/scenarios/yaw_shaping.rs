@@ -35,27 +35,54 @@ pub const DURATION_S: f64 = 30.0;
 pub const PAPER: &[(&str, &str)] = &[("reference_to_yaw_ratio", "ψ_r follows ψ (fig. 8)")];
 
 /// Report columns.
-pub const REPORT: &[&str] =
-    &["steady_yaw_rad", "steady_reference_yaw_rad", "reference_to_yaw_ratio", "residual_yaw_rad"];
+pub const REPORT: &[&str] = &[
+    "steady_yaw_rad",
+    "steady_reference_yaw_rad",
+    "reference_to_yaw_ratio",
+    "residual_yaw_rad",
+];
 
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, options)?;
     let p0 = Vector3::from(HOVER);
     let mut plant = Plant::new(paper_plant(options.seed)).map_err(SimError::Plant)?;
-    plant.reset_hover(p0, 0.0, &ArmPose::workspace_centre()).map_err(SimError::Plant)?;
-    plant.set_disturbance(Disturbance::yaw_torque(TORQUE_NM, Profile::ramp_hold_release(5.0, 2.0, 13.0, 0.0)));
-    let run = simulate(controller.as_mut(), plant, 100.0, DURATION_S, |_| Setpoint::hover(p0, 0.0), |_, _| {})?;
+    plant
+        .reset_hover(p0, 0.0, &ArmPose::workspace_centre())
+        .map_err(SimError::Plant)?;
+    plant.set_disturbance(Disturbance::yaw_torque(
+        TORQUE_NM,
+        Profile::ramp_hold_release(5.0, 2.0, 13.0, 0.0),
+    ));
+    let run = simulate(
+        controller.as_mut(),
+        plant,
+        100.0,
+        DURATION_S,
+        |_| Setpoint::hover(p0, 0.0),
+        |_, _| {},
+    )?;
     let r = &run.records;
     let (a, b) = STEADY;
     let yaw = mean_over(r, a, b, yaw_error);
-    let yaw_r = mean_over(r, a, b, |r| wrap_pi(r.command.reference_yaw - r.setpoint.yaw));
+    let yaw_r = mean_over(r, a, b, |r| {
+        wrap_pi(r.command.reference_yaw - r.setpoint.yaw)
+    });
     let metrics = vec![
         ("applied_torque_z_nm", TORQUE_NM),
         ("steady_yaw_rad", yaw),
         ("steady_reference_yaw_rad", yaw_r),
         ("reference_to_yaw_ratio", yaw_r / yaw),
-        ("residual_yaw_rad", mean_over(r, DURATION_S - 3.0, DURATION_S, yaw_error)),
+        (
+            "residual_yaw_rad",
+            mean_over(r, DURATION_S - 3.0, DURATION_S, yaw_error),
+        ),
     ];
-    Ok(outcome(NAME, entry, options, metrics, vec![(String::from("yaw-shaping"), run)]))
+    Ok(outcome(
+        NAME,
+        entry,
+        options,
+        metrics,
+        vec![(String::from("yaw-shaping"), run)],
+    ))
 }

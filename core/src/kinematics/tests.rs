@@ -731,3 +731,32 @@ fn default_preset_keeps_one_det_sign_and_the_crossing_geometry_does_not() {
         "{c:?}"
     );
 }
+
+#[test]
+fn works_in_f32() {
+    let g = Geometry::<f32>::preset(Preset::Default);
+    let pose = ArmPose::new(0.19f32, 0.3, -0.4);
+    let ik = g.inverse(&pose).unwrap();
+    let g64 = default();
+    let ik64 = g64.inverse(&ArmPose::new(0.19, 0.3, -0.4)).unwrap();
+    for i in 0..3 {
+        assert!((f64::from(ik.servo_angles_rad[i]) - ik64.servo_angles_rad[i]).abs() < 1e-5);
+    }
+    let fk = g
+        .forward(&ik.servo_angles_rad, &ArmPose::workspace_centre())
+        .unwrap();
+    assert!((fk.to_vector() - pose.to_vector()).amax() < 1e-4, "{fk:?}");
+    let j = g.jacobian(&pose).unwrap();
+    assert!(
+        (f64::from(j.condition)
+            - g64
+                .jacobian(&ArmPose::new(0.19, 0.3, -0.4))
+                .unwrap()
+                .condition)
+            .abs()
+            < 1e-3
+    );
+    let s = workspace::analyse(&g, &Grid::cube(9, WorkspaceBox::paper()));
+    let s64 = workspace::analyse(&g64, &Grid::cube(9, WorkspaceBox::paper()));
+    assert_eq!(s.reachable, s64.reachable);
+}

@@ -66,7 +66,11 @@ impl<T: Real> AttitudeGains<T> {
             rate_i: Vector3::new(lit(20.0), lit(20.0), lit(4.0)),
             rate_d: Vector3::new(lit(0.01), lit(0.01), T::zero()),
             rate_integral_limit: Vector3::new(lit(60.0), lit(60.0), lit(2.0)),
-            max_rate: Vector3::new(lit(220f64.to_radians()), lit(220f64.to_radians()), lit(200f64.to_radians())),
+            max_rate: Vector3::new(
+                lit(220f64.to_radians()),
+                lit(220f64.to_radians()),
+                lit(200f64.to_radians()),
+            ),
             derivative_cutoff_hz: lit(30.0),
         }
     }
@@ -264,7 +268,12 @@ mod tests {
         }
         let rpy = to_rpy(&s.attitude.to_rotation_matrix().into_inner());
         for i in 0..3 {
-            assert!((rpy[i] - rpy_sp[i]).abs() < 1e-3, "axis {i}: {} vs {}", rpy[i], rpy_sp[i]);
+            assert!(
+                (rpy[i] - rpy_sp[i]).abs() < 1e-3,
+                "axis {i}: {} vs {}",
+                rpy[i],
+                rpy_sp[i]
+            );
         }
     }
 

@@ -50,9 +50,14 @@ pub enum RunError<T> {
 impl<T: core::fmt::Display> core::fmt::Display for RunError<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            RunError::Controller { time_s, error } => write!(f, "controller error at t = {time_s} s: {error}"),
+            RunError::Controller { time_s, error } => {
+                write!(f, "controller error at t = {time_s} s: {error}")
+            }
             RunError::NonFiniteCommand { time_s, field } => {
-                write!(f, "controller returned a non-finite {field} at t = {time_s} s")
+                write!(
+                    f,
+                    "controller returned a non-finite {field} at t = {time_s} s"
+                )
             }
             RunError::Diverged { time_s } => write!(f, "simulation diverged at t = {time_s} s"),
         }
@@ -135,7 +140,11 @@ impl<T: Real> ClosedLoop<T> {
         if libm::fabs(ratio - n) > 1e-6 * n {
             return Err(PlantError::Parameter("outer_rate_hz"));
         }
-        Ok(Self { plant, inner_per_outer: n as u64, outer_dt: plant.dt() * lit(n) })
+        Ok(Self {
+            plant,
+            inner_per_outer: n as u64,
+            outer_dt: plant.dt() * lit(n),
+        })
     }
 
     /// At the default 100 Hz outer rate.
@@ -239,13 +248,20 @@ impl<T: Real> ClosedLoop<T> {
     {
         let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(0.0);
         let d = f(duration_s);
-        let steps = if d.is_finite() && d > 0.0 { libm::ceil(d / f(self.outer_dt) - 1e-9) as u64 } else { 0 };
+        let steps = if d.is_finite() && d > 0.0 {
+            libm::ceil(d / f(self.outer_dt) - 1e-9) as u64
+        } else {
+            0
+        };
         for _ in 0..steps {
             let sp = setpoint(self.plant.time_s());
             let rec = self.step(controller, &sp)?;
             on_step(&rec);
         }
-        Ok(RunSummary { outer_steps: steps, end_time_s: self.plant.time_s() })
+        Ok(RunSummary {
+            outer_steps: steps,
+            end_time_s: self.plant.time_s(),
+        })
     }
 }
 

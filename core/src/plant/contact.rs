@@ -80,7 +80,11 @@ pub struct Plate<T: Real> {
 impl<T: Real> Plate<T> {
     /// Assumed: a 25 mm radius magnet plate, 5 N·m/rad, 0.05 N·m·s/rad.
     pub fn assumed() -> Self {
-        Self { radius_m: lit(0.025), rotational_stiffness: lit(5.0), rotational_damping: lit(0.05) }
+        Self {
+            radius_m: lit(0.025),
+            rotational_stiffness: lit(5.0),
+            rotational_damping: lit(0.05),
+        }
     }
 }
 
@@ -116,7 +120,10 @@ impl<T: Real> Plane<T> {
     /// non-finite input.
     pub fn vertical_wall(x_wall: T, y_pivot: T, yaw: T) -> Option<Self> {
         let (s, c) = yaw.sin_cos();
-        Self::new(Vector3::new(x_wall, y_pivot, T::zero()), Vector3::new(-c, -s, T::zero()))
+        Self::new(
+            Vector3::new(x_wall, y_pivot, T::zero()),
+            Vector3::new(-c, -s, T::zero()),
+        )
     }
 
     /// With a magnetic tip of pull-off force `pull_off_n` N.
@@ -149,7 +156,10 @@ pub struct ContactState<T: Real> {
 
 impl<T: Real> Default for ContactState<T> {
     fn default() -> Self {
-        Self { stick_point: None, attached: false }
+        Self {
+            stick_point: None,
+            attached: false,
+        }
     }
 }
 
@@ -187,7 +197,12 @@ impl<T: Real> ContactForce<T> {
 impl<T: Real> Plane<T> {
     /// The force on a tip at `tip` moving at `tip_velocity` (world frame),
     /// updating the contact memory. Non-finite input gives no force.
-    pub fn contact(&self, state: &mut ContactState<T>, tip: &Vector3<T>, tip_velocity: &Vector3<T>) -> ContactForce<T> {
+    pub fn contact(
+        &self,
+        state: &mut ContactState<T>,
+        tip: &Vector3<T>,
+        tip_velocity: &Vector3<T>,
+    ) -> ContactForce<T> {
         if !tip.iter().chain(tip_velocity.iter()).all(|v| v.is_finite()) {
             *state = ContactState::default();
             return ContactForce::none();
@@ -195,7 +210,10 @@ impl<T: Real> Plane<T> {
         let n = self.normal_world.into_inner();
         let delta = -self.signed_distance(tip);
         let delta_dot = -n.dot(tip_velocity);
-        let mut out = ContactForce { penetration: delta, ..ContactForce::none() };
+        let mut out = ContactForce {
+            penetration: delta,
+            ..ContactForce::none()
+        };
         if !state.attached && delta >= T::zero() && self.magnet_pull_off_n.is_some() {
             state.attached = true;
         }
@@ -228,11 +246,20 @@ impl<T: Real> Plane<T> {
         let s = d - n * n.dot(&d);
         let v_t = tip_velocity - n * n.dot(tip_velocity);
         let mut f_t = -(s * self.tangential_stiffness) - v_t * self.tangential_damping;
-        let bound = self.friction * f_n.abs().max(if state.attached { self.magnet_pull_off_n.unwrap_or(T::zero()) } else { T::zero() });
+        let bound = self.friction
+            * f_n.abs().max(if state.attached {
+                self.magnet_pull_off_n.unwrap_or(T::zero())
+            } else {
+                T::zero()
+            });
         let mag = f_t.norm();
         if mag > bound {
             out.sliding = true;
-            let dir = if mag > T::zero() { f_t / mag } else { Vector3::zeros() };
+            let dir = if mag > T::zero() {
+                f_t / mag
+            } else {
+                Vector3::zeros()
+            };
             f_t = dir * bound;
             // Move the stick point so the spring alone carries the bound.
             let sn = s.norm();
@@ -256,7 +283,9 @@ impl<T: Real> Plane<T> {
         axis: &Vector3<T>,
         axis_rate: &Vector3<T>,
     ) -> Vector3<T> {
-        let Some(plate) = self.plate else { return Vector3::zeros() };
+        let Some(plate) = self.plate else {
+            return Vector3::zeros();
+        };
         if !c.in_contact || !axis.iter().chain(axis_rate.iter()).all(|v| v.is_finite()) {
             return Vector3::zeros();
         }
@@ -264,13 +293,21 @@ impl<T: Real> Plane<T> {
         let cross = axis.cross(&target);
         let sin = cross.norm();
         let cos = axis.dot(&target);
-        let phi = if sin > T::zero() { cross * (sin.atan2(cos) / sin) } else { Vector3::zeros() };
+        let phi = if sin > T::zero() {
+            cross * (sin.atan2(cos) / sin)
+        } else {
+            Vector3::zeros()
+        };
         // Angular velocity of the axis, without its spin about itself.
         let omega = axis.cross(axis_rate);
         let mut m = phi * plate.rotational_stiffness - omega * plate.rotational_damping;
         // Only tilt moments: no twist about the normal.
         m -= target * target.dot(&m);
-        let magnet = if state.attached { self.magnet_pull_off_n.unwrap_or(T::zero()) } else { T::zero() };
+        let magnet = if state.attached {
+            self.magnet_pull_off_n.unwrap_or(T::zero())
+        } else {
+            T::zero()
+        };
         let cap = plate.radius_m * (c.normal_force.max(T::zero()) + magnet);
         let mag = m.norm();
         if mag > cap && mag > T::zero() {
@@ -302,7 +339,11 @@ mod tests {
         let f = wall.contact(&mut st, &tip, &Vector3::zeros());
         assert!(f.in_contact);
         assert!((f.penetration - 0.002).abs() < 1e-12);
-        assert!((f.force_world - Vector3::new(-6.0, 0.0, 0.0)).norm() < 1e-9, "{}", f.force_world);
+        assert!(
+            (f.force_world - Vector3::new(-6.0, 0.0, 0.0)).norm() < 1e-9,
+            "{}",
+            f.force_world
+        );
         // Damping adds while pressing in, and there is no pull when leaving.
         let f = wall.contact(&mut st, &tip, &Vector3::new(0.1, 0.0, 0.0));
         assert!((f.normal_force - (6.0 + 3.0)).abs() < 1e-9);
@@ -317,14 +358,38 @@ mod tests {
         let wall = wall_at(0.0, 0.0);
         let mut st = ContactState::default();
         // 10 N normal (3.33 mm), tip pushed 1 mm sideways: 3 N < μ f_n = 5 N.
-        let _ = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.0, 0.0), &Vector3::zeros());
-        let f = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.001, 0.0), &Vector3::zeros());
-        assert!(!f.sliding && (f.force_world.y + 3.0).abs() < 1e-9, "{}", f.force_world);
+        let _ = wall.contact(
+            &mut st,
+            &Vector3::new(10.0 / 3000.0, 0.0, 0.0),
+            &Vector3::zeros(),
+        );
+        let f = wall.contact(
+            &mut st,
+            &Vector3::new(10.0 / 3000.0, 0.001, 0.0),
+            &Vector3::zeros(),
+        );
+        assert!(
+            !f.sliding && (f.force_world.y + 3.0).abs() < 1e-9,
+            "{}",
+            f.force_world
+        );
         // 5 mm: the spring would give 15 N, friction caps at 5 N.
-        let f = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.005, 0.0), &Vector3::zeros());
-        assert!(f.sliding && (f.force_world.y + 5.0).abs() < 1e-9, "{}", f.force_world);
+        let f = wall.contact(
+            &mut st,
+            &Vector3::new(10.0 / 3000.0, 0.005, 0.0),
+            &Vector3::zeros(),
+        );
+        assert!(
+            f.sliding && (f.force_world.y + 5.0).abs() < 1e-9,
+            "{}",
+            f.force_world
+        );
         // Back to 1 mm past the new stick point region: the stick point moved.
-        let f = wall.contact(&mut st, &Vector3::new(10.0 / 3000.0, 0.005, 0.0), &Vector3::zeros());
+        let f = wall.contact(
+            &mut st,
+            &Vector3::new(10.0 / 3000.0, 0.005, 0.0),
+            &Vector3::zeros(),
+        );
         assert!((f.force_world.y + 5.0).abs() < 1e-9);
     }
 
@@ -337,7 +402,10 @@ mod tests {
         // 1.5 mm gap: k δ = -4.5 N pull, held.
         let f = wall.contact(&mut st, &Vector3::new(-0.0015, 0.0, 0.0), &Vector3::zeros());
         assert!(st.attached && (f.normal_force + 4.5).abs() < 1e-9);
-        assert!((f.force_world.x - 4.5).abs() < 1e-9, "pulls the tip towards the wall");
+        assert!(
+            (f.force_world.x - 4.5).abs() < 1e-9,
+            "pulls the tip towards the wall"
+        );
         // 2.5 mm: -7.5 N beyond the 6 N pull-off, released.
         let f = wall.contact(&mut st, &Vector3::new(-0.0025, 0.0, 0.0), &Vector3::zeros());
         assert!(!st.attached && f.force_world == Vector3::zeros());
@@ -357,7 +425,10 @@ mod tests {
         let m = wall.plate_moment(&st, &c, &small, &Vector3::zeros());
         assert!((m.z + 0.05).abs() < 1e-9, "{m}");
         // No plate, no moment.
-        assert_eq!(wall_at(0.0, 0.0).plate_moment(&st, &c, &axis, &Vector3::zeros()), Vector3::zeros());
+        assert_eq!(
+            wall_at(0.0, 0.0).plate_moment(&st, &c, &axis, &Vector3::zeros()),
+            Vector3::zeros()
+        );
     }
 
     #[test]
@@ -371,7 +442,9 @@ mod tests {
         assert!(Plane::<f64>::new(Vector3::zeros(), Vector3::zeros()).is_none());
         // The documented defaults.
         let d = Plane::<f64>::new(Vector3::zeros(), Vector3::x()).unwrap();
-        assert_eq!((d.stiffness, d.damping, d.friction, d.magnet_pull_off_n), (1000.0, 60.0, 0.3, None));
+        assert_eq!(
+            (d.stiffness, d.damping, d.friction, d.magnet_pull_off_n),
+            (1000.0, 60.0, 0.3, None)
+        );
     }
 }
-

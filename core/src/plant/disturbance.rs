@@ -23,12 +23,22 @@ pub struct Profile<T: Real> {
 impl<T: Real> Profile<T> {
     /// Never active.
     pub fn off() -> Self {
-        Self { start_s: T::max_value().unwrap_or(lit(1e300)), ramp_s: T::zero(), hold_s: T::zero(), release_s: T::zero() }
+        Self {
+            start_s: T::max_value().unwrap_or(lit(1e300)),
+            ramp_s: T::zero(),
+            hold_s: T::zero(),
+            release_s: T::zero(),
+        }
     }
 
     /// Ramp-hold-release.
     pub fn ramp_hold_release(start_s: T, ramp_s: T, hold_s: T, release_s: T) -> Self {
-        Self { start_s, ramp_s, hold_s, release_s }
+        Self {
+            start_s,
+            ramp_s,
+            hold_s,
+            release_s,
+        }
     }
 
     /// The profile's value at `t` seconds; 0 for any non-finite input.
@@ -108,24 +118,41 @@ impl<T: Real> Disturbance<T> {
 
     /// A string force only.
     pub fn string(force_world: Vector3<T>, profile: Profile<T>) -> Self {
-        Self { force_world, force_profile: profile, ..Self::none() }
+        Self {
+            force_world,
+            force_profile: profile,
+            ..Self::none()
+        }
     }
 
     /// A string force tied at the tool tip.
     pub fn string_at_tip(force_world: Vector3<T>, profile: Profile<T>) -> Self {
-        Self { force_world, force_point: ForcePoint::ToolTip, force_profile: profile, ..Self::none() }
+        Self {
+            force_world,
+            force_point: ForcePoint::ToolTip,
+            force_profile: profile,
+            ..Self::none()
+        }
     }
 
     /// A yaw torque only.
     pub fn yaw_torque(torque_nm: T, profile: Profile<T>) -> Self {
-        Self { yaw_torque_nm: torque_nm, torque_profile: profile, ..Self::none() }
+        Self {
+            yaw_torque_nm: torque_nm,
+            torque_profile: profile,
+            ..Self::none()
+        }
     }
 
     /// Force (world) and torque (world) at `t`.
     pub fn at(&self, t: T) -> (Vector3<T>, Vector3<T>) {
         let f = self.force_world * self.force_profile.value(t);
         let tz = self.yaw_torque_nm * self.torque_profile.value(t);
-        let f = if f.iter().all(|v| v.is_finite()) { f } else { Vector3::zeros() };
+        let f = if f.iter().all(|v| v.is_finite()) {
+            f
+        } else {
+            Vector3::zeros()
+        };
         let tz = if tz.is_finite() { tz } else { T::zero() };
         (f, Vector3::new(T::zero(), T::zero(), tz))
     }
@@ -155,10 +182,14 @@ mod tests {
 
     #[test]
     fn disturbance_scales_by_profile() {
-        let d = Disturbance::<f64>::string(Vector3::new(0.0, 3.0, 0.0), Profile::ramp_hold_release(0.0, 2.0, 10.0, 0.0));
+        let d = Disturbance::<f64>::string(
+            Vector3::new(0.0, 3.0, 0.0),
+            Profile::ramp_hold_release(0.0, 2.0, 10.0, 0.0),
+        );
         let (f, t) = d.at(1.0);
         assert!((f.y - 1.5).abs() < 1e-12 && t.norm() == 0.0);
-        let d = Disturbance::<f64>::yaw_torque(0.2, Profile::ramp_hold_release(0.0, 0.0, 10.0, 0.0));
+        let d =
+            Disturbance::<f64>::yaw_torque(0.2, Profile::ramp_hold_release(0.0, 0.0, 10.0, 0.0));
         assert!((d.at(5.0).1.z - 0.2).abs() < 1e-12);
     }
 }

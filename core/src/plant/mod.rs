@@ -19,7 +19,9 @@ pub mod sensors;
 pub mod servo;
 pub mod system;
 
-pub use system::{ArmStops, InnerCommand, Plant, PlantConfig, PlantDiagnostics, PlantError, MAX_PLANES};
+pub use system::{
+    ArmStops, InnerCommand, Plant, PlantConfig, PlantDiagnostics, PlantError, MAX_PLANES,
+};
 pub mod closed_loop;
 
 pub use closed_loop::{ClosedLoop, RunError, RunSummary, StepRecord};

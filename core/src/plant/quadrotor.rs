@@ -65,7 +65,10 @@ impl<T: Real> QuadrotorParams<T> {
     /// Per-rotor thrust limits `(k_f ω̄_min², k_f ω̄_max²)`, N.
     pub fn thrust_limits(&self) -> (T, T) {
         let kf = self.thrust_coefficient;
-        (kf * self.rotor_speed_min * self.rotor_speed_min, kf * self.rotor_speed_max * self.rotor_speed_max)
+        (
+            kf * self.rotor_speed_min * self.rotor_speed_min,
+            kf * self.rotor_speed_max * self.rotor_speed_max,
+        )
     }
 }
 
@@ -152,7 +155,11 @@ impl<T: Real> Quadrotor<T> {
             lag_dt: T::zero(),
             lag_alpha: T::zero(),
         };
-        let per = if hover_thrust_n.is_finite() { hover_thrust_n / lit(4.0) } else { T::zero() };
+        let per = if hover_thrust_n.is_finite() {
+            hover_thrust_n / lit(4.0)
+        } else {
+            T::zero()
+        };
         let w = q.speed_for_thrust(per);
         q.rotor_speed = [w; 4];
         Ok(q)
@@ -193,7 +200,11 @@ impl<T: Real> Quadrotor<T> {
         let (lo, hi) = self.params.thrust_limits();
         let mut sat = MixerSaturation::default();
         let finite = thrust.is_finite() && torque.iter().all(|v| v.is_finite());
-        let (thrust, torque) = if finite { (thrust, *torque) } else { (T::zero(), Vector3::zeros()) };
+        let (thrust, torque) = if finite {
+            (thrust, *torque)
+        } else {
+            (T::zero(), Vector3::zeros())
+        };
         let quarter: T = lit(0.25);
         let mean = (thrust * quarter).max(lo).min(hi);
         if mean != thrust * quarter {
@@ -245,8 +256,15 @@ impl<T: Real> Quadrotor<T> {
 
     /// Rotor speed that produces thrust `f` (N), clamped to the speed range.
     pub fn speed_for_thrust(&self, f: T) -> T {
-        let f = if f.is_finite() { f.max(T::zero()) } else { T::zero() };
-        (f / self.params.thrust_coefficient).sqrt().max(self.params.rotor_speed_min).min(self.params.rotor_speed_max)
+        let f = if f.is_finite() {
+            f.max(T::zero())
+        } else {
+            T::zero()
+        };
+        (f / self.params.thrust_coefficient)
+            .sqrt()
+            .max(self.params.rotor_speed_min)
+            .min(self.params.rotor_speed_max)
     }
 
     /// Advances the rotor speeds over `dt` towards the speeds of the thrust
@@ -275,7 +293,12 @@ impl<T: Real> Quadrotor<T> {
     pub fn rotor_thrusts(&self) -> [T; 4] {
         let kf = self.params.thrust_coefficient;
         let w = self.rotor_speed;
-        [kf * w[0] * w[0], kf * w[1] * w[1], kf * w[2] * w[2], kf * w[3] * w[3]]
+        [
+            kf * w[0] * w[0],
+            kf * w[1] * w[1],
+            kf * w[2] * w[2],
+            kf * w[3] * w[3],
+        ]
     }
 
     /// Present `(λ, τ_body)` produced by the rotors: `B Ω²` (eq. 7).

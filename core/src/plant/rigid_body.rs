@@ -133,16 +133,25 @@ impl<T: Real> RigidBody<T> {
             return Err(RigidBodyError::Mass(m64));
         }
         if !(gravity.is_finite() && gravity >= T::zero()) {
-            return Err(RigidBodyError::Mass(nalgebra::try_convert::<T, f64>(gravity).unwrap_or(f64::NAN)));
+            return Err(RigidBodyError::Mass(
+                nalgebra::try_convert::<T, f64>(gravity).unwrap_or(f64::NAN),
+            ));
         }
-        if !inertia.iter().all(|v| v.is_finite()) || (inertia - inertia.transpose()).amax() > lit(1e-12) {
+        if !inertia.iter().all(|v| v.is_finite())
+            || (inertia - inertia.transpose()).amax() > lit(1e-12)
+        {
             return Err(RigidBodyError::Inertia);
         }
         if inertia.cholesky().is_none() {
             return Err(RigidBodyError::Inertia);
         }
         let inertia_inv = inertia.try_inverse().ok_or(RigidBodyError::Inertia)?;
-        Ok(Self { mass, gravity, inertia, inertia_inv })
+        Ok(Self {
+            mass,
+            gravity,
+            inertia,
+            inertia_inv,
+        })
     }
 
     /// The paper's mass (3.53 kg), g = 9.81 m/s² and the assumed inertia
@@ -150,7 +159,12 @@ impl<T: Real> RigidBody<T> {
     pub fn paper() -> Self {
         let d = ASSUMED_INERTIA_DIAG;
         let inertia = Matrix3::from_diagonal(&Vector3::new(lit(d[0]), lit(d[1]), lit(d[2])));
-        Self { mass: lit(PAPER_MASS_KG), gravity: lit(GRAVITY), inertia, inertia_inv: inertia.try_inverse().unwrap_or(inertia) }
+        Self {
+            mass: lit(PAPER_MASS_KG),
+            gravity: lit(GRAVITY),
+            inertia,
+            inertia_inv: inertia.try_inverse().unwrap_or(inertia),
+        }
     }
 
     /// Mass, kg.
@@ -170,7 +184,11 @@ impl<T: Real> RigidBody<T> {
 
     /// Specific force `Rᵀ (v̇ + g e3)`, body frame: what an ideal accelerometer
     /// at the CoM reads (eq. 5 without gravity, divided by m).
-    pub fn specific_force_body(&self, state: &RigidBodyState<T>, input: &BodyInput<T>) -> Vector3<T> {
+    pub fn specific_force_body(
+        &self,
+        state: &RigidBodyState<T>,
+        input: &BodyInput<T>,
+    ) -> Vector3<T> {
         (input.force_body + state.attitude.inverse_transform_vector(&input.force_world)) / self.mass
     }
 
@@ -185,7 +203,11 @@ impl<T: Real> RigidBody<T> {
         // Rotation of a not-quite-unit intermediate quaternion: normalise for
         // the force direction only.
         let n = q.norm();
-        let qu = if n > T::zero() { UnitQuaternion::new_unchecked(*q / n) } else { UnitQuaternion::identity() };
+        let qu = if n > T::zero() {
+            UnitQuaternion::new_unchecked(*q / n)
+        } else {
+            UnitQuaternion::identity()
+        };
         let thrust_world = qu.transform_vector(&input.force_body);
         let mut acc = (thrust_world + input.force_world) / self.mass;
         acc.z -= self.gravity;
@@ -199,17 +221,30 @@ impl<T: Real> RigidBody<T> {
 
     /// One classical RK4 step of length `dt` with the input held. The result
     /// has a renormalised quaternion.
-    pub fn step_rk4(&self, s: &RigidBodyState<T>, input: &BodyInput<T>, dt: T) -> RigidBodyState<T> {
+    pub fn step_rk4(
+        &self,
+        s: &RigidBodyState<T>,
+        input: &BodyInput<T>,
+        dt: T,
+    ) -> RigidBodyState<T> {
         let half: T = lit(0.5);
         let sixth: T = lit(1.0 / 6.0);
         let two: T = lit(2.0);
-        let (p0, v0, q0, w0) = (s.position_world, s.velocity_world, *s.attitude.quaternion(), s.angular_velocity_body);
+        let (p0, v0, q0, w0) = (
+            s.position_world,
+            s.velocity_world,
+            *s.attitude.quaternion(),
+            s.angular_velocity_body,
+        );
 
         let (k1p, k1v, k1q, k1w) = self.derivative(&q0, &v0, &w0, input);
         let h = dt * half;
-        let (k2p, k2v, k2q, k2w) = self.derivative(&(q0 + k1q * h), &(v0 + k1v * h), &(w0 + k1w * h), input);
-        let (k3p, k3v, k3q, k3w) = self.derivative(&(q0 + k2q * h), &(v0 + k2v * h), &(w0 + k2w * h), input);
-        let (k4p, k4v, k4q, k4w) = self.derivative(&(q0 + k3q * dt), &(v0 + k3v * dt), &(w0 + k3w * dt), input);
+        let (k2p, k2v, k2q, k2w) =
+            self.derivative(&(q0 + k1q * h), &(v0 + k1v * h), &(w0 + k1w * h), input);
+        let (k3p, k3v, k3q, k3w) =
+            self.derivative(&(q0 + k2q * h), &(v0 + k2v * h), &(w0 + k2w * h), input);
+        let (k4p, k4v, k4q, k4w) =
+            self.derivative(&(q0 + k3q * dt), &(v0 + k3v * dt), &(w0 + k3w * dt), input);
 
         let c = dt * sixth;
         let p = p0 + (k1p + k2p * two + k3p * two + k4p) * c;
@@ -222,7 +257,12 @@ impl<T: Real> RigidBody<T> {
         } else {
             s.attitude
         };
-        RigidBodyState { position_world: p, velocity_world: v, attitude, angular_velocity_body: w }
+        RigidBodyState {
+            position_world: p,
+            velocity_world: v,
+            attitude,
+            angular_velocity_body: w,
+        }
     }
 
     /// Rotational kinetic energy ½ ωᵀ I ω, J.
@@ -233,7 +273,8 @@ impl<T: Real> RigidBody<T> {
 
     /// Angular momentum in the world frame, `R I ω`, N·m·s.
     pub fn angular_momentum_world(&self, s: &RigidBodyState<T>) -> Vector3<T> {
-        s.attitude.transform_vector(&(self.inertia * s.angular_velocity_body))
+        s.attitude
+            .transform_vector(&(self.inertia * s.angular_velocity_body))
     }
 }
 
@@ -258,8 +299,16 @@ mod tests {
         }
         let e1 = body.rotational_energy(&s);
         let h1 = body.angular_momentum_world(&s);
-        assert!(((e1 - e0) / e0).abs() < 1e-9, "energy drift {}", (e1 - e0) / e0);
-        assert!((h1 - h0).norm() / h0.norm() < 1e-8, "momentum drift {}", (h1 - h0).norm());
+        assert!(
+            ((e1 - e0) / e0).abs() < 1e-9,
+            "energy drift {}",
+            (e1 - e0) / e0
+        );
+        assert!(
+            (h1 - h0).norm() / h0.norm() < 1e-8,
+            "momentum drift {}",
+            (h1 - h0).norm()
+        );
         // It did tumble: the body rate left its initial value by far.
         assert!(max_dev > 4.0, "{max_dev}");
     }
@@ -300,7 +349,11 @@ mod tests {
         input.torque_world = Vector3::new(0.06, 0.0, 0.0);
         let s1 = body.step_rk4(&s, &input, 1e-3);
         // ω̇_y = -0.06 / 0.06 = -1 rad/s² -> after 1 ms -1e-3 rad/s.
-        assert!((s1.angular_velocity_body.y + 1e-3).abs() < 1e-9, "{}", s1.angular_velocity_body);
+        assert!(
+            (s1.angular_velocity_body.y + 1e-3).abs() < 1e-9,
+            "{}",
+            s1.angular_velocity_body
+        );
         assert!(s1.angular_velocity_body.x.abs() < 1e-9);
     }
 
@@ -310,6 +363,9 @@ mod tests {
         assert!(RigidBody::<f64>::new(1.0, 9.81, -Matrix3::identity()).is_err());
         let mut i = Matrix3::identity();
         i[(0, 1)] = 0.5;
-        assert_eq!(RigidBody::<f64>::new(1.0, 9.81, i), Err(RigidBodyError::Inertia));
+        assert_eq!(
+            RigidBody::<f64>::new(1.0, 9.81, i),
+            Err(RigidBodyError::Inertia)
+        );
     }
 }

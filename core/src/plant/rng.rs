@@ -43,7 +43,10 @@ impl Rng {
         if s == [0; 4] {
             s[0] = 1;
         }
-        Self { s, spare_normal: None }
+        Self {
+            s,
+            spare_normal: None,
+        }
     }
 
     /// An independent stream for a sub-system: seeded from this seed and a

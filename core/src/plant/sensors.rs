@@ -25,12 +25,18 @@ impl<T: Real> AccelerometerParams<T> {
     /// Assumed: 0.1 m/s² per 1 kHz sample (sensor noise ≈ 0.02 m/s² plus
     /// propeller vibration), bias (0.015, −0.010, 0.020) m/s².
     pub fn assumed() -> Self {
-        Self { noise_std: lit(0.1), bias_body: Vector3::new(lit(0.015), lit(-0.010), lit(0.020)) }
+        Self {
+            noise_std: lit(0.1),
+            bias_body: Vector3::new(lit(0.015), lit(-0.010), lit(0.020)),
+        }
     }
 
     /// No noise, no bias.
     pub fn ideal() -> Self {
-        Self { noise_std: T::zero(), bias_body: Vector3::zeros() }
+        Self {
+            noise_std: T::zero(),
+            bias_body: Vector3::zeros(),
+        }
     }
 }
 
@@ -49,14 +55,24 @@ pub struct Accelerometer<T: Real> {
 impl<T: Real> Accelerometer<T> {
     /// Draws from its own random stream.
     pub fn new(params: AccelerometerParams<T>, rng: Rng) -> Self {
-        Self { params, rng, sum: Vector3::zeros(), count: 0, last: Vector3::zeros() }
+        Self {
+            params,
+            rng,
+            sum: Vector3::zeros(),
+            count: 0,
+            last: Vector3::zeros(),
+        }
     }
 
     /// One sample of the true specific force (body frame): adds bias and
     /// noise, accumulates it for [`Accelerometer::take_mean`], returns it.
     pub fn sample(&mut self, specific_force_body: &Vector3<T>) -> Vector3<T> {
         let s: f64 = nalgebra::try_convert(self.params.noise_std).unwrap_or(0.0);
-        let n = Vector3::new(lit::<T>(self.rng.gaussian(s)), lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)));
+        let n = Vector3::new(
+            lit::<T>(self.rng.gaussian(s)),
+            lit(self.rng.gaussian(s)),
+            lit(self.rng.gaussian(s)),
+        );
         let m = specific_force_body + self.params.bias_body + n;
         self.sum += m;
         self.count = self.count.saturating_add(1);
@@ -100,7 +116,12 @@ impl<T: Real> Gyroscope<T> {
     /// One noisy sample of the body rate.
     pub fn sample(&mut self, rate_body: &Vector3<T>) -> Vector3<T> {
         let s: f64 = nalgebra::try_convert(self.noise_std).unwrap_or(0.0);
-        rate_body + Vector3::new(lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)))
+        rate_body
+            + Vector3::new(
+                lit(self.rng.gaussian(s)),
+                lit(self.rng.gaussian(s)),
+                lit(self.rng.gaussian(s)),
+            )
     }
 }
 
@@ -123,7 +144,11 @@ impl<S: Copy, const N: usize> Default for DelayLine<S, N> {
 impl<S: Copy, const N: usize> DelayLine<S, N> {
     /// Empty.
     pub const fn new() -> Self {
-        Self { slots: [None; N], head: 0, len: 0 }
+        Self {
+            slots: [None; N],
+            head: 0,
+            len: 0,
+        }
     }
 
     /// Number of pending values.
@@ -310,9 +335,18 @@ impl<T: Real, const N: usize> MotionCapture<T, N> {
     pub fn step(&mut self, step: u64, truth: &RigidBodyState<T>) {
         if step % self.period_steps == 0 {
             let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(0.0);
-            let (sp, sa, sv) =
-                (f(self.params.position_noise_m), f(self.params.attitude_noise_rad), f(self.params.velocity_noise_mps));
-            let mut g = |s: f64| Vector3::new(lit::<T>(self.rng.gaussian(s)), lit(self.rng.gaussian(s)), lit(self.rng.gaussian(s)));
+            let (sp, sa, sv) = (
+                f(self.params.position_noise_m),
+                f(self.params.attitude_noise_rad),
+                f(self.params.velocity_noise_mps),
+            );
+            let mut g = |s: f64| {
+                Vector3::new(
+                    lit::<T>(self.rng.gaussian(s)),
+                    lit(self.rng.gaussian(s)),
+                    lit(self.rng.gaussian(s)),
+                )
+            };
             let dp = g(sp);
             let da = g(sa);
             let dv = g(sv);
@@ -377,18 +411,27 @@ mod tests {
 
     #[test]
     fn mocap_is_delayed_by_its_latency() {
-        let mut m: MotionCapture<f64> = MotionCapture::new(MocapParams::assumed(), 1e-3, Rng::new(9)).unwrap();
+        let mut m: MotionCapture<f64> =
+            MotionCapture::new(MocapParams::assumed(), 1e-3, Rng::new(9)).unwrap();
         assert_eq!((m.period_steps(), m.latency_steps()), (10, 10));
         let mut s = RigidBodyState::at_rest(Vector3::zeros());
         for k in 0..=25u64 {
             s.position_world.x = k as f64; // 1 m per step, to read the stamp
             m.step(k, &s);
             let latest = m.latest().map(|x| x.captured_step);
-            let expect = if k < 10 { None } else { Some((k - 10) / 10 * 10) };
+            let expect = if k < 10 {
+                None
+            } else {
+                Some((k - 10) / 10 * 10)
+            };
             assert_eq!(latest, expect, "step {k}");
         }
         let l = m.latest().unwrap();
-        assert!((l.position_world.x - 10.0).abs() < 0.01, "mm noise: {}", l.position_world.x);
+        assert!(
+            (l.position_world.x - 10.0).abs() < 0.01,
+            "mm noise: {}",
+            l.position_world.x
+        );
     }
 
     #[test]
@@ -398,6 +441,9 @@ mod tests {
         assert!(MotionCapture::<f64>::new(p, 1e-3, Rng::new(1)).is_err());
         let mut p = MocapParams::<f64>::assumed();
         p.latency_s = 1.0;
-        assert_eq!(MotionCapture::<f64, 8>::new(p, 1e-3, Rng::new(1)), Err(SensorError::LatencyTooLong));
+        assert_eq!(
+            MotionCapture::<f64, 8>::new(p, 1e-3, Rng::new(1)),
+            Err(SensorError::LatencyTooLong)
+        );
     }
 }

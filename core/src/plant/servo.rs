@@ -112,7 +112,14 @@ pub struct Servo<T: Real> {
 impl<T: Real> Servo<T> {
     /// At rest at `angle` rad.
     pub fn new(params: ServoParams<T>, angle: T) -> Self {
-        Self { params, angle, velocity: T::zero(), integral: T::zero(), motor_torque: T::zero(), load_torque: T::zero() }
+        Self {
+            params,
+            angle,
+            velocity: T::zero(),
+            integral: T::zero(),
+            motor_torque: T::zero(),
+            load_torque: T::zero(),
+        }
     }
 
     /// The figures.
@@ -161,7 +168,11 @@ impl<T: Real> Servo<T> {
             return;
         }
         let goal = if goal.is_finite() { goal } else { self.angle };
-        let cap = if cap.is_finite() { cap.max(T::zero()) } else { T::zero() };
+        let cap = if cap.is_finite() {
+            cap.max(T::zero())
+        } else {
+            T::zero()
+        };
         let load = if load.is_finite() { load } else { T::zero() };
         let limit = cap.min(p.stall_torque);
         let e = goal - self.angle;
@@ -178,9 +189,11 @@ impl<T: Real> Servo<T> {
         let tau_m = (u - emf).max(-limit).min(limit);
         let mut tau_stop = T::zero();
         if self.angle < p.angle_min {
-            tau_stop = p.stop_stiffness * (p.angle_min - self.angle) - p.stop_damping * self.velocity.min(T::zero());
+            tau_stop = p.stop_stiffness * (p.angle_min - self.angle)
+                - p.stop_damping * self.velocity.min(T::zero());
         } else if self.angle > p.angle_max {
-            tau_stop = p.stop_stiffness * (p.angle_max - self.angle) - p.stop_damping * self.velocity.max(T::zero());
+            tau_stop = p.stop_stiffness * (p.angle_max - self.angle)
+                - p.stop_damping * self.velocity.max(T::zero());
         }
         let acc = (tau_m + load + tau_stop - p.viscous_friction * self.velocity) / p.inertia;
         let v_free = self.velocity + acc * dt;
@@ -221,11 +234,19 @@ mod tests {
         // 0.05 N·m against the 0.06 N·m cap: held, deflected by at most
         // (load ± friction) / K_P.
         let s = run(0.06, 0.05, 3.0);
-        assert!(s.angle() > 0.03 / 15.0 - 1e-9 && s.angle() < 0.05 / 15.0 + 1e-9, "{}", s.angle());
+        assert!(
+            s.angle() > 0.03 / 15.0 - 1e-9 && s.angle() < 0.05 / 15.0 + 1e-9,
+            "{}",
+            s.angle()
+        );
         assert!(s.velocity().abs() < 1e-12);
         // 0.07 N·m: above the cap but within cap + friction, still held.
         let s = run(0.06, 0.07, 3.0);
-        assert!(s.angle() < 0.01 && s.velocity().abs() < 1e-12, "{}", s.angle());
+        assert!(
+            s.angle() < 0.01 && s.velocity().abs() < 1e-12,
+            "{}",
+            s.angle()
+        );
     }
 
     #[test]
@@ -239,10 +260,18 @@ mod tests {
         // Stop spring: the 0.04 N·m excess, give or take the 0.02 N·m
         // friction, over 50 N·m/rad beyond π/2.
         let beyond = s.angle() - core::f64::consts::FRAC_PI_2;
-        assert!(beyond > 0.02 / 50.0 - 1e-6 && beyond < 0.06 / 50.0 + 1e-6, "{}", s.angle());
+        assert!(
+            beyond > 0.02 / 50.0 - 1e-6 && beyond < 0.06 / 50.0 + 1e-6,
+            "{}",
+            s.angle()
+        );
         // The stiff cap (0.28 N·m) holds the same load.
         let s = run(0.28, 0.10, 3.0);
-        assert!(s.angle() > 0.08 / 15.0 - 1e-9 && s.angle() < 0.10 / 15.0 + 1e-9, "{}", s.angle());
+        assert!(
+            s.angle() > 0.08 / 15.0 - 1e-9 && s.angle() < 0.10 / 15.0 + 1e-9,
+            "{}",
+            s.angle()
+        );
     }
 
     #[test]

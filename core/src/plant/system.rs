@@ -27,7 +27,8 @@ use super::quadrotor::{MixerSaturation, Quadrotor, QuadrotorError, QuadrotorPara
 use super::rigid_body::{BodyInput, RigidBody, RigidBodyState};
 use super::rng::Rng;
 use super::sensors::{
-    Accelerometer, AccelerometerParams, Gyroscope, MocapParams, MocapSample, MotionCapture, SensorError,
+    Accelerometer, AccelerometerParams, Gyroscope, MocapParams, MocapSample, MotionCapture,
+    SensorError,
 };
 use super::servo::{Servo, ServoParams};
 use crate::controller::{BaseState, Measurements};
@@ -144,9 +145,30 @@ impl<T: Real> ArmStops<T> {
         };
         let t = self.tilt_max_rad;
         Vector3::new(
-            one(pose.z_e, self.z_range_m.0, self.z_range_m.1, self.z_stiffness, self.z_damping, rate.x),
-            one(pose.theta_e, -t, t, self.tilt_stiffness, self.tilt_damping, rate.y),
-            one(pose.psi_e, -t, t, self.tilt_stiffness, self.tilt_damping, rate.z),
+            one(
+                pose.z_e,
+                self.z_range_m.0,
+                self.z_range_m.1,
+                self.z_stiffness,
+                self.z_damping,
+                rate.x,
+            ),
+            one(
+                pose.theta_e,
+                -t,
+                t,
+                self.tilt_stiffness,
+                self.tilt_damping,
+                rate.y,
+            ),
+            one(
+                pose.psi_e,
+                -t,
+                t,
+                self.tilt_stiffness,
+                self.tilt_damping,
+                rate.z,
+            ),
         )
     }
 }
@@ -207,8 +229,18 @@ pub struct InnerCommand<T: Real> {
 
 impl<T: Real> InnerCommand<T> {
     /// From thrust, Z-Y-X attitude setpoint (φ, θ, ψ), servo goals and caps.
-    pub fn new(thrust_n: T, attitude_rpy: [T; 3], servo_angles_rad: [T; 3], torque_caps_nm: [T; 3]) -> Self {
-        Self { thrust_n, attitude: quaternion_from_rpy(&attitude_rpy), servo_angles_rad, torque_caps_nm }
+    pub fn new(
+        thrust_n: T,
+        attitude_rpy: [T; 3],
+        servo_angles_rad: [T; 3],
+        torque_caps_nm: [T; 3],
+    ) -> Self {
+        Self {
+            thrust_n,
+            attitude: quaternion_from_rpy(&attitude_rpy),
+            servo_angles_rad,
+            torque_caps_nm,
+        }
     }
 }
 
@@ -293,7 +325,10 @@ impl<T: Real> Plant<T> {
             return Err(PlantError::Parameter("gyro_noise_std"));
         }
         let a = &config.accelerometer;
-        if !(a.noise_std.is_finite() && a.noise_std >= T::zero() && a.bias_body.iter().all(|v| v.is_finite())) {
+        if !(a.noise_std.is_finite()
+            && a.noise_std >= T::zero()
+            && a.bias_body.iter().all(|v| v.is_finite()))
+        {
             return Err(PlantError::Parameter("accelerometer"));
         }
         let dt = T::one() / rate;
@@ -371,11 +406,20 @@ impl<T: Real> Plant<T> {
     /// time at 0, integrators and sensors cleared (the random streams keep
     /// going), no contact memory. The mocap and IMU start with the exact
     /// state.
-    pub fn reset_hover(&mut self, position_world: Vector3<T>, yaw: T, arm_pose: &ArmPose<T>) -> Result<(), PlantError> {
+    pub fn reset_hover(
+        &mut self,
+        position_world: Vector3<T>,
+        yaw: T,
+        arm_pose: &ArmPose<T>,
+    ) -> Result<(), PlantError> {
         if !(position_world.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
             return Err(PlantError::Parameter("position_world/yaw"));
         }
-        let ik = self.config.geometry.inverse(arm_pose).map_err(|_| PlantError::ArmPose)?;
+        let ik = self
+            .config
+            .geometry
+            .inverse(arm_pose)
+            .map_err(|_| PlantError::ArmPose)?;
         self.step = 0;
         self.state = RigidBodyState {
             position_world,
@@ -409,7 +453,8 @@ impl<T: Real> Plant<T> {
         // Seed the sensors with the exact initial state.
         let g = self.config.body.gravity();
         let _ = self.accelerometer.take_mean();
-        self.accelerometer.sample(&Vector3::new(T::zero(), T::zero(), g));
+        self.accelerometer
+            .sample(&Vector3::new(T::zero(), T::zero(), g));
         self.last_gyro = self.gyro.sample(&Vector3::zeros());
         self.mocap.step(0, &self.state);
         self.initial_sample = MocapSample {
@@ -470,7 +515,11 @@ impl<T: Real> Plant<T> {
     pub fn add_plane(&mut self, plane: Plane<T>) -> Result<usize, PlantError> {
         for (i, slot) in self.planes.iter_mut().enumerate() {
             if slot.is_none() {
-                *slot = Some(PlaneSlot { plane, state: ContactState::default(), last: ContactForce::none() });
+                *slot = Some(PlaneSlot {
+                    plane,
+                    state: ContactState::default(),
+                    last: ContactForce::none(),
+                });
                 return Ok(i);
             }
         }
@@ -484,12 +533,18 @@ impl<T: Real> Plant<T> {
 
     /// The plane in slot `i` with its contact memory and last result.
     pub fn plane(&self, i: usize) -> Option<(&Plane<T>, &ContactState<T>, &ContactForce<T>)> {
-        self.planes.get(i).and_then(|s| s.as_ref()).map(|s| (&s.plane, &s.state, &s.last))
+        self.planes
+            .get(i)
+            .and_then(|s| s.as_ref())
+            .map(|s| (&s.plane, &s.state, &s.last))
     }
 
     /// Mutable access to the plane in slot `i` (e.g. to change its magnet).
     pub fn plane_mut(&mut self, i: usize) -> Option<&mut Plane<T>> {
-        self.planes.get_mut(i).and_then(|s| s.as_mut()).map(|s| &mut s.plane)
+        self.planes
+            .get_mut(i)
+            .and_then(|s| s.as_mut())
+            .map(|s| &mut s.plane)
     }
 
     /// The servos.
@@ -499,17 +554,29 @@ impl<T: Real> Plant<T> {
 
     /// Servo angles, rad.
     pub fn servo_angles_rad(&self) -> [T; 3] {
-        [self.servos[0].angle(), self.servos[1].angle(), self.servos[2].angle()]
+        [
+            self.servos[0].angle(),
+            self.servos[1].angle(),
+            self.servos[2].angle(),
+        ]
     }
 
     /// Servo motor torques of the last step (present current), N·m.
     pub fn servo_motor_torques_nm(&self) -> [T; 3] {
-        [self.servos[0].motor_torque(), self.servos[1].motor_torque(), self.servos[2].motor_torque()]
+        [
+            self.servos[0].motor_torque(),
+            self.servos[1].motor_torque(),
+            self.servos[2].motor_torque(),
+        ]
     }
 
     /// Servo load torques (tip force through `J⁻ᵀ`) of the last step, N·m.
     pub fn servo_load_torques_nm(&self) -> [T; 3] {
-        [self.servos[0].load_torque(), self.servos[1].load_torque(), self.servos[2].load_torque()]
+        [
+            self.servos[0].load_torque(),
+            self.servos[1].load_torque(),
+            self.servos[2].load_torque(),
+        ]
     }
 
     /// Torque caps of the last step, N·m.
@@ -692,7 +759,10 @@ impl<T: Real> Plant<T> {
     /// Whether the tip can reach any plane from where the arm is mounted.
     fn near_a_plane(&self) -> bool {
         let (o, _) = self.mount();
-        self.planes.iter().flatten().any(|s| s.plane.signed_distance(&o) < self.reach_m)
+        self.planes
+            .iter()
+            .flatten()
+            .any(|s| s.plane.signed_distance(&o) < self.reach_m)
     }
 
     /// Advances the plant by one inner step under `cmd`.
@@ -703,7 +773,8 @@ impl<T: Real> Plant<T> {
 
         // Disturbances at t; a string at the tool tip acts like a contact.
         let (f_d, tau_d) = self.disturbance.at(t);
-        let string_at_tip = self.disturbance.force_point == ForcePoint::ToolTip && f_d != Vector3::zeros();
+        let string_at_tip =
+            self.disturbance.force_point == ForcePoint::ToolTip && f_d != Vector3::zeros();
 
         // 1-2. Arm pose, tip, contact.
         let mut tip_force = Vector3::zeros();
@@ -720,7 +791,10 @@ impl<T: Real> Plant<T> {
             self.refresh_arm();
             self.tip_manipulator_step = Some(self.step);
             let (_, r_wm) = self.mount();
-            let omega_world = self.state.attitude.transform_vector(&self.state.angular_velocity_body);
+            let omega_world = self
+                .state
+                .attitude
+                .transform_vector(&self.state.angular_velocity_body);
             let arm_rate = match prev_step {
                 Some(k) if k + 1 == self.step => {
                     pose_rate = Some((self.arm_pose.to_vector() - prev_pose.to_vector()) / dt);
@@ -732,7 +806,9 @@ impl<T: Real> Plant<T> {
                 + omega_world.cross(&(self.tip_world - self.state.position_world))
                 + r_wm * arm_rate;
             let (tip, vel) = (self.tip_world, self.tip_velocity_world);
-            let axis = r_wm * g.end_effector_rotation_manipulator(&self.arm_pose).column(2);
+            let axis = r_wm
+                * g.end_effector_rotation_manipulator(&self.arm_pose)
+                    .column(2);
             let axis_rate = match prev_step {
                 Some(k) if k + 1 == self.step => (axis - prev_axis) / dt,
                 _ => omega_world.cross(&axis),
@@ -740,7 +816,9 @@ impl<T: Real> Plant<T> {
             self.tool_axis_world = axis;
             for slot in self.planes.iter_mut().flatten() {
                 slot.last = slot.plane.contact(&mut slot.state, &tip, &vel);
-                slot.last.moment_world = slot.plane.plate_moment(&slot.state, &slot.last, &axis, &axis_rate);
+                slot.last.moment_world =
+                    slot.plane
+                        .plate_moment(&slot.state, &slot.last, &axis, &axis_rate);
                 tip_force += slot.last.force_world;
                 moment += slot.last.moment_world;
             }
@@ -753,13 +831,19 @@ impl<T: Real> Plant<T> {
         }
         self.tip_force_world = tip_force;
         self.contact_moment_world = moment;
-        let tip_load = if string_at_tip { tip_force + f_d } else { tip_force };
+        let tip_load = if string_at_tip {
+            tip_force + f_d
+        } else {
+            tip_force
+        };
 
         // 3. Servos against the tip load and the arm's stops (τ = J⁻ᵀ F at
         // the present pose).
         let mut load = [T::zero(); 3];
         let stop = if self.arm_fresh {
-            self.config.arm_stops.force(&self.arm_pose, &pose_rate.unwrap_or_else(Vector3::zeros))
+            self.config
+                .arm_stops
+                .force(&self.arm_pose, &pose_rate.unwrap_or_else(Vector3::zeros))
         } else {
             Vector3::zeros()
         };
@@ -782,7 +866,11 @@ impl<T: Real> Plant<T> {
         }
         for i in 0..3 {
             self.servos[i].step(cmd.servo_angles_rad[i], cmd.torque_caps_nm[i], load[i], dt);
-            let cap = if cmd.torque_caps_nm[i].is_finite() { cmd.torque_caps_nm[i].max(T::zero()) } else { T::zero() };
+            let cap = if cmd.torque_caps_nm[i].is_finite() {
+                cmd.torque_caps_nm[i].max(T::zero())
+            } else {
+                T::zero()
+            };
             self.caps[i] = cap;
             let over = self.servos[i].motor_torque().abs() - cap;
             if over > self.torque_over_cap_max {
@@ -798,7 +886,9 @@ impl<T: Real> Plant<T> {
 
         // 4. Inner loop, mixer, rotors.
         self.last_gyro = self.gyro.sample(&self.state.angular_velocity_body);
-        let torque_sp = self.attitude.update(&self.state.attitude, &self.last_gyro, &cmd.attitude, dt);
+        let torque_sp =
+            self.attitude
+                .update(&self.state.attitude, &self.last_gyro, &cmd.attitude, dt);
         let (f_cmd, sat) = self.quad.mix(cmd.thrust_n, &torque_sp);
         if sat != MixerSaturation::default() {
             self.diagnostics.mixer_saturations += 1;

@@ -1,0 +1,293 @@
+//! The paper's behaviour (section V), asserted on the closed-loop scenarios
+//! with the paper's registered controllers; the gains come from each
+//! controller's own configuration, not from constants here.
+
+use apm_benches::cli_control::ControllerArgs;
+use apm_benches::cli_scenario::{self, ScenarioArgs};
+use apm_benches::registry::{self, Compliance};
+use apm_benches::scenarios::{self, Outcome, ScenarioOptions};
+
+fn run(scenario: &str, controller: &str, options: ScenarioOptions) -> Outcome {
+    let sc = scenarios::find(scenario).unwrap();
+    let entry =
+        registry::find(controller).unwrap_or_else(|| panic!("{controller} is not registered"));
+    sc.run(entry, &options)
+        .unwrap_or_else(|e| panic!("{scenario} / {controller}: {e}"))
+}
+
+fn metric(o: &Outcome, name: &str) -> f64 {
+    o.metric(name)
+        .unwrap_or_else(|| panic!("{} has no metric {name}", o.scenario))
+}
+
+/// A number from the controller's effective TOML, e.g.
+/// `translational_admittance.params.stiffness[1]`.
+fn config_value(controller: &str, path: &[&str], index: Option<(usize, Option<usize>)>) -> f64 {
+    let text = registry::find(controller)
+        .unwrap()
+        .default_config_toml()
+        .unwrap();
+    let mut v: toml::Value = text.parse::<toml::Table>().unwrap().into();
+    for key in path {
+        v = v
+            .get(*key)
+            .unwrap_or_else(|| panic!("{controller}: no {key}"))
+            .clone();
+    }
+    if let Some((i, j)) = index {
+        v = v.get(i).unwrap().clone();
+        if let Some(j) = j {
+            v = v.get(j).unwrap().clone();
+        }
+    }
+    v.as_float().unwrap()
+}
+
+fn seed(s: u64) -> ScenarioOptions {
+    ScenarioOptions {
+        seed: s,
+        ..ScenarioOptions::default()
+    }
+}
+
+#[test]
+fn string_pull_reference_shift_is_force_over_kv_and_the_base_adds_the_pds_compliance() {
+    let mut shifts = Vec::new();
+    for controller in ["paper-compliant", "paper-soft"] {
+        let o = run("string-pull", controller, seed(1));
+        let f = metric(&o, "applied_force_y_n");
+        let kv = config_value(
+            controller,
+            &["translational_admittance", "params", "stiffness"],
+            Some((1, None)),
+        );
+        let kp = config_value(controller, &["position_pd", "kp"], Some((1, Some(1))));
+        let shift = metric(&o, "steady_reference_shift_y_m");
+        assert!(
+            (shift - f / kv).abs() < 0.1 * f / kv,
+            "{controller}: p_r - p_d = {shift}, F/K_v = {}",
+            f / kv
+        );
+        // Eq. 9 has no force feed-forward: the base sits F/K_p + F/K_v out.
+        let disp = metric(&o, "steady_displacement_y_m");
+        let series = f / kp + f / kv;
+        assert!(
+            (disp - series).abs() < 0.1 * series,
+            "{controller}: y - y_d = {disp}, F/K_p + F/K_v = {series}"
+        );
+        assert!(
+            metric(&o, "max_abs_displacement_x_m") < 0.03
+                && metric(&o, "max_abs_displacement_z_m") < 0.03
+        );
+        shifts.push(shift);
+    }
+    let ratio = shifts[1] / shifts[0];
+    assert!((ratio - 5.0).abs() < 0.5, "K_v 5 vs 25 shift ratio {ratio}");
+}
+
+#[test]
+fn yaw_pull_smaller_k_turns_further() {
+    let k50 = run("yaw-pull", "paper-yaw-k50", seed(1));
+    let k25 = run("yaw-pull", "paper-yaw-k25", seed(1));
+    let (d50, d25) = (
+        metric(&k50, "steady_yaw_deflection_rad"),
+        metric(&k25, "steady_yaw_deflection_rad"),
+    );
+    assert!(d25 > d50 && d50 > 0.0, "K 25: {d25} rad, K 50: {d50} rad");
+    // The admittance's own output is τ̃ / K.
+    let (s50, s25) = (
+        metric(&k50, "steady_reference_yaw_shift_rad"),
+        metric(&k25, "steady_reference_yaw_shift_rad"),
+    );
+    let t = metric(&k25, "steady_torque_estimate_z_nm");
+    assert!(
+        (s25 - t / 25.0).abs() < 0.1 * t / 25.0,
+        "{s25} vs {}",
+        t / 25.0
+    );
+    assert!((s25 / s50 - 2.0).abs() < 0.2, "{s25} / {s50}");
+}
+
+#[test]
+fn yaw_shaping_reference_follows_the_yaw() {
+    let o = run("yaw-shaping", "paper-yaw-shaping", seed(1));
+    let k = config_value(
+        "paper-yaw-shaping",
+        &["yaw_shaping", "params", "stiffness"],
+        None,
+    );
+    let ratio = metric(&o, "reference_to_yaw_ratio");
+    assert!(
+        (ratio - 1.0 / k).abs() < 0.15 / k,
+        "ψ_r / ψ = {ratio}, 1/K_ψ = {}",
+        1.0 / k
+    );
+    let plain = run("yaw-shaping", "paper-stiff", seed(1));
+    assert!(
+        metric(&o, "steady_yaw_rad") > 1.5 * metric(&plain, "steady_yaw_rad"),
+        "shaping gives way"
+    );
+}
+
+#[test]
+fn wall_orders_as_fig_9_and_servos_respect_their_caps() {
+    let x = |controller: &str, arm: Compliance| {
+        let o = run(
+            "wall",
+            controller,
+            ScenarioOptions {
+                arm: Some(arm),
+                ..seed(1)
+            },
+        );
+        assert!(
+            metric(&o, "contact_fraction") > 0.99,
+            "{controller} {arm:?}: lost contact"
+        );
+        assert!(
+            metric(&o, "max_servo_torque_over_cap_nm") <= 1e-12,
+            "{controller} {arm:?}: over the cap"
+        );
+        metric(&o, "contact_x_minus_xd_m").abs()
+    };
+    let (bs_ms, bs_mc) = (
+        x("paper-stiff", Compliance::Stiff),
+        x("paper-stiff", Compliance::Compliant),
+    );
+    let (bc_ms, bc_mc) = (
+        x("paper-compliant", Compliance::Stiff),
+        x("paper-compliant", Compliance::Compliant),
+    );
+    assert!(
+        bs_ms < bc_ms && bs_mc < bc_mc,
+        "stiff base closer: {bs_ms} < {bc_ms}, {bs_mc} < {bc_mc}"
+    );
+    assert!(
+        bs_mc < bs_ms && bc_mc < bc_ms,
+        "compliant arm closer: {bs_mc} < {bs_ms}, {bc_mc} < {bc_ms}"
+    );
+    // The same through --base on one controller.
+    let via_option = run(
+        "wall",
+        "paper-compliant",
+        ScenarioOptions {
+            base: Some(Compliance::Stiff),
+            arm: Some(Compliance::Compliant),
+            ..seed(1)
+        },
+    );
+    assert_eq!(
+        metric(&via_option, "contact_x_minus_xd_m").abs().to_bits(),
+        bs_mc.to_bits()
+    );
+}
+
+#[test]
+fn angled_wall_turns_less_than_the_wall_and_further_with_a_lower_k_psi() {
+    let yaw = |k: f64| {
+        let o = run(
+            "angled-wall",
+            "paper-yaw-shaping",
+            ScenarioOptions {
+                yaw_shaping_stiffness: Some(k),
+                ..seed(1)
+            },
+        );
+        metric(&o, "steady_yaw_rad")
+    };
+    let wall = 15f64.to_radians();
+    let (soft, stiff) = (yaw(1.2), yaw(3.0));
+    assert!(soft.abs() < wall && stiff.abs() < wall);
+    assert!(
+        soft.abs() > stiff.abs(),
+        "K_ψ 1.2: {soft} rad, K_ψ 3: {stiff} rad"
+    );
+}
+
+/// Fig. 10 shows the base turning *towards* the wall (≈ +6° of 15°). This
+/// plant turns it slightly away: the wall's normal force, acting ≈0.455 m
+/// ahead of the CoM, turns the nose away from the surface normal, and the
+/// magnetic plate's aligning moment (bounded by ρ (f_n + F_mag)) does not
+/// overcome it. Kept as a known gap; see the report.
+#[test]
+#[ignore = "known gap: the simulated base turns slightly away from the angled wall (fig. 10 turns towards it)"]
+fn angled_wall_turns_towards_the_wall() {
+    let o = run("angled-wall", "paper-yaw-shaping", seed(1));
+    let y = metric(&o, "steady_yaw_rad");
+    assert!(y > 0.0 && y < 15f64.to_radians(), "{y}");
+}
+
+#[test]
+fn same_seed_same_metrics_bit_for_bit() {
+    for (scenario, controller) in [("string-pull", "paper-compliant"), ("wall", "paper-stiff")] {
+        let a = run(scenario, controller, seed(9));
+        let b = run(scenario, controller, seed(9));
+        let bits = |o: &Outcome| {
+            o.metrics
+                .iter()
+                .map(|(n, v)| (*n, v.to_bits()))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&a), bits(&b), "{scenario} / {controller}");
+        let c = run(scenario, controller, seed(10));
+        assert_ne!(bits(&a), bits(&c), "{scenario}: the seed changes the noise");
+    }
+}
+
+#[test]
+fn scenario_json_has_the_contract_fields() {
+    let args = ScenarioArgs {
+        name: "string-pull".into(),
+        controller: ControllerArgs {
+            controller: "paper-compliant".into(),
+            ..ControllerArgs::default()
+        },
+        k_psi: None,
+        seed: 4,
+        json: true,
+        out: None,
+    };
+    let mut out = Vec::new();
+    cli_scenario::scenario(&args, &mut out).unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(v["scenario"], "string-pull");
+    assert_eq!(v["controller"], "paper-compliant");
+    assert_eq!(v["seed"], 4);
+    for k in [
+        "applied_force_y_n",
+        "steady_displacement_y_m",
+        "steady_reference_shift_y_m",
+        "steady_force_estimate_y_n",
+        "max_abs_displacement_x_m",
+        "max_abs_displacement_z_m",
+    ] {
+        assert!(v["metrics"][k].is_number(), "{k} missing");
+    }
+    // Unknown names are bad input (exit status 2).
+    let bad = ScenarioArgs {
+        name: "nope".into(),
+        ..args
+    };
+    assert_eq!(
+        cli_scenario::scenario(&bad, &mut Vec::new())
+            .unwrap_err()
+            .exit_code(),
+        2
+    );
+}
+
+#[test]
+fn every_scenario_runs_for_every_registered_controller_or_says_why_not() {
+    // Short of a full reproduce: the cheapest scenario for everyone.
+    let sc = scenarios::find("yaw-shaping").unwrap();
+    for entry in registry::all() {
+        match sc.run(entry, &seed(1)) {
+            Ok(o) => assert!(
+                o.metrics.iter().all(|(_, v)| !v.is_infinite()),
+                "{}",
+                entry.name
+            ),
+            Err(e) => assert!(e.is_unsupported(), "{}: {e}", entry.name),
+        }
+    }
+}
