@@ -4,13 +4,19 @@
 //! report, the `apm` command-line tool (`src/bin/apm.rs`, one clap
 //! subcommand per library function) and the criterion benches.
 //!
+//! - [`registry`]: every controller, in one list (`apm list`).
+//! - [`cli_control`]: `apm config`, `apm step`, `apm bench-step`.
 //! - [`cli_kinematics`]: `apm ik`, `apm fk`, `apm workspace`, `apm list`.
+//! - [`cli_scenario`]: `apm scenario`, `apm reproduce`.
+//! - [`scenarios`], [`sim`], [`report`]: the experiments, the closed loop
+//!   around `apm_core::plant`, and `report.md`.
 //! - [`plot`]: line charts and heat maps on plotters with an embedded font.
-pub mod registry;
+
 pub mod cli_control;
+pub mod cli_kinematics;
+pub mod cli_scenario;
+pub mod plot;
+pub mod registry;
+pub mod report;
 pub mod scenarios;
 pub mod sim;
-pub mod cli_kinematics;
-pub mod plot;
-pub mod report;
-pub mod cli_scenario;
