@@ -90,7 +90,7 @@ pub fn scenario_section() -> ListSection {
         title: "scenarios".into(),
         items: scenarios::all()
             .iter()
-            .map(|s| (s.name.to_string(), format!("{} ({})", s.summary, s.figure)))
+            .map(|s| (s.name.to_string(), s.summary.to_string()))
             .collect(),
     }
 }

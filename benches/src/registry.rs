@@ -230,6 +230,28 @@ fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
 }
 
+/// The QP controllers: the config embeds a [`PaperConfig`] (the paper-level
+/// options apply to it) and names its solver, which must be the entry's.
+fn qp_with(name: &'static str, o: &BuildOptions, default: apm_qp_admittance::QpConfig) -> Result<Built, BuildError> {
+    let mut config = parse_config(o, default)?;
+    config.paper = apply_paper_options(config.paper, o);
+    if config.solver.name() != default.solver.name() {
+        return Err(BuildError::Invalid(format!(
+            "controller '{name}' runs {}, but the configuration names solver '{}'",
+            default.solver.name(),
+            config.solver.name()
+        )));
+    }
+    let controller = apm_qp_admittance::QpController::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+}
+fn qp_clarabel(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    qp_with(name, o, apm_qp_admittance::QpConfig::clarabel(PaperConfig::compliant()))
+}
+fn qp_osqp(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
+    qp_with(name, o, apm_qp_admittance::QpConfig::osqp(PaperConfig::compliant()))
+}
+
 /// The registry. Order is the order of `apm list` and of the report's rows.
 pub static ENTRIES: &[Entry] = &[
     Entry {
@@ -267,6 +289,18 @@ pub static ENTRIES: &[Entry] = &[
         summary: "paper's yaw state shaping, eq. 12, K_psi=1.5 (figs. 8, 10)",
         family: "paper",
         build: paper_yaw_shaping,
+    },
+    Entry {
+        name: "qp-clarabel",
+        summary: "paper-compliant plus a convex program per step (Clarabel, exact cones): arm box, rate, servo range and torque caps, thrust limits",
+        family: "qp",
+        build: qp_clarabel,
+    },
+    Entry {
+        name: "qp-osqp",
+        summary: "paper-compliant plus the same program with polyhedral thrust cones (OSQP, warm-started)",
+        family: "qp",
+        build: qp_osqp,
     },
     Entry {
         name: "px4-cascade",

@@ -412,32 +412,42 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         .flatten()
         .collect();
     let wall_s = start.elapsed().as_secs_f64();
-    // Plots: one chart per scenario signal, every run a line.
+    // Plots: per scenario signal, the paper's controllers on one chart and
+    // the others (QP variants, baselines) on a second, every run a line.
     let mut plot_files: Vec<(&'static str, String)> = Vec::new();
     for sc in scenarios::all() {
         for (k, sig) in signals(sc.name).iter().enumerate() {
-            let mut lines: Vec<(String, &[(f64, f64)])> = Vec::new();
-            for (job, done) in jobs.iter().zip(&results) {
-                if job.scenario.name != sc.name {
+            for paper in [true, false] {
+                let mut lines: Vec<(String, &[(f64, f64)])> = Vec::new();
+                for (job, done) in jobs.iter().zip(&results) {
+                    if job.scenario.name != sc.name || (job.entry.family == "paper") != paper {
+                        continue;
+                    }
+                    if let (Ok(o), Some(p)) = (&done.outcome, done.plots.get(k)) {
+                        lines.push((row_label(o), p.as_slice()));
+                    }
+                }
+                if lines.is_empty() {
                     continue;
                 }
-                if let (Ok(o), Some(p)) = (&done.outcome, done.plots.get(k)) {
-                    lines.push((row_label(o), p.as_slice()));
+                let mut name = String::from(sc.name);
+                if !sig.file.is_empty() {
+                    name.push('-');
+                    name.push_str(sig.file);
                 }
+                let title = if paper {
+                    format!("{} (paper's controllers)", sig.title)
+                } else {
+                    name.push_str("-others");
+                    format!("{} (other controllers)", sig.title)
+                };
+                name.push_str(".png");
+                let path = out.join(&name);
+                let refs: Vec<(&str, &[(f64, f64)])> =
+                    lines.iter().map(|(n, d)| (n.as_str(), *d)).collect();
+                plot::line_chart(&path, &title, "t [s]", sig.y_label, &refs)?;
+                plot_files.push((sc.name, name));
             }
-            if lines.is_empty() {
-                continue;
-            }
-            let name = if sig.file.is_empty() {
-                format!("{}.png", sc.name)
-            } else {
-                format!("{}-{}.png", sc.name, sig.file)
-            };
-            let path = out.join(&name);
-            let refs: Vec<(&str, &[(f64, f64)])> =
-                lines.iter().map(|(n, d)| (n.as_str(), *d)).collect();
-            plot::line_chart(&path, sig.title, "t [s]", sig.y_label, &refs)?;
-            plot_files.push((sc.name, name));
         }
     }
     let skipped = results.iter().filter(|d| d.skipped).count();
@@ -665,17 +675,23 @@ fn render(
     }
     // Real-time factors.
     let _ = writeln!(s, "## Simulation speed\n");
-    let _ = writeln!(s, "Simulated seconds per wall-clock second, per controller, summed over its runs ({} threads sharing the machine).\n", options.jobs);
     let _ = writeln!(
         s,
-        "| controller | simulated s | wall s | real-time factor |\n|---|---:|---:|---:|"
+        "Simulated seconds per second, per controller, summed over its runs: per CPU second of the simulating thread \
+         (the single-thread real-time factor, insensitive to other load) and per wall-clock second ({} threads sharing the machine).\n",
+        options.jobs
+    );
+    let _ = writeln!(
+        s,
+        "| controller | simulated s | CPU s | real-time factor (CPU) | wall s | real-time factor (wall) |\n|---|---:|---:|---:|---:|---:|"
     );
     for e in registry::all() {
-        let (mut sim, mut wall) = (0.0, 0.0);
+        let (mut sim, mut cpu, mut wall) = (0.0, 0.0, 0.0);
         for d in results {
             if let Ok(o) = &d.outcome {
                 if o.controller == e.name {
                     sim += o.sim_s;
+                    cpu += o.cpu_s;
                     wall += o.wall_s;
                 }
             }
@@ -683,9 +699,11 @@ fn render(
         if sim > 0.0 {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} |",
                 e.name,
                 fmt_num(sim),
+                fmt_num(cpu),
+                fmt_num(sim / cpu),
                 fmt_num(wall),
                 fmt_num(sim / wall)
             );

@@ -17,6 +17,9 @@ pub struct Run {
     pub sim_s: f64,
     /// Wall-clock time, s.
     pub wall_s: f64,
+    /// CPU time of the simulating thread, s (Linux `/proc/thread-self`;
+    /// the wall time elsewhere).
+    pub cpu_s: f64,
     /// Quiet plant failures (FK, torque map, mixer saturation).
     pub diagnostics: apm_core::plant::PlantDiagnostics,
 }
@@ -30,6 +33,14 @@ impl Run {
             f64::INFINITY
         }
     }
+}
+
+/// CPU time consumed by the calling thread, s, where the OS tells
+/// (`/proc/thread-self/schedstat` on Linux), else `None`.
+pub fn thread_cpu_s() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
 }
 
 /// Why a simulation failed.
@@ -65,6 +76,7 @@ where
     let steps = (duration_s / cl.outer_dt() - 1e-9).ceil().max(0.0) as usize;
     let mut records = Vec::with_capacity(steps);
     controller.reset();
+    let cpu0 = thread_cpu_s();
     let start = Instant::now();
     for _ in 0..steps {
         let t = cl.time_s();
@@ -74,10 +86,15 @@ where
         records.push(rec);
     }
     let wall_s = start.elapsed().as_secs_f64();
+    let cpu_s = match (cpu0, thread_cpu_s()) {
+        (Some(a), Some(b)) if b > a => b - a,
+        _ => wall_s,
+    };
     Ok(Run {
         records,
         sim_s: cl.time_s(),
         wall_s,
+        cpu_s,
         diagnostics: cl.plant().diagnostics(),
     })
 }

@@ -137,12 +137,20 @@ pub struct QpConfig {
 impl QpConfig {
     /// Clarabel with exact cones over `paper`.
     pub fn clarabel(paper: PaperConfig<f64>) -> Self {
-        Self { program: ProgramConfig::for_paper(&paper), paper, solver: SolverConfig::Clarabel(Default::default()) }
+        Self {
+            program: ProgramConfig::for_paper(&paper),
+            paper,
+            solver: SolverConfig::Clarabel(Default::default()),
+        }
     }
 
     /// OSQP with polyhedral cones over `paper`.
     pub fn osqp(paper: PaperConfig<f64>) -> Self {
-        Self { program: ProgramConfig::for_paper(&paper), paper, solver: SolverConfig::Osqp(Default::default()) }
+        Self {
+            program: ProgramConfig::for_paper(&paper),
+            paper,
+            solver: SolverConfig::Osqp(Default::default()),
+        }
     }
 
     /// Checks everything that can be checked at set-up (see
@@ -151,16 +159,32 @@ impl QpConfig {
     pub fn validate(&self) -> Result<(ProgramSpec, LinearisationBounds), QpConfigError> {
         let p = &self.program;
         let c = &self.paper;
-        let geometry = Geometry::new(c.manipulator.geometry).map_err(|e| QpConfigError::Geometry(e.to_string()))?;
+        let geometry = Geometry::new(c.manipulator.geometry)
+            .map_err(|e| QpConfigError::Geometry(e.to_string()))?;
         apm_core::paper::PaperController::new(*c).map_err(QpConfigError::Paper)?;
         check_weight("thrust_weight", &p.thrust_weight)?;
         check_weight("pose_weight", &p.pose_weight)?;
         p.thrust.validate().map_err(QpConfigError::ThrustLimits)?;
         let t = &c.thrust;
         for (field, qp, paper, ok) in [
-            ("min_thrust_n", p.thrust.min_thrust_n, t.min_thrust_n, p.thrust.min_thrust_n >= t.min_thrust_n),
-            ("max_thrust_n", p.thrust.max_thrust_n, t.max_thrust_n, p.thrust.max_thrust_n <= t.max_thrust_n),
-            ("max_tilt_rad", p.thrust.max_tilt_rad, t.max_tilt_rad, p.thrust.max_tilt_rad <= t.max_tilt_rad),
+            (
+                "min_thrust_n",
+                p.thrust.min_thrust_n,
+                t.min_thrust_n,
+                p.thrust.min_thrust_n >= t.min_thrust_n,
+            ),
+            (
+                "max_thrust_n",
+                p.thrust.max_thrust_n,
+                t.max_thrust_n,
+                p.thrust.max_thrust_n <= t.max_thrust_n,
+            ),
+            (
+                "max_tilt_rad",
+                p.thrust.max_tilt_rad,
+                t.max_tilt_rad,
+                p.thrust.max_tilt_rad <= t.max_tilt_rad,
+            ),
         ] {
             if !ok {
                 return Err(QpConfigError::ThrustOutsideDecomposition { field, qp, paper });
@@ -168,13 +192,22 @@ impl QpConfig {
         }
         let w = &p.workspace;
         if !(w.z_min.is_finite() && w.z_max.is_finite() && w.z_min < w.z_max) {
-            return Err(QpConfigError::Workspace { field: "z_max", value: w.z_max });
+            return Err(QpConfigError::Workspace {
+                field: "z_max",
+                value: w.z_max,
+            });
         }
         if !(w.tilt_max > 0.0 && w.tilt_max < core::f64::consts::FRAC_PI_2) {
-            return Err(QpConfigError::Workspace { field: "tilt_max", value: w.tilt_max });
+            return Err(QpConfigError::Workspace {
+                field: "tilt_max",
+                value: w.tilt_max,
+            });
         }
         if !(p.workspace_grid >= 2 && p.workspace_grid <= 101) {
-            return Err(QpConfigError::Count { field: "workspace_grid", value: p.workspace_grid });
+            return Err(QpConfigError::Count {
+                field: "workspace_grid",
+                value: p.workspace_grid,
+            });
         }
         let summary = analyse(&geometry, &Grid::cube(p.workspace_grid, *w));
         if summary.crosses_singularity || summary.reachable == 0 {
@@ -186,11 +219,16 @@ impl QpConfig {
         }
         let cond = summary.max_condition.unwrap_or(f64::INFINITY);
         if !(cond <= geometry.max_condition()) {
-            return Err(QpConfigError::IllConditionedWorkspace { condition: cond, limit: geometry.max_condition() });
+            return Err(QpConfigError::IllConditionedWorkspace {
+                condition: cond,
+                limit: geometry.max_condition(),
+            });
         }
         if !w.contains(&c.manipulator.default_pose) {
             let d = c.manipulator.default_pose;
-            return Err(QpConfigError::DefaultPoseOutsideBox { pose: [d.z_e, d.theta_e, d.psi_e] });
+            return Err(QpConfigError::DefaultPoseOutsideBox {
+                pose: [d.z_e, d.theta_e, d.psi_e],
+            });
         }
         for (axis, &v) in p.max_rate.iter().enumerate() {
             if !(v.is_finite() && v > 0.0) {
@@ -208,28 +246,46 @@ impl QpConfig {
             }
         }
         if !(p.torque_slack_quadratic > 0.0) {
-            return Err(QpConfigError::NonNegative { field: "torque_slack_quadratic", value: p.torque_slack_quadratic });
+            return Err(QpConfigError::NonNegative {
+                field: "torque_slack_quadratic",
+                value: p.torque_slack_quadratic,
+            });
         }
         if !(3..=256).contains(&p.facets) {
-            return Err(QpConfigError::Count { field: "facets", value: p.facets });
+            return Err(QpConfigError::Count {
+                field: "facets",
+                value: p.facets,
+            });
         }
-        for (field, value) in [("active_tolerance", p.active_tolerance), ("verify_tolerance", p.verify_tolerance)] {
+        for (field, value) in [
+            ("active_tolerance", p.active_tolerance),
+            ("verify_tolerance", p.verify_tolerance),
+        ] {
             if !(value > 0.0 && value < 1e-2) {
                 return Err(QpConfigError::Tolerance { field, value });
             }
         }
-        if matches!(self.solver, SolverConfig::Osqp(_)) && self.solver.cone_model() != ConeModel::Polyhedral {
+        if matches!(self.solver, SolverConfig::Osqp(_))
+            && self.solver.cone_model() != ConeModel::Polyhedral
+        {
             return Err(QpConfigError::Setup(SetupError::OsqpNeedsPolyhedral));
         }
         match &self.solver {
             SolverConfig::Clarabel(s) => {
-                for (field, value) in [("tol_gap_abs", s.tol_gap_abs), ("tol_gap_rel", s.tol_gap_rel), ("tol_feas", s.tol_feas)] {
+                for (field, value) in [
+                    ("tol_gap_abs", s.tol_gap_abs),
+                    ("tol_gap_rel", s.tol_gap_rel),
+                    ("tol_feas", s.tol_feas),
+                ] {
                     if !(value > 0.0 && value < 1e-2) {
                         return Err(QpConfigError::Tolerance { field, value });
                     }
                 }
                 if s.max_iter == 0 {
-                    return Err(QpConfigError::Count { field: "max_iter", value: 0 });
+                    return Err(QpConfigError::Count {
+                        field: "max_iter",
+                        value: 0,
+                    });
                 }
             }
             SolverConfig::Osqp(s) => {
@@ -239,10 +295,16 @@ impl QpConfig {
                     }
                 }
                 if !(s.rho > 0.0 && s.rho.is_finite()) {
-                    return Err(QpConfigError::NonNegative { field: "rho", value: s.rho });
+                    return Err(QpConfigError::NonNegative {
+                        field: "rho",
+                        value: s.rho,
+                    });
                 }
                 if s.max_iter == 0 {
-                    return Err(QpConfigError::Count { field: "max_iter", value: 0 });
+                    return Err(QpConfigError::Count {
+                        field: "max_iter",
+                        value: 0,
+                    });
                 }
             }
         }
@@ -250,11 +312,18 @@ impl QpConfig {
         // nominal_dt_s, see `ProgramConfig::max_rate`) must fit inside the margins.
         let max_step = Vector3::from(p.max_rate) * c.nominal_dt_s;
         let bounds = LinearisationBounds::estimate(&geometry, w, &max_step, 5, p.closure_margin);
-        if !(p.servo_margin_rad > bounds.servo_angle_rad && 2.0 * p.servo_margin_rad < smax - smin) {
-            return Err(QpConfigError::ServoMargin { value: p.servo_margin_rad, bound: bounds.servo_angle_rad });
+        if !(p.servo_margin_rad > bounds.servo_angle_rad && 2.0 * p.servo_margin_rad < smax - smin)
+        {
+            return Err(QpConfigError::ServoMargin {
+                value: p.servo_margin_rad,
+                bound: bounds.servo_angle_rad,
+            });
         }
         if !(p.closure_margin > bounds.closure && p.closure_margin < 1.0) {
-            return Err(QpConfigError::ClosureMargin { value: p.closure_margin, bound: bounds.closure });
+            return Err(QpConfigError::ClosureMargin {
+                value: p.closure_margin,
+                bound: bounds.closure,
+            });
         }
         let spec = ProgramSpec {
             thrust_weight: p.thrust_weight,
@@ -278,15 +347,24 @@ impl QpConfig {
 fn check_weight(which: &'static str, w: &[[f64; 3]; 3]) -> Result<(), QpConfigError> {
     let m = Matrix3::from_fn(|i, j| w[i][j]);
     if !m.iter().all(|v| v.is_finite()) {
-        return Err(QpConfigError::WeightNotPositiveDefinite { which, min_eigenvalue: f64::NAN });
+        return Err(QpConfigError::WeightNotPositiveDefinite {
+            which,
+            min_eigenvalue: f64::NAN,
+        });
     }
     let asym = (m - m.transpose()).amax();
     if asym > 1e-12 * m.amax() {
-        return Err(QpConfigError::WeightNotSymmetric { which, asymmetry: asym });
+        return Err(QpConfigError::WeightNotSymmetric {
+            which,
+            asymmetry: asym,
+        });
     }
     let min = SymmetricEigen::new(m).eigenvalues.min();
     if !(min > 0.0) {
-        return Err(QpConfigError::WeightNotPositiveDefinite { which, min_eigenvalue: min });
+        return Err(QpConfigError::WeightNotPositiveDefinite {
+            which,
+            min_eigenvalue: min,
+        });
     }
     Ok(())
 }
@@ -320,7 +398,9 @@ pub enum QpConfigError {
     #[error("program.thrust: {0}")]
     ThrustLimits(ThrustLimitsError<f64>),
     /// A program thrust limit is looser than the decomposition's.
-    #[error("program.thrust.{field} = {qp} is outside the decomposition's limit {paper} (paper.thrust)")]
+    #[error(
+        "program.thrust.{field} = {qp} is outside the decomposition's limit {paper} (paper.thrust)"
+    )]
     ThrustOutsideDecomposition {
         /// Which limit.
         field: &'static str,

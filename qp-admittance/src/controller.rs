@@ -41,7 +41,9 @@ use crate::config::{QpConfig, QpConfigError, SolverConfig};
 use crate::linearise::{generalised_force_from_torques, linearise, LinearisationBounds, TipLoad};
 use crate::program::{Program, StepData, N_VARS};
 use crate::solver::{Backend, ClarabelBackend, OsqpBackend, SolveFailure, SolveQuality};
-use apm_core::controller::{ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError};
+use apm_core::controller::{
+    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
+};
 use apm_core::kinematics::ArmPose;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::paper::{PaperController, Plan};
@@ -143,14 +145,16 @@ impl QpController {
             max_step: Vector3::from(config.program.max_rate) * config.paper.nominal_dt_s,
             arm,
         };
-        program.update(&data).map_err(|e| QpConfigError::Geometry(e.to_string()))?;
+        program
+            .update(&data)
+            .map_err(|e| QpConfigError::Geometry(e.to_string()))?;
         let backend = match &config.solver {
-            SolverConfig::Clarabel(s) => {
-                Backend::Clarabel(Box::new(ClarabelBackend::new(&program, s).map_err(QpConfigError::Setup)?))
-            }
-            SolverConfig::Osqp(s) => {
-                Backend::Osqp(Box::new(OsqpBackend::new(&program, s).map_err(QpConfigError::Setup)?))
-            }
+            SolverConfig::Clarabel(s) => Backend::Clarabel(Box::new(
+                ClarabelBackend::new(&program, s).map_err(QpConfigError::Setup)?,
+            )),
+            SolverConfig::Osqp(s) => Backend::Osqp(Box::new(
+                OsqpBackend::new(&program, s).map_err(QpConfigError::Setup)?,
+            )),
         };
         let x_initial = program.scale(&hover, &pose.to_vector(), &Vector3::zeros());
         let mut me = Self {
@@ -222,26 +226,43 @@ impl QpController {
     }
 
     /// Writes, solves, verifies and snaps one program; returns what to send.
-    fn solve(&mut self, plan: &Plan<f64>, m: &Measurements<f64>, dt: f64, trace: &mut StepTrace) -> Result<(Vector3<f64>, Vector3<f64>, ActiveSet, bool), SolveFailure> {
+    fn solve(
+        &mut self,
+        plan: &Plan<f64>,
+        m: &Measurements<f64>,
+        dt: f64,
+        trace: &mut StepTrace,
+    ) -> Result<(Vector3<f64>, Vector3<f64>, ActiveSet, bool), SolveFailure> {
         let load = self.tip_load(plan, m)?;
         let geometry = *self.paper.manipulator().geometry();
-        let arm = linearise(&geometry, &plan.arm_pose_previous, &load).map_err(|_| SolveFailure::Linearisation)?;
+        let arm = linearise(&geometry, &plan.arm_pose_previous, &load)
+            .map_err(|_| SolveFailure::Linearisation)?;
         let torque_missing = !matches!(load, TipLoad::None) && !arm.torque_valid;
         let data = StepData {
             thrust_nominal_n: plan.thrust_vector_nominal,
             pose_desired: plan.arm_pose_desired.to_vector(),
-            max_step: Vector3::from(self.config.program.max_rate) * dt.min(self.config.paper.nominal_dt_s),
+            max_step: Vector3::from(self.config.program.max_rate)
+                * dt.min(self.config.paper.nominal_dt_s),
             arm,
         };
         self.program.update(&data).map_err(|_| SolveFailure::Data)?;
         let p = &self.config.program;
-        let nominal = self.program.scale(&data.thrust_nominal_n, &data.pose_desired, &Vector3::zeros());
+        let nominal = self.program.scale(
+            &data.thrust_nominal_n,
+            &data.pose_desired,
+            &Vector3::zeros(),
+        );
         let at_nominal = self.program.evaluate(&nominal, p.active_tolerance);
         if !p.always_solve && at_nominal.max_violation == 0.0 && at_nominal.active.is_empty() {
             // The nominal point is the exact minimiser (ProgramConfig::always_solve).
             trace.raw_solution = Some(self.program.unscale(&nominal));
             self.stats.skipped += 1;
-            return Ok((data.thrust_nominal_n, data.pose_desired, ActiveSet::default(), torque_missing));
+            return Ok((
+                data.thrust_nominal_n,
+                data.pose_desired,
+                ActiveSet::default(),
+                torque_missing,
+            ));
         }
         let report = self.backend.solve(&self.program, &mut self.x)?;
         trace.iterations = report.iterations;
@@ -294,7 +315,11 @@ impl QpController {
             }
             q[i] = qd[i].clamp(l, h);
             if q[i] != qd[i] {
-                active.insert(if qd[i] < lo[i] || qd[i] > hi[i] { ActiveSet::WORKSPACE } else { ActiveSet::ARM_RATE });
+                active.insert(if qd[i] < lo[i] || qd[i] > hi[i] {
+                    ActiveSet::WORKSPACE
+                } else {
+                    ActiveSet::ARM_RATE
+                });
             }
         }
         (lam, q, active)
@@ -303,11 +328,18 @@ impl QpController {
 
 /// Whether Λ satisfies the program's thrust limits (closed).
 fn inside(l: &ThrustLimits<f64>, lam: &Vector3<f64>) -> bool {
-    lam.z >= l.min_thrust_n && lam.norm() <= l.max_thrust_n && lam.xy().norm() <= l.max_tilt_rad.tan() * lam.z
+    lam.z >= l.min_thrust_n
+        && lam.norm() <= l.max_thrust_n
+        && lam.xy().norm() <= l.max_tilt_rad.tan() * lam.z
 }
 
 impl Controller<f64> for QpController {
-    fn step(&mut self, m: &Measurements<f64>, sp: &Setpoint<f64>, dt: f64) -> Result<Command<f64>, StepError<f64>> {
+    fn step(
+        &mut self,
+        m: &Measurements<f64>,
+        sp: &Setpoint<f64>,
+        dt: f64,
+    ) -> Result<Command<f64>, StepError<f64>> {
         let plan = self.paper.plan(m, sp, dt)?;
         let mut trace = StepTrace {
             thrust_nominal_n: plan.thrust_vector_nominal,
@@ -322,7 +354,11 @@ impl Controller<f64> for QpController {
         let outcome = self.solve(&plan, m, dt, &mut trace);
         let (lam, q, active, status, torque_missing) = match outcome {
             Ok((lam, q, active, missing)) => {
-                let status = if active.is_empty() { None } else { Some(Status::Constrained) };
+                let status = if active.is_empty() {
+                    None
+                } else {
+                    Some(Status::Constrained)
+                };
                 (lam, q, active, status, missing)
             }
             Err(f) => {
@@ -343,7 +379,8 @@ impl Controller<f64> for QpController {
             Some(f) => {
                 s.fallbacks += 1;
                 s.failures[f.index()] += 1;
-                self.backend.warm_start(&self.program.scale(&lam, &q, &Vector3::zeros()));
+                self.backend
+                    .warm_start(&self.program.scale(&lam, &q, &Vector3::zeros()));
             }
             None => s.solved += 1,
         }

@@ -93,7 +93,10 @@ pub struct ArmLinearisation {
 /// `a_2 = −z_e − r cθ sψ`, `b_2 = b − r cψ`, `a_3 = −z_e − r sθ`,
 /// `b_3 = b − r (cθ + sψ sθ)`); checked against central differences of
 /// core's `Geometry::leg_coefficients` in the tests.
-pub fn coefficient_gradients(r: f64, pose: &Vector3<f64>) -> ([Vector3<f64>; 3], [Vector3<f64>; 3]) {
+pub fn coefficient_gradients(
+    r: f64,
+    pose: &Vector3<f64>,
+) -> ([Vector3<f64>; 3], [Vector3<f64>; 3]) {
     let (st, ct) = pose[1].sin_cos();
     let (sp, cp) = pose[2].sin_cos();
     let grad_a = [
@@ -111,7 +114,10 @@ pub fn coefficient_gradients(r: f64, pose: &Vector3<f64>) -> ([Vector3<f64>; 3],
 
 /// `κ_i = 1 − c_i²/ρ_i²` of the three legs and their gradients (module doc).
 /// `None` if some `ρ_i = 0` (degenerate leg).
-pub fn closure(geometry: &Geometry<f64>, pose: &Vector3<f64>) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+pub fn closure(
+    geometry: &Geometry<f64>,
+    pose: &Vector3<f64>,
+) -> Option<(Vector3<f64>, Matrix3<f64>)> {
     let p = ArmPose::from_vector(pose);
     let (grad_a, grad_b) = coefficient_gradients(geometry.r(), pose);
     let l = geometry.l();
@@ -134,7 +140,11 @@ pub fn closure(geometry: &Geometry<f64>, pose: &Vector3<f64>) -> Option<(Vector3
 }
 
 /// Servo torques for `load` at `pose` (module doc), N·m.
-pub fn torques(geometry: &Geometry<f64>, pose: &Vector3<f64>, load: &TipLoad) -> Result<Vector3<f64>, KinematicsError<f64>> {
+pub fn torques(
+    geometry: &Geometry<f64>,
+    pose: &Vector3<f64>,
+    load: &TipLoad,
+) -> Result<Vector3<f64>, KinematicsError<f64>> {
     let p = ArmPose::from_vector(pose);
     let t = match load {
         TipLoad::None => [0.0; 3],
@@ -159,10 +169,17 @@ pub fn generalised_force_from_torques(
 /// unreachable or exactly on the reachability boundary (no Jacobian); a
 /// torque map that refuses the pose (near-singular) only clears
 /// `torque_valid`.
-pub fn linearise(geometry: &Geometry<f64>, pose: &ArmPose<f64>, load: &TipLoad) -> Result<ArmLinearisation, KinematicsError<f64>> {
+pub fn linearise(
+    geometry: &Geometry<f64>,
+    pose: &ArmPose<f64>,
+    load: &TipLoad,
+) -> Result<ArmLinearisation, KinematicsError<f64>> {
     let jac = geometry.jacobian(pose)?;
     let q = pose.to_vector();
-    let (closure, closure_gradient) = closure(geometry, &q).ok_or(KinematicsError::NearSingular { condition: f64::INFINITY })?;
+    let (closure, closure_gradient) =
+        closure(geometry, &q).ok_or(KinematicsError::NearSingular {
+            condition: f64::INFINITY,
+        })?;
     let mut out = ArmLinearisation {
         pose: q,
         servo_angles_rad: Vector3::from(jac.servo_angles_rad),
@@ -228,10 +245,19 @@ impl LinearisationBounds {
         closure_margin: f64,
     ) -> Self {
         let grid = apm_core::kinematics::workspace::Grid::cube(n.max(2), *bounds);
-        let mut out = LinearisationBounds { servo_angle_rad: 0.0, closure: 0.0, torque_nm_per_n: 0.0, points: 0 };
+        let mut out = LinearisationBounds {
+            servo_angle_rad: 0.0,
+            closure: 0.0,
+            torque_nm_per_n: 0.0,
+            points: 0,
+        };
         let corner = |q: &Vector3<f64>, c: usize| {
             let sign = |bit: usize| if c & (1 << bit) != 0 { 1.0 } else { -1.0 };
-            let d = Vector3::new(sign(0) * max_step[0], sign(1) * max_step[1], sign(2) * max_step[2]);
+            let d = Vector3::new(
+                sign(0) * max_step[0],
+                sign(1) * max_step[1],
+                sign(2) * max_step[2],
+            );
             (q + d, d)
         };
         apm_core::kinematics::workspace::sweep(geometry, &grid, |s| {
@@ -239,7 +265,9 @@ impl LinearisationBounds {
                 return;
             }
             let q = s.pose.to_vector();
-            let Some((k0, g)) = closure(geometry, &q) else { return };
+            let Some((k0, g)) = closure(geometry, &q) else {
+                return;
+            };
             for c in 0..8 {
                 let (qc, d) = corner(&q, c);
                 if let Some((k, _)) = closure(geometry, &qc) {
@@ -254,7 +282,8 @@ impl LinearisationBounds {
                 return;
             }
             let loads = unit.map(TipLoad::TipForceManipulator);
-            let lins: [Option<ArmLinearisation>; 3] = loads.map(|ld| linearise(geometry, &s.pose, &ld).ok());
+            let lins: [Option<ArmLinearisation>; 3] =
+                loads.map(|ld| linearise(geometry, &s.pose, &ld).ok());
             let Some(base) = lins[0] else { return };
             if base.closure.min() < floor {
                 return;

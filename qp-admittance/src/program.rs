@@ -225,7 +225,16 @@ impl PatternBuilder {
         for c in 0..ncols {
             colptr[c + 1] += colptr[c];
         }
-        (Csc { nrows, ncols, colptr, rowval, nzval }, position)
+        (
+            Csc {
+                nrows,
+                ncols,
+                colptr,
+                rowval,
+                nzval,
+            },
+            position,
+        )
     }
 }
 
@@ -250,6 +259,8 @@ struct Handles {
     closure: [[usize; 3]; 3],
     torque_plus: [[usize; 3]; 3],
     torque_minus: [[usize; 3]; 3],
+    slack_plus: [usize; 3],
+    slack_minus: [usize; 3],
 }
 
 /// How well a point satisfies the program.
@@ -361,7 +372,13 @@ impl Program {
                     ab.push(r, THRUST, c);
                     ab.push(r, THRUST + 1, s);
                     ab.push(r, THRUST + 2, -tan_a * (pi / nf).cos());
-                    rows.push(Row { lower: -inf, upper: 0.0, tag_lower: 0, tag_upper: ActiveSet::THRUST_TILT, scale: 1.0 });
+                    rows.push(Row {
+                        lower: -inf,
+                        upper: 0.0,
+                        tag_lower: 0,
+                        tag_upper: ActiveSet::THRUST_TILT,
+                        scale: 1.0,
+                    });
                 }
                 let alpha = spec.thrust.max_tilt_rad;
                 let nm = (n / 2).max(4);
@@ -402,6 +419,8 @@ impl Program {
             closure: [[0; 3]; 3],
             torque_plus: [[0; 3]; 3],
             torque_minus: [[0; 3]; 3],
+            slack_plus: [0; 3],
+            slack_minus: [0; 3],
         };
         for i in 0..3 {
             ab.push(arm_row + POSE_ROWS + i, POSE + i, 1.0);
@@ -411,31 +430,60 @@ impl Program {
                 handles.servo[i][k] = ab.push(arm_row + SERVO_ROWS + i, POSE + k, 0.0);
                 handles.closure[i][k] = ab.push(arm_row + CLOSURE_ROWS + i, POSE + k, 0.0);
                 handles.torque_plus[i][k] = ab.push(arm_row + TORQUE_PLUS_ROWS + i, POSE + k, 0.0);
-                handles.torque_minus[i][k] = ab.push(arm_row + TORQUE_MINUS_ROWS + i, POSE + k, 0.0);
+                handles.torque_minus[i][k] =
+                    ab.push(arm_row + TORQUE_MINUS_ROWS + i, POSE + k, 0.0);
             }
-            ab.push(arm_row + TORQUE_PLUS_ROWS + i, SLACK + i, -1.0);
-            ab.push(arm_row + TORQUE_MINUS_ROWS + i, SLACK + i, 1.0);
+            handles.slack_plus[i] = ab.push(arm_row + TORQUE_PLUS_ROWS + i, SLACK + i, -1.0);
+            handles.slack_minus[i] = ab.push(arm_row + TORQUE_MINUS_ROWS + i, SLACK + i, 1.0);
             ab.push(arm_row + SLACK_ROWS + i, SLACK + i, 1.0);
         }
-        let blank = Row { lower: 0.0, upper: 0.0, tag_lower: 0, tag_upper: 0, scale: 1.0 };
+        let blank = Row {
+            lower: 0.0,
+            upper: 0.0,
+            tag_lower: 0,
+            tag_upper: 0,
+            scale: 1.0,
+        };
         for i in 0..3 {
             let scale = if i == 0 { Z_SCALE_M } else { 1.0 };
             rows.push(Row { scale, ..blank });
         }
         for _ in 0..3 {
-            rows.push(Row { tag_lower: ActiveSet::SERVO_RANGE, tag_upper: ActiveSet::SERVO_RANGE, ..blank });
+            rows.push(Row {
+                tag_lower: ActiveSet::SERVO_RANGE,
+                tag_upper: ActiveSet::SERVO_RANGE,
+                ..blank
+            });
         }
         for _ in 0..3 {
-            rows.push(Row { upper: inf, tag_lower: ActiveSet::SERVO_RANGE, ..blank });
+            rows.push(Row {
+                upper: inf,
+                tag_lower: ActiveSet::SERVO_RANGE,
+                ..blank
+            });
         }
         for _ in 0..3 {
-            rows.push(Row { lower: -inf, upper: 1.0, tag_upper: ActiveSet::SERVO_TORQUE, ..blank });
+            rows.push(Row {
+                lower: -inf,
+                upper: 1.0,
+                tag_upper: ActiveSet::SERVO_TORQUE,
+                ..blank
+            });
         }
         for _ in 0..3 {
-            rows.push(Row { lower: -1.0, upper: inf, tag_lower: ActiveSet::SERVO_TORQUE, ..blank });
+            rows.push(Row {
+                lower: -1.0,
+                upper: inf,
+                tag_lower: ActiveSet::SERVO_TORQUE,
+                ..blank
+            });
         }
         for _ in 0..3 {
-            rows.push(Row { lower: 0.0, upper: inf, ..blank });
+            rows.push(Row {
+                lower: 0.0,
+                upper: inf,
+                ..blank
+            });
         }
         debug_assert_eq!(rows.len(), arm_row + ARM_ROWS);
         let (mut a, a_position) = ab.build(rows.len(), N_VARS);
@@ -530,23 +578,42 @@ impl Program {
         for i in 0..3 {
             self.q[THRUST + i] = ql[i] * self.col_scale[THRUST + i];
             self.q[POSE + i] = qq[i] * self.col_scale[POSE + i];
-            self.q[SLACK + i] = c_q * s.slack_linear * s.torque_cap_nm[i] * self.col_scale[SLACK + i];
+            self.q[SLACK + i] =
+                c_q * s.slack_linear * s.torque_cap_nm[i] * self.col_scale[SLACK + i];
         }
 
         let base = self.arm_row;
         let qp = arm.pose;
-        let box_lo = [s.workspace.z_min, -s.workspace.tilt_max, -s.workspace.tilt_max];
-        let box_hi = [s.workspace.z_max, s.workspace.tilt_max, s.workspace.tilt_max];
+        let box_lo = [
+            s.workspace.z_min,
+            -s.workspace.tilt_max,
+            -s.workspace.tilt_max,
+        ];
+        let box_hi = [
+            s.workspace.z_max,
+            s.workspace.tilt_max,
+            s.workspace.tilt_max,
+        ];
         for i in 0..3 {
             let rate_lo = qp[i] - d.max_step[i];
             let rate_hi = qp[i] + d.max_step[i];
             let row = &mut self.rows[base + POSE_ROWS + i];
-            (row.lower, row.tag_lower) =
-                if rate_lo > box_lo[i] { (rate_lo, ActiveSet::ARM_RATE) } else { (box_lo[i], ActiveSet::WORKSPACE) };
-            (row.upper, row.tag_upper) =
-                if rate_hi < box_hi[i] { (rate_hi, ActiveSet::ARM_RATE) } else { (box_hi[i], ActiveSet::WORKSPACE) };
+            (row.lower, row.tag_lower) = if rate_lo > box_lo[i] {
+                (rate_lo, ActiveSet::ARM_RATE)
+            } else {
+                (box_lo[i], ActiveSet::WORKSPACE)
+            };
+            (row.upper, row.tag_upper) = if rate_hi < box_hi[i] {
+                (rate_hi, ActiveSet::ARM_RATE)
+            } else {
+                (box_hi[i], ActiveSet::WORKSPACE)
+            };
             if !(row.lower <= row.upper) {
-                return Err(ProgramError::EmptyPoseBounds { coordinate: i, lower: row.lower, upper: row.upper });
+                return Err(ProgramError::EmptyPoseBounds {
+                    coordinate: i,
+                    lower: row.lower,
+                    upper: row.upper,
+                });
             }
             self.pose_bounds[i] = (row.lower, row.upper);
         }
@@ -580,11 +647,52 @@ impl Program {
             let kp = arm.closure[i];
             self.rows[base + CLOSURE_ROWS + i].lower = s.closure_margin.min(kp) - kp + kq[i];
             // (T q)/τ_max − σ <= 1 − (τ_p − T q_p)/τ_max ;  (T q)/τ_max + σ >= −1 − (τ_p − T q_p)/τ_max.
+            let es = self.col_scale[SLACK + i];
+            self.a.nzval[self.a_position[self.handles.slack_plus[i]]] = -es;
+            self.a.nzval[self.a_position[self.handles.slack_minus[i]]] = es;
             let off = (tp[i] - tq[i]) / cap;
             self.rows[base + TORQUE_PLUS_ROWS + i].upper = 1.0 - off;
             self.rows[base + TORQUE_MINUS_ROWS + i].lower = -1.0 - off;
         }
+        self.normalise_arm_rows();
         Ok(())
+    }
+
+    /// Divides each linearised arm row (servo, closure, torque) by its
+    /// 2-norm in the solvers' variables, so that their rows stay O(1)
+    /// whatever the Jacobians and the load (the solvers' own scaling was
+    /// fixed at set-up); the row's margin unit is divided likewise, so
+    /// margins keep their meaning.
+    fn normalise_arm_rows(&mut self) {
+        let base = self.arm_row;
+        for i in 0..3 {
+            let h = &self.handles;
+            let groups: [(usize, [usize; 3], Option<usize>); 4] = [
+                (SERVO_ROWS, h.servo[i], None),
+                (CLOSURE_ROWS, h.closure[i], None),
+                (TORQUE_PLUS_ROWS, h.torque_plus[i], Some(h.slack_plus[i])),
+                (TORQUE_MINUS_ROWS, h.torque_minus[i], Some(h.slack_minus[i])),
+            ];
+            for (offset, pose, slack) in groups {
+                let mut norm2 = 0.0;
+                for &hd in pose.iter().chain(slack.iter()) {
+                    let v = self.a.nzval[self.a_position[hd]];
+                    norm2 += v * v;
+                }
+                let norm = norm2.sqrt();
+                if !(norm > 1e-300 && norm.is_finite()) {
+                    continue;
+                }
+                let f = 1.0 / norm;
+                for &hd in pose.iter().chain(slack.iter()) {
+                    self.a.nzval[self.a_position[hd]] *= f;
+                }
+                let row = &mut self.rows[base + offset + i];
+                row.lower *= f;
+                row.upper *= f;
+                row.scale = f;
+            }
+        }
     }
 
     /// `x` (the solver's variables) as (Λ [N], q, s [N·m]).
@@ -600,7 +708,12 @@ impl Program {
     }
 
     /// The solver's variables of (Λ [N], q, s [N·m]).
-    pub fn scale(&self, thrust_n: &Vector3<f64>, pose: &Vector3<f64>, slack_nm: &Vector3<f64>) -> [f64; N_VARS] {
+    pub fn scale(
+        &self,
+        thrust_n: &Vector3<f64>,
+        pose: &Vector3<f64>,
+        slack_nm: &Vector3<f64>,
+    ) -> [f64; N_VARS] {
         let lh = self.spec.thrust_scale_n;
         let c = &self.spec.torque_cap_nm;
         let u = [
@@ -636,7 +749,11 @@ impl Program {
                 self.ax[self.a.rowval[k]] += self.a.nzval[k] * x[c];
             }
         }
-        let mut out = Evaluation { max_violation: 0.0, active: ActiveSet::default(), torque_excess_nm: 0.0 };
+        let mut out = Evaluation {
+            max_violation: 0.0,
+            active: ActiveSet::default(),
+            torque_excess_nm: 0.0,
+        };
         let margin = |m: f64, tag: u16, out: &mut Evaluation| {
             if !(m >= -out.max_violation) {
                 out.max_violation = if m.is_nan() { f64::INFINITY } else { -m };
@@ -661,8 +778,9 @@ impl Program {
             margin(head - tail, soc.tag, &mut out);
         }
         for i in 0..3 {
-            out.torque_excess_nm =
-                out.torque_excess_nm.max(x[SLACK + i] * self.col_scale[SLACK + i] * self.spec.torque_cap_nm[i]);
+            out.torque_excess_nm = out
+                .torque_excess_nm
+                .max(x[SLACK + i] * self.col_scale[SLACK + i] * self.spec.torque_cap_nm[i]);
         }
         out
     }
@@ -722,8 +840,9 @@ impl Program {
             let mut too_many = false;
             for (r, row) in self.rows.iter().enumerate() {
                 let v = self.ax[r];
-                let touches =
-                    (start..start + len).any(|c| (self.a.colptr[c]..self.a.colptr[c + 1]).any(|k| self.a.rowval[k] == r));
+                let touches = (start..start + len).any(|c| {
+                    (self.a.colptr[c]..self.a.colptr[c + 1]).any(|k| self.a.rowval[k] == r)
+                });
                 if !touches {
                     continue;
                 }
@@ -748,7 +867,11 @@ impl Program {
                     let mut worst = 0;
                     let mut worst_margin = f64::NEG_INFINITY;
                     for (i, &(r, sign)) in active[..n_active].iter().enumerate() {
-                        let bound = if sign > 0.0 { self.rows[r].upper } else { self.rows[r].lower };
+                        let bound = if sign > 0.0 {
+                            self.rows[r].upper
+                        } else {
+                            self.rows[r].lower
+                        };
                         let m = sign * (bound - self.ax[r]) / self.rows[r].scale;
                         if m > worst_margin {
                             worst_margin = m;
@@ -759,7 +882,9 @@ impl Program {
                     n_active -= 1;
                     continue;
                 }
-                let Some(sol) = self.solve_block(x, start, len, &active[..n_active]) else { break };
+                let Some(sol) = self.solve_block(x, start, len, &active[..n_active]) else {
+                    break;
+                };
                 let mut most_negative = None;
                 let mut value = -tol;
                 for i in 0..n_active {
@@ -844,7 +969,11 @@ impl Program {
                     }
                 }
             }
-            let bound = if sign > 0.0 { self.rows[r].upper } else { self.rows[r].lower };
+            let bound = if sign > 0.0 {
+                self.rows[r].upper
+            } else {
+                self.rows[r].lower
+            };
             rhs[i] = sign * (bound - other);
         }
         let sol = kkt.lu().solve(&rhs)?;

@@ -14,7 +14,8 @@
 use crate::program::{ConeModel, Program, N_VARS};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT, SolverStatus, SupportedConeT,
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT,
+    SolverStatus, SupportedConeT,
 };
 use std::borrow::Cow;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -37,7 +38,13 @@ pub struct ClarabelSettings {
 
 impl Default for ClarabelSettings {
     fn default() -> Self {
-        Self { max_iter: 50, tol_gap_abs: 1e-9, tol_gap_rel: 1e-9, tol_feas: 1e-9, cones: ConeModel::Exact }
+        Self {
+            max_iter: 50,
+            tol_gap_abs: 1e-9,
+            tol_gap_rel: 1e-9,
+            tol_feas: 1e-9,
+            cones: ConeModel::Exact,
+        }
     }
 }
 
@@ -68,9 +75,9 @@ impl Default for OsqpSettings {
     fn default() -> Self {
         Self {
             max_iter: 4000,
-            eps_abs: 1e-6,
-            eps_rel: 1e-6,
-            polish: false,
+            eps_abs: 1e-5,
+            eps_rel: 1e-5,
+            polish: true,
             rho: 0.1,
             adaptive_rho: true,
             check_termination: 1,
@@ -149,7 +156,10 @@ impl SolveFailure {
 
     /// Index into [`SolveFailure::ALL`].
     pub fn index(self) -> usize {
-        SolveFailure::ALL.iter().position(|f| *f == self).unwrap_or(0)
+        SolveFailure::ALL
+            .iter()
+            .position(|f| *f == self)
+            .unwrap_or(0)
     }
 }
 
@@ -194,7 +204,10 @@ impl ClarabelBackend {
     /// Builds the solver on the program's present data (presolve off, so
     /// that data updates are allowed).
     pub fn new(program: &Program, settings: &ClarabelSettings) -> Result<Self, SetupError> {
-        let err = |reason: String| SetupError::Solver { solver: "clarabel", reason };
+        let err = |reason: String| SetupError::Solver {
+            solver: "clarabel",
+            reason,
+        };
         let a = program.a();
         let rows = program.rows();
         // Clarabel row of each (program row, side).
@@ -257,7 +270,10 @@ impl ClarabelBackend {
             colptr[c + 1] += colptr[c];
         }
         let mut backend = Self {
-            solver: build_clarabel(program, settings, &colptr, &rowval, &a_map, &b_map, m, &cones).map_err(err)?,
+            solver: build_clarabel(
+                program, settings, &colptr, &rowval, &a_map, &b_map, m, &cones,
+            )
+            .map_err(err)?,
             a_map,
             a_values: vec![0.0; entries.len()],
             b_map,
@@ -269,18 +285,34 @@ impl ClarabelBackend {
     }
 
     fn fill(&mut self, program: &Program) {
-        fill_values(program, &self.a_map, &self.b_map, &mut self.a_values, &mut self.b);
+        fill_values(
+            program,
+            &self.a_map,
+            &self.b_map,
+            &mut self.a_values,
+            &mut self.b,
+        );
         self.q.copy_from_slice(program.q());
     }
 
     /// Writes the program's present data into the solver and solves; the
     /// point goes to `x` (scaled variables).
-    pub fn solve(&mut self, program: &Program, x: &mut [f64; N_VARS]) -> Result<SolveReport, SolveFailure> {
+    pub fn solve(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+    ) -> Result<SolveReport, SolveFailure> {
         self.fill(program);
         let outcome = catch_unwind(AssertUnwindSafe(|| {
-            self.solver.update_q(&self.q).map_err(|_| SolveFailure::DataUpdate)?;
-            self.solver.update_A(&self.a_values).map_err(|_| SolveFailure::DataUpdate)?;
-            self.solver.update_b(&self.b).map_err(|_| SolveFailure::DataUpdate)?;
+            self.solver
+                .update_q(&self.q)
+                .map_err(|_| SolveFailure::DataUpdate)?;
+            self.solver
+                .update_A(&self.a_values)
+                .map_err(|_| SolveFailure::DataUpdate)?;
+            self.solver
+                .update_b(&self.b)
+                .map_err(|_| SolveFailure::DataUpdate)?;
             self.solver.solve();
             Ok::<(), SolveFailure>(())
         }));
@@ -297,21 +329,36 @@ impl ClarabelBackend {
             | SolverStatus::DualInfeasible
             | SolverStatus::AlmostPrimalInfeasible
             | SolverStatus::AlmostDualInfeasible => return Err(SolveFailure::Infeasible),
-            SolverStatus::MaxIterations | SolverStatus::MaxTime => return Err(SolveFailure::IterationLimit),
+            SolverStatus::MaxIterations | SolverStatus::MaxTime => {
+                return Err(SolveFailure::IterationLimit)
+            }
             _ => return Err(SolveFailure::Numerical),
         };
         if !sol.x.iter().all(|v| v.is_finite()) {
             return Err(SolveFailure::NonFinite);
         }
         x.copy_from_slice(&sol.x);
-        Ok(SolveReport { quality, iterations: sol.iterations })
+        Ok(SolveReport {
+            quality,
+            iterations: sol.iterations,
+        })
     }
 }
 
-fn fill_values(program: &Program, a_map: &[(usize, f64)], b_map: &[BoundSource], a_values: &mut [f64], b: &mut [f64]) {
+fn fill_values(
+    program: &Program,
+    a_map: &[(usize, f64)],
+    b_map: &[BoundSource],
+    a_values: &mut [f64],
+    b: &mut [f64],
+) {
     let nz = &program.a().nzval;
     for (v, &(src, factor)) in a_values.iter_mut().zip(a_map) {
-        *v = if src == usize::MAX { factor } else { factor * nz[src] };
+        *v = if src == usize::MAX {
+            factor
+        } else {
+            factor * nz[src]
+        };
     }
     let rows = program.rows();
     for (v, src) in b.iter_mut().zip(b_map) {
@@ -339,7 +386,13 @@ fn build_clarabel(
     fill_values(program, a_map, b_map, &mut a_values, &mut b);
     let a = CscMatrix::new(m, N_VARS, colptr.to_vec(), rowval.to_vec(), a_values);
     let p = program.p();
-    let p = CscMatrix::new(N_VARS, N_VARS, p.colptr.clone(), p.rowval.clone(), p.nzval.clone());
+    let p = CscMatrix::new(
+        N_VARS,
+        N_VARS,
+        p.colptr.clone(),
+        p.rowval.clone(),
+        p.nzval.clone(),
+    );
     let s = DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
@@ -350,7 +403,8 @@ fn build_clarabel(
         .tol_feas(settings.tol_feas)
         .build()
         .map_err(|e| e.to_string())?;
-    let solver = DefaultSolver::new(&p, program.q(), &a, &b, cones, s).map_err(|e| e.to_string())?;
+    let solver =
+        DefaultSolver::new(&p, program.q(), &a, &b, cones, s).map_err(|e| e.to_string())?;
     if !solver.is_data_update_allowed() {
         return Err("Clarabel does not allow data updates for this problem".into());
     }
@@ -411,8 +465,12 @@ impl OsqpBackend {
                     .adaptive_rho(settings.adaptive_rho)
                     .check_termination(Some(settings.check_termination.max(1)))
                     .warm_start(true);
-                osqp::Problem::new(pm, program.q(), am, &l, &u, &s)
-                    .map_err(|e| SetupError::Solver { solver: "osqp", reason: format!("{e:?}") })?
+                osqp::Problem::new(pm, program.q(), am, &l, &u, &s).map_err(|e| {
+                    SetupError::Solver {
+                        solver: "osqp",
+                        reason: format!("{e:?}"),
+                    }
+                })?
             },
             colptr: a.colptr.clone(),
             rowval: a.rowval.clone(),
@@ -435,7 +493,11 @@ impl OsqpBackend {
 
     /// Writes the program's present data into the solver and solves from
     /// the previous point; the result goes to `x` (scaled variables).
-    pub fn solve(&mut self, program: &Program, x: &mut [f64; N_VARS]) -> Result<SolveReport, SolveFailure> {
+    pub fn solve(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+    ) -> Result<SolveReport, SolveFailure> {
         self.fill_bounds(program);
         if !self.l.iter().zip(&self.u).all(|(l, u)| l <= u) {
             return Err(SolveFailure::Data);
@@ -470,7 +532,9 @@ impl OsqpBackend {
                 osqp::Status::PrimalInfeasible(_)
                 | osqp::Status::PrimalInfeasibleInaccurate(_)
                 | osqp::Status::DualInfeasible(_)
-                | osqp::Status::DualInfeasibleInaccurate(_) => return Err(SolveFailure::Infeasible),
+                | osqp::Status::DualInfeasibleInaccurate(_) => {
+                    return Err(SolveFailure::Infeasible)
+                }
                 _ => return Err(SolveFailure::Numerical),
             };
             let xs = sol.x();
@@ -478,7 +542,10 @@ impl OsqpBackend {
                 return Err(SolveFailure::NonFinite);
             }
             x.copy_from_slice(xs);
-            Ok(SolveReport { quality, iterations })
+            Ok(SolveReport {
+                quality,
+                iterations,
+            })
         }));
         outcome.unwrap_or(Err(SolveFailure::Panicked))
     }
@@ -497,8 +564,16 @@ impl OsqpBackend {
 }
 
 fn osqp_bounds(program: &Program) -> (Vec<f64>, Vec<f64>) {
-    let l = program.rows().iter().map(|r| r.lower.max(-OSQP_INFINITY)).collect();
-    let u = program.rows().iter().map(|r| r.upper.min(OSQP_INFINITY)).collect();
+    let l = program
+        .rows()
+        .iter()
+        .map(|r| r.lower.max(-OSQP_INFINITY))
+        .collect();
+    let u = program
+        .rows()
+        .iter()
+        .map(|r| r.upper.min(OSQP_INFINITY))
+        .collect();
     (l, u)
 }
 
@@ -513,7 +588,11 @@ pub enum Backend {
 impl Backend {
     /// Solves the program's present data into `x`.
     #[inline]
-    pub fn solve(&mut self, program: &Program, x: &mut [f64; N_VARS]) -> Result<SolveReport, SolveFailure> {
+    pub fn solve(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+    ) -> Result<SolveReport, SolveFailure> {
         match self {
             Backend::Clarabel(b) => b.solve(program, x),
             Backend::Osqp(b) => b.solve(program, x),

@@ -24,7 +24,10 @@ pub(crate) fn closure_fd(g: &Geometry<f64>, q: &Vector3<f64>) -> Vector3<f64> {
 }
 
 /// Central-difference Jacobian of `f` at `q`.
-pub(crate) fn jacobian_fd(q: &Vector3<f64>, f: impl Fn(&Vector3<f64>) -> Option<Vector3<f64>>) -> Option<Matrix3<f64>> {
+pub(crate) fn jacobian_fd(
+    q: &Vector3<f64>,
+    f: impl Fn(&Vector3<f64>) -> Option<Vector3<f64>>,
+) -> Option<Matrix3<f64>> {
     let mut j = Matrix3::zeros();
     for k in 0..3 {
         let mut hi = *q;
@@ -37,11 +40,17 @@ pub(crate) fn jacobian_fd(q: &Vector3<f64>, f: impl Fn(&Vector3<f64>) -> Option<
 }
 
 /// Servo torques for a load, from core (the tests' own dispatch).
-pub(crate) fn torque_of(g: &Geometry<f64>, q: &Vector3<f64>, load: &TipLoad) -> Option<Vector3<f64>> {
+pub(crate) fn torque_of(
+    g: &Geometry<f64>,
+    q: &Vector3<f64>,
+    load: &TipLoad,
+) -> Option<Vector3<f64>> {
     let p = ArmPose::from_vector(q);
     match load {
         TipLoad::None => Some(Vector3::zeros()),
-        TipLoad::TipForceManipulator(f) => g.servo_torques_for_tip_force(&p, f).ok().map(Vector3::from),
+        TipLoad::TipForceManipulator(f) => {
+            g.servo_torques_for_tip_force(&p, f).ok().map(Vector3::from)
+        }
         TipLoad::Generalised(f) => g.servo_torques(&p, f).ok().map(Vector3::from),
     }
 }
@@ -64,18 +73,36 @@ pub(crate) fn lin_fd(g: &Geometry<f64>, qp: &Vector3<f64>, load: &TipLoad) -> Op
     let dkappa = jacobian_fd(qp, |q| Some(closure_fd(g, q)))?;
     let (tau, dtau) = match load {
         TipLoad::None => (Vector3::zeros(), Matrix3::zeros()),
-        _ => (torque_of(g, qp, load)?, jacobian_fd(qp, |q| torque_of(g, q, load))?),
+        _ => (
+            torque_of(g, qp, load)?,
+            jacobian_fd(qp, |q| torque_of(g, q, load))?,
+        ),
     };
-    Some(Lin { qp: *qp, theta: Vector3::from(jac.servo_angles_rad), j: jac.j, kappa: closure_fd(g, qp), dkappa, tau, dtau })
+    Some(Lin {
+        qp: *qp,
+        theta: Vector3::from(jac.servo_angles_rad),
+        j: jac.j,
+        kappa: closure_fd(g, qp),
+        dkappa,
+        tau,
+        dtau,
+    })
 }
 
 /// The load the controller should see for `f̃_e` (world) at attitude `r`:
 /// the tip carries `R_Mᵀ Rᵀ f̃_e` and delivers its negative.
-pub(crate) fn expected_load(g: &Geometry<f64>, r: &Matrix3<f64>, force_world: &Vector3<f64>, threshold: f64) -> TipLoad {
+pub(crate) fn expected_load(
+    g: &Geometry<f64>,
+    r: &Matrix3<f64>,
+    force_world: &Vector3<f64>,
+    threshold: f64,
+) -> TipLoad {
     if force_world.norm() < threshold {
         TipLoad::None
     } else {
-        TipLoad::TipForceManipulator(-(g.mount_rotation_body().transpose() * (r.transpose() * force_world)))
+        TipLoad::TipForceManipulator(
+            -(g.mount_rotation_body().transpose() * (r.transpose() * force_world)),
+        )
     }
 }
 
@@ -105,14 +132,25 @@ impl Rng {
         lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
     pub(crate) fn vec(&mut self, r: f64) -> Vector3<f64> {
-        Vector3::new(self.uniform(-r, r), self.uniform(-r, r), self.uniform(-r, r))
+        Vector3::new(
+            self.uniform(-r, r),
+            self.uniform(-r, r),
+            self.uniform(-r, r),
+        )
     }
 }
 
 /// Measurements at `p`, attitude (roll, pitch, yaw), velocity `v`, with an
 /// accelerometer consistent with thrust `thrust_n` along the body z axis
 /// plus an external force `f` (world).
-pub(crate) fn measurements(p: Vector3<f64>, rpy: [f64; 3], v: Vector3<f64>, thrust_n: f64, f: Vector3<f64>, mass: f64) -> Measurements<f64> {
+pub(crate) fn measurements(
+    p: Vector3<f64>,
+    rpy: [f64; 3],
+    v: Vector3<f64>,
+    thrust_n: f64,
+    f: Vector3<f64>,
+    mass: f64,
+) -> Measurements<f64> {
     let q = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]);
     let r = q.to_rotation_matrix().into_inner();
     let mut m = Measurements::at_rest(p, 9.81);
@@ -135,8 +173,11 @@ pub(crate) fn approach(c: &mut QpController, case: &Case, max_steps: usize) -> O
     for k in 0..max_steps {
         let mut m = case.measurements;
         let r = m.state.attitude;
-        let rot = UnitQuaternion::new_normalize(r).to_rotation_matrix().into_inner();
-        m.specific_force_body = rot.transpose() * (rot * Vector3::z() * thrust + case.force_world) / mass;
+        let rot = UnitQuaternion::new_normalize(r)
+            .to_rotation_matrix()
+            .into_inner();
+        m.specific_force_body =
+            rot.transpose() * (rot * Vector3::z() * thrust + case.force_world) / mass;
         let cmd = c.step(&m, &sp, case.dt).ok()?;
         thrust = cmd.thrust_n;
         if (c.paper().manipulator().last_pose().to_vector() - case.previous_pose).amax() < 1e-12 {
@@ -150,10 +191,18 @@ pub(crate) fn approach(c: &mut QpController, case: &Case, max_steps: usize) -> O
 /// the servo range and away from the reachability edge.
 pub(crate) fn interior_pose(rng: &mut Rng, g: &Geometry<f64>) -> Vector3<f64> {
     loop {
-        let q = Vector3::new(0.175 + rng.uniform(-0.02, 0.02), rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2));
+        let q = Vector3::new(
+            0.175 + rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.2, 0.2),
+            rng.uniform(-0.2, 0.2),
+        );
         if let Ok(j) = g.jacobian(&ArmPose::from_vector(&q)) {
             let (lo, hi) = g.servo_range_rad();
-            let margin = j.servo_angles_rad.iter().map(|t| (t - lo).min(hi - t)).fold(f64::INFINITY, f64::min);
+            let margin = j
+                .servo_angles_rad
+                .iter()
+                .map(|t| (t - lo).min(hi - t))
+                .fold(f64::INFINITY, f64::min);
             if margin > 0.2 && closure_fd(g, &q).min() > 0.15 {
                 return q;
             }
@@ -163,7 +212,11 @@ pub(crate) fn interior_pose(rng: &mut Rng, g: &Geometry<f64>) -> Vector3<f64> {
 
 /// Builds a QP controller (Clarabel or OSQP) over `paper`.
 pub(crate) fn controller(paper: PaperConfig<f64>, osqp: bool, always_solve: bool) -> QpController {
-    let mut c = if osqp { QpConfig::osqp(paper) } else { QpConfig::clarabel(paper) };
+    let mut c = if osqp {
+        QpConfig::osqp(paper)
+    } else {
+        QpConfig::clarabel(paper)
+    };
     c.program.always_solve = always_solve;
     QpController::new(c).expect("default QP config validates")
 }
@@ -176,9 +229,15 @@ fn independent_linearisation_matches_the_crate() {
         let q = interior_pose(&mut rng, &g);
         let load = TipLoad::TipForceManipulator(rng.vec(5.0));
         let mine = lin_fd(&g, &q, &load).unwrap();
-        let crate_lin = apm_qp_admittance::linearise::linearise(&g, &ArmPose::from_vector(&q), &load).unwrap();
+        let crate_lin =
+            apm_qp_admittance::linearise::linearise(&g, &ArmPose::from_vector(&q), &load).unwrap();
         assert!((mine.kappa - crate_lin.closure).amax() < 1e-12);
-        assert!((mine.dkappa - crate_lin.closure_gradient).amax() < 1e-7, "{} vs {}", mine.dkappa, crate_lin.closure_gradient);
+        assert!(
+            (mine.dkappa - crate_lin.closure_gradient).amax() < 1e-7,
+            "{} vs {}",
+            mine.dkappa,
+            crate_lin.closure_gradient
+        );
         assert!((mine.j - crate_lin.servo_jacobian).amax() < 1e-12);
         assert!(crate_lin.torque_valid);
         assert!((mine.tau - crate_lin.torque_nm).amax() < 1e-12);
@@ -203,7 +262,10 @@ fn approach_reaches_the_previous_pose() {
         let n = approach(&mut c, &case, 40).expect("reaches the pose");
         // The rate limit: at most 1 mm and 0.01 rad per 10 ms step.
         let d = q - apm_core::kinematics::ArmPose::<f64>::workspace_centre().to_vector();
-        let need = (d[0].abs() / 1e-3).max(d[1].abs() / 1e-2).max(d[2].abs() / 1e-2).ceil() as usize;
+        let need = (d[0].abs() / 1e-3)
+            .max(d[1].abs() / 1e-2)
+            .max(d[2].abs() / 1e-2)
+            .ceil() as usize;
         assert!(n >= need && n <= need + 1, "{n} steps for {need}");
     }
 }

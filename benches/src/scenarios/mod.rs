@@ -99,6 +99,8 @@ pub struct Outcome {
     pub sim_s: f64,
     /// Wall-clock seconds spent simulating.
     pub wall_s: f64,
+    /// CPU seconds of the simulating thread (wall time where unknown).
+    pub cpu_s: f64,
 }
 
 impl Outcome {
@@ -268,6 +270,7 @@ pub(crate) fn outcome(
 ) -> Outcome {
     let sim_s = runs.iter().map(|(_, r)| r.sim_s).sum();
     let wall_s = runs.iter().map(|(_, r)| r.wall_s).sum();
+    let cpu_s = runs.iter().map(|(_, r)| r.cpu_s).sum();
     Outcome {
         scenario,
         controller: entry.name,
@@ -283,5 +286,6 @@ pub(crate) fn outcome(
             .collect(),
         sim_s,
         wall_s,
+        cpu_s,
     }
 }

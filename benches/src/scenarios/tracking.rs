@@ -14,7 +14,7 @@
 //! the trajectory to first contact), pooled over the trials; placement error
 //! `|tip − target|` in y and z, mean of the tip over 1.5-2.5 s after first
 //! contact, averaged over the trials. Table I calls its tracking figure
-//! "MSE [cm]": a length, so it is compared with our RMSE.
+//! "MSE \[cm\]": a length, so it is compared with our RMSE.
 
 use super::wall::{HOVER, MAGNET_DEFAULT_N};
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};

@@ -141,10 +141,21 @@ impl<T: Real> AttitudeController<T> {
         let e_z_d = q_sp.transform_vector(&Vector3::z());
         // Reduced attitude: shortest rotation from e_z to e_z_d, composed with
         // the present attitude.
+        // Shortest rotation a -> b without trigonometry: normalise
+        // (1 + a·b, a × b); near 180° (|x| or |y| of it ≈ 1) PX4 falls back
+        // to the full setpoint.
         let one_eps: T = lit(1.0 - 1e-5);
-        let qd_red = match UnitQuaternion::rotation_between(&e_z, &e_z_d) {
-            Some(r) if r.i.abs() <= one_eps && r.j.abs() <= one_eps => r * q,
-            _ => *q_sp,
+        let half_way = Quaternion::from_parts(T::one() + e_z.dot(&e_z_d), e_z.cross(&e_z_d));
+        let norm = half_way.norm();
+        let qd_red = if norm > lit(1e-9) {
+            let r = UnitQuaternion::new_unchecked(half_way / norm);
+            if r.i.abs() <= one_eps && r.j.abs() <= one_eps {
+                r * q
+            } else {
+                *q_sp
+            }
+        } else {
+            *q_sp
         };
         // The yaw left between the reduced and the full setpoint, scaled by
         // the yaw weight.

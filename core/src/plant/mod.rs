@@ -5,11 +5,35 @@
 //! string-pull disturbances; [`closed_loop`] runs any
 //! [`Controller`](crate::controller::Controller) against it.
 //!
-//! Every figure the paper does not give (inertia, rotor constants, gains,
-//! noise, contact stiffness) is an assumption, documented on the
-//! constructor that sets it (`assumed()`, `xh430()`, `paper()`).
+//! | paper | here |
+//! | --- | --- |
+//! | eqs. 5, 6 (rigid body), mass 3.53 kg | [`rigid_body`] (RK4, quaternion) |
+//! | eq. 7 (allocation `F = B u`) | [`quadrotor`] |
+//! | PX4 inner loop (section IV-A) | [`attitude`] |
+//! | accelerometer, Vicon 100 Hz (sections II, IV-A-2) | [`sensors`] |
+//! | Dynamixel XH430, current limit (section IV-B) | [`servo`] |
+//! | single-point contact, eq. 8; magnet (sections III-C, V-C) | [`contact`], [`system`] |
+//! | string pulls (section V-A) | [`disturbance`] |
+//!
+//! Every figure the paper does not give is an assumption, documented on the
+//! constructor that sets it; in short (SI units):
+//!
+//! | what | assumed |
+//! | --- | --- |
+//! | inertia | diag(0.030, 0.060, 0.085) kg·m² ([`rigid_body::ASSUMED_INERTIA_DIAG`]) |
+//! | rotors | arm 0.25 m, k_f 1.5e-5 N/(rad/s)², k_m 2.4e-7 N·m/(rad/s)², lag 30 ms, 0.29-20 N each |
+//! | inner loop | PX4 defaults in SI: att. P (6.5, 6.5, 2.8), rate P (20, 20, 8), I (20, 20, 4), I limit (60, 60, 2) rad/s², 1 kHz |
+//! | accelerometer | 0.1 m/s² white per 1 kHz sample, bias (0.015, −0.010, 0.020) m/s² |
+//! | motion capture | 100 Hz, 1 mm, 0.002 rad, velocity 5 mm/s, 10 ms latency |
+//! | servos | J 0.01 kg·m², P 15 N·m/rad, stall 4.1 N·m, no-load 4.82 rad/s, gear friction 0.02 N·m |
+//! | arm stops | z_e 0.12-0.23 m, tilt ≤ π/4 + 0.05 rad (5000 N/m, 5 N·m/rad) |
+//! | contact | k 1000 N/m, c 60 N·s/m, μ 0.3 (stick spring 1000 N/m); magnet and plate optional |
+//!
+//! The runs are repeatable bit for bit: every noise source draws from its
+//! own [`rng::Rng`] stream of the configured seed.
 
 pub mod attitude;
+pub mod closed_loop;
 pub mod contact;
 pub mod disturbance;
 pub mod quadrotor;
@@ -19,9 +43,7 @@ pub mod sensors;
 pub mod servo;
 pub mod system;
 
+pub use closed_loop::{ClosedLoop, RunError, RunSummary, StepRecord};
 pub use system::{
     ArmStops, InnerCommand, Plant, PlantConfig, PlantDiagnostics, PlantError, MAX_PLANES,
 };
-pub mod closed_loop;
-
-pub use closed_loop::{ClosedLoop, RunError, RunSummary, StepRecord};

@@ -200,20 +200,29 @@ impl<T: Real> RigidBody<T> {
         w: &Vector3<T>,
         input: &BodyInput<T>,
     ) -> (Vector3<T>, Vector3<T>, Quaternion<T>, Vector3<T>) {
-        // Rotation of a not-quite-unit intermediate quaternion: normalise for
-        // the force direction only.
-        let n = q.norm();
-        let qu = if n > T::zero() {
-            UnitQuaternion::new_unchecked(*q / n)
+        // Rotations by a not-quite-unit intermediate quaternion: R(q) v =
+        // ((w² − u·u) v + 2 (u·v) u + 2 w u × v) / |q|² (the inverse with −w).
+        let n2 = q.norm_squared();
+        let inv_n2 = if n2 > T::zero() {
+            T::one() / n2
         } else {
-            UnitQuaternion::identity()
+            T::one()
         };
-        let thrust_world = qu.transform_vector(&input.force_body);
+        let (qw, u) = (q.w, q.imag());
+        let two: T = lit(2.0);
+        let rotate = |v: &Vector3<T>, wv: T| -> Vector3<T> {
+            (v * (wv * wv - u.dot(&u)) + u * (two * u.dot(v)) + u.cross(v) * (two * wv)) * inv_n2
+        };
+        let thrust_world = rotate(&input.force_body, qw);
         let mut acc = (thrust_world + input.force_world) / self.mass;
         acc.z -= self.gravity;
         let half: T = lit(0.5);
         let q_dot = q * Quaternion::from_parts(T::zero(), *w) * half;
-        let tau = input.torque_body + qu.inverse_transform_vector(&input.torque_world);
+        let tau = if input.torque_world == Vector3::zeros() {
+            input.torque_body
+        } else {
+            input.torque_body + rotate(&input.torque_world, -qw)
+        };
         let iw = self.inertia * w;
         let w_dot = self.inertia_inv * (iw.cross(w) + tau);
         (*v, acc, q_dot, w_dot)

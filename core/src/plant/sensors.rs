@@ -43,12 +43,21 @@ impl<T: Real> AccelerometerParams<T> {
 /// Accelerometer at the IMU (inner-loop) rate. The controller receives the
 /// mean of the samples since its previous step, as PX4 hands over integrated
 /// (delta-velocity) IMU data.
+///
+/// [`Accelerometer::accumulate`] adds a true sample without drawing its
+/// noise; [`Accelerometer::take_mean`] then adds the noise of the mean of `n`
+/// white samples, one draw of `N(0, σ²/n)` per axis: the same distribution
+/// as averaging `n` noisy samples, at a tenth of the draws.
+/// [`Accelerometer::sample`] draws per sample (for a consumer of single
+/// samples).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Accelerometer<T: Real> {
     params: AccelerometerParams<T>,
     rng: Rng,
     sum: Vector3<T>,
     count: u32,
+    /// Samples in `count` whose noise is still to be drawn.
+    pending: u32,
     last: Vector3<T>,
 }
 
@@ -60,6 +69,7 @@ impl<T: Real> Accelerometer<T> {
             rng,
             sum: Vector3::zeros(),
             count: 0,
+            pending: 0,
             last: Vector3::zeros(),
         }
     }
@@ -76,19 +86,37 @@ impl<T: Real> Accelerometer<T> {
         let m = specific_force_body + self.params.bias_body + n;
         self.sum += m;
         self.count = self.count.saturating_add(1);
-        self.last = m;
         m
     }
 
-    /// Mean of the samples since the previous call (the last sample if there
+    /// Adds a true sample (body frame) whose bias and noise enter at
+    /// [`Accelerometer::take_mean`].
+    pub fn accumulate(&mut self, specific_force_body: &Vector3<T>) {
+        self.sum += specific_force_body + self.params.bias_body;
+        self.count = self.count.saturating_add(1);
+        self.pending = self.pending.saturating_add(1);
+    }
+
+    /// Mean of the samples since the previous call (the last mean if there
     /// were none).
     pub fn take_mean(&mut self) -> Vector3<T> {
         if self.count == 0 {
             return self.last;
         }
-        let m = self.sum / lit::<T>(f64::from(self.count));
+        let n = f64::from(self.count);
+        let mut m = self.sum / lit::<T>(n);
+        if self.pending > 0 {
+            // Σ of `pending` N(0, σ²) draws, divided by n.
+            let s: f64 = nalgebra::try_convert(self.params.noise_std).unwrap_or(0.0);
+            let sd = s * libm::sqrt(f64::from(self.pending)) / n;
+            for i in 0..3 {
+                m[i] += lit::<T>(self.rng.gaussian(sd));
+            }
+        }
         self.sum = Vector3::zeros();
         self.count = 0;
+        self.pending = 0;
+        self.last = m;
         m
     }
 }
@@ -356,7 +384,8 @@ impl<T: Real, const N: usize> MotionCapture<T, N> {
                 attitude: truth.attitude * UnitQuaternion::from_scaled_axis(da),
                 captured_step: step,
             };
-            self.line.push(step + self.latency_steps, sample);
+            self.line
+                .push(step.saturating_add(self.latency_steps), sample);
         }
         if let Some(s) = self.line.pop_released(step) {
             self.latest = Some(s);
@@ -407,6 +436,29 @@ mod tests {
         assert!((m - expect).amax() < 5e-3, "{m}");
         let mut ideal = Accelerometer::new(AccelerometerParams::ideal(), Rng::new(3));
         assert_eq!(ideal.sample(&truth), truth);
+    }
+
+    #[test]
+    fn accumulated_mean_has_the_noise_of_a_mean() {
+        // Means of 10 samples: standard deviation σ/√10 = 0.0316.
+        let p = AccelerometerParams::<f64> {
+            noise_std: 0.1,
+            bias_body: Vector3::zeros(),
+        };
+        let mut a = Accelerometer::new(p, Rng::new(5));
+        let truth = Vector3::new(0.0, 0.0, 9.81);
+        let (mut s1, mut s2, n) = (0.0, 0.0, 20_000);
+        for _ in 0..n {
+            for _ in 0..10 {
+                a.accumulate(&truth);
+            }
+            let x = a.take_mean().x;
+            s1 += x;
+            s2 += x * x;
+        }
+        let sd = (s2 / n as f64 - (s1 / n as f64).powi(2)).sqrt();
+        assert!((sd - 0.1 / 10f64.sqrt()).abs() < 0.001, "{sd}");
+        assert!((s1 / n as f64).abs() < 0.001);
     }
 
     #[test]

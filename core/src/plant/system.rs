@@ -69,8 +69,8 @@ pub struct PlantConfig<T: Real> {
 
 impl<T: Real> PlantConfig<T> {
     /// The paper's vehicle (3.53 kg) with the assumed inertia, rotors, PX4
-    /// gains, XH430 servos, default arm geometry, sensor noise and latency,
-    /// a 1 kHz inner loop, seed `seed`.
+    /// gains, XH430 servos, default arm geometry, sensor noise and latency
+    /// (gyro noise off, see [`Gyroscope`]), a 1 kHz inner loop, seed `seed`.
     pub fn paper(seed: u64) -> Self {
         Self {
             body: RigidBody::paper(),
@@ -244,6 +244,15 @@ impl<T: Real> InnerCommand<T> {
     }
 }
 
+/// The last exact FK and its inverse Jacobian, for first-order updates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct FkLinear<T: Real> {
+    angles: [T; 3],
+    pose: ArmPose<T>,
+    tip: Vector3<T>,
+    j_inv: Matrix3<T>,
+}
+
 /// Contact bookkeeping of one plane slot.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct PlaneSlot<T: Real> {
@@ -262,6 +271,10 @@ pub struct PlantDiagnostics {
     pub torque_map_failures: u64,
     /// Inner steps at which the mixer saturated.
     pub mixer_saturations: u64,
+    /// FK solves (run only when the servos moved and the pose is needed).
+    pub fk_solves: u64,
+    /// Rebuilds of the cached torque map.
+    pub torque_map_builds: u64,
 }
 
 /// The plant. Build with [`Plant::new`], place with [`Plant::reset_hover`],
@@ -287,6 +300,9 @@ pub struct Plant<T: Real> {
     mount_rotation: Matrix3<T>,
     fk_angles: [T; 3],
     torque_map: Option<(ArmPose<T>, Matrix3<T>)>,
+    /// Per-pose cache: tool axis z_E in M, tip Jacobian, (sin, cos) θ_e.
+    arm_cache: (Vector3<T>, Matrix3<T>, (T, T)),
+    fk_linear: Option<FkLinear<T>>,
     tip_world: Vector3<T>,
     tip_velocity_world: Vector3<T>,
     reach_m: T,
@@ -373,6 +389,8 @@ impl<T: Real> Plant<T> {
             mount_rotation: Matrix3::identity(),
             fk_angles: ik.servo_angles_rad,
             torque_map: None,
+            arm_cache: Self::arm_cache_of(&config.geometry, &centre),
+            fk_linear: None,
             tip_world: Vector3::zeros(),
             tip_velocity_world: Vector3::zeros(),
             reach_m,
@@ -438,6 +456,8 @@ impl<T: Real> Plant<T> {
         self.arm_fresh = true;
         self.fk_angles = ik.servo_angles_rad;
         self.torque_map = None;
+        self.arm_cache = Self::arm_cache_of(&self.config.geometry, arm_pose);
+        self.fk_linear = None;
         self.tip_manipulator = self.config.geometry.tip_position_manipulator(arm_pose);
         self.tip_manipulator_step = None;
         self.update_tip_world();
@@ -454,7 +474,7 @@ impl<T: Real> Plant<T> {
         let g = self.config.body.gravity();
         let _ = self.accelerometer.take_mean();
         self.accelerometer
-            .sample(&Vector3::new(T::zero(), T::zero(), g));
+            .accumulate(&Vector3::new(T::zero(), T::zero(), g));
         self.last_gyro = self.gyro.sample(&Vector3::zeros());
         self.mocap.step(0, &self.state);
         self.initial_sample = MocapSample {
@@ -727,10 +747,21 @@ impl<T: Real> Plant<T> {
                 }
             }
             self.torque_map = Some((pose, m));
+            self.diagnostics.torque_map_builds += 1;
         }
         let (_, m) = self.torque_map.as_ref()?;
         let t = m * generalised;
         Some([t[0], t[1], t[2]])
+    }
+
+    fn arm_cache_of(g: &Geometry<T>, pose: &ArmPose<T>) -> (Vector3<T>, Matrix3<T>, (T, T)) {
+        (
+            g.end_effector_rotation_manipulator(pose)
+                .column(2)
+                .into_owned(),
+            g.tip_jacobian(pose),
+            pose.theta_e.sin_cos(),
+        )
     }
 
     /// FK of the present servo angles if they changed since the last FK.
@@ -739,7 +770,27 @@ impl<T: Real> Plant<T> {
             return;
         }
         let angles = self.servo_angles_rad();
+        // Small moves from the last exact FK: first order, Δx = J⁻¹ ΔΘ and
+        // Δp_tip = J_tip Δx (error O(ΔΘ²) < 1e-7 m below the 5e-4 rad
+        // threshold); exact Newton FK otherwise.
+        if let Some(lin) = &self.fk_linear {
+            let d = Vector3::new(
+                angles[0] - lin.angles[0],
+                angles[1] - lin.angles[1],
+                angles[2] - lin.angles[2],
+            );
+            if d.amax() < lit(5e-4) {
+                let dx = lin.j_inv * d;
+                self.arm_pose = ArmPose::from_vector(&(lin.pose.to_vector() + dx));
+                self.tip_manipulator = lin.tip + self.arm_cache.1 * dx;
+                self.fk_angles = angles;
+                self.arm_fresh = true;
+                self.update_tip_world();
+                return;
+            }
+        }
         let g = self.config.geometry;
+        self.diagnostics.fk_solves += 1;
         let pose = match g.forward(&angles, &self.arm_pose) {
             Ok(p) => Some(p),
             Err(_) => g.forward(&angles, &ArmPose::workspace_centre()).ok(),
@@ -748,8 +799,22 @@ impl<T: Real> Plant<T> {
             Some(p) => {
                 self.arm_pose = p;
                 self.tip_manipulator = g.tip_position_manipulator(&p);
+                self.arm_cache = Self::arm_cache_of(&g, &p);
+                self.fk_linear = g
+                    .jacobian(&p)
+                    .ok()
+                    .and_then(|j| j.j.try_inverse())
+                    .map(|j_inv| FkLinear {
+                        angles,
+                        pose: p,
+                        tip: self.tip_manipulator,
+                        j_inv,
+                    });
             }
-            None => self.diagnostics.fk_failures += 1,
+            None => {
+                self.diagnostics.fk_failures += 1;
+                self.fk_linear = None;
+            }
         }
         self.fk_angles = angles;
         self.arm_fresh = true;
@@ -769,8 +834,6 @@ impl<T: Real> Plant<T> {
     pub fn step(&mut self, cmd: &InnerCommand<T>) {
         let dt = self.dt;
         let t = self.time_s();
-        let g = self.config.geometry;
-
         // Disturbances at t; a string at the tool tip acts like a contact.
         let (f_d, tau_d) = self.disturbance.at(t);
         let string_at_tip =
@@ -796,7 +859,7 @@ impl<T: Real> Plant<T> {
                 .attitude
                 .transform_vector(&self.state.angular_velocity_body);
             let arm_rate = match prev_step {
-                Some(k) if k + 1 == self.step => {
+                Some(k) if k.wrapping_add(1) == self.step => {
                     pose_rate = Some((self.arm_pose.to_vector() - prev_pose.to_vector()) / dt);
                     (self.tip_manipulator - prev_tip_m) / dt
                 }
@@ -806,11 +869,9 @@ impl<T: Real> Plant<T> {
                 + omega_world.cross(&(self.tip_world - self.state.position_world))
                 + r_wm * arm_rate;
             let (tip, vel) = (self.tip_world, self.tip_velocity_world);
-            let axis = r_wm
-                * g.end_effector_rotation_manipulator(&self.arm_pose)
-                    .column(2);
+            let axis = r_wm * self.arm_cache.0;
             let axis_rate = match prev_step {
-                Some(k) if k + 1 == self.step => (axis - prev_axis) / dt,
+                Some(k) if k.wrapping_add(1) == self.step => (axis - prev_axis) / dt,
                 _ => omega_world.cross(&axis),
             };
             self.tool_axis_world = axis;
@@ -853,9 +914,9 @@ impl<T: Real> Plant<T> {
             // A moment M on the platform: ω_M = θ̇_e e_y + ψ̇_e R_y(θ_e) e_x,
             // so it does the generalised work (M·e_y, M·R_y(θ_e) e_x).
             let m_m = r_wm.transpose() * moment;
-            let (st, ct) = self.arm_pose.theta_e.sin_cos();
+            let (st, ct) = self.arm_cache.2;
             let m_gen = Vector3::new(T::zero(), m_m.y, m_m.x * ct - m_m.z * st);
-            let generalised = g.tip_jacobian(&self.arm_pose).transpose() * f_m + stop + m_gen;
+            let generalised = self.arm_cache.1.transpose() * f_m + stop + m_gen;
             match self.servo_loads(&generalised) {
                 Some(tau) => load = tau,
                 None => {
@@ -912,13 +973,13 @@ impl<T: Real> Plant<T> {
         if next.is_finite() {
             self.state = next;
         }
-        self.step += 1;
+        self.step = self.step.wrapping_add(1);
         // Keep the tip in step with the base (the arm part updates lazily).
         self.update_tip_world();
 
         // 6. Sensors at t + dt.
         let sf = self.config.body.specific_force_body(&self.state, &input);
-        self.accelerometer.sample(&sf);
+        self.accelerometer.accumulate(&sf);
         let state = self.state;
         self.mocap.step(self.step, &state);
     }
