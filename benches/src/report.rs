@@ -635,7 +635,11 @@ fn render(
                     .iter()
                     .find(|(k, _)| k == m)
                     .map_or("", |(_, v)| *v);
-                let _ = write!(s, " *{v}* |");
+                if v.is_empty() {
+                    s.push_str("  |");
+                } else {
+                    let _ = write!(s, " *{v}* |");
+                }
             }
             s.push('\n');
         }

@@ -90,18 +90,10 @@ fn strictly_inside(
     })
 }
 
-fn case_strategy() -> impl Strategy<
-    Value = (
-        u64,
-        [f64; 3],
-        [f64; 3],
-        [f64; 3],
-        [f64; 3],
-        [f64; 3],
-        f64,
-        f64,
-    ),
-> {
+/// (seed, position error, velocity, attitude, rate fractions, force, dt, yaw).
+type CaseInput = (u64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], [f64; 3], f64, f64);
+
+fn case_strategy() -> impl Strategy<Value = CaseInput> {
     (
         any::<u64>(),
         prop::array::uniform3(-0.3f64..0.3), // position error

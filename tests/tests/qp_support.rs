@@ -9,7 +9,7 @@ use apm_core::paper::PaperConfig;
 use apm_core::{Controller, Measurements, Setpoint};
 use apm_qp_admittance::linearise::TipLoad;
 use apm_qp_admittance::{QpConfig, QpController};
-use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 /// Central-difference step of the tests' own derivatives.
 pub(crate) const H: f64 = 1e-6;
@@ -154,7 +154,7 @@ pub(crate) fn measurements(
     let q = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]);
     let r = q.to_rotation_matrix().into_inner();
     let mut m = Measurements::at_rest(p, 9.81);
-    m.state.attitude = Quaternion::from(*q.quaternion());
+    m.state.attitude = *q.quaternion();
     m.state.velocity_world = v;
     m.specific_force_body = r.transpose() * (r * Vector3::z() * thrust_n + f) / mass;
     m
