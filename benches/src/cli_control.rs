@@ -50,10 +50,21 @@ impl ControllerArgs {
             CliError::UnknownController(self.controller.clone(), registry::names().join(", "))
         })?;
         let config_toml = match &self.config {
-            Some(p) => Some(std::fs::read_to_string(p).map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?),
+            Some(p) => Some(
+                std::fs::read_to_string(p)
+                    .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?,
+            ),
             None => None,
         };
-        Ok((entry, BuildOptions { config_toml, base: self.base, arm: self.arm, ..BuildOptions::default() }))
+        Ok((
+            entry,
+            BuildOptions {
+                config_toml,
+                base: self.base,
+                arm: self.arm,
+                ..BuildOptions::default()
+            },
+        ))
     }
 }
 
@@ -127,7 +138,11 @@ impl Frame {
             velocity_world: Vector3::from(r.v),
             acceleration_world: Vector3::from(r.a),
             yaw: r.yaw,
-            ee_desired: self.ee_desired.as_ref().map(|e| ArmPose { z_e: e.z_e, theta_e: e.theta_e, psi_e: e.psi_e }),
+            ee_desired: self.ee_desired.as_ref().map(|e| ArmPose {
+                z_e: e.z_e,
+                theta_e: e.theta_e,
+                psi_e: e.psi_e,
+            }),
         };
         (m, sp)
     }
@@ -161,7 +176,11 @@ pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
 /// `apm step`: JSON lines in, JSON lines out, state kept across lines; a bad
 /// line is answered with `{"status":"rejected","error":...}` and changes
 /// nothing.
-pub fn step(args: &ControllerArgs, input: impl BufRead, mut out: impl Write) -> Result<(), CliError> {
+pub fn step(
+    args: &ControllerArgs,
+    input: impl BufRead,
+    mut out: impl Write,
+) -> Result<(), CliError> {
     let (entry, options) = args.resolve()?;
     let mut controller = entry.build(&options)?.controller;
     for line in input.lines() {
@@ -234,14 +253,20 @@ pub fn varied_inputs() -> Vec<(Measurements<f64>, Setpoint<f64>)> {
     let mut r = SplitMix(0x5EED);
     (0..1024)
         .map(|_| {
-            let mut m = Measurements::at_rest(Vector3::new(r.sym(0.3), r.sym(0.3), 1.0 + r.sym(0.3)), 9.81);
+            let mut m =
+                Measurements::at_rest(Vector3::new(r.sym(0.3), r.sym(0.3), 1.0 + r.sym(0.3)), 9.81);
             m.state.velocity_world = Vector3::new(r.sym(0.5), r.sym(0.5), r.sym(0.3));
-            let q = nalgebra::UnitQuaternion::from_euler_angles(r.sym(0.15), r.sym(0.15), r.sym(0.5));
+            let q =
+                nalgebra::UnitQuaternion::from_euler_angles(r.sym(0.15), r.sym(0.15), r.sym(0.5));
             m.state.attitude = *q.quaternion();
             m.state.angular_velocity_body = Vector3::new(r.sym(0.5), r.sym(0.5), r.sym(0.5));
             m.specific_force_body = Vector3::new(r.sym(1.5), r.sym(1.5), 9.81 + r.sym(1.5));
             let mut sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
-            sp.ee_desired = Some(ArmPose { z_e: 0.175 + r.sym(0.03), theta_e: r.sym(0.5), psi_e: r.sym(0.5) });
+            sp.ee_desired = Some(ArmPose {
+                z_e: 0.175 + r.sym(0.03),
+                theta_e: r.sym(0.5),
+                psi_e: r.sym(0.5),
+            });
             (m, sp)
         })
         .collect()
@@ -258,7 +283,10 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// Times every selected controller in-process: `steps` timed steps after
 /// 2,000 warm-up steps, each step timed alone; `allocations` reads the
 /// process's allocation counter (the binary's counting allocator).
-pub fn bench_step(args: &BenchArgs, allocations: &dyn Fn() -> u64) -> Result<Vec<BenchRow>, CliError> {
+pub fn bench_step(
+    args: &BenchArgs,
+    allocations: &dyn Fn() -> u64,
+) -> Result<Vec<BenchRow>, CliError> {
     let inputs = varied_inputs();
     let dt = 0.01;
     let entries: Vec<&registry::Entry> = if args.controllers.is_empty() {
@@ -266,7 +294,11 @@ pub fn bench_step(args: &BenchArgs, allocations: &dyn Fn() -> u64) -> Result<Vec
     } else {
         args.controllers
             .iter()
-            .map(|n| registry::find(n).ok_or_else(|| CliError::UnknownController(n.clone(), registry::names().join(", "))))
+            .map(|n| {
+                registry::find(n).ok_or_else(|| {
+                    CliError::UnknownController(n.clone(), registry::names().join(", "))
+                })
+            })
             .collect::<Result<_, _>>()?
     };
     // Timer overhead: the median of back-to-back Instant pairs.
@@ -281,7 +313,12 @@ pub fn bench_step(args: &BenchArgs, allocations: &dyn Fn() -> u64) -> Result<Vec
     let mut rows = Vec::new();
     let mut times = vec![0.0f64; args.steps.max(1)];
     for (k, entry) in entries.iter().enumerate() {
-        eprint!("\rbench-step: {} ({}/{})        ", entry.name, k + 1, entries.len());
+        eprint!(
+            "\rbench-step: {} ({}/{})        ",
+            entry.name,
+            k + 1,
+            entries.len()
+        );
         let mut c = entry.build(&BuildOptions::default())?.controller;
         for i in 0..2000 {
             let (m, sp) = &inputs[i % inputs.len()];
@@ -316,8 +353,14 @@ pub fn print_bench(rows: &[BenchRow], json: bool) {
         println!("{}", serde_json::to_string_pretty(rows).unwrap_or_default());
         return;
     }
-    let base = rows.iter().find(|r| r.controller == "paper-compliant").map(|r| r.median_ns);
-    println!("{:<20} {:>12} {:>12} {:>10} {:>14}", "controller", "median_ns", "p99_ns", "ratio", "allocs/step");
+    let base = rows
+        .iter()
+        .find(|r| r.controller == "paper-compliant")
+        .map(|r| r.median_ns);
+    println!(
+        "{:<20} {:>12} {:>12} {:>10} {:>14}",
+        "controller", "median_ns", "p99_ns", "ratio", "allocs/step"
+    );
     for r in rows {
         let ratio = base.map(|b| r.median_ns / b).unwrap_or(f64::NAN);
         println!(

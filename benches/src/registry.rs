@@ -113,7 +113,10 @@ impl Entry {
 }
 
 /// Parses `options.config_toml` or returns `default`.
-pub fn parse_config<C: serde::de::DeserializeOwned>(options: &BuildOptions, default: C) -> Result<C, BuildError> {
+pub fn parse_config<C: serde::de::DeserializeOwned>(
+    options: &BuildOptions,
+    default: C,
+) -> Result<C, BuildError> {
     match &options.config_toml {
         Some(text) => toml::from_str(text).map_err(|e| BuildError::Config(e.to_string())),
         None => Ok(default),
@@ -145,7 +148,9 @@ pub fn apply_paper_options(mut c: PaperConfig<f64>, o: &BuildOptions) -> PaperCo
     }
     match o.yaw_shaping {
         Some(true) => {
-            let k = o.yaw_shaping_stiffness.unwrap_or(c.yaw_shaping.params.stiffness);
+            let k = o
+                .yaw_shaping_stiffness
+                .unwrap_or(c.yaw_shaping.params.stiffness);
             c = c.with_yaw_shaping(k);
         }
         Some(false) => c.yaw_shaping.enabled = false,
@@ -158,10 +163,18 @@ pub fn apply_paper_options(mut c: PaperConfig<f64>, o: &BuildOptions) -> PaperCo
     c
 }
 
-fn paper_with(_name: &'static str, o: &BuildOptions, default: PaperConfig<f64>) -> Result<Built, BuildError> {
+fn paper_with(
+    _name: &'static str,
+    o: &BuildOptions,
+    default: PaperConfig<f64>,
+) -> Result<Built, BuildError> {
     let config = apply_paper_options(parse_config(o, default)?, o);
-    let controller = PaperController::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
-    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+    let controller =
+        PaperController::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    Ok(Built {
+        controller: Box::new(controller),
+        config_toml: to_toml(&config)?,
+    })
 }
 
 fn paper_stiff(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
@@ -186,7 +199,12 @@ fn paper_yaw_shaping(n: &'static str, o: &BuildOptions) -> Result<Built, BuildEr
 /// Refuses the paper-only options a baseline lacks (it has no admittance
 /// or yaw law); returns the arm option (`Some(true)`: stiff caps).
 fn baseline_options(name: &'static str, o: &BuildOptions) -> Result<Option<bool>, BuildError> {
-    let refuse = |option| Err(BuildError::Unsupported { controller: name, option });
+    let refuse = |option| {
+        Err(BuildError::Unsupported {
+            controller: name,
+            option,
+        })
+    };
     if o.base == Some(Compliance::Compliant) {
         return refuse("compliant-base (admittance)");
     }
@@ -209,7 +227,10 @@ fn px4_cascade(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError
         config = config.with_stiff_arm(stiff);
     }
     let controller = Px4Cascade::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
-    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+    Ok(Built {
+        controller: Box::new(controller),
+        config_toml: to_toml(&config)?,
+    })
 }
 fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     let stiff_arm = baseline_options(name, o)?;
@@ -218,7 +239,10 @@ fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
         config = config.with_stiff_arm(stiff);
     }
     let controller = LeeSe3::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
-    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+    Ok(Built {
+        controller: Box::new(controller),
+        config_toml: to_toml(&config)?,
+    })
 }
 fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     let stiff_arm = baseline_options(name, o)?;
@@ -227,12 +251,19 @@ fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
         config = config.with_stiff_arm(stiff);
     }
     let controller = ForcePi::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
-    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+    Ok(Built {
+        controller: Box::new(controller),
+        config_toml: to_toml(&config)?,
+    })
 }
 
 /// The QP controllers: the config embeds a [`PaperConfig`] (the paper-level
 /// options apply to it) and names its solver, which must be the entry's.
-fn qp_with(name: &'static str, o: &BuildOptions, default: apm_qp_admittance::QpConfig) -> Result<Built, BuildError> {
+fn qp_with(
+    name: &'static str,
+    o: &BuildOptions,
+    default: apm_qp_admittance::QpConfig,
+) -> Result<Built, BuildError> {
     let mut config = parse_config(o, default)?;
     config.paper = apply_paper_options(config.paper, o);
     if config.solver.name() != default.solver.name() {
@@ -242,14 +273,26 @@ fn qp_with(name: &'static str, o: &BuildOptions, default: apm_qp_admittance::QpC
             config.solver.name()
         )));
     }
-    let controller = apm_qp_admittance::QpController::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
-    Ok(Built { controller: Box::new(controller), config_toml: to_toml(&config)? })
+    let controller = apm_qp_admittance::QpController::new(config)
+        .map_err(|e| BuildError::Invalid(e.to_string()))?;
+    Ok(Built {
+        controller: Box::new(controller),
+        config_toml: to_toml(&config)?,
+    })
 }
 fn qp_clarabel(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    qp_with(name, o, apm_qp_admittance::QpConfig::clarabel(PaperConfig::compliant()))
+    qp_with(
+        name,
+        o,
+        apm_qp_admittance::QpConfig::clarabel(PaperConfig::compliant()),
+    )
 }
 fn qp_osqp(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    qp_with(name, o, apm_qp_admittance::QpConfig::osqp(PaperConfig::compliant()))
+    qp_with(
+        name,
+        o,
+        apm_qp_admittance::QpConfig::osqp(PaperConfig::compliant()),
+    )
 }
 
 /// The registry. Order is the order of `apm list` and of the report's rows.

@@ -264,7 +264,10 @@ impl<T: Real> Measurements<T> {
     pub fn validate(&self) -> Result<UnitQuaternion<T>, StepError<T>> {
         check_vec("state.position_world", &self.state.position_world)?;
         check_vec("state.velocity_world", &self.state.velocity_world)?;
-        check_vec("state.angular_velocity_body", &self.state.angular_velocity_body)?;
+        check_vec(
+            "state.angular_velocity_body",
+            &self.state.angular_velocity_body,
+        )?;
         for &x in self.state.attitude.coords.iter() {
             check("state.attitude", x)?;
         }
@@ -344,7 +347,10 @@ mod tests {
         m.specific_force_body.y = f64::NAN;
         assert!(matches!(
             m.validate(),
-            Err(StepError::NonFinite { field: "specific_force_body", .. })
+            Err(StepError::NonFinite {
+                field: "specific_force_body",
+                ..
+            })
         ));
     }
 
@@ -352,7 +358,10 @@ mod tests {
     fn dt_bounds() {
         assert!(check_dt(0.01, 0.05).is_ok());
         assert!(check_dt(0.05, 0.05).is_ok());
-        assert_eq!(check_dt(0.0, 0.05), Err(StepError::TimeStep { dt: 0.0, max: 0.05 }));
+        assert_eq!(
+            check_dt(0.0, 0.05),
+            Err(StepError::TimeStep { dt: 0.0, max: 0.05 })
+        );
         assert!(check_dt(-1e-3, 0.05).is_err());
         assert!(check_dt(0.06, 0.05).is_err());
         assert!(check_dt(f64::NAN, 0.05).is_err());

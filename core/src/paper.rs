@@ -25,7 +25,8 @@ use crate::laws::admittance::{Attitude, Reference, Translational, TranslationalC
 use crate::laws::decomposition::{decompose, ThrustLimits, ThrustLimitsError};
 use crate::laws::force_estimator::{contact_torque, ForceEstimator};
 use crate::laws::manipulator::{
-    ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM, STIFF_TORQUE_CAP_NM,
+    ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
+    STIFF_TORQUE_CAP_NM,
 };
 use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
 use crate::laws::second_order::{SecondOrderError, SecondOrderOutput, SecondOrderParams};
@@ -89,15 +90,28 @@ impl<T: Real> PaperConfig<T> {
             gravity_mps2: g,
             nominal_dt_s: l(0.01),
             max_dt_s: l(0.05),
-            position_pd: PositionPdConfig::diagonal([l(25.0), l(25.0), l(35.0)], [l(16.0), l(16.0), l(20.0)]),
-            thrust: ThrustLimits { min_thrust_n: l(0.1) * m * g, max_thrust_n: l(2.2) * m * g, max_tilt_rad: l(0.6) },
+            position_pd: PositionPdConfig::diagonal(
+                [l(25.0), l(25.0), l(35.0)],
+                [l(16.0), l(16.0), l(20.0)],
+            ),
+            thrust: ThrustLimits {
+                min_thrust_n: l(0.1) * m * g,
+                max_thrust_n: l(2.2) * m * g,
+                max_tilt_rad: l(0.6),
+            },
             force_estimator_alpha: l(0.1),
             translational_admittance: Switched {
                 enabled: false,
                 params: TranslationalConfig::isotropic(l(1.0), l(10.0), l(25.0)),
             },
-            yaw_admittance: Switched { enabled: false, params: SecondOrderParams::new(l(1.0), l(10.0), l(50.0)) },
-            yaw_shaping: Switched { enabled: false, params: SecondOrderParams::new(l(1.0), l(4.0), l(1.5)) },
+            yaw_admittance: Switched {
+                enabled: false,
+                params: SecondOrderParams::new(l(1.0), l(10.0), l(50.0)),
+            },
+            yaw_shaping: Switched {
+                enabled: false,
+                params: SecondOrderParams::new(l(1.0), l(4.0), l(1.5)),
+            },
             manipulator: ManipulatorConfig {
                 geometry: GeometryConfig::preset(Preset::Default),
                 torque_cap_nm: [l(COMPLIANT_TORQUE_CAP_NM); 3],
@@ -139,7 +153,11 @@ impl<T: Real> PaperConfig<T> {
 
     /// The arm's torque caps: stiff 0.28 N·m or compliant 0.06 N·m.
     pub fn with_stiff_arm(mut self, stiff: bool) -> Self {
-        let cap = if stiff { STIFF_TORQUE_CAP_NM } else { COMPLIANT_TORQUE_CAP_NM };
+        let cap = if stiff {
+            STIFF_TORQUE_CAP_NM
+        } else {
+            COMPLIANT_TORQUE_CAP_NM
+        };
         self.manipulator.torque_cap_nm = [lit(cap); 3];
         self
     }
@@ -189,12 +207,19 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
             PaperConfigError::PositionPd(e) => write!(f, "position_pd: {e}"),
             PaperConfigError::Thrust(e) => write!(f, "thrust: {e}"),
             PaperConfigError::TranslationalAdmittance(i, e) => {
-                write!(f, "translational_admittance axis {}: {e}", ["x", "y", "z"][*i % 3])
+                write!(
+                    f,
+                    "translational_admittance axis {}: {e}",
+                    ["x", "y", "z"][*i % 3]
+                )
             }
             PaperConfigError::YawAdmittance(e) => write!(f, "yaw_admittance: {e}"),
             PaperConfigError::YawShaping(e) => write!(f, "yaw_shaping: {e}"),
             PaperConfigError::YawConflict => {
-                write!(f, "yaw_admittance and yaw_shaping both enabled: they both set the reference yaw")
+                write!(
+                    f,
+                    "yaw_admittance and yaw_shaping both enabled: they both set the reference yaw"
+                )
             }
             PaperConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
         }
@@ -278,21 +303,28 @@ impl<T: Real> PaperController<T> {
             return Err(PaperConfigError::Gravity(c.gravity_mps2));
         }
         if !(c.nominal_dt_s > T::zero() && c.nominal_dt_s <= c.max_dt_s && c.max_dt_s.is_finite()) {
-            return Err(PaperConfigError::TimeStep { nominal: c.nominal_dt_s, max: c.max_dt_s });
+            return Err(PaperConfigError::TimeStep {
+                nominal: c.nominal_dt_s,
+                max: c.max_dt_s,
+            });
         }
         if !(c.force_estimator_alpha >= T::zero() && c.force_estimator_alpha <= T::one()) {
             return Err(PaperConfigError::Alpha(c.force_estimator_alpha));
         }
-        let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2).map_err(PaperConfigError::PositionPd)?;
-        pd.check_rate(c.nominal_dt_s).map_err(PaperConfigError::PositionPd)?;
+        let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2)
+            .map_err(PaperConfigError::PositionPd)?;
+        pd.check_rate(c.nominal_dt_s)
+            .map_err(PaperConfigError::PositionPd)?;
         c.thrust.validate().map_err(PaperConfigError::Thrust)?;
         let dt = c.nominal_dt_s;
         // Parameters are validated even when the law is disabled, so a
         // config that switches it on later is known to be good.
         let translational = Translational::new(&c.translational_admittance.params, dt)
             .map_err(|(i, e)| PaperConfigError::TranslationalAdmittance(i, e))?;
-        let yaw_admittance = Attitude::new(c.yaw_admittance.params, dt).map_err(PaperConfigError::YawAdmittance)?;
-        let yaw_shaping = StateShaping::new(c.yaw_shaping.params, dt).map_err(PaperConfigError::YawShaping)?;
+        let yaw_admittance =
+            Attitude::new(c.yaw_admittance.params, dt).map_err(PaperConfigError::YawAdmittance)?;
+        let yaw_shaping =
+            StateShaping::new(c.yaw_shaping.params, dt).map_err(PaperConfigError::YawShaping)?;
         if c.yaw_admittance.enabled && c.yaw_shaping.enabled {
             return Err(PaperConfigError::YawConflict);
         }
@@ -305,7 +337,14 @@ impl<T: Real> PaperController<T> {
             last_thrust_n: c.mass_kg * c.gravity_mps2,
         };
         let lever_body = lever_of(&arm, &arm.last_pose());
-        Ok(Self { config, pd, initial: state, state, arm, lever_body })
+        Ok(Self {
+            config,
+            pd,
+            initial: state,
+            state,
+            arm,
+            lever_body,
+        })
     }
 
     /// The validated configuration.
@@ -331,7 +370,12 @@ impl<T: Real> PaperController<T> {
     /// The nominal law of one step, with nothing committed: checks the
     /// input, updates the force estimate, runs the admittance and shaping
     /// filters on a copy of the state, and evaluates eq. 9 on the reference.
-    pub fn plan(&self, m: &Measurements<T>, sp: &Setpoint<T>, dt: T) -> Result<Plan<T>, StepError<T>> {
+    pub fn plan(
+        &self,
+        m: &Measurements<T>,
+        sp: &Setpoint<T>,
+        dt: T,
+    ) -> Result<Plan<T>, StepError<T>> {
         check_dt(dt, self.config.max_dt_s)?;
         let q = m.validate()?;
         sp.check_finite()?;
@@ -339,13 +383,25 @@ impl<T: Real> PaperController<T> {
         let rotation = q.to_rotation_matrix().into_inner();
         let yaw = yaw_of(&q);
 
-        let force = st.estimator.advance(&rotation, &m.specific_force_body, st.last_thrust_n);
+        let force = st
+            .estimator
+            .advance(&rotation, &m.specific_force_body, st.last_thrust_n);
         let arm_prev = self.arm.last_pose();
         let torque = contact_torque(&rotation, &self.lever_body, &force);
 
-        let rest = SecondOrderOutput { value: T::zero(), rate: T::zero(), acceleration: T::zero() };
+        let rest = SecondOrderOutput {
+            value: T::zero(),
+            rate: T::zero(),
+            acceleration: T::zero(),
+        };
         let (reference, translational) = match st.translational.as_ref() {
-            Some(a) => a.advance(&force, &sp.position_world, &sp.velocity_world, &sp.acceleration_world, dt),
+            Some(a) => a.advance(
+                &force,
+                &sp.position_world,
+                &sp.velocity_world,
+                &sp.acceleration_world,
+                dt,
+            ),
             None => (
                 Reference {
                     position_world: sp.position_world,
@@ -378,9 +434,16 @@ impl<T: Real> PaperController<T> {
             force_estimate_world: force,
             torque_estimate_world: torque,
             thrust_vector_nominal,
-            arm_pose_desired: sp.ee_desired.unwrap_or(self.config.manipulator.default_pose),
+            arm_pose_desired: sp
+                .ee_desired
+                .unwrap_or(self.config.manipulator.default_pose),
             arm_pose_previous: arm_prev,
-            update: Update { dt, force_world: force, translational, yaw: yaw_out },
+            update: Update {
+                dt,
+                force_world: force,
+                translational,
+                yaw: yaw_out,
+            },
         })
     }
 
@@ -394,8 +457,11 @@ impl<T: Real> PaperController<T> {
         thrust_vector: &Vector3<T>,
         arm_pose: &ArmPose<T>,
     ) -> Result<Command<T>, StepError<T>> {
-        let d = decompose(thrust_vector, plan.reference_yaw, &self.config.thrust)
-            .ok_or(StepError::NonFiniteOutput { field: "thrust_vector" })?;
+        let d = decompose(thrust_vector, plan.reference_yaw, &self.config.thrust).ok_or(
+            StepError::NonFiniteOutput {
+                field: "thrust_vector",
+            },
+        )?;
         if !(plan.reference.position_world.iter().all(|v| v.is_finite())
             && plan.force_estimate_world.iter().all(|v| v.is_finite()))
         {
@@ -452,7 +518,12 @@ fn lever_of<T: Real>(arm: &ManipulatorCommand<T>, pose: &ArmPose<T>) -> Vector3<
 }
 
 impl<T: Real> Controller<T> for PaperController<T> {
-    fn step(&mut self, m: &Measurements<T>, sp: &Setpoint<T>, dt: T) -> Result<Command<T>, StepError<T>> {
+    fn step(
+        &mut self,
+        m: &Measurements<T>,
+        sp: &Setpoint<T>,
+        dt: T,
+    ) -> Result<Command<T>, StepError<T>> {
         let plan = self.plan(m, sp, dt)?;
         let lam = plan.thrust_vector_nominal;
         let pose = plan.arm_pose_desired;
@@ -498,7 +569,11 @@ mod tests {
             let f = Vector3::new(0.0, 4.0, 0.0);
             let cmd = settle(&mut ctrl, f, 3000);
             let shift = cmd.reference_position_world - Vector3::new(0.0, 0.0, 1.0);
-            assert!((shift.y - 4.0 / k).abs() < 1e-6, "K_v {k}: shift {}", shift.y);
+            assert!(
+                (shift.y - 4.0 / k).abs() < 1e-6,
+                "K_v {k}: shift {}",
+                shift.y
+            );
             assert!(shift.x.abs() < 1e-9 && shift.z.abs() < 1e-9);
             assert!((cmd.force_estimate_world - f).norm() < 1e-6);
         }
@@ -557,21 +632,31 @@ mod tests {
 
     #[test]
     fn bad_input_leaves_the_state_exactly_as_it_was() {
-        let mut ctrl = PaperController::new(PaperConfig::compliant().with_yaw_admittance(50.0)).unwrap();
+        let mut ctrl =
+            PaperController::new(PaperConfig::compliant().with_yaw_admittance(50.0)).unwrap();
         settle(&mut ctrl, Vector3::new(0.0, 2.0, 0.0), 50);
         let before = ctrl;
         let good = hover_meas(ctrl.config());
         let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
         let mut nan = good;
         nan.state.velocity_world.x = f64::NAN;
-        assert!(matches!(ctrl.step(&nan, &sp, 0.01), Err(StepError::NonFinite { .. })));
+        assert!(matches!(
+            ctrl.step(&nan, &sp, 0.01),
+            Err(StepError::NonFinite { .. })
+        ));
         assert_eq!(ctrl, before);
         let mut q = good;
         q.state.attitude = Quaternion::new(0.9, 0.0, 0.0, 0.0);
-        assert!(matches!(ctrl.step(&q, &sp, 0.01), Err(StepError::NonUnitQuaternion { .. })));
+        assert!(matches!(
+            ctrl.step(&q, &sp, 0.01),
+            Err(StepError::NonUnitQuaternion { .. })
+        ));
         assert_eq!(ctrl, before);
         for dt in [0.0, -0.01, 0.2, f64::INFINITY] {
-            assert!(matches!(ctrl.step(&good, &sp, dt), Err(StepError::TimeStep { .. })));
+            assert!(matches!(
+                ctrl.step(&good, &sp, dt),
+                Err(StepError::TimeStep { .. })
+            ));
             assert_eq!(ctrl, before);
         }
         let mut bad_sp = sp;
@@ -585,12 +670,17 @@ mod tests {
 
     #[test]
     fn yaw_admittance_yields_to_the_contact_torque() {
-        let mut ctrl = PaperController::new(PaperConfig::stiff().with_yaw_admittance(25.0)).unwrap();
+        let mut ctrl =
+            PaperController::new(PaperConfig::stiff().with_yaw_admittance(25.0)).unwrap();
         // A force in +y at the tool tip (forward of the CoM) turns the base +z.
         let cmd = settle(&mut ctrl, Vector3::new(0.0, 1.0, 0.0), 3000);
         assert!(cmd.torque_estimate_world.z > 0.0);
         let expect = cmd.torque_estimate_world.z / 25.0;
-        assert!((cmd.reference_yaw - expect).abs() < 1e-6, "{} vs {expect}", cmd.reference_yaw);
+        assert!(
+            (cmd.reference_yaw - expect).abs() < 1e-6,
+            "{} vs {expect}",
+            cmd.reference_yaw
+        );
         assert_eq!(cmd.attitude_rpy[2], cmd.reference_yaw);
     }
 
@@ -604,26 +694,42 @@ mod tests {
         for _ in 0..3000 {
             cmd = ctrl.step(&m, &sp, 0.01).unwrap();
         }
-        assert!((cmd.reference_yaw - 0.1).abs() < 1e-6, "{}", cmd.reference_yaw);
+        assert!(
+            (cmd.reference_yaw - 0.1).abs() < 1e-6,
+            "{}",
+            cmd.reference_yaw
+        );
     }
 
     #[test]
     fn config_errors_carry_the_value() {
         let mut c = PaperConfig::<f64>::compliant();
         c.force_estimator_alpha = 1.5;
-        assert_eq!(PaperController::new(c).err(), Some(PaperConfigError::Alpha(1.5)));
+        assert_eq!(
+            PaperController::new(c).err(),
+            Some(PaperConfigError::Alpha(1.5))
+        );
         let mut c = PaperConfig::<f64>::compliant();
         c.mass_kg = -3.0;
-        assert_eq!(PaperController::new(c).err(), Some(PaperConfigError::Mass(-3.0)));
+        assert_eq!(
+            PaperController::new(c).err(),
+            Some(PaperConfigError::Mass(-3.0))
+        );
         let mut c = PaperConfig::<f64>::compliant();
         c.translational_admittance.params.mass[1] = 0.0;
         assert_eq!(
             PaperController::new(c).err(),
-            Some(PaperConfigError::TranslationalAdmittance(1, SecondOrderError::Mass(0.0)))
+            Some(PaperConfigError::TranslationalAdmittance(
+                1,
+                SecondOrderError::Mass(0.0)
+            ))
         );
         let mut c = PaperConfig::<f64>::compliant().with_yaw_admittance(50.0);
         c.yaw_shaping.enabled = true;
-        assert_eq!(PaperController::new(c).err(), Some(PaperConfigError::YawConflict));
+        assert_eq!(
+            PaperController::new(c).err(),
+            Some(PaperConfigError::YawConflict)
+        );
         let mut c = PaperConfig::<f64>::compliant();
         c.nominal_dt_s = 0.5;
         c.max_dt_s = 0.5;
@@ -635,7 +741,9 @@ mod tests {
         c.yaw_shaping.params.stiffness = 0.8;
         assert_eq!(
             PaperController::new(c).err(),
-            Some(PaperConfigError::YawShaping(ShapingError::UnstableStiffness(0.8)))
+            Some(PaperConfigError::YawShaping(
+                ShapingError::UnstableStiffness(0.8)
+            ))
         );
     }
 
@@ -645,7 +753,11 @@ mod tests {
         let m = hover_meas(ctrl.config());
         let mut sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
         let first = ctrl.step(&m, &sp, 0.01).unwrap();
-        sp.ee_desired = Some(ArmPose { z_e: 0.5, theta_e: 0.0, psi_e: 0.0 });
+        sp.ee_desired = Some(ArmPose {
+            z_e: 0.5,
+            theta_e: 0.0,
+            psi_e: 0.0,
+        });
         let held = ctrl.step(&m, &sp, 0.01).unwrap();
         assert_eq!(held.status, Status::ArmHeld);
         assert_eq!(held.servo_angles_rad, first.servo_angles_rad);

@@ -90,7 +90,11 @@ mod tests {
             let a = 0.37 + f64::from(k) * 1.1;
             let w = wrap_pi(a);
             assert!(w > -core::f64::consts::PI && w <= core::f64::consts::PI);
-            assert!(((a - w) / core::f64::consts::TAU - ((a - w) / core::f64::consts::TAU).round()).abs() < 1e-9);
+            assert!(
+                ((a - w) / core::f64::consts::TAU - ((a - w) / core::f64::consts::TAU).round())
+                    .abs()
+                    < 1e-9
+            );
         }
     }
 }

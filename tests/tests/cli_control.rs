@@ -5,7 +5,10 @@ use apm_benches::cli_control::{self, ControllerArgs};
 use apm_benches::registry::{self, BuildOptions};
 
 fn args(controller: &str) -> ControllerArgs {
-    ControllerArgs { controller: controller.to_string(), ..ControllerArgs::default() }
+    ControllerArgs {
+        controller: controller.to_string(),
+        ..ControllerArgs::default()
+    }
 }
 
 #[test]
@@ -13,17 +16,33 @@ fn config_round_trips_unchanged_for_every_controller() {
     for entry in registry::all() {
         let text = entry.default_config_toml().unwrap();
         let again = entry
-            .build(&BuildOptions { config_toml: Some(text.clone()), ..BuildOptions::default() })
+            .build(&BuildOptions {
+                config_toml: Some(text.clone()),
+                ..BuildOptions::default()
+            })
             .unwrap_or_else(|e| panic!("{}: its own config is refused: {e}", entry.name));
-        assert_eq!(again.config_toml, text, "{}: config changed on the round trip", entry.name);
+        assert_eq!(
+            again.config_toml, text,
+            "{}: config changed on the round trip",
+            entry.name
+        );
     }
 }
 
 #[test]
 fn config_rejects_an_invalid_value_with_it() {
     let entry = registry::find("paper-compliant").unwrap();
-    let text = entry.default_config_toml().unwrap().replace("force_estimator_alpha = 0.1", "force_estimator_alpha = 1.5");
-    let err = entry.build(&BuildOptions { config_toml: Some(text), ..BuildOptions::default() }).err().unwrap();
+    let text = entry
+        .default_config_toml()
+        .unwrap()
+        .replace("force_estimator_alpha = 0.1", "force_estimator_alpha = 1.5");
+    let err = entry
+        .build(&BuildOptions {
+            config_toml: Some(text),
+            ..BuildOptions::default()
+        })
+        .err()
+        .unwrap();
     assert!(err.to_string().contains("1.5"), "{err}");
 }
 
@@ -34,7 +53,11 @@ fn run(controller: &str, lines: &[&str]) -> Vec<serde_json::Value> {
     let input = lines.join("\n");
     let mut out = Vec::new();
     cli_control::step(&args(controller), input.as_bytes(), &mut out).unwrap();
-    String::from_utf8(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    String::from_utf8(out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
 }
 
 #[test]

@@ -117,7 +117,11 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
         Cmd::Fk(args) => cli_kinematics::fk(&args, &mut out)?,
         Cmd::Workspace(args) => cli_kinematics::workspace(&args, &mut out)?,
         Cmd::List => cli_kinematics::list(
-            &[cli_kinematics::preset_section(), cli_scenario::scenario_section(), cli_scenario::controller_section()],
+            &[
+                cli_kinematics::preset_section(),
+                cli_scenario::scenario_section(),
+                cli_scenario::controller_section(),
+            ],
             &mut out,
         )?,
         Cmd::Scenario(args) => cli_scenario::scenario(&args, &mut out).map_err(|e| Failure {

@@ -41,7 +41,11 @@ pub struct TranslationalConfig<T> {
 impl<T: Real> TranslationalConfig<T> {
     /// `M_v = m I`, `B_v = b I`, `K_v = k I`.
     pub fn isotropic(m: T, b: T, k: T) -> Self {
-        Self { mass: [m; 3], damping: [b; 3], stiffness: [k; 3] }
+        Self {
+            mass: [m; 3],
+            damping: [b; 3],
+            stiffness: [k; 3],
+        }
     }
 
     /// The parameters of axis `i`.
@@ -77,15 +81,24 @@ pub struct Translational<T> {
 
 impl<T: Real> Translational<T> {
     /// At rest, validated, cached for `nominal_dt`.
-    pub fn new(config: &TranslationalConfig<T>, nominal_dt: T) -> Result<Self, (usize, SecondOrderError<T>)> {
+    pub fn new(
+        config: &TranslationalConfig<T>,
+        nominal_dt: T,
+    ) -> Result<Self, (usize, SecondOrderError<T>)> {
         config.validate()?;
         let mk = |i: usize| SecondOrder::new(config.axis(i), nominal_dt).map_err(|e| (i, e));
-        Ok(Self { axes: [mk(0)?, mk(1)?, mk(2)?] })
+        Ok(Self {
+            axes: [mk(0)?, mk(1)?, mk(2)?],
+        })
     }
 
     /// The present deviation `e = p_r - p_d`.
     pub fn deviation(&self) -> Vector3<T> {
-        Vector3::new(self.axes[0].value(), self.axes[1].value(), self.axes[2].value())
+        Vector3::new(
+            self.axes[0].value(),
+            self.axes[1].value(),
+            self.axes[2].value(),
+        )
     }
 
     /// Total virtual energy.
@@ -109,7 +122,8 @@ impl<T: Real> Translational<T> {
         desired_acceleration: &Vector3<T>,
         dt: T,
     ) -> (Reference<T>, [SecondOrderOutput<T>; 3]) {
-        let o: [SecondOrderOutput<T>; 3] = [0, 1, 2].map(|i| self.axes[i].advance(force_world[i], dt));
+        let o: [SecondOrderOutput<T>; 3] =
+            [0, 1, 2].map(|i| self.axes[i].advance(force_world[i], dt));
         let r = Reference {
             position_world: desired_position + Vector3::new(o[0].value, o[1].value, o[2].value),
             velocity_world: desired_velocity + Vector3::new(o[0].rate, o[1].rate, o[2].rate),
@@ -138,8 +152,7 @@ impl<T: Real> Translational<T> {
         desired_acceleration: &Vector3<T>,
         dt: T,
     ) -> Reference<T> {
-        let o: [SecondOrderOutput<T>; 3] =
-            [0, 1, 2].map(|i| self.axes[i].step(force_world[i], dt));
+        let o: [SecondOrderOutput<T>; 3] = [0, 1, 2].map(|i| self.axes[i].step(force_world[i], dt));
         Reference {
             position_world: desired_position + Vector3::new(o[0].value, o[1].value, o[2].value),
             velocity_world: desired_velocity + Vector3::new(o[0].rate, o[1].rate, o[2].rate),
@@ -159,7 +172,9 @@ pub struct Attitude<T> {
 impl<T: Real> Attitude<T> {
     /// At rest, validated.
     pub fn new(params: SecondOrderParams<T>, nominal_dt: T) -> Result<Self, SecondOrderError<T>> {
-        Ok(Self { filter: SecondOrder::new(params, nominal_dt)? })
+        Ok(Self {
+            filter: SecondOrder::new(params, nominal_dt)?,
+        })
     }
 
     /// The present deviation `q_r - q_d`, rad.
@@ -219,7 +234,11 @@ mod tests {
 
     #[test]
     fn anisotropic_steady_state_is_inverse_stiffness() {
-        let cfg = TranslationalConfig { mass: [1.0f64, 2.0, 0.5], damping: [10.0, 8.0, 6.0], stiffness: [25.0, 5.0, 40.0] };
+        let cfg = TranslationalConfig {
+            mass: [1.0f64, 2.0, 0.5],
+            damping: [10.0, 8.0, 6.0],
+            stiffness: [25.0, 5.0, 40.0],
+        };
         let mut a = Translational::new(&cfg, 0.005).unwrap();
         let f = Vector3::new(-3.0, 2.0, 8.0);
         let z = Vector3::zeros();
@@ -228,7 +247,11 @@ mod tests {
         }
         let e = a.deviation();
         for i in 0..3 {
-            assert!((e[i] - f[i] / cfg.stiffness[i]).abs() < 1e-9, "axis {i}: {}", e[i]);
+            assert!(
+                (e[i] - f[i] / cfg.stiffness[i]).abs() < 1e-9,
+                "axis {i}: {}",
+                e[i]
+            );
         }
     }
 
@@ -248,6 +271,9 @@ mod tests {
     fn invalid_axis_is_named() {
         let mut cfg = TranslationalConfig::isotropic(1.0f64, 10.0, 25.0);
         cfg.stiffness[2] = -1.0;
-        assert_eq!(Translational::new(&cfg, 0.01).err(), Some((2, SecondOrderError::Stiffness(-1.0))));
+        assert_eq!(
+            Translational::new(&cfg, 0.01).err(),
+            Some((2, SecondOrderError::Stiffness(-1.0)))
+        );
     }
 }

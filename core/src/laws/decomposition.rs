@@ -92,7 +92,10 @@ impl<T: Real> ThrustLimits<T> {
         let n = lam.norm();
         if !(n >= self.min_thrust_n) {
             active.insert(ActiveSet::THRUST_MIN);
-            return (Vector3::new(T::zero(), T::zero(), self.min_thrust_n), active);
+            return (
+                Vector3::new(T::zero(), T::zero(), self.min_thrust_n),
+                active,
+            );
         }
         let mut v = *lam;
         let h = v.xy().norm();
@@ -103,7 +106,10 @@ impl<T: Real> ThrustLimits<T> {
                 // Straight down: no horizontal direction to tilt towards.
                 // The only safe output is the level minimum thrust.
                 active.insert(ActiveSet::THRUST_MIN);
-                return (Vector3::new(T::zero(), T::zero(), self.min_thrust_n), active);
+                return (
+                    Vector3::new(T::zero(), T::zero(), self.min_thrust_n),
+                    active,
+                );
             }
             v = Vector3::new(v.x / h * st * n, v.y / h * st * n, ct * n);
         }
@@ -130,7 +136,11 @@ pub struct Decomposed<T: Real> {
 
 /// Decomposes `Λ` for yaw `ψ_d`; `None` only for non-finite input.
 #[inline]
-pub fn decompose<T: Real>(lam: &Vector3<T>, yaw: T, limits: &ThrustLimits<T>) -> Option<Decomposed<T>> {
+pub fn decompose<T: Real>(
+    lam: &Vector3<T>,
+    yaw: T,
+    limits: &ThrustLimits<T>,
+) -> Option<Decomposed<T>> {
     if !(lam.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
         return None;
     }
@@ -143,7 +153,12 @@ pub fn decompose<T: Real>(lam: &Vector3<T>, yaw: T, limits: &ThrustLimits<T>) ->
     let hz = v.z / thrust;
     let roll = -(hy.max(-T::one()).min(T::one())).asin();
     let pitch = hx.atan2(hz);
-    Some(Decomposed { thrust_n: thrust, attitude_rpy: [roll, pitch, yaw], thrust_vector_world: v, active })
+    Some(Decomposed {
+        thrust_n: thrust,
+        attitude_rpy: [roll, pitch, yaw],
+        thrust_vector_world: v,
+        active,
+    })
 }
 
 #[cfg(test)]
@@ -152,7 +167,11 @@ mod tests {
     use crate::rotation::from_rpy;
 
     fn limits() -> ThrustLimits<f64> {
-        ThrustLimits { min_thrust_n: 2.0, max_thrust_n: 80.0, max_tilt_rad: 0.7 }
+        ThrustLimits {
+            min_thrust_n: 2.0,
+            max_thrust_n: 80.0,
+            max_tilt_rad: 0.7,
+        }
     }
 
     #[test]
@@ -177,7 +196,11 @@ mod tests {
     fn downward_vector_is_tilt_limited_not_nan() {
         let d = decompose(&Vector3::new(10.0, 0.0, -5.0), 0.0, &limits()).unwrap();
         assert!(d.active.contains(ActiveSet::THRUST_TILT));
-        assert!((d.attitude_rpy[1] - 0.7).abs() < 1e-12, "{:?}", d.attitude_rpy);
+        assert!(
+            (d.attitude_rpy[1] - 0.7).abs() < 1e-12,
+            "{:?}",
+            d.attitude_rpy
+        );
         assert!((d.thrust_n - 125f64.sqrt()).abs() < 1e-12);
         assert!(d.attitude_rpy.iter().all(|a| a.is_finite()));
     }

@@ -31,7 +31,11 @@ impl<T: Real> ForceEstimator<T> {
     /// With smoothing factor `α` (checked by the caller's config to lie in
     /// [0, 1]) for a base of `mass` kg. Starts at zero.
     pub fn new(alpha: T, mass: T) -> Self {
-        Self { alpha, mass, filtered_world: Vector3::zeros() }
+        Self {
+            alpha,
+            mass,
+            filtered_world: Vector3::zeros(),
+        }
     }
 
     /// The filtered estimate f̃_e, world, N.
@@ -46,13 +50,23 @@ impl<T: Real> ForceEstimator<T> {
 
     /// The raw `f_e = m R a_B - λ R e3`, world, N.
     #[inline]
-    pub fn raw(&self, rotation: &Matrix3<T>, specific_force_body: &Vector3<T>, thrust_n: T) -> Vector3<T> {
+    pub fn raw(
+        &self,
+        rotation: &Matrix3<T>,
+        specific_force_body: &Vector3<T>,
+        thrust_n: T,
+    ) -> Vector3<T> {
         rotation * (specific_force_body * self.mass - Vector3::z() * thrust_n)
     }
 
     /// The filtered estimate one update would give, without updating.
     #[inline]
-    pub fn advance(&self, rotation: &Matrix3<T>, specific_force_body: &Vector3<T>, thrust_n: T) -> Vector3<T> {
+    pub fn advance(
+        &self,
+        rotation: &Matrix3<T>,
+        specific_force_body: &Vector3<T>,
+        thrust_n: T,
+    ) -> Vector3<T> {
         let f = self.raw(rotation, specific_force_body, thrust_n);
         f * self.alpha + self.filtered_world * (T::one() - self.alpha)
     }
@@ -65,7 +79,12 @@ impl<T: Real> ForceEstimator<T> {
 
     /// One filter update; returns f̃_e.
     #[inline]
-    pub fn update(&mut self, rotation: &Matrix3<T>, specific_force_body: &Vector3<T>, thrust_n: T) -> Vector3<T> {
+    pub fn update(
+        &mut self,
+        rotation: &Matrix3<T>,
+        specific_force_body: &Vector3<T>,
+        thrust_n: T,
+    ) -> Vector3<T> {
         let f = self.raw(rotation, specific_force_body, thrust_n);
         self.filtered_world = f * self.alpha + self.filtered_world * (T::one() - self.alpha);
         self.filtered_world
@@ -75,7 +94,11 @@ impl<T: Real> ForceEstimator<T> {
 /// Eq. 8: `τ_e = R d × f_e`, with `d` the contact point relative to the CoM
 /// in the body frame; world frame, N·m.
 #[inline]
-pub fn contact_torque<T: Real>(rotation: &Matrix3<T>, lever_body: &Vector3<T>, force_world: &Vector3<T>) -> Vector3<T> {
+pub fn contact_torque<T: Real>(
+    rotation: &Matrix3<T>,
+    lever_body: &Vector3<T>,
+    force_world: &Vector3<T>,
+) -> Vector3<T> {
     (rotation * lever_body).cross(force_world)
 }
 
@@ -110,13 +133,21 @@ mod tests {
         for n in 1..=30 {
             let out = est.update(&r, &a, m * 9.81);
             let expect = 5.0 * (1.0 - (1.0f64 - alpha).powi(n));
-            assert!((out.y - expect).abs() < 1e-12, "step {n}: {} vs {expect}", out.y);
+            assert!(
+                (out.y - expect).abs() < 1e-12,
+                "step {n}: {} vs {expect}",
+                out.y
+            );
         }
     }
 
     #[test]
     fn contact_torque_is_lever_cross_force() {
-        let t = contact_torque(&Matrix3::identity(), &Vector3::new(0.3, 0.0, 0.0), &Vector3::new(0.0, 2.0, 0.0));
+        let t = contact_torque(
+            &Matrix3::identity(),
+            &Vector3::new(0.3, 0.0, 0.0),
+            &Vector3::new(0.0, 2.0, 0.0),
+        );
         assert!((t - Vector3::new(0.0, 0.0, 0.6)).norm() < 1e-15);
     }
 }

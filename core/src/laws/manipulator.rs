@@ -49,9 +49,15 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for ManipulatorError<T> {
         match self {
             ManipulatorError::Geometry(e) => write!(f, "{e}"),
             ManipulatorError::TorqueCap(i, v) => {
-                write!(f, "torque cap of servo {} is {v} N·m, not in (0, {MAX_TORQUE_CAP_NM}]", i + 1)
+                write!(
+                    f,
+                    "torque cap of servo {} is {v} N·m, not in (0, {MAX_TORQUE_CAP_NM}]",
+                    i + 1
+                )
             }
-            ManipulatorError::DefaultPoseUnreachable => write!(f, "the default arm pose is unreachable"),
+            ManipulatorError::DefaultPoseUnreachable => {
+                write!(f, "the default arm pose is unreachable")
+            }
         }
     }
 }
@@ -120,8 +126,16 @@ impl<T: Real> ManipulatorCommand<T> {
     pub fn command(&self, desired: Option<&ArmPose<T>>) -> ArmOutput<T> {
         let pose = desired.copied().unwrap_or(self.default_pose);
         match self.geometry.inverse(&pose) {
-            Ok(sol) => ArmOutput { pose, servo_angles_rad: sol.servo_angles_rad, held: false },
-            Err(_) => ArmOutput { pose: self.last_pose, servo_angles_rad: self.last_angles, held: true },
+            Ok(sol) => ArmOutput {
+                pose,
+                servo_angles_rad: sol.servo_angles_rad,
+                held: false,
+            },
+            Err(_) => ArmOutput {
+                pose: self.last_pose,
+                servo_angles_rad: self.last_angles,
+                held: true,
+            },
         }
     }
 

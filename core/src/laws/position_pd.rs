@@ -95,12 +95,18 @@ pub struct PositionPd<T: Real> {
 fn spd_check<T: Real>(gain: &'static str, k: &Matrix3<T>) -> Result<(T, T), PdError<T>> {
     let asym = (k - k.transpose()).abs().max();
     if !(asym <= lit::<T>(1e-9) * (T::one() + k.abs().max())) {
-        return Err(PdError::NotSymmetric { gain, asymmetry: asym });
+        return Err(PdError::NotSymmetric {
+            gain,
+            asymmetry: asym,
+        });
     }
     let eig = SymmetricEigen::new(*k).eigenvalues;
     let (min, max) = (eig.min(), eig.max());
     if !(min > T::zero()) || !max.is_finite() {
-        return Err(PdError::NotPositiveDefinite { gain, min_eigenvalue: min });
+        return Err(PdError::NotPositiveDefinite {
+            gain,
+            min_eigenvalue: min,
+        });
     }
     Ok((min, max))
 }
@@ -115,7 +121,12 @@ impl<T: Real> PositionPd<T> {
         let kd = Matrix3::from_fn(|i, j| config.kd[i][j]);
         spd_check("kp", &kp)?;
         spd_check("kd", &kd)?;
-        Ok(Self { kp, kd, mass, gravity })
+        Ok(Self {
+            kp,
+            kd,
+            mass,
+            gravity,
+        })
     }
 
     /// Refuses gains whose sampled loop is unstable at step `dt`.
@@ -170,7 +181,10 @@ impl<T: Real> PositionPd<T> {
         if worst < T::one() {
             Ok(())
         } else {
-            Err(PdError::UnstableAtRate { dt, spectral_radius: worst })
+            Err(PdError::UnstableAtRate {
+                dt,
+                spectral_radius: worst,
+            })
         }
     }
 
@@ -217,7 +231,12 @@ mod tests {
     use super::*;
 
     fn pd() -> PositionPd<f64> {
-        PositionPd::new(&PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]), 3.53, 9.81).unwrap()
+        PositionPd::new(
+            &PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]),
+            3.53,
+            9.81,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -247,15 +266,24 @@ mod tests {
     fn refuses_indefinite_and_asymmetric_gains() {
         let mut c = PositionPdConfig::diagonal([30.0f64, -1.0, 40.0], [20.0, 20.0, 24.0]);
         match PositionPd::new(&c, 3.53, 9.81) {
-            Err(PdError::NotPositiveDefinite { gain: "kp", min_eigenvalue }) => {
+            Err(PdError::NotPositiveDefinite {
+                gain: "kp",
+                min_eigenvalue,
+            }) => {
                 assert!((min_eigenvalue + 1.0).abs() < 1e-12)
             }
             other => panic!("{other:?}"),
         }
         c = PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]);
         c.kd[0][1] = 3.0;
-        assert!(matches!(PositionPd::new(&c, 3.53, 9.81), Err(PdError::NotSymmetric { gain: "kd", .. })));
-        assert_eq!(PositionPd::new(&c, 0.0, 9.81).err(), Some(PdError::Mass(0.0)));
+        assert!(matches!(
+            PositionPd::new(&c, 3.53, 9.81),
+            Err(PdError::NotSymmetric { gain: "kd", .. })
+        ));
+        assert_eq!(
+            PositionPd::new(&c, 0.0, 9.81).err(),
+            Some(PdError::Mass(0.0))
+        );
     }
 
     #[test]
@@ -264,7 +292,9 @@ mod tests {
         assert!(p.check_rate(0.01).is_ok());
         // K_d h / m > ~4 destabilises the sampled loop.
         match p.check_rate(0.8) {
-            Err(PdError::UnstableAtRate { spectral_radius, .. }) => assert!(spectral_radius >= 1.0),
+            Err(PdError::UnstableAtRate {
+                spectral_radius, ..
+            }) => assert!(spectral_radius >= 1.0),
             other => panic!("{other:?}"),
         }
         // Full (non-diagonal) SPD gains are accepted.

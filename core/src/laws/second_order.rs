@@ -70,7 +70,11 @@ impl<T: fmt::Display> fmt::Display for SecondOrderError<T> {
 impl<T: Real> SecondOrderParams<T> {
     /// `(m, b, k)`.
     pub fn new(mass: T, damping: T, stiffness: T) -> Self {
-        Self { mass, damping, stiffness }
+        Self {
+            mass,
+            damping,
+            stiffness,
+        }
     }
 
     /// Positive-definite (and finite) mass, damping and stiffness.
@@ -124,7 +128,10 @@ impl<T: Real> SecondOrderParams<T> {
             (e * cw, e * sw / w)
         };
         let phi = [[ec - mu * es, es * dt], [-es * k / m * dt, ec + mu * es]];
-        let gamma = [(T::one() - phi[1][1] - b / m * phi[0][1]) / k, phi[0][1] / m];
+        let gamma = [
+            (T::one() - phi[1][1] - b / m * phi[0][1]) / k,
+            phi[0][1] / m,
+        ];
         Discretisation { dt, phi, gamma }
     }
 }
@@ -164,7 +171,12 @@ impl<T: Real> SecondOrder<T> {
     /// A filter at rest with validated parameters, cached for `nominal_dt`.
     pub fn new(params: SecondOrderParams<T>, nominal_dt: T) -> Result<Self, SecondOrderError<T>> {
         params.validate()?;
-        Ok(Self { params, value: T::zero(), rate: T::zero(), cache: params.discretise(nominal_dt) })
+        Ok(Self {
+            params,
+            value: T::zero(),
+            rate: T::zero(),
+            cache: params.discretise(nominal_dt),
+        })
     }
 
     /// The parameters.
@@ -211,7 +223,11 @@ impl<T: Real> SecondOrder<T> {
         let value = phi[0][0] * self.value + phi[0][1] * self.rate + gamma[0] * u;
         let rate = phi[1][0] * self.value + phi[1][1] * self.rate + gamma[1] * u;
         let p = &self.params;
-        SecondOrderOutput { value, rate, acceleration: (u - p.damping * rate - p.stiffness * value) / p.mass }
+        SecondOrderOutput {
+            value,
+            rate,
+            acceleration: (u - p.damping * rate - p.stiffness * value) / p.mass,
+        }
     }
 
     /// Takes the state an [`advance`](SecondOrder::advance) over `dt` gave,
@@ -246,7 +262,9 @@ mod tests {
         let e_inf = u / k;
         if zeta < 1.0 {
             let wd = wn * (1.0 - zeta * zeta).sqrt();
-            e_inf * (1.0 - (-zeta * wn * t).exp() * ((wd * t).cos() + zeta * wn / wd * (wd * t).sin()))
+            e_inf
+                * (1.0
+                    - (-zeta * wn * t).exp() * ((wd * t).cos() + zeta * wn / wd * (wd * t).sin()))
         } else if zeta == 1.0 {
             e_inf * (1.0 - (-wn * t).exp() * (1.0 + wn * t))
         } else {
@@ -322,8 +340,14 @@ mod tests {
 
     #[test]
     fn refuses_non_positive_parameters_with_value() {
-        assert_eq!(SecondOrderParams::new(0.0f64, 1.0, 1.0).validate(), Err(SecondOrderError::Mass(0.0)));
-        assert_eq!(SecondOrderParams::new(1.0f64, -2.0, 1.0).validate(), Err(SecondOrderError::Damping(-2.0)));
+        assert_eq!(
+            SecondOrderParams::new(0.0f64, 1.0, 1.0).validate(),
+            Err(SecondOrderError::Mass(0.0))
+        );
+        assert_eq!(
+            SecondOrderParams::new(1.0f64, -2.0, 1.0).validate(),
+            Err(SecondOrderError::Damping(-2.0))
+        );
         assert!(matches!(
             SecondOrderParams::new(1.0, 1.0, f64::NAN).validate(),
             Err(SecondOrderError::Stiffness(v)) if v.is_nan()

@@ -62,7 +62,9 @@ impl<T: Real> StateShaping<T> {
         if params.stiffness <= T::one() {
             return Err(ShapingError::UnstableStiffness(params.stiffness));
         }
-        Ok(Self { filter: SecondOrder::new(params, nominal_dt).map_err(ShapingError::Params)? })
+        Ok(Self {
+            filter: SecondOrder::new(params, nominal_dt).map_err(ShapingError::Params)?,
+        })
     }
 
     /// The present `ψ_r - ψ_d`.
