@@ -12,7 +12,7 @@
 use apm_benches::registry::{self, BuildOptions};
 use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint};
-use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion};
+use criterion::{black_box, criterion_main, BatchSize, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Seeded generator (SplitMix64).
@@ -91,5 +91,9 @@ fn controller_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, controller_step);
-criterion_main!(benches);
+// In a private module, so the `pub fn` that criterion_group! generates needs
+// no doc comment.
+mod group {
+    criterion::criterion_group!(benches, super::controller_step);
+}
+criterion_main!(group::benches);

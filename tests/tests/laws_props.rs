@@ -9,6 +9,7 @@ use apm_core::rotation::from_rpy;
 use apm_core::{Controller, Measurements, Setpoint};
 use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
+use std::f64::consts::PI;
 
 fn limits() -> ThrustLimits<f64> {
     PaperConfig::<f64>::compliant().thrust
@@ -19,7 +20,7 @@ proptest! {
 
     /// R_z(ψ_d) R_y(θ_d) R_x(φ_d) e3 λ = Λ for every Λ inside the limits.
     #[test]
-    fn decomposition_inverts(tilt in 0.0..0.599f64, azimuth in -3.14..3.14f64, n in 3.47..76.1f64, yaw in -3.14..3.14f64) {
+    fn decomposition_inverts(tilt in 0.0..0.599f64, azimuth in -PI..PI, n in 3.47..76.1f64, yaw in -PI..PI) {
         let lam = Vector3::new(tilt.sin() * azimuth.cos(), tilt.sin() * azimuth.sin(), tilt.cos()) * n;
         let l = limits();
         prop_assert!(l.strictly_inside(&lam), "{:?}", lam);
@@ -33,7 +34,7 @@ proptest! {
 
     /// Outside the limits the safe output is finite and within them.
     #[test]
-    fn decomposition_safe_output_is_finite_and_limited(x in -200.0..200.0f64, y in -200.0..200.0f64, z in -200.0..200.0f64, yaw in -3.14..3.14f64) {
+    fn decomposition_safe_output_is_finite_and_limited(x in -200.0..200.0f64, y in -200.0..200.0f64, z in -200.0..200.0f64, yaw in -PI..PI) {
         let l = limits();
         let d = decompose(&Vector3::new(x, y, z), yaw, &l).unwrap();
         prop_assert!(d.thrust_n.is_finite() && d.attitude_rpy.iter().all(|a| a.is_finite()));
