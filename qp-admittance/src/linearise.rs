@@ -38,11 +38,12 @@
 //! below it, so that a pose the linearised program accepts keeps its true
 //! servo angles in range and its legs closed. For the default geometry, the
 //! paper's box and the default rates (0.1 m/s, 1 rad/s, 1 rad/s over
-//! dt_nominal = 0.01 s, κ_min = 0.05) the figures are: servo angles 0.011
-//! rad (margin 0.05 rad), closure 0.0014 (margin 0.05), torques 0.045 N·m
-//! per newton of tip load (the torque rows are soft; the error is reported,
-//! not absorbed). The test `qp_linearisation` checks random steps against
-//! them.
+//! dt_nominal = 0.01 s, κ_min = 0.05) on the 5³ validation grid the
+//! figures are: servo angles 0.0059 rad (margin 0.05 rad), closure 0.0014
+//! (margin 0.05), torques 0.042 N·m per newton of tip load (the torque rows
+//! are soft; that error is reported, not absorbed). The test
+//! `qp_behaviour::linearisation_bounds_hold_for_random_steps` checks 2,000
+//! random interior steps against them (largest seen: 1.3e-4 rad, 4.8e-4).
 
 use apm_core::kinematics::{ArmPose, Geometry, KinematicsError, Leg, WorkspaceBox};
 use nalgebra::{Matrix3, Vector3};

@@ -68,7 +68,7 @@
 //! its meridian at most `α/(2R)`), so `‖Λ‖ cos ω <= max n_jkᵀ Λ <= λ_max cos ω`
 //! gives `‖Λ‖ <= λ_max`; the magnitude loses at most `1 − cos ω` (6.4 % at
 //! N = 16, α = 0.58: the magnitude limit, twice the hover thrust, binds
-//! rarely, and fewer rows keep OSQP fast). Rows: `1 + N + 1 + R M` (42 at
+//! rarely, and fewer rows keep OSQP fast). Thrust rows: `1 + N + 1 + R M` (34 at
 //! N = 16).
 
 use crate::linearise::ArmLinearisation;

@@ -6,10 +6,11 @@
 //! How a solve ended is a [`SolveReport`] or a [`SolveFailure`]; a failure is
 //! never an error of the step, it sends the controller to its fallback.
 //!
-//! Allocation: OSQP's C solve allocates nothing and does not touch the Rust
-//! allocator; the Rust-side updates borrow preallocated buffers. Clarabel's
-//! data updates are in place, but its `solve` still allocates a little per
-//! call (its timers and info); the test `qp_alloc` counts it.
+//! Allocation: OSQP's C solve does not use the Rust allocator, and the
+//! Rust-side updates borrow preallocated buffers: an OSQP step counts zero
+//! allocations. Clarabel's data updates are in place, but its `solve` still
+//! makes one allocation per call (about 400 bytes, measured by the test
+//! `qp_alloc`; from inside the solver, not from this crate).
 
 use crate::program::{ConeModel, Program, N_VARS};
 use clarabel::algebra::CscMatrix;
@@ -58,8 +59,11 @@ pub struct OsqpSettings {
     pub eps_abs: f64,
     /// Relative tolerance.
     pub eps_rel: f64,
-    /// Polish the ADMM solution on its active set (exact to round-off when
-    /// the active set is right).
+    /// OSQP's own polish of the ADMM solution on its active set (exact to
+    /// round-off when the active set is right). On by default: without it
+    /// about one adversarial solve in ten misses the controller's verify
+    /// tolerance at eps = 1e-5 (the crate's own polish then has no active
+    /// set to work from).
     pub polish: bool,
     /// Initial ADMM step ρ.
     pub rho: f64,
@@ -463,6 +467,9 @@ impl OsqpBackend {
                     .polish(settings.polish)
                     .rho(settings.rho)
                     .adaptive_rho(settings.adaptive_rho)
+                    // A fixed interval: OSQP's default (0) adapts on a share of the
+                    // measured set-up time, which makes solves depend on the clock.
+                    .adaptive_rho_interval(Some(25))
                     .check_termination(Some(settings.check_termination.max(1)))
                     .warm_start(true);
                 osqp::Problem::new(pm, program.q(), am, &l, &u, &s).map_err(|e| {

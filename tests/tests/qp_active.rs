@@ -298,8 +298,10 @@ fn check_case(c: &mut QpController, case: &Case, kkt: bool) -> Result<(u16, f64)
     Ok((cmd.active.0, r))
 }
 
-fn active_strategy(
-) -> impl Strategy<Value = (u64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], f64, bool)> {
+/// (seed, position error, velocity, pose offset, force, dt, stiff arm).
+type ActiveInput = (u64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], f64, bool);
+
+fn active_strategy() -> impl Strategy<Value = ActiveInput> {
     (
         any::<u64>(),
         prop::array::uniform3(-4.0f64..4.0), // position error, m (tilt and magnitude limits)

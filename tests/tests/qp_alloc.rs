@@ -9,7 +9,7 @@
 //! - `qp-osqp` counts zero: OSQP's C solve does not use the Rust allocator
 //!   and its Rust wrapper borrows the preallocated buffers;
 //! - `qp-clarabel` counts what Clarabel's `solve` still allocates per call
-//!   (its timers' map of named sub-timers, rebuilt each solve); the test
+//!   (measured: one allocation of about 400 bytes per solve); the test
 //!   prints the count and asserts it stays a small constant per step.
 #![allow(unsafe_code)] // `GlobalAlloc` is an unsafe trait: the counting allocator below.
 

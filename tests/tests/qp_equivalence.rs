@@ -91,7 +91,16 @@ fn strictly_inside(
 }
 
 /// (seed, position error, velocity, attitude, rate fractions, force, dt, yaw).
-type CaseInput = (u64, [f64; 3], [f64; 3], [f64; 3], [f64; 3], [f64; 3], f64, f64);
+type CaseInput = (
+    u64,
+    [f64; 3],
+    [f64; 3],
+    [f64; 3],
+    [f64; 3],
+    [f64; 3],
+    f64,
+    f64,
+);
 
 fn case_strategy() -> impl Strategy<Value = CaseInput> {
     (

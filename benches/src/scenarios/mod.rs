@@ -11,11 +11,13 @@
 //! | `wall` | fig. 9 | vertical wall, x_d behind it, base × arm compliance |
 //! | `angled-wall` | fig. 10 | the wall turned 15° about z |
 //! | `tracking` | Table I | 16 approaches to a vertical target |
+//! | `workspace-limits` | (QP issue) | wall pushed hard, θ_e asked past π/4: limits kept or not |
 
 pub mod angled_wall;
 pub mod string_pull;
 pub mod tracking;
 pub mod wall;
+pub mod workspace_limits;
 pub mod yaw_pull;
 pub mod yaw_shaping;
 
@@ -239,6 +241,15 @@ pub static SCENARIOS: &[Scenario] = &[
         report_metrics: tracking::REPORT,
         reproduce_variants: defaults_only,
         run: tracking::run,
+    },
+    Scenario {
+        name: workspace_limits::NAME,
+        summary: workspace_limits::SUMMARY,
+        figure: "QP issue",
+        paper_values: workspace_limits::PAPER,
+        report_metrics: workspace_limits::REPORT,
+        reproduce_variants: defaults_only,
+        run: workspace_limits::run,
     },
 ];
 
