@@ -9,27 +9,12 @@
 //! Run: `cargo bench -p apm-benches --bench kinematics`; criterion writes
 //! each median to `target/criterion/kinematics/<name>/new/estimates.json`.
 
+use apm_benches::seeded::Rng;
 use apm_core::kinematics::workspace::{self, Grid};
 use apm_core::kinematics::{ArmPose, Geometry, Preset, WorkspaceBox};
 use criterion::{black_box, criterion_main, Criterion};
 use nalgebra::Vector3;
 use std::time::Duration;
-
-/// Seeded generator (SplitMix64).
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
 
 /// 1024 reachable poses of the paper's box, with their servo angles.
 fn inputs(g: &Geometry<f64>) -> Vec<(ArmPose<f64>, [f64; 3])> {

@@ -15,6 +15,7 @@
 //! loop in the same process. Run: `cargo bench -p apm-benches --bench qp`.
 
 use apm_benches::registry::{self, BoxedController, BuildOptions};
+use apm_benches::seeded::Rng;
 use apm_core::kinematics::ArmPose;
 use apm_core::paper::PaperConfig;
 use apm_core::{Measurements, Setpoint};
@@ -22,24 +23,6 @@ use apm_qp_admittance::{QpConfig, QpController};
 use criterion::{black_box, BatchSize, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::time::Instant;
-
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-    fn vec(&mut self, a: f64) -> Vector3<f64> {
-        Vector3::new(self.range(-a, a), self.range(-a, a), self.range(-a, a))
-    }
-}
 
 type Input = (Measurements<f64>, Setpoint<f64>);
 

@@ -231,26 +231,11 @@ pub struct BenchRow {
     pub allocations_per_step: f64,
 }
 
-/// A seeded splitmix64 for varied inputs.
-struct SplitMix(u64);
-impl SplitMix {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn sym(&mut self, a: f64) -> f64 {
-        a * (2.0 * self.next_f64() - 1.0)
-    }
-}
-
 /// 1024 varied frames around hover (position and velocity errors, small
 /// tilts, accelerometer noise and contact-like forces, arm poses inside the
 /// box), the same for every controller.
 pub fn varied_inputs() -> Vec<(Measurements<f64>, Setpoint<f64>)> {
-    let mut r = SplitMix(0x5EED);
+    let mut r = crate::seeded::Rng(0x5EED);
     (0..1024)
         .map(|_| {
             let mut m =

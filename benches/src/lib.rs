@@ -10,6 +10,7 @@
 //! - [`cli_scenario`]: `apm scenario`, `apm reproduce`.
 //! - [`scenarios`], [`sim`], [`report`]: the experiments, the closed loop
 //!   around `apm_core::plant`, and `report.md`.
+//! - [`seeded`]: the seeded generator of every bench's and test's varied inputs.
 //! - [`plot`]: line charts and heat maps on plotters with an embedded font.
 
 pub mod cli_control;
@@ -19,4 +20,5 @@ pub mod plot;
 pub mod registry;
 pub mod report;
 pub mod scenarios;
+pub mod seeded;
 pub mod sim;

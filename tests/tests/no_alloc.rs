@@ -11,6 +11,7 @@
 #![allow(unsafe_code)] // `GlobalAlloc` is an unsafe trait: the counting allocator below.
 
 use apm_benches::registry::{self, BuildOptions};
+use apm_benches::seeded::Rng;
 use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -54,25 +55,6 @@ static GLOBAL: Counting = Counting;
 
 fn allocations() -> u64 {
     ALLOCATIONS.with(|c| c.get())
-}
-
-/// Seeded generator (SplitMix64).
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-    fn vec(&mut self, a: f64) -> Vector3<f64> {
-        Vector3::new(self.range(-a, a), self.range(-a, a), self.range(-a, a))
-    }
 }
 
 /// Varied near-hover inputs: offsets, velocities, tilts, accelerometer
