@@ -122,9 +122,19 @@ impl<T: Real> ManipulatorCommand<T> {
     }
 
     /// The angles for `desired` (or the default pose), without committing.
+    /// A pose equal to the last commanded one reuses its angles (they are its
+    /// IK: a held output keeps the last *reachable* pose), so a steady arm
+    /// costs no IK.
     #[inline]
     pub fn command(&self, desired: Option<&ArmPose<T>>) -> ArmOutput<T> {
         let pose = desired.copied().unwrap_or(self.default_pose);
+        if pose == self.last_pose {
+            return ArmOutput {
+                pose,
+                servo_angles_rad: self.last_angles,
+                held: false,
+            };
+        }
         match self.geometry.inverse(&pose) {
             Ok(sol) => ArmOutput {
                 pose,
@@ -168,6 +178,36 @@ pub fn goal_current_units(torque_cap_nm: f64) -> u16 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_unchanged_pose_reuses_exactly_its_ik() {
+        let config = ManipulatorConfig {
+            geometry: GeometryConfig::preset(crate::kinematics::Preset::Default),
+            torque_cap_nm: [COMPLIANT_TORQUE_CAP_NM; 3],
+            default_pose: ArmPose::workspace_centre(),
+        };
+        let mut arm = ManipulatorCommand::<f64>::new(&config).unwrap();
+        let pose = ArmPose {
+            z_e: 0.16,
+            theta_e: 0.3,
+            psi_e: -0.2,
+        };
+        let first = arm.command(Some(&pose));
+        arm.commit(&first);
+        let again = arm.command(Some(&pose));
+        assert_eq!(again, first);
+        let ik = arm.geometry().inverse(&pose).unwrap().servo_angles_rad;
+        assert_eq!(again.servo_angles_rad, ik);
+        // An unreachable pose after it holds the last reachable one.
+        let held = arm.command(Some(&ArmPose {
+            z_e: 0.5,
+            theta_e: 0.0,
+            psi_e: 0.0,
+        }));
+        assert!(held.held);
+        assert_eq!(held.pose, pose);
+        assert_eq!(held.servo_angles_rad, ik);
+    }
 
     #[test]
     fn paper_caps_map_to_the_documented_current_units() {
