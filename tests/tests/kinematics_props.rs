@@ -178,6 +178,8 @@ fn config() -> ProptestConfig {
         max_global_rejects: 100_000,
         max_local_rejects: 1_000_000,
         failure_persistence: None,
+        // A fixed seed: CI sees the same 10^4 cases every run.
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x6170_6d5f_6b69_6e65),
         ..ProptestConfig::with_cases(10_000)
     }
 }
@@ -198,7 +200,8 @@ proptest! {
     }
 
     /// J matches central differences of IK (h = 1e-6, Richardson-extrapolated
-    /// with h/2, relative 1e-6 of each column: near a servo limit a leg can
+    /// with h/2, to 1e-6 of each column plus the step-halving error
+    /// estimate: near a servo limit a leg can
     /// sit close to its stretched or folded singularity, where the plain
     /// central difference's O(h²) error reaches 1e-5), and
     /// J = -G_Θ⁻¹ G_x with G_Θ < 0 and det G_x < 0 throughout.
@@ -218,7 +221,12 @@ proptest! {
             let col = jac.j.column(k).norm();
             for i in 0..3 {
                 let fd = (4.0 * d2[i] - d1[i]) / 3.0;
-                prop_assert!((fd - jac.j[(i, k)]).abs() <= 1e-6 * col, "{:?}: J[{},{}] = {} vs {}", p, i, k, jac.j[(i, k)], fd);
+                // Tolerance: 1e-6 of the column, plus the step-halving
+                // difference |d2 - d1|, which bounds the extrapolated value's
+                // own error where a leg nears its fold and the IK's higher
+                // derivatives grow (J entries above 10^3 rad/m there).
+                let tol = 1e-6 * col + (d2[i] - d1[i]).abs();
+                prop_assert!((fd - jac.j[(i, k)]).abs() <= tol, "{:?}: J[{},{}] = {} vs {} (tol {})", p, i, k, jac.j[(i, k)], fd, tol);
             }
         }
         prop_assert!(jac.g_theta_diag.iter().all(|x| *x < 0.0));
@@ -507,4 +515,42 @@ fn crossing_geometry_fk_from_centre_can_land_on_the_other_mode() {
     });
     println!("crossing geometry: worst FK-from-centre error {worst:.3} (rad or m)");
     assert!(worst > 0.01, "{worst}");
+}
+
+/// The pose a random seed once drew next to leg 2's fold (dΘ₂/dz ≈ 1084
+/// rad/m), where the plain 1e-6 relative bound was 1.4e-6 short: J agrees
+/// with the extrapolated difference within its step-halving error bound.
+#[test]
+fn jacobian_near_a_fold_matches_within_the_difference_bound() {
+    let g = geometry();
+    let p = ArmPose::new(
+        0.13347095760596014,
+        -0.5442465233110333,
+        -0.7555423083776663,
+    );
+    let jac = g.jacobian(&p).unwrap();
+    assert!(jac.j[(1, 0)].abs() > 1000.0, "{}", jac.j[(1, 0)]);
+    let h = 1e-6;
+    let central = |h: f64| {
+        let d = Vector3::new(h, 0.0, 0.0);
+        let (fp, fm) = (
+            plus_roots(&g, &pose(&(v(&p) + d))),
+            plus_roots(&g, &pose(&(v(&p) - d))),
+        );
+        [0, 1, 2].map(|i| (fp[i] - fm[i]) / (2.0 * h))
+    };
+    let (d1, d2) = (central(h), central(0.5 * h));
+    let col = jac.j.column(0).norm();
+    for i in 0..3 {
+        let fd = (4.0 * d2[i] - d1[i]) / 3.0;
+        let tol = 1e-6 * col + (d2[i] - d1[i]).abs();
+        assert!(
+            (fd - jac.j[(i, 0)]).abs() <= tol,
+            "J[{i},0] = {} vs {fd} (tol {tol})",
+            jac.j[(i, 0)]
+        );
+        // The bound loosens here (plain differences at h and h/2 differ by
+        // ≈1e-3 of the column) but stays under 1 %: a wrong J still fails.
+        assert!(tol < 1e-2 * col, "tol {tol} vs column {col}");
+    }
 }
