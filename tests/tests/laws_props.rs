@@ -16,7 +16,7 @@ fn limits() -> ThrustLimits<f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, rng_seed: proptest::test_runner::RngSeed::Fixed(0x6170_6d5f_6c61_7773), ..ProptestConfig::default() })]
 
     /// R_z(ψ_d) R_y(θ_d) R_x(φ_d) e3 λ = Λ for every Λ inside the limits.
     #[test]
