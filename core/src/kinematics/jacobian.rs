@@ -117,8 +117,53 @@ fn max_eigenvalue_sym<T: Real>(m: &Matrix3<T>) -> T {
     let half_det = (det / (lit::<T>(2.0) * p * p2_6))
         .max(-T::one())
         .min(T::one());
-    let phi = half_det.acos() / three;
-    q + (p + p) * phi.cos()
+    q + (p + p) * cos_third_acos(half_det)
+}
+
+/// Monomial coefficients (in `u = 2s - 1`, `s ∈ [0, 1]`) of
+/// `cos(⅔ acos s)`, degree 16: its Chebyshev interpolant at 400 nodes,
+/// converted (the coefficients decay, so the monomial form is as accurate);
+/// largest error 2e-15 on a 2·10⁵-point check (unit test below).
+const COS_TWO_THIRDS_ACOS: [f64; 17] = [
+    0.7660444431189786,
+    0.24740906632283885,
+    -0.015509188436481972,
+    0.0024663528157364482,
+    -0.0005041246912900646,
+    0.00011642544409650052,
+    -2.8919934166744982e-05,
+    7.541132904935766e-06,
+    -2.0358838043623048e-06,
+    5.639745646779983e-07,
+    -1.594938315910894e-07,
+    4.618327973349859e-08,
+    -1.3446404176271667e-08,
+    3.5991980809741647e-09,
+    -1.075273233633097e-09,
+    5.273801931764911e-10,
+    -1.5772505923663482e-10,
+];
+
+/// `cos(acos(h) / 3)` for `h ∈ [-1, 1]` without `acos` and `cos`: with
+/// `h = 2s² - 1`, `acos(h) / 3 = ⅔ acos(s)`, and `cos(⅔ acos s)` is analytic
+/// on `s ∈ [0, 1]` (its nearest singularity is at `s = -1`; the `h = -1`
+/// square-root branch point is absorbed by `s = √((1 + h)/2)`), so a
+/// degree-16 polynomial gives it to a few ulps. Estrin's scheme keeps the
+/// dependency chain five multiplies deep: one `sqrt` and ~36 flops instead
+/// of two libm calls.
+#[inline(always)]
+fn cos_third_acos<T: Real>(h: T) -> T {
+    let c = |k: usize| lit::<T>(COS_TWO_THIRDS_ACOS[k]);
+    let s = ((h + T::one()) * lit::<T>(0.5)).max(T::zero()).sqrt();
+    let u = s + s - T::one();
+    let u2 = u * u;
+    let u4 = u2 * u2;
+    let u8 = u4 * u4;
+    let pair = |k: usize| c(2 * k) + c(2 * k + 1) * u;
+    let quad = |j: usize| pair(2 * j) + pair(2 * j + 1) * u2;
+    let low = quad(0) + quad(1) * u4;
+    let high = quad(2) + quad(3) * u4;
+    low + (high + c(16) * u8) * u8
 }
 
 /// Whether `x` is NaN (RealField has no `is_nan`).
@@ -347,5 +392,52 @@ fn check_force<T: Real>(field: &'static str, f: &Vector3<T>) -> Result<(), Kinem
     match f.iter().find(|v| !v.is_finite()) {
         Some(&value) => Err(KinematicsError::NonFinite { field, value }),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cos_third_acos_matches_libm_over_the_whole_range() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let h = -1.0 + 2.0 * f64::from(i) / 200_000.0;
+            let err = (cos_third_acos(h) - (h.acos() / 3.0).cos()).abs();
+            worst = worst.max(err);
+        }
+        assert!(worst < 4e-15, "{worst:e}");
+        // The ends: cos(π/3) and cos 0.
+        assert!((cos_third_acos(-1.0f64) - 0.5).abs() < 4e-15);
+        assert!((cos_third_acos(1.0f64) - 1.0).abs() < 4e-15);
+    }
+
+    #[test]
+    fn max_eigenvalue_matches_a_symmetric_eigen_decomposition() {
+        let mut seed = 0x1234_5678_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..10_000 {
+            let m = Matrix3::from_fn(|_, _| next());
+            let g = m.transpose() * m;
+            let want = g.symmetric_eigenvalues().max();
+            let got = max_eigenvalue_sym(&g);
+            assert!(
+                (got - want).abs() <= 1e-12 * want.max(1.0),
+                "{got} vs {want}"
+            );
+        }
+        // Two equal top eigenvalues (h = -1): there λ depends on h through
+        // √(1 + h) (as `acos` does), so a rounding of h in the last place
+        // costs ~1e-8 of λ; the same bound holds for libm's acos.
+        let g = Matrix3::from_diagonal(&Vector3::new(2.0f64, 2.0, 1.0));
+        let lambda = max_eigenvalue_sym(&g);
+        assert!((lambda - 2.0).abs() < 1e-7, "{lambda}");
+        assert!((max_eigenvalue_sym(&Matrix3::<f64>::identity()) - 1.0).abs() < 1e-15);
     }
 }
