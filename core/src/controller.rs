@@ -262,6 +262,52 @@ impl<T: Real> Measurements<T> {
     /// Checks every field and returns the attitude as a unit quaternion
     /// (renormalised: the tolerance admits estimator round-off only).
     pub fn validate(&self) -> Result<UnitQuaternion<T>, StepError<T>> {
+        let st = &self.state;
+        // Fast path: `x·0` is 0 for every finite x and NaN otherwise, so one
+        // branch on the sum clears all sixteen fields (and the servo
+        // torques); only a bad frame walks the fields to name the culprit.
+        let mut probe = T::zero();
+        for v in [
+            &st.position_world,
+            &st.velocity_world,
+            &st.angular_velocity_body,
+            &self.specific_force_body,
+        ] {
+            probe += v.x * T::zero() + v.y * T::zero() + v.z * T::zero();
+        }
+        for &x in st.attitude.coords.iter() {
+            probe += x * T::zero();
+        }
+        if let Some(t) = &self.servo_torques_nm {
+            for &x in t {
+                probe += x * T::zero();
+            }
+        }
+        if probe != T::zero() {
+            return Err(self.first_non_finite());
+        }
+        let norm = st.attitude.norm();
+        if (norm - T::one()).abs() > lit(QUATERNION_NORM_TOLERANCE) {
+            return Err(StepError::NonUnitQuaternion { norm });
+        }
+        Ok(UnitQuaternion::new_unchecked(st.attitude / norm))
+    }
+
+    /// The first non-finite field, for [`Self::validate`]'s error.
+    #[cold]
+    fn first_non_finite(&self) -> StepError<T> {
+        match self.check_fields() {
+            Err(e) => e,
+            // Unreachable when the probe is non-zero (a NaN sum needs a
+            // non-finite term); reported as the attitude rather than a panic.
+            Ok(()) => StepError::NonFinite {
+                field: "state.attitude",
+                value: self.state.attitude.w,
+            },
+        }
+    }
+
+    fn check_fields(&self) -> Result<(), StepError<T>> {
         check_vec("state.position_world", &self.state.position_world)?;
         check_vec("state.velocity_world", &self.state.velocity_world)?;
         check_vec(
@@ -277,11 +323,7 @@ impl<T: Real> Measurements<T> {
                 check("servo_torques_nm", x)?;
             }
         }
-        let norm = self.state.attitude.norm();
-        if (norm - T::one()).abs() > lit(QUATERNION_NORM_TOLERANCE) {
-            return Err(StepError::NonUnitQuaternion { norm });
-        }
-        Ok(UnitQuaternion::new_normalize(self.state.attitude))
+        Ok(())
     }
 
     /// Hovering, level, at rest at `position_world`: the accelerometer reads
@@ -352,6 +394,43 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn every_field_is_checked_and_huge_finite_values_pass() {
+        let base = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), 9.81f64);
+        type Poke = fn(&mut Measurements<f64>, f64);
+        let fields: [(&str, Poke); 6] = [
+            ("state.position_world", |m, v| m.state.position_world.z = v),
+            ("state.velocity_world", |m, v| m.state.velocity_world.x = v),
+            ("state.angular_velocity_body", |m, v| {
+                m.state.angular_velocity_body.y = v
+            }),
+            ("state.attitude", |m, v| m.state.attitude.k = v),
+            ("specific_force_body", |m, v| m.specific_force_body.x = v),
+            ("servo_torques_nm", |m, v| {
+                m.servo_torques_nm = Some([0.0, v, 0.0])
+            }),
+        ];
+        for (name, poke) in fields {
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                let mut m = base;
+                poke(&mut m, bad);
+                match m.validate() {
+                    Err(StepError::NonFinite { field, value }) => {
+                        assert_eq!(field, name);
+                        assert!(value.is_nan() == bad.is_nan());
+                    }
+                    other => panic!("{name} = {bad}: {other:?}"),
+                }
+            }
+        }
+        // Finite extremes are finite (no overflow in the check itself).
+        let mut m = base;
+        m.state.position_world = Vector3::new(f64::MAX, f64::MAX, -f64::MAX);
+        m.specific_force_body = Vector3::new(f64::MAX, f64::MAX, f64::MAX);
+        m.servo_torques_nm = Some([f64::MAX; 3]);
+        assert!(m.validate().is_ok());
     }
 
     #[test]

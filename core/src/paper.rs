@@ -22,7 +22,7 @@
 use crate::controller::{check_dt, Command, Controller, Measurements, Setpoint, Status, StepError};
 use crate::kinematics::{ArmPose, GeometryConfig, Preset};
 use crate::laws::admittance::{Attitude, Reference, Translational, TranslationalConfig};
-use crate::laws::decomposition::{decompose, ThrustLimits, ThrustLimitsError};
+use crate::laws::decomposition::{decompose_with_tilt, ThrustLimits, ThrustLimitsError};
 use crate::laws::force_estimator::{contact_torque, ForceEstimator};
 use crate::laws::manipulator::{
     ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
@@ -290,6 +290,9 @@ pub struct PaperController<T: Real> {
     /// Tool tip relative to the CoM, body frame (`d` of eq. 8), for the last
     /// commanded arm pose; recomputed only when that pose changes.
     lever_body: Vector3<T>,
+    /// `(sin, cos)` of the thrust limits' tilt (they are fixed at
+    /// construction).
+    tilt_sin_cos: (T, T),
 }
 
 impl<T: Real> PaperController<T> {
@@ -337,6 +340,7 @@ impl<T: Real> PaperController<T> {
             last_thrust_n: c.mass_kg * c.gravity_mps2,
         };
         let lever_body = lever_of(&arm, &arm.last_pose());
+        let tilt_sin_cos = c.thrust.tilt_sin_cos();
         Ok(Self {
             config,
             pd,
@@ -344,6 +348,7 @@ impl<T: Real> PaperController<T> {
             state,
             arm,
             lever_body,
+            tilt_sin_cos,
         })
     }
 
@@ -457,11 +462,15 @@ impl<T: Real> PaperController<T> {
         thrust_vector: &Vector3<T>,
         arm_pose: &ArmPose<T>,
     ) -> Result<Command<T>, StepError<T>> {
-        let d = decompose(thrust_vector, plan.reference_yaw, &self.config.thrust).ok_or(
-            StepError::NonFiniteOutput {
-                field: "thrust_vector",
-            },
-        )?;
+        let d = decompose_with_tilt(
+            thrust_vector,
+            plan.reference_yaw,
+            &self.config.thrust,
+            self.tilt_sin_cos,
+        )
+        .ok_or(StepError::NonFiniteOutput {
+            field: "thrust_vector",
+        })?;
         if !(plan.reference.position_world.iter().all(|v| v.is_finite())
             && plan.force_estimate_world.iter().all(|v| v.is_finite()))
         {
@@ -469,7 +478,7 @@ impl<T: Real> PaperController<T> {
         }
         let arm = self.arm.command(Some(arm_pose));
         if arm.pose != self.arm.last_pose() {
-            self.lever_body = lever_of(&self.arm, &arm.pose);
+            self.lever_body = lever_from_tip(&self.arm, &arm.tip_manipulator);
         }
         self.arm.commit(&arm);
         let u = &plan.update;
@@ -513,8 +522,18 @@ impl<T: Real> PaperController<T> {
 /// `d` of eq. 8: the tool tip relative to the CoM in the body frame,
 /// `p_M + R_M p_tip^M(pose)` (eq. 1 without the base's pose).
 fn lever_of<T: Real>(arm: &ManipulatorCommand<T>, pose: &ArmPose<T>) -> Vector3<T> {
+    lever_from_tip(arm, &arm.geometry().tip_position_manipulator(pose))
+}
+
+/// [`lever_of`] from the tip in M (an IK's
+/// [`ArmOutput::tip_manipulator`](crate::laws::manipulator::ArmOutput::tip_manipulator)).
+#[inline]
+fn lever_from_tip<T: Real>(
+    arm: &ManipulatorCommand<T>,
+    tip_manipulator: &Vector3<T>,
+) -> Vector3<T> {
     let g = arm.geometry();
-    g.mount_position_body() + g.mount_rotation_body() * g.tip_position_manipulator(pose)
+    g.mount_position_body() + g.mount_rotation_body() * tip_manipulator
 }
 
 impl<T: Real> Controller<T> for PaperController<T> {
@@ -540,6 +559,7 @@ impl<T: Real> Controller<T> for PaperController<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::laws::decomposition::decompose;
     use crate::laws::position_pd::PositionPd;
     use nalgebra::{Quaternion, UnitQuaternion};
 

@@ -50,7 +50,7 @@ pub fn to_rpy<T: Real>(r: &Matrix3<T>) -> [T; 3] {
 pub fn yaw_of<T: Real>(q: &UnitQuaternion<T>) -> T {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     let two = T::one() + T::one();
-    (two * (w * z + x * y)).atan2(T::one() - two * (y * y + z * z))
+    crate::fast_math::atan2(two * (w * z + x * y), T::one() - two * (y * y + z * z))
 }
 
 /// Wraps an angle to `(-π, π]`.

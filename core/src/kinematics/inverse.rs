@@ -40,15 +40,16 @@
 //!
 //! **Cost.** One `sin_cos` per pose angle (shared by the legs), and per leg
 //! one `sqrt` and one `atan2` (an fdlibm-accurate version with a single
-//! division, in `fast_atan.rs`); the "−" root's range test needs no
+//! division, in `fast_math`); the "−" root's range test needs no
 //! trigonometry.
 
-use super::fast_atan::{atan2, atan2_lanes};
 use super::geometry::{Geometry, Leg};
 use super::jacobian::{infinity, is_nan};
 use super::ArmPose;
+use crate::fast_math::{atan2, atan2_lanes, sin_cos};
 use crate::scalar::Real;
 use core::fmt;
+use nalgebra::Vector3;
 
 /// Servo angles for one pose.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -58,6 +59,10 @@ pub struct IkSolution<T: Real> {
     /// Parasitic translation `x_e = -r sθ_e sψ_e` (eq. 3 with
     /// KINEMATICS.md's sign), m.
     pub x_e: T,
+    /// The tool tip in the manipulator frame at this pose, m (the same as
+    /// [`Geometry::tip_position_manipulator`], from the IK's own sines and
+    /// cosines): the contact lever of eq. 8 without a second evaluation.
+    pub tip_manipulator: Vector3<T>,
 }
 
 /// Why a pose has no servo angles. Every variant names the leg and the value.
@@ -154,8 +159,8 @@ pub(crate) struct PoseTrig<T> {
 impl<T: Real> PoseTrig<T> {
     #[inline]
     pub fn new(pose: &ArmPose<T>) -> Self {
-        let (st, ct) = pose.theta_e.sin_cos();
-        let (sp, cp) = pose.psi_e.sin_cos();
+        let (st, ct) = sin_cos(pose.theta_e);
+        let (sp, cp) = sin_cos(pose.psi_e);
         Self { st, ct, sp, cp }
     }
 }
@@ -310,6 +315,7 @@ impl<T: Real> Geometry<T> {
         Ok(IkSolution {
             servo_angles_rad: angles,
             x_e: -self.r() * t.st * t.sp,
+            tip_manipulator: self.tip_from_trig(pose.z_e, &t),
         })
     }
 

@@ -359,12 +359,17 @@ impl<T: Real> Geometry<T> {
     /// Tool tip in M: `(x_e, 0, z_e) + R_ME (0, 0, tool_length)`.
     #[inline]
     pub fn tip_position_manipulator(&self, pose: &ArmPose<T>) -> Vector3<T> {
-        let t = PoseTrig::new(pose);
+        self.tip_from_trig(pose.z_e, &PoseTrig::new(pose))
+    }
+
+    /// [`Self::tip_position_manipulator`] from precomputed sines and cosines.
+    #[inline]
+    pub(crate) fn tip_from_trig(&self, z_e: T, t: &PoseTrig<T>) -> Vector3<T> {
         let d = self.tool_length();
         Vector3::new(
             -self.r() * t.st * t.sp + d * t.st * t.cp,
             -d * t.sp,
-            pose.z_e + d * t.ct * t.cp,
+            z_e + d * t.ct * t.cp,
         )
     }
 

@@ -18,7 +18,6 @@
 //! Nothing here allocates or panics; every failure is a typed error carrying
 //! the offending value.
 
-mod fast_atan;
 pub mod forward;
 pub mod geometry;
 pub mod inverse;

@@ -760,3 +760,28 @@ fn works_in_f32() {
     let s64 = workspace::analyse(&g64, &Grid::cube(9, WorkspaceBox::paper()));
     assert_eq!(s.reachable, s64.reachable);
 }
+
+#[test]
+fn ik_tip_is_the_tool_tip_of_the_frames() {
+    let g = default();
+    let d = g.tool_length();
+    let mut checked = 0;
+    for (z, t, p) in [
+        (0.175, 0.0, 0.0),
+        (0.15, 0.4, -0.3),
+        (0.2, -0.6, 0.5),
+        (0.14, 0.7, 0.7),
+    ] {
+        let pose = ArmPose::new(z, t, p);
+        let Ok(sol) = g.inverse(&pose) else { continue };
+        // The IK's own trig gives the same tip, bit for bit, as the
+        // stand-alone map ...
+        assert_eq!(sol.tip_manipulator, g.tip_position_manipulator(&pose));
+        // ... and the frames' tip: the centre plus R_e d e3.
+        let frames = g.centre_position_manipulator(&pose)
+            + g.end_effector_rotation_manipulator(&pose) * Vector3::new(0.0, 0.0, d);
+        assert!((sol.tip_manipulator - frames).norm() < 1e-15, "{pose:?}");
+        checked += 1;
+    }
+    assert!(checked >= 3, "only {checked} reachable poses");
+}

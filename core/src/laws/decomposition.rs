@@ -25,6 +25,7 @@
 //! status to `Saturated`). Inside the limits the output is the paper's exactly.
 
 use crate::controller::ActiveSet;
+use crate::fast_math::{atan2_lanes, sin_cos};
 use crate::scalar::Real;
 use core::fmt;
 use nalgebra::Vector3;
@@ -80,14 +81,26 @@ impl<T: Real> ThrustLimits<T> {
     /// decomposition is the paper's, untouched).
     pub fn strictly_inside(&self, lam: &Vector3<T>) -> bool {
         let n = lam.norm();
-        n > self.min_thrust_n
-            && n < self.max_thrust_n
-            && lam.z > T::zero()
-            && lam.xy().norm() < self.max_tilt_rad.tan() * lam.z
+        n > self.min_thrust_n && n < self.max_thrust_n && lam.z > T::zero() && {
+            let (st, ct) = sin_cos(self.max_tilt_rad);
+            lam.xy().norm() * ct < st * lam.z
+        }
+    }
+
+    /// `(sin α_max, cos α_max)`, for [`Self::limit_with_tilt`] (a controller
+    /// computes it once).
+    pub fn tilt_sin_cos(&self) -> (T, T) {
+        sin_cos(self.max_tilt_rad)
     }
 
     /// The limited vector the safe output flies (module doc) and the limits hit.
     pub fn limit(&self, lam: &Vector3<T>) -> (Vector3<T>, ActiveSet) {
+        self.limit_with_tilt(lam, self.tilt_sin_cos())
+    }
+
+    /// [`Self::limit`] with `(sin α_max, cos α_max)` precomputed
+    /// ([`Self::tilt_sin_cos`]).
+    pub fn limit_with_tilt(&self, lam: &Vector3<T>, tilt: (T, T)) -> (Vector3<T>, ActiveSet) {
         let mut active = ActiveSet::default();
         let n = lam.norm();
         if !(n >= self.min_thrust_n) {
@@ -99,8 +112,9 @@ impl<T: Real> ThrustLimits<T> {
         }
         let mut v = *lam;
         let h = v.xy().norm();
-        let (st, ct) = self.max_tilt_rad.sin_cos();
-        if !(h <= self.max_tilt_rad.tan() * v.z) {
+        let (st, ct) = tilt;
+        // h / v_z <= tan α_max, without the division (cos α_max > 0).
+        if !(h * ct <= st * v.z) {
             active.insert(ActiveSet::THRUST_TILT);
             if !(h > T::zero()) {
                 // Straight down: no horizontal direction to tilt towards.
@@ -141,18 +155,33 @@ pub fn decompose<T: Real>(
     yaw: T,
     limits: &ThrustLimits<T>,
 ) -> Option<Decomposed<T>> {
+    decompose_with_tilt(lam, yaw, limits, limits.tilt_sin_cos())
+}
+
+/// [`decompose`] with the tilt limit's `(sin, cos)` precomputed
+/// ([`ThrustLimits::tilt_sin_cos`]).
+#[inline]
+pub fn decompose_with_tilt<T: Real>(
+    lam: &Vector3<T>,
+    yaw: T,
+    limits: &ThrustLimits<T>,
+    tilt: (T, T),
+) -> Option<Decomposed<T>> {
     if !(lam.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
         return None;
     }
-    let (v, active) = limits.limit(lam);
+    let (v, active) = limits.limit_with_tilt(lam, tilt);
     let thrust = v.norm();
-    let (s, c) = yaw.sin_cos();
+    let (s, c) = sin_cos(yaw);
     // Λ̂ = R_z(ψ)ᵀ Λ / λ.
     let hx = (c * v.x + s * v.y) / thrust;
     let hy = (-s * v.x + c * v.y) / thrust;
     let hz = v.z / thrust;
-    let roll = -(hy.max(-T::one()).min(T::one())).asin();
-    let pitch = hx.atan2(hz);
+    // φ_d = -asin(Λ̂₂) as -atan2(Λ̂₂, √(Λ̂₁² + Λ̂₃²)) (the same on a unit
+    // vector, better conditioned near ±π/2), in one pair of atan2 lanes with
+    // θ_d.
+    let [roll, pitch] = atan2_lanes([hy, hx], [(hx * hx + hz * hz).sqrt(), hz]);
+    let roll = -roll;
     Some(Decomposed {
         thrust_n: thrust,
         attitude_rpy: [roll, pitch, yaw],

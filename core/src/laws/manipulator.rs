@@ -14,6 +14,7 @@
 use crate::kinematics::{ArmPose, Geometry, GeometryConfig, GeometryError};
 use crate::scalar::Real;
 use core::fmt;
+use nalgebra::Vector3;
 
 /// The paper's compliant torque cap, N·m.
 pub const COMPLIANT_TORQUE_CAP_NM: f64 = 0.06;
@@ -69,8 +70,10 @@ pub struct ManipulatorCommand<T: Real> {
     caps: [T; 3],
     default_pose: ArmPose<T>,
     default_angles: [T; 3],
+    default_tip: Vector3<T>,
     last_pose: ArmPose<T>,
     last_angles: [T; 3],
+    last_tip: Vector3<T>,
 }
 
 /// One arm command.
@@ -82,6 +85,8 @@ pub struct ArmOutput<T: Real> {
     pub servo_angles_rad: [T; 3],
     /// Whether the desired pose was unreachable and the last angles held.
     pub held: bool,
+    /// The tool tip in the manipulator frame at `pose`, m (from the IK).
+    pub tip_manipulator: Vector3<T>,
 }
 
 impl<T: Real> ManipulatorCommand<T> {
@@ -101,8 +106,10 @@ impl<T: Real> ManipulatorCommand<T> {
             caps: config.torque_cap_nm,
             default_pose: config.default_pose,
             default_angles: sol.servo_angles_rad,
+            default_tip: sol.tip_manipulator,
             last_pose: config.default_pose,
             last_angles: sol.servo_angles_rad,
+            last_tip: sol.tip_manipulator,
         })
     }
 
@@ -133,6 +140,7 @@ impl<T: Real> ManipulatorCommand<T> {
                 pose,
                 servo_angles_rad: self.last_angles,
                 held: false,
+                tip_manipulator: self.last_tip,
             };
         }
         match self.geometry.inverse(&pose) {
@@ -140,11 +148,13 @@ impl<T: Real> ManipulatorCommand<T> {
                 pose,
                 servo_angles_rad: sol.servo_angles_rad,
                 held: false,
+                tip_manipulator: sol.tip_manipulator,
             },
             Err(_) => ArmOutput {
                 pose: self.last_pose,
                 servo_angles_rad: self.last_angles,
                 held: true,
+                tip_manipulator: self.last_tip,
             },
         }
     }
@@ -153,12 +163,14 @@ impl<T: Real> ManipulatorCommand<T> {
     pub fn commit(&mut self, out: &ArmOutput<T>) {
         self.last_pose = out.pose;
         self.last_angles = out.servo_angles_rad;
+        self.last_tip = out.tip_manipulator;
     }
 
     /// Back to the default pose.
     pub fn reset(&mut self) {
         self.last_pose = self.default_pose;
         self.last_angles = self.default_angles;
+        self.last_tip = self.default_tip;
     }
 }
 

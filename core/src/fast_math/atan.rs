@@ -1,4 +1,4 @@
-//! A branch-light `atan2` for the IK hot path.
+//! A branch-light `atan2` for the hot paths (IK, attitude decomposition, yaw).
 //!
 //! The platform's `atan2` costs about 50 ns on the reference machine, three
 //! of them per IK. This is fdlibm's `atan` (s_atan.c, Sun Microsystems,
