@@ -23,20 +23,34 @@
 //! exceeds the pull-off force, when it detaches and acts as a plain tip until
 //! the next touch.
 //!
+//! Friction and the plate's tipping limit below act on the *interface load*
+//! ([`Plane::interface_load`]): `max(f_n, 0)`, and `f_n + F_mag` while a
+//! magnet of pull-off `F_mag` holds. `f_n` is the net normal force on the
+//! tip; an attached magnet pulls the surface with `F_mag` (its pull-off *is*
+//! its attraction at zero gap), so the surface pushes back on the magnet's
+//! face with `f_n + F_mag`, and that is what friction and the tipping edge
+//! carry (a seated magnet holds a sideways load of μ F_mag with no push at
+//! all, and more when pushed). The paper gives no friction or magnet figure
+//! (section V-C only says the permanent magnet held until the base pulled
+//! away); the defaults are assumptions, see [`Plane::new`].
+//!
 //! Optionally the tool is a flat plate (the paper's magnetic sensor plate,
 //! fig. 1: "orthogonal interaction"): while it touches, it also pushes the
 //! tool axis `a` (z_E in the world) towards flush, `−n`, with a moment
 //!
 //! ```text
-//! M = k_r φ − c_r ω_⊥,   |M| ≤ ρ (max(f_n, 0) + F_mag)     φ = angle(a, −n) · unit(a × −n)
+//! M = k_r φ − c_r ω_⊥,   |M| ≤ ρ · interface load     φ = angle(a, −n) · unit(a × −n)
 //! ```
 //!
 //! the bound being what a plate of radius ρ can carry before it tips over
-//! its edge (the magnet's pull-off adding to the normal load while it holds).
+//! its edge (the magnet's clamp adding to the normal load while it holds).
 //!
 //! The force on the tip acts on the base through the (quasi-static) arm, at
 //! the tip, so its torque about the CoM is eq. 8: `τ_e = (p_tip − p_B) × f`
-//! (plus the plate's moment, when there is one).
+//! (plus the plate's moment, when there is one). How much of the plate's
+//! moment the arm passes on depends on the arm: its servos carry the tilt
+//! part up to their torque caps, and the plate turns against them beyond
+//! that ([`super::system`]).
 
 use crate::scalar::{lit, Real};
 use nalgebra::{Unit, Vector3};
@@ -93,7 +107,9 @@ impl<T: Real> Plane<T> {
     /// here; a zero or non-finite normal gives `None`). Assumed contact law
     /// (the paper's target is a board on a stand, the tool a sensor pad:
     /// some give): k = 1000 N/m, c = 60 N·s/m (damping ratio ≈ 0.5 against
-    /// the 3.53 kg base), μ = 0.3, k_t = 1000 N/m, c_t = 20 N·s/m, no magnet.
+    /// the 3.53 kg base), μ = 0.3 (dry pad on a painted board or sheet
+    /// steel, the low middle of the usual 0.2-0.6; the paper gives none),
+    /// k_t = 1000 N/m, c_t = 20 N·s/m, no magnet.
     /// Much stiffer contacts (3000 N/m) make the paper's admittance (virtual
     /// mass 1 kg, below the vehicle's 3.53 kg) bounce off the wall in this
     /// simulation.
@@ -238,20 +254,15 @@ impl<T: Real> Plane<T> {
         }
         out.in_contact = true;
         out.normal_force = f_n;
-        // Tangential: stick spring from the stick point, bounded by μ |f_n|
-        // (a magnet pressing with its own force keeps friction while it
-        // pulls: the magnet's holding force is the normal load then).
+        // Tangential: stick spring from the stick point, bounded by μ times
+        // the pressure in the interface, `f_n + F_mag` while a magnet holds
+        // (module docs).
         let anchor = *state.stick_point.get_or_insert(*tip);
         let d = tip - anchor;
         let s = d - n * n.dot(&d);
         let v_t = tip_velocity - n * n.dot(tip_velocity);
         let mut f_t = -(s * self.tangential_stiffness) - v_t * self.tangential_damping;
-        let bound = self.friction
-            * f_n.abs().max(if state.attached {
-                self.magnet_pull_off_n.unwrap_or(T::zero())
-            } else {
-                T::zero()
-            });
+        let bound = self.friction * self.interface_load(state, f_n);
         let mag = f_t.norm();
         if mag > bound {
             out.sliding = true;
@@ -270,6 +281,18 @@ impl<T: Real> Plane<T> {
         }
         out.force_world = n * f_n + f_t;
         out
+    }
+
+    /// The load pressing tip and surface together for a net normal force
+    /// `f_n` on the tip: `max(f_n, 0)`, plus the magnet's clamp `F_mag`
+    /// while it holds (the wall then pushes back with `f_n + F_mag`;
+    /// `f_n ≥ −F_mag` while attached), N.
+    pub fn interface_load(&self, state: &ContactState<T>, f_n: T) -> T {
+        if state.attached {
+            (f_n + self.magnet_pull_off_n.unwrap_or(T::zero())).max(T::zero())
+        } else {
+            f_n.max(T::zero())
+        }
     }
 
     /// The plate's aligning moment (module docs) for tool axis `axis`
@@ -303,12 +326,7 @@ impl<T: Real> Plane<T> {
         let mut m = phi * plate.rotational_stiffness - omega * plate.rotational_damping;
         // Only tilt moments: no twist about the normal.
         m -= target * target.dot(&m);
-        let magnet = if state.attached {
-            self.magnet_pull_off_n.unwrap_or(T::zero())
-        } else {
-            T::zero()
-        };
-        let cap = plate.radius_m * (c.normal_force.max(T::zero()) + magnet);
+        let cap = plate.radius_m * self.interface_load(state, c.normal_force);
         let mag = m.norm();
         if mag > cap && mag > T::zero() {
             m *= cap / mag;
@@ -409,6 +427,42 @@ mod tests {
         // 2.5 mm: -7.5 N beyond the 6 N pull-off, released.
         let f = wall.contact(&mut st, &Vector3::new(-0.0025, 0.0, 0.0), &Vector3::zeros());
         assert!(!st.attached && f.force_world == Vector3::zeros());
+    }
+
+    #[test]
+    fn an_attached_magnet_clamps_the_interface() {
+        let wall = wall_at(0.0, 0.0).with_magnet(6.0);
+        let mut st = ContactState::default();
+        // Attach, pressing with 3 N (1 mm).
+        let at = |y: f64| Vector3::new(0.001, y, 0.0);
+        let _ = wall.contact(&mut st, &at(0.0), &Vector3::zeros());
+        assert!(st.attached);
+        assert!((wall.interface_load(&st, 3.0) - 9.0).abs() < 1e-12);
+        // 10 mm sideways: the spring asks 30 N, friction carries
+        // μ (f_n + F_mag) = 0.5 (3 + 6) = 4.5 N (not μ max(f_n, F_mag) = 3 N).
+        let f = wall.contact(&mut st, &at(0.01), &Vector3::zeros());
+        assert!(
+            f.sliding && (f.force_world.y + 4.5).abs() < 1e-9,
+            "{}",
+            f.force_world
+        );
+        // Pulling with 4.5 N (1.5 mm gap) leaves 1.5 N in the interface.
+        assert!((wall.interface_load(&st, -4.5) - 1.5).abs() < 1e-12);
+        let f = wall.contact(
+            &mut st,
+            &Vector3::new(-0.0015, 0.02, 0.0),
+            &Vector3::zeros(),
+        );
+        assert!(
+            st.attached && (f.force_world.y + 0.75).abs() < 1e-9,
+            "{}",
+            f.force_world
+        );
+        // No magnet: the push alone, and no pull.
+        let plain = wall_at(0.0, 0.0);
+        let st = ContactState::default();
+        assert_eq!(plain.interface_load(&st, 3.0), 3.0);
+        assert_eq!(plain.interface_load(&st, -1.0), 0.0);
     }
 
     #[test]

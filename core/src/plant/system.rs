@@ -19,6 +19,20 @@
 //! inertia, its weight is part of the total mass, and the tip force reaches
 //! the base unchanged (whether the servos or their end stops carry it).
 //! Gravity loads on the light links are neglected (assumption).
+//!
+//! The same holds for a tool plate's aligning moment: the plate turns the
+//! platform against the servos (the moment's `(θ_e, ψ_e)` work reaches them
+//! through `J⁻ᵀ` like the tip force), and the whole moment reaches the base,
+//! also while a capped servo is back-driven. The servo's output inertia is
+//! almost all the motor rotor reflected through the 353.5:1 gear (see
+//! [`super::servo::ServoParams::xh430`]), whose own angular momentum is
+//! 353.5 times smaller than that of the reflected figure: the torque that
+//! turns the output shaft is reacted by the gear train on the housing, which
+//! is the base. What the torque caps decide is how far the plate turns the
+//! arm, hence, once it sits flush, how large the moment it keeps is: with a
+//! flush plate the moment settles at what the capped servos hold (k_r φ
+//! against their `(θ_e, ψ_e)` torques), well below the plate's own tipping
+//! limit for the compliant caps.
 
 use super::attitude::{quaternion_from_rpy, AttitudeController, AttitudeGains};
 use super::contact::{ContactForce, ContactState, Plane};
