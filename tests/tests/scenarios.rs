@@ -182,31 +182,69 @@ fn wall_orders_as_fig_9_and_servos_respect_their_caps() {
     );
 }
 
-/// What this plant reproduces of fig. 10: the steady yaw stays below the
-/// wall's 15° and grows as K_ψ falls. Not reproduced (an open gap, stated in
-/// the report): fig. 10 turns the base *towards* the wall (≈ +6°); here it
-/// turns slightly away (≈ −0.4°), because the normal force acting ≈0.455 m
-/// ahead of the CoM outweighs the magnetic plate's aligning moment.
+/// Fig. 10: with yaw shaping on, the base turns towards the 15° wall (its
+/// nose towards the wall's inward normal), by less than the wall's 15°, and
+/// further for a lower K_ψ. The mechanism (`angled_wall`'s module docs): the
+/// flush plate's moment, which the stiff arm's servos pass on to the base,
+/// outweighs the lever of the tip force; with the compliant caps the servos
+/// hold much less of it and the base turns less (here: slightly away).
 #[test]
-fn angled_wall_turns_less_than_the_wall_and_further_with_a_lower_k_psi() {
-    let yaw = |k: f64| {
-        let o = run(
+fn angled_wall_turns_towards_the_wall_by_less_than_it_and_further_with_a_lower_k_psi() {
+    use apm_core::plant::contact::Plane;
+    let shaped = |k: Option<f64>, arm: Option<Compliance>| {
+        run(
             "angled-wall",
             "paper-yaw-shaping",
             ScenarioOptions {
-                yaw_shaping_stiffness: Some(k),
+                yaw_shaping_stiffness: k,
+                arm,
                 ..seed(1)
             },
-        );
-        metric(&o, "steady_yaw_rad")
+        )
     };
-    let wall = 15f64.to_radians();
-    let (soft, stiff) = (yaw(1.2), yaw(3.0));
-    assert!(soft.abs() < wall && stiff.abs() < wall);
-    assert!(
-        soft.abs() > stiff.abs(),
-        "K_ψ 1.2: {soft} rad, K_ψ 3: {stiff} rad"
+    let (soft, default, stiff) = (
+        shaped(Some(1.2), None),
+        shaped(None, None),
+        shaped(Some(3.0), None),
     );
+    let wall = metric(&default, "wall_yaw_rad");
+    assert!((wall - 15f64.to_radians()).abs() < 1e-12);
+    // "Towards": the base's x axis turns towards the wall's inward normal −n.
+    let n = Plane::<f64>::vertical_wall(0.0, 0.0, wall)
+        .unwrap()
+        .normal_world
+        .into_inner();
+    let facing = |yaw: f64| -n.dot(&nalgebra::Vector3::new(yaw.cos(), yaw.sin(), 0.0));
+    let mut yaws = Vec::new();
+    for (label, o) in [("K_ψ 1.2", &soft), ("K_ψ 1.5", &default), ("K_ψ 3", &stiff)] {
+        let yaw = metric(o, "steady_yaw_rad");
+        let (plate, lever) = (
+            metric(o, "steady_plate_moment_z_nm"),
+            metric(o, "steady_lever_torque_z_nm"),
+        );
+        assert!(
+            facing(yaw) > facing(0.0) && yaw > 0.0 && yaw < wall,
+            "{label}: steady yaw {yaw} rad, the wall {wall} rad"
+        );
+        assert!(
+            plate > 0.0 && plate + lever > 0.0,
+            "{label}: plate moment {plate} N·m, lever {lever} N·m"
+        );
+        assert_eq!(metric(o, "contact_fraction"), 1.0, "{label}: held on");
+        yaws.push(yaw);
+    }
+    assert!(
+        yaws[0] > yaws[1] && yaws[1] > yaws[2],
+        "a lower K_ψ turns further: {yaws:?} for K_ψ 1.2, 1.5, 3"
+    );
+    // The compliant caps pass on less of the plate's moment, and the base
+    // turns less.
+    let compliant = shaped(None, Some(Compliance::Compliant));
+    assert!(
+        metric(&compliant, "steady_plate_moment_z_nm")
+            < 0.5 * metric(&default, "steady_plate_moment_z_nm")
+    );
+    assert!(metric(&compliant, "steady_yaw_rad") < yaws[1]);
 }
 
 #[test]

@@ -4,15 +4,41 @@
 //!
 //! Timeline (assumed, after fig. 10): the `wall` approach (x_d ends 0.2 m
 //! behind the touching point, slow final approach, hold to 25 s, back over
-//! 25-30 s); the
-//! magnet (5 N pull-off) holds until the retreat pulls harder; the run ends
-//! at 36 s. Steady yaw is the mean over 20-25 s.
+//! 25-30 s); the magnet ([`MAGNET_DEFAULT_N`], 6 N pull-off) holds until the
+//! retreat pulls harder; the run ends at 36 s. Steady yaw is the mean over
+//! 20-25 s. The tool is a flat magnetic plate ([`Plate::assumed`]).
+//!
+//! # What turns the base (yaw torques about the CoM in steady contact)
+//!
+//! - The plate sits flush on the wall, turned 15° from the base; the arm's
+//!   servos, pulling `ψ_e` back to its setpoint, pass a moment *towards* the
+//!   wall's orientation to the base, as large as their torque caps let them
+//!   hold (`steady_plate_moment_z_nm`).
+//! - The tip force acts 0.45 m ahead of the CoM (eq. 8,
+//!   `steady_lever_torque_z_nm`). The tip sticks, so its sideways part is
+//!   what the base's y loop pushes with, and that is set by where seating the
+//!   plate left the base: turning the 3 cm tool 15° about the platform with
+//!   the tip held shifts the base ≈ 8 mm sideways, and the position loop's
+//!   pull back (≈ 0.2 N) turns the base *away* by ≈ 0.06-0.09 N·m.
+//! - The inner loop's yaw stiffness is `k_att (1 − 1/K_ψ)` under shaping
+//!   (eq. 12), and its rate integral (PX4's, up to 0.17 N·m here) removes a
+//!   steady yaw error entirely in the long run: the "steady" yaw of fig. 10
+//!   and of this window is the slow decay after contact (ψ_r following ψ),
+//!   slower and larger for a K_ψ nearer 1.
+//!
+//! With the compliant caps (0.06 N·m) the servos hold only ≈ 0.02 N·m of
+//! plate moment, less than the lever, and the base turns slightly away. The
+//! paper does not say which caps flew in section V-C; it ascribes the ≈6°
+//! to `M_ψ, B_ψ, K_ψ` alone, i.e. to an arm that passed the plate's moment
+//! on. So this scenario runs the stiff caps (0.28 N·m: ≈ 0.12 N·m held)
+//! unless `--arm` or `--config` says otherwise; `--arm compliant` shows the
+//! other case.
 
 use super::wall::{
     approach_setpoint, contact_metrics, label_suffix, wall_plant, BEHIND_M, MAGNET_DEFAULT_N,
 };
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
-use crate::registry::Entry;
+use crate::registry::{Compliance, Entry};
 use crate::sim::{max_over, mean_over, simulate, true_rpy};
 use apm_core::plant::contact::Plate;
 use apm_core::rotation::wrap_pi;
@@ -37,6 +63,8 @@ pub const REPORT: &[&str] = &[
     "steady_yaw_rad",
     "steady_reference_yaw_rad",
     "yaw_fraction_of_wall",
+    "steady_plate_moment_z_nm",
+    "steady_lever_torque_z_nm",
     "contact_x_minus_xd_m",
     "mean_contact_force_n",
     "magnet_release_s",
@@ -72,9 +100,26 @@ pub fn has_yaw_shaping(entry: &'static Entry) -> bool {
         .unwrap_or(false)
 }
 
+/// The options the controller is built with: the stiff arm unless the
+/// options choose the arm or give a whole configuration (module docs).
+pub fn build_options(options: &ScenarioOptions) -> ScenarioOptions {
+    let mut o = options.clone();
+    if o.arm.is_none() && o.config_toml.is_none() {
+        o.arm = Some(Compliance::Stiff);
+    }
+    o
+}
+
+/// Yaw torque about the CoM of the tip force (eq. 8), N·m.
+fn lever_torque_z(r: &apm_core::plant::StepRecord<f64>) -> f64 {
+    (r.tip_world - r.truth.position_world)
+        .cross(&r.tip_force_world)
+        .z
+}
+
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
-    let mut controller = build(entry, options)?;
+    let mut controller = build(entry, &build_options(options))?;
     let (plant, setup) = wall_plant(
         options.seed,
         WALL_YAW_RAD,
@@ -110,6 +155,15 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
             mean_over(r, a, b, |r| r.command.reference_yaw),
         ),
         ("yaw_fraction_of_wall", yaw / WALL_YAW_RAD),
+        (
+            "steady_lever_torque_z_nm",
+            mean_over(r, a, b, lever_torque_z),
+        ),
+        (
+            // No disturbance here: the rest of τ_e is the plate's moment.
+            "steady_plate_moment_z_nm",
+            mean_over(r, a, b, |r| r.external_torque_world.z - lever_torque_z(r)),
+        ),
         ("magnet_release_s", release),
         ("max_abs_yaw_after_release_rad", after),
     ];
