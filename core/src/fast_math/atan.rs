@@ -69,11 +69,16 @@ pub(crate) fn atan2_lanes<T: Real, const N: usize>(y: [T; N], x: [T; N]) -> [T; 
         };
         // den = 0 only for (0, 0): answer 0.
         let r = if den > zero { p / q } else { zero };
+        // x (s1 + s2) of fdlibm is x z P(z), P(z) = Σ aT[k] z^k, here by
+        // Estrin's scheme (four multiplies deep instead of Horner's six).
         let z = r * r;
-        let w = z * z;
-        let s1 = z * (a(0) + w * (a(2) + w * (a(4) + w * (a(6) + w * (a(8) + w * a(10))))));
-        let s2 = w * (a(1) + w * (a(3) + w * (a(5) + w * (a(7) + w * a(9)))));
-        let mut t = hi - ((r * (s1 + s2) - lo) - r);
+        let z2 = z * z;
+        let z4 = z2 * z2;
+        let pair = |k: usize| a(k) + a(k + 1) * z;
+        let low = (pair(0) + pair(2) * z2) + (pair(4) + pair(6) * z2) * z4;
+        let high = pair(8) + a(10) * z2;
+        let zp = z * (low + high * (z4 * z4));
+        let mut t = hi - ((r * zp - lo) - r);
         if swapped {
             t = lit::<T>(PI_2_HI) - (t - lit::<T>(PI_2_LO));
         }

@@ -57,9 +57,25 @@ fn poly6<T: Real>(z: T, c: &[f64; 7]) -> T {
     (k(0) + k(1) * z) + (k(2) + k(3) * z) * z2 + ((k(4) + k(5) * z) + k(6) * z2) * z4
 }
 
+/// `(sin r, cos r)` for `|r| <= π/4` (a little beyond is fine).
+#[inline(always)]
+fn kernel<T: Real>(r: T) -> (T, T) {
+    let z = r * r;
+    let s = r + r * z * poly6(z, &S);
+    let hz = z * lit::<T>(0.5);
+    let w = T::one() - hz;
+    let c = w + (((T::one() - w) - hz) + z * z * poly6(z, &C));
+    (s, c)
+}
+
 /// `(sin x, cos x)`.
 #[inline]
 pub(crate) fn sin_cos<T: Real>(x: T) -> (T, T) {
+    // Most angles a step meets (the arm's, a yaw near its setpoint) need no
+    // reduction: skip its ~40-cycle dependency chain.
+    if x.abs() <= lit::<T>(core::f64::consts::FRAC_PI_4) {
+        return kernel(x);
+    }
     let max = if T::default_epsilon() > lit(1e-10) {
         REDUCE_MAX_F32
     } else {
@@ -74,11 +90,7 @@ pub(crate) fn sin_cos<T: Real>(x: T) -> (T, T) {
     let magic = lit::<T>(1.5) / T::default_epsilon();
     let k = (x * lit::<T>(TWO_OVER_PI) + magic) - magic;
     let r = ((x - k * lit::<T>(P1)) - k * lit::<T>(P2)) - k * lit::<T>(P3);
-    let z = r * r;
-    let s = r + r * z * poly6(z, &S);
-    let hz = z * lit::<T>(0.5);
-    let w = T::one() - hz;
-    let c = w + (((T::one() - w) - hz) + z * z * poly6(z, &C));
+    let (s, c) = kernel(r);
     // Quadrant k mod 4 (|k| < 10⁵: exact in f32 and f64).
     let quadrant = nalgebra::try_convert::<T, f64>(k).map_or(0, |k| (k as i64) & 3);
     match quadrant {
