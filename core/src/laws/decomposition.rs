@@ -101,37 +101,43 @@ impl<T: Real> ThrustLimits<T> {
     /// [`Self::limit`] with `(sin α_max, cos α_max)` precomputed
     /// ([`Self::tilt_sin_cos`]).
     pub fn limit_with_tilt(&self, lam: &Vector3<T>, tilt: (T, T)) -> (Vector3<T>, ActiveSet) {
+        let (v, _, active) = self.limit_with_norm(lam, tilt);
+        (v, active)
+    }
+
+    /// [`Self::limit_with_tilt`], and the limited vector's magnitude.
+    #[inline]
+    fn limit_with_norm(&self, lam: &Vector3<T>, tilt: (T, T)) -> (Vector3<T>, T, ActiveSet) {
         let mut active = ActiveSet::default();
         let n = lam.norm();
+        let level_min = Vector3::new(T::zero(), T::zero(), self.min_thrust_n);
         if !(n >= self.min_thrust_n) {
             active.insert(ActiveSet::THRUST_MIN);
-            return (
-                Vector3::new(T::zero(), T::zero(), self.min_thrust_n),
-                active,
-            );
+            return (level_min, self.min_thrust_n, active);
         }
         let mut v = *lam;
-        let h = v.xy().norm();
+        let h2 = v.x * v.x + v.y * v.y;
         let (st, ct) = tilt;
-        // h / v_z <= tan α_max, without the division (cos α_max > 0).
-        if !(h * ct <= st * v.z) {
+        // h / v_z <= tan α_max as h cos α_max <= v_z sin α_max (cos α_max > 0),
+        // squared to keep the square root h off the common path.
+        if !(v.z >= T::zero() && h2 * ct * ct <= st * st * v.z * v.z) {
             active.insert(ActiveSet::THRUST_TILT);
+            let h = h2.sqrt();
             if !(h > T::zero()) {
                 // Straight down: no horizontal direction to tilt towards.
                 // The only safe output is the level minimum thrust.
                 active.insert(ActiveSet::THRUST_MIN);
-                return (
-                    Vector3::new(T::zero(), T::zero(), self.min_thrust_n),
-                    active,
-                );
+                return (level_min, self.min_thrust_n, active);
             }
-            v = Vector3::new(v.x / h * st * n, v.y / h * st * n, ct * n);
+            let k = st * n / h;
+            v = Vector3::new(v.x * k, v.y * k, ct * n);
         }
         if n > self.max_thrust_n {
             active.insert(ActiveSet::THRUST_MAGNITUDE);
             v *= self.max_thrust_n / n;
+            return (v, self.max_thrust_n, active);
         }
-        (v, active)
+        (v, n, active)
     }
 }
 
@@ -170,16 +176,15 @@ pub fn decompose_with_tilt<T: Real>(
     if !(lam.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
         return None;
     }
-    let (v, active) = limits.limit_with_tilt(lam, tilt);
-    let thrust = v.norm();
+    let (v, thrust, active) = limits.limit_with_norm(lam, tilt);
     let (s, c) = sin_cos(yaw);
-    // Λ̂ = R_z(ψ)ᵀ Λ / λ.
-    let hx = (c * v.x + s * v.y) / thrust;
-    let hy = (-s * v.x + c * v.y) / thrust;
-    let hz = v.z / thrust;
-    // φ_d = -asin(Λ̂₂) as -atan2(Λ̂₂, √(Λ̂₁² + Λ̂₃²)) (the same on a unit
+    // λ Λ̂ = R_z(ψ)ᵀ Λ: atan2 is scale-free, so the angles need no division
+    // by λ; φ_d = -asin(Λ̂₂) as -atan2(Λ̂₂, √(Λ̂₁² + Λ̂₃²)) (the same on a unit
     // vector, better conditioned near ±π/2), in one pair of atan2 lanes with
     // θ_d.
+    let hx = c * v.x + s * v.y;
+    let hy = -s * v.x + c * v.y;
+    let hz = v.z;
     let [roll, pitch] = atan2_lanes([hy, hx], [(hx * hx + hz * hz).sqrt(), hz]);
     let roll = -roll;
     Some(Decomposed {
