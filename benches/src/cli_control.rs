@@ -2,7 +2,7 @@
 //! registry, driven from the command line.
 
 use crate::registry::{self, BuildOptions, Compliance};
-use apm_core::controller::{BaseState, Command, Measurements, Setpoint};
+use apm_core::controller::{BaseState, Command, Measurements, Setpoint, Status};
 use apm_core::kinematics::ArmPose;
 use nalgebra::{Quaternion, Vector3};
 use serde::Deserialize;
@@ -229,11 +229,23 @@ pub struct BenchRow {
     pub p99_ns: f64,
     /// Heap allocations per step (mean over the timed steps).
     pub allocations_per_step: f64,
+    /// Share of the timed steps whose command's status is `constrained`
+    /// (a constraint layer changed the command: for the QP controllers,
+    /// the steps that called the solver).
+    pub constrained_share: f64,
+    /// Median of the `constrained` steps alone, ns (`NaN` if none).
+    pub median_constrained_ns: f64,
+    /// Timed steps whose status is `fallback` (the solver's point was not
+    /// used).
+    pub fallback_steps: u64,
 }
 
 /// 1024 varied frames around hover (position and velocity errors, small
 /// tilts, accelerometer noise and contact-like forces, arm poses inside the
-/// box), the same for every controller.
+/// box), the same for every controller. The desired arm pose jumps by up
+/// to 0.5 rad from one frame to the next, so the QP controllers' rate limit
+/// binds at every step: their median is the constrained (solver) case, and
+/// `constrained_share` / `median_constrained_ns` say so per run.
 pub fn varied_inputs() -> Vec<(Measurements<f64>, Setpoint<f64>)> {
     let mut r = crate::seeded::Rng(0x5EED);
     (0..1024)
@@ -297,6 +309,8 @@ pub fn bench_step(
     let overhead = percentile(&overhead, 0.5);
     let mut rows = Vec::new();
     let mut times = vec![0.0f64; args.steps.max(1)];
+    // Allocated before any timed step (the allocation count stays the controller's).
+    let mut statuses: Vec<Option<Status>> = Vec::with_capacity(times.len());
     for (k, entry) in entries.iter().enumerate() {
         eprint!(
             "\rbench-step: {} ({}/{})        ",
@@ -309,6 +323,7 @@ pub fn bench_step(
             let (m, sp) = &inputs[i % inputs.len()];
             let _ = c.step(m, sp, dt);
         }
+        statuses.clear();
         let a0 = allocations();
         for (i, slot) in times.iter_mut().enumerate() {
             let (m, sp) = &inputs[i % inputs.len()];
@@ -317,15 +332,29 @@ pub fn bench_step(
             let ns = t.elapsed().as_nanos() as f64;
             std::hint::black_box(&r);
             *slot = (ns - overhead).max(0.0);
+            statuses.push(r.map(|cmd| cmd.status).ok());
         }
         let allocs = allocations() - a0;
         let mut sorted = times.clone();
         sorted.sort_by(f64::total_cmp);
+        let mut constrained: Vec<f64> = times
+            .iter()
+            .zip(&statuses)
+            .filter(|(_, s)| **s == Some(Status::Constrained))
+            .map(|(t, _)| *t)
+            .collect();
+        constrained.sort_by(f64::total_cmp);
         rows.push(BenchRow {
             controller: entry.name.to_string(),
             median_ns: percentile(&sorted, 0.5),
             p99_ns: percentile(&sorted, 0.99),
             allocations_per_step: allocs as f64 / times.len() as f64,
+            constrained_share: constrained.len() as f64 / times.len() as f64,
+            median_constrained_ns: percentile(&constrained, 0.5),
+            fallback_steps: statuses
+                .iter()
+                .filter(|s| **s == Some(Status::Fallback))
+                .count() as u64,
         });
     }
     eprintln!();
@@ -343,14 +372,28 @@ pub fn print_bench(rows: &[BenchRow], json: bool) {
         .find(|r| r.controller == "paper-compliant")
         .map(|r| r.median_ns);
     println!(
-        "{:<20} {:>12} {:>12} {:>10} {:>14}",
-        "controller", "median_ns", "p99_ns", "ratio", "allocs/step"
+        "{:<20} {:>12} {:>12} {:>10} {:>14} {:>12} {:>16} {:>10}",
+        "controller",
+        "median_ns",
+        "p99_ns",
+        "ratio",
+        "allocs/step",
+        "constrained",
+        "median_constr_ns",
+        "fallbacks"
     );
     for r in rows {
         let ratio = base.map(|b| r.median_ns / b).unwrap_or(f64::NAN);
         println!(
-            "{:<20} {:>12.0} {:>12.0} {:>10.2} {:>14.3}",
-            r.controller, r.median_ns, r.p99_ns, ratio, r.allocations_per_step
+            "{:<20} {:>12.0} {:>12.0} {:>10.2} {:>14.3} {:>11.1}% {:>16.0} {:>10}",
+            r.controller,
+            r.median_ns,
+            r.p99_ns,
+            ratio,
+            r.allocations_per_step,
+            100.0 * r.constrained_share,
+            r.median_constrained_ns,
+            r.fallback_steps
         );
     }
 }
