@@ -59,6 +59,9 @@ pub struct ProgramConfig {
     /// is then the program's exact minimiser (the unconstrained minimiser of
     /// the strictly convex objective is feasible; KKT holds with only the
     /// `s >= 0` rows active), so the command is the paper's bit for bit.
+    /// The same holds per block (thrust, arm: they share no row): a block
+    /// whose nominal point clears every row of its own takes it, and the
+    /// solver is called on the other block only.
     pub always_solve: bool,
 }
 
@@ -300,6 +303,20 @@ impl QpConfig {
                         value: s.rho,
                     });
                 }
+                if !(s.alpha > 0.0 && s.alpha < 2.0) {
+                    return Err(QpConfigError::NonNegative {
+                        field: "alpha",
+                        value: s.alpha,
+                    });
+                }
+                for (field, value) in [
+                    ("check_termination", s.check_termination),
+                    ("adaptive_rho_interval", s.adaptive_rho_interval),
+                ] {
+                    if value == 0 {
+                        return Err(QpConfigError::Count { field, value: 0 });
+                    }
+                }
                 if s.max_iter == 0 {
                     return Err(QpConfigError::Count {
                         field: "max_iter",
@@ -339,6 +356,7 @@ impl QpConfig {
             slack_quadratic: p.torque_slack_quadratic,
             facets: p.facets,
             model: self.solver.cone_model(),
+            inactive_margin: 100.0 * p.active_tolerance,
         };
         Ok((spec, bounds))
     }

@@ -6,8 +6,9 @@
 //! load  = f̃_e at the tip (single-point contact), or the measured servo torques
 //! lin   = linearise(q_p, load)                    Θ, J, κ, ∇κ, τ, ∂τ/∂q at q_p
 //! x*    = argmin program(Λ_nom, q_des, lin, q̇_max min(dt, dt_nominal))
-//!       (unless the nominal point is feasible: then it is x*, see ProgramConfig::always_solve)
-//! polish x* on its active set (exact equality-constrained solve per block)
+//!       (a block, thrust or arm, whose nominal point is feasible takes it as
+//!       its x*, the solver sees the other; both: no solve; see ProgramConfig::always_solve)
+//! polish x* on its active set (exact equality-constrained solve per solved block)
 //! check x* (finite, every row within verify_tolerance, IK(q*) exists), snap it
 //!       exactly inside the pose bounds and the thrust limits
 //! cmd   = PaperController::finish(plan, Λ*, q*)   decomposition for ψ_r, IK, commit
@@ -39,7 +40,7 @@
 
 use crate::config::{QpConfig, QpConfigError, SolverConfig};
 use crate::linearise::{generalised_force_from_torques, linearise, LinearisationBounds, TipLoad};
-use crate::program::{Program, StepData, N_VARS};
+use crate::program::{Blocks, Program, StepData, N_VARS, POSE};
 use crate::solver::{Backend, ClarabelBackend, OsqpBackend, SolveFailure, SolveQuality};
 use apm_core::controller::{
     ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
@@ -253,7 +254,15 @@ impl QpController {
             &Vector3::zeros(),
         );
         let at_nominal = self.program.evaluate(&nominal, p.active_tolerance);
-        if !p.always_solve && at_nominal.max_violation == 0.0 && at_nominal.active.is_empty() {
+        let blocks = if p.always_solve {
+            Blocks::BOTH
+        } else {
+            Blocks {
+                thrust: !at_nominal.clear.thrust,
+                arm: !at_nominal.clear.arm,
+            }
+        };
+        if !blocks.thrust && !blocks.arm {
             // The nominal point is the exact minimiser (ProgramConfig::always_solve).
             trace.raw_solution = Some(self.program.unscale(&nominal));
             self.stats.skipped += 1;
@@ -264,13 +273,24 @@ impl QpController {
                 torque_missing,
             ));
         }
-        let report = self.backend.solve(&self.program, &mut self.x)?;
+        // A block whose nominal point is clear takes it as it is (its exact
+        // minimiser, as above); the solver sees the other.
+        if !blocks.thrust {
+            self.x[..POSE].copy_from_slice(&nominal[..POSE]);
+        }
+        if !blocks.arm {
+            self.x[POSE..].copy_from_slice(&nominal[POSE..]);
+        }
+        let report = self
+            .backend
+            .solve_blocks(&self.program, &mut self.x, blocks)?;
         trace.iterations = report.iterations;
         if report.quality == SolveQuality::Inaccurate {
             self.stats.inaccurate += 1;
         }
         self.stats.iterations += u64::from(report.iterations);
-        self.program.polish(&mut self.x, p.active_tolerance);
+        self.program
+            .polish_blocks(&mut self.x, p.active_tolerance, blocks);
         let ev = self.program.evaluate(&self.x, p.active_tolerance);
         trace.raw_solution = Some(self.program.unscale(&self.x));
         trace.max_violation = ev.max_violation;

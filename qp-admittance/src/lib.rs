@@ -27,7 +27,7 @@ pub mod solver;
 
 pub use config::{ProgramConfig, QpConfig, QpConfigError, SolverConfig};
 pub use controller::{QpController, QpStats, StepTrace};
-pub use program::{ConeModel, Program, ProgramSpec, StepData};
+pub use program::{ArmGroups, Blocks, ConeModel, Part, Program, ProgramSpec, StepData};
 pub use solver::{ClarabelSettings, OsqpSettings, SolveFailure};
 
 #[cfg(test)]

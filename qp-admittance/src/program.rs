@@ -70,6 +70,35 @@
 //! N = 16, α = 0.58: the magnitude limit, twice the hover thrust, binds
 //! rarely, and fewer rows keep OSQP fast). Thrust rows: `1 + N + 1 + R M` (34 at
 //! N = 16).
+//!
+//! # Reduction
+//!
+//! The back ends do not solve the program as one: they solve its two
+//! blocks apart ([`Part::Thrust`]: Λ̃ with its rows and cones; an arm
+//! [`Part::Arm`]: q, σ with their rows), and of the arm rows only the groups
+//! that can bind. [`Program::update`] checks each linearised arm row over
+//! the whole present pose box `[max(box_lo, q_p − q̇_max dt), min(box_hi,
+//! q_p + q̇_max dt)]` (exactly: a linear function over a box attains its
+//! extremes at `Σ_k min/max(a_k lo_k, a_k hi_k)`); a group
+//! ([`ArmGroups`]: servo angles, leg closures, torques) every row of which
+//! holds there with a scaled margin above [`ProgramSpec::inactive_margin`]
+//! (the torque rows with σ = 0) is dropped for the step:
+//!
+//! - servo or closure group: every point of the box satisfies its rows, so
+//!   the feasible set, hence the minimiser, is the same without them;
+//! - torque group: σ = 0 satisfies its rows at every point of the box, and
+//!   the slack cost `ρ₁ s + ½ ρ₂ s²` is increasing on `s >= 0`, so the
+//!   minimiser has σ = 0 and is the same without the rows and σ.
+//!
+//! The reduction is therefore exact (not a heuristic), and everything
+//! after the solve (the polish, the verification, the active set) still
+//! runs on the full program; the margin is the polish's identification
+//! threshold, so a dropped row is never a polish candidate either. The
+//! back ends build one solver per part once (the thrust part and the
+//! eight arm combinations) and use the one the step needs; the common
+//! constrained step (the rate limit binding, no load near a cap) solves
+//! three variables and three two-sided rows instead of nine variables and
+//! 52 rows (polyhedral) or 25 rows and two cones (exact).
 
 use crate::linearise::ArmLinearisation;
 use apm_core::controller::ActiveSet;
@@ -85,6 +114,76 @@ pub const THRUST: usize = 0;
 pub const POSE: usize = 3;
 /// Offset of σ in x.
 pub const SLACK: usize = 6;
+
+/// The arm row groups [`Program::arm_groups`] may drop (bits).
+pub struct ArmGroups;
+
+impl ArmGroups {
+    /// The linearised servo-angle rows.
+    pub const SERVO: u8 = 1;
+    /// The linearised leg-closure rows.
+    pub const CLOSURE: u8 = 2;
+    /// The torque rows, their slacks σ and the rows `σ >= 0`.
+    pub const TORQUE: u8 = 4;
+    /// Every group.
+    pub const ALL: u8 = 7;
+    /// Number of group combinations (arm parts).
+    pub const COMBINATIONS: usize = 8;
+}
+
+/// A part of the program a back end solves on its own (module doc,
+/// "Reduction").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Part {
+    /// Λ̃ and its rows and cones.
+    Thrust,
+    /// q with the pose rows and the [`ArmGroups`] given.
+    Arm(u8),
+}
+
+impl Part {
+    /// Every part, thrust first, then the arm parts by group bits.
+    pub fn all() -> impl Iterator<Item = Part> {
+        core::iter::once(Part::Thrust).chain((0..ArmGroups::COMBINATIONS as u8).map(Part::Arm))
+    }
+
+    /// Position in [`Part::all`].
+    pub fn index(self) -> usize {
+        match self {
+            Part::Thrust => 0,
+            Part::Arm(g) => 1 + g as usize,
+        }
+    }
+}
+
+/// The program's columns and rows one [`Part`] holds (in program
+/// indices, ascending).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PartLayout {
+    /// Columns (variables).
+    pub cols: Vec<usize>,
+    /// Linear rows.
+    pub rows: Vec<usize>,
+    /// Whether the program's second-order cones belong to it.
+    pub socs: bool,
+}
+
+/// Which blocks a solve covers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Blocks {
+    /// The thrust block.
+    pub thrust: bool,
+    /// The arm block.
+    pub arm: bool,
+}
+
+impl Blocks {
+    /// Both blocks.
+    pub const BOTH: Blocks = Blocks {
+        thrust: true,
+        arm: true,
+    };
+}
 
 /// How the thrust cones enter the program (module doc).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -125,6 +224,11 @@ pub struct ProgramSpec {
     pub facets: usize,
     /// The cone model.
     pub model: ConeModel,
+    /// Scaled margin by which a linearised arm row must hold over the whole
+    /// present pose box for [`Program::arm_groups`] to drop its group
+    /// (module doc, "Reduction"); the config sets it to the polish's
+    /// identification threshold, `100 × active_tolerance`.
+    pub inactive_margin: f64,
 }
 
 /// The data of one step.
@@ -272,6 +376,9 @@ pub struct Evaluation {
     pub active: ActiveSet,
     /// Largest torque slack, N·m.
     pub torque_excess_nm: f64,
+    /// Per block (thrust, arm): no row or cone of it is violated or within
+    /// the active tolerance of binding.
+    pub clear: Blocks,
 }
 
 /// The program, its pattern and its per-step data.
@@ -294,6 +401,12 @@ pub struct Program {
     col_scale: [f64; N_VARS],
     ax: Vec<f64>,
     pose_bounds: [(f64, f64); 3],
+    /// Arm row groups kept at the present data ([`Program::arm_groups`]).
+    arm_groups: u8,
+    /// A by rows: `row_entries[row_ptr[r]..row_ptr[r + 1]]` are row r's
+    /// (column, position in `a.nzval`), by column.
+    row_ptr: Vec<usize>,
+    row_entries: Vec<(usize, usize)>,
 }
 
 const POSE_ROWS: usize = 0;
@@ -506,6 +619,22 @@ impl Program {
             }
         }
         let ax = vec![0.0; rows.len()];
+        let mut row_ptr = vec![0usize; rows.len() + 1];
+        for &r in &a.rowval {
+            row_ptr[r + 1] += 1;
+        }
+        for r in 0..rows.len() {
+            row_ptr[r + 1] += row_ptr[r];
+        }
+        let mut fill = row_ptr.clone();
+        let mut row_entries = vec![(0usize, 0usize); a.rowval.len()];
+        for c in 0..N_VARS {
+            for k in a.colptr[c]..a.colptr[c + 1] {
+                let r = a.rowval[k];
+                row_entries[fill[r]] = (c, k);
+                fill[r] += 1;
+            }
+        }
         Self {
             spec,
             p,
@@ -520,6 +649,9 @@ impl Program {
             col_scale,
             ax,
             pose_bounds: [(0.0, 0.0); 3],
+            arm_groups: ArmGroups::ALL,
+            row_ptr,
+            row_entries,
         }
     }
 
@@ -546,6 +678,10 @@ impl Program {
     /// The second-order cones (exact model; empty for the polyhedral one).
     pub fn socs(&self) -> &[SocBlock] {
         &self.socs
+    }
+    /// The arm block's rows (the thrust block's are the ones before).
+    pub fn arm_rows(&self) -> core::ops::Range<usize> {
+        self.arm_row..self.rows.len()
     }
     /// The present step's pose bounds (box ∩ rate), (lower, upper) per coordinate.
     pub fn pose_bounds(&self) -> [(f64, f64); 3] {
@@ -655,7 +791,91 @@ impl Program {
             self.rows[base + TORQUE_MINUS_ROWS + i].lower = -1.0 - off;
         }
         self.normalise_arm_rows();
+        self.arm_groups = self.reduce_arm();
         Ok(())
+    }
+
+    /// The arm row groups that may bind somewhere in the present pose box
+    /// (module doc, "Reduction").
+    fn reduce_arm(&self) -> u8 {
+        let base = self.arm_row;
+        let m = self.spec.inactive_margin;
+        // Bounds of x's pose coordinates (solver variables).
+        let mut lo = [0.0; 3];
+        let mut hi = [0.0; 3];
+        for k in 0..3 {
+            let e = self.col_scale[POSE + k];
+            lo[k] = self.pose_bounds[k].0 / e;
+            hi[k] = self.pose_bounds[k].1 / e;
+        }
+        // Whether every side of rows `first..first + 3` holds with margin m
+        // over the box, the slack (if any) at zero.
+        let holds = |first: usize| {
+            (first..first + 3).all(|r| {
+                let (mut min, mut max) = (0.0, 0.0);
+                for &(c, i) in &self.row_entries[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                    if (POSE..POSE + 3).contains(&c) {
+                        let k = c - POSE;
+                        let (a, b) = (self.a.nzval[i] * lo[k], self.a.nzval[i] * hi[k]);
+                        min += a.min(b);
+                        max += a.max(b);
+                    }
+                }
+                let row = &self.rows[r];
+                !((row.lower.is_finite() && !((min - row.lower) / row.scale > m))
+                    || (row.upper.is_finite() && !((row.upper - max) / row.scale > m)))
+            })
+        };
+        let mut groups = 0;
+        if !holds(base + SERVO_ROWS) {
+            groups |= ArmGroups::SERVO;
+        }
+        if !holds(base + CLOSURE_ROWS) {
+            groups |= ArmGroups::CLOSURE;
+        }
+        if !(holds(base + TORQUE_PLUS_ROWS) && holds(base + TORQUE_MINUS_ROWS)) {
+            groups |= ArmGroups::TORQUE;
+        }
+        groups
+    }
+
+    /// The arm row groups ([`ArmGroups`] bits) the present data keeps: a
+    /// group is dropped when each of its rows holds with
+    /// [`ProgramSpec::inactive_margin`] over the whole present pose box
+    /// (module doc, "Reduction").
+    pub fn arm_groups(&self) -> u8 {
+        self.arm_groups
+    }
+
+    /// The columns and rows of `part` (module doc, "Reduction").
+    pub fn part(&self, part: Part) -> PartLayout {
+        let base = self.arm_row;
+        match part {
+            Part::Thrust => PartLayout {
+                cols: (THRUST..THRUST + 3).collect(),
+                rows: (0..base).collect(),
+                socs: true,
+            },
+            Part::Arm(groups) => {
+                let mut cols: Vec<usize> = (POSE..POSE + 3).collect();
+                let mut rows: Vec<usize> = (base + POSE_ROWS..base + POSE_ROWS + 3).collect();
+                if groups & ArmGroups::SERVO != 0 {
+                    rows.extend(base + SERVO_ROWS..base + SERVO_ROWS + 3);
+                }
+                if groups & ArmGroups::CLOSURE != 0 {
+                    rows.extend(base + CLOSURE_ROWS..base + CLOSURE_ROWS + 3);
+                }
+                if groups & ArmGroups::TORQUE != 0 {
+                    cols.extend(SLACK..SLACK + 3);
+                    rows.extend(base + TORQUE_PLUS_ROWS..base + ARM_ROWS);
+                }
+                PartLayout {
+                    cols,
+                    rows,
+                    socs: false,
+                }
+            }
+        }
     }
 
     /// Divides each linearised arm row (servo, closure, torque) by its
@@ -753,10 +973,18 @@ impl Program {
             max_violation: 0.0,
             active: ActiveSet::default(),
             torque_excess_nm: 0.0,
+            clear: Blocks::BOTH,
         };
-        let margin = |m: f64, tag: u16, out: &mut Evaluation| {
+        let margin = |m: f64, tag: u16, arm: bool, out: &mut Evaluation| {
             if !(m >= -out.max_violation) {
                 out.max_violation = if m.is_nan() { f64::INFINITY } else { -m };
+            }
+            if !(m >= 0.0) || (m <= active_tolerance && tag != 0) {
+                if arm {
+                    out.clear.arm = false;
+                } else {
+                    out.clear.thrust = false;
+                }
             }
             if m <= active_tolerance && tag != 0 {
                 out.active.insert(tag);
@@ -764,18 +992,19 @@ impl Program {
         };
         for (r, row) in self.rows.iter().enumerate() {
             let v = self.ax[r];
+            let arm = r >= self.arm_row;
             if row.lower.is_finite() {
-                margin((v - row.lower) / row.scale, row.tag_lower, &mut out);
+                margin((v - row.lower) / row.scale, row.tag_lower, arm, &mut out);
             }
             if row.upper.is_finite() {
-                margin((row.upper - v) / row.scale, row.tag_upper, &mut out);
+                margin((row.upper - v) / row.scale, row.tag_upper, arm, &mut out);
             }
         }
         for soc in &self.socs {
             let u = |i: usize| x[THRUST + i] * self.col_scale[THRUST + i];
             let head = soc.head_constant + (0..3).map(|i| soc.head_thrust[i] * u(i)).sum::<f64>();
             let tail = soc.tail.iter().map(|&i| u(i) * u(i)).sum::<f64>().sqrt();
-            margin(head - tail, soc.tag, &mut out);
+            margin(head - tail, soc.tag, false, &mut out);
         }
         for i in 0..3 {
             out.torque_excess_nm = out
@@ -821,6 +1050,17 @@ impl Program {
     /// which is how an inactive step returns the nominal command exactly.
     /// Allocation-free (fixed-size dense algebra).
     pub fn polish(&mut self, x: &mut [f64; N_VARS], tol: f64) -> PolishReport {
+        self.polish_blocks(x, tol, Blocks::BOTH)
+    }
+
+    /// [`Program::polish`] of the selected blocks only (the others keep
+    /// their values, e.g. a nominal block the solver did not see).
+    pub fn polish_blocks(
+        &mut self,
+        x: &mut [f64; N_VARS],
+        tol: f64,
+        blocks: Blocks,
+    ) -> PolishReport {
         let mut report = PolishReport::default();
         let identify = 100.0 * tol;
         self.row_values(x);
@@ -831,21 +1071,27 @@ impl Program {
             head - tail <= identify
         });
         for (start, len) in [(THRUST, 3usize), (POSE, 6usize)] {
-            if start == THRUST && soc_active {
+            let selected = if start == THRUST {
+                blocks.thrust
+            } else {
+                blocks.arm
+            };
+            if !selected || (start == THRUST && soc_active) {
                 continue;
             }
             // Candidate active sides touching this block: (row, sign), sign·a x <= sign·bound.
             let mut active = [(0usize, 0.0f64); 2 * POLISH_MAX];
             let mut n_active = 0;
             let mut too_many = false;
-            for (r, row) in self.rows.iter().enumerate() {
+            // The thrust rows come first and touch only Λ̃; the arm rows only (q, σ).
+            let block_rows = if start == THRUST {
+                0..self.arm_row
+            } else {
+                self.arm_row..self.rows.len()
+            };
+            for r in block_rows {
+                let row = &self.rows[r];
                 let v = self.ax[r];
-                let touches = (start..start + len).any(|c| {
-                    (self.a.colptr[c]..self.a.colptr[c + 1]).any(|k| self.a.rowval[k] == r)
-                });
-                if !touches {
-                    continue;
-                }
                 for (bound, sign) in [(row.upper, 1.0), (row.lower, -1.0)] {
                     if bound.is_finite() && sign * (bound - v) / row.scale <= identify {
                         if n_active == active.len() {
@@ -957,16 +1203,12 @@ impl Program {
             kkt[(i, i)] = 0.0;
             // The other block's contribution to this row is a constant.
             let mut other = 0.0;
-            for c in 0..N_VARS {
-                for k in self.a.colptr[c]..self.a.colptr[c + 1] {
-                    if self.a.rowval[k] == r {
-                        if c >= start && c < start + len {
-                            kkt[(i, c - start)] = sign * self.a.nzval[k];
-                            kkt[(c - start, i)] = sign * self.a.nzval[k];
-                        } else {
-                            other += self.a.nzval[k] * x[c];
-                        }
-                    }
+            for &(c, k) in &self.row_entries[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                if c >= start && c < start + len {
+                    kkt[(i, c - start)] = sign * self.a.nzval[k];
+                    kkt[(c - start, i)] = sign * self.a.nzval[k];
+                } else {
+                    other += self.a.nzval[k] * x[c];
                 }
             }
             let bound = if sign > 0.0 {

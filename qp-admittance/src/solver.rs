@@ -1,7 +1,11 @@
 //! The two back ends of [`crate::program::Program`]: Clarabel (interior
 //! point; exact or polyhedral cones) and OSQP (ADMM; polyhedral cones,
-//! warm-started). Each is built once from the program's pattern and then
-//! only has its values rewritten: `q`, the arm rows of `A`, and the bounds.
+//! warm-started). Each builds one solver per [`Part`] of the program (the
+//! thrust block, and the arm block with each combination of its row
+//! groups: `crate::program`, "Reduction") once, and then only has its
+//! values rewritten: `q`, the arm rows of `A`, and the bounds. A solve runs
+//! the thrust part and the arm part the program's present
+//! [`Program::arm_groups`] select (or only the blocks asked for).
 //!
 //! How a solve ended is a [`SolveReport`] or a [`SolveFailure`]; a failure is
 //! never an error of the step, it sends the controller to its fallback.
@@ -12,7 +16,7 @@
 //! makes one allocation per call (about 400 bytes, measured by the test
 //! `qp_alloc`; from inside the solver, not from this crate).
 
-use crate::program::{ConeModel, Program, N_VARS};
+use crate::program::{ArmGroups, Blocks, ConeModel, Part, Program, N_VARS, SLACK, THRUST};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT,
@@ -73,6 +77,14 @@ pub struct OsqpSettings {
     /// default, 25, makes a warm-started solve take 25 iterations however
     /// close it starts; 1 lets it stop as soon as it has converged.
     pub check_termination: u32,
+    /// Iterations between adaptations of ρ (>= 1; a fixed interval: OSQP's
+    /// own default adapts on a share of the measured set-up time, which
+    /// makes solves depend on the clock).
+    pub adaptive_rho_interval: u32,
+    /// Ruiz equilibration iterations (0: off).
+    pub scaling: u32,
+    /// ADMM relaxation α in (0, 2).
+    pub alpha: f64,
 }
 
 impl Default for OsqpSettings {
@@ -85,6 +97,9 @@ impl Default for OsqpSettings {
             rho: 0.1,
             adaptive_rho: true,
             check_termination: 1,
+            adaptive_rho_interval: 25,
+            scaling: 10,
+            alpha: 1.6,
         }
     }
 }
@@ -183,6 +198,120 @@ pub enum SetupError {
     },
 }
 
+/// One part's matrices in the part's own indices (module doc).
+struct PartPattern {
+    /// Program columns of the part's variables.
+    cols: Vec<usize>,
+    /// Program rows of the part's linear rows.
+    rows: Vec<usize>,
+    /// Whether the program's cones belong to the part.
+    socs: bool,
+    /// Local index of each program column (`usize::MAX` if not in the part).
+    col_local: [usize; N_VARS],
+    /// A restricted to the part: column pointers, local rows, and the
+    /// position of each entry in the program's `a.nzval`.
+    a_colptr: Vec<usize>,
+    a_rowval: Vec<usize>,
+    a_src: Vec<usize>,
+    /// P restricted to the part (constant).
+    p_colptr: Vec<usize>,
+    p_rowval: Vec<usize>,
+    p_nzval: Vec<f64>,
+}
+
+impl PartPattern {
+    fn new(program: &Program, part: Part) -> Self {
+        let layout = program.part(part);
+        let mut col_local = [usize::MAX; N_VARS];
+        for (j, &c) in layout.cols.iter().enumerate() {
+            col_local[c] = j;
+        }
+        let mut row_local = vec![usize::MAX; program.rows().len()];
+        for (i, &r) in layout.rows.iter().enumerate() {
+            row_local[r] = i;
+        }
+        let a = program.a();
+        let p = program.p();
+        let (mut a_colptr, mut a_rowval, mut a_src) = (vec![0], Vec::new(), Vec::new());
+        let (mut p_colptr, mut p_rowval, mut p_nzval) = (vec![0], Vec::new(), Vec::new());
+        for &c in &layout.cols {
+            for k in a.colptr[c]..a.colptr[c + 1] {
+                let r = row_local[a.rowval[k]];
+                if r != usize::MAX {
+                    a_rowval.push(r);
+                    a_src.push(k);
+                }
+            }
+            a_colptr.push(a_rowval.len());
+            for k in p.colptr[c]..p.colptr[c + 1] {
+                let r = col_local[p.rowval[k]];
+                if r != usize::MAX {
+                    p_rowval.push(r);
+                    p_nzval.push(p.nzval[k]);
+                }
+            }
+            p_colptr.push(p_rowval.len());
+        }
+        Self {
+            cols: layout.cols,
+            rows: layout.rows,
+            socs: layout.socs,
+            col_local,
+            a_colptr,
+            a_rowval,
+            a_src,
+            p_colptr,
+            p_rowval,
+            p_nzval,
+        }
+    }
+
+    fn gather_q(&self, program: &Program, q: &mut [f64]) {
+        for (v, &c) in q.iter_mut().zip(&self.cols) {
+            *v = program.q()[c];
+        }
+    }
+
+    fn scatter_x(&self, xs: &[f64], x: &mut [f64; N_VARS]) {
+        for (&c, &v) in self.cols.iter().zip(xs) {
+            x[c] = v;
+        }
+    }
+}
+
+/// Adds one part's report to a solve's.
+fn merge(total: &mut SolveReport, part: SolveReport) {
+    total.iterations += part.iterations;
+    if part.quality == SolveQuality::Inaccurate {
+        total.quality = SolveQuality::Inaccurate;
+    }
+}
+
+/// The part to solve for each selected block (module doc); σ is zero when
+/// the arm part holds no torque rows.
+fn for_each_part(
+    program: &Program,
+    blocks: Blocks,
+    x: &mut [f64; N_VARS],
+    mut solve: impl FnMut(Part, &mut [f64; N_VARS]) -> Result<SolveReport, SolveFailure>,
+) -> Result<SolveReport, SolveFailure> {
+    let mut report = SolveReport {
+        quality: SolveQuality::Solved,
+        iterations: 0,
+    };
+    if blocks.thrust {
+        merge(&mut report, solve(Part::Thrust, x)?);
+    }
+    if blocks.arm {
+        let groups = program.arm_groups();
+        merge(&mut report, solve(Part::Arm(groups), x)?);
+        if groups & ArmGroups::TORQUE == 0 {
+            x[SLACK..SLACK + 3].iter_mut().for_each(|v| *v = 0.0);
+        }
+    }
+    Ok(report)
+}
+
 /// Where a Clarabel row takes its bound from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum BoundSource {
@@ -191,11 +320,12 @@ enum BoundSource {
     Constant(f64),
 }
 
-/// Clarabel on the program: `A x + s = b`, `s ∈ K`. Each finite side of a
+/// Clarabel on one part: `A x + s = b`, `s ∈ K`. Each finite side of a
 /// linear row becomes one nonnegative row (`u − a x >= 0`, `a x − l >= 0`),
-/// then the second-order cones of the exact model follow.
-pub struct ClarabelBackend {
+/// then the second-order cones of the exact model follow (thrust part).
+struct ClarabelPart {
     solver: DefaultSolver<f64>,
+    pattern: PartPattern,
     /// For each nonzero of Clarabel's A: (program nonzero or usize::MAX, factor).
     a_map: Vec<(usize, f64)>,
     a_values: Vec<f64>,
@@ -204,65 +334,63 @@ pub struct ClarabelBackend {
     q: Vec<f64>,
 }
 
-impl ClarabelBackend {
-    /// Builds the solver on the program's present data (presolve off, so
-    /// that data updates are allowed).
-    pub fn new(program: &Program, settings: &ClarabelSettings) -> Result<Self, SetupError> {
-        let err = |reason: String| SetupError::Solver {
-            solver: "clarabel",
-            reason,
-        };
-        let a = program.a();
+impl ClarabelPart {
+    fn new(program: &Program, part: Part, settings: &ClarabelSettings) -> Result<Self, String> {
+        let pattern = PartPattern::new(program, part);
         let rows = program.rows();
-        // Clarabel row of each (program row, side).
+        // Clarabel row of each (local row, side).
         let mut b_map = Vec::new();
-        let mut upper_row = vec![usize::MAX; rows.len()];
-        let mut lower_row = vec![usize::MAX; rows.len()];
-        for (r, row) in rows.iter().enumerate() {
-            if row.upper.is_finite() {
-                upper_row[r] = b_map.len();
+        let mut upper_row = vec![usize::MAX; pattern.rows.len()];
+        let mut lower_row = vec![usize::MAX; pattern.rows.len()];
+        for (i, &r) in pattern.rows.iter().enumerate() {
+            if rows[r].upper.is_finite() {
+                upper_row[i] = b_map.len();
                 b_map.push(BoundSource::Upper(r));
             }
-            if row.lower.is_finite() {
-                lower_row[r] = b_map.len();
+            if rows[r].lower.is_finite() {
+                lower_row[i] = b_map.len();
                 b_map.push(BoundSource::Lower(r));
             }
         }
         let n_lin = b_map.len();
+        let n = pattern.cols.len();
         let mut entries: Vec<(usize, usize, usize, f64)> = Vec::new(); // (col, row, src, factor)
-        for c in 0..N_VARS {
-            for k in a.colptr[c]..a.colptr[c + 1] {
-                let r = a.rowval[k];
-                if upper_row[r] != usize::MAX {
-                    entries.push((c, upper_row[r], k, 1.0));
+        for j in 0..n {
+            for k in pattern.a_colptr[j]..pattern.a_colptr[j + 1] {
+                let i = pattern.a_rowval[k];
+                let src = pattern.a_src[k];
+                if upper_row[i] != usize::MAX {
+                    entries.push((j, upper_row[i], src, 1.0));
                 }
-                if lower_row[r] != usize::MAX {
-                    entries.push((c, lower_row[r], k, -1.0));
+                if lower_row[i] != usize::MAX {
+                    entries.push((j, lower_row[i], src, -1.0));
                 }
             }
         }
         let mut cones = vec![NonnegativeConeT(n_lin)];
-        let e = program.column_scale();
-        for soc in program.socs() {
-            // s = (t0 + g·u, u_tail) = b − A x with u = e ⊙ x: head row b = t0,
-            // A = −g e; tail rows b = 0, A = −e_i.
-            let head = b_map.len();
-            b_map.push(BoundSource::Constant(soc.head_constant));
-            for (i, &g) in soc.head_thrust.iter().enumerate() {
-                if g != 0.0 {
-                    entries.push((i, head, usize::MAX, -g * e[i]));
+        if pattern.socs {
+            let e = program.column_scale();
+            for soc in program.socs() {
+                // s = (t0 + g·u, u_tail) = b − A x with u = e ⊙ x: head row b = t0,
+                // A = −g e; tail rows b = 0, A = −e_i.
+                let head = b_map.len();
+                b_map.push(BoundSource::Constant(soc.head_constant));
+                for (i, &g) in soc.head_thrust.iter().enumerate() {
+                    if g != 0.0 {
+                        entries.push((pattern.col_local[THRUST + i], head, usize::MAX, -g * e[i]));
+                    }
                 }
+                for &i in soc.tail {
+                    let r = b_map.len();
+                    b_map.push(BoundSource::Constant(0.0));
+                    entries.push((pattern.col_local[THRUST + i], r, usize::MAX, -e[i]));
+                }
+                cones.push(SecondOrderConeT(1 + soc.tail.len()));
             }
-            for &i in soc.tail {
-                let r = b_map.len();
-                b_map.push(BoundSource::Constant(0.0));
-                entries.push((i, r, usize::MAX, -e[i]));
-            }
-            cones.push(SecondOrderConeT(1 + soc.tail.len()));
         }
         entries.sort_by_key(|e| (e.0, e.1));
         let m = b_map.len();
-        let mut colptr = vec![0usize; N_VARS + 1];
+        let mut colptr = vec![0usize; n + 1];
         let mut rowval = Vec::with_capacity(entries.len());
         let mut a_map = Vec::with_capacity(entries.len());
         for e in &entries {
@@ -270,22 +398,35 @@ impl ClarabelBackend {
             rowval.push(e.1);
             a_map.push((e.2, e.3));
         }
-        for c in 0..N_VARS {
+        for c in 0..n {
             colptr[c + 1] += colptr[c];
         }
-        let mut backend = Self {
-            solver: build_clarabel(
-                program, settings, &colptr, &rowval, &a_map, &b_map, m, &cones,
-            )
-            .map_err(err)?,
+        let mut me = Self {
+            solver: {
+                let mut a_values = vec![0.0; a_map.len()];
+                let mut b = vec![0.0; m];
+                fill_values(program, &a_map, &b_map, &mut a_values, &mut b);
+                let a = CscMatrix::new(m, n, colptr, rowval, a_values);
+                let p = CscMatrix::new(
+                    n,
+                    n,
+                    pattern.p_colptr.clone(),
+                    pattern.p_rowval.clone(),
+                    pattern.p_nzval.clone(),
+                );
+                let mut q = vec![0.0; n];
+                pattern.gather_q(program, &mut q);
+                build_clarabel(settings, &p, &q, &a, &b, &cones)?
+            },
+            a_values: vec![0.0; a_map.len()],
             a_map,
-            a_values: vec![0.0; entries.len()],
-            b_map,
             b: vec![0.0; m],
-            q: vec![0.0; N_VARS],
+            b_map,
+            q: vec![0.0; n],
+            pattern,
         };
-        backend.fill(program);
-        Ok(backend)
+        me.fill(program);
+        Ok(me)
     }
 
     fn fill(&mut self, program: &Program) {
@@ -296,12 +437,10 @@ impl ClarabelBackend {
             &mut self.a_values,
             &mut self.b,
         );
-        self.q.copy_from_slice(program.q());
+        self.pattern.gather_q(program, &mut self.q);
     }
 
-    /// Writes the program's present data into the solver and solves; the
-    /// point goes to `x` (scaled variables).
-    pub fn solve(
+    fn solve(
         &mut self,
         program: &Program,
         x: &mut [f64; N_VARS],
@@ -341,10 +480,54 @@ impl ClarabelBackend {
         if !sol.x.iter().all(|v| v.is_finite()) {
             return Err(SolveFailure::NonFinite);
         }
-        x.copy_from_slice(&sol.x);
+        self.pattern.scatter_x(&sol.x, x);
         Ok(SolveReport {
             quality,
             iterations: sol.iterations,
+        })
+    }
+}
+
+/// Clarabel on the program, one solver per [`Part`] (module doc), each
+/// built once with presolve off so that data updates are allowed.
+pub struct ClarabelBackend {
+    parts: Vec<ClarabelPart>,
+}
+
+impl ClarabelBackend {
+    /// Builds a solver per part on the program's present data.
+    pub fn new(program: &Program, settings: &ClarabelSettings) -> Result<Self, SetupError> {
+        let parts = Part::all()
+            .map(|part| ClarabelPart::new(program, part, settings))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|reason| SetupError::Solver {
+                solver: "clarabel",
+                reason,
+            })?;
+        Ok(Self { parts })
+    }
+
+    /// Writes the program's present data into the solvers and solves both
+    /// blocks; the point goes to `x` (scaled variables).
+    pub fn solve(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+    ) -> Result<SolveReport, SolveFailure> {
+        self.solve_blocks(program, x, Blocks::BOTH)
+    }
+
+    /// [`ClarabelBackend::solve`] of the selected blocks; the others' entries
+    /// of `x` are left as they are.
+    pub fn solve_blocks(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Result<SolveReport, SolveFailure> {
+        let parts = &mut self.parts;
+        for_each_part(program, blocks, x, |part, x| {
+            parts[part.index()].solve(program, x)
         })
     }
 }
@@ -374,29 +557,14 @@ fn fill_values(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn build_clarabel(
-    program: &Program,
     settings: &ClarabelSettings,
-    colptr: &[usize],
-    rowval: &[usize],
-    a_map: &[(usize, f64)],
-    b_map: &[BoundSource],
-    m: usize,
+    p: &CscMatrix<f64>,
+    q: &[f64],
+    a: &CscMatrix<f64>,
+    b: &[f64],
     cones: &[SupportedConeT<f64>],
 ) -> Result<DefaultSolver<f64>, String> {
-    let mut a_values = vec![0.0; a_map.len()];
-    let mut b = vec![0.0; m];
-    fill_values(program, a_map, b_map, &mut a_values, &mut b);
-    let a = CscMatrix::new(m, N_VARS, colptr.to_vec(), rowval.to_vec(), a_values);
-    let p = program.p();
-    let p = CscMatrix::new(
-        N_VARS,
-        N_VARS,
-        p.colptr.clone(),
-        p.rowval.clone(),
-        p.nzval.clone(),
-    );
     let s = DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
@@ -407,8 +575,7 @@ fn build_clarabel(
         .tol_feas(settings.tol_feas)
         .build()
         .map_err(|e| e.to_string())?;
-    let solver =
-        DefaultSolver::new(&p, program.q(), &a, &b, cones, s).map_err(|e| e.to_string())?;
+    let solver = DefaultSolver::new(p, q, a, b, cones, s).map_err(|e| e.to_string())?;
     if !solver.is_data_update_allowed() {
         return Err("Clarabel does not allow data updates for this problem".into());
     }
@@ -418,46 +585,48 @@ fn build_clarabel(
 /// `+∞` as OSQP spells it.
 const OSQP_INFINITY: f64 = 1e30;
 
-/// OSQP on the polyhedral program: `l <= A x <= u`, the program's rows as
-/// they are, warm-started from the previous step's primal and dual point
-/// (OSQP's `warm_start` setting keeps them in its workspace).
-pub struct OsqpBackend {
+/// OSQP on one part: `l <= A x <= u`, the part's rows as they are.
+struct OsqpPart {
     problem: osqp::Problem,
-    colptr: Vec<usize>,
-    rowval: Vec<usize>,
-    nrows: usize,
+    pattern: PartPattern,
     l: Vec<f64>,
     u: Vec<f64>,
-    y_zero: Vec<f64>,
+    q: Vec<f64>,
+    /// A's values of this step.
+    a_values: Vec<f64>,
     /// A's values as last sent: OSQP refactorises its KKT matrix on every
     /// `update_A`, so an unchanged A (the arm at rest) is not sent again.
     a_sent: Vec<f64>,
+    /// Warm-start buffers.
+    x_start: Vec<f64>,
+    y_start: Vec<f64>,
 }
 
-impl OsqpBackend {
-    /// Builds the solver on the program's present data.
-    pub fn new(program: &Program, settings: &OsqpSettings) -> Result<Self, SetupError> {
-        if !program.socs().is_empty() {
-            return Err(SetupError::OsqpNeedsPolyhedral);
-        }
-        let a = program.a();
-        let mut backend = Self {
+impl OsqpPart {
+    fn new(program: &Program, part: Part, settings: &OsqpSettings) -> Result<Self, SetupError> {
+        let pattern = PartPattern::new(program, part);
+        let (n, m) = (pattern.cols.len(), pattern.rows.len());
+        let mut me = Self {
             problem: {
-                let (l, u) = osqp_bounds(program);
-                let p = program.p();
+                let mut l = vec![0.0; m];
+                let mut u = vec![0.0; m];
+                let mut q = vec![0.0; n];
+                let mut a_values = vec![0.0; pattern.a_src.len()];
+                gather_osqp(program, &pattern, &mut l, &mut u, &mut a_values);
+                pattern.gather_q(program, &mut q);
                 let pm = osqp::CscMatrix {
-                    nrows: N_VARS,
-                    ncols: N_VARS,
-                    indptr: Cow::Borrowed(&p.colptr),
-                    indices: Cow::Borrowed(&p.rowval),
-                    data: Cow::Borrowed(&p.nzval),
+                    nrows: n,
+                    ncols: n,
+                    indptr: Cow::Borrowed(&pattern.p_colptr),
+                    indices: Cow::Borrowed(&pattern.p_rowval),
+                    data: Cow::Borrowed(&pattern.p_nzval),
                 };
                 let am = osqp::CscMatrix {
-                    nrows: a.nrows,
-                    ncols: N_VARS,
-                    indptr: Cow::Borrowed(&a.colptr),
-                    indices: Cow::Borrowed(&a.rowval),
-                    data: Cow::Borrowed(&a.nzval),
+                    nrows: m,
+                    ncols: n,
+                    indptr: Cow::Borrowed(&pattern.a_colptr),
+                    indices: Cow::Borrowed(&pattern.a_rowval),
+                    data: Cow::Borrowed(&a_values),
                 };
                 let s = osqp::Settings::default()
                     .verbose(false)
@@ -467,63 +636,77 @@ impl OsqpBackend {
                     .polish(settings.polish)
                     .rho(settings.rho)
                     .adaptive_rho(settings.adaptive_rho)
-                    // A fixed interval: OSQP's default (0) adapts on a share of the
-                    // measured set-up time, which makes solves depend on the clock.
-                    .adaptive_rho_interval(Some(25))
+                    .adaptive_rho_interval(Some(settings.adaptive_rho_interval.max(1)))
+                    .scaling((settings.scaling > 0).then_some(settings.scaling))
+                    .alpha(settings.alpha)
                     .check_termination(Some(settings.check_termination.max(1)))
                     .warm_start(true);
-                osqp::Problem::new(pm, program.q(), am, &l, &u, &s).map_err(|e| {
-                    SetupError::Solver {
-                        solver: "osqp",
-                        reason: format!("{e:?}"),
-                    }
+                osqp::Problem::new(pm, &q, am, &l, &u, &s).map_err(|e| SetupError::Solver {
+                    solver: "osqp",
+                    reason: format!("{e:?}"),
                 })?
             },
-            colptr: a.colptr.clone(),
-            rowval: a.rowval.clone(),
-            nrows: a.nrows,
-            l: vec![0.0; a.nrows],
-            u: vec![0.0; a.nrows],
-            y_zero: vec![0.0; a.nrows],
-            a_sent: a.nzval.clone(),
+            l: vec![0.0; m],
+            u: vec![0.0; m],
+            q: vec![0.0; n],
+            a_values: vec![0.0; pattern.a_src.len()],
+            a_sent: vec![0.0; pattern.a_src.len()],
+            x_start: vec![0.0; n],
+            y_start: vec![0.0; m],
+            pattern,
         };
-        backend.fill_bounds(program);
-        Ok(backend)
+        gather_osqp(program, &me.pattern, &mut me.l, &mut me.u, &mut me.a_sent);
+        Ok(me)
     }
 
-    fn fill_bounds(&mut self, program: &Program) {
-        for ((l, u), row) in self.l.iter_mut().zip(self.u.iter_mut()).zip(program.rows()) {
-            *l = row.lower.max(-OSQP_INFINITY);
-            *u = row.upper.min(OSQP_INFINITY);
+    /// Restarts the part from `x` (scaled, the program's columns) and the
+    /// duals `y` (the program's rows).
+    fn warm_start(&mut self, x: &[f64; N_VARS], y: &[f64]) {
+        for (v, &c) in self.x_start.iter_mut().zip(&self.pattern.cols) {
+            *v = x[c];
         }
+        for (v, &r) in self.y_start.iter_mut().zip(&self.pattern.rows) {
+            *v = y[r];
+        }
+        let (problem, xs, ys) = (&mut self.problem, &self.x_start, &self.y_start);
+        let _ = catch_unwind(AssertUnwindSafe(|| problem.warm_start(xs, ys)));
     }
 
-    /// Writes the program's present data into the solver and solves from
-    /// the previous point; the result goes to `x` (scaled variables).
-    pub fn solve(
+    /// Solves from the part's previous point; writes x (the part's columns)
+    /// and the duals of the part's rows into `y`.
+    fn solve(
         &mut self,
         program: &Program,
         x: &mut [f64; N_VARS],
+        y: &mut [f64],
     ) -> Result<SolveReport, SolveFailure> {
-        self.fill_bounds(program);
+        gather_osqp(
+            program,
+            &self.pattern,
+            &mut self.l,
+            &mut self.u,
+            &mut self.a_values,
+        );
+        self.pattern.gather_q(program, &mut self.q);
         if !self.l.iter().zip(&self.u).all(|(l, u)| l <= u) {
             return Err(SolveFailure::Data);
         }
-        let a = osqp::CscMatrix {
-            nrows: self.nrows,
-            ncols: N_VARS,
-            indptr: Cow::Borrowed(&self.colptr),
-            indices: Cow::Borrowed(&self.rowval),
-            data: Cow::Borrowed(&program.a().nzval),
-        };
-        let send_a = self.a_sent != program.a().nzval;
+        let send_a = self.a_sent != self.a_values;
         if send_a {
-            self.a_sent.copy_from_slice(&program.a().nzval);
+            self.a_sent.copy_from_slice(&self.a_values);
         }
-        let problem = &mut self.problem;
-        let (l, u) = (&self.l, &self.u);
+        let (n, m) = (self.pattern.cols.len(), self.pattern.rows.len());
+        let a = osqp::CscMatrix {
+            nrows: m,
+            ncols: n,
+            indptr: Cow::Borrowed(&self.pattern.a_colptr),
+            indices: Cow::Borrowed(&self.pattern.a_rowval),
+            data: Cow::Borrowed(&self.a_values),
+        };
+        let (problem, pattern) = (&mut self.problem, &self.pattern);
+        let (l, u, q) = (&self.l, &self.u, &self.q);
         let outcome = catch_unwind(AssertUnwindSafe(|| {
-            problem.update_lin_cost(program.q());
+            problem.update_lin_cost(q);
             if send_a {
                 problem.update_A(a);
             }
@@ -545,10 +728,13 @@ impl OsqpBackend {
                 _ => return Err(SolveFailure::Numerical),
             };
             let xs = sol.x();
-            if xs.len() != N_VARS || !xs.iter().all(|v| v.is_finite()) {
+            if xs.len() != n || !xs.iter().all(|v| v.is_finite()) {
                 return Err(SolveFailure::NonFinite);
             }
-            x.copy_from_slice(xs);
+            pattern.scatter_x(xs, x);
+            for (&r, &v) in pattern.rows.iter().zip(sol.y()) {
+                y[r] = v;
+            }
             Ok(SolveReport {
                 quality,
                 iterations,
@@ -556,32 +742,110 @@ impl OsqpBackend {
         }));
         outcome.unwrap_or(Err(SolveFailure::Panicked))
     }
+}
+
+/// The part's bounds (OSQP's infinity) and A values from the program.
+fn gather_osqp(
+    program: &Program,
+    pattern: &PartPattern,
+    l: &mut [f64],
+    u: &mut [f64],
+    a_values: &mut [f64],
+) {
+    let rows = program.rows();
+    for ((l, u), &r) in l.iter_mut().zip(u.iter_mut()).zip(&pattern.rows) {
+        *l = rows[r].lower.max(-OSQP_INFINITY);
+        *u = rows[r].upper.min(OSQP_INFINITY);
+    }
+    let nz = &program.a().nzval;
+    for (v, &k) in a_values.iter_mut().zip(&pattern.a_src) {
+        *v = nz[k];
+    }
+}
+
+/// OSQP on the polyhedral program, one problem per [`Part`] (module doc),
+/// each warm-started from its own previous primal and dual point (OSQP's
+/// `warm_start` setting keeps them in its workspace); an arm part taking
+/// over from another starts from the last point and the duals of the rows
+/// they share.
+pub struct OsqpBackend {
+    parts: Vec<OsqpPart>,
+    /// The last point (scaled) and the last duals of every program row.
+    x_last: [f64; N_VARS],
+    y_last: Vec<f64>,
+    /// Index of the arm part solved last.
+    arm_last: usize,
+}
+
+impl OsqpBackend {
+    /// Builds a problem per part on the program's present data.
+    pub fn new(program: &Program, settings: &OsqpSettings) -> Result<Self, SetupError> {
+        if !program.socs().is_empty() {
+            return Err(SetupError::OsqpNeedsPolyhedral);
+        }
+        let parts = Part::all()
+            .map(|part| OsqpPart::new(program, part, settings))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            parts,
+            x_last: [0.0; N_VARS],
+            y_last: vec![0.0; program.rows().len()],
+            arm_last: usize::MAX,
+        })
+    }
+
+    /// Writes the program's present data into the solvers and solves both
+    /// blocks from the previous point; the result goes to `x` (scaled
+    /// variables).
+    pub fn solve(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+    ) -> Result<SolveReport, SolveFailure> {
+        self.solve_blocks(program, x, Blocks::BOTH)
+    }
+
+    /// [`OsqpBackend::solve`] of the selected blocks; the others' entries of
+    /// `x` are left as they are.
+    pub fn solve_blocks(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Result<SolveReport, SolveFailure> {
+        let Self {
+            parts,
+            x_last,
+            y_last,
+            arm_last,
+        } = self;
+        let report = for_each_part(program, blocks, x, |part, x| {
+            let i = part.index();
+            if matches!(part, Part::Arm(_)) {
+                if *arm_last != i {
+                    parts[i].warm_start(x_last, y_last);
+                    // The rows this part leaves out have no dual.
+                    for r in program.arm_rows() {
+                        y_last[r] = 0.0;
+                    }
+                }
+                *arm_last = i;
+            }
+            parts[i].solve(program, x, y_last)
+        })?;
+        *x_last = *x;
+        Ok(report)
+    }
 
     /// Warm-starts the next solve at `x` (scaled) with zero duals (after a
     /// reset or a fallback, when the stored point is stale).
     pub fn warm_start(&mut self, x: &[f64; N_VARS]) {
-        let (problem, y) = (&mut self.problem, &self.y_zero);
-        let _ = catch_unwind(AssertUnwindSafe(|| problem.warm_start(x, y)));
+        self.x_last = *x;
+        self.y_last.iter_mut().for_each(|v| *v = 0.0);
+        for part in &mut self.parts {
+            part.warm_start(&self.x_last, &self.y_last);
+        }
     }
-
-    /// Number of linear rows.
-    pub fn rows(&self) -> usize {
-        self.nrows
-    }
-}
-
-fn osqp_bounds(program: &Program) -> (Vec<f64>, Vec<f64>) {
-    let l = program
-        .rows()
-        .iter()
-        .map(|r| r.lower.max(-OSQP_INFINITY))
-        .collect();
-    let u = program
-        .rows()
-        .iter()
-        .map(|r| r.upper.min(OSQP_INFINITY))
-        .collect();
-    (l, u)
 }
 
 /// The back end a controller runs (a config enum; `match` per step).
@@ -600,9 +864,21 @@ impl Backend {
         program: &Program,
         x: &mut [f64; N_VARS],
     ) -> Result<SolveReport, SolveFailure> {
+        self.solve_blocks(program, x, Blocks::BOTH)
+    }
+
+    /// Solves the selected blocks of the program's present data into `x`
+    /// (the other entries are left as they are).
+    #[inline]
+    pub fn solve_blocks(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Result<SolveReport, SolveFailure> {
         match self {
-            Backend::Clarabel(b) => b.solve(program, x),
-            Backend::Osqp(b) => b.solve(program, x),
+            Backend::Clarabel(b) => b.solve_blocks(program, x, blocks),
+            Backend::Osqp(b) => b.solve_blocks(program, x, blocks),
         }
     }
 
