@@ -71,6 +71,10 @@ pub struct QpStats {
     pub constrained_steps: u64,
     /// Solves the solver reported as inaccurate (still verified).
     pub inaccurate: u64,
+    /// Steps whose first solution failed verification and that were solved
+    /// again with the back end's second chance (OSQP's polish,
+    /// `OsqpSettings::polish_retry`).
+    pub resolved: u64,
     /// Solver iterations, summed.
     pub iterations: u64,
     /// Steps whose torque map refused the linearisation point (torque rows
@@ -281,16 +285,21 @@ impl QpController {
         if !blocks.arm {
             self.x[POSE..].copy_from_slice(&nominal[POSE..]);
         }
-        let report = self
-            .backend
-            .solve_blocks(&self.program, &mut self.x, blocks)?;
+        let polished = self.backend.solve_polished(
+            &mut self.program,
+            &mut self.x,
+            blocks,
+            p.active_tolerance,
+        )?;
+        let report = polished.report;
         trace.iterations = report.iterations;
         if report.quality == SolveQuality::Inaccurate {
             self.stats.inaccurate += 1;
         }
+        if polished.resolved {
+            self.stats.resolved += 1;
+        }
         self.stats.iterations += u64::from(report.iterations);
-        self.program
-            .polish_blocks(&mut self.x, p.active_tolerance, blocks);
         let ev = self.program.evaluate(&self.x, p.active_tolerance);
         trace.raw_solution = Some(self.program.unscale(&self.x));
         trace.max_violation = ev.max_violation;

@@ -403,6 +403,11 @@ pub struct Program {
     pose_bounds: [(f64, f64); 3],
     /// Arm row groups kept at the present data ([`Program::arm_groups`]).
     arm_groups: u8,
+    /// q_des in the solver's variables.
+    pose_desired_scaled: [f64; 3],
+    /// The last evaluation (point, active tolerance, result), until the
+    /// next update.
+    eval_cache: Option<([f64; N_VARS], f64, Evaluation)>,
     /// A by rows: `row_entries[row_ptr[r]..row_ptr[r + 1]]` are row r's
     /// (column, position in `a.nzval`), by column.
     row_ptr: Vec<usize>,
@@ -650,6 +655,8 @@ impl Program {
             ax,
             pose_bounds: [(0.0, 0.0); 3],
             arm_groups: ArmGroups::ALL,
+            pose_desired_scaled: [0.0; 3],
+            eval_cache: None,
             row_ptr,
             row_entries,
         }
@@ -688,9 +695,56 @@ impl Program {
         self.pose_bounds
     }
 
+    /// A starting point for the arm block (OSQP's warm start): q̃ = the
+    /// desired pose clamped into the present pose bounds, σ = 0, the pose
+    /// rows' duals from stationarity at that point (`P x + q + Aᵀ y = 0`
+    /// on the coordinates at a bound, zero elsewhere) and zero duals on the
+    /// other arm rows. With a diagonal `W_q` and no other arm row binding
+    /// this is the arm block's exact primal-dual solution. Writes the arm
+    /// entries of `x` (scaled) and of `y` (indexed by program row).
+    pub fn arm_start(&self, x: &mut [f64; N_VARS], y: &mut [f64]) {
+        let base = self.arm_row;
+        let mut u = [0.0; N_VARS];
+        for k in 0..3 {
+            let e = self.col_scale[POSE + k];
+            let (lo, hi) = self.pose_bounds[k];
+            // The unconstrained minimiser of the pose block is -P⁻¹q = q_des / e.
+            let d = self.pose_desired_scaled[k];
+            u[POSE + k] = d.clamp(lo / e, hi / e);
+        }
+        // g = P x + q on the pose columns (P is block diagonal).
+        let mut g = [0.0; 3];
+        g.copy_from_slice(&self.q[POSE..POSE + 3]);
+        for c in POSE..POSE + 3 {
+            for i in self.p.colptr[c]..self.p.colptr[c + 1] {
+                let r = self.p.rowval[i];
+                let v = self.p.nzval[i];
+                if (POSE..POSE + 3).contains(&r) {
+                    g[r - POSE] += v * u[c];
+                    if r != c {
+                        g[c - POSE] += v * u[r];
+                    }
+                }
+            }
+        }
+        for r in self.arm_rows() {
+            y[r] = 0.0;
+        }
+        for k in 0..3 {
+            let e = self.col_scale[POSE + k];
+            let (lo, hi) = self.pose_bounds[k];
+            let at_bound = u[POSE + k] <= lo / e || u[POSE + k] >= hi / e;
+            // Pose row k is e_k x_k: its dual solves g_k + e_k y_k = 0.
+            y[base + POSE_ROWS + k] = if at_bound { -g[k] / e } else { 0.0 };
+            x[POSE + k] = u[POSE + k];
+            x[SLACK + k] = 0.0;
+        }
+    }
+
     /// Writes one step's data: the linear cost, the arm rows' values and
     /// every bound. Allocation-free.
     pub fn update(&mut self, d: &StepData) -> Result<(), ProgramError> {
+        self.eval_cache = None;
         check("thrust_nominal_n", d.thrust_nominal_n.as_slice())?;
         check("pose_desired", d.pose_desired.as_slice())?;
         check("max_step", d.max_step.as_slice())?;
@@ -714,6 +768,7 @@ impl Program {
         for i in 0..3 {
             self.q[THRUST + i] = ql[i] * self.col_scale[THRUST + i];
             self.q[POSE + i] = qq[i] * self.col_scale[POSE + i];
+            self.pose_desired_scaled[i] = d.pose_desired[i] / self.col_scale[POSE + i];
             self.q[SLACK + i] =
                 c_q * s.slack_linear * s.torque_cap_nm[i] * self.col_scale[SLACK + i];
         }
@@ -963,6 +1018,23 @@ impl Program {
     /// constraints within `active_tolerance` of binding (scaled units).
     /// Allocation-free (uses a buffer sized at construction).
     pub fn evaluate(&mut self, x: &[f64; N_VARS], active_tolerance: f64) -> Evaluation {
+        if let Some((cx, ct, ev)) = &self.eval_cache {
+            if cx == x && *ct == active_tolerance {
+                return *ev;
+            }
+        }
+        self.evaluate_now(x, active_tolerance)
+    }
+
+    /// [`Program::evaluate`] computed (leaves `ax = A x` in the row buffer)
+    /// and remembered until the next [`Program::update`].
+    fn evaluate_now(&mut self, x: &[f64; N_VARS], active_tolerance: f64) -> Evaluation {
+        let ev = self.evaluate_rows(x, active_tolerance);
+        self.eval_cache = Some((*x, active_tolerance, ev));
+        ev
+    }
+
+    fn evaluate_rows(&mut self, x: &[f64; N_VARS], active_tolerance: f64) -> Evaluation {
         self.ax.iter_mut().for_each(|v| *v = 0.0);
         for c in 0..N_VARS {
             for k in self.a.colptr[c]..self.a.colptr[c + 1] {
@@ -1070,7 +1142,16 @@ impl Program {
             let tail = soc.tail.iter().map(|&i| u(i) * u(i)).sum::<f64>().sqrt();
             head - tail <= identify
         });
-        for (start, len) in [(THRUST, 3usize), (POSE, 6usize)] {
+        // Without its torque group the arm block is q alone (σ = 0 is its
+        // minimiser, module doc "Reduction"): polish q with σ held.
+        let arm_len = if self.arm_groups & ArmGroups::TORQUE == 0
+            && x[SLACK..SLACK + 3].iter().all(|&v| v == 0.0)
+        {
+            3
+        } else {
+            6
+        };
+        for (start, len) in [(THRUST, 3usize), (POSE, arm_len)] {
             let selected = if start == THRUST {
                 blocks.thrust
             } else {
@@ -1090,6 +1171,10 @@ impl Program {
                 self.arm_row..self.rows.len()
             };
             for r in block_rows {
+                let entries = &self.row_entries[self.row_ptr[r]..self.row_ptr[r + 1]];
+                if !entries.iter().any(|&(c, _)| c >= start && c < start + len) {
+                    continue;
+                }
                 let row = &self.rows[r];
                 let v = self.ax[r];
                 for (bound, sign) in [(row.upper, 1.0), (row.lower, -1.0)] {
@@ -1146,19 +1231,23 @@ impl Program {
                 }
                 let mut candidate = *x;
                 candidate[start..start + len].copy_from_slice(&sol.as_slice()[..len]);
-                let ev = self.evaluate(&candidate, 0.0);
+                // (At `tol`: the controller's verification of the final point
+                // is then this evaluation, remembered.)
+                let ev = self.evaluate_now(&candidate, tol);
                 if ev.max_violation <= tol {
+                    // The row buffer holds A x for the new x.
                     *x = candidate;
                     if start == THRUST {
                         report.thrust = true;
                     } else {
                         report.arm = true;
                     }
+                } else {
+                    // evaluate() reuses the row buffer: refresh it for the next block.
+                    self.row_values(x);
                 }
                 break;
             }
-            // evaluate() reuses the row buffer: refresh it for the next block.
-            self.row_values(x);
         }
         report
     }
@@ -1218,7 +1307,42 @@ impl Program {
             };
             rhs[i] = sign * (bound - other);
         }
-        let sol = kkt.lu().solve(&rhs)?;
+        // Only the leading n×n system is coupled (the rest is the identity):
+        // Gaussian elimination with partial pivoting on it alone.
+        let n = len + active.len();
+        let mut sol = rhs;
+        for col in 0..n {
+            let mut piv = col;
+            for r in col + 1..n {
+                if kkt[(r, col)].abs() > kkt[(piv, col)].abs() {
+                    piv = r;
+                }
+            }
+            if kkt[(piv, col)] == 0.0 {
+                return None;
+            }
+            if piv != col {
+                kkt.swap_rows(piv, col);
+                sol.swap_rows(piv, col);
+            }
+            let d = kkt[(col, col)];
+            for r in col + 1..n {
+                let f = kkt[(r, col)] / d;
+                if f != 0.0 {
+                    for c in col + 1..n {
+                        kkt[(r, c)] -= f * kkt[(col, c)];
+                    }
+                    sol[r] -= f * sol[col];
+                }
+            }
+        }
+        for col in (0..n).rev() {
+            let mut v = sol[col];
+            for c in col + 1..n {
+                v -= kkt[(col, c)] * sol[c];
+            }
+            sol[col] = v / kkt[(col, col)];
+        }
         sol.iter().all(|v| v.is_finite()).then_some(sol)
     }
 }

@@ -16,7 +16,9 @@
 //! makes one allocation per call (about 400 bytes, measured by the test
 //! `qp_alloc`; from inside the solver, not from this crate).
 
-use crate::program::{ArmGroups, Blocks, ConeModel, Part, Program, N_VARS, SLACK, THRUST};
+use crate::program::{
+    ArmGroups, Blocks, ConeModel, Part, PolishReport, Program, N_VARS, SLACK, THRUST,
+};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT,
@@ -39,6 +41,13 @@ pub struct ClarabelSettings {
     pub tol_feas: f64,
     /// Exact cones (the default) or the polyhedral program.
     pub cones: ConeModel,
+    /// Clarabel's iterative refinement of each KKT solve. Off by default:
+    /// the parts are a few variables and rows, their KKT systems well
+    /// conditioned after equilibration, and the static regularisation
+    /// (1e-8) it corrects for is far below what the crate's polish then
+    /// makes exact; measured, the iterations, the active sets and every
+    /// test are unchanged without it, at a fifth fewer instructions.
+    pub iterative_refinement: bool,
 }
 
 impl Default for ClarabelSettings {
@@ -49,6 +58,7 @@ impl Default for ClarabelSettings {
             tol_gap_rel: 1e-9,
             tol_feas: 1e-9,
             cones: ConeModel::Exact,
+            iterative_refinement: false,
         }
     }
 }
@@ -64,11 +74,19 @@ pub struct OsqpSettings {
     /// Relative tolerance.
     pub eps_rel: f64,
     /// OSQP's own polish of the ADMM solution on its active set (exact to
-    /// round-off when the active set is right). On by default: without it
-    /// about one adversarial solve in ten misses the controller's verify
-    /// tolerance at eps = 1e-5 (the crate's own polish then has no active
-    /// set to work from).
+    /// round-off when the active set is right), on every solve. Off by
+    /// default: it sets up and factors a reduced KKT system each time
+    /// (about a third of a warm solve), and the crate's own polish
+    /// (`Program::polish`) makes the solution exact whenever its active set
+    /// is identified; see `polish_retry` for the others.
     pub polish: bool,
+    /// When the crate's polish cannot make a solution exact (no consistent
+    /// active set found) or it fails the controller's verification, solve
+    /// the step's program again from where OSQP stopped, with OSQP's polish
+    /// on (`OsqpBackend::resolve_polished`), before falling back or passing
+    /// the ADMM point on. On by default: without it a few adversarial
+    /// solves in a thousand miss the verify tolerance at eps = 1e-5.
+    pub polish_retry: bool,
     /// Initial ADMM step ρ.
     pub rho: f64,
     /// Let OSQP adapt ρ (refactorises when it changes).
@@ -85,6 +103,13 @@ pub struct OsqpSettings {
     pub scaling: u32,
     /// ADMM relaxation α in (0, 2).
     pub alpha: f64,
+    /// Start each arm solve from [`Program::arm_start`] (the desired pose
+    /// clamped into the step's pose bounds, with the matching duals)
+    /// instead of the previous solution. The arm block's data jump with
+    /// every new linearisation point and load, while that point is exact
+    /// whenever only the pose bounds bind (the common constrained step) and
+    /// close otherwise.
+    pub clamped_start: bool,
 }
 
 impl Default for OsqpSettings {
@@ -93,13 +118,15 @@ impl Default for OsqpSettings {
             max_iter: 4000,
             eps_abs: 1e-5,
             eps_rel: 1e-5,
-            polish: true,
+            polish: false,
+            polish_retry: true,
             rho: 0.1,
             adaptive_rho: true,
             check_termination: 1,
             adaptive_rho_interval: 25,
             scaling: 10,
             alpha: 1.6,
+            clamped_start: true,
         }
     }
 }
@@ -517,6 +544,23 @@ impl ClarabelBackend {
         self.solve_blocks(program, x, Blocks::BOTH)
     }
 
+    /// [`ClarabelBackend::solve`] then [`Program::polish`] at `tol`, as the
+    /// controller does (see [`Backend::solve_polished`]).
+    pub fn solve_polished(
+        &mut self,
+        program: &mut Program,
+        x: &mut [f64; N_VARS],
+        tol: f64,
+    ) -> Result<Polished, SolveFailure> {
+        let report = self.solve(program, x)?;
+        let polish = program.polish(x, tol);
+        Ok(Polished {
+            report,
+            polish,
+            resolved: false,
+        })
+    }
+
     /// [`ClarabelBackend::solve`] of the selected blocks; the others' entries
     /// of `x` are left as they are.
     pub fn solve_blocks(
@@ -573,6 +617,7 @@ fn build_clarabel(
         .tol_gap_abs(settings.tol_gap_abs)
         .tol_gap_rel(settings.tol_gap_rel)
         .tol_feas(settings.tol_feas)
+        .iterative_refinement_enable(settings.iterative_refinement)
         .build()
         .map_err(|e| e.to_string())?;
     let solver = DefaultSolver::new(p, q, a, b, cones, s).map_err(|e| e.to_string())?;
@@ -775,6 +820,10 @@ pub struct OsqpBackend {
     y_last: Vec<f64>,
     /// Index of the arm part solved last.
     arm_last: usize,
+    clamped_start: bool,
+    x_start: [f64; N_VARS],
+    polish: bool,
+    polish_retry: bool,
 }
 
 impl OsqpBackend {
@@ -791,6 +840,10 @@ impl OsqpBackend {
             x_last: [0.0; N_VARS],
             y_last: vec![0.0; program.rows().len()],
             arm_last: usize::MAX,
+            clamped_start: settings.clamped_start,
+            x_start: [0.0; N_VARS],
+            polish: settings.polish,
+            polish_retry: settings.polish_retry,
         })
     }
 
@@ -803,6 +856,22 @@ impl OsqpBackend {
         x: &mut [f64; N_VARS],
     ) -> Result<SolveReport, SolveFailure> {
         self.solve_blocks(program, x, Blocks::BOTH)
+    }
+
+    /// [`OsqpBackend::solve`] then [`Program::polish`] at `tol`, with the
+    /// second chance of [`OsqpSettings::polish_retry`], as the controller
+    /// does (see [`Backend::solve_polished`]).
+    pub fn solve_polished(
+        &mut self,
+        program: &mut Program,
+        x: &mut [f64; N_VARS],
+        tol: f64,
+    ) -> Result<Polished, SolveFailure> {
+        let report = self.solve(program, x)?;
+        polish_with_retry(program, x, Blocks::BOTH, tol, report, |program, x| {
+            (self.polish_retry && !self.polish)
+                .then(|| self.resolve_polished(program, x, Blocks::BOTH))
+        })
     }
 
     /// [`OsqpBackend::solve`] of the selected blocks; the others' entries of
@@ -818,11 +887,18 @@ impl OsqpBackend {
             x_last,
             y_last,
             arm_last,
+            clamped_start,
+            x_start,
+            ..
         } = self;
         let report = for_each_part(program, blocks, x, |part, x| {
             let i = part.index();
             if matches!(part, Part::Arm(_)) {
-                if *arm_last != i {
+                if *clamped_start {
+                    *x_start = *x_last;
+                    program.arm_start(x_start, y_last);
+                    parts[i].warm_start(x_start, y_last);
+                } else if *arm_last != i {
                     parts[i].warm_start(x_last, y_last);
                     // The rows this part leaves out have no dual.
                     for r in program.arm_rows() {
@@ -837,6 +913,37 @@ impl OsqpBackend {
         Ok(report)
     }
 
+    /// Solves the last solve's parts again from where they stopped (same
+    /// data, OSQP's warm start) with OSQP's polish on for this solve: the
+    /// second chance of a solution that failed verification
+    /// ([`OsqpSettings::polish_retry`]).
+    pub fn resolve_polished(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Result<SolveReport, SolveFailure> {
+        let Self {
+            parts,
+            y_last,
+            polish,
+            ..
+        } = self;
+        let report = for_each_part(program, blocks, x, |part, x| {
+            let p = &mut parts[part.index()];
+            let problem = &mut p.problem;
+            catch_unwind(AssertUnwindSafe(|| problem.update_polish(true)))
+                .map_err(|_| SolveFailure::Panicked)?;
+            let out = p.solve(program, x, y_last);
+            let problem = &mut p.problem;
+            catch_unwind(AssertUnwindSafe(|| problem.update_polish(*polish)))
+                .map_err(|_| SolveFailure::Panicked)?;
+            out
+        })?;
+        self.x_last = *x;
+        Ok(report)
+    }
+
     /// Warm-starts the next solve at `x` (scaled) with zero duals (after a
     /// reset or a fallback, when the stored point is stale).
     pub fn warm_start(&mut self, x: &[f64; N_VARS]) {
@@ -846,6 +953,53 @@ impl OsqpBackend {
             part.warm_start(&self.x_last, &self.y_last);
         }
     }
+}
+
+/// A solve followed by the crate's polish ([`Backend::solve_polished`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Polished {
+    /// The solver's report (iterations of both solves if there were two).
+    pub report: SolveReport,
+    /// What the final polish did.
+    pub polish: PolishReport,
+    /// The first point could not be polished and the back end solved again
+    /// ([`OsqpSettings::polish_retry`]).
+    pub resolved: bool,
+}
+
+/// Polishes the solved blocks of `x`; if a solved block stays unpolished
+/// (no consistent active set: the solver's point is passed on only to its
+/// own accuracy, or fails verification), runs `retry` (the back end's
+/// second chance, if any) and polishes its point.
+fn polish_with_retry(
+    program: &mut Program,
+    x: &mut [f64; N_VARS],
+    blocks: Blocks,
+    tol: f64,
+    report: SolveReport,
+    retry: impl FnOnce(&Program, &mut [f64; N_VARS]) -> Option<Result<SolveReport, SolveFailure>>,
+) -> Result<Polished, SolveFailure> {
+    let polish = program.polish_blocks(x, tol, blocks);
+    let unpolished = (blocks.thrust && !polish.thrust) || (blocks.arm && !polish.arm);
+    if unpolished {
+        if let Some(again) = retry(program, x) {
+            let second = again?;
+            let polish = program.polish_blocks(x, tol, blocks);
+            return Ok(Polished {
+                report: SolveReport {
+                    quality: second.quality,
+                    iterations: report.iterations + second.iterations,
+                },
+                polish,
+                resolved: true,
+            });
+        }
+    }
+    Ok(Polished {
+        report,
+        polish,
+        resolved: false,
+    })
 }
 
 /// The back end a controller runs (a config enum; `match` per step).
@@ -880,6 +1034,29 @@ impl Backend {
             Backend::Clarabel(b) => b.solve_blocks(program, x, blocks),
             Backend::Osqp(b) => b.solve_blocks(program, x, blocks),
         }
+    }
+
+    /// Solves the selected blocks, then polishes them on their active sets
+    /// at `tol` ([`Program::polish_blocks`]); a solved block the polish
+    /// cannot make exact gets the back end's second chance where it has one
+    /// (OSQP with [`OsqpSettings::polish_retry`]: solved again from where it
+    /// stopped with OSQP's own polish) and is polished again. What the
+    /// controller does every step, and what the tests that drive a back end
+    /// directly call.
+    pub fn solve_polished(
+        &mut self,
+        program: &mut Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+        tol: f64,
+    ) -> Result<Polished, SolveFailure> {
+        let report = self.solve_blocks(program, x, blocks)?;
+        polish_with_retry(program, x, blocks, tol, report, |program, x| match self {
+            Backend::Osqp(b) if b.polish_retry && !b.polish => {
+                Some(b.resolve_polished(program, x, blocks))
+            }
+            _ => None,
+        })
     }
 
     /// Restarts the next solve from `x` (OSQP; Clarabel's interior point

@@ -3,7 +3,9 @@
 //! and desired poses well outside the limits, rate steps from 0 to the
 //! nominal one), each posed once and solved by both back ends; OSQP is
 //! warm-started from the previous case, as in the controller, and both
-//! points are polished on their active sets, as in the controller. They
+//! points are polished on their active sets, as in the controller (OSQP's
+//! unpolishable points solved again with OSQP's own polish, the
+//! controller's `polish_retry`: `solve_polished`). They
 //! agree to 1e-4 in the solvers' variables, and Clarabel's satisfies the
 //! program's rows to 1e-4 (the controller's verify tolerance). An OSQP point
 //! that fails that check is one the controller would not pass on (it falls
@@ -88,14 +90,13 @@ fn clarabel_and_osqp_agree_on_the_polyhedral_program() {
             .map_err(|e| TestCaseError::fail(e.to_string()))?;
         let mut xc = [0.0; 9];
         let mut xo = [0.0; 9];
+        // As the controller does: solve, polish each point on its active set
+        // (OSQP: with its second chance when the polish finds none).
         clarabel
-            .solve(program, &mut xc)
+            .solve_polished(program, &mut xc, 1e-6)
             .map_err(|e| TestCaseError::fail(format!("clarabel: {e}")))?;
-        osqp.solve(program, &mut xo)
+        osqp.solve_polished(program, &mut xo, 1e-6)
             .map_err(|e| TestCaseError::fail(format!("osqp: {e}")))?;
-        // As the controller does: polish each point on its active set.
-        program.polish(&mut xc, 1e-6);
-        program.polish(&mut xo, 1e-6);
         let ec = program.evaluate(&xc, 1e-6);
         let eo = program.evaluate(&xo, 1e-6);
         prop_assert!(

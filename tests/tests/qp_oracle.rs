@@ -211,16 +211,13 @@ fn clarabel_and_osqp_match_the_casadi_fixture() {
         let mut x = [0.0; 9];
         let cmp =
             |x: &[f64; 9], o: &[f64; 9]| (0..9).map(|i| (x[i] - o[i]).abs()).fold(0.0, f64::max);
-        cl_exact.solve(&exact, &mut x).unwrap();
-        exact.polish(&mut x, 1e-6);
+        cl_exact.solve_polished(&mut exact, &mut x, 1e-6).unwrap();
         let o = scaled(&exact, &sol["exact"]);
         let e0 = cmp(&x, &o);
-        cl_poly.solve(&poly, &mut x).unwrap();
-        poly.polish(&mut x, 1e-6);
+        cl_poly.solve_polished(&mut poly, &mut x, 1e-6).unwrap();
         let o = scaled(&poly, &sol["polyhedral"]);
         let e1 = cmp(&x, &o);
-        osqp.solve(&poly, &mut x).unwrap();
-        poly.polish(&mut x, 1e-6);
+        osqp.solve_polished(&mut poly, &mut x, 1e-6).unwrap();
         let e2 = cmp(&x, &o);
         for (w, e) in worst.iter_mut().zip([e0, e1, e2]) {
             *w = w.max(e);
