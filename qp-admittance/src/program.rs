@@ -1191,8 +1191,11 @@ impl Program {
             if too_many {
                 continue;
             }
-            // Drop the most negative multiplier until all are non-negative (a few passes).
-            for _pass in 0..4 {
+            // Drop the loosest candidates down to the block's size, then the
+            // most negative multiplier until all are non-negative: each drop
+            // shrinks the set, so this ends within n_active + 1 solves.
+            let mut solves = 0;
+            loop {
                 if n_active > len {
                     // More candidates than variables: drop the loosest one.
                     let mut worst = 0;
@@ -1213,6 +1216,10 @@ impl Program {
                     n_active -= 1;
                     continue;
                 }
+                if solves > len {
+                    break;
+                }
+                solves += 1;
                 let Some(sol) = self.solve_block(x, start, len, &active[..n_active]) else {
                     break;
                 };

@@ -103,12 +103,15 @@ pub struct OsqpSettings {
     pub scaling: u32,
     /// ADMM relaxation α in (0, 2).
     pub alpha: f64,
-    /// Start each arm solve from [`Program::arm_start`] (the desired pose
-    /// clamped into the step's pose bounds, with the matching duals)
-    /// instead of the previous solution. The arm block's data jump with
-    /// every new linearisation point and load, while that point is exact
-    /// whenever only the pose bounds bind (the common constrained step) and
-    /// close otherwise.
+    /// Start an arm solve that has only the pose rows (every other arm
+    /// group dropped, `crate::program` "Reduction") from
+    /// [`Program::arm_start`] (the desired pose clamped into the step's pose
+    /// bounds, with the matching duals) instead of the previous solution:
+    /// that point is the exact solution with a diagonal `W_q`, and close
+    /// otherwise, however far the data moved since the last step. Arm parts
+    /// with servo, closure or torque rows start from the previous solution
+    /// (in the closed loop it is the better start when a load binds: the
+    /// clamped start there took several times the iterations).
     pub clamped_start: bool,
 }
 
@@ -893,8 +896,8 @@ impl OsqpBackend {
         } = self;
         let report = for_each_part(program, blocks, x, |part, x| {
             let i = part.index();
-            if matches!(part, Part::Arm(_)) {
-                if *clamped_start {
+            if let Part::Arm(groups) = part {
+                if *clamped_start && groups == 0 {
                     *x_start = *x_last;
                     program.arm_start(x_start, y_last);
                     parts[i].warm_start(x_start, y_last);
