@@ -91,7 +91,7 @@ pub(crate) fn atan2_lanes<T: Real, const N: usize>(y: [T; N], x: [T; N]) -> [T; 
 }
 
 /// `atan2(y, x)` in (-π, π] for finite `y`, `x`; 0 for (0, 0).
-#[inline]
+#[inline(always)]
 pub(crate) fn atan2<T: Real>(y: T, x: T) -> T {
     atan2_lanes([y], [x])[0]
 }

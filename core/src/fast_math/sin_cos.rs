@@ -69,7 +69,7 @@ fn kernel<T: Real>(r: T) -> (T, T) {
 }
 
 /// `(sin x, cos x)`.
-#[inline]
+#[inline(always)]
 pub(crate) fn sin_cos<T: Real>(x: T) -> (T, T) {
     // Most angles a step meets (the arm's, a yaw near its setpoint) need no
     // reduction: skip its ~40-cycle dependency chain.
