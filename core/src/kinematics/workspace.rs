@@ -335,22 +335,24 @@ pub fn analyse<T: Real>(geometry: &Geometry<T>, grid: &Grid<T>) -> WorkspaceSumm
         min_servo_margin: None,
         max_unit_force_torque_nm: None,
     };
-    let max = |acc: Option<T>, v: Option<T>| match (acc, v) {
-        (Some(a), Some(v)) => Some(a.max(v)),
-        (None, v) => v,
-        (a, None) => a,
-    };
-    let min = |acc: Option<T>, v: Option<T>| match (acc, v) {
-        (Some(a), Some(v)) => Some(a.min(v)),
-        (None, v) => v,
-        (a, None) => a,
+    // Running extremes as plain floats (seeded by the first reachable
+    // point), folded into the summary's options at the end.
+    let (mut max_cond, mut min_margin, mut max_torque) = (T::zero(), T::zero(), T::zero());
+    let (mut has_cond, mut has_margin, mut has_torque) = (false, false, false);
+    let fold = |acc: &mut T, has: &mut bool, v: Option<T>, larger: bool| {
+        if let Some(v) = v {
+            if !*has || (larger && v > *acc) || (!larger && v < *acc) {
+                *acc = v;
+                *has = true;
+            }
+        }
     };
     sweep(geometry, grid, |p| {
         s.points += 1;
-        if matches!(p.failure, Some(IkError::Ambiguous { .. })) {
-            s.ambiguous += 1;
-        }
         if !p.reachable {
+            if matches!(p.failure, Some(IkError::Ambiguous { .. })) {
+                s.ambiguous += 1;
+            }
             return;
         }
         s.reachable += 1;
@@ -359,10 +361,18 @@ pub fn analyse<T: Real>(geometry: &Geometry<T>, grid: &Grid<T>) -> WorkspaceSumm
             -1 => s.det_sign_negative += 1,
             _ => s.det_sign_zero += 1,
         }
-        s.max_condition = max(s.max_condition, p.condition);
-        s.min_servo_margin = min(s.min_servo_margin, p.servo_margin_rad);
-        s.max_unit_force_torque_nm = max(s.max_unit_force_torque_nm, p.unit_force_torque_nm);
+        fold(&mut max_cond, &mut has_cond, p.condition, true);
+        fold(&mut min_margin, &mut has_margin, p.servo_margin_rad, false);
+        fold(
+            &mut max_torque,
+            &mut has_torque,
+            p.unit_force_torque_nm,
+            true,
+        );
     });
+    s.max_condition = has_cond.then_some(max_cond);
+    s.min_servo_margin = has_margin.then_some(min_margin);
+    s.max_unit_force_torque_nm = has_torque.then_some(max_torque);
     if s.points > 0 {
         s.reachable_fraction = nalgebra::convert(s.reachable as f64 / s.points as f64);
     }
