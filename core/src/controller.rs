@@ -71,6 +71,26 @@ impl<T: Real> Setpoint<T> {
     /// Rejects any non-finite entry (for controllers that, unlike PX4's,
     /// give NaN no meaning).
     pub fn check_finite(&self) -> Result<(), StepError<T>> {
+        // One branch for the common case (see [`Measurements::validate`]);
+        // only a bad setpoint walks the fields to name the culprit.
+        let z = T::zero();
+        let probe3 = |v: &Vector3<T>| v.x * z + v.y * z + v.z * z;
+        let mut probe = probe3(&self.position_world)
+            + probe3(&self.velocity_world)
+            + probe3(&self.acceleration_world)
+            + self.yaw * z;
+        if let Some(ee) = &self.ee_desired {
+            probe += ee.z_e * z + ee.theta_e * z + ee.psi_e * z;
+        }
+        if probe == z {
+            return Ok(());
+        }
+        self.first_non_finite()
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn first_non_finite(&self) -> Result<(), StepError<T>> {
         check_vec("setpoint.position_world", &self.position_world)?;
         check_vec("setpoint.velocity_world", &self.velocity_world)?;
         check_vec("setpoint.acceleration_world", &self.acceleration_world)?;
@@ -290,7 +310,9 @@ impl<T: Real> Measurements<T> {
         if (norm - T::one()).abs() > lit(QUATERNION_NORM_TOLERANCE) {
             return Err(StepError::NonUnitQuaternion { norm });
         }
-        Ok(UnitQuaternion::new_unchecked(st.attitude / norm))
+        Ok(UnitQuaternion::new_unchecked(
+            st.attitude * (T::one() / norm),
+        ))
     }
 
     /// The first non-finite field, for [`Self::validate`]'s error.

@@ -25,7 +25,7 @@ use crate::laws::admittance::{Attitude, Reference, Translational, TranslationalC
 use crate::laws::decomposition::{decompose_with_tilt, ThrustLimits, ThrustLimitsError};
 use crate::laws::force_estimator::{contact_torque, ForceEstimator};
 use crate::laws::manipulator::{
-    ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
+    ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
     STIFF_TORQUE_CAP_NM,
 };
 use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
@@ -246,8 +246,6 @@ pub struct PaperState<T: Real> {
 pub struct Plan<T: Real> {
     /// `W R_B` from the measured attitude.
     pub rotation: Matrix3<T>,
-    /// Measured yaw ψ, rad.
-    pub yaw: T,
     /// The admittance reference `p_r, ṗ_r, p̈_r`.
     pub reference: Reference<T>,
     /// ψ_r, rad.
@@ -386,7 +384,6 @@ impl<T: Real> PaperController<T> {
         sp.check_finite()?;
         let st = &self.state;
         let rotation = q.to_rotation_matrix().into_inner();
-        let yaw = yaw_of(&q);
 
         let force = st
             .estimator
@@ -419,7 +416,8 @@ impl<T: Real> PaperController<T> {
         let yaw_out = if let Some(a) = st.yaw_admittance.as_ref() {
             a.advance(torque.z, dt)
         } else if let Some(s) = st.yaw_shaping.as_ref() {
-            s.advance(yaw, sp.yaw, dt)
+            // The measured yaw is needed by shaping only.
+            s.advance(yaw_of(&q), sp.yaw, dt)
         } else {
             rest
         };
@@ -433,7 +431,6 @@ impl<T: Real> PaperController<T> {
         );
         Ok(Plan {
             rotation,
-            yaw,
             reference,
             reference_yaw,
             force_estimate_world: force,
@@ -462,6 +459,19 @@ impl<T: Real> PaperController<T> {
         thrust_vector: &Vector3<T>,
         arm_pose: &ArmPose<T>,
     ) -> Result<Command<T>, StepError<T>> {
+        let arm = self.arm.command(Some(arm_pose));
+        self.finish_with_arm(plan, thrust_vector, &arm)
+    }
+
+    /// [`Self::finish`] with the arm stage already evaluated (it is pure:
+    /// [`ManipulatorCommand::command`] commits nothing).
+    #[inline]
+    fn finish_with_arm(
+        &mut self,
+        plan: &Plan<T>,
+        thrust_vector: &Vector3<T>,
+        arm: &ArmOutput<T>,
+    ) -> Result<Command<T>, StepError<T>> {
         let d = decompose_with_tilt(
             thrust_vector,
             plan.reference_yaw,
@@ -471,16 +481,16 @@ impl<T: Real> PaperController<T> {
         .ok_or(StepError::NonFiniteOutput {
             field: "thrust_vector",
         })?;
-        if !(plan.reference.position_world.iter().all(|v| v.is_finite())
-            && plan.force_estimate_world.iter().all(|v| v.is_finite()))
-        {
+        // One branch for all six entries: x·0 is NaN unless x is finite.
+        let (r, f) = (&plan.reference.position_world, &plan.force_estimate_world);
+        let z = T::zero();
+        if (r.x * z + r.y * z + r.z * z) + (f.x * z + f.y * z + f.z * z) != z {
             return Err(StepError::NonFiniteOutput { field: "reference" });
         }
-        let arm = self.arm.command(Some(arm_pose));
         if arm.pose != self.arm.last_pose() {
             self.lever_body = lever_from_tip(&self.arm, &arm.tip_manipulator);
         }
-        self.arm.commit(&arm);
+        self.arm.commit(arm);
         let u = &plan.update;
         let st = &mut self.state;
         st.estimator.commit(&u.force_world);
@@ -543,10 +553,18 @@ impl<T: Real> Controller<T> for PaperController<T> {
         sp: &Setpoint<T>,
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
+        // The arm stage depends on the setpoint alone: evaluated first, its
+        // IK (the step's longest dependency chain) overlaps the base's laws
+        // in the out-of-order window instead of following them. It commits
+        // nothing, so a rejected input still leaves the state untouched; a
+        // non-finite pose here is refused by `plan` before it is used.
+        let pose = sp
+            .ee_desired
+            .unwrap_or(self.config.manipulator.default_pose);
+        let arm = self.arm.command(Some(&pose));
         let plan = self.plan(m, sp, dt)?;
         let lam = plan.thrust_vector_nominal;
-        let pose = plan.arm_pose_desired;
-        self.finish(&plan, &lam, &pose)
+        self.finish_with_arm(&plan, &lam, &arm)
     }
 
     fn reset(&mut self) {

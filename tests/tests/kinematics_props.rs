@@ -187,6 +187,28 @@ fn config() -> ProptestConfig {
 proptest! {
     #![proptest_config(config())]
 
+    /// The IK's straight-through path and its leg-by-leg reference agree
+    /// bit for bit, angles and errors alike, on poses well beyond the box
+    /// (unreachable, out of servo range, ambiguous) and non-finite ones.
+    #[test]
+    fn ik_fast_path_equals_the_leg_by_leg_reference(
+        z in -0.1..0.4f64, t in -3.5..3.5f64, p in -3.5..3.5f64, bad in 0..8usize,
+    ) {
+        let g = geometry();
+        let special = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300];
+        let mut pose = ArmPose::new(z, t, p);
+        match bad {
+            0..=3 => {}
+            4 => pose.z_e = special[(z.to_bits() % 4) as usize],
+            5 => pose.theta_e = special[(t.to_bits() % 4) as usize],
+            6 => pose.psi_e = special[(p.to_bits() % 4) as usize],
+            _ => pose = ArmPose::new(z * 0.4 + 0.1, t * 0.25, p * 0.25),
+        }
+        let (fast, reference) = (g.inverse(&pose), g.inverse_checked(&pose));
+        // NaN payloads compare unequal: compare the debug text, which spells them out.
+        prop_assert_eq!(format!("{:?}", fast), format!("{:?}", reference));
+    }
+
     /// IK then FK (Newton from the workspace centre, and from a nearby pose)
     /// returns the pose to 1e-10; every loop closes to 1e-12 m.
     #[test]

@@ -305,7 +305,54 @@ impl<T: Real> Geometry<T> {
     /// III-A-2, KINEMATICS.md's coefficients), closed form, "+" root (module
     /// docs). Legs are checked in order 1, 2, 3; the first failure is
     /// returned.
+    ///
+    /// The common case, a reachable pose, runs straight through: the three
+    /// legs' success tests are folded into one flag and branched on once.
+    /// Any failure (or a non-finite pose) is re-derived leg by leg on a cold
+    /// path from the same arithmetic, so the error, and the angles it
+    /// carries, are those of [`Self::inverse_checked`] bit for bit.
+    #[inline]
     pub fn inverse(&self, pose: &ArmPose<T>) -> Result<IkSolution<T>, IkError<T>> {
+        let zero = T::zero();
+        // x·0 is ±0 for finite x and NaN for ±∞ or NaN: one test for all three.
+        if pose.z_e * zero + pose.theta_e * zero + pose.psi_e * zero != zero {
+            return self.inverse_checked(pose);
+        }
+        let t = PoseTrig::new(pose);
+        let (a, b) = self.coefficients(pose.z_e, &t);
+        let (mut sp, mut cp, mut sm, mut cm) = ([zero; 3], [zero; 3], [zero; 3], [zero; 3]);
+        let mut rho2 = [zero; 3];
+        let mut closes = true;
+        for i in 0..3 {
+            let (r2, c, disc) = self.closure(a[i], b[i]);
+            // False for a NaN discriminant (overflow) as for a negative one.
+            closes &= (disc >= zero) & (r2 != zero);
+            let s = disc.max(zero).sqrt();
+            rho2[i] = r2;
+            (sp[i], cp[i]) = (a[i] * c + b[i] * s, b[i] * c - a[i] * s);
+            (sm[i], cm[i]) = (a[i] * c - b[i] * s, b[i] * c + a[i] * s);
+        }
+        let plus = atan2_lanes(sp, cp);
+        let mut unique = true;
+        for i in 0..3 {
+            unique &= self.in_servo_range(plus[i]) & !self.in_servo_range_sc(sm[i], cm[i], rho2[i]);
+        }
+        if !(closes & unique) {
+            return self.inverse_checked(pose);
+        }
+        Ok(IkSolution {
+            servo_angles_rad: plus,
+            x_e: -self.r() * t.st * t.sp,
+            tip_manipulator: self.tip_from_trig(pose.z_e, &t),
+        })
+    }
+
+    /// [`Self::inverse`] leg by leg, every test in its own branch: the
+    /// reference the fast path defers to whenever it does not succeed, and
+    /// which the tests compare it against.
+    #[cold]
+    #[inline(never)]
+    pub fn inverse_checked(&self, pose: &ArmPose<T>) -> Result<IkSolution<T>, IkError<T>> {
         check_pose(pose)?;
         let (roots, t) = self.all_roots(pose);
         let mut angles = [T::zero(); 3];

@@ -122,8 +122,13 @@ impl<T: Real> Translational<T> {
         desired_acceleration: &Vector3<T>,
         dt: T,
     ) -> (Reference<T>, [SecondOrderOutput<T>; 3]) {
-        let o: [SecondOrderOutput<T>; 3] =
-            [0, 1, 2].map(|i| self.axes[i].advance(force_world[i], dt));
+        // Written out: `[0, 1, 2].map(..)` compiles to an out-of-line
+        // `try_map` call that costs more than the three filters.
+        let o = [
+            self.axes[0].advance(force_world.x, dt),
+            self.axes[1].advance(force_world.y, dt),
+            self.axes[2].advance(force_world.z, dt),
+        ];
         let r = Reference {
             position_world: desired_position + Vector3::new(o[0].value, o[1].value, o[2].value),
             velocity_world: desired_velocity + Vector3::new(o[0].rate, o[1].rate, o[2].rate),
@@ -152,7 +157,11 @@ impl<T: Real> Translational<T> {
         desired_acceleration: &Vector3<T>,
         dt: T,
     ) -> Reference<T> {
-        let o: [SecondOrderOutput<T>; 3] = [0, 1, 2].map(|i| self.axes[i].step(force_world[i], dt));
+        let o = [
+            self.axes[0].step(force_world.x, dt),
+            self.axes[1].step(force_world.y, dt),
+            self.axes[2].step(force_world.z, dt),
+        ];
         Reference {
             position_world: desired_position + Vector3::new(o[0].value, o[1].value, o[2].value),
             velocity_world: desired_velocity + Vector3::new(o[0].rate, o[1].rate, o[2].rate),

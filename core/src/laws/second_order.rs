@@ -162,6 +162,8 @@ pub struct SecondOrderOutput<T> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SecondOrder<T> {
     params: SecondOrderParams<T>,
+    /// `1 / m`, so a step multiplies instead of dividing.
+    inv_mass: T,
     value: T,
     rate: T,
     cache: Discretisation<T>,
@@ -173,6 +175,7 @@ impl<T: Real> SecondOrder<T> {
         params.validate()?;
         Ok(Self {
             params,
+            inv_mass: T::one() / params.mass,
             value: T::zero(),
             rate: T::zero(),
             cache: params.discretise(nominal_dt),
@@ -226,7 +229,7 @@ impl<T: Real> SecondOrder<T> {
         SecondOrderOutput {
             value,
             rate,
-            acceleration: (u - p.damping * rate - p.stiffness * value) / p.mass,
+            acceleration: (u - p.damping * rate - p.stiffness * value) * self.inv_mass,
         }
     }
 
