@@ -367,7 +367,9 @@ impl<T: Real> Measurements<T> {
 /// Checks `0 < dt <= max` (and finiteness).
 #[inline]
 pub fn check_dt<T: Real>(dt: T, max: T) -> Result<(), StepError<T>> {
-    if dt.is_finite() && dt > T::zero() && dt <= max {
+    // `dt·0 == 0` is the finiteness test (NaN for ±∞ and NaN): cheaper
+    // than `is_finite`'s classification on this path.
+    if dt > T::zero() && dt <= max && dt * T::zero() == T::zero() {
         Ok(())
     } else {
         Err(StepError::TimeStep { dt, max })
