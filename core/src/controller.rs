@@ -468,5 +468,9 @@ mod tests {
         assert!(check_dt(-1e-3, 0.05).is_err());
         assert!(check_dt(0.06, 0.05).is_err());
         assert!(check_dt(f64::NAN, 0.05).is_err());
+        // An unbounded max still refuses a non-finite dt.
+        assert!(check_dt(f64::INFINITY, f64::INFINITY).is_err());
+        assert!(check_dt(f64::NAN, f64::INFINITY).is_err());
+        assert!(check_dt(1e300, f64::INFINITY).is_ok());
     }
 }
