@@ -52,23 +52,40 @@ pub(crate) fn atan2_lanes<T: Real, const N: usize>(y: [T; N], x: [T; N]) -> [T; 
     for i in 0..N {
         let (ay, ax) = (y[i].abs(), x[i].abs());
         let swapped = ay > ax;
-        let (num, den) = if swapped { (ax, ay) } else { (ay, ax) };
+        let num = if swapped { ax } else { ay };
+        let den = if swapped { ay } else { ax };
         let small = num <= lit::<T>(0.4375) * den;
         let mid = num < lit::<T>(0.6875) * den;
-        let (p, q, hi, lo) = if small {
-            (num, den, zero, zero)
+        // One reduction formula for the three intervals: about c = 0, 1/2, 1,
+        // r = (num - c den) / (den + c num) (for c = 1/2 it is fdlibm's
+        // (2t - 1) / (2 + t) scaled by 1/2 in both terms, which rounds
+        // identically). Only constants are chosen, by value selects, so no
+        // branch guards any arithmetic: the interval of a varied input is a
+        // coin toss a branch predictor loses.
+        let half = lit::<T>(0.5);
+        let c = if small {
+            zero
         } else if mid {
-            (
-                num + num - den,
-                den + den + num,
-                lit(ATAN_HALF_HI),
-                lit(ATAN_HALF_LO),
-            )
+            half
         } else {
-            (num - den, den + num, lit(ATAN_ONE_HI), lit(ATAN_ONE_LO))
+            T::one()
         };
-        // den = 0 only for (0, 0): answer 0.
-        let r = if den > zero { p / q } else { zero };
+        let hi = if small {
+            zero
+        } else if mid {
+            lit(ATAN_HALF_HI)
+        } else {
+            lit(ATAN_ONE_HI)
+        };
+        let lo = if small {
+            zero
+        } else if mid {
+            lit(ATAN_HALF_LO)
+        } else {
+            lit(ATAN_ONE_LO)
+        };
+        let (p, q) = (num - c * den, den + c * num);
+        let r = p / if den > zero { q } else { T::one() };
         // x (s1 + s2) of fdlibm is x z P(z), P(z) = Σ aT[k] z^k, here by
         // Estrin's scheme (four multiplies deep instead of Horner's six).
         let z = r * r;
@@ -99,6 +116,67 @@ pub(crate) fn atan2<T: Real>(y: T, x: T) -> T {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// fdlibm's reduction as it reads in s_atan.c (a branch per interval,
+    /// `(2t - 1) / (2 + t)` about 1/2), with the same polynomial.
+    fn fdlibm_reduction(y: f64, x: f64) -> f64 {
+        let (ay, ax) = (y.abs(), x.abs());
+        let swapped = ay > ax;
+        let (num, den) = if swapped { (ax, ay) } else { (ay, ax) };
+        let (r, hi, lo) = if num <= 0.4375 * den {
+            (num / den, 0.0, 0.0)
+        } else if num < 0.6875 * den {
+            (
+                (num + num - den) / (den + den + num),
+                ATAN_HALF_HI,
+                ATAN_HALF_LO,
+            )
+        } else {
+            ((num - den) / (den + num), ATAN_ONE_HI, ATAN_ONE_LO)
+        };
+        let z = r * r;
+        let z2 = z * z;
+        let z4 = z2 * z2;
+        let pair = |k: usize| AT[k] + AT[k + 1] * z;
+        let low = (pair(0) + pair(2) * z2) + (pair(4) + pair(6) * z2) * z4;
+        let high = pair(8) + AT[10] * z2;
+        let zp = z * (low + high * (z4 * z4));
+        let mut t = hi - ((r * zp - lo) - r);
+        if swapped {
+            t = PI_2_HI - (t - PI_2_LO);
+        }
+        if x < 0.0 {
+            t = PI_HI - (t - PI_LO);
+        }
+        if y < 0.0 {
+            -t
+        } else {
+            t
+        }
+    }
+
+    #[test]
+    fn the_single_reduction_formula_rounds_as_fdlibm_s_three() {
+        // (num - den/2) / (den + num/2) is (2 num - den) / (2 den + num)
+        // halved in both terms: the same bits away from subnormals.
+        let mut state = 0x0123_4567_89ab_cdefu64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..300_000 {
+            let ang = (next() * 2.0 - 1.0) * core::f64::consts::PI;
+            let mag = 10f64.powf(next() * 12.0 - 6.0);
+            let (y, x) = (mag * libm::sin(ang), mag * libm::cos(ang));
+            assert_eq!(
+                atan2(y, x).to_bits(),
+                fdlibm_reduction(y, x).to_bits(),
+                "{y} {x}"
+            );
+        }
+    }
 
     #[test]
     fn matches_the_platform_atan2() {
