@@ -56,6 +56,11 @@ pub fn yaw_of<T: Real>(q: &UnitQuaternion<T>) -> T {
 /// Wraps an angle to `(-π, π]`.
 #[inline]
 pub fn wrap_pi<T: Real>(a: T) -> T {
+    // Already wrapped (the common case in a loop): returned as is, skipping
+    // `floor`, a soft-float call on baseline x86-64.
+    if a > -T::pi() && a <= T::pi() {
+        return a;
+    }
     let two_pi = T::two_pi();
     let mut w = a - two_pi * ((a + T::pi()) / two_pi).floor();
     if w <= -T::pi() {
@@ -96,5 +101,14 @@ mod tests {
                     < 1e-9
             );
         }
+        // Both ends of (-π, π], and angles inside returned bit for bit.
+        let pi = core::f64::consts::PI;
+        assert_eq!(wrap_pi(pi), pi);
+        assert_eq!(wrap_pi(-pi), pi);
+        assert_eq!(wrap_pi(3.0 * pi), pi);
+        for a in [0.0f64, -0.0, 1e-300, -3.1, 3.0, 2.0] {
+            assert_eq!(wrap_pi(a).to_bits(), a.to_bits());
+        }
+        assert!((wrap_pi(-3.5) - (2.0 * pi - 3.5)).abs() < 1e-15);
     }
 }
