@@ -88,6 +88,10 @@ impl<T: fmt::Display> fmt::Display for PdError<T> {
 pub struct PositionPd<T: Real> {
     kp: Matrix3<T>,
     kd: Matrix3<T>,
+    /// Both gains diagonal (every off-diagonal entry exactly zero, as in
+    /// the paper's and every preset's): eq. 9 then multiplies per axis, the
+    /// same numbers as the full products, which only add exact zeros.
+    diagonal: bool,
     mass: T,
     gravity: T,
 }
@@ -121,9 +125,12 @@ impl<T: Real> PositionPd<T> {
         let kd = Matrix3::from_fn(|i, j| config.kd[i][j]);
         spd_check("kp", &kp)?;
         spd_check("kd", &kd)?;
+        let off_diagonal_zero =
+            |k: &Matrix3<T>| (0..3).all(|i| (0..3).all(|j| i == j || k[(i, j)] == T::zero()));
         Ok(Self {
             kp,
             kd,
+            diagonal: off_diagonal_zero(&kp) && off_diagonal_zero(&kd),
             mass,
             gravity,
         })
@@ -220,7 +227,16 @@ impl<T: Real> PositionPd<T> {
     ) -> Vector3<T> {
         let e = position - desired_position;
         let e_dot = velocity - desired_velocity;
-        let mut lam = desired_acceleration * self.mass - self.kd * e_dot - self.kp * e;
+        let mut lam = if self.diagonal {
+            let (kp, kd) = (&self.kp, &self.kd);
+            Vector3::new(
+                desired_acceleration.x * self.mass - kd[(0, 0)] * e_dot.x - kp[(0, 0)] * e.x,
+                desired_acceleration.y * self.mass - kd[(1, 1)] * e_dot.y - kp[(1, 1)] * e.y,
+                desired_acceleration.z * self.mass - kd[(2, 2)] * e_dot.z - kp[(2, 2)] * e.z,
+            )
+        } else {
+            desired_acceleration * self.mass - self.kd * e_dot - self.kp * e
+        };
         lam.z += self.mass * self.gravity;
         lam
     }
@@ -260,6 +276,32 @@ mod tests {
         assert!((lam.x - (3.53 - 30.0 * 0.1)).abs() < 1e-12);
         assert!((lam.y - (-20.0 * 0.5)).abs() < 1e-12);
         assert!((lam.z - (3.53 * 9.81 + 40.0 * 0.2)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn diagonal_path_equals_the_full_products() {
+        let (p, v, pd_, vd, ad) = (
+            Vector3::new(0.3, -1.2, 2.5),
+            Vector3::new(-0.4, 0.9, 0.1),
+            Vector3::new(0.0, 0.5, 1.0),
+            Vector3::new(0.2, 0.0, -0.3),
+            Vector3::new(1.5, -0.7, 0.2),
+        );
+        let diag = pd();
+        assert!(diag.diagonal);
+        let lam = diag.thrust_vector(&p, &v, &pd_, &vd, &ad);
+        let mut full = (ad * diag.mass() - diag.kd() * (v - vd)) - diag.kp() * (p - pd_);
+        full.z += diag.mass() * diag.gravity();
+        assert_eq!(lam, full);
+        // One off-diagonal entry takes the full path, and it matters.
+        let mut c = PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]);
+        c.kp[0][1] = 5.0;
+        c.kp[1][0] = 5.0;
+        let coupled = PositionPd::new(&c, 3.53, 9.81).unwrap();
+        assert!(!coupled.diagonal);
+        let lam_c = coupled.thrust_vector(&p, &v, &pd_, &vd, &ad);
+        assert!((lam_c.x - (lam.x - 5.0 * (p - pd_).y)).abs() < 1e-12);
+        assert!((lam_c.y - (lam.y - 5.0 * (p - pd_).x)).abs() < 1e-12);
     }
 
     #[test]
