@@ -124,7 +124,7 @@ fn max_eigenvalue_sym<T: Real>(m: &Matrix3<T>) -> T {
 /// `cos(⅔ acos s)`, degree 16: its Chebyshev interpolant at 400 nodes,
 /// converted (the coefficients decay, so the monomial form is as accurate);
 /// largest error 2e-15 on a 2·10⁵-point check (unit test below).
-const COS_TWO_THIRDS_ACOS: [f64; 17] = [
+pub(crate) const COS_TWO_THIRDS_ACOS: [f64; 17] = [
     0.7660444431189786,
     0.24740906632283885,
     -0.015509188436481972,

@@ -8,10 +8,13 @@
 
 use super::geometry::{Geometry, Leg};
 use super::inverse::{check_pose, leg_angle, LegRoots, PoseTrig};
-use super::jacobian::{condition_number_with_det, constraint_derivatives, scaled_g_x};
+use super::jacobian::{infinity, is_nan};
 use super::{ArmPose, IkError};
+use crate::fast_math::atan2;
 use crate::scalar::{lit, Real};
-use nalgebra::Vector3;
+use lanes::Raw;
+
+mod lanes;
 
 /// The pose box the controllers keep the arm in.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -199,7 +202,8 @@ pub fn sample<T: Real>(geometry: &Geometry<T>, pose: &ArmPose<T>) -> Sample<T> {
     if let Err(e) = check_pose(pose) {
         return unreachable_sample([0; 3], *pose, e);
     }
-    eval(geometry, [0; 3], *pose, &PoseTrig::new(pose))
+    let raw = Raw::new(geometry, &PoseTrig::new(pose), [pose.z_e]);
+    finish(geometry, &raw, 0, [0; 3], *pose)
 }
 
 fn unreachable_sample<T: Real>(index: [usize; 3], pose: ArmPose<T>, e: IkError<T>) -> Sample<T> {
@@ -216,15 +220,66 @@ fn unreachable_sample<T: Real>(index: [usize; 3], pose: ArmPose<T>, e: IkError<T
     }
 }
 
+/// Leg `i`'s roots in lane `l` of `raw`, classified as
+/// `Geometry::legs_roots` does (the "−" root's `atan2` only where it is
+/// needed, rarely).
 #[inline]
-fn eval<T: Real>(
+fn leg_roots<T: Real, const N: usize>(
     g: &Geometry<T>,
+    raw: &Raw<T, N>,
+    l: usize,
+    i: usize,
+) -> LegRoots<T> {
+    let (rho2, disc) = (raw.rho2[i].0[l], raw.disc[i].0[l]);
+    if is_nan(disc) || disc < T::zero() {
+        // NaN only from overflow (a finite but huge pose): report an
+        // infinite ratio rather than NaN.
+        let ratio = raw.c[i].0[l].abs() / rho2.sqrt();
+        LegRoots::NoRoot {
+            ratio: if is_nan(ratio) { infinity() } else { ratio },
+        }
+    } else if rho2 == T::zero() {
+        LegRoots::Degenerate
+    } else {
+        let plus = raw.plus[i].0[l];
+        let (sm, cm) = (raw.sin_minus[i].0[l], raw.cos_minus[i].0[l]);
+        let minus_in_range = if g.in_servo_range(plus) && g.in_servo_range_sc(sm, cm, rho2) {
+            Some(atan2(sm, cm))
+        } else {
+            None
+        };
+        LegRoots::Real {
+            plus,
+            sin: raw.sin[i].0[l],
+            cos: raw.cos[i].0[l],
+            minus_in_range,
+        }
+    }
+}
+
+/// The sample of the (finite) pose in lane `l` of `raw`: the legs'
+/// classification, the first failing leg, and where every leg closes the
+/// servo margin, `det G̃_x`'s sign, the condition number and the
+/// unit-force torque.
+///
+/// (`G̃_x = G_x diag(1, 1/r, 1/r)`, so `det G̃_x = det G_x / r²` has the
+/// same sign; τ for F = e_1 (1 N along z_e) is `τ = -G_Θ G_x⁻ᵀ e_1`, and
+/// row 0 of `G_x⁻¹` is row 0 of `G̃_x⁻¹`, the first row of its adjugate
+/// over its determinant.)
+#[inline]
+fn finish<T: Real, const N: usize>(
+    g: &Geometry<T>,
+    raw: &Raw<T, N>,
+    l: usize,
     index: [usize; 3],
     pose: ArmPose<T>,
-    t: &PoseTrig<T>,
 ) -> Sample<T> {
-    let (a, b) = g.coefficients(pose.z_e, t);
-    let roots = g.legs_roots(&a, &b);
+    // Written out: `array::map`'s closure is not always inlined.
+    let roots = [
+        leg_roots(g, raw, l, 0),
+        leg_roots(g, raw, l, 1),
+        leg_roots(g, raw, l, 2),
+    ];
     let mut failure = None;
     for leg in Leg::ALL {
         if let Err(e) = leg_angle(g, leg, roots[leg.index()]) {
@@ -232,34 +287,16 @@ fn eval<T: Real>(
             break;
         }
     }
-    let mut angles = [T::zero(); 3];
-    let mut sc = [(T::zero(), T::one()); 3];
     for i in 0..3 {
-        match roots[i] {
-            LegRoots::Real { plus, sin, cos, .. } => {
-                angles[i] = plus;
-                sc[i] = (sin, cos);
-            }
-            _ => {
-                return unreachable_sample(
-                    index,
-                    pose,
-                    failure.unwrap_or(IkError::Degenerate { leg: Leg::ALL[i] }),
-                )
-            }
+        if !matches!(roots[i], LegRoots::Real { .. }) {
+            return unreachable_sample(
+                index,
+                pose,
+                failure.unwrap_or(IkError::Degenerate { leg: Leg::ALL[i] }),
+            );
         }
     }
-    let margin = g
-        .servo_margin(angles[0])
-        .min(g.servo_margin(angles[1]))
-        .min(g.servo_margin(angles[2]));
-    let (gx, gt) = constraint_derivatives(g, t, &a, &b, &sc);
-    // cond(G̃_x), G̃_x = G_x diag(1, 1/r, 1/r) (det G̃_x = det G_x / r²,
-    // same sign); τ for F = e_1 (1 N along z_e): τ = -G_Θ G_x⁻ᵀ e_1, and row
-    // 0 of G_x⁻¹ is row 0 of G̃_x⁻¹, the first row of its adjugate over its
-    // determinant.
-    let m = scaled_g_x(&gx, g.r());
-    let det = m.determinant();
+    let det = raw.det.0[l];
     let det_sign = if det > T::zero() {
         1
     } else if det < T::zero() {
@@ -267,35 +304,34 @@ fn eval<T: Real>(
     } else {
         0
     };
-    let condition = condition_number_with_det(&m, det);
-    let torque = if condition.is_finite() {
-        let inv_det = T::one() / det;
-        let row = [
-            m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)],
-            m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],
-            m[(0, 1)] * m[(1, 2)] - m[(0, 2)] * m[(1, 1)],
-        ];
-        let t = Vector3::new(gt[0] * row[0], gt[1] * row[1], gt[2] * row[2]) * inv_det;
-        Some(t.amax())
-    } else {
-        None
-    };
+    let condition = raw.condition.0[l];
     Sample {
         index,
         pose,
         reachable: failure.is_none(),
         failure,
-        servo_angles_rad: Some(angles),
-        servo_margin_rad: Some(margin),
-        unit_force_torque_nm: torque,
+        servo_angles_rad: Some([raw.plus[0].0[l], raw.plus[1].0[l], raw.plus[2].0[l]]),
+        servo_margin_rad: Some(raw.margin.0[l]),
+        unit_force_torque_nm: condition.is_finite().then_some(raw.torque.0[l]),
         det_sign,
         condition: Some(condition),
     }
 }
 
+/// Poses [`sweep`] evaluates side by side: consecutive z_e of one
+/// (θ_e, ψ_e) column.
+const LANES: usize = 2;
+
 /// Calls `visit` once for every point of `grid` (θ_e outermost, then ψ_e,
 /// then z_e innermost, so each (θ_e, ψ_e) pair's sines and cosines are
 /// computed once). Allocation-free; `grid.points()` calls.
+///
+/// The z_e points of a column are evaluated [`LANES`] at a time (module
+/// `lanes`: their dependency chains overlap) and visited in order; the last
+/// group of a column whose `nz` is not a multiple of [`LANES`] repeats its
+/// last point in the spare lanes, which are not visited. Each sample is
+/// bit-identical to [`sample`]'s for its pose but for the sines and cosines
+/// of θ_e and ψ_e, which come from `T::sin_cos` here (tested).
 pub fn sweep<T: Real, F: FnMut(&Sample<T>)>(geometry: &Geometry<T>, grid: &Grid<T>, mut visit: F) {
     for j in 0..grid.ntheta {
         let theta = grid.theta_at(j);
@@ -304,17 +340,27 @@ pub fn sweep<T: Real, F: FnMut(&Sample<T>)>(geometry: &Geometry<T>, grid: &Grid<
             let psi = grid.psi_at(i);
             let (sp, cp) = psi.sin_cos();
             let t = PoseTrig { st, ct, sp, cp };
-            for k in 0..grid.nz {
-                let pose = ArmPose {
-                    z_e: grid.z_at(k),
-                    theta_e: theta,
-                    psi_e: psi,
-                };
-                let s = match check_pose(&pose) {
-                    Ok(()) => eval(geometry, [k, j, i], pose, &t),
-                    Err(e) => unreachable_sample([k, j, i], pose, e),
-                };
-                visit(&s);
+            for k0 in (0..grid.nz).step_by(LANES) {
+                let mut zs = [T::zero(); LANES];
+                for l in 0..LANES {
+                    zs[l] = grid.z_at((k0 + l).min(grid.nz - 1));
+                }
+                let raw = Raw::new(geometry, &t, zs);
+                for l in 0..LANES.min(grid.nz - k0) {
+                    let (k, pose) = (
+                        k0 + l,
+                        ArmPose {
+                            z_e: zs[l],
+                            theta_e: theta,
+                            psi_e: psi,
+                        },
+                    );
+                    let s = match check_pose(&pose) {
+                        Ok(()) => finish(geometry, &raw, l, [k, j, i], pose),
+                        Err(e) => unreachable_sample([k, j, i], pose, e),
+                    };
+                    visit(&s);
+                }
             }
         }
     }
@@ -379,4 +425,234 @@ pub fn analyse<T: Real>(geometry: &Geometry<T>, grid: &Grid<T>) -> WorkspaceSumm
     s.crosses_singularity =
         s.det_sign_zero > 0 || (s.det_sign_positive > 0 && s.det_sign_negative > 0);
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::geometry::{GeometryConfig, Preset};
+    use super::super::jacobian::{condition_number_with_det, constraint_derivatives, scaled_g_x};
+    use super::*;
+    use nalgebra::Vector3;
+
+    /// The scalar evaluation the lanes replace (the crate's code before
+    /// them, verbatim): `Geometry::legs_roots`, then the Jacobian figures
+    /// through jacobian.rs, one pose at a time.
+    fn reference<T: Real>(
+        g: &Geometry<T>,
+        index: [usize; 3],
+        pose: ArmPose<T>,
+        t: &PoseTrig<T>,
+    ) -> Sample<T> {
+        if let Err(e) = check_pose(&pose) {
+            return unreachable_sample(index, pose, e);
+        }
+        let (a, b) = g.coefficients(pose.z_e, t);
+        let roots = g.legs_roots(&a, &b);
+        let mut failure = None;
+        for leg in Leg::ALL {
+            if let Err(e) = leg_angle(g, leg, roots[leg.index()]) {
+                failure = Some(e);
+                break;
+            }
+        }
+        let mut angles = [T::zero(); 3];
+        let mut sc = [(T::zero(), T::one()); 3];
+        for i in 0..3 {
+            match roots[i] {
+                LegRoots::Real { plus, sin, cos, .. } => {
+                    angles[i] = plus;
+                    sc[i] = (sin, cos);
+                }
+                _ => {
+                    return unreachable_sample(
+                        index,
+                        pose,
+                        failure.unwrap_or(IkError::Degenerate { leg: Leg::ALL[i] }),
+                    )
+                }
+            }
+        }
+        let margin = g
+            .servo_margin(angles[0])
+            .min(g.servo_margin(angles[1]))
+            .min(g.servo_margin(angles[2]));
+        let (gx, gt) = constraint_derivatives(g, t, &a, &b, &sc);
+        let m = scaled_g_x(&gx, g.r());
+        let det = m.determinant();
+        let det_sign = if det > T::zero() {
+            1
+        } else if det < T::zero() {
+            -1
+        } else {
+            0
+        };
+        let condition = condition_number_with_det(&m, det);
+        let torque = if condition.is_finite() {
+            let inv_det = T::one() / det;
+            let row = [
+                m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)],
+                m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],
+                m[(0, 1)] * m[(1, 2)] - m[(0, 2)] * m[(1, 1)],
+            ];
+            let t = Vector3::new(gt[0] * row[0], gt[1] * row[1], gt[2] * row[2]) * inv_det;
+            Some(t.amax())
+        } else {
+            None
+        };
+        Sample {
+            index,
+            pose,
+            reachable: failure.is_none(),
+            failure,
+            servo_angles_rad: Some(angles),
+            servo_margin_rad: Some(margin),
+            unit_force_torque_nm: torque,
+            det_sign,
+            condition: Some(condition),
+        }
+    }
+
+    /// Bit-for-bit equality of two floats (NaN equal to NaN, 0 ≠ -0).
+    fn same_f(a: f64, b: f64) -> bool {
+        a.to_bits() == b.to_bits()
+    }
+
+    fn same_opt(a: Option<f64>, b: Option<f64>) -> bool {
+        match (a, b) {
+            (Some(a), Some(b)) => same_f(a, b),
+            (None, None) => true,
+            _ => false,
+        }
+    }
+
+    /// Bit-for-bit equality of two samples, field by field.
+    fn same(a: &Sample<f64>, b: &Sample<f64>) -> bool {
+        let failure = match (a.failure, b.failure) {
+            (
+                Some(IkError::NonFinite { field, value }),
+                Some(IkError::NonFinite {
+                    field: f2,
+                    value: v2,
+                }),
+            ) => field == f2 && same_f(value, v2),
+            (x, y) => x == y,
+        };
+        let angles = match (a.servo_angles_rad, b.servo_angles_rad) {
+            (Some(x), Some(y)) => (0..3).all(|i| same_f(x[i], y[i])),
+            (None, None) => true,
+            _ => false,
+        };
+        a.index == b.index
+            && same_f(a.pose.z_e, b.pose.z_e)
+            && same_f(a.pose.theta_e, b.pose.theta_e)
+            && same_f(a.pose.psi_e, b.pose.psi_e)
+            && a.reachable == b.reachable
+            && failure
+            && angles
+            && same_opt(a.servo_margin_rad, b.servo_margin_rad)
+            && same_opt(a.unit_force_torque_nm, b.unit_force_torque_nm)
+            && a.det_sign == b.det_sign
+            && same_opt(a.condition, b.condition)
+    }
+
+    /// Sweeps `grid` and checks every sample against the reference at the
+    /// same pose (with the sweep's `T::sin_cos` trig) and `sample` against
+    /// the reference (with its own trig); returns the samples' kinds seen:
+    /// [reachable, no root, out of range, ambiguous, not finite].
+    fn check_grid(g: &Geometry<f64>, grid: &Grid<f64>) -> [usize; 5] {
+        let mut expected = [0usize; 3];
+        let mut kinds = [0usize; 5];
+        let mut visits = 0;
+        sweep(g, grid, |s| {
+            // Order: θ outermost, ψ, z innermost.
+            assert_eq!(s.index, expected, "visit {visits}");
+            let pose = grid.pose(s.index);
+            let (st, ct) = pose.theta_e.sin_cos();
+            let (sp, cp) = pose.psi_e.sin_cos();
+            let want = reference(g, s.index, pose, &PoseTrig { st, ct, sp, cp });
+            assert!(same(s, &want), "{s:?}\n{want:?}");
+            let one = sample(g, &pose);
+            let want = reference(g, [0; 3], pose, &PoseTrig::new(&pose));
+            assert!(same(&one, &want), "{one:?}\n{want:?}");
+            let kind = match s.failure {
+                None => 0,
+                Some(IkError::NoRealRoot { .. }) => 1,
+                Some(IkError::OutOfRange { .. }) => 2,
+                Some(IkError::Ambiguous { .. }) => 3,
+                Some(IkError::NonFinite { .. }) => 4,
+                Some(e) => panic!("{e:?}"),
+            };
+            kinds[kind] += 1;
+            visits += 1;
+            expected[0] += 1;
+            if expected[0] == grid.nz {
+                expected = [0, expected[1], expected[2] + 1];
+                if expected[2] == grid.npsi {
+                    expected = [0, expected[1] + 1, 0];
+                }
+            }
+        });
+        assert_eq!(visits, grid.points());
+        kinds
+    }
+
+    fn grid(nz: usize, ntheta: usize, npsi: usize, z: (f64, f64), tilt: f64) -> Grid<f64> {
+        Grid {
+            nz,
+            ntheta,
+            npsi,
+            bounds: WorkspaceBox {
+                z_min: z.0,
+                z_max: z.1,
+                tilt_max: tilt,
+            },
+        }
+    }
+
+    #[test]
+    fn lanes_match_the_scalar_evaluation_point_by_point() {
+        let g = Geometry::<f64>::preset(Preset::Default);
+        // The paper's box, odd and even nz, nz = 1 and 2, degenerate axes.
+        for (nz, nt, np) in [(9, 9, 9), (8, 5, 7), (1, 4, 3), (2, 3, 1), (3, 1, 1)] {
+            let b = WorkspaceBox::paper();
+            let kinds = check_grid(&g, &grid(nz, nt, np, (b.z_min, b.z_max), b.tilt_max));
+            assert!(kinds[0] > 0, "{nz} {nt} {np}: {kinds:?}");
+        }
+        // Beyond the legs' reach (too near and too far) and the servo range.
+        let kinds = check_grid(&g, &grid(41, 9, 9, (0.0, 0.4), 1.3));
+        assert!(kinds[..3].iter().all(|&n| n > 0), "{kinds:?}");
+        // Ambiguous poses: a servo range wide enough that both roots fit.
+        let wide = Geometry::new(GeometryConfig {
+            servo_min_rad: -2.5,
+            servo_max_rad: 2.5,
+            ..GeometryConfig::preset(Preset::Default)
+        })
+        .unwrap();
+        let kinds = check_grid(&wide, &grid(15, 7, 7, (0.05, 0.3), 1.0));
+        assert!(kinds[3] > 0 && kinds[0] > 0, "{kinds:?}");
+        // The other preset, with a det G_x sign change somewhere in its box.
+        let authors = Geometry::<f64>::preset(Preset::Authors);
+        let kinds = check_grid(&authors, &grid(11, 9, 9, (0.05, 0.3), 1.0));
+        assert!(kinds[0] > 0, "{kinds:?}");
+        // A geometry whose reachable set crosses det G_x = 0 in the box.
+        let crossing = Geometry::new(GeometryConfig {
+            r: 0.04,
+            b: 0.05,
+            l: 0.08,
+            big_l: 0.16,
+            ..GeometryConfig::preset(Preset::Default)
+        })
+        .unwrap();
+        let b = WorkspaceBox::paper();
+        let kinds = check_grid(&crossing, &grid(15, 15, 15, (b.z_min, b.z_max), b.tilt_max));
+        assert!(kinds[0] > 0, "{kinds:?}");
+        // Non-finite poses (a NaN bound makes every z_e NaN; an infinite
+        // tilt every θ_e and ψ_e).
+        let kinds = check_grid(&g, &grid(5, 3, 3, (0.13, f64::NAN), 0.5));
+        assert_eq!(kinds[4], 5 * 3 * 3, "{kinds:?}");
+        let kinds = check_grid(&g, &grid(3, 3, 2, (0.13, 0.2), f64::INFINITY));
+        assert_eq!(kinds[4], 3 * 3 * 2, "{kinds:?}");
+        // An empty grid visits nothing.
+        assert_eq!(check_grid(&g, &grid(0, 3, 3, (0.13, 0.2), 0.5)), [0; 5]);
+    }
 }
