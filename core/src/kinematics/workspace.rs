@@ -319,8 +319,10 @@ fn finish<T: Real, const N: usize>(
 }
 
 /// Poses [`sweep`] evaluates side by side: consecutive z_e of one
-/// (θ_e, ψ_e) column.
-const LANES: usize = 2;
+/// (θ_e, ψ_e) column. Four (two pairs of vector registers on baseline
+/// x86-64) measured about 10 % faster than two on the 1e6-point bench, and
+/// eight slower than four (register spills).
+const LANES: usize = 4;
 
 /// Calls `visit` once for every point of `grid` (θ_e outermost, then ψ_e,
 /// then z_e innermost, so each (θ_e, ψ_e) pair's sines and cosines are
