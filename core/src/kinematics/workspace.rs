@@ -328,12 +328,13 @@ const LANES: usize = 4;
 /// then z_e innermost, so each (θ_e, ψ_e) pair's sines and cosines are
 /// computed once). Allocation-free; `grid.points()` calls.
 ///
-/// The z_e points of a column are evaluated [`LANES`] at a time (module
-/// `lanes`: their dependency chains overlap) and visited in order; the last
-/// group of a column whose `nz` is not a multiple of [`LANES`] repeats its
-/// last point in the spare lanes, which are not visited. Each sample is
-/// bit-identical to [`sample`]'s for its pose but for the sines and cosines
-/// of θ_e and ψ_e, which come from `T::sin_cos` here (tested).
+/// The z_e points of a column are evaluated four at a time, side by side so
+/// that their dependency chains overlap, and visited in order; the last
+/// group of a column whose `nz` is not a multiple of four repeats its last
+/// point in the spare lanes, which are not visited. Each sample is
+/// bit-identical to what [`sample`] computes for its pose from the same
+/// sines and cosines of θ_e and ψ_e (here `T::sin_cos`, there the crate's
+/// inline `sin_cos`, which may differ in the last bit).
 pub fn sweep<T: Real, F: FnMut(&Sample<T>)>(geometry: &Geometry<T>, grid: &Grid<T>, mut visit: F) {
     for j in 0..grid.ntheta {
         let theta = grid.theta_at(j);
