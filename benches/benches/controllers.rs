@@ -2,9 +2,13 @@
 //! `registry::all()`, so a new controller is benched without a new bench), on
 //! seeded, varied near-hover inputs at the 100 Hz outer-loop step.
 //!
-//! `iter_batched` hands each timed call a fresh input copied out of the
-//! pre-generated set, so drawing inputs stays out of the timing; the
-//! controller itself keeps its state across calls, as in flight.
+//! Each timed call takes the next input of the pre-generated set by
+//! reference (512 of them, L2-resident; drawing one is an index increment)
+//! and its command is kept by reference and dropped at once; the
+//! controller itself keeps its state across calls, as in flight. (An
+//! earlier `iter_batched` version moved every input into the call and every
+//! command into criterion's output vector, megabytes per sample: it timed
+//! those copies too, about 250 ns on top of a paper step.)
 //!
 //! Run: `cargo bench -p apm-benches --bench controllers`; criterion writes
 //! each median to `target/criterion/controller_step/<name>/new/estimates.json`.
@@ -13,7 +17,7 @@ use apm_benches::registry::{self, BuildOptions};
 use apm_benches::seeded::Rng;
 use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint};
-use criterion::{black_box, criterion_main, BatchSize, Criterion};
+use criterion::{black_box, criterion_main, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Near-hover states and setpoints with reachable arm poses.
@@ -60,14 +64,15 @@ fn controller_step(c: &mut Criterion) {
         }
         let mut k = 0usize;
         group.bench_function(entry.name, |b| {
-            b.iter_batched(
-                || {
-                    k = (k + 1) % set.len();
-                    set[k]
-                },
-                |(m, sp)| black_box(controller.step(black_box(&m), black_box(&sp), 0.01)),
-                BatchSize::SmallInput,
-            )
+            b.iter(|| {
+                k = (k + 1) % set.len();
+                let (m, sp) = &set[k];
+                // By reference: `black_box` of the command by value (as
+                // criterion does with a routine's result) copies its
+                // ~250 bytes piecewise, a third of the measured time.
+                let command = controller.step(black_box(m), black_box(sp), 0.01);
+                black_box(&command);
+            })
         });
     }
     group.finish();

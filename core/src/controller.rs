@@ -281,6 +281,7 @@ fn check_vec<T: Real>(field: &'static str, v: &Vector3<T>) -> Result<(), StepErr
 impl<T: Real> Measurements<T> {
     /// Checks every field and returns the attitude as a unit quaternion
     /// (renormalised: the tolerance admits estimator round-off only).
+    #[inline(always)]
     pub fn validate(&self) -> Result<UnitQuaternion<T>, StepError<T>> {
         let st = &self.state;
         // Fast path: `x·0` is 0 for every finite x and NaN otherwise, so one

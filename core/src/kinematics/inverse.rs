@@ -313,6 +313,15 @@ impl<T: Real> Geometry<T> {
     /// carries, are those of [`Self::inverse_checked`] bit for bit.
     #[inline]
     pub fn inverse(&self, pose: &ArmPose<T>) -> Result<IkSolution<T>, IkError<T>> {
+        self.inverse_inline(pose)
+    }
+
+    /// [`Self::inverse`], always inlined: for the controllers' step, where
+    /// an out-of-line call would spill every live float around it (all
+    /// vector registers are caller-saved) and keep the IK's chain from
+    /// interleaving with the base's laws.
+    #[inline(always)]
+    pub(crate) fn inverse_inline(&self, pose: &ArmPose<T>) -> Result<IkSolution<T>, IkError<T>> {
         let zero = T::zero();
         // x·0 is ±0 for finite x and NaN for ±∞ or NaN: one test for all three.
         if pose.z_e * zero + pose.theta_e * zero + pose.psi_e * zero != zero {

@@ -166,7 +166,7 @@ pub fn decompose<T: Real>(
 
 /// [`decompose`] with the tilt limit's `(sin, cos)` precomputed
 /// ([`ThrustLimits::tilt_sin_cos`]).
-#[inline]
+#[inline(always)]
 pub fn decompose_with_tilt<T: Real>(
     lam: &Vector3<T>,
     yaw: T,

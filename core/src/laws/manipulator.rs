@@ -132,7 +132,7 @@ impl<T: Real> ManipulatorCommand<T> {
     /// A pose equal to the last commanded one reuses its angles (they are its
     /// IK: a held output keeps the last *reachable* pose), so a steady arm
     /// costs no IK.
-    #[inline]
+    #[inline(always)]
     pub fn command(&self, desired: Option<&ArmPose<T>>) -> ArmOutput<T> {
         let pose = desired.copied().unwrap_or(self.default_pose);
         if pose == self.last_pose {
@@ -143,7 +143,7 @@ impl<T: Real> ManipulatorCommand<T> {
                 tip_manipulator: self.last_tip,
             };
         }
-        match self.geometry.inverse(&pose) {
+        match self.geometry.inverse_inline(&pose) {
             Ok(sol) => ArmOutput {
                 pose,
                 servo_angles_rad: sol.servo_angles_rad,

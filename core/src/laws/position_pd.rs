@@ -216,7 +216,7 @@ impl<T: Real> PositionPd<T> {
     }
 
     /// Eq. 9: `Λ = m a_d + m g e3 - K_d (v - v_d) - K_p (p - p_d)`, world, N.
-    #[inline]
+    #[inline(always)]
     pub fn thrust_vector(
         &self,
         position: &Vector3<T>,
