@@ -47,6 +47,9 @@ pub struct ClarabelSettings {
     /// (1e-8) it corrects for is far below what the crate's polish then
     /// makes exact; measured, the iterations, the active sets and every
     /// test are unchanged without it, at a fifth fewer instructions.
+    /// Optional in a config file (configs written before it existed load),
+    /// like every field added since.
+    #[serde(default = "defaults::clarabel_iterative_refinement")]
     pub iterative_refinement: bool,
 }
 
@@ -86,6 +89,7 @@ pub struct OsqpSettings {
     /// on (`OsqpBackend::resolve_polished`), before falling back or passing
     /// the ADMM point on. On by default: without it a few adversarial
     /// solves in a thousand miss the verify tolerance at eps = 1e-5.
+    #[serde(default = "defaults::osqp_polish_retry")]
     pub polish_retry: bool,
     /// Initial ADMM step ρ.
     pub rho: f64,
@@ -98,10 +102,13 @@ pub struct OsqpSettings {
     /// Iterations between adaptations of ρ (>= 1; a fixed interval: OSQP's
     /// own default adapts on a share of the measured set-up time, which
     /// makes solves depend on the clock).
+    #[serde(default = "defaults::osqp_adaptive_rho_interval")]
     pub adaptive_rho_interval: u32,
     /// Ruiz equilibration iterations (0: off).
+    #[serde(default = "defaults::osqp_scaling")]
     pub scaling: u32,
     /// ADMM relaxation α in (0, 2).
+    #[serde(default = "defaults::osqp_alpha")]
     pub alpha: f64,
     /// Start an arm solve that has only the pose rows (every other arm
     /// group dropped, `crate::program` "Reduction") from
@@ -112,7 +119,33 @@ pub struct OsqpSettings {
     /// with servo, closure or torque rows start from the previous solution
     /// (in the closed loop it is the better start when a load binds: the
     /// clamped start there took several times the iterations).
+    #[serde(default = "defaults::osqp_clamped_start")]
     pub clamped_start: bool,
+}
+
+/// Defaults of the settings fields added after configs were first written
+/// (a missing field takes its [`Default`] value).
+mod defaults {
+    use super::{ClarabelSettings, OsqpSettings};
+
+    pub fn clarabel_iterative_refinement() -> bool {
+        ClarabelSettings::default().iterative_refinement
+    }
+    pub fn osqp_polish_retry() -> bool {
+        OsqpSettings::default().polish_retry
+    }
+    pub fn osqp_adaptive_rho_interval() -> u32 {
+        OsqpSettings::default().adaptive_rho_interval
+    }
+    pub fn osqp_scaling() -> u32 {
+        OsqpSettings::default().scaling
+    }
+    pub fn osqp_alpha() -> f64 {
+        OsqpSettings::default().alpha
+    }
+    pub fn osqp_clamped_start() -> bool {
+        OsqpSettings::default().clamped_start
+    }
 }
 
 impl Default for OsqpSettings {

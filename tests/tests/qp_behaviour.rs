@@ -287,6 +287,32 @@ fn the_registry_builds_both_and_round_trips_their_toml() {
             .unwrap();
         let parsed: QpConfig = toml::from_str(&stiff.config_toml).unwrap();
         assert_eq!(parsed.paper.manipulator.torque_cap_nm, [0.28; 3]);
+        // A config written before the solver settings gained their newer
+        // fields still loads, with those fields at their defaults.
+        let older: String = built
+            .config_toml
+            .lines()
+            .filter(|l| {
+                ![
+                    "iterative_refinement",
+                    "polish_retry",
+                    "adaptive_rho_interval",
+                    "scaling",
+                    "alpha",
+                    "clamped_start",
+                ]
+                .iter()
+                .any(|k| l.trim_start().starts_with(&format!("{k} =")))
+            })
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert!(
+            older.len() < built.config_toml.len(),
+            "no field was removed"
+        );
+        let from_older: QpConfig = toml::from_str(&older).unwrap();
+        let current: QpConfig = toml::from_str(&built.config_toml).unwrap();
+        assert_eq!(from_older, current);
         // Unknown fields are refused.
         let bad = built.config_toml.replace("always_solve", "always_solved");
         assert!(entry
