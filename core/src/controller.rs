@@ -9,7 +9,7 @@
 //! step ended (nominal, saturated, constrained, fallback) is a [`Status`].
 
 use crate::kinematics::ArmPose;
-use crate::scalar::{lit, Real};
+use crate::scalar::{all_finite, finite_probe, lit, Real};
 use core::fmt;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
@@ -71,18 +71,16 @@ impl<T: Real> Setpoint<T> {
     /// Rejects any non-finite entry (for controllers that, unlike PX4's,
     /// give NaN no meaning).
     pub fn check_finite(&self) -> Result<(), StepError<T>> {
-        // One branch for the common case (see [`Measurements::validate`]);
-        // only a bad setpoint walks the fields to name the culprit.
-        let z = T::zero();
-        let probe3 = |v: &Vector3<T>| v.x * z + v.y * z + v.z * z;
-        let mut probe = probe3(&self.position_world)
-            + probe3(&self.velocity_world)
-            + probe3(&self.acceleration_world)
-            + self.yaw * z;
+        // One branch for the common case; only a bad setpoint walks the
+        // fields to name the culprit.
+        let mut probe = finite_probe(self.position_world.as_slice())
+            + finite_probe(self.velocity_world.as_slice())
+            + finite_probe(self.acceleration_world.as_slice())
+            + finite_probe(&[self.yaw]);
         if let Some(ee) = &self.ee_desired {
-            probe += ee.z_e * z + ee.theta_e * z + ee.psi_e * z;
+            probe += finite_probe(&[ee.z_e, ee.theta_e, ee.psi_e]);
         }
-        if probe == z {
+        if probe == T::zero() {
             return Ok(());
         }
         self.first_non_finite()
@@ -284,25 +282,15 @@ impl<T: Real> Measurements<T> {
     #[inline(always)]
     pub fn validate(&self) -> Result<UnitQuaternion<T>, StepError<T>> {
         let st = &self.state;
-        // Fast path: `x·0` is 0 for every finite x and NaN otherwise, so one
-        // branch on the sum clears all sixteen fields (and the servo
-        // torques); only a bad frame walks the fields to name the culprit.
-        let mut probe = T::zero();
-        for v in [
-            &st.position_world,
-            &st.velocity_world,
-            &st.angular_velocity_body,
-            &self.specific_force_body,
-        ] {
-            probe += v.x * T::zero() + v.y * T::zero() + v.z * T::zero();
-        }
-        for &x in st.attitude.coords.iter() {
-            probe += x * T::zero();
-        }
+        // One branch clears all sixteen fields (and the servo torques); only
+        // a bad frame walks the fields to name the culprit.
+        let mut probe = finite_probe(st.position_world.as_slice())
+            + finite_probe(st.velocity_world.as_slice())
+            + finite_probe(st.angular_velocity_body.as_slice())
+            + finite_probe(self.specific_force_body.as_slice())
+            + finite_probe(st.attitude.coords.as_slice());
         if let Some(t) = &self.servo_torques_nm {
-            for &x in t {
-                probe += x * T::zero();
-            }
+            probe += finite_probe(t);
         }
         if probe != T::zero() {
             return Err(self.first_non_finite());
@@ -368,9 +356,9 @@ impl<T: Real> Measurements<T> {
 /// Checks `0 < dt <= max` (and finiteness).
 #[inline]
 pub fn check_dt<T: Real>(dt: T, max: T) -> Result<(), StepError<T>> {
-    // `dt·0 == 0` is the finiteness test (NaN for ±∞ and NaN): cheaper
-    // than `is_finite`'s classification on this path.
-    if dt > T::zero() && dt <= max && dt * T::zero() == T::zero() {
+    // `all_finite` rather than `is_finite`, whose classification costs
+    // more on this path.
+    if dt > T::zero() && dt <= max && all_finite(&[dt]) {
         Ok(())
     } else {
         Err(StepError::TimeStep { dt, max })

@@ -32,7 +32,7 @@ use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
 use crate::laws::second_order::{SecondOrderError, SecondOrderOutput, SecondOrderParams};
 use crate::laws::shaping::{ShapingError, StateShaping};
 use crate::rotation::yaw_of;
-use crate::scalar::{lit, Real};
+use crate::scalar::{finite_probe, lit, Real};
 use core::fmt;
 use nalgebra::{Matrix3, Vector3};
 
@@ -481,10 +481,10 @@ impl<T: Real> PaperController<T> {
         .ok_or(StepError::NonFiniteOutput {
             field: "thrust_vector",
         })?;
-        // One branch for all six entries: x·0 is NaN unless x is finite.
-        let (r, f) = (&plan.reference.position_world, &plan.force_estimate_world);
-        let z = T::zero();
-        if (r.x * z + r.y * z + r.z * z) + (f.x * z + f.y * z + f.z * z) != z {
+        // One branch for all six entries.
+        let probe = finite_probe(plan.reference.position_world.as_slice())
+            + finite_probe(plan.force_estimate_world.as_slice());
+        if probe != T::zero() {
             return Err(StepError::NonFiniteOutput { field: "reference" });
         }
         if arm.pose != self.arm.last_pose() {

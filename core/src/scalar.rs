@@ -14,8 +14,41 @@ pub fn lit<T: Real>(x: f64) -> T {
     nalgebra::convert(x)
 }
 
-/// Whether every entry of a slice is finite.
-#[inline]
+/// `Σ x·0` over `values`: ±0 when every entry is finite, NaN otherwise
+/// (`x·0` is NaN for ±∞ and NaN). Probes of several groups add up, so one
+/// branch on their total clears them all; only a bad input then needs to
+/// walk its fields to name the culprit.
+#[inline(always)]
+pub fn finite_probe<T: Real>(values: &[T]) -> T {
+    let zero = T::zero();
+    let mut probe = zero;
+    for &v in values {
+        probe += v * zero;
+    }
+    probe
+}
+
+/// Whether every entry of a slice is finite, in one branch
+/// ([`finite_probe`] is zero).
+#[inline(always)]
 pub fn all_finite<T: Real>(values: &[T]) -> bool {
-    values.iter().all(|v| v.is_finite())
+    finite_probe(values) == T::zero()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_probe_is_zero_exactly_when_every_entry_is_finite() {
+        assert!(all_finite::<f64>(&[]));
+        assert!(all_finite(&[0.0, -0.0, 1e-300, -f64::MAX, f64::MAX, 3.5]));
+        assert!(all_finite(&[f32::MAX, -1.0f32]));
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert!(!all_finite(&[1.0, bad, 2.0]), "{bad}");
+            assert!(finite_probe(&[bad]).is_nan());
+            // Groups add up: one bad entry anywhere spoils the total.
+            assert!(finite_probe(&[1.0, 2.0]) + finite_probe(&[bad]) != 0.0);
+        }
+    }
 }

@@ -47,7 +47,7 @@ use super::geometry::{Geometry, Leg};
 use super::jacobian::{infinity, is_nan};
 use super::ArmPose;
 use crate::fast_math::{atan2, atan2_lanes, sin_cos};
-use crate::scalar::Real;
+use crate::scalar::{all_finite, Real};
 use core::fmt;
 use nalgebra::Vector3;
 
@@ -323,8 +323,7 @@ impl<T: Real> Geometry<T> {
     #[inline(always)]
     pub(crate) fn inverse_inline(&self, pose: &ArmPose<T>) -> Result<IkSolution<T>, IkError<T>> {
         let zero = T::zero();
-        // x·0 is ±0 for finite x and NaN for ±∞ or NaN: one test for all three.
-        if pose.z_e * zero + pose.theta_e * zero + pose.psi_e * zero != zero {
+        if !all_finite(&[pose.z_e, pose.theta_e, pose.psi_e]) {
             return self.inverse_checked(pose);
         }
         let t = PoseTrig::new(pose);
