@@ -1,0 +1,11 @@
+//! # apm-adapters
+//!
+//! The way off the bench: what connects an [`apm_core::Controller`]'s
+//! [`apm_core::Command`] to an autopilot and to the arm's servos. `apm-core`
+//! keeps no I/O; everything here is `std`.
+//!
+//! | module | talks to |
+//! | --- | --- |
+//! | [`arm`] | the seam between a controller's arm command and a servo bus |
+
+pub mod arm;
