@@ -4,15 +4,15 @@
 //! paper controller's.
 
 use apm_core::controller::ActiveSet;
-use apm_core::kinematics::ArmPose;
 use apm_core::laws::decomposition::{decompose, Decomposed, ThrustLimits, ThrustLimitsError};
 use apm_core::laws::manipulator::{
     ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
     STIFF_TORQUE_CAP_NM,
 };
 use apm_core::laws::position_pd::PdError;
+use apm_core::safety::{CommandLimits, InputLimits, InputLimitsError};
 use apm_core::scalar::{lit, Real};
-use apm_core::{Command, Setpoint, Status, StepError};
+use apm_core::{Setpoint, Status, StepError};
 use core::fmt;
 use nalgebra::Vector3;
 
@@ -53,6 +53,8 @@ pub enum ConfigError<T> {
     PositionPd(PdError<T>),
     /// The arm.
     Manipulator(ManipulatorError<T>),
+    /// The input envelope.
+    InputLimits(InputLimitsError<T>),
     /// Contact-detection thresholds: need `0 <= off < on < set force`.
     Hysteresis {
         /// Leave-contact threshold, N.
@@ -89,6 +91,7 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for ConfigError<T> {
             ConfigError::Thrust(e) => write!(f, "thrust: {e}"),
             ConfigError::PositionPd(e) => write!(f, "position_pd: {e}"),
             ConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
+            ConfigError::InputLimits(e) => write!(f, "{e}"),
             ConfigError::Hysteresis { off, on, set_force } => write!(
                 f,
                 "need 0 <= contact_off_n ({off}) < contact_on_n ({on}) < set_force_n ({set_force})"
@@ -141,6 +144,7 @@ pub(crate) fn validate_vehicle<T: Real>(
     nominal_dt_s: T,
     max_dt_s: T,
     thrust: &ThrustLimits<T>,
+    input_limits: &InputLimits<T>,
 ) -> Result<(), ConfigError<T>> {
     positive("mass_kg", mass_kg)?;
     positive("gravity_mps2", gravity_mps2)?;
@@ -150,6 +154,9 @@ pub(crate) fn validate_vehicle<T: Real>(
             max: max_dt_s,
         });
     }
+    input_limits
+        .validate(nominal_dt_s)
+        .map_err(ConfigError::InputLimits)?;
     thrust.validate().map_err(ConfigError::Thrust)
 }
 
@@ -249,47 +256,13 @@ pub(crate) fn arm_output<T: Real>(arm: &ManipulatorCommand<T>, sp: &Setpoint<T>)
     arm.command(sp.ee_desired.as_ref())
 }
 
-fn finite3<T: Real>(v: &Vector3<T>) -> bool {
-    v.iter().all(|x| x.is_finite())
-}
-
-fn finite_pose<T: Real>(p: &ArmPose<T>) -> bool {
-    p.z_e.is_finite() && p.theta_e.is_finite() && p.psi_e.is_finite()
-}
-
-/// Every field of a command finite, else the first that is not (the step then
-/// commits nothing).
-pub(crate) fn check_command<T: Real>(c: &Command<T>) -> Result<(), StepError<T>> {
-    let checks: [(&'static str, bool); 10] = [
-        ("thrust_n", c.thrust_n.is_finite()),
-        ("attitude_rpy", c.attitude_rpy.iter().all(|x| x.is_finite())),
-        ("thrust_vector_world", finite3(&c.thrust_vector_world)),
-        (
-            "reference_position_world",
-            finite3(&c.reference_position_world),
-        ),
-        (
-            "reference_velocity_world",
-            finite3(&c.reference_velocity_world),
-        ),
-        ("reference_yaw", c.reference_yaw.is_finite()),
-        ("force_estimate_world", finite3(&c.force_estimate_world)),
-        ("torque_estimate_world", finite3(&c.torque_estimate_world)),
-        ("arm_pose", finite_pose(&c.arm_pose)),
-        (
-            "servo_angles_rad",
-            c.servo_angles_rad
-                .iter()
-                .chain(c.torque_caps_nm.iter())
-                .all(|x| x.is_finite()),
-        ),
-    ];
-    for (field, ok) in checks {
-        if !ok {
-            return Err(StepError::NonFiniteOutput { field });
-        }
-    }
-    Ok(())
+/// The range every command of a baseline lies in: its thrust limits and its
+/// arm's servo range ([`CommandLimits::check`] holds each command to it).
+pub(crate) fn command_limits<T: Real>(
+    thrust: &ThrustLimits<T>,
+    arm: &ManipulatorCommand<T>,
+) -> CommandLimits<T> {
+    CommandLimits::new(*thrust, arm.geometry().servo_range_rad())
 }
 
 /// Spectral radius of a real 2×2 matrix `[[a, b], [c, d]]`.

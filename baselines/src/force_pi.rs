@@ -48,15 +48,15 @@
 //! no force controller).
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_command, decompose_or_err, in_range, positive,
+    arm, arm_caps, arm_output, command_limits, decompose_or_err, in_range, positive,
     spectral_radius_2x2, status, validate_vehicle, ConfigError,
 };
-use apm_core::controller::check_dt;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::force_estimator::{contact_torque, ForceEstimator};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::laws::position_pd::{PositionPd, PositionPdConfig};
 use apm_core::paper::PaperConfig;
+use apm_core::safety::{CommandLimits, InputLimits};
 use apm_core::scalar::{lit, Real};
 use apm_core::{Command, Controller, Measurements, Setpoint, StepError};
 use nalgebra::Vector3;
@@ -72,8 +72,13 @@ pub struct ForcePiConfig<T: Real> {
     pub gravity_mps2: T,
     /// The outer-loop step the gains are checked at, s.
     pub nominal_dt_s: T,
-    /// The largest step accepted, s.
+    /// The largest step accepted, s (the smallest is
+    /// `input_limits.min_dt_s`).
     pub max_dt_s: T,
+    /// The envelope of accepted input (`apm_core::safety`), the paper
+    /// controller's by default; defaults when missing from a config.
+    #[serde(default)]
+    pub input_limits: InputLimits<T>,
     /// Eq. 9 gains `K_p`, `K_d` (approach, and tangential in contact).
     pub position_pd: PositionPdConfig<T>,
     /// Limits of the decomposition's safe output.
@@ -110,6 +115,7 @@ impl<T: Real> Default for ForcePiConfig<T> {
             gravity_mps2: paper.gravity_mps2,
             nominal_dt_s: paper.nominal_dt_s,
             max_dt_s: paper.max_dt_s,
+            input_limits: paper.input_limits,
             position_pd: paper.position_pd,
             thrust: paper.thrust,
             force_estimator_alpha: paper.force_estimator_alpha,
@@ -149,6 +155,7 @@ struct ForceState<T: Real> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ForcePi<T: Real> {
     config: ForcePiConfig<T>,
+    limits: CommandLimits<T>,
     pd: PositionPd<T>,
     normal: Vector3<T>,
     initial: ForceState<T>,
@@ -166,6 +173,7 @@ impl<T: Real> ForcePi<T> {
             c.nominal_dt_s,
             c.max_dt_s,
             &c.thrust,
+            &c.input_limits,
         )?;
         let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2)
             .map_err(ConfigError::PositionPd)?;
@@ -221,6 +229,7 @@ impl<T: Real> ForcePi<T> {
             arm: arm(&c.manipulator)?,
         };
         Ok(Self {
+            limits: command_limits(&config.thrust, &state.arm),
             config,
             pd,
             normal,
@@ -263,9 +272,7 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
-        check_dt(dt, c.max_dt_s)?;
-        let q = m.validate()?;
-        sp.check_finite()?;
+        let q = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
         let mut next = self.state;
         let r = q.to_rotation_matrix().into_inner();
         let n = self.normal;
@@ -350,7 +357,7 @@ impl<T: Real> Controller<T> for ForcePi<T> {
             servo_angles_rad: arm_out.servo_angles_rad,
             torque_caps_nm: next.arm.torque_caps_nm(),
         };
-        check_command(&cmd)?;
+        self.limits.check(&cmd)?;
         if !next.integral_n.is_finite() {
             return Err(StepError::NonFiniteOutput {
                 field: "force integral",
@@ -362,6 +369,10 @@ impl<T: Real> Controller<T> for ForcePi<T> {
 
     fn reset(&mut self) {
         self.state = self.initial;
+    }
+
+    fn command_limits(&self) -> CommandLimits<T> {
+        self.limits
     }
 }
 

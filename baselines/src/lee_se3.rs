@@ -51,15 +51,16 @@
 //! `J = diag(0.030, 0.060, 0.085)` kg·m².
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_command, positive, safe_limit, spectral_radius_2x2, status,
+    arm, arm_caps, arm_output, command_limits, positive, safe_limit, spectral_radius_2x2, status,
     validate_vehicle, ConfigError,
 };
-use apm_core::controller::{check_dt, ActiveSet};
+use apm_core::controller::ActiveSet;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::laws::position_pd::{PositionPd, PositionPdConfig};
 use apm_core::paper::PaperConfig;
 use apm_core::rotation::to_rpy;
+use apm_core::safety::{CommandLimits, InputLimits};
 use apm_core::scalar::{lit, Real};
 use apm_core::{Command, Controller, Measurements, Setpoint, StepError};
 use nalgebra::{Matrix3, Vector3};
@@ -78,8 +79,13 @@ pub struct LeeSe3Config<T: Real> {
     pub gravity_mps2: T,
     /// The outer-loop step the gains are checked at, s.
     pub nominal_dt_s: T,
-    /// The largest step accepted, s.
+    /// The largest step accepted, s (the smallest is
+    /// `input_limits.min_dt_s`).
     pub max_dt_s: T,
+    /// The envelope of accepted input (`apm_core::safety`), the paper
+    /// controller's by default; defaults when missing from a config.
+    #[serde(default)]
+    pub input_limits: InputLimits<T>,
     /// `k_x` (as `kp`, N/m) and `k_v` (as `kd`, N·s/m), symmetric positive
     /// definite, sampled-stable at `nominal_dt_s`.
     pub position_pd: PositionPdConfig<T>,
@@ -105,6 +111,7 @@ impl<T: Real> Default for LeeSe3Config<T> {
             gravity_mps2: paper.gravity_mps2,
             nominal_dt_s: paper.nominal_dt_s,
             max_dt_s: paper.max_dt_s,
+            input_limits: paper.input_limits,
             position_pd: paper.position_pd,
             attitude_gain: j.map(|x| x * lit(100.0)),
             rate_gain: j.map(|x| x * lit(20.0)),
@@ -152,6 +159,7 @@ struct LeeState<T: Real> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LeeSe3<T: Real> {
     config: LeeSe3Config<T>,
+    limits: CommandLimits<T>,
     pd: PositionPd<T>,
     initial: LeeState<T>,
     state: LeeState<T>,
@@ -193,6 +201,7 @@ impl<T: Real> LeeSe3<T> {
             c.nominal_dt_s,
             c.max_dt_s,
             &c.thrust,
+            &c.input_limits,
         )?;
         let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2)
             .map_err(ConfigError::PositionPd)?;
@@ -224,6 +233,7 @@ impl<T: Real> LeeSe3<T> {
             arm: arm(&c.manipulator)?,
         };
         Ok(Self {
+            limits: command_limits(&config.thrust, &state.arm),
             config,
             pd,
             initial: state,
@@ -250,9 +260,7 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
-        check_dt(dt, c.max_dt_s)?;
-        let q = m.validate()?;
-        sp.check_finite()?;
+        let q = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
         let mut next = self.state;
         let r = q.to_rotation_matrix().into_inner();
 
@@ -324,7 +332,7 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
             servo_angles_rad: arm_out.servo_angles_rad,
             torque_caps_nm: next.arm.torque_caps_nm(),
         };
-        check_command(&cmd)?;
+        self.limits.check(&cmd)?;
         if !(moment.iter().all(|x| x.is_finite()) && omega_d.iter().all(|x| x.is_finite())) {
             return Err(StepError::NonFiniteOutput {
                 field: "moment_body",
@@ -336,6 +344,10 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
 
     fn reset(&mut self) {
         self.state = self.initial;
+    }
+
+    fn command_limits(&self) -> CommandLimits<T> {
+        self.limits
     }
 }
 

@@ -70,14 +70,15 @@
 //! `MPC_THR_XY_MARG` = 0.3 of full thrust, `0.3 λ_max`.
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_arm_setpoint, check_command, decompose_or_err, in_range,
+    arm, arm_caps, arm_output, check_arm_setpoint, command_limits, decompose_or_err, in_range,
     positive, status, validate_vehicle, ConfigError,
 };
-use apm_core::controller::{check_dt, ActiveSet};
+use apm_core::controller::ActiveSet;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::paper::PaperConfig;
 use apm_core::rotation::yaw_of;
+use apm_core::safety::{CommandLimits, InputLimits};
 use apm_core::scalar::{lit, Real};
 use apm_core::{Command, Controller, Measurements, Setpoint, StepError};
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -93,8 +94,13 @@ pub struct Px4CascadeConfig<T: Real> {
     pub gravity_mps2: T,
     /// The outer-loop step the gains are checked at, s.
     pub nominal_dt_s: T,
-    /// The largest step accepted, s.
+    /// The largest step accepted, s (the smallest is
+    /// `input_limits.min_dt_s`).
     pub max_dt_s: T,
+    /// The envelope of accepted input (`apm_core::safety`), the paper
+    /// controller's by default; defaults when missing from a config.
+    #[serde(default)]
+    pub input_limits: InputLimits<T>,
     /// Position P gain per axis (x, y, z), 1/s (`MPC_XY_P`, `MPC_Z_P`);
     /// positive, and `position_p · nominal_dt_s <= 1`.
     pub position_p: [T; 3],
@@ -134,6 +140,7 @@ impl<T: Real> Default for Px4CascadeConfig<T> {
             gravity_mps2: paper.gravity_mps2,
             nominal_dt_s: paper.nominal_dt_s,
             max_dt_s: paper.max_dt_s,
+            input_limits: paper.input_limits,
             position_p: [l(1.5), l(1.5), l(1.75)],
             velocity_p: [l(4.5), l(4.5), l(5.7)],
             velocity_i: [l(1.0), l(1.0), l(2.0)],
@@ -163,6 +170,7 @@ impl<T: Real> Px4CascadeConfig<T> {
             self.nominal_dt_s,
             self.max_dt_s,
             &self.thrust,
+            &self.input_limits,
         )?;
         let max_gain = T::one() / self.nominal_dt_s;
         for i in 0..3 {
@@ -213,6 +221,7 @@ pub struct Px4State<T: Real> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Px4Cascade<T: Real> {
     config: Px4CascadeConfig<T>,
+    limits: CommandLimits<T>,
     initial: Px4State<T>,
     state: Px4State<T>,
 }
@@ -228,6 +237,7 @@ impl<T: Real> Px4Cascade<T> {
         };
         Ok(Self {
             config,
+            limits: command_limits(&config.thrust, &state.arm),
             initial: state,
             state,
         })
@@ -466,9 +476,13 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
-        check_dt(dt, c.max_dt_s)?;
+        // The shared envelope (apm_core::safety); only the setpoint's
+        // finiteness is PX4's own: NaN means "not controlled".
+        c.input_limits.check_dt(dt, c.max_dt_s)?;
         let q = m.validate()?;
+        c.input_limits.check_measurements(m)?;
         check_setpoint(sp)?;
+        c.input_limits.check_setpoint(sp)?;
         let mut next = self.state;
         let rotation = q.to_rotation_matrix().into_inner();
         let g = c.gravity_mps2;
@@ -582,7 +596,7 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
             servo_angles_rad: arm_out.servo_angles_rad,
             torque_caps_nm: next.arm.torque_caps_nm(),
         };
-        check_command(&cmd)?;
+        self.limits.check(&cmd)?;
         if !next.integral_mps2.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput {
                 field: "velocity integral",
@@ -594,6 +608,10 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
 
     fn reset(&mut self) {
         self.state = self.initial;
+    }
+
+    fn command_limits(&self) -> CommandLimits<T> {
+        self.limits
     }
 }
 
@@ -656,6 +674,19 @@ mod tests {
                 tilt_of(&lam)
             );
             let mut c = ctrl();
+            let limit = cfg.input_limits.max_acceleration_mps2;
+            if a.amax() > limit {
+                // Beyond the envelope the step refuses the request.
+                assert!(matches!(
+                    c.step(&m, &accel_only(a), 0.01),
+                    Err(StepError::OutOfRange {
+                        field: "setpoint.acceleration_world",
+                        ..
+                    })
+                ));
+                assert_eq!(c, ctrl());
+                continue;
+            }
             let cmd = c.step(&m, &accel_only(a), 0.01).unwrap();
             let lam = cmd.thrust_vector_world;
             assert!(
@@ -711,7 +742,7 @@ mod tests {
 
         // Small horizontal request (below the margin): it is kept whole and
         // vertical takes the rest of λ_max.
-        let a = Vector3::new(0.4, 0.0, 60.0);
+        let a = Vector3::new(0.4, 0.0, 45.0);
         let (raw, _) = thrust_from_acceleration(&a, cfg.mass_kg, 9.81, &cfg.thrust);
         assert!(raw.xy().norm() < margin && raw.norm() > max);
         let mut c = ctrl();

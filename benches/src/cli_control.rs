@@ -148,7 +148,27 @@ impl Frame {
     }
 }
 
-/// The JSON object of one command (README).
+/// The JSON line of one step's result: the command, or a `rejected` line.
+/// A command with a non-finite field is never printed (serde_json would print
+/// a NaN as `null`): it becomes a `rejected` line naming the field. Every
+/// registered controller already refuses such a command itself
+/// (`apm_core::safety`); this is the writer's own guarantee.
+pub fn reply_json(result: Result<Command<f64>, apm_core::StepError<f64>>) -> serde_json::Value {
+    match result {
+        Ok(cmd) => match apm_core::safety::first_non_finite_field(&cmd) {
+            None => command_json(&cmd),
+            Some(field) => serde_json::json!({
+                "status": "rejected",
+                "error": format!("computed {field} is not finite"),
+                "field": field,
+            }),
+        },
+        Err(e) => serde_json::json!({"status": "rejected", "error": e.to_string()}),
+    }
+}
+
+/// The JSON object of one command (README); see [`reply_json`] for the
+/// line `apm step` prints.
 pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
     let v = |x: &Vector3<f64>| [x.x, x.y, x.z];
     let active: Vec<&str> = apm_core::controller::ActiveSet::NAMES
@@ -192,10 +212,7 @@ pub fn step(
             Err(e) => serde_json::json!({"status": "rejected", "error": format!("bad frame: {e}")}),
             Ok(frame) => {
                 let (m, sp) = frame.split();
-                match controller.step(&m, &sp, frame.dt) {
-                    Ok(cmd) => command_json(&cmd),
-                    Err(e) => serde_json::json!({"status": "rejected", "error": e.to_string()}),
-                }
+                reply_json(controller.step(&m, &sp, frame.dt))
             }
         };
         writeln!(out, "{reply}")?;

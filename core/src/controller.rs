@@ -224,12 +224,25 @@ pub enum StepError<T> {
         /// The offending value.
         value: T,
     },
-    /// The time step is not in `(0, max]`.
+    /// The time step is not in `[min, max]` (so a subnormal, zero,
+    /// negative or non-finite one is refused).
     TimeStep {
         /// The offending time step, s.
         dt: T,
-        /// The configured bound, s.
+        /// The configured lower bound, s.
+        min: T,
+        /// The configured upper bound, s.
         max: T,
+    },
+    /// A finite input outside the physical envelope
+    /// ([`crate::safety::InputLimits`]).
+    OutOfRange {
+        /// Which field.
+        field: &'static str,
+        /// The offending value.
+        value: T,
+        /// The bound on its magnitude.
+        limit: T,
     },
     /// The attitude quaternion is not unit.
     NonUnitQuaternion {
@@ -242,17 +255,36 @@ pub enum StepError<T> {
         /// Which output.
         field: &'static str,
     },
+    /// The computed command is finite but outside its physical range
+    /// ([`crate::safety::CommandLimits::check`]): a defect the output stage
+    /// caught; nothing was committed.
+    UnsafeOutput {
+        /// Which output.
+        field: &'static str,
+        /// Its value (for a tilt, the tilt in rad; for a norm, the norm).
+        value: T,
+    },
 }
 
 impl<T: fmt::Display> fmt::Display for StepError<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             StepError::NonFinite { field, value } => write!(f, "{field} is not finite ({value})"),
-            StepError::TimeStep { dt, max } => write!(f, "time step {dt} s is not in (0, {max}] s"),
+            StepError::TimeStep { dt, min, max } => {
+                write!(f, "time step {dt} s is not in [{min}, {max}] s")
+            }
+            StepError::OutOfRange {
+                field,
+                value,
+                limit,
+            } => write!(f, "{field} = {value} is outside its range (|x| <= {limit})"),
             StepError::NonUnitQuaternion { norm } => {
                 write!(f, "attitude quaternion has norm {norm}, not 1")
             }
             StepError::NonFiniteOutput { field } => write!(f, "computed {field} is not finite"),
+            StepError::UnsafeOutput { field, value } => {
+                write!(f, "computed {field} = {value} is outside its safe range")
+            }
         }
     }
 }
@@ -353,15 +385,16 @@ impl<T: Real> Measurements<T> {
     }
 }
 
-/// Checks `0 < dt <= max` (and finiteness).
+/// Checks `min <= dt <= max` (and finiteness; `min` must be positive, as
+/// [`crate::safety::InputLimits::validate`] makes it).
 #[inline]
-pub fn check_dt<T: Real>(dt: T, max: T) -> Result<(), StepError<T>> {
+pub fn check_dt<T: Real>(dt: T, min: T, max: T) -> Result<(), StepError<T>> {
     // `all_finite` rather than `is_finite`, whose classification costs
     // more on this path.
-    if dt > T::zero() && dt <= max && all_finite(&[dt]) {
+    if dt >= min && dt > T::zero() && dt <= max && all_finite(&[dt]) {
         Ok(())
     } else {
-        Err(StepError::TimeStep { dt, max })
+        Err(StepError::TimeStep { dt, min, max })
     }
 }
 
@@ -380,6 +413,11 @@ pub trait Controller<T: Real = f64> {
 
     /// Forgets all internal state (filters, integrators, held angles).
     fn reset(&mut self);
+
+    /// The physical range every command this controller returns lies in
+    /// ([`crate::safety::CommandLimits::check`] holds each one to it before
+    /// the step commits).
+    fn command_limits(&self) -> crate::safety::CommandLimits<T>;
 }
 
 #[cfg(test)]
@@ -448,18 +486,28 @@ mod tests {
 
     #[test]
     fn dt_bounds() {
-        assert!(check_dt(0.01, 0.05).is_ok());
-        assert!(check_dt(0.05, 0.05).is_ok());
+        assert!(check_dt(0.01, 0.002, 0.04).is_ok());
+        assert!(check_dt(0.04, 0.002, 0.04).is_ok());
+        assert!(check_dt(0.002, 0.002, 0.04).is_ok());
         assert_eq!(
-            check_dt(0.0, 0.05),
-            Err(StepError::TimeStep { dt: 0.0, max: 0.05 })
+            check_dt(0.0, 0.002, 0.04),
+            Err(StepError::TimeStep {
+                dt: 0.0,
+                min: 0.002,
+                max: 0.04
+            })
         );
-        assert!(check_dt(-1e-3, 0.05).is_err());
-        assert!(check_dt(0.06, 0.05).is_err());
-        assert!(check_dt(f64::NAN, 0.05).is_err());
+        // Subnormal, tiny and just-below-min steps are refused.
+        for dt in [f64::MIN_POSITIVE / 4.0, 1e-300, 1e-6, 0.0019999] {
+            assert!(check_dt(dt, 0.002, 0.04).is_err(), "{dt}");
+        }
+        assert!(check_dt(-0.0, 0.002, 0.04).is_err());
+        assert!(check_dt(-1e-3, 0.002, 0.04).is_err());
+        assert!(check_dt(0.041, 0.002, 0.04).is_err());
+        assert!(check_dt(f64::NAN, 0.002, 0.04).is_err());
         // An unbounded max still refuses a non-finite dt.
-        assert!(check_dt(f64::INFINITY, f64::INFINITY).is_err());
-        assert!(check_dt(f64::NAN, f64::INFINITY).is_err());
-        assert!(check_dt(1e300, f64::INFINITY).is_ok());
+        assert!(check_dt(f64::INFINITY, 0.002, f64::INFINITY).is_err());
+        assert!(check_dt(f64::NAN, 0.002, f64::INFINITY).is_err());
+        assert!(check_dt(1e300, 0.002, f64::INFINITY).is_ok());
     }
 }

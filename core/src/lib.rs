@@ -24,6 +24,7 @@ pub mod laws;
 pub mod paper;
 pub mod plant;
 pub mod rotation;
+pub mod safety;
 pub mod scalar;
 
 pub use controller::{Command, Controller, Measurements, Setpoint, Status, StepError};

@@ -19,7 +19,7 @@
 //! [`PaperController::finish`]); [`Controller::step`] is the two with nothing
 //! in between, the paper's law.
 
-use crate::controller::{check_dt, Command, Controller, Measurements, Setpoint, Status, StepError};
+use crate::controller::{Command, Controller, Measurements, Setpoint, Status, StepError};
 use crate::kinematics::{ArmPose, GeometryConfig, Preset};
 use crate::laws::admittance::{Attitude, Reference, Translational, TranslationalConfig};
 use crate::laws::decomposition::{decompose_with_tilt, ThrustLimits, ThrustLimitsError};
@@ -32,7 +32,8 @@ use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
 use crate::laws::second_order::{SecondOrderError, SecondOrderOutput, SecondOrderParams};
 use crate::laws::shaping::{ShapingError, StateShaping};
 use crate::rotation::yaw_of;
-use crate::scalar::{finite_probe, lit, Real};
+use crate::safety::{CommandLimits, InputLimits, InputLimitsError};
+use crate::scalar::{lit, Real};
 use core::fmt;
 use nalgebra::{Matrix3, Vector3};
 
@@ -56,8 +57,13 @@ pub struct PaperConfig<T: Real> {
     pub gravity_mps2: T,
     /// The outer-loop step the gains are checked at, s.
     pub nominal_dt_s: T,
-    /// The largest step accepted, s.
+    /// The largest step accepted, s (the smallest is
+    /// `input_limits.min_dt_s`).
     pub max_dt_s: T,
+    /// The envelope of accepted input ([`crate::safety`]); defaults when
+    /// missing from a config written before it existed.
+    #[serde(default)]
+    pub input_limits: InputLimits<T>,
     /// Eq. 9 gains.
     pub position_pd: PositionPdConfig<T>,
     /// Limits of the decomposition's safe output.
@@ -80,7 +86,9 @@ impl<T: Real> PaperConfig<T> {
     /// Gains not given by the paper (assumptions): `K_p = diag(25, 25, 35)`
     /// N/m, `K_d = diag(16, 16, 20)` N·s/m (damping ratio ≈ 0.85 on x, y for
     /// 3.53 kg), α = 0.1 per 10 ms step, tilt ≤ 0.6 rad, thrust in
-    /// [0.1, 2.2] m g, 100 Hz outer loop (the motion capture's rate).
+    /// [0.1, 2.2] m g, 100 Hz outer loop (the motion capture's rate), steps
+    /// accepted in [2 ms, 40 ms] (PX4's position loop's clamp) inside the
+    /// envelope of [`InputLimits::px4_class`].
     pub fn stiff() -> Self {
         let l = lit::<T>;
         let m = l(3.53);
@@ -89,7 +97,8 @@ impl<T: Real> PaperConfig<T> {
             mass_kg: m,
             gravity_mps2: g,
             nominal_dt_s: l(0.01),
-            max_dt_s: l(0.05),
+            max_dt_s: l(0.04),
+            input_limits: InputLimits::px4_class(),
             position_pd: PositionPdConfig::diagonal(
                 [l(25.0), l(25.0), l(35.0)],
                 [l(16.0), l(16.0), l(20.0)],
@@ -193,6 +202,8 @@ pub enum PaperConfigError<T> {
     YawConflict,
     /// The arm.
     Manipulator(ManipulatorError<T>),
+    /// The input envelope.
+    InputLimits(InputLimitsError<T>),
 }
 
 impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
@@ -222,6 +233,7 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
                 )
             }
             PaperConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
+            PaperConfigError::InputLimits(e) => write!(f, "{e}"),
         }
     }
 }
@@ -288,9 +300,9 @@ pub struct PaperController<T: Real> {
     /// Tool tip relative to the CoM, body frame (`d` of eq. 8), for the last
     /// commanded arm pose; recomputed only when that pose changes.
     lever_body: Vector3<T>,
-    /// `(sin, cos)` of the thrust limits' tilt (they are fixed at
-    /// construction).
-    tilt_sin_cos: (T, T),
+    /// The range every command is held to (with `(sin, cos)` of the thrust
+    /// limits' tilt, fixed at construction).
+    limits: CommandLimits<T>,
 }
 
 impl<T: Real> PaperController<T> {
@@ -309,6 +321,9 @@ impl<T: Real> PaperController<T> {
                 max: c.max_dt_s,
             });
         }
+        c.input_limits
+            .validate(c.nominal_dt_s)
+            .map_err(PaperConfigError::InputLimits)?;
         if !(c.force_estimator_alpha >= T::zero() && c.force_estimator_alpha <= T::one()) {
             return Err(PaperConfigError::Alpha(c.force_estimator_alpha));
         }
@@ -338,7 +353,7 @@ impl<T: Real> PaperController<T> {
             last_thrust_n: c.mass_kg * c.gravity_mps2,
         };
         let lever_body = lever_of(&arm, &arm.last_pose());
-        let tilt_sin_cos = c.thrust.tilt_sin_cos();
+        let limits = CommandLimits::new(c.thrust, arm.geometry().servo_range_rad());
         Ok(Self {
             config,
             pd,
@@ -346,7 +361,7 @@ impl<T: Real> PaperController<T> {
             state,
             arm,
             lever_body,
-            tilt_sin_cos,
+            limits,
         })
     }
 
@@ -379,9 +394,10 @@ impl<T: Real> PaperController<T> {
         sp: &Setpoint<T>,
         dt: T,
     ) -> Result<Plan<T>, StepError<T>> {
-        check_dt(dt, self.config.max_dt_s)?;
-        let q = m.validate()?;
-        sp.check_finite()?;
+        let q = self
+            .config
+            .input_limits
+            .check_input(m, sp, dt, self.config.max_dt_s)?;
         let st = &self.state;
         let rotation = q.to_rotation_matrix().into_inner();
 
@@ -476,17 +492,35 @@ impl<T: Real> PaperController<T> {
             thrust_vector,
             plan.reference_yaw,
             &self.config.thrust,
-            self.tilt_sin_cos,
+            self.limits.tilt_sin_cos(),
         )
         .ok_or(StepError::NonFiniteOutput {
             field: "thrust_vector",
         })?;
-        // One branch for all six entries.
-        let probe = finite_probe(plan.reference.position_world.as_slice())
-            + finite_probe(plan.force_estimate_world.as_slice());
-        if probe != T::zero() {
-            return Err(StepError::NonFiniteOutput { field: "reference" });
-        }
+        let status = if arm.held {
+            Status::ArmHeld
+        } else if !d.active.is_empty() {
+            Status::Saturated
+        } else {
+            Status::Nominal
+        };
+        let cmd = Command {
+            status,
+            active: d.active,
+            thrust_n: d.thrust_n,
+            attitude_rpy: d.attitude_rpy,
+            thrust_vector_world: d.thrust_vector_world,
+            reference_position_world: plan.reference.position_world,
+            reference_velocity_world: plan.reference.velocity_world,
+            reference_yaw: plan.reference_yaw,
+            force_estimate_world: plan.force_estimate_world,
+            torque_estimate_world: plan.torque_estimate_world,
+            arm_pose: arm.pose,
+            servo_angles_rad: arm.servo_angles_rad,
+            torque_caps_nm: self.arm.torque_caps_nm(),
+        };
+        // The output invariant (crate::safety) before anything is committed.
+        self.limits.check(&cmd)?;
         if arm.pose != self.arm.last_pose() {
             self.lever_body = lever_from_tip(&self.arm, &arm.tip_manipulator);
         }
@@ -504,28 +538,7 @@ impl<T: Real> PaperController<T> {
             s.commit(&u.yaw, u.dt);
         }
         st.last_thrust_n = d.thrust_n;
-        let status = if arm.held {
-            Status::ArmHeld
-        } else if !d.active.is_empty() {
-            Status::Saturated
-        } else {
-            Status::Nominal
-        };
-        Ok(Command {
-            status,
-            active: d.active,
-            thrust_n: d.thrust_n,
-            attitude_rpy: d.attitude_rpy,
-            thrust_vector_world: d.thrust_vector_world,
-            reference_position_world: plan.reference.position_world,
-            reference_velocity_world: plan.reference.velocity_world,
-            reference_yaw: plan.reference_yaw,
-            force_estimate_world: plan.force_estimate_world,
-            torque_estimate_world: plan.torque_estimate_world,
-            arm_pose: arm.pose,
-            servo_angles_rad: arm.servo_angles_rad,
-            torque_caps_nm: self.arm.torque_caps_nm(),
-        })
+        Ok(cmd)
     }
 }
 
@@ -571,6 +584,10 @@ impl<T: Real> Controller<T> for PaperController<T> {
         self.state = self.initial;
         self.arm.reset();
         self.lever_body = lever_of(&self.arm, &self.arm.last_pose());
+    }
+
+    fn command_limits(&self) -> CommandLimits<T> {
+        self.limits
     }
 }
 

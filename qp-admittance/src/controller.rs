@@ -430,6 +430,10 @@ impl Controller<f64> for QpController {
         Ok(cmd)
     }
 
+    fn command_limits(&self) -> apm_core::safety::CommandLimits<f64> {
+        self.paper.command_limits()
+    }
+
     fn reset(&mut self) {
         self.paper.reset();
         self.x = self.x_initial;

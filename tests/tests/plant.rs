@@ -41,6 +41,18 @@ impl TinyPd {
     }
 }
 
+/// TinyPd's range: it limits nothing itself, so generous bounds.
+fn tiny_limits() -> apm_core::safety::CommandLimits<f64> {
+    apm_core::safety::CommandLimits::new(
+        apm_core::laws::decomposition::ThrustLimits {
+            min_thrust_n: 0.1 * MG,
+            max_thrust_n: 3.0 * MG,
+            max_tilt_rad: 1.2,
+        },
+        (-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2),
+    )
+}
+
 impl Controller<f64> for TinyPd {
     fn step(
         &mut self,
@@ -78,6 +90,10 @@ impl Controller<f64> for TinyPd {
     }
 
     fn reset(&mut self) {}
+
+    fn command_limits(&self) -> apm_core::safety::CommandLimits<f64> {
+        tiny_limits()
+    }
 }
 
 fn hover_plant(config: PlantConfig<f64>, at: Vector3<f64>) -> Plant<f64> {
@@ -375,6 +391,9 @@ fn non_finite_commands_stop_the_run_with_a_typed_error() {
             Ok(c)
         }
         fn reset(&mut self) {}
+        fn command_limits(&self) -> apm_core::safety::CommandLimits<f64> {
+            tiny_limits()
+        }
     }
     let plant = hover_plant(PlantConfig::paper(1), Vector3::zeros());
     let mut cl = ClosedLoop::with_default_rate(plant).unwrap();

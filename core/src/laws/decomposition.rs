@@ -19,7 +19,11 @@
 //!   turned, in its own vertical plane, to the tilt `α_max`, keeping its
 //!   magnitude and horizontal direction; a vector pointing straight down has
 //!   no such plane and gives the level `λ_min` as above;
-//! - `λ > λ_max`: scaled down to `λ_max`, direction kept.
+//! - `λ > λ_max`: scaled down to `λ_max`, direction kept. A finite vector
+//!   so large that its norm overflows (only a constraint layer or a future
+//!   law could hand one over: eq. 9 cannot inside the input envelope of
+//!   [`crate::safety`]) is scaled before its norm is taken, so it gets the
+//!   same finite output instead of NaN.
 //!
 //! Each case sets its bit in the returned [`ActiveSet`] (and the step's
 //! status to `Saturated`). Inside the limits the output is the paper's exactly.
@@ -109,7 +113,18 @@ impl<T: Real> ThrustLimits<T> {
     #[inline]
     fn limit_with_norm(&self, lam: &Vector3<T>, tilt: (T, T)) -> (Vector3<T>, T, ActiveSet) {
         let mut active = ActiveSet::default();
-        let n = lam.norm();
+        let mut n = lam.norm();
+        let mut lam = *lam;
+        if n > self.max_thrust_n && !n.is_finite() {
+            // A finite vector whose norm overflowed: its direction is all
+            // the limits need, since the magnitude is clamped to λ_max
+            // below. Scaled so its largest entry is λ_max, the norm is
+            // finite and still above λ_max.
+            lam *= self.max_thrust_n / lam.amax();
+            n = lam.norm();
+            active.insert(ActiveSet::THRUST_MAGNITUDE);
+        }
+        let lam = &lam;
         let level_min = Vector3::new(T::zero(), T::zero(), self.min_thrust_n);
         if !(n >= self.min_thrust_n) {
             active.insert(ActiveSet::THRUST_MIN);
@@ -247,6 +262,32 @@ mod tests {
             assert_eq!(d.attitude_rpy, [0.0, 0.0, 0.2]);
             assert!(d.active.contains(ActiveSet::THRUST_TILT));
         }
+    }
+
+    #[test]
+    fn a_vector_whose_norm_overflows_gets_the_finite_safe_output() {
+        // The frame: eq. 9 on a setpoint velocity of -1e300 gives a
+        // finite Λ whose squared norm overflows.
+        for lam in [
+            Vector3::new(0.0, 2.5e301, 0.28),
+            Vector3::new(-1.0e300, 1.0e300, 1.0e300),
+            Vector3::new(f64::MAX, 0.0, f64::MAX),
+        ] {
+            assert!(lam.norm().is_infinite());
+            let d = decompose(&lam, 0.3, &limits()).unwrap();
+            assert_eq!(d.thrust_n, 80.0, "{lam:?}");
+            assert!(d.attitude_rpy.iter().all(|a| a.is_finite()), "{d:?}");
+            assert!((d.thrust_vector_world.norm() - 80.0).abs() < 1e-9);
+            let v = d.thrust_vector_world;
+            let tilt = v.xy().norm().atan2(v.z);
+            assert!(tilt <= 0.7 + 1e-12, "{tilt}");
+            assert!(d.active.contains(ActiveSet::THRUST_MAGNITUDE));
+        }
+        // The direction is kept: a huge vector inside the tilt cone keeps
+        // its tilt, the same as a moderate one along it.
+        let big = decompose(&Vector3::new(1e300, 0.0, 4e300), 0.0, &limits()).unwrap();
+        let small = decompose(&Vector3::new(100.0, 0.0, 400.0), 0.0, &limits()).unwrap();
+        assert!((big.thrust_vector_world - small.thrust_vector_world).norm() < 1e-9);
     }
 
     #[test]
