@@ -10,6 +10,7 @@ use apm_core::laws::manipulator::{
     STIFF_TORQUE_CAP_NM,
 };
 use apm_core::laws::position_pd::PdError;
+use apm_core::monitor::{FaultMonitor, MonitorConfig, MonitorConfigError};
 use apm_core::safety::{CommandLimits, InputLimits, InputLimitsError};
 use apm_core::scalar::{lit, Real};
 use apm_core::{Setpoint, Status, StepError};
@@ -55,6 +56,8 @@ pub enum ConfigError<T> {
     Manipulator(ManipulatorError<T>),
     /// The input envelope.
     InputLimits(InputLimitsError<T>),
+    /// The fault monitor.
+    Monitor(MonitorConfigError<T>),
     /// Contact-detection thresholds: need `0 <= off < on < set force`.
     Hysteresis {
         /// Leave-contact threshold, N.
@@ -92,6 +95,7 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for ConfigError<T> {
             ConfigError::PositionPd(e) => write!(f, "position_pd: {e}"),
             ConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
             ConfigError::InputLimits(e) => write!(f, "{e}"),
+            ConfigError::Monitor(e) => write!(f, "{e}"),
             ConfigError::Hysteresis { off, on, set_force } => write!(
                 f,
                 "need 0 <= contact_off_n ({off}) < contact_on_n ({on}) < set_force_n ({set_force})"
@@ -254,6 +258,15 @@ pub(crate) fn decompose_or_err<T: Real>(
 /// The arm output for the setpoint's desired pose (or the default one).
 pub(crate) fn arm_output<T: Real>(arm: &ManipulatorCommand<T>, sp: &Setpoint<T>) -> ArmOutput<T> {
     arm.command(sp.ee_desired.as_ref())
+}
+
+/// The fault monitor of a baseline, validated.
+pub(crate) fn monitor<T: Real>(
+    config: &MonitorConfig<T>,
+    thrust: &ThrustLimits<T>,
+) -> Result<FaultMonitor<T>, ConfigError<T>> {
+    config.validate().map_err(ConfigError::Monitor)?;
+    Ok(FaultMonitor::new(*config, thrust.max_thrust_n))
 }
 
 /// The range every command of a baseline lies in: its thrust limits and its

@@ -48,13 +48,14 @@
 //! no force controller).
 
 use crate::common::{
-    arm, arm_caps, arm_output, command_limits, decompose_or_err, in_range, positive,
+    arm, arm_caps, arm_output, command_limits, decompose_or_err, in_range, monitor, positive,
     spectral_radius_2x2, status, validate_vehicle, ConfigError,
 };
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::force_estimator::{contact_torque, ForceEstimator};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::laws::position_pd::{PositionPd, PositionPdConfig};
+use apm_core::monitor::{FaultMonitor, Faults, MonitorConfig};
 use apm_core::paper::PaperConfig;
 use apm_core::safety::{CommandLimits, InputLimits};
 use apm_core::scalar::{lit, Real};
@@ -79,6 +80,10 @@ pub struct ForcePiConfig<T: Real> {
     /// controller's by default; defaults when missing from a config.
     #[serde(default)]
     pub input_limits: InputLimits<T>,
+    /// Sensor-fault thresholds (`apm_core::monitor`); defaults when
+    /// missing.
+    #[serde(default)]
+    pub monitor: MonitorConfig<T>,
     /// Eq. 9 gains `K_p`, `K_d` (approach, and tangential in contact).
     pub position_pd: PositionPdConfig<T>,
     /// Limits of the decomposition's safe output.
@@ -116,6 +121,7 @@ impl<T: Real> Default for ForcePiConfig<T> {
             nominal_dt_s: paper.nominal_dt_s,
             max_dt_s: paper.max_dt_s,
             input_limits: paper.input_limits,
+            monitor: paper.monitor,
             position_pd: paper.position_pd,
             thrust: paper.thrust,
             force_estimator_alpha: paper.force_estimator_alpha,
@@ -149,6 +155,7 @@ struct ForceState<T: Real> {
     last_thrust_n: T,
     last_thrust_vector: Vector3<T>,
     arm: ManipulatorCommand<T>,
+    monitor: FaultMonitor<T>,
 }
 
 /// Explicit force control along a contact normal behind [`Controller`].
@@ -227,6 +234,7 @@ impl<T: Real> ForcePi<T> {
             last_thrust_n: c.mass_kg * c.gravity_mps2,
             last_thrust_vector: Vector3::z() * (c.mass_kg * c.gravity_mps2),
             arm: arm(&c.manipulator)?,
+            monitor: monitor(&c.monitor, &c.thrust)?,
         };
         Ok(Self {
             limits: command_limits(&config.thrust, &state.arm),
@@ -280,9 +288,17 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         let v = m.state.velocity_world;
 
         // The paper's force estimate, and the force pressed along n.
-        let force = next
+        let raw = next
             .estimator
-            .update(&r, &m.specific_force_body, next.last_thrust_n);
+            .raw(&r, &m.specific_force_body, next.last_thrust_n);
+        let faults: Faults;
+        (faults, next.monitor) = next.monitor.assess(m, &r, &raw, c.gravity_mps2);
+        // A sample the monitor distrusts is not fed to the filter.
+        if !faults.holds_force() {
+            let filtered = next.estimator.filter(&raw);
+            next.estimator.commit(&filtered);
+        }
+        let force = next.estimator.estimate_world();
         let f_c = -force.dot(&n);
         next.normal_force_n = f_c;
         let err = c.set_force_n - f_c;
@@ -356,6 +372,7 @@ impl<T: Real> Controller<T> for ForcePi<T> {
             arm_pose: arm_out.pose,
             servo_angles_rad: arm_out.servo_angles_rad,
             torque_caps_nm: next.arm.torque_caps_nm(),
+            faults,
         };
         self.limits.check(&cmd)?;
         if !next.integral_n.is_finite() {

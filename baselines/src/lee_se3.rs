@@ -51,13 +51,14 @@
 //! `J = diag(0.030, 0.060, 0.085)` kg·m².
 
 use crate::common::{
-    arm, arm_caps, arm_output, command_limits, positive, safe_limit, spectral_radius_2x2, status,
-    validate_vehicle, ConfigError,
+    arm, arm_caps, arm_output, command_limits, monitor, positive, safe_limit, spectral_radius_2x2,
+    status, validate_vehicle, ConfigError,
 };
 use apm_core::controller::ActiveSet;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::laws::position_pd::{PositionPd, PositionPdConfig};
+use apm_core::monitor::{FaultMonitor, Faults, MonitorConfig};
 use apm_core::paper::PaperConfig;
 use apm_core::rotation::to_rpy;
 use apm_core::safety::{CommandLimits, InputLimits};
@@ -86,6 +87,10 @@ pub struct LeeSe3Config<T: Real> {
     /// controller's by default; defaults when missing from a config.
     #[serde(default)]
     pub input_limits: InputLimits<T>,
+    /// Sensor-fault thresholds (`apm_core::monitor`); defaults when
+    /// missing.
+    #[serde(default)]
+    pub monitor: MonitorConfig<T>,
     /// `k_x` (as `kp`, N/m) and `k_v` (as `kd`, N·s/m), symmetric positive
     /// definite, sampled-stable at `nominal_dt_s`.
     pub position_pd: PositionPdConfig<T>,
@@ -112,6 +117,7 @@ impl<T: Real> Default for LeeSe3Config<T> {
             nominal_dt_s: paper.nominal_dt_s,
             max_dt_s: paper.max_dt_s,
             input_limits: paper.input_limits,
+            monitor: paper.monitor,
             position_pd: paper.position_pd,
             attitude_gain: j.map(|x| x * lit(100.0)),
             rate_gain: j.map(|x| x * lit(20.0)),
@@ -153,6 +159,7 @@ struct LeeState<T: Real> {
     previous_desired: Option<Matrix3<T>>,
     attitude: Option<LeeAttitude<T>>,
     arm: ManipulatorCommand<T>,
+    monitor: FaultMonitor<T>,
 }
 
 /// Lee, Leok and McClamroch's geometric controller behind [`Controller`].
@@ -231,6 +238,7 @@ impl<T: Real> LeeSe3<T> {
             previous_desired: None,
             attitude: None,
             arm: arm(&c.manipulator)?,
+            monitor: monitor(&c.monitor, &c.thrust)?,
         };
         Ok(Self {
             limits: command_limits(&config.thrust, &state.arm),
@@ -263,6 +271,11 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         let q = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
         let mut next = self.state;
         let r = q.to_rotation_matrix().into_inner();
+        // Lee's law reads no force: the monitor flags stale sensors only.
+        let faults: Faults;
+        (faults, next.monitor) = next
+            .monitor
+            .assess(m, &r, &Vector3::zeros(), c.gravity_mps2);
 
         // F_d = −k_x e_x − k_v e_v + m g e3 + m a_d (eq. 9's form).
         let f_desired = self.pd.thrust_vector(
@@ -331,6 +344,7 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
             arm_pose: arm_out.pose,
             servo_angles_rad: arm_out.servo_angles_rad,
             torque_caps_nm: next.arm.torque_caps_nm(),
+            faults,
         };
         self.limits.check(&cmd)?;
         if !(moment.iter().all(|x| x.is_finite()) && omega_d.iter().all(|x| x.is_finite())) {

@@ -71,11 +71,12 @@
 
 use crate::common::{
     arm, arm_caps, arm_output, check_arm_setpoint, command_limits, decompose_or_err, in_range,
-    positive, status, validate_vehicle, ConfigError,
+    monitor, positive, status, validate_vehicle, ConfigError,
 };
 use apm_core::controller::ActiveSet;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
+use apm_core::monitor::{FaultMonitor, Faults, MonitorConfig};
 use apm_core::paper::PaperConfig;
 use apm_core::rotation::yaw_of;
 use apm_core::safety::{CommandLimits, InputLimits};
@@ -101,6 +102,10 @@ pub struct Px4CascadeConfig<T: Real> {
     /// controller's by default; defaults when missing from a config.
     #[serde(default)]
     pub input_limits: InputLimits<T>,
+    /// Sensor-fault thresholds (`apm_core::monitor`); defaults when
+    /// missing.
+    #[serde(default)]
+    pub monitor: MonitorConfig<T>,
     /// Position P gain per axis (x, y, z), 1/s (`MPC_XY_P`, `MPC_Z_P`);
     /// positive, and `position_p · nominal_dt_s <= 1`.
     pub position_p: [T; 3],
@@ -141,6 +146,7 @@ impl<T: Real> Default for Px4CascadeConfig<T> {
             nominal_dt_s: paper.nominal_dt_s,
             max_dt_s: paper.max_dt_s,
             input_limits: paper.input_limits,
+            monitor: paper.monitor,
             position_p: [l(1.5), l(1.5), l(1.75)],
             velocity_p: [l(4.5), l(4.5), l(5.7)],
             velocity_i: [l(1.0), l(1.0), l(2.0)],
@@ -215,6 +221,7 @@ pub struct Px4State<T: Real> {
     /// The last acceleration setpoint, m/s² (for logging).
     pub acceleration_setpoint_mps2: Vector3<T>,
     arm: ManipulatorCommand<T>,
+    monitor: FaultMonitor<T>,
 }
 
 /// PX4's position controller cascade behind [`Controller`].
@@ -234,6 +241,7 @@ impl<T: Real> Px4Cascade<T> {
             integral_mps2: Vector3::zeros(),
             acceleration_setpoint_mps2: Vector3::zeros(),
             arm: arm(&config.manipulator)?,
+            monitor: monitor(&config.monitor, &config.thrust)?,
         };
         Ok(Self {
             config,
@@ -485,6 +493,11 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         c.input_limits.check_setpoint(sp)?;
         let mut next = self.state;
         let rotation = q.to_rotation_matrix().into_inner();
+        // PX4's cascade reads no force: the monitor flags stale sensors only.
+        let faults: Faults;
+        (faults, next.monitor) =
+            next.monitor
+                .assess(m, &rotation, &Vector3::zeros(), c.gravity_mps2);
         let g = c.gravity_mps2;
         let p = m.state.position_world;
         let v = m.state.velocity_world;
@@ -595,6 +608,7 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
             arm_pose: arm_out.pose,
             servo_angles_rad: arm_out.servo_angles_rad,
             torque_caps_nm: next.arm.torque_caps_nm(),
+            faults,
         };
         self.limits.check(&cmd)?;
         if !next.integral_mps2.iter().all(|x| x.is_finite()) {

@@ -177,6 +177,12 @@ pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
         .filter(|(i, _)| cmd.active.contains(1 << i))
         .map(|(_, n)| *n)
         .collect();
+    let faults: Vec<&str> = apm_core::monitor::Faults::NAMES
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| cmd.faults.contains(1 << i))
+        .map(|(_, n)| *n)
+        .collect();
     serde_json::json!({
         "status": cmd.status.as_str(),
         "thrust_n": cmd.thrust_n,
@@ -190,6 +196,7 @@ pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
         "servo_angles_rad": cmd.servo_angles_rad,
         "torque_caps_nm": cmd.torque_caps_nm,
         "active": active,
+        "faults": faults,
     })
 }
 

@@ -208,6 +208,8 @@ pub struct Command<T: Real> {
     pub servo_angles_rad: [T; 3],
     /// Servo torque caps, N·m.
     pub torque_caps_nm: [T; 3],
+    /// Sensor faults detected at this step ([`crate::monitor`]).
+    pub faults: crate::monitor::Faults,
 }
 
 /// The tolerance on `|‖q‖ - 1|` above which an attitude is rejected.
@@ -266,24 +268,29 @@ pub enum StepError<T> {
     },
 }
 
-impl<T: fmt::Display> fmt::Display for StepError<T> {
+/// Values print in Rust's shortest round-trip form (`{:?}`: `-1e300`, not
+/// three hundred digits).
+impl<T: fmt::Debug + fmt::Display> fmt::Display for StepError<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            StepError::NonFinite { field, value } => write!(f, "{field} is not finite ({value})"),
+            StepError::NonFinite { field, value } => write!(f, "{field} is not finite ({value:?})"),
             StepError::TimeStep { dt, min, max } => {
-                write!(f, "time step {dt} s is not in [{min}, {max}] s")
+                write!(f, "time step {dt:?} s is not in [{min:?}, {max:?}] s")
             }
             StepError::OutOfRange {
                 field,
                 value,
                 limit,
-            } => write!(f, "{field} = {value} is outside its range (|x| <= {limit})"),
+            } => write!(
+                f,
+                "{field} = {value:?} is outside its range (|x| <= {limit:?})"
+            ),
             StepError::NonUnitQuaternion { norm } => {
                 write!(f, "attitude quaternion has norm {norm}, not 1")
             }
             StepError::NonFiniteOutput { field } => write!(f, "computed {field} is not finite"),
             StepError::UnsafeOutput { field, value } => {
-                write!(f, "computed {field} = {value} is outside its safe range")
+                write!(f, "computed {field} = {value:?} is outside its safe range")
             }
         }
     }

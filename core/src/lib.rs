@@ -21,6 +21,7 @@ pub mod controller;
 mod fast_math;
 pub mod kinematics;
 pub mod laws;
+pub mod monitor;
 pub mod paper;
 pub mod plant;
 pub mod rotation;

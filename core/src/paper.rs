@@ -31,6 +31,7 @@ use crate::laws::manipulator::{
 use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
 use crate::laws::second_order::{SecondOrderError, SecondOrderOutput, SecondOrderParams};
 use crate::laws::shaping::{ShapingError, StateShaping};
+use crate::monitor::{FaultMonitor, Faults, MonitorConfig, MonitorConfigError};
 use crate::rotation::yaw_of;
 use crate::safety::{CommandLimits, InputLimits, InputLimitsError};
 use crate::scalar::{lit, Real};
@@ -64,6 +65,9 @@ pub struct PaperConfig<T: Real> {
     /// missing from a config written before it existed.
     #[serde(default)]
     pub input_limits: InputLimits<T>,
+    /// Sensor-fault thresholds ([`crate::monitor`]); defaults when missing.
+    #[serde(default)]
+    pub monitor: MonitorConfig<T>,
     /// Eq. 9 gains.
     pub position_pd: PositionPdConfig<T>,
     /// Limits of the decomposition's safe output.
@@ -99,6 +103,7 @@ impl<T: Real> PaperConfig<T> {
             nominal_dt_s: l(0.01),
             max_dt_s: l(0.04),
             input_limits: InputLimits::px4_class(),
+            monitor: MonitorConfig::default(),
             position_pd: PositionPdConfig::diagonal(
                 [l(25.0), l(25.0), l(35.0)],
                 [l(16.0), l(16.0), l(20.0)],
@@ -204,6 +209,8 @@ pub enum PaperConfigError<T> {
     Manipulator(ManipulatorError<T>),
     /// The input envelope.
     InputLimits(InputLimitsError<T>),
+    /// The fault monitor.
+    Monitor(MonitorConfigError<T>),
 }
 
 impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
@@ -234,6 +241,7 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
             }
             PaperConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
             PaperConfigError::InputLimits(e) => write!(f, "{e}"),
+            PaperConfigError::Monitor(e) => write!(f, "{e}"),
         }
     }
 }
@@ -249,6 +257,7 @@ pub struct PaperState<T: Real> {
     translational: Option<Translational<T>>,
     yaw_admittance: Option<Attitude<T>>,
     yaw_shaping: Option<StateShaping<T>>,
+    monitor: FaultMonitor<T>,
     last_thrust_n: T,
 }
 
@@ -272,6 +281,8 @@ pub struct Plan<T: Real> {
     pub arm_pose_desired: ArmPose<T>,
     /// The arm pose commanded at the previous step.
     pub arm_pose_previous: ArmPose<T>,
+    /// Sensor faults detected in this step's input.
+    pub faults: Faults,
     update: Update<T>,
 }
 
@@ -282,6 +293,7 @@ struct Update<T: Real> {
     force_world: Vector3<T>,
     translational: [SecondOrderOutput<T>; 3],
     yaw: SecondOrderOutput<T>,
+    monitor: FaultMonitor<T>,
 }
 
 /// The paper's controller.
@@ -324,6 +336,7 @@ impl<T: Real> PaperController<T> {
         c.input_limits
             .validate(c.nominal_dt_s)
             .map_err(PaperConfigError::InputLimits)?;
+        c.monitor.validate().map_err(PaperConfigError::Monitor)?;
         if !(c.force_estimator_alpha >= T::zero() && c.force_estimator_alpha <= T::one()) {
             return Err(PaperConfigError::Alpha(c.force_estimator_alpha));
         }
@@ -350,6 +363,7 @@ impl<T: Real> PaperController<T> {
             translational: c.translational_admittance.enabled.then_some(translational),
             yaw_admittance: c.yaw_admittance.enabled.then_some(yaw_admittance),
             yaw_shaping: c.yaw_shaping.enabled.then_some(yaw_shaping),
+            monitor: FaultMonitor::new(c.monitor, c.thrust.max_thrust_n),
             last_thrust_n: c.mass_kg * c.gravity_mps2,
         };
         let lever_body = lever_of(&arm, &arm.last_pose());
@@ -401,9 +415,18 @@ impl<T: Real> PaperController<T> {
         let st = &self.state;
         let rotation = q.to_rotation_matrix().into_inner();
 
-        let force = st
+        let raw_force = st
             .estimator
-            .advance(&rotation, &m.specific_force_body, st.last_thrust_n);
+            .raw(&rotation, &m.specific_force_body, st.last_thrust_n);
+        let (faults, monitor) =
+            st.monitor
+                .assess(m, &rotation, &raw_force, self.config.gravity_mps2);
+        // A sample the monitor distrusts is not fed to the filter.
+        let force = if faults.holds_force() {
+            st.estimator.estimate_world()
+        } else {
+            st.estimator.filter(&raw_force)
+        };
         let arm_prev = self.arm.last_pose();
         let torque = contact_torque(&rotation, &self.lever_body, &force);
 
@@ -456,11 +479,13 @@ impl<T: Real> PaperController<T> {
                 .ee_desired
                 .unwrap_or(self.config.manipulator.default_pose),
             arm_pose_previous: arm_prev,
+            faults,
             update: Update {
                 dt,
                 force_world: force,
                 translational,
                 yaw: yaw_out,
+                monitor,
             },
         })
     }
@@ -518,6 +543,7 @@ impl<T: Real> PaperController<T> {
             arm_pose: arm.pose,
             servo_angles_rad: arm.servo_angles_rad,
             torque_caps_nm: self.arm.torque_caps_nm(),
+            faults: plan.faults,
         };
         // The output invariant (crate::safety) before anything is committed.
         self.limits.check(&cmd)?;
@@ -528,6 +554,7 @@ impl<T: Real> PaperController<T> {
         let u = &plan.update;
         let st = &mut self.state;
         st.estimator.commit(&u.force_world);
+        st.monitor = u.monitor;
         if let Some(a) = st.translational.as_mut() {
             a.commit(&u.translational, u.dt);
         }

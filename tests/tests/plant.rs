@@ -86,6 +86,7 @@ impl Controller<f64> for TinyPd {
             arm_pose: ArmPose::workspace_centre(),
             servo_angles_rad: self.angles,
             torque_caps_nm: [self.caps; 3],
+            faults: apm_core::monitor::Faults::default(),
         })
     }
 

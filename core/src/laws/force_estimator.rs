@@ -67,8 +67,14 @@ impl<T: Real> ForceEstimator<T> {
         specific_force_body: &Vector3<T>,
         thrust_n: T,
     ) -> Vector3<T> {
-        let f = self.raw(rotation, specific_force_body, thrust_n);
-        f * self.alpha + self.filtered_world * (T::one() - self.alpha)
+        self.filter(&self.raw(rotation, specific_force_body, thrust_n))
+    }
+
+    /// The filtered estimate one update with the raw sample `raw_world`
+    /// ([`raw`](ForceEstimator::raw)) would give, without updating.
+    #[inline]
+    pub fn filter(&self, raw_world: &Vector3<T>) -> Vector3<T> {
+        raw_world * self.alpha + self.filtered_world * (T::one() - self.alpha)
     }
 
     /// Takes an [`advance`](ForceEstimator::advance)'s estimate.

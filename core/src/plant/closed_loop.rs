@@ -47,7 +47,7 @@ pub enum RunError<T> {
     },
 }
 
-impl<T: core::fmt::Display> core::fmt::Display for RunError<T> {
+impl<T: core::fmt::Display + core::fmt::Debug> core::fmt::Display for RunError<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             RunError::Controller { time_s, error } => {

@@ -19,24 +19,41 @@ pub struct AccelerometerParams<T: Real> {
     pub noise_std: T,
     /// Constant bias, body frame, m/s².
     pub bias_body: Vector3<T>,
+    /// Full scale per axis, m/s²: each sample clips there, as the real
+    /// sensor's does (a contact impact can exceed it).
+    pub full_scale_mps2: T,
 }
 
 impl<T: Real> AccelerometerParams<T> {
     /// Assumed: 0.1 m/s² per 1 kHz sample (sensor noise ≈ 0.02 m/s² plus
-    /// propeller vibration), bias (0.015, −0.010, 0.020) m/s².
+    /// propeller vibration), bias (0.015, −0.010, 0.020) m/s²; full scale
+    /// ±16 g (156.9 m/s²), the range PX4 sets on the Pixhawk 4's ICM-20689
+    /// and BMI055.
     pub fn assumed() -> Self {
         Self {
             noise_std: lit(0.1),
             bias_body: Vector3::new(lit(0.015), lit(-0.010), lit(0.020)),
+            full_scale_mps2: Self::sixteen_g(),
         }
     }
 
-    /// No noise, no bias.
+    /// No noise, no bias; the same ±16 g range (a range is not noise).
     pub fn ideal() -> Self {
         Self {
             noise_std: T::zero(),
             bias_body: Vector3::zeros(),
+            full_scale_mps2: Self::sixteen_g(),
         }
+    }
+
+    /// ±16 g, m/s² (16 × 9.80665).
+    fn sixteen_g() -> T {
+        lit(16.0 * 9.80665)
+    }
+
+    fn clip(&self, v: Vector3<T>) -> Vector3<T> {
+        let fs = self.full_scale_mps2;
+        v.map(|x| x.max(-fs).min(fs))
     }
 }
 
@@ -83,7 +100,9 @@ impl<T: Real> Accelerometer<T> {
             lit(self.rng.gaussian(s)),
             lit(self.rng.gaussian(s)),
         );
-        let m = specific_force_body + self.params.bias_body + n;
+        let m = self
+            .params
+            .clip(specific_force_body + self.params.bias_body + n);
         self.sum += m;
         self.count = self.count.saturating_add(1);
         m
@@ -92,7 +111,9 @@ impl<T: Real> Accelerometer<T> {
     /// Adds a true sample (body frame) whose bias and noise enter at
     /// [`Accelerometer::take_mean`].
     pub fn accumulate(&mut self, specific_force_body: &Vector3<T>) {
-        self.sum += specific_force_body + self.params.bias_body;
+        self.sum += self
+            .params
+            .clip(specific_force_body + self.params.bias_body);
         self.count = self.count.saturating_add(1);
         self.pending = self.pending.saturating_add(1);
     }
@@ -113,6 +134,7 @@ impl<T: Real> Accelerometer<T> {
                 m[i] += lit::<T>(self.rng.gaussian(sd));
             }
         }
+        let m = self.params.clip(m);
         self.sum = Vector3::zeros();
         self.count = 0;
         self.pending = 0;
@@ -423,6 +445,26 @@ mod tests {
     }
 
     #[test]
+    fn accelerometer_clips_each_sample_at_its_full_scale() {
+        let p = AccelerometerParams::<f64>::ideal();
+        let mut a = Accelerometer::new(p, Rng::stream(1, 1));
+        // An impact of 40 g for one sample in ten, otherwise 1 g: the mean
+        // of clipped samples, not the clip of the mean.
+        for k in 0..10 {
+            let x = if k == 0 { -40.0 * 9.80665 } else { 0.0 };
+            a.accumulate(&Vector3::new(x, 0.0, 9.81));
+        }
+        let m = a.take_mean();
+        assert!((m.x + 16.0 * 9.80665 / 10.0).abs() < 1e-9, "{m:?}");
+        for _ in 0..3 {
+            a.accumulate(&Vector3::new(0.0, 1e6, -1e6));
+        }
+        let m = a.take_mean();
+        assert_eq!(m.y, 16.0 * 9.80665);
+        assert_eq!(m.z, -16.0 * 9.80665);
+    }
+
+    #[test]
     fn accelerometer_reads_g_at_rest_plus_bias() {
         let p = AccelerometerParams::<f64>::assumed();
         let mut a = Accelerometer::new(p, Rng::new(3));
@@ -442,6 +484,7 @@ mod tests {
     fn accumulated_mean_has_the_noise_of_a_mean() {
         // Means of 10 samples: standard deviation σ/√10 = 0.0316.
         let p = AccelerometerParams::<f64> {
+            full_scale_mps2: 1e3,
             noise_std: 0.1,
             bias_body: Vector3::zeros(),
         };

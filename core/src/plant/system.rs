@@ -357,7 +357,9 @@ impl<T: Real> Plant<T> {
         let a = &config.accelerometer;
         if !(a.noise_std.is_finite()
             && a.noise_std >= T::zero()
-            && a.bias_body.iter().all(|v| v.is_finite()))
+            && a.bias_body.iter().all(|v| v.is_finite())
+            && a.full_scale_mps2.is_finite()
+            && a.full_scale_mps2 > T::zero())
         {
             return Err(PlantError::Parameter("accelerometer"));
         }
