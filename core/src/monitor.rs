@@ -327,8 +327,10 @@ mod tests {
 
     #[test]
     fn config_errors_carry_the_value() {
-        let mut c = MonitorConfig::<f64>::default();
-        c.min_speed_mps = -1.0;
+        let c = MonitorConfig::<f64> {
+            min_speed_mps: -1.0,
+            ..MonitorConfig::default()
+        };
         assert_eq!(
             c.validate(),
             Err(MonitorConfigError::NotPositive {
@@ -336,8 +338,10 @@ mod tests {
                 value: -1.0
             })
         );
-        let mut c = MonitorConfig::<f64>::default();
-        c.stale_steps = 1;
+        let c = MonitorConfig::<f64> {
+            stale_steps: 1,
+            ..MonitorConfig::default()
+        };
         assert_eq!(c.validate(), Err(MonitorConfigError::StaleSteps(1)));
         let c = MonitorConfig {
             max_force_n: Some(f64::NAN),
