@@ -7,5 +7,7 @@
 //! | module | talks to |
 //! | --- | --- |
 //! | [`arm`] | the seam between a controller's arm command and a servo bus |
+//! | [`dynamixel`] | the arm's XH430 servos over Protocol 2.0, and an emulated bus |
 
 pub mod arm;
+pub mod dynamixel;
