@@ -24,10 +24,10 @@ use std::io::{self, Read, Write};
 use std::os::fd::AsFd;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use nix::errno::Errno;
 use nix::fcntl::OFlag;
@@ -408,6 +408,7 @@ pub struct EmulatedBus {
     link: PathBuf,
     slave_path: PathBuf,
     stop: Arc<AtomicBool>,
+    idle_polls: Arc<AtomicU64>,
     thread: Option<JoinHandle<()>>,
     shared: Arc<Mutex<Shared>>,
 }
@@ -449,6 +450,22 @@ impl EmulatedBus {
             }
             Err(e) => Some(e),
         }
+    }
+
+    /// Waits until the bus has executed everything sent to it before the
+    /// call (SYNC_WRITE has no reply to wait for): two of its polls that
+    /// found nothing to read, so at least one began after the call. Returns
+    /// whether that happened within `timeout`.
+    pub fn settle(&self, timeout: Duration) -> bool {
+        let target = self.idle_polls.load(Ordering::Acquire) + 2;
+        let deadline = Instant::now() + timeout;
+        while self.idle_polls.load(Ordering::Acquire) < target {
+            if Instant::now() >= deadline {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        true
     }
 
     /// Every register write the servos executed so far, in order.
@@ -518,11 +535,16 @@ pub fn spawn_emulated_bus(
         Arc::new(Mutex::new(Shared::new(config, &s)))
     };
     let stop = Arc::new(AtomicBool::new(false));
+    let idle_polls = Arc::new(AtomicU64::new(0));
     let thread = {
-        let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
+        let (shared, stop, idle) = (
+            Arc::clone(&shared),
+            Arc::clone(&stop),
+            Arc::clone(&idle_polls),
+        );
         std::thread::Builder::new()
             .name("dynamixel-emulator".into())
-            .spawn(move || serve(&master, slave, &stop, &shared, &state))
+            .spawn(move || serve(&master, slave, &stop, &idle, &shared, &state))
     };
     let thread = match thread {
         Ok(t) => t,
@@ -535,6 +557,7 @@ pub fn spawn_emulated_bus(
         link: link.to_path_buf(),
         slave_path,
         stop,
+        idle_polls,
         thread: Some(thread),
         shared,
     })
@@ -545,6 +568,7 @@ fn serve(
     master: &PtyMaster,
     _slave: File,
     stop: &AtomicBool,
+    idle_polls: &AtomicU64,
     shared: &Mutex<Shared>,
     state: &Mutex<EmulatedArmState>,
 ) {
@@ -554,7 +578,11 @@ fn serve(
     while !stop.load(Ordering::Acquire) {
         let mut fds = [PollFd::new(master.as_fd(), PollFlags::POLLIN)];
         match poll(&mut fds, POLL_PERIOD_MS) {
-            Ok(0) | Err(Errno::EINTR) => continue,
+            Ok(0) => {
+                idle_polls.fetch_add(1, Ordering::AcqRel);
+                continue;
+            }
+            Err(Errno::EINTR) => continue,
             Ok(_) => {}
             Err(_) => {
                 std::thread::sleep(Duration::from_millis(u64::from(POLL_PERIOD_MS)));

@@ -21,6 +21,7 @@
 //!
 //! ```
 //! use std::sync::{Arc, Mutex};
+//! use std::time::Duration;
 //! use apm_adapters::arm::{ArmSink, EmulatedArmState};
 //! use apm_adapters::dynamixel::{spawn_emulated_bus, ArmBus, ServoBusConfig};
 //!
@@ -28,7 +29,7 @@
 //! let config = ServoBusConfig::default(); // IDs 1, 2, 3 at 57 600 baud
 //! let state = Arc::new(Mutex::new(EmulatedArmState::at([0.0; 3])));
 //! let link = std::env::temp_dir().join(format!("apm-doc-servos-{}", std::process::id()));
-//! let _emulated = spawn_emulated_bus(&link, &config, Arc::clone(&state))?;
+//! let emulated = spawn_emulated_bus(&link, &config, Arc::clone(&state))?;
 //!
 //! let mut arm = ArmBus::open(link.to_str().unwrap(), config.baud_rate, config)?;
 //! arm.start()?; // torque off, mode 5, torque on
@@ -38,6 +39,7 @@
 //! assert!(!report.held);
 //! let torques = report.torques_nm.unwrap(); // through the inverted fit
 //! assert!((torques[0] - 0.05).abs() < 3e-3 && (torques[1] + 0.05).abs() < 3e-3);
+//! emulated.settle(Duration::from_secs(1)); // sync writes have no reply
 //! let seen = *state.lock().unwrap();
 //! assert!((seen.goal_angles_rad[2] - 0.3).abs() < 1e-3); // 1.5 mrad per count
 //! assert_eq!(seen.operating_mode, [5; 3]);
