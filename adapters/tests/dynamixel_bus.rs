@@ -337,6 +337,24 @@ fn open_refuses_bad_baud_rates_and_missing_ports() {
     }
 }
 
+#[test]
+fn stuffed_goals_from_dynamixel2_reach_the_emulator_intact() {
+    let state = Arc::new(Mutex::new(EmulatedArmState::at([0.0; 3])));
+    let path = link("stuffing");
+    let c = ServoBusConfig::default();
+    let _bus = spawn_emulated_bus(&path, &c, Arc::clone(&state)).unwrap();
+    let mut d = dynamixel2::Bus::open(&path, 57_600).unwrap();
+    // -131 073 counts is FF FF FD FF: dynamixel2 stuffs it to
+    // FF FF FD FD FF, which the emulator must undo (else 5 bytes at 116
+    // would reach the read-only area and be refused).
+    let goal = 0xFFFD_FFFFu32;
+    assert!(!d.write_u32(2, ct::GOAL_POSITION, goal).unwrap().alert);
+    assert_eq!(d.read_u32(2, ct::GOAL_POSITION).unwrap().data, goal);
+    let expected = f64::from(goal as i32 - 2048) / COUNTS_PER_RAD;
+    assert!((state.lock().unwrap().goal_angles_rad[1] - expected).abs() < 1e-12);
+    assert_eq!(d.ping(3).unwrap().data.model, ct::XH430_W350_MODEL);
+}
+
 /// Raw bytes on the link, as any Protocol 2.0 master would send them.
 fn exchange(port: &dynamixel2::serial2::SerialPort, request: &[u8], expect_len: usize) -> Vec<u8> {
     port.write_all(request).unwrap();

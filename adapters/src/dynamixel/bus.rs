@@ -167,6 +167,22 @@ pub struct ArmBus {
     started: bool,
 }
 
+impl fmt::Display for Reply {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Reply::Current(c) => write!(f, "read {c} units"),
+            Reply::NoAnswer => f.write_str("did not answer"),
+            Reply::Error(e) => write!(
+                f,
+                "answered with error {e:#04x} ({})",
+                status_error::name(*e)
+            ),
+            Reply::Alert => f.write_str("raised the hardware-error alert"),
+            Reply::Corrupt(what) => write!(f, "sent a bad reply: {what}"),
+        }
+    }
+}
+
 impl fmt::Debug for ArmBus {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("ArmBus")
@@ -394,16 +410,9 @@ impl ArmSink for ArmBus {
         let mut faults = Vec::new();
         let mut currents = [0i16; 3];
         for (i, reply) in replies.iter().enumerate() {
-            let who = format!("servo {} (ID {})", i + 1, ids[i]);
             match reply {
                 Reply::Current(c) => currents[i] = *c,
-                Reply::NoAnswer => faults.push(format!("{who} did not answer")),
-                Reply::Error(e) => faults.push(format!(
-                    "{who} answered with error {e:#04x} ({})",
-                    status_error::name(*e)
-                )),
-                Reply::Alert => faults.push(format!("{who} raised the hardware-error alert")),
-                Reply::Corrupt(what) => faults.push(format!("{who} sent a bad reply: {what}")),
+                fault => faults.push(format!("servo {} (ID {}) {fault}", i + 1, ids[i])),
             }
         }
         if !faults.is_empty() {

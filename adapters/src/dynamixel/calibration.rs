@@ -39,7 +39,7 @@ use std::f64::consts::{PI, TAU};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::control_table::{GOAL_POSITION_MAX, GOAL_POSITION_MIN, XH430_MAX_CURRENT_LIMIT_UNITS};
+use super::control_table::XH430_MAX_CURRENT_LIMIT_UNITS;
 
 /// Position counts per servo turn (XH430 e-manual, Goal Position 116).
 pub const COUNTS_PER_TURN: f64 = 4096.0;
@@ -527,11 +527,9 @@ impl ServoBusConfig {
             } else {
                 angle
             };
-            // Within ±π of a zero offset in one turn: far inside the
-            // extended-position range of mode 5.
-            goals.position_counts[i] = servo
-                .counts_from_angle(angle)
-                .clamp(GOAL_POSITION_MIN, GOAL_POSITION_MAX);
+            // |angle| <= π from an offset within one turn (validated): within
+            // [-2048, 6144] counts, far inside mode 5's ±1 048 575.
+            goals.position_counts[i] = servo.counts_from_angle(angle);
 
             let cap = caps_nm[i];
             if !(cap >= 0.0 && cap.is_finite()) {
