@@ -99,13 +99,30 @@ pub struct ServoCalibration {
     pub zero_offset_counts: i32,
     /// Which way the servo turns for a positive IK angle.
     pub direction: Direction,
-    /// Smallest IK angle the servo may be sent, rad.
+    /// Smallest IK angle the servo may be sent, rad (default -π/2, the IK's
+    /// servo range).
+    #[serde(default = "default_min_angle_rad")]
     pub min_angle_rad: f64,
-    /// Largest IK angle the servo may be sent, rad.
+    /// Largest IK angle the servo may be sent, rad (default π/2).
+    #[serde(default = "default_max_angle_rad")]
     pub max_angle_rad: f64,
-    /// Configured current clamp, register units (2.69 mA), 1-1193; the
-    /// servo's own Current Limit (38), read at start, lowers it further.
+    /// Configured current clamp, register units (2.69 mA), 1-1193 (default
+    /// 1193, the XH430's factory Current Limit); the servo's own Current
+    /// Limit (38), read at start, lowers it further.
+    #[serde(default = "default_current_limit_units")]
     pub current_limit_units: u16,
+}
+
+fn default_min_angle_rad() -> f64 {
+    -std::f64::consts::FRAC_PI_2
+}
+
+fn default_max_angle_rad() -> f64 {
+    std::f64::consts::FRAC_PI_2
+}
+
+fn default_current_limit_units() -> u16 {
+    XH430_MAX_CURRENT_LIMIT_UNITS
 }
 
 impl ServoCalibration {
@@ -118,9 +135,9 @@ impl ServoCalibration {
             id,
             zero_offset_counts: 2048,
             direction: Direction::Positive,
-            min_angle_rad: -std::f64::consts::FRAC_PI_2,
-            max_angle_rad: std::f64::consts::FRAC_PI_2,
-            current_limit_units: XH430_MAX_CURRENT_LIMIT_UNITS,
+            min_angle_rad: default_min_angle_rad(),
+            max_angle_rad: default_max_angle_rad(),
+            current_limit_units: default_current_limit_units(),
         }
     }
 
@@ -201,7 +218,7 @@ pub const MAX_SERVO_ID: u8 = 252;
 /// The torque ↔ current fit `I [A] = amps_per_nm · |τ| + offset_a`, valid
 /// for |τ| up to `max_torque_nm`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct CurrentFit {
     /// Slope, A per N·m (the authors': 0.66733).
     pub amps_per_nm: f64,
@@ -274,8 +291,9 @@ impl CurrentFit {
 
 /// The arm's servo bus: baud rate, three calibrated servos (in the IK's leg
 /// order), the current fit and what happens to goals outside their range.
+/// A field missing from a TOML file takes its [`Default`] value.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct ServoBusConfig {
     /// Baud rate the servos are set to (one of [`XH430_BAUD_RATES`]).
     pub baud_rate: u32,
@@ -799,5 +817,39 @@ mod tests {
         assert!(text.contains("direction = \"negative\""), "{text}");
         let back: ServoBusConfig = toml::from_str(&text).unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn a_minimal_toml_takes_the_defaults_and_unknown_keys_are_refused() {
+        let text = r#"
+            baud_rate = 1000000
+            [[servos]]
+            id = 11
+            zero_offset_counts = 2031
+            direction = "positive"
+            [[servos]]
+            id = 12
+            zero_offset_counts = 1990
+            direction = "negative"
+            [[servos]]
+            id = 13
+            zero_offset_counts = 2100
+            direction = "positive"
+            current_limit_units = 400
+        "#;
+        let c: ServoBusConfig = toml::from_str(text).unwrap();
+        assert_eq!(c.validate(), Ok(()));
+        assert_eq!(c.ids(), [11, 12, 13]);
+        assert_eq!(c.servos[1].direction, Direction::Negative);
+        assert_eq!(c.servos[1].max_angle_rad, std::f64::consts::FRAC_PI_2);
+        assert_eq!(c.servos[2].current_limit_units, 400);
+        assert_eq!(c.servos[0].current_limit_units, 1193);
+        assert_eq!(c.current_fit, CurrentFit::default());
+        assert_eq!(c.on_limit, LimitPolicy::Hold);
+        let typo = text.replace("current_limit_units", "current_limit");
+        assert!(toml::from_str::<ServoBusConfig>(&typo).is_err());
+        // Two servos only: refused, not padded.
+        let two = &text[..text.rfind("[[servos]]").unwrap()];
+        assert!(toml::from_str::<ServoBusConfig>(two).is_err());
     }
 }
