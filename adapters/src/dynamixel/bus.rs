@@ -137,6 +137,22 @@ enum Reply {
     Corrupt(String),
 }
 
+impl fmt::Display for Reply {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Reply::Current(c) => write!(f, "read {c} units"),
+            Reply::NoAnswer => f.write_str("did not answer"),
+            Reply::Error(e) => write!(
+                f,
+                "answered with error {e:#04x} ({})",
+                status_error::name(*e)
+            ),
+            Reply::Alert => f.write_str("raised the hardware-error alert"),
+            Reply::Corrupt(what) => write!(f, "sent a bad reply: {what}"),
+        }
+    }
+}
+
 /// The arm's three XH430s on a Protocol 2.0 bus.
 ///
 /// [`ArmSink::start`] brings them up: PING each, torque off, Operating Mode
@@ -165,22 +181,6 @@ pub struct ArmBus {
     current_limit_units: [u16; 3],
     models: [u16; 3],
     started: bool,
-}
-
-impl fmt::Display for Reply {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Reply::Current(c) => write!(f, "read {c} units"),
-            Reply::NoAnswer => f.write_str("did not answer"),
-            Reply::Error(e) => write!(
-                f,
-                "answered with error {e:#04x} ({})",
-                status_error::name(*e)
-            ),
-            Reply::Alert => f.write_str("raised the hardware-error alert"),
-            Reply::Corrupt(what) => write!(f, "sent a bad reply: {what}"),
-        }
-    }
 }
 
 impl fmt::Debug for ArmBus {
@@ -308,8 +308,10 @@ impl ArmBus {
                 }
                 Err(ReadError::Io(e)) if e.kind() == io::ErrorKind::TimedOut => break,
                 // Replies come in the order of the IDs in the instruction
-                // (Protocol 2.0, SYNC_READ), so an error status belongs to
-                // the next servo still expected.
+                // (Protocol 2.0, SYNC_READ), and `dynamixel2` does not say
+                // whose error status this was: it is pinned on the next
+                // servo still expected (on a silent one before the sender,
+                // if any; the step is held either way).
                 Err(ReadError::MotorError(m)) => {
                     replies[next] = Reply::Error(m.raw);
                     next += 1;
