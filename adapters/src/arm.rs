@@ -53,7 +53,8 @@ pub struct EmulatedArmState {
     pub present_torques_nm: [f64; 3],
     /// Present angles the plant computed, rad (Present Position).
     pub present_angles_rad: [f64; 3],
-    /// Instructions the bus answered so far.
+    /// Instruction packets the bus executed so far (SYNC_WRITE included,
+    /// which has no reply).
     pub packets_served: u64,
 }
 

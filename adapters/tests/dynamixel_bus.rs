@@ -324,6 +324,41 @@ fn start_reports_the_servo_that_fails_and_steps_before_start_are_held() {
 }
 
 #[test]
+fn the_bus_and_its_emulator_can_move_to_another_thread() {
+    fn send<T: Send>() {}
+    send::<ArmBus>();
+    send::<EmulatedBus>();
+}
+
+#[test]
+fn the_emulator_replaces_a_stale_link_but_not_a_file() {
+    let path = link("stale");
+    let state = Arc::new(Mutex::new(EmulatedArmState::at([0.0; 3])));
+    let c = ServoBusConfig::default();
+    std::fs::write(&path, b"not a link").unwrap();
+    let err = spawn_emulated_bus(&path, &c, Arc::clone(&state)).unwrap_err();
+    assert_eq!(err.kind(), std::io::ErrorKind::AlreadyExists);
+    assert_eq!(std::fs::read(&path).unwrap(), b"not a link");
+    std::fs::remove_file(&path).unwrap();
+    std::os::unix::fs::symlink("/nonexistent/pts", &path).unwrap();
+    let bus = spawn_emulated_bus(&path, &c, state).unwrap();
+    assert_eq!(std::fs::read_link(&path).unwrap(), bus.device());
+    // An invalid configuration is refused before anything is created.
+    drop(bus);
+    let mut bad = c;
+    bad.servos[1].id = 1;
+    let err = spawn_emulated_bus(
+        &path,
+        &bad,
+        Arc::new(Mutex::new(EmulatedArmState::at([0.0; 3]))),
+    )
+    .unwrap_err();
+    assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput);
+    assert!(err.to_string().contains("share ID 1"), "{err}");
+    assert!(std::fs::symlink_metadata(&path).is_err());
+}
+
+#[test]
 fn open_refuses_bad_baud_rates_and_missing_ports() {
     match ArmBus::open("/nonexistent/tty", 57_600, ServoBusConfig::default()) {
         Err(ServoError::Open { baud: 57_600, .. }) => {}
