@@ -26,16 +26,10 @@ struct Rig {
 
 impl Rig {
     /// One `ArmBus::write`, then (sync writes have no reply) until the
-    /// emulator has executed what it was sent: the sync read and, unless
-    /// held, the two sync writes.
+    /// emulator has executed what it was sent.
     fn step(&mut self, angles_rad: [f64; 3], caps_nm: [f64; 3]) -> ArmReport {
-        let served = self.state.lock().unwrap().packets_served;
         let report = self.arm.write(angles_rad, caps_nm);
-        let expected = served + if report.held { 1 } else { 3 };
-        let deadline = Instant::now() + Duration::from_secs(2);
-        while self.state.lock().unwrap().packets_served < expected && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        assert!(self.bus.settle(Duration::from_secs(2)));
         report
     }
 }
@@ -261,6 +255,37 @@ fn a_silent_servo_holds_the_arm_until_it_answers_again() {
     assert!(!report.held, "{report:?}");
     let s = *r.state.lock().unwrap();
     assert!((s.goal_angles_rad[2] - 0.3).abs() <= 0.5 / COUNTS_PER_RAD);
+}
+
+#[test]
+fn a_servo_back_with_its_torque_off_keeps_the_arm_held_until_restarted() {
+    let mut r = started("reboot");
+    assert!(!r.step([0.1; 3], [0.06; 3]).held);
+    r.bus.set_fault(2, Some(ServoFault::Silent));
+    assert!(r.step([0.2; 3], [0.06; 3]).held);
+    // It comes back rebooted: torque off.
+    r.bus.set_fault(2, None);
+    assert_eq!(r.bus.write_register(2, ct::TORQUE_ENABLE, &[0]), Some(0));
+    let goals = r.state.lock().unwrap().goal_angles_rad;
+    let report = r.step([0.2; 3], [0.06; 3]);
+    assert!(report.held);
+    assert!(report.torques_nm.is_some());
+    let message = report.message.unwrap();
+    assert!(
+        message.contains("torque is off on servo 2 (ID 2)"),
+        "{message}"
+    );
+    assert_eq!(r.state.lock().unwrap().goal_angles_rad, goals);
+    assert!(
+        r.step([0.2; 3], [0.06; 3]).held,
+        "still held before a restart"
+    );
+
+    r.arm.start().unwrap();
+    assert!(!r.step([0.2; 3], [0.06; 3]).held);
+    let s = *r.state.lock().unwrap();
+    assert_eq!(s.torque_enabled, [true; 3]);
+    assert!((s.goal_angles_rad[1] - 0.2).abs() <= 0.5 / COUNTS_PER_RAD);
 }
 
 #[test]

@@ -130,7 +130,7 @@ impl ServoError {
 /// What one servo's reply to the Present Current sync read was.
 #[derive(Clone, Debug, PartialEq)]
 enum Reply {
-    Current(i16),
+    Value(u16),
     NoAnswer,
     Error(u8),
     Alert,
@@ -140,7 +140,7 @@ enum Reply {
 impl fmt::Display for Reply {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Reply::Current(c) => write!(f, "read {c} units"),
+            Reply::Value(v) => write!(f, "read {v}"),
             Reply::NoAnswer => f.write_str("did not answer"),
             Reply::Error(e) => write!(
                 f,
@@ -173,6 +173,11 @@ impl fmt::Display for Reply {
 /// has a failing servo. The torques are those before the step's goals, one
 /// bus transaction old, as they would be read after the write too.
 ///
+/// After a step held for a servo that did not answer or reported an error,
+/// the next step whose replies are all good first sync-reads Torque Enable
+/// (64): a servo back with its torque off (rebooted, or shut down by a
+/// hardware error) keeps the arm held until [`ArmSink::start`] runs again.
+///
 /// A servo that stops answering costs one reply timeout per step
 /// (`dynamixel2`'s: 34 ms plus the transfer time) while it is missing.
 pub struct ArmBus {
@@ -181,6 +186,7 @@ pub struct ArmBus {
     current_limit_units: [u16; 3],
     models: [u16; 3],
     started: bool,
+    recheck_torque: bool,
 }
 
 impl fmt::Debug for ArmBus {
@@ -191,6 +197,7 @@ impl fmt::Debug for ArmBus {
             .field("current_limit_units", &self.current_limit_units)
             .field("models", &self.models)
             .field("started", &self.started)
+            .field("recheck_torque", &self.recheck_torque)
             .finish()
     }
 }
@@ -220,6 +227,7 @@ impl ArmBus {
             current_limit_units: config.servos.map(|s| s.current_limit_units),
             models: [0; 3],
             started: false,
+            recheck_torque: false,
         })
     }
 
@@ -266,9 +274,10 @@ impl ArmBus {
         Self::check_alert(id, stage, r)
     }
 
-    /// One sync read of Present Current, matched to the servos by the
-    /// replies' IDs (a missing reply does not shift the others).
-    fn read_present_currents(&mut self) -> Result<[Reply; 3], String> {
+    /// One sync read of a 1- or 2-byte register from all three servos,
+    /// matched to them by the replies' IDs (a missing reply does not shift
+    /// the others).
+    fn sync_read(&mut self, address: u16, len: u16) -> Result<[Reply; 3], String> {
         let ids = self.config.ids();
         self.bus
             .write_instruction(
@@ -276,12 +285,12 @@ impl ArmBus {
                 instruction_id::SYNC_READ,
                 4 + ids.len(),
                 |b| {
-                    b[0..2].copy_from_slice(&ct::PRESENT_CURRENT.to_le_bytes());
-                    b[2..4].copy_from_slice(&2u16.to_le_bytes());
+                    b[0..2].copy_from_slice(&address.to_le_bytes());
+                    b[2..4].copy_from_slice(&len.to_le_bytes());
                     b[4..].copy_from_slice(&ids);
                 },
             )
-            .map_err(|e| format!("the Present Current sync read could not be sent: {e}"))?;
+            .map_err(|e| format!("the sync read of address {address} could not be sent: {e}"))?;
         let mut replies = [Reply::NoAnswer, Reply::NoAnswer, Reply::NoAnswer];
         let mut next = 0;
         // At most one status per servo is expected; a foreign ID is skipped,
@@ -290,7 +299,7 @@ impl ArmBus {
             if next == ids.len() {
                 break;
             }
-            match self.bus.read_status_response(2) {
+            match self.bus.read_status_response(len) {
                 Ok(status) => {
                     let (id, alert, params) =
                         (status.packet_id(), status.alert(), status.parameters());
@@ -299,10 +308,15 @@ impl ArmBus {
                     };
                     replies[k] = if alert {
                         Reply::Alert
-                    } else if params.len() != 2 {
-                        Reply::Corrupt(format!("{} bytes of Present Current", params.len()))
                     } else {
-                        Reply::Current(i16::from_le_bytes([params[0], params[1]]))
+                        match *params {
+                            [lo] if len == 1 => Reply::Value(u16::from(lo)),
+                            [lo, hi] if len == 2 => Reply::Value(u16::from_le_bytes([lo, hi])),
+                            _ => Reply::Corrupt(format!(
+                                "{} bytes for a {len}-byte register",
+                                params.len()
+                            )),
+                        }
                     };
                     next = k + 1;
                 }
@@ -323,6 +337,25 @@ impl ArmBus {
             }
         }
         Ok(replies)
+    }
+
+    /// The three values of a sync read, or why the step is held.
+    fn sync_read_values(&mut self, address: u16, len: u16, what: &str) -> Result<[u16; 3], String> {
+        let ids = self.config.ids();
+        let replies = self.sync_read(address, len)?;
+        let mut values = [0u16; 3];
+        let mut faults = Vec::new();
+        for (i, reply) in replies.iter().enumerate() {
+            match reply {
+                Reply::Value(v) => values[i] = *v,
+                fault => faults.push(format!("servo {} (ID {}) {fault}", i + 1, ids[i])),
+            }
+        }
+        if faults.is_empty() {
+            Ok(values)
+        } else {
+            Err(format!("{} to the {what} sync read", faults.join(", ")))
+        }
     }
 }
 
@@ -397,6 +430,7 @@ impl ArmSink for ArmBus {
             self.write_u8(id, ct::TORQUE_ENABLE, 1, Stage::TorqueOn)?;
         }
         self.started = true;
+        self.recheck_torque = false;
         Ok(())
     }
 
@@ -405,31 +439,37 @@ impl ArmSink for ArmBus {
             return held(None, "servo bus not started: no goal sent".to_string());
         }
         let ids = self.config.ids();
-        let replies = match self.read_present_currents() {
-            Ok(r) => r,
-            Err(message) => return held(None, format!("held: {message}")),
-        };
-        let mut faults = Vec::new();
-        let mut currents = [0i16; 3];
-        for (i, reply) in replies.iter().enumerate() {
-            match reply {
-                Reply::Current(c) => currents[i] = *c,
-                fault => faults.push(format!("servo {} (ID {}) {fault}", i + 1, ids[i])),
+        let currents = match self.sync_read_values(ct::PRESENT_CURRENT, 2, "Present Current") {
+            Ok(c) => c.map(|u| u as i16),
+            Err(why) => {
+                self.recheck_torque = true;
+                return held(None, format!("held: {why}; no goal sent"));
             }
-        }
-        if !faults.is_empty() {
-            return held(
-                None,
-                format!(
-                    "held: {} to the Present Current sync read; no goal sent",
-                    faults.join(", ")
-                ),
-            );
-        }
+        };
         let fit = self.config.current_fit;
         let torques: [f64; 3] = core::array::from_fn(|i| {
             self.config.servos[i].torque_from_present_current(&fit, currents[i])
         });
+        if self.recheck_torque {
+            // Back after a fault: a rebooted or shut-down servo is limp.
+            match self.sync_read_values(ct::TORQUE_ENABLE, 1, "Torque Enable") {
+                Ok(enabled) if enabled.contains(&0) => {
+                    let off: Vec<String> = (0..3)
+                        .filter(|&i| enabled[i] == 0)
+                        .map(|i| format!("servo {} (ID {})", i + 1, ids[i]))
+                        .collect();
+                    return held(
+                        Some(torques),
+                        format!(
+                            "held: torque is off on {} after a fault (rebooted?); start the bus again",
+                            off.join(", ")
+                        ),
+                    );
+                }
+                Ok(_) => self.recheck_torque = false,
+                Err(why) => return held(Some(torques), format!("held: {why}; no goal sent")),
+            }
+        }
 
         let goals = match self
             .config

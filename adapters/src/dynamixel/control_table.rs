@@ -23,6 +23,9 @@ pub const HARDWARE_ERROR_STATUS: u16 = 70;
 pub const GOAL_CURRENT: u16 = 102;
 /// Goal Position (116), 4 bytes, signed, 4096 counts per turn.
 pub const GOAL_POSITION: u16 = 116;
+/// Realtime Tick (120), 2 bytes: the first of the read-only RAM entries
+/// that run to Present Temperature (146).
+pub const REALTIME_TICK: u16 = 120;
 /// Present Current (126), 2 bytes, signed, read only.
 pub const PRESENT_CURRENT: u16 = 126;
 /// Present Position (132), 4 bytes, signed, read only.

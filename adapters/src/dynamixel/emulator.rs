@@ -115,7 +115,7 @@ impl Servo {
         let read_only = overlaps(ct::MODEL_NUMBER, 7)
             || overlaps(ct::ID, 2)
             || overlaps(ct::HARDWARE_ERROR_STATUS, 1)
-            || end > 120;
+            || end > usize::from(ct::REALTIME_TICK);
         let torque_on = self.table[usize::from(ct::TORQUE_ENABLE)] != 0;
         if read_only || (start < usize::from(ct::TORQUE_ENABLE) && torque_on) {
             return Err(status_error::ACCESS);
