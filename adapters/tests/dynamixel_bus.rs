@@ -349,6 +349,18 @@ fn start_reports_the_servo_that_fails_and_steps_before_start_are_held() {
 }
 
 #[test]
+fn the_recommended_1_mbaud_works_on_the_pty_too() {
+    let mut c = config();
+    c.baud_rate = 1_000_000;
+    let mut r = rig("1mbaud", c, EmulatedArmState::at([0.0; 3]));
+    r.arm.start().unwrap();
+    assert_eq!(r.arm.config().baud_rate, 1_000_000);
+    assert!(!r.step([0.25; 3], [0.28; 3]).held);
+    let s = *r.state.lock().unwrap();
+    assert!((s.goal_angles_rad[1] - 0.25).abs() <= 0.5 / COUNTS_PER_RAD);
+}
+
+#[test]
 fn the_bus_and_its_emulator_can_move_to_another_thread() {
     fn send<T: Send>() {}
     send::<ArmBus>();

@@ -498,7 +498,8 @@ impl ArmSink for ArmBus {
                 held: true,
                 clamped: goals.clamped(),
                 message: Some(format!(
-                    "the Goal Current sync write failed after Goal Position was sent: {e}"
+                    "held in part: Goal Position was sent, the Goal Current sync write \
+                     failed (the previous caps stand): {e}"
                 )),
             };
         }
