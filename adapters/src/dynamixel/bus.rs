@@ -178,7 +178,7 @@ impl fmt::Display for Reply {
 /// (64): a servo back with its torque off (rebooted, or shut down by a
 /// hardware error) keeps the arm held until [`ArmSink::start`] runs again.
 ///
-/// A servo that stops answering costs one reply timeout per step
+/// A servo that stops answering costs up to one reply timeout per step
 /// (`dynamixel2`'s: 34 ms plus the transfer time) while it is missing.
 pub struct ArmBus {
     bus: dynamixel2::Bus<Vec<u8>, Vec<u8>>,
