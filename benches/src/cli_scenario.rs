@@ -68,17 +68,27 @@ pub struct ScenarioArgs {
 }
 
 /// Arguments of `apm reproduce`.
+///
+/// Every file it writes but `timings.md` (report.md, csv/, the plots) is a
+/// function of the seed alone: byte-identical across runs and whatever
+/// `--threads`. Wall-clock and CPU times, the thread count and the real-time
+/// factors go to `timings.md` only.
 #[derive(clap::Args, Debug, Clone)]
+#[command(
+    after_help = "Output: report.md, csv/ and the PNG plots are byte-identical for the same seed, \
+                  whatever --threads; timings.md (wall-clock and CPU times, real-time factors) is not."
+)]
 pub struct ReproduceArgs {
-    /// Output directory (report.md, csv/, plots).
+    /// Output directory (report.md, csv/, plots, timings.md).
     #[arg(long, default_value = "report")]
     pub out: PathBuf,
     /// Seed of every run (tracking adds the trial index).
     #[arg(long, default_value_t = ScenarioOptions::DEFAULT_SEED)]
     pub seed: u64,
-    /// Worker threads (default: the machine's parallelism, at most 8).
+    /// Worker threads over the scenario × controller jobs (default: the
+    /// available cores); the output does not depend on it.
     #[arg(long)]
-    pub jobs: Option<usize>,
+    pub threads: Option<usize>,
     /// Only these scenarios (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
@@ -184,20 +194,18 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<(), ScenarioCliError> {
             )));
         }
     }
-    let jobs = args.jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map_or(2, |n| n.get())
-            .min(8)
-    });
-    if jobs == 0 {
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if threads == 0 {
         return Err(ScenarioCliError::BadInput(String::from(
-            "--jobs must be at least 1",
+            "--threads 0: at least one thread is needed",
         )));
     }
     let options = ReproduceOptions {
         out: args.out.clone(),
         seed: args.seed,
-        jobs,
+        threads,
         only: args.only.clone(),
     };
     let summary =

@@ -2,6 +2,13 @@
 //! parallel, written to `report.md` (one table per scenario, the paper's
 //! figure beside ours), CSV time series and PNG plots in the spirit of the
 //! paper's figs. 6-10.
+//!
+//! Determinism: the jobs are listed in a fixed order, run on any number of
+//! threads, and merged by their index, so every file but [`TIMINGS_FILE`]
+//! is a function of the seed and the code alone: byte for byte the same
+//! across runs and thread counts. The wall-clock and CPU times, the thread
+//! count and the real-time factors, which are not, go to [`TIMINGS_FILE`]
+//! only.
 
 use crate::plot;
 use crate::registry::{self, Entry};
@@ -23,8 +30,8 @@ pub struct ReproduceOptions {
     pub out: PathBuf,
     /// Seed of every run.
     pub seed: u64,
-    /// Worker threads.
-    pub jobs: usize,
+    /// Worker threads (the output does not depend on it).
+    pub threads: usize,
     /// Only these scenarios (all when empty).
     pub only: Vec<String>,
 }
@@ -313,7 +320,13 @@ fn jobs(options: &ReproduceOptions) -> Vec<Job> {
     v
 }
 
+/// A progress bar on stderr, drawn only when stderr is a terminal (logs and
+/// test output stay clean).
 fn progress(done: usize, total: usize, label: &str) {
+    use std::io::IsTerminal as _;
+    if !std::io::stderr().is_terminal() {
+        return;
+    }
     let width = 30;
     let filled = (done * width)
         .checked_div(total)
@@ -372,7 +385,13 @@ fn run_job(job: &Job, csv_dir: &Path) -> Done {
     }
 }
 
-/// Runs every job on `options.jobs` threads and writes the report.
+/// The one file of the output that is not deterministic: wall-clock and
+/// CPU times, the thread count, real-time factors.
+pub const TIMINGS_FILE: &str = "timings.md";
+
+/// Runs every job on `options.threads` threads (each takes the next job of
+/// the fixed list; results are stored at the job's index) and writes the
+/// report, the plots and [`TIMINGS_FILE`].
 pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
     let start = Instant::now();
     let out = &options.out;
@@ -385,7 +404,7 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
     let results: Mutex<Vec<Option<Done>>> = Mutex::new((0..total).map(|_| None).collect());
     progress(0, total, "");
     std::thread::scope(|s| {
-        for _ in 0..options.jobs.max(1).min(total.max(1)) {
+        for _ in 0..options.threads.max(1).min(total.max(1)) {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::SeqCst);
                 if i >= total {
@@ -455,9 +474,11 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         .iter()
         .filter(|d| d.outcome.is_err() && !d.skipped)
         .count();
-    let text = render(&jobs, &results, &plot_files, options, wall_s);
+    let text = render(&jobs, &results, &plot_files, options);
     let path = out.join("report.md");
     std::fs::write(&path, text).map_err(io_err(&path))?;
+    let path = out.join(TIMINGS_FILE);
+    std::fs::write(&path, render_timings(&results, options, wall_s)).map_err(io_err(&path))?;
     Ok(Summary {
         runs: total - skipped,
         failed,
@@ -582,23 +603,22 @@ fn render(
     results: &[Done],
     plots: &[(&str, String)],
     options: &ReproduceOptions,
-    wall_s: f64,
 ) -> String {
     let mut s = String::new();
     let ok = results.iter().filter(|d| d.outcome.is_ok()).count();
     let _ = writeln!(s, "# Closed-loop reproduction of the paper's experiments\n");
     let _ = writeln!(
         s,
-        "`apm reproduce --seed {}`: {} runs of {} scenarios × {} registered controllers in {:.1} s on {} worker threads. \
+        "`apm reproduce --seed {}`: {} runs of {} scenarios × {} registered controllers. \
          Plant: `apm_core::plant` (rigid body eqs. 5-7 by RK4 at 1 kHz, quad-X rotors with lag and limits, PX4-style attitude/rate loop, \
          IMU and 100 Hz motion capture with noise and 10 ms latency, XH430-like torque-capped servos, tool-tip contact with eq. 8); \
-         every figure the paper does not give is an assumption documented in its source. Units: SI (m, rad, N, N·m).\n",
+         every figure the paper does not give is an assumption documented in its source. Units: SI (m, rad, N, N·m). \
+         This file, the plots and the CSV files depend on the seed only (byte-identical across runs and `--threads`); \
+         times and real-time factors are in [`{TIMINGS_FILE}`]({TIMINGS_FILE}).\n",
         options.seed,
         ok,
         scenarios::all().len(),
         registry::all().len(),
-        wall_s,
-        options.jobs
     );
     let checks = checks(jobs, results);
     if !checks.is_empty() {
@@ -677,13 +697,28 @@ fn render(
             );
         }
     }
-    // Real-time factors.
+    let _ = writeln!(s, "Time series: `csv/<scenario>/<controller>[-variant]-<run>.csv` (20 Hz; tracking: first trial only).\n");
+    s
+}
+
+/// [`TIMINGS_FILE`]: the run's wall-clock time and thread count, then the
+/// simulated seconds per CPU and per wall-clock second of each controller.
+fn render_timings(results: &[Done], options: &ReproduceOptions, wall_s: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Timings of `apm reproduce --seed {}`\n", options.seed);
+    let _ = writeln!(
+        s,
+        "{} runs in {:.1} s (wall clock) on {} worker threads. Not deterministic: excluded from the byte-identical output.\n",
+        results.iter().filter(|d| d.outcome.is_ok()).count(),
+        wall_s,
+        options.threads
+    );
     let _ = writeln!(s, "## Simulation speed\n");
     let _ = writeln!(
         s,
         "Simulated seconds per second, per controller, summed over its runs: per CPU second of the simulating thread \
          (the single-thread real-time factor, insensitive to other load) and per wall-clock second ({} threads sharing the machine).\n",
-        options.jobs
+        options.threads
     );
     let _ = writeln!(
         s,
@@ -713,7 +748,5 @@ fn render(
             );
         }
     }
-    s.push('\n');
-    let _ = writeln!(s, "Time series: `csv/<scenario>/<controller>[-variant]-<run>.csv` (20 Hz; tracking: first trial only).\n");
     s
 }

@@ -61,7 +61,8 @@ enum Cmd {
     List,
     /// One of the paper's experiments in closed loop for one controller.
     Scenario(ScenarioArgs),
-    /// Every scenario for every controller: report.md, CSV, PNG plots.
+    /// Every scenario for every controller: report.md, CSV, PNG plots
+    /// (byte-identical for a seed) and timings.md (not).
     Reproduce(ReproduceArgs),
     /// The full effective configuration of a controller, as TOML.
     Config(ControllerArgs),
