@@ -10,6 +10,8 @@
 //! - [`cli_scenario`]: `apm scenario`, `apm reproduce`.
 //! - [`scenarios`], [`sim`], [`report`]: the experiments, the closed loop
 //!   around `apm_core::plant`, and `report.md`.
+//! - [`soak`]: `apm soak`, hours of alternating contact and free flight,
+//!   checked as they run.
 //! - [`seeded`]: the seeded generator of every bench's and test's varied inputs.
 //! - [`plot`]: line charts and heat maps on plotters with an embedded font.
 
@@ -22,3 +24,4 @@ pub mod report;
 pub mod scenarios;
 pub mod seeded;
 pub mod sim;
+pub mod soak;

@@ -7,6 +7,7 @@
 use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
 use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
 use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
+use apm_benches::soak::{self, SoakArgs};
 use clap::{Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -70,6 +71,10 @@ enum Cmd {
     Step(ControllerArgs),
     /// In-process median and p99 ns per step of every registered controller.
     BenchStep(BenchArgs),
+    /// Hours of alternating contact and free flight with noise, checked as
+    /// they run: finite values, the admittance reference back within 1 mm
+    /// after each free phase, flat resident memory.
+    Soak(SoakArgs),
 }
 
 /// A failed command: exit status and a one-line reason.
@@ -142,6 +147,14 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
             code: e.exit_code(),
             message: e.to_string(),
         })?,
+        Cmd::Soak(args) => {
+            soak::run(&args, &|| ALLOCATIONS.load(Ordering::Relaxed), &mut out).map_err(|e| {
+                Failure {
+                    code: e.exit_code(),
+                    message: e.to_string(),
+                }
+            })?;
+        }
     }
     Ok(())
 }
