@@ -27,16 +27,17 @@
 //! - at the end of each free phase the admittance reference
 //!   `reference_position_world`, averaged over the phase's last
 //!   [`RESIDUAL_WINDOW_S`], is within [`RESIDUAL_LIMIT_M`] of the setpoint,
-//!   the tip is off the wall and any magnet let go. The mean, because the
-//!   reference carries the force estimate's noise through eq. 10 (≈ 0.5 mm
-//!   per axis at K_v = 25 N/m: white accelerometer noise, 10 samples per
-//!   outer step, the estimator's low-pass); the last sample alone is
-//!   reported beside it;
+//!   the tip is off the wall and any magnet let go. A mean, because the
+//!   reference carries the force estimate's noise through eq. 10 (white
+//!   accelerometer noise and motion-capture noise, low-passed by the
+//!   estimator and the admittance): single samples scatter by ≈ 0.4 mm per
+//!   axis for `paper-compliant` (K_v = 25 N/m), the 5 s mean by ≈ 0.15 mm.
+//!   The last sample alone is reported beside it, not checked;
 //! - every cycle touched its wall;
 //! - resident memory (`VmRSS`), sampled at the end of every cycle, grows by
 //!   less than [`RSS_GROWTH_LIMIT_KIB`] after the warm-up cycles.
 //!
-//! The plant is the paper's ([`PlantConfig::paper`]) with the accelerometer's
+//! The plant is the paper's ([`PlantConfig::paper`](apm_core::plant::PlantConfig::paper)) with the accelerometer's
 //! constant bias removed, as an IMU calibration removes it: with it, the force
 //! estimate carries `m b` ≈ (0.05, −0.04, 0.07) N for ever, and eq. 10 turns
 //! that into a standing reference offset `m b / K_v` ≈ 2-3 mm, a calibration
@@ -78,9 +79,10 @@ pub const GUST_RAMP_S: f64 = 0.5;
 pub const RESIDUAL_LIMIT_M: f64 = 1e-3;
 /// The end of the free phase over which p_r − p_d is averaged, s.
 pub const RESIDUAL_WINDOW_S: f64 = 5.0;
-/// When the arm's task pose is asked for, s into the cycle (free flight:
-/// in contact, a tool tilted against the wall folds the compliant arm to
-/// its stops, where the plant's contact model is not meant to be).
+/// When the arm's task pose is asked for, s into the cycle. In free flight
+/// only: pushed against the wall with the tool tilted, the compliant arm
+/// folds past its stops and the plant's contact then gives tip forces of
+/// hundreds of newtons, outside what its spring-damper contact models.
 pub const ARM_TASK_S: (f64, f64) = (35.0, 45.0);
 /// Largest growth of the resident set after warm-up, KiB. A leak of one
 /// 32-byte block per outer step would add ≈ 11 MiB per simulated hour.
@@ -89,8 +91,10 @@ pub const RSS_GROWTH_LIMIT_KIB: u64 = 1024;
 pub const DEFAULT_CONTROLLERS: &[&str] = &["paper-compliant", "qp-clarabel"];
 /// Ranges the cycles draw from (uniform), SI units.
 pub mod ranges {
+    use core::f64::consts::PI;
+
     /// Wall yaw about z, rad (±10°).
-    pub const WALL_YAW_RAD: (f64, f64) = (-0.174_532_925_199_432_95, 0.174_532_925_199_432_95);
+    pub const WALL_YAW_RAD: (f64, f64) = (-PI / 18.0, PI / 18.0);
     /// Free distance from the hovering tip to the wall, m.
     pub const GAP_M: (f64, f64) = (0.25, 0.40);
     /// How far behind the touching point the setpoint ends, m.
@@ -507,11 +511,11 @@ impl SoakReport {
         }
         if self.residuals_over_limit > 0 {
             v.push(format!(
-                "{}: {} free phases ended with |p_r - p_d| over {} m (worst {} m, cycle {})",
+                "{}: {} free phases ended with |p_r - p_d| over {} mm (worst {:.3} mm, cycle {})",
                 self.controller,
                 self.residuals_over_limit,
-                RESIDUAL_LIMIT_M,
-                self.worst_residual_m,
+                RESIDUAL_LIMIT_M * 1e3,
+                self.worst_residual_m * 1e3,
                 self.worst_residual_cycle
             ));
         }
@@ -577,8 +581,8 @@ impl SoakReport {
 
 /// The soak's plant: the paper's with seed `seed`, the accelerometer's
 /// constant bias calibrated out (see the module docs), hovering at
-/// [`HOVER_M`] with the arm at the workspace centre; and the base x at
-/// which the hovering tip reaches a wall `gap` ahead, minus `gap`.
+/// [`HOVER_M`] with the arm at the workspace centre; and its tool tip
+/// there, world, m (each cycle's wall is placed from it).
 fn soak_plant(seed: u64) -> Result<(Plant<f64>, Vector3<f64>), PlantError> {
     let mut config = paper_plant(seed);
     config.accelerometer.bias_body = Vector3::zeros();
@@ -648,7 +652,7 @@ pub fn soak_one(
         plant.clear_planes();
         let x_wall = tip0.x + plan.gap_m;
         let mut wall = Plane::vertical_wall(x_wall, tip0.y, plan.wall_yaw_rad)
-            .ok_or(plant_err(PlantError::Parameter("wall")))?;
+            .ok_or_else(|| plant_err(PlantError::Parameter("wall")))?;
         if let Some(f) = plan.magnet_pull_off_n {
             wall = wall.with_magnet(f);
         }
