@@ -122,11 +122,11 @@ const STREAM_BASE: u64 = 0x50A4_0000;
 #[derive(clap::Args, Debug, Clone)]
 #[command(
     after_help = "Exit status: 0 when every check holds, 3 when one fails (the summary says which), \
-                  2 on bad input, 1 on I/O failure."
+                  2 on bad input, 1 when the simulation stops (controller error, divergence) or on I/O failure."
 )]
 pub struct SoakArgs {
     /// Simulated hours per controller (whole 60 s cycles, at least one).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub hours: f64,
     /// Seed of the plant's noise and of the cycles' draws.
     #[arg(long, default_value_t = 1)]
