@@ -1,8 +1,10 @@
-//! `apm scenario` (one scenario for one controller) and `apm reproduce`
-//! (every scenario for every registered controller, written to a report).
+//! `apm scenario` (one scenario for one controller, optionally with a
+//! fault), `apm reproduce` (every scenario for every registered controller,
+//! written to a report) and `apm faults` (every fault × controller).
 
 use crate::cli_control::{CliError, ControllerArgs};
 use crate::cli_kinematics::ListSection;
+use crate::faults::{self, FaultName};
 use crate::registry::BuildError;
 use crate::report::{self, ReproduceOptions};
 use crate::scenarios::{self, ScenarioOptions};
@@ -59,7 +61,14 @@ pub struct ScenarioArgs {
     /// Seed of the plant's random streams.
     #[arg(long, default_value_t = ScenarioOptions::DEFAULT_SEED)]
     pub seed: u64,
-    /// Print one JSON object (scenario, controller, seed, metrics).
+    /// Inject one fault in the plant (see `apm list`).
+    #[arg(long, value_parser = FaultName::parse)]
+    pub fault: Option<FaultName>,
+    /// When the fault starts, s (default: where `apm faults` puts it in
+    /// its own scenario, else the scenario's loaded phase).
+    #[arg(long = "fault-at")]
+    pub fault_at: Option<f64>,
+    /// Print one JSON object (scenario, controller, seed, crash, metrics).
     #[arg(long)]
     pub json: bool,
     /// Also write the time series (CSV) and plots (PNG) here.
@@ -82,6 +91,40 @@ pub struct ReproduceArgs {
     /// Only these scenarios (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+}
+
+/// Arguments of `apm faults`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct FaultsArgs {
+    /// One JSON object per line instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write faults.md and faults.jsonl here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Seed of every run.
+    #[arg(long, default_value_t = ScenarioOptions::DEFAULT_SEED)]
+    pub seed: u64,
+    /// Worker threads (default: the machine's parallelism, at most 8).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+/// The faults as an `apm list` section.
+pub fn fault_section() -> ListSection {
+    ListSection {
+        title: "faults".into(),
+        items: FaultName::ALL
+            .iter()
+            .map(|f| {
+                let (sc, t) = f.placement();
+                (
+                    f.as_str().to_string(),
+                    format!("{} (apm faults: {sc} at {t} s)", f.summary()),
+                )
+            })
+            .collect(),
+    }
 }
 
 /// The scenarios as an `apm list` section.
@@ -125,17 +168,40 @@ pub fn scenario(args: &ScenarioArgs, out: &mut impl Write) -> Result<(), Scenari
             )));
         }
     }
+    if args.fault_at.is_some() && args.fault.is_none() {
+        return Err(ScenarioCliError::BadInput(String::from(
+            "--fault-at needs --fault",
+        )));
+    }
+    let fault = match args.fault {
+        Some(f) => {
+            let start = args.fault_at.unwrap_or_else(|| match f.placement() {
+                (name, t) if name == sc.name => t,
+                _ => sc.fault_start_s,
+            });
+            if !(start.is_finite() && start >= 0.0) {
+                return Err(ScenarioCliError::BadInput(format!(
+                    "--fault-at {start} must be finite and >= 0"
+                )));
+            }
+            Some(f.fault(start))
+        }
+        None => None,
+    };
     let options = ScenarioOptions {
         seed: args.seed,
         base: build.base,
         arm: build.arm,
         config_toml: build.config_toml,
         yaw_shaping_stiffness: args.k_psi,
+        fault,
+        stop_s: None,
     };
     let outcome = sc.run(entry, &options).map_err(|e| match e {
         scenarios::ScenarioError::Build(
             b @ (BuildError::Config(_) | BuildError::Invalid(_) | BuildError::Unsupported { .. }),
         ) => ScenarioCliError::BadInput(b.to_string()),
+        f @ scenarios::ScenarioError::Fault { .. } => ScenarioCliError::BadInput(f.to_string()),
         other => ScenarioCliError::Failed(other.to_string()),
     })?;
     if args.json {
@@ -155,8 +221,34 @@ pub fn scenario(args: &ScenarioArgs, out: &mut impl Write) -> Result<(), Scenari
             .map(|(n, _)| n.len())
             .max()
             .unwrap_or(0);
+        let crashed = outcome.crash.as_ref().map(|c| {
+            format!(
+                "yes: {} at {} s ({})",
+                c.crash.cause,
+                report::fmt_num(c.crash.time_s),
+                c.trace
+            )
+        });
+        let width = width.max("nonfinite_commands".len());
+        writeln!(
+            out,
+            "  {:width$}  {}",
+            "crashed",
+            crashed.as_deref().unwrap_or("no")
+        )?;
+        writeln!(
+            out,
+            "  {:width$}  {}",
+            "rejected_steps", outcome.rejected_steps
+        )?;
+        writeln!(
+            out,
+            "  {:width$}  {}",
+            "nonfinite_commands", outcome.nonfinite_commands
+        )?;
+        let mark = if outcome.crashed() { " (crashed)" } else { "" };
         for (name, value) in &outcome.metrics {
-            writeln!(out, "  {name:width$}  {}", report::fmt_num(*value))?;
+            writeln!(out, "  {name:width$}  {}{mark}", report::fmt_num(*value))?;
         }
     }
     if let Some(dir) = &args.out {
@@ -165,6 +257,66 @@ pub fn scenario(args: &ScenarioArgs, out: &mut impl Write) -> Result<(), Scenari
         eprintln!("apm: wrote {}", dir.display());
     }
     Ok(())
+}
+
+/// `apm faults`: every fault × controller; the table (or JSON lines) on
+/// stdout, with `--out` also `faults.md` and `faults.jsonl`.
+pub fn faults(args: &FaultsArgs, out: &mut impl Write) -> Result<(), ScenarioCliError> {
+    let jobs = worker_threads(args.jobs)?;
+    let start = std::time::Instant::now();
+    let rows = faults::run_all(args.seed, jobs);
+    let lines: Vec<String> = rows
+        .iter()
+        .filter_map(|r| r.as_ref().ok())
+        .map(|r| r.to_json().to_string())
+        .collect();
+    let table = faults::markdown(&rows);
+    if args.json {
+        for l in &lines {
+            writeln!(out, "{l}")?;
+        }
+    } else {
+        write!(out, "{table}")?;
+    }
+    if let Some(dir) = &args.out {
+        let fail = |p: &std::path::Path, e: std::io::Error| {
+            ScenarioCliError::Failed(format!("{}: {e}", p.display()))
+        };
+        std::fs::create_dir_all(dir).map_err(|e| fail(dir, e))?;
+        let md = dir.join("faults.md");
+        std::fs::write(&md, &table).map_err(|e| fail(&md, e))?;
+        let jl = dir.join("faults.jsonl");
+        let mut text = lines.join("\n");
+        text.push('\n');
+        std::fs::write(&jl, text).map_err(|e| fail(&jl, e))?;
+    }
+    let failed = rows.iter().filter(|r| r.is_err()).count();
+    eprintln!(
+        "apm: {} fault runs ({failed} failed) in {:.1} s",
+        rows.len(),
+        start.elapsed().as_secs_f64()
+    );
+    if failed > 0 {
+        return Err(ScenarioCliError::Failed(format!(
+            "{failed} fault runs failed"
+        )));
+    }
+    Ok(())
+}
+
+/// `--jobs`, or the machine's parallelism (at most 8).
+fn worker_threads(jobs: Option<usize>) -> Result<usize, ScenarioCliError> {
+    let jobs = jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map_or(2, |n| n.get())
+            .min(8)
+    });
+    if jobs == 0 {
+        return Err(ScenarioCliError::BadInput(String::from(
+            "--jobs must be at least 1",
+        )));
+    }
+    Ok(jobs)
 }
 
 fn variant(v: &str) -> String {
@@ -184,16 +336,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<(), ScenarioCliError> {
             )));
         }
     }
-    let jobs = args.jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map_or(2, |n| n.get())
-            .min(8)
-    });
-    if jobs == 0 {
-        return Err(ScenarioCliError::BadInput(String::from(
-            "--jobs must be at least 1",
-        )));
-    }
+    let jobs = worker_threads(args.jobs)?;
     let options = ReproduceOptions {
         out: args.out.clone(),
         seed: args.seed,
@@ -203,10 +346,12 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<(), ScenarioCliError> {
     let summary =
         report::reproduce(&options).map_err(|e| ScenarioCliError::Failed(e.to_string()))?;
     eprintln!(
-        "apm: {} runs ({} failed, {} skipped) in {:.1} s; wrote {}",
+        "apm: {} runs ({} failed, {} skipped, {} crashed; {} fault runs not survived) in {:.1} s; wrote {}",
         summary.runs,
         summary.failed,
         summary.skipped,
+        summary.crashed,
+        summary.faults_not_survived,
         summary.wall_s,
         args.out.join("report.md").display()
     );

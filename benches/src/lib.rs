@@ -7,7 +7,8 @@
 //! - [`registry`]: every controller, in one list (`apm list`).
 //! - [`cli_control`]: `apm config`, `apm step`, `apm bench-step`.
 //! - [`cli_kinematics`]: `apm ik`, `apm fk`, `apm workspace`, `apm list`.
-//! - [`cli_scenario`]: `apm scenario`, `apm reproduce`.
+//! - [`cli_scenario`]: `apm scenario`, `apm reproduce`, `apm faults`.
+//! - [`faults`]: every fault × controller of issue #11, the fault table.
 //! - [`scenarios`], [`sim`], [`report`]: the experiments, the closed loop
 //!   around `apm_core::plant`, and `report.md`.
 //! - [`seeded`]: the seeded generator of every bench's and test's varied inputs.
@@ -16,6 +17,7 @@
 pub mod cli_control;
 pub mod cli_kinematics;
 pub mod cli_scenario;
+pub mod faults;
 pub mod plot;
 pub mod registry;
 pub mod report;

@@ -1,8 +1,14 @@
 //! `apm reproduce`: every scenario for every registered controller, run in
 //! parallel, written to `report.md` (one table per scenario, the paper's
 //! figure beside ours), CSV time series and PNG plots in the spirit of the
-//! paper's figs. 6-10.
+//! paper's figs. 6-10, and the fault table of [`crate::faults`].
+//!
+//! A run that crashed ([`apm_core::plant::crash`]) is a result, not a
+//! failure: its row says `crashed` with the cause and time, every figure of
+//! it is followed by "(crashed)", and the paper's claims are checked only on
+//! runs that did not crash (the crashed ones are listed).
 
+use crate::faults;
 use crate::plot;
 use crate::registry::{self, Entry};
 use crate::scenarios::{self, Outcome, Scenario, ScenarioOptions, Trace};
@@ -38,6 +44,10 @@ pub struct Summary {
     pub failed: usize,
     /// Runs the controller does not support (an option it lacks).
     pub skipped: usize,
+    /// Runs that ended in a crash.
+    pub crashed: usize,
+    /// Fault runs (fault × controller) that did not survive.
+    pub faults_not_survived: usize,
     /// Wall-clock time, s.
     pub wall_s: f64,
 }
@@ -455,15 +465,113 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         .iter()
         .filter(|d| d.outcome.is_err() && !d.skipped)
         .count();
-    let text = render(&jobs, &results, &plot_files, options, wall_s);
+    let crashed = results
+        .iter()
+        .filter(|d| d.outcome.as_ref().is_ok_and(Outcome::crashed))
+        .count();
+    eprintln!("apm: fault table ...");
+    let fault_start = Instant::now();
+    let fault_rows = faults::run_all(options.seed, options.jobs);
+    let fault_wall_s = fault_start.elapsed().as_secs_f64();
+    let path = out.join("faults.jsonl");
+    let mut lines = String::new();
+    for r in fault_rows.iter().flatten() {
+        lines.push_str(&r.to_json().to_string());
+        lines.push('\n');
+    }
+    std::fs::write(&path, lines).map_err(io_err(&path))?;
+    let mut text = render(&jobs, &results, &plot_files, options, wall_s);
+    text.push_str(&render_faults(&fault_rows, fault_wall_s));
+    let faults_not_survived = fault_rows
+        .iter()
+        .filter(|r| r.as_ref().map_or(true, |r| !r.survived))
+        .count();
     let path = out.join("report.md");
     std::fs::write(&path, text).map_err(io_err(&path))?;
     Ok(Summary {
         runs: total - skipped,
         failed,
         skipped,
-        wall_s,
+        crashed,
+        faults_not_survived,
+        wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The `## Faults in flight` section of the report.
+fn render_faults(rows: &[Result<faults::FaultRow, String>], wall_s: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "## Faults in flight (issue #11)\n");
+    let _ = writeln!(
+        s,
+        "`apm faults`: every fault × controller in the scenario that fits the fault, injected in the plant's sensor, servo \
+         and contact models (`apm_core::plant::fault`), {} runs in {:.1} s (the fault-free run of each controller and \
+         scenario beside them). `survived`: no crash, peak |p − p_d| < {} m after the fault's start, no non-finite command. \
+         `recovery_s`: from the fault's start until the base is back within {} m of the fault-free run for good (— : not \
+         by the end of the run, or crashed). A step whose input the controller refuses, or whose command is not finite, \
+         holds the previous command (`rejected_steps`, `nonfinite_commands`). Faults and their placement:\n",
+        rows.len(),
+        wall_s,
+        faults::SURVIVAL_POSITION_ERROR_M,
+        faults::RECOVERY_TOLERANCE_M
+    );
+    for f in faults::FaultName::ALL {
+        let (sc, t) = f.placement();
+        let _ = writeln!(
+            s,
+            "- `{}`: {} (`{sc}`, from {t} s)",
+            f.as_str(),
+            f.summary()
+        );
+    }
+    s.push('\n');
+    s.push_str(&faults::markdown(rows));
+    let lost: Vec<String> = rows
+        .iter()
+        .flatten()
+        .filter(|r| !r.survived)
+        .map(|r| format!("{} / `{}`", r.controller, r.fault.as_str()))
+        .collect();
+    let _ = writeln!(
+        s,
+        "\nNot survived ({} of {}): {}.\n",
+        lost.len(),
+        rows.len(),
+        if lost.is_empty() {
+            String::from("none")
+        } else {
+            lost.join(", ")
+        }
+    );
+    s
+}
+
+/// `(crashed)` after a figure from a crashed run.
+fn marked(v: f64, crashed: bool) -> String {
+    if crashed {
+        format!("{} (crashed)", fmt_num(v))
+    } else {
+        fmt_num(v)
+    }
+}
+
+/// The `crashed` cell of a scenario table.
+fn crash_cell(o: &Outcome) -> String {
+    match &o.crash {
+        Some(c) => {
+            let trial = if o.traces.len() > 1 || o.scenario == scenarios::tracking::NAME {
+                format!(" ({})", c.trace)
+            } else {
+                String::new()
+            };
+            format!(
+                "**yes**: {} at {} s{trial}",
+                c.crash.cause,
+                fmt_num(c.crash.time_s)
+            )
+        }
+        None => String::from("no"),
+    }
 }
 
 fn row_label(o: &Outcome) -> String {
@@ -499,8 +607,11 @@ fn find<'a>(
 /// controllers are registered.
 fn checks(jobs: &[Job], results: &[Done]) -> Vec<String> {
     let mut v = Vec::new();
+    // A crashed run's figures are no evidence for or against a claim.
     let m = |s: &str, c: &str, var: &str, k: &str| {
-        find(jobs, results, s, c, var).and_then(|o| o.metric(k))
+        find(jobs, results, s, c, var)
+            .filter(|o| !o.crashed())
+            .and_then(|o| o.metric(k))
     };
     if let (Some(a), Some(b)) = (
         m(
@@ -608,6 +719,31 @@ fn render(
         }
         s.push('\n');
     }
+    let crashed: Vec<&Outcome> = results
+        .iter()
+        .filter_map(|d| d.outcome.as_ref().ok())
+        .filter(|o| o.crashed())
+        .collect();
+    let _ = writeln!(s, "## Crashed runs\n");
+    let _ = writeln!(
+        s,
+        "A run crashes when a rotor disc (12\" propellers) or the hull touches a wall or the ground, the tilt passes 90°, \
+         the base leaves the 6 × 6 × 4 m arena or its state is not finite (`apm_core::plant::crash`); the run ends there. \
+         Their figures below are marked \"(crashed)\" and no claim above uses them.\n"
+    );
+    if crashed.is_empty() {
+        let _ = writeln!(s, "None.\n");
+    }
+    for o in crashed {
+        let _ = writeln!(
+            s,
+            "- `{}` / {}: {}",
+            o.scenario,
+            row_label(o),
+            crash_cell(o)
+        );
+    }
+    s.push('\n');
     for sc in scenarios::all() {
         let rows: Vec<(&Job, &Done)> = jobs
             .iter()
@@ -618,17 +754,17 @@ fn render(
             continue;
         }
         let _ = writeln!(s, "## `{}` ({})\n\n{}\n", sc.name, sc.figure, sc.summary);
-        let _ = write!(s, "| controller |");
+        let _ = write!(s, "| controller | crashed |");
         for m in sc.report_metrics {
             let _ = write!(s, " {m} |");
         }
-        let _ = write!(s, "\n|---|");
+        let _ = write!(s, "\n|---|---|");
         for _ in sc.report_metrics {
             let _ = write!(s, "---:|");
         }
         s.push('\n');
         if !sc.paper_values.is_empty() {
-            let _ = write!(s, "| *paper ({})* |", sc.figure);
+            let _ = write!(s, "| *paper ({})* |  |", sc.figure);
             for m in sc.report_metrics {
                 let v = sc
                     .paper_values
@@ -647,9 +783,10 @@ fn render(
         for (job, done) in &rows {
             match &done.outcome {
                 Ok(o) => {
-                    let _ = write!(s, "| {} |", row_label(o));
+                    let _ = write!(s, "| {} | {} |", row_label(o), crash_cell(o));
                     for m in sc.report_metrics {
-                        let _ = write!(s, " {} |", fmt_num(o.metric(m).unwrap_or(f64::NAN)));
+                        let v = o.metric(m).unwrap_or(f64::NAN);
+                        let _ = write!(s, " {} |", marked(v, o.crashed()));
                     }
                     s.push('\n');
                 }

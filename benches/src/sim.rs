@@ -3,8 +3,9 @@
 //! use to turn them into metrics and CSV time series.
 
 use apm_core::controller::{Controller, Setpoint};
-use apm_core::plant::{ClosedLoop, Plant, PlantConfig, RunError, StepRecord};
+use apm_core::plant::{ClosedLoop, Crash, CrashLimits, Plant, PlantConfig, RunError, StepRecord};
 use apm_core::rotation::{to_rpy, wrap_pi};
+use nalgebra::Vector3;
 use std::fmt::Write as _;
 use std::time::Instant;
 
@@ -22,6 +23,14 @@ pub struct Run {
     pub cpu_s: f64,
     /// Quiet plant failures (FK, torque map, mixer saturation).
     pub diagnostics: apm_core::plant::PlantDiagnostics,
+    /// The crash that ended the run early (its last record carries it).
+    pub crash: Option<Crash<f64>>,
+    /// Outer steps at which the controller refused its input (the previous
+    /// command was held).
+    pub rejected_steps: u64,
+    /// Outer steps at which it returned a non-finite command (not sent; the
+    /// previous command was held).
+    pub nonfinite_commands: u64,
 }
 
 impl Run {
@@ -59,7 +68,9 @@ pub enum SimError {
 
 /// Runs `controller` against `plant` for `duration_s` at `outer_rate_hz`,
 /// with the setpoint `setpoint(t)` and `event(t, plant)` called before every
-/// outer step (to add planes, switch magnets, ...).
+/// outer step (to add planes, switch magnets, ...). A crash ends the run
+/// early: the records up to it, the last one carrying the crash, are the
+/// result ([`Run::crash`]).
 pub fn simulate<S, E>(
     controller: &mut dyn Controller<f64>,
     plant: Plant<f64>,
@@ -84,6 +95,9 @@ where
         let sp = setpoint(t);
         let rec = cl.step(controller, &sp).map_err(SimError::Run)?;
         records.push(rec);
+        if rec.crash.is_some() {
+            break;
+        }
     }
     let wall_s = start.elapsed().as_secs_f64();
     let cpu_s = match (cpu0, thread_cpu_s()) {
@@ -96,12 +110,35 @@ where
         wall_s,
         cpu_s,
         diagnostics: cl.plant().diagnostics(),
+        crash: cl.crash(),
+        rejected_steps: cl.rejected_steps(),
+        nonfinite_commands: cl.nonfinite_commands(),
     })
 }
 
-/// The plant of every scenario: the paper's vehicle with seed `seed`.
+/// Lower corner of the flight arena every scenario flies in, world, m.
+pub const ARENA_MIN_M: [f64; 3] = [-3.0, -3.0, 0.0];
+/// Upper corner of the arena, world, m.
+pub const ARENA_MAX_M: [f64; 3] = [3.0, 3.0, 4.0];
+
+/// The plant of every scenario: the paper's vehicle with seed `seed`, in
+/// a 6 m × 6 m × 4 m arena (ground at z = 0, [`ARENA_MIN_M`] ..
+/// [`ARENA_MAX_M`]; assumed: a motion-capture room of the usual size, the
+/// paper gives none) with the assumed crash geometry
+/// ([`CrashLimits::assumed`]). Every scenario flies within ±1 m of the
+/// origin at 1.2-1.8 m height.
 pub fn paper_plant(seed: u64) -> PlantConfig<f64> {
-    PlantConfig::paper(seed)
+    let mut c = PlantConfig::paper(seed);
+    c.crash =
+        CrashLimits::assumed().in_arena(Vector3::from(ARENA_MIN_M), Vector3::from(ARENA_MAX_M));
+    c
+}
+
+/// Tilt of a record's true attitude: the angle between body and world z,
+/// rad.
+pub fn tilt_rad(r: &StepRecord<f64>) -> f64 {
+    let r33 = r.truth.attitude.to_rotation_matrix().into_inner()[(2, 2)];
+    r33.clamp(-1.0, 1.0).acos()
 }
 
 /// Roll, pitch, yaw of a record's true attitude.

@@ -6,7 +6,7 @@
 
 use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
 use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
-use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
+use apm_benches::cli_scenario::{self, FaultsArgs, ReproduceArgs, ScenarioArgs};
 use clap::{Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -63,6 +63,8 @@ enum Cmd {
     Scenario(ScenarioArgs),
     /// Every scenario for every controller: report.md, CSV, PNG plots.
     Reproduce(ReproduceArgs),
+    /// Every fault of issue #11 for every controller: the fault table.
+    Faults(FaultsArgs),
     /// The full effective configuration of a controller, as TOML.
     Config(ControllerArgs),
     /// JSON-lines frames on stdin to JSON-lines commands on stdout.
@@ -121,6 +123,7 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
                 cli_kinematics::preset_section(),
                 cli_scenario::scenario_section(),
                 cli_scenario::controller_section(),
+                cli_scenario::fault_section(),
             ],
             &mut out,
         )?,
@@ -138,6 +141,10 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
             cli_control::print_bench(&rows, args.json);
         }
         Cmd::Reproduce(args) => cli_scenario::reproduce(&args).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        })?,
+        Cmd::Faults(args) => cli_scenario::faults(&args, &mut out).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
         })?,

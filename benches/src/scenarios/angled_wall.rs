@@ -127,11 +127,12 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
         Some(Plate::assumed()),
     )?;
     let x_final = setup.x_touch + BEHIND_M;
+    let plant = super::armed(NAME, plant, options)?;
     let run = simulate(
         controller.as_mut(),
         plant,
         100.0,
-        DURATION_S,
+        options.duration_s(DURATION_S),
         |t| approach_setpoint(setup.x_touch, x_final, t),
         |_, _| {},
     )?;

@@ -23,7 +23,7 @@ pub mod yaw_shaping;
 
 use crate::registry::{BuildError, BuildOptions, Compliance, Entry};
 use crate::sim::{Run, SimError};
-use apm_core::plant::StepRecord;
+use apm_core::plant::{Crash, Fault, FaultError, Plant, StepRecord};
 
 /// Options of one scenario run (the CLI's flags).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -38,11 +38,21 @@ pub struct ScenarioOptions {
     pub config_toml: Option<String>,
     /// Yaw-shaping stiffness K_ψ override (turns shaping on).
     pub yaw_shaping_stiffness: Option<f64>,
+    /// A fault armed in the plant of every run (`apm scenario --fault`).
+    pub fault: Option<Fault<f64>>,
+    /// End every simulation here instead of at the scenario's end, s (the
+    /// fault table's runs; metrics over later windows are then NaN).
+    pub stop_s: Option<f64>,
 }
 
 impl ScenarioOptions {
     /// The default seed of every scenario.
     pub const DEFAULT_SEED: u64 = 1;
+
+    /// The scenario's run length `full_s`, or [`Self::stop_s`] if shorter.
+    pub fn duration_s(&self, full_s: f64) -> f64 {
+        self.stop_s.map_or(full_s, |s| s.min(full_s))
+    }
 
     /// The registry options these scenario options ask for.
     pub fn build_options(&self) -> BuildOptions {
@@ -69,6 +79,9 @@ impl ScenarioOptions {
         if let Some(k) = self.yaw_shaping_stiffness {
             parts.push(format!("K_psi {k}"));
         }
+        if let Some(f) = &self.fault {
+            parts.push(format!("fault {} at {} s", f.kind.as_str(), f.start_s));
+        }
         parts.join(", ")
     }
 }
@@ -78,8 +91,23 @@ impl ScenarioOptions {
 pub struct Trace {
     /// Label, used in file names (`[a-z0-9-]`).
     pub label: String,
-    /// The records.
+    /// The records (up to the crash, if the run crashed).
     pub records: Vec<StepRecord<f64>>,
+    /// The crash that ended this simulation early.
+    pub crash: Option<Crash<f64>>,
+    /// Outer steps at which the controller refused its input.
+    pub rejected_steps: u64,
+    /// Outer steps at which it returned a non-finite command.
+    pub nonfinite_commands: u64,
+}
+
+/// The first crash among an outcome's simulations.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CrashReport {
+    /// The crash.
+    pub crash: Crash<f64>,
+    /// Label of the simulation that crashed.
+    pub trace: String,
 }
 
 /// What one scenario run produced.
@@ -103,6 +131,14 @@ pub struct Outcome {
     pub wall_s: f64,
     /// CPU seconds of the simulating thread (wall time where unknown).
     pub cpu_s: f64,
+    /// The first crash among the simulations: when set, every metric of
+    /// this outcome comes from a run that ended early and is marked so.
+    pub crash: Option<CrashReport>,
+    /// Outer steps, all simulations together, at which the controller
+    /// refused its input (the previous command was held).
+    pub rejected_steps: u64,
+    /// Outer steps at which it returned a non-finite command (not sent).
+    pub nonfinite_commands: u64,
 }
 
 impl Outcome {
@@ -114,8 +150,15 @@ impl Outcome {
             .map(|(_, v)| *v)
     }
 
-    /// The `--json` object: scenario, controller, seed, variant, metrics
-    /// (a flat map of numbers; non-finite values become null).
+    /// Whether any of the simulations crashed.
+    pub fn crashed(&self) -> bool {
+        self.crash.is_some()
+    }
+
+    /// The `--json` object: scenario, controller, seed, variant, `crashed`
+    /// with `crash_cause` and `crash_time_s` (null without a crash),
+    /// `rejected_steps`, `nonfinite_commands`, metrics (a flat map of
+    /// numbers; non-finite values become null).
     pub fn to_json(&self) -> serde_json::Value {
         let mut m = serde_json::Map::new();
         for (k, v) in &self.metrics {
@@ -124,11 +167,17 @@ impl Outcome {
                 serde_json::Number::from_f64(*v).map_or(serde_json::Value::Null, Into::into),
             );
         }
+        let crash = self.crash.as_ref().map(|c| c.crash);
         serde_json::json!({
             "scenario": self.scenario,
             "controller": self.controller,
             "seed": self.seed,
             "variant": self.variant,
+            "crashed": crash.is_some(),
+            "crash_cause": crash.map(|c| c.cause.as_str()),
+            "crash_time_s": crash.map(|c| c.time_s),
+            "rejected_steps": self.rejected_steps,
+            "nonfinite_commands": self.nonfinite_commands,
             "metrics": m,
         })
     }
@@ -143,6 +192,15 @@ pub enum ScenarioError {
     /// The simulation failed.
     #[error("{0}")]
     Sim(#[from] SimError),
+    /// The fault does not fit the scenario's plant (e.g. contact loss with
+    /// no plane).
+    #[error("{scenario}: {error}")]
+    Fault {
+        /// The scenario.
+        scenario: &'static str,
+        /// Why.
+        error: FaultError<f64>,
+    },
 }
 
 impl ScenarioError {
@@ -168,6 +226,9 @@ pub struct Scenario {
     /// The option sets `apm reproduce` runs for a controller (the seed is
     /// set by the caller).
     pub reproduce_variants: fn(&'static Entry) -> Vec<ScenarioOptions>,
+    /// When `apm scenario --fault` injects a fault by default, s: in the
+    /// scenario's most loaded phase (under the pull, in contact).
+    pub fault_start_s: f64,
     run: fn(&'static Entry, &ScenarioOptions) -> Result<Outcome, ScenarioError>,
 }
 
@@ -195,6 +256,7 @@ pub static SCENARIOS: &[Scenario] = &[
         paper_values: string_pull::PAPER,
         report_metrics: string_pull::REPORT,
         reproduce_variants: defaults_only,
+        fault_start_s: 12.0,
         run: string_pull::run,
     },
     Scenario {
@@ -204,6 +266,7 @@ pub static SCENARIOS: &[Scenario] = &[
         paper_values: yaw_pull::PAPER,
         report_metrics: yaw_pull::REPORT,
         reproduce_variants: defaults_only,
+        fault_start_s: 12.0,
         run: yaw_pull::run,
     },
     Scenario {
@@ -213,6 +276,7 @@ pub static SCENARIOS: &[Scenario] = &[
         paper_values: yaw_shaping::PAPER,
         report_metrics: yaw_shaping::REPORT,
         reproduce_variants: defaults_only,
+        fault_start_s: 12.0,
         run: yaw_shaping::run,
     },
     Scenario {
@@ -222,6 +286,7 @@ pub static SCENARIOS: &[Scenario] = &[
         paper_values: wall::PAPER,
         report_metrics: wall::REPORT,
         reproduce_variants: wall::variants,
+        fault_start_s: 20.0,
         run: wall::run,
     },
     Scenario {
@@ -231,6 +296,7 @@ pub static SCENARIOS: &[Scenario] = &[
         paper_values: angled_wall::PAPER,
         report_metrics: angled_wall::REPORT,
         reproduce_variants: angled_wall::variants,
+        fault_start_s: 20.0,
         run: angled_wall::run,
     },
     Scenario {
@@ -240,6 +306,7 @@ pub static SCENARIOS: &[Scenario] = &[
         paper_values: tracking::PAPER,
         report_metrics: tracking::REPORT,
         reproduce_variants: defaults_only,
+        fault_start_s: 6.0,
         run: tracking::run,
     },
     Scenario {
@@ -249,6 +316,7 @@ pub static SCENARIOS: &[Scenario] = &[
         paper_values: workspace_limits::PAPER,
         report_metrics: workspace_limits::REPORT,
         reproduce_variants: defaults_only,
+        fault_start_s: 20.0,
         run: workspace_limits::run,
     },
 ];
@@ -261,6 +329,20 @@ pub fn all() -> &'static [Scenario] {
 /// The scenario called `name`.
 pub fn find(name: &str) -> Option<&'static Scenario> {
     SCENARIOS.iter().find(|s| s.name == name)
+}
+
+/// The plant with `options.fault` armed, if any.
+pub(crate) fn armed(
+    scenario: &'static str,
+    mut plant: Plant<f64>,
+    options: &ScenarioOptions,
+) -> Result<Plant<f64>, ScenarioError> {
+    if options.fault.is_some() {
+        plant
+            .set_fault(options.fault)
+            .map_err(|error| ScenarioError::Fault { scenario, error })?;
+    }
+    Ok(plant)
 }
 
 /// Builds `entry` with `options`.
@@ -282,6 +364,14 @@ pub(crate) fn outcome(
     let sim_s = runs.iter().map(|(_, r)| r.sim_s).sum();
     let wall_s = runs.iter().map(|(_, r)| r.wall_s).sum();
     let cpu_s = runs.iter().map(|(_, r)| r.cpu_s).sum();
+    let crash = runs.iter().find_map(|(label, r)| {
+        r.crash.map(|crash| CrashReport {
+            crash,
+            trace: label.clone(),
+        })
+    });
+    let rejected_steps = runs.iter().map(|(_, r)| r.rejected_steps).sum();
+    let nonfinite_commands = runs.iter().map(|(_, r)| r.nonfinite_commands).sum();
     Outcome {
         scenario,
         controller: entry.name,
@@ -293,10 +383,16 @@ pub(crate) fn outcome(
             .map(|(label, r)| Trace {
                 label,
                 records: r.records,
+                crash: r.crash,
+                rejected_steps: r.rejected_steps,
+                nonfinite_commands: r.nonfinite_commands,
             })
             .collect(),
         sim_s,
         wall_s,
         cpu_s,
+        crash,
+        rejected_steps,
+        nonfinite_commands,
     }
 }

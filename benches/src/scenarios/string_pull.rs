@@ -68,11 +68,12 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
         Vector3::new(0.0, FORCE_Y_N, 0.0),
         Profile::ramp_hold_release(PULL_START_S, RAMP_S, RELEASE_S - PULL_START_S - RAMP_S, 0.0),
     ));
+    let plant = super::armed(NAME, plant, options)?;
     let run = simulate(
         controller.as_mut(),
         plant,
         100.0,
-        DURATION_S,
+        options.duration_s(DURATION_S),
         |_| Setpoint::hover(p0, 0.0),
         |_, _| {},
     )?;

@@ -107,11 +107,12 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
                 ee_desired: None,
             }
         };
+        let plant = super::armed(NAME, plant, options)?;
         let run = simulate(
             controller.as_mut(),
             plant,
             100.0,
-            DURATION_S,
+            options.duration_s(DURATION_S),
             setpoint,
             |_, _| {},
         )?;

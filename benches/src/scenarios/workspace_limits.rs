@@ -54,11 +54,12 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
     let (plant, setup) = wall_plant(options.seed, 0.0, None, None)?;
     let x_final = setup.x_touch + BEHIND_M;
     let task = ArmPose::new(Z_TASK_M, THETA_TASK_RAD, 0.0);
+    let plant = super::armed(NAME, plant, options)?;
     let run = simulate(
         controller.as_mut(),
         plant,
         100.0,
-        DURATION_S,
+        options.duration_s(DURATION_S),
         |t| {
             let mut sp = approach_setpoint(setup.x_touch, x_final, t);
             if t >= TASK_START_S {

@@ -65,11 +65,12 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
         Vector3::new(0.0, FORCE_Y_N, 0.0),
         Profile::ramp_hold_release(5.0, 2.0, 15.0, 0.0),
     ));
+    let plant = super::armed(NAME, plant, options)?;
     let run = simulate(
         controller.as_mut(),
         plant,
         100.0,
-        DURATION_S,
+        options.duration_s(DURATION_S),
         |_| Setpoint::hover(p0, 0.0),
         |_, _| {},
     )?;

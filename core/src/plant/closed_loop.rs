@@ -12,55 +12,78 @@
 //! 3. a [`StepRecord`] of time `t` (truth, measurements, command and the
 //!    contact/servo state over the period) goes to the caller.
 //!
+//! # When the controller fails, and when the vehicle does
+//!
+//! A controller that refuses its input (a [`StepError`]) or returns a
+//! command with a non-finite field does not stop the run. The loop does what
+//! a flight stack does when its offboard computer misses a setpoint: the
+//! autopilot keeps the previous command for that outer step (before any
+//! command, a level hover at the present yaw with thrust `m g`, the servos
+//! held where they are under the plant's present caps). Each such step is
+//! counted ([`ClosedLoop::rejected_steps`],
+//! [`ClosedLoop::nonfinite_commands`]) and named in its record
+//! ([`StepOutcome`]); the record's `command` is the one that was sent.
+//!
+//! A crash ([`super::crash`]) ends the run at the inner step where it
+//! happened: that step's record carries it, the records before it are a
+//! result like any other, and further steps return [`RunError::Crashed`].
+//!
 //! Nothing allocates: records are handed to a callback, so the caller
 //! decides what to keep.
 
+use super::crash::Crash;
 use super::rigid_body::RigidBodyState;
 use super::system::{InnerCommand, Plant, PlantError};
-use crate::controller::{Command, Controller, Measurements, Setpoint, StepError};
+use crate::controller::{
+    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
+};
 use crate::kinematics::ArmPose;
+use crate::rotation::to_rpy;
 use crate::scalar::{lit, Real};
 use nalgebra::Vector3;
 
-/// Why a run stopped.
+/// Why [`ClosedLoop::step`] could not step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RunError<T> {
-    /// The controller refused its input.
-    Controller {
-        /// Simulated time, s.
-        time_s: T,
-        /// Its error.
-        error: StepError<T>,
-    },
-    /// The controller returned a non-finite command.
-    NonFiniteCommand {
-        /// Simulated time, s.
-        time_s: T,
-        /// The field.
-        field: &'static str,
-    },
-    /// The base left the simulated volume (|p| > 1 km) or its state is not
-    /// finite.
-    Diverged {
-        /// Simulated time, s.
-        time_s: T,
-    },
+    /// The run already ended in this crash.
+    Crashed(Crash<T>),
 }
 
 impl<T: core::fmt::Display> core::fmt::Display for RunError<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            RunError::Controller { time_s, error } => {
-                write!(f, "controller error at t = {time_s} s: {error}")
-            }
-            RunError::NonFiniteCommand { time_s, field } => {
+            RunError::Crashed(c) => {
                 write!(
                     f,
-                    "controller returned a non-finite {field} at t = {time_s} s"
+                    "the run ended in a crash ({}) at t = {} s",
+                    c.cause, c.time_s
                 )
             }
-            RunError::Diverged { time_s } => write!(f, "simulation diverged at t = {time_s} s"),
         }
+    }
+}
+
+/// What became of the controller's output at one outer step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StepOutcome<T> {
+    /// Its command was sent.
+    Applied,
+    /// It refused its input; the previous command was held.
+    Rejected {
+        /// Its error.
+        error: StepError<T>,
+    },
+    /// Its command had a non-finite field; the previous command was held.
+    NonFiniteCommand {
+        /// The first such field.
+        field: &'static str,
+    },
+}
+
+impl<T> StepOutcome<T> {
+    /// Whether the controller's own command was sent.
+    pub fn is_applied(&self) -> bool {
+        matches!(self, StepOutcome::Applied)
     }
 }
 
@@ -75,8 +98,16 @@ pub struct StepRecord<T: Real> {
     pub measurements: Measurements<T>,
     /// The setpoint it was given.
     pub setpoint: Setpoint<T>,
-    /// What it returned.
+    /// What was sent: the controller's command, or the held one (see
+    /// `outcome`).
     pub command: Command<T>,
+    /// Whether the controller's command was sent.
+    pub outcome: StepOutcome<T>,
+    /// Whether the plant's armed fault acted at the step's last inner step.
+    pub fault_active: bool,
+    /// The crash that ended the run during this step (the last record of a
+    /// crashed run).
+    pub crash: Option<Crash<T>>,
     /// Arm pose from FK of the servo angles at `time_s`.
     pub arm_pose: ArmPose<T>,
     /// Tool tip in the world at `time_s` (eq. 1), m.
@@ -112,6 +143,13 @@ pub struct RunSummary<T: Real> {
     pub outer_steps: u64,
     /// Simulated time at the end, s.
     pub end_time_s: T,
+    /// The crash that ended the run early, if one did.
+    pub crash: Option<Crash<T>>,
+    /// Outer steps at which the controller refused its input (all steps of
+    /// the loop so far).
+    pub rejected_steps: u64,
+    /// Outer steps at which its command had a non-finite field.
+    pub nonfinite_commands: u64,
 }
 
 /// The closed loop of one controller and one plant.
@@ -120,6 +158,9 @@ pub struct ClosedLoop<T: Real> {
     plant: Plant<T>,
     inner_per_outer: u64,
     outer_dt: T,
+    last_command: Option<Command<T>>,
+    rejected_steps: u64,
+    nonfinite_commands: u64,
 }
 
 impl<T: Real> ClosedLoop<T> {
@@ -144,6 +185,9 @@ impl<T: Real> ClosedLoop<T> {
             plant,
             inner_per_outer: n as u64,
             outer_dt: plant.dt() * lit(n),
+            last_command: None,
+            rejected_steps: 0,
+            nonfinite_commands: 0,
         })
     }
 
@@ -177,22 +221,77 @@ impl<T: Real> ClosedLoop<T> {
         self.plant.time_s()
     }
 
-    /// One outer step with `setpoint` (see the module docs).
+    /// Outer steps so far at which the controller refused its input.
+    pub fn rejected_steps(&self) -> u64 {
+        self.rejected_steps
+    }
+
+    /// Outer steps so far at which its command had a non-finite field.
+    pub fn nonfinite_commands(&self) -> u64 {
+        self.nonfinite_commands
+    }
+
+    /// The crash that ended the run, if one did.
+    pub fn crash(&self) -> Option<Crash<T>> {
+        self.plant.crash()
+    }
+
+    /// The command held when the controller fails: its last command sent,
+    /// or before any, a level hover at the present yaw (thrust `m g`, the
+    /// servos held where they are under the plant's present caps).
+    fn held_command(&mut self) -> Command<T> {
+        if let Some(c) = self.last_command {
+            return c;
+        }
+        let s = *self.plant.state();
+        let body = self.plant.config().body;
+        let mg = body.mass() * body.gravity();
+        let yaw = to_rpy(&s.attitude.to_rotation_matrix().into_inner())[2];
+        Command {
+            status: Status::Nominal,
+            active: ActiveSet::default(),
+            thrust_n: mg,
+            attitude_rpy: [T::zero(), T::zero(), yaw],
+            thrust_vector_world: Vector3::new(T::zero(), T::zero(), mg),
+            reference_position_world: s.position_world,
+            reference_velocity_world: Vector3::zeros(),
+            reference_yaw: yaw,
+            force_estimate_world: Vector3::zeros(),
+            torque_estimate_world: Vector3::zeros(),
+            arm_pose: self.plant.arm_pose(),
+            servo_angles_rad: self.plant.servo_angles_rad(),
+            torque_caps_nm: self.plant.torque_caps_nm(),
+        }
+    }
+
+    /// One outer step with `setpoint` (see the module docs): a refused
+    /// input or a non-finite command holds the previous command, a crash
+    /// ends the inner steps where it happens and is in the record.
     pub fn step<C: Controller<T> + ?Sized>(
         &mut self,
         controller: &mut C,
         setpoint: &Setpoint<T>,
     ) -> Result<StepRecord<T>, RunError<T>> {
+        if let Some(crash) = self.plant.crash() {
+            return Err(RunError::Crashed(crash));
+        }
         let time_s = self.plant.time_s();
         let truth = *self.plant.state();
-        if !truth.is_finite() || truth.position_world.amax() > lit(1e3) {
-            return Err(RunError::Diverged { time_s });
-        }
         let measurements = self.plant.measurements();
-        let command = controller
-            .step(&measurements, setpoint, self.outer_dt)
-            .map_err(|error| RunError::Controller { time_s, error })?;
-        check_command(&command).map_err(|field| RunError::NonFiniteCommand { time_s, field })?;
+        let (command, outcome) = match controller.step(&measurements, setpoint, self.outer_dt) {
+            Ok(c) => match check_command(&c) {
+                Ok(()) => (c, StepOutcome::Applied),
+                Err(field) => {
+                    self.nonfinite_commands += 1;
+                    (self.held_command(), StepOutcome::NonFiniteCommand { field })
+                }
+            },
+            Err(error) => {
+                self.rejected_steps += 1;
+                (self.held_command(), StepOutcome::Rejected { error })
+            }
+        };
+        self.last_command = Some(command);
         let arm_pose = self.plant.arm_pose();
         let tip_world = self.plant.tip_world();
         let servo_angles_rad = self.plant.servo_angles_rad();
@@ -209,6 +308,9 @@ impl<T: Real> ClosedLoop<T> {
             self.plant.step(&inner);
             in_contact |= self.plant.in_contact();
             peak = peak.max(self.plant.tip_force_world().norm());
+            if self.plant.crash().is_some() {
+                break;
+            }
         }
         Ok(StepRecord {
             time_s,
@@ -216,6 +318,9 @@ impl<T: Real> ClosedLoop<T> {
             measurements,
             setpoint: *setpoint,
             command,
+            outcome,
+            fault_active: self.plant.fault_active(),
+            crash: self.plant.crash(),
             arm_pose,
             tip_world,
             servo_angles_rad,
@@ -233,7 +338,9 @@ impl<T: Real> ClosedLoop<T> {
     }
 
     /// Runs for `duration_s` (rounded up to whole outer steps) with the
-    /// setpoint `setpoint(t)`, handing every record to `on_step`.
+    /// setpoint `setpoint(t)`, handing every record to `on_step`; stops
+    /// early at a crash (the summary says which). Fails only when the loop
+    /// had already crashed before the call.
     pub fn run<C, S, F>(
         &mut self,
         controller: &mut C,
@@ -253,30 +360,54 @@ impl<T: Real> ClosedLoop<T> {
         } else {
             0
         };
+        let mut taken = 0;
         for _ in 0..steps {
             let sp = setpoint(self.plant.time_s());
             let rec = self.step(controller, &sp)?;
+            taken += 1;
             on_step(&rec);
+            if rec.crash.is_some() {
+                break;
+            }
         }
         Ok(RunSummary {
-            outer_steps: steps,
+            outer_steps: taken,
             end_time_s: self.plant.time_s(),
+            crash: self.plant.crash(),
+            rejected_steps: self.rejected_steps,
+            nonfinite_commands: self.nonfinite_commands,
         })
     }
 }
 
+/// The first non-finite field of `c`, if any.
 fn check_command<T: Real>(c: &Command<T>) -> Result<(), &'static str> {
-    if !c.thrust_n.is_finite() {
-        return Err("thrust_n");
+    let fields: [(&'static str, &[T]); 10] = [
+        ("thrust_n", core::slice::from_ref(&c.thrust_n)),
+        ("attitude_rpy", &c.attitude_rpy),
+        ("servo_angles_rad", &c.servo_angles_rad),
+        ("torque_caps_nm", &c.torque_caps_nm),
+        ("thrust_vector_world", c.thrust_vector_world.as_slice()),
+        (
+            "reference_position_world",
+            c.reference_position_world.as_slice(),
+        ),
+        (
+            "reference_velocity_world",
+            c.reference_velocity_world.as_slice(),
+        ),
+        ("reference_yaw", core::slice::from_ref(&c.reference_yaw)),
+        ("force_estimate_world", c.force_estimate_world.as_slice()),
+        ("torque_estimate_world", c.torque_estimate_world.as_slice()),
+    ];
+    let arm = [c.arm_pose.z_e, c.arm_pose.theta_e, c.arm_pose.psi_e];
+    for (name, values) in fields {
+        if !values.iter().all(|v| v.is_finite()) {
+            return Err(name);
+        }
     }
-    if !c.attitude_rpy.iter().all(|v| v.is_finite()) {
-        return Err("attitude_rpy");
-    }
-    if !c.servo_angles_rad.iter().all(|v| v.is_finite()) {
-        return Err("servo_angles_rad");
-    }
-    if !c.torque_caps_nm.iter().all(|v| v.is_finite()) {
-        return Err("torque_caps_nm");
+    if !arm.iter().all(|v| v.is_finite()) {
+        return Err("arm_pose");
     }
     Ok(())
 }

@@ -14,6 +14,8 @@
 //! | Dynamixel XH430, current limit (section IV-B) | [`servo`] |
 //! | single-point contact, eq. 8; magnet (sections III-C, V-C) | [`contact`], [`system`] |
 //! | string pulls (section V-A) | [`disturbance`] |
+//! | (issue #11) crashes: rotor discs, tilt, ground, box | [`crash`] |
+//! | (issue #11) faults in the sensors, servos and contact | [`fault`] |
 //!
 //! Every figure the paper does not give is an assumption, documented on the
 //! constructor that sets it; in short (SI units):
@@ -28,6 +30,7 @@
 //! | servos | J 0.01 kg·m², P 15 N·m/rad, stall 4.1 N·m, no-load 4.82 rad/s, gear friction 0.02 N·m |
 //! | arm stops | z_e 0.12-0.23 m, tilt ≤ π/4 + 0.05 rad (5000 N/m, 5 N·m/rad) |
 //! | contact | k 1000 N/m, c 60 N·s/m, μ 0.3 (stick spring 1000 N/m); magnet and plate optional |
+//! | crash | 12" rotor discs (0.1524 m) 0.04 m above the CoM, hull 0.15 m, tilt 90° |
 //!
 //! The runs are repeatable bit for bit: every noise source draws from its
 //! own [`rng::Rng`] stream of the configured seed.
@@ -35,7 +38,9 @@
 pub mod attitude;
 pub mod closed_loop;
 pub mod contact;
+pub mod crash;
 pub mod disturbance;
+pub mod fault;
 pub mod quadrotor;
 pub mod rigid_body;
 pub mod rng;
@@ -43,7 +48,9 @@ pub mod sensors;
 pub mod servo;
 pub mod system;
 
-pub use closed_loop::{ClosedLoop, RunError, RunSummary, StepRecord};
+pub use closed_loop::{ClosedLoop, RunError, RunSummary, StepOutcome, StepRecord};
+pub use crash::{Crash, CrashCause, CrashLimits};
+pub use fault::{Fault, FaultError, FaultKind};
 pub use system::{
     ArmStops, InnerCommand, Plant, PlantConfig, PlantDiagnostics, PlantError, MAX_PLANES,
 };

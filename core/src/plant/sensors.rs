@@ -361,35 +361,51 @@ impl<T: Real, const N: usize> MotionCapture<T, N> {
     /// At inner step `step` with the true state: captures a sample when one
     /// is due, then releases whatever has waited out its latency.
     pub fn step(&mut self, step: u64, truth: &RigidBodyState<T>) {
-        if step % self.period_steps == 0 {
-            let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(0.0);
-            let (sp, sa, sv) = (
-                f(self.params.position_noise_m),
-                f(self.params.attitude_noise_rad),
-                f(self.params.velocity_noise_mps),
-            );
-            let mut g = |s: f64| {
-                Vector3::new(
-                    lit::<T>(self.rng.gaussian(s)),
-                    lit(self.rng.gaussian(s)),
-                    lit(self.rng.gaussian(s)),
-                )
-            };
-            let dp = g(sp);
-            let da = g(sa);
-            let dv = g(sv);
-            let sample = MocapSample {
-                position_world: truth.position_world + dp,
-                velocity_world: truth.velocity_world + dv,
-                attitude: truth.attitude * UnitQuaternion::from_scaled_axis(da),
-                captured_step: step,
-            };
+        if let Some(sample) = self.capture(step, truth) {
             self.line
                 .push(step.saturating_add(self.latency_steps), sample);
         }
         if let Some(s) = self.line.pop_released(step) {
             self.latest = Some(s);
         }
+    }
+
+    /// At inner step `step` with the link down (a dropout): a sample due is
+    /// captured and lost (its noise is still drawn, so the streams after
+    /// the dropout are those of a run without it), and whatever would have
+    /// been released is lost too; [`Self::latest`] keeps the last fix.
+    pub fn step_dropped(&mut self, step: u64, truth: &RigidBodyState<T>) {
+        let _ = self.capture(step, truth);
+        let _ = self.line.pop_released(step);
+    }
+
+    /// The noisy sample of `truth` when one is due at `step`.
+    fn capture(&mut self, step: u64, truth: &RigidBodyState<T>) -> Option<MocapSample<T>> {
+        if step % self.period_steps != 0 {
+            return None;
+        }
+        let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(0.0);
+        let (sp, sa, sv) = (
+            f(self.params.position_noise_m),
+            f(self.params.attitude_noise_rad),
+            f(self.params.velocity_noise_mps),
+        );
+        let mut g = |s: f64| {
+            Vector3::new(
+                lit::<T>(self.rng.gaussian(s)),
+                lit(self.rng.gaussian(s)),
+                lit(self.rng.gaussian(s)),
+            )
+        };
+        let dp = g(sp);
+        let da = g(sa);
+        let dv = g(sv);
+        Some(MocapSample {
+            position_world: truth.position_world + dp,
+            velocity_world: truth.velocity_world + dv,
+            attitude: truth.attitude * UnitQuaternion::from_scaled_axis(da),
+            captured_step: step,
+        })
     }
 
     /// The newest released sample, if any has been released yet.

@@ -107,6 +107,7 @@ pub struct Servo<T: Real> {
     integral: T,
     motor_torque: T,
     load_torque: T,
+    stalled: bool,
 }
 
 impl<T: Real> Servo<T> {
@@ -119,6 +120,7 @@ impl<T: Real> Servo<T> {
             integral: T::zero(),
             motor_torque: T::zero(),
             load_torque: T::zero(),
+            stalled: false,
         }
     }
 
@@ -159,6 +161,22 @@ impl<T: Real> Servo<T> {
         self.integral = T::zero();
     }
 
+    /// Jams (`true`) or frees the output shaft: while stalled the angle
+    /// stays where it is and the speed is zero whatever the load, the
+    /// position loop still drives the motor against the jam (its torque
+    /// still capped), and the integrator holds.
+    pub fn set_stalled(&mut self, stalled: bool) {
+        self.stalled = stalled;
+        if stalled {
+            self.velocity = T::zero();
+        }
+    }
+
+    /// Whether the output shaft is jammed.
+    pub fn is_stalled(&self) -> bool {
+        self.stalled
+    }
+
     /// One step of `dt` towards `goal` rad with torque cap `cap` N·m (the
     /// current limit; non-finite or negative caps count as 0) against
     /// `load` N·m. Non-finite goals hold the present angle.
@@ -180,7 +198,7 @@ impl<T: Real> Servo<T> {
         let u_raw = p.kp * e + p.ki * self.integral - p.kd * self.velocity;
         let u = u_raw.max(-p.stall_torque).min(p.stall_torque);
         // Integrator with conditional anti-windup: only while unsaturated.
-        if p.ki > T::zero() && u == u_raw {
+        if p.ki > T::zero() && u == u_raw && !self.stalled {
             let next = self.integral + e * dt;
             let bound = p.stall_torque / p.ki;
             self.integral = next.max(-bound).min(bound);
@@ -194,6 +212,11 @@ impl<T: Real> Servo<T> {
         } else if self.angle > p.angle_max {
             tau_stop = p.stop_stiffness * (p.angle_max - self.angle)
                 - p.stop_damping * self.velocity.max(T::zero());
+        }
+        if self.stalled {
+            self.motor_torque = tau_m;
+            self.load_torque = load;
+            return;
         }
         let acc = (tau_m + load + tau_stop - p.viscous_friction * self.velocity) / p.inertia;
         let v_free = self.velocity + acc * dt;
@@ -272,6 +295,21 @@ mod tests {
             "{}",
             s.angle()
         );
+    }
+
+    #[test]
+    fn a_stalled_servo_holds_its_angle_and_drives_against_the_jam_at_its_cap() {
+        let mut s = Servo::<f64>::new(ServoParams::xh430(), 0.1);
+        s.set_stalled(true);
+        for _ in 0..500 {
+            s.step(0.5, 0.06, -1.0, 1e-3);
+        }
+        assert_eq!((s.angle(), s.velocity()), (0.1, 0.0));
+        // P 15 N·m/rad × 0.4 rad saturates at the 0.06 N·m cap.
+        assert_eq!(s.motor_torque(), 0.06);
+        s.set_stalled(false);
+        s.step(0.5, 0.06, 0.0, 1e-3);
+        assert!(s.angle() > 0.1);
     }
 
     #[test]

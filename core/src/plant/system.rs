@@ -36,7 +36,9 @@
 
 use super::attitude::{quaternion_from_rpy, AttitudeController, AttitudeGains};
 use super::contact::{ContactForce, ContactState, Plane};
+use super::crash::{Crash, CrashCause, CrashLimits};
 use super::disturbance::{Disturbance, ForcePoint};
+use super::fault::{Fault, FaultError, FaultKind};
 use super::quadrotor::{MixerSaturation, Quadrotor, QuadrotorError, QuadrotorParams};
 use super::rigid_body::{BodyInput, RigidBody, RigidBodyState};
 use super::rng::Rng;
@@ -75,6 +77,8 @@ pub struct PlantConfig<T: Real> {
     pub gyro_noise_std: T,
     /// Motion capture.
     pub mocap: MocapParams<T>,
+    /// What counts as a crash (body geometry, tilt, ground, box).
+    pub crash: CrashLimits<T>,
     /// Inner-loop (and IMU) rate, Hz.
     pub inner_rate_hz: T,
     /// Seed of every random stream.
@@ -84,7 +88,9 @@ pub struct PlantConfig<T: Real> {
 impl<T: Real> PlantConfig<T> {
     /// The paper's vehicle (3.53 kg) with the assumed inertia, rotors, PX4
     /// gains, XH430 servos, default arm geometry, sensor noise and latency
-    /// (gyro noise off, see [`Gyroscope`]), a 1 kHz inner loop, seed `seed`.
+    /// (gyro noise off, see [`Gyroscope`]), the assumed crash geometry
+    /// ([`CrashLimits::assumed`]: no ground, a ±1 km box), a 1 kHz inner
+    /// loop, seed `seed`.
     pub fn paper(seed: u64) -> Self {
         Self {
             body: RigidBody::paper(),
@@ -96,6 +102,7 @@ impl<T: Real> PlantConfig<T> {
             accelerometer: AccelerometerParams::assumed(),
             gyro_noise_std: lit(Gyroscope::<T>::ASSUMED_NOISE_STD),
             mocap: MocapParams::assumed(),
+            crash: CrashLimits::assumed(),
             inner_rate_hz: lit(1000.0),
             seed,
         }
@@ -335,6 +342,51 @@ pub struct Plant<T: Real> {
     torque_over_cap_max: T,
     caps: [T; 3],
     diagnostics: PlantDiagnostics,
+    crash: Option<Crash<T>>,
+    faults: FaultState<T>,
+}
+
+/// The armed fault and what it took out of the world while it acts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct FaultState<T: Real> {
+    fault: Option<Fault<T>>,
+    /// Whether it acted at the last inner step.
+    on: bool,
+    /// A plane taken out by [`FaultKind::ContactLoss`].
+    removed_plane: Option<PlaneSlot<T>>,
+    /// The pull-off force taken by [`FaultKind::MagnetRelease`].
+    removed_magnet_n: Option<T>,
+    /// The accelerometer mean last handed to the controller.
+    accel_out: Vector3<T>,
+    /// The reading an [`FaultKind::AccelStuck`] repeats.
+    accel_frozen: Option<Vector3<T>>,
+    /// The position a [`FaultKind::MocapFrozen`] repeats.
+    position_frozen: Option<Vector3<T>>,
+    /// Dead-reckoned attitude: the last fix turned by the gyro since
+    /// (kept only while a dropout is armed).
+    dr_attitude: UnitQuaternion<T>,
+    /// Capture step of the fix `dr_attitude` started from.
+    dr_fix_step: Option<u64>,
+}
+
+impl<T: Real> FaultState<T> {
+    fn new() -> Self {
+        Self {
+            fault: None,
+            on: false,
+            removed_plane: None,
+            removed_magnet_n: None,
+            accel_out: Vector3::zeros(),
+            accel_frozen: None,
+            position_frozen: None,
+            dr_attitude: UnitQuaternion::identity(),
+            dr_fix_step: None,
+        }
+    }
+
+    fn kind(&self) -> Option<FaultKind<T>> {
+        self.fault.map(|f| f.kind)
+    }
 }
 
 impl<T: Real> Plant<T> {
@@ -350,6 +402,9 @@ impl<T: Real> Plant<T> {
         }
         if !config.servo.is_valid() {
             return Err(PlantError::Parameter("servo"));
+        }
+        if !config.crash.is_valid() {
+            return Err(PlantError::Parameter("crash"));
         }
         if !(config.gyro_noise_std.is_finite() && config.gyro_noise_std >= T::zero()) {
             return Err(PlantError::Parameter("gyro_noise_std"));
@@ -428,6 +483,8 @@ impl<T: Real> Plant<T> {
             torque_over_cap_max: lit(-1e300),
             caps: [lit(0.28); 3],
             diagnostics: PlantDiagnostics::default(),
+            crash: None,
+            faults: FaultState::new(),
         };
         plant.reset_hover(Vector3::zeros(), T::zero(), &centre)?;
         Ok(plant)
@@ -452,6 +509,7 @@ impl<T: Real> Plant<T> {
             .geometry
             .inverse(arm_pose)
             .map_err(|_| PlantError::ArmPose)?;
+        self.restore_fault_effects();
         self.step = 0;
         self.state = RigidBodyState {
             position_world,
@@ -499,6 +557,9 @@ impl<T: Real> Plant<T> {
         };
         self.torque_over_cap_max = lit(-1e300);
         self.diagnostics = PlantDiagnostics::default();
+        self.faults.accel_out = Vector3::new(T::zero(), T::zero(), g);
+        self.crash = None;
+        self.check_crash(true);
         Ok(())
     }
 
@@ -699,12 +760,156 @@ impl<T: Real> Plant<T> {
         self.diagnostics
     }
 
+    /// The first crash since the last reset ([`super::crash`]), if any. The
+    /// plant keeps integrating after it (the state is then the physics of
+    /// a vehicle that would be in pieces); [`super::ClosedLoop`] ends the run
+    /// at the inner step that crashed.
+    pub fn crash(&self) -> Option<Crash<T>> {
+        self.crash
+    }
+
+    /// Arms `fault` (replacing any other; `None` disarms), checked against
+    /// this plant: its window and spike ([`Fault::validate`]), the servo
+    /// index, and for [`FaultKind::ContactLoss`] and
+    /// [`FaultKind::MagnetRelease`] a plane in the slot (with a magnet for
+    /// the latter). Whatever a previous fault took out is put back first.
+    pub fn set_fault(&mut self, fault: Option<Fault<T>>) -> Result<(), FaultError<T>> {
+        self.restore_fault_effects();
+        if let Some(f) = &fault {
+            f.validate()?;
+            match f.kind {
+                FaultKind::ContactLoss { plane } => {
+                    self.plane(plane).ok_or(FaultError::Plane(plane))?;
+                }
+                FaultKind::MagnetRelease { plane } => {
+                    let (p, _, _) = self.plane(plane).ok_or(FaultError::Plane(plane))?;
+                    p.magnet_pull_off_n.ok_or(FaultError::NoMagnet(plane))?;
+                }
+                _ => {}
+            }
+        }
+        self.faults.fault = fault;
+        Ok(())
+    }
+
+    /// The armed fault.
+    pub fn fault(&self) -> Option<&Fault<T>> {
+        self.faults.fault.as_ref()
+    }
+
+    /// Whether the armed fault acted at the last inner step.
+    pub fn fault_active(&self) -> bool {
+        self.faults.on
+    }
+
+    /// Starts (`on`) or ends the effect of a fault on the models it changes
+    /// in place.
+    fn switch_fault(&mut self, kind: FaultKind<T>, on: bool) {
+        match kind {
+            FaultKind::ServoStall { servo } => {
+                if let Some(s) = self.servos.get_mut(servo) {
+                    s.set_stalled(on);
+                }
+            }
+            FaultKind::ContactLoss { plane } => {
+                if on {
+                    self.faults.removed_plane = self.planes.get_mut(plane).and_then(Option::take);
+                } else if let Some(mut slot) = self.faults.removed_plane.take() {
+                    slot.state = ContactState::default();
+                    slot.last = ContactForce::none();
+                    if let Some(s) = self.planes.get_mut(plane) {
+                        *s = Some(slot);
+                    }
+                }
+            }
+            FaultKind::MagnetRelease { plane } => {
+                if let Some(Some(slot)) = self.planes.get_mut(plane) {
+                    if on {
+                        self.faults.removed_magnet_n = slot.plane.magnet_pull_off_n.take();
+                        slot.state.attached = false;
+                    } else if let Some(f) = self.faults.removed_magnet_n.take() {
+                        slot.plane.magnet_pull_off_n = Some(f);
+                    }
+                }
+            }
+            FaultKind::AccelStuck => self.faults.accel_frozen = None,
+            FaultKind::MocapFrozen => self.faults.position_frozen = None,
+            FaultKind::AccelSpike { .. } | FaultKind::MocapDropout => {}
+        }
+    }
+
+    /// Ends whatever the armed fault is doing (before a reset or a new fault).
+    fn restore_fault_effects(&mut self) {
+        if let Some(f) = self.faults.fault {
+            if self.faults.on {
+                self.switch_fault(f.kind, false);
+            }
+        }
+        self.faults.on = false;
+        self.faults.accel_frozen = None;
+        self.faults.position_frozen = None;
+        self.faults.dr_fix_step = None;
+    }
+
+    /// Latches the first crash of the present state (`finite`: whether the
+    /// integrator's last result was finite).
+    fn check_crash(&mut self, finite: bool) {
+        if self.crash.is_some() {
+            return;
+        }
+        let cause = if finite {
+            self.config.crash.check(
+                &self.state,
+                &self.config.rotors,
+                self.planes.iter().flatten().map(|s| &s.plane),
+            )
+        } else {
+            Some(CrashCause::NonFiniteState)
+        };
+        if let Some(cause) = cause {
+            self.crash = Some(Crash {
+                cause,
+                time_s: self.time_s(),
+            });
+        }
+    }
+
     /// What the controller reads now: the newest released motion-capture
     /// sample (delayed, noisy) for position, velocity and attitude, the last
     /// gyro sample for the body rate, the mean accelerometer reading since
     /// the previous call, and the servos' present torques.
+    ///
+    /// An armed fault changes what it reads ([`super::fault`]): a dropout
+    /// makes the estimator dead-reckon from the last fix once a fix is
+    /// overdue (older than one mocap period), a frozen estimate repeats its
+    /// position, a stuck accelerometer its last reading.
     pub fn measurements(&mut self) -> Measurements<T> {
-        let m = *self.mocap.latest().unwrap_or(&self.initial_sample);
+        let mut m = *self.mocap.latest().unwrap_or(&self.initial_sample);
+        let kind = self.faults.kind();
+        let now = self.time_s();
+        let acting = self.faults.fault.is_some_and(|f| f.is_active(now));
+        if kind == Some(FaultKind::MocapDropout) && self.mocap.latest().is_some() {
+            let release = m.captured_step.saturating_add(self.mocap.latency_steps());
+            let age = self.step.saturating_sub(release);
+            if age > self.mocap.period_steps() {
+                let age_s = lit::<T>(age as f64) * self.dt;
+                m.position_world += m.velocity_world * age_s;
+                m.attitude = self.faults.dr_attitude;
+            }
+        }
+        if kind == Some(FaultKind::MocapFrozen) && acting {
+            m.position_world = *self.faults.position_frozen.get_or_insert(m.position_world);
+        }
+        let fresh = self.accelerometer.take_mean();
+        let specific_force_body = if kind == Some(FaultKind::AccelStuck) && acting {
+            *self
+                .faults
+                .accel_frozen
+                .get_or_insert(self.faults.accel_out)
+        } else {
+            fresh
+        };
+        self.faults.accel_out = specific_force_body;
         Measurements {
             state: BaseState {
                 position_world: m.position_world,
@@ -712,7 +917,7 @@ impl<T: Real> Plant<T> {
                 attitude: m.attitude.into_inner(),
                 angular_velocity_body: self.last_gyro,
             },
-            specific_force_body: self.accelerometer.take_mean(),
+            specific_force_body,
             servo_torques_nm: Some(self.servo_motor_torques_nm()),
         }
     }
@@ -848,6 +1053,14 @@ impl<T: Real> Plant<T> {
     pub fn step(&mut self, cmd: &InnerCommand<T>) {
         let dt = self.dt;
         let t = self.time_s();
+        // 0. The armed fault starts or ends at t.
+        if let Some(f) = self.faults.fault {
+            let on = f.is_active(t);
+            if on != self.faults.on {
+                self.switch_fault(f.kind, on);
+                self.faults.on = on;
+            }
+        }
         // Disturbances at t; a string at the tool tip acts like a contact.
         let (f_d, tau_d) = self.disturbance.at(t);
         let string_at_tip =
@@ -984,17 +1197,51 @@ impl<T: Real> Plant<T> {
             torque_world: self.external_torque_world,
         };
         let next = self.config.body.step_rk4(&self.state, &input, dt);
-        if next.is_finite() {
+        let finite = next.is_finite();
+        if finite {
             self.state = next;
         }
         self.step = self.step.wrapping_add(1);
         // Keep the tip in step with the base (the arm part updates lazily).
         self.update_tip_world();
+        self.check_crash(finite);
 
-        // 6. Sensors at t + dt.
-        let sf = self.config.body.specific_force_body(&self.state, &input);
+        // 6. Sensors at t + dt (an armed fault acting at t corrupts them).
+        let mut sf = self.config.body.specific_force_body(&self.state, &input);
+        let on = self.faults.on;
+        if let (
+            true,
+            Some(FaultKind::AccelSpike {
+                specific_force_body,
+            }),
+        ) = (on, self.faults.kind())
+        {
+            sf += specific_force_body;
+        }
         self.accelerometer.accumulate(&sf);
         let state = self.state;
-        self.mocap.step(self.step, &state);
+        if on && self.faults.kind() == Some(FaultKind::MocapDropout) {
+            self.mocap.step_dropped(self.step, &state);
+        } else {
+            self.mocap.step(self.step, &state);
+        }
+        if self.faults.kind() == Some(FaultKind::MocapDropout) {
+            self.dead_reckon_attitude();
+        }
+    }
+
+    /// The estimator's attitude without fixes: reset to each new fix, turned
+    /// by the gyro's last sample over every inner step in between.
+    fn dead_reckon_attitude(&mut self) {
+        let Some(fix) = self.mocap.latest() else {
+            return;
+        };
+        if self.faults.dr_fix_step == Some(fix.captured_step) {
+            let turn = UnitQuaternion::from_scaled_axis(self.last_gyro * self.dt);
+            self.faults.dr_attitude *= turn;
+        } else {
+            self.faults.dr_attitude = fix.attitude;
+            self.faults.dr_fix_step = Some(fix.captured_step);
+        }
     }
 }
