@@ -10,7 +10,14 @@
 //! | `mocap-frozen` | `wall`, 6 s | the approach goes on for 3 s behind a frozen position |
 //! | `servo-stall` | `wall`, 19 s | pushing on the wall, the arm loaded |
 //! | `contact-loss` | `wall`, 20 s | mid-push: the wall disappears |
-//! | `magnet-release` | `angled-wall`, 26.5 s | retreating, the magnet in tension |
+//! | `magnet-release` | `angled-wall`, under load | when the retreat first pulls the magnet with half its pull-off (3 N) |
+//!
+//! The magnet's moment depends on the controller (how hard and how soon its
+//! base pulls away), so `magnet-release` starts, per controller, when its
+//! fault-free run first pulls the magnet with [`MAGNET_LOAD_FRACTION`] of
+//! its pull-off after the contact window's start; if it never does, at its
+//! largest pull, and if it never pulls at all (the load stays a push), at
+//! its largest push: "under load" either way, and the table shows when.
 //!
 //! Each row compares the faulty run with the same run without the fault
 //! (same seed, so the same noise); both end [`SETTLE_S`] after the fault
@@ -46,6 +53,10 @@ use std::sync::Mutex;
 /// Within this distance of the fault-free run the base counts as
 /// recovered, m.
 pub const RECOVERY_TOLERANCE_M: f64 = 0.05;
+
+/// `magnet-release` starts when the magnet first carries this share of its
+/// pull-off force in tension.
+pub const MAGNET_LOAD_FRACTION: f64 = 0.5;
 
 /// A fault run ends this long after its fault does (or with its scenario,
 /// whichever is first), s: long enough for every recovery seen here.
@@ -134,7 +145,9 @@ impl FaultName {
             FaultName::MocapDropout | FaultName::MocapFrozen => (scenarios::wall::NAME, 6.0),
             FaultName::ServoStall => (scenarios::wall::NAME, 19.0),
             FaultName::ContactLoss => (scenarios::wall::NAME, 20.0),
-            FaultName::MagnetRelease => (scenarios::angled_wall::NAME, 26.5),
+            // The default for `apm scenario --fault`; `apm faults` picks
+            // the moment of load per controller (module docs).
+            FaultName::MagnetRelease => (scenarios::angled_wall::NAME, 28.0),
         }
     }
 
@@ -416,7 +429,10 @@ fn rows_for(
     faults
         .into_iter()
         .map(|f| {
-            let (_, start) = f.placement();
+            let start = match f {
+                FaultName::MagnetRelease => magnet_load_time(&nominal).unwrap_or(f.placement().1),
+                _ => f.placement().1,
+            };
             let options = ScenarioOptions {
                 fault: Some(f.fault(start)),
                 stop_s: Some(stop(f)),
@@ -427,6 +443,31 @@ fn rows_for(
                 .map_err(|e: ScenarioError| format!("{}: {e}", label(f)))
         })
         .collect()
+}
+
+/// When the magnet of `angled-wall`'s fault-free run is first under load
+/// after the contact window's start (module docs), s.
+fn magnet_load_time(nominal: &Outcome) -> Option<f64> {
+    let recs = &nominal.traces.first()?.records;
+    let yaw = scenarios::angled_wall::WALL_YAW_RAD;
+    // The wall's normal into free space (the approach is from −x).
+    let (s, c) = yaw.sin_cos();
+    let pull = |r: &StepRecord<f64>| -(r.tip_force_world.x * -c + r.tip_force_world.y * -s);
+    let held = || {
+        recs.iter()
+            .filter(|r| r.time_s >= scenarios::angled_wall::STEADY.0 && r.magnet_attached)
+    };
+    let threshold = MAGNET_LOAD_FRACTION * scenarios::wall::MAGNET_DEFAULT_N;
+    if let Some(r) = held().find(|r| pull(r) >= threshold) {
+        return Some(r.time_s);
+    }
+    let extreme = |sign: f64| {
+        held()
+            .filter(|r| sign * pull(r) > 0.0)
+            .max_by(|a, b| (sign * pull(a)).total_cmp(&(sign * pull(b))))
+            .map(|r| r.time_s)
+    };
+    extreme(1.0).or_else(|| extreme(-1.0))
 }
 
 /// Every fault × every registered controller on `jobs` threads, rows in

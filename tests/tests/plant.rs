@@ -361,7 +361,7 @@ fn same_seed_gives_the_same_run_bit_for_bit() {
 }
 
 #[test]
-fn non_finite_commands_stop_the_run_with_a_typed_error() {
+fn a_non_finite_command_is_counted_and_the_previous_command_held() {
     struct Bad;
     impl Controller<f64> for Bad {
         fn step(
@@ -378,19 +378,17 @@ fn non_finite_commands_stop_the_run_with_a_typed_error() {
     }
     let plant = hover_plant(PlantConfig::paper(1), Vector3::zeros());
     let mut cl = ClosedLoop::with_default_rate(plant).unwrap();
-    let err = cl
+    let rec = cl
         .step(&mut Bad, &Setpoint::hover(Vector3::zeros(), 0.0))
-        .unwrap_err();
-    assert!(
-        matches!(
-            err,
-            apm_core::plant::RunError::NonFiniteCommand {
-                field: "thrust_n",
-                ..
-            }
-        ),
-        "{err:?}"
+        .unwrap();
+    assert_eq!(
+        rec.outcome,
+        apm_core::plant::StepOutcome::NonFiniteCommand { field: "thrust_n" }
     );
+    // Before any command was sent, the held one is a level hover at m g.
+    assert_eq!(rec.command.thrust_n, MG);
+    assert_eq!(rec.command.attitude_rpy, [0.0, 0.0, 0.0]);
+    assert_eq!((cl.nonfinite_commands(), cl.rejected_steps()), (1, 0));
     // The plant itself shrugs off NaN inner commands.
     let mut plant = hover_plant(PlantConfig::paper(1), Vector3::zeros());
     let cmd = apm_core::plant::InnerCommand {

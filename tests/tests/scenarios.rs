@@ -274,6 +274,8 @@ fn scenario_json_has_the_contract_fields() {
         },
         k_psi: None,
         seed: 4,
+        fault: None,
+        fault_at: None,
         json: true,
         out: None,
     };

@@ -832,8 +832,11 @@ impl<T: Real> Plant<T> {
                     }
                 }
             }
-            FaultKind::AccelStuck => self.faults.accel_frozen = None,
-            FaultKind::MocapFrozen => self.faults.position_frozen = None,
+            // The frozen values are taken at the first reading in the
+            // window and dropped when it closes.
+            FaultKind::AccelStuck if !on => self.faults.accel_frozen = None,
+            FaultKind::MocapFrozen if !on => self.faults.position_frozen = None,
+            FaultKind::AccelStuck | FaultKind::MocapFrozen => {}
             FaultKind::AccelSpike { .. } | FaultKind::MocapDropout => {}
         }
     }
