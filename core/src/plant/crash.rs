@@ -154,8 +154,9 @@ impl<T: Real> CrashLimits<T> {
     }
 
     /// The crash, if any, of `state` among `planes`, for rotors at the
-    /// axes of `rotors`. Cheapest tests first; one cause is reported, in
-    /// the order non-finite, bounds, tilt, ground, wall.
+    /// axes of `rotors`; one cause is reported, in the order non-finite,
+    /// bounds, tilt, ground, wall. (A plant checks every inner step through
+    /// a [`CrashCheck`] built once.)
     pub fn check<'a>(
         &self,
         state: &RigidBodyState<T>,
@@ -168,42 +169,102 @@ impl<T: Real> CrashLimits<T> {
         if !state.is_finite() {
             return Some(CrashCause::NonFiniteState);
         }
+        CrashCheck::new(self, rotors).check_finite(state, planes)
+    }
+}
+
+/// [`CrashLimits`] with the figures every check needs worked out once: the
+/// cosine of the tilt limit, the rotor axes' offset, the body's reach.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CrashCheck<T: Real> {
+    limits: CrashLimits<T>,
+    cos_tilt: T,
+    /// Rotor axis offset along body x and y, `arm / √2`, m.
+    rotor_offset_m: T,
+    /// Nothing of the body is further from the CoM, m.
+    reach_m: T,
+}
+
+impl<T: Real> CrashCheck<T> {
+    /// For `limits` and rotors at the axes of `rotors` (quad-X).
+    pub fn new(limits: &CrashLimits<T>, rotors: &QuadrotorParams<T>) -> Self {
+        let two: T = lit(2.0);
+        let a = rotors.arm_length_m / two.sqrt();
+        let disc = (a * a * two).sqrt() + limits.rotor_disc_radius_m + limits.rotor_height_m.abs();
+        Self {
+            limits: *limits,
+            cos_tilt: limits.tilt_limit_rad.cos(),
+            rotor_offset_m: a,
+            reach_m: disc.max(limits.hull_radius_m),
+        }
+    }
+
+    /// The limits it checks.
+    pub fn limits(&self) -> &CrashLimits<T> {
+        &self.limits
+    }
+
+    /// The crash, if any, of a *finite* `state` among `planes`: bounds,
+    /// tilt, ground, wall, in that order (a non-finite state reads as out
+    /// of bounds).
+    pub fn check_finite<'a>(
+        &self,
+        state: &RigidBodyState<T>,
+        planes: impl Iterator<Item = &'a Plane<T>>,
+    ) -> Option<CrashCause>
+    where
+        T: 'a,
+    {
+        let lim = &self.limits;
         let p = state.position_world;
-        if (0..3).any(|k| !(p[k] >= self.bounds_min_world[k] && p[k] <= self.bounds_max_world[k])) {
+        if (0..3).any(|k| !(p[k] >= lim.bounds_min_world[k] && p[k] <= lim.bounds_max_world[k])) {
             return Some(CrashCause::OutOfBounds);
         }
-        let r = state.attitude.to_rotation_matrix().into_inner();
-        // cos(tilt) = e3 · R e3.
-        if r[(2, 2)] < self.tilt_limit_rad.cos() {
+        // cos(tilt) = e3 · R e3 = 1 − 2 (q_x² + q_y²).
+        let q = state.attitude.quaternion();
+        if T::one() - lit::<T>(2.0) * (q.i * q.i + q.j * q.j) < self.cos_tilt {
             return Some(CrashCause::Tilt);
         }
-        let axis = r.column(2).into_owned();
-        let a = rotors.arm_length_m / lit::<T>(2.0).sqrt();
-        let h = self.rotor_height_m;
-        let centres = [
+        if let Some(g) = lim.ground_z_m {
+            if p.z - g <= self.reach_m
+                && self.touches(state, &Vector3::new(T::zero(), T::zero(), g), &Vector3::z())
+            {
+                return Some(CrashCause::Ground);
+            }
+        }
+        for plane in planes {
+            // A plane further than the body reaches needs no disc test (the
+            // common case, kept cheap).
+            if plane.signed_distance(&p) <= self.reach_m
+                && self.touches(state, &plane.point_world, &plane.normal_world)
+            {
+                return Some(CrashCause::Wall);
+            }
+        }
+        None
+    }
+
+    /// Whether the hull or a rotor disc reaches the plane through `point`
+    /// with unit normal `normal` (module docs).
+    #[cold]
+    fn touches(&self, state: &RigidBodyState<T>, point: &Vector3<T>, normal: &Vector3<T>) -> bool {
+        let lim = &self.limits;
+        let p = state.position_world;
+        if normal.dot(&(p - point)) <= lim.hull_radius_m {
+            return true;
+        }
+        let r = state.attitude.to_rotation_matrix().into_inner();
+        let u = normal.dot(&r.column(2).into_owned());
+        let rim = lim.rotor_disc_radius_m * (T::one() - u * u).max(T::zero()).sqrt();
+        let (a, h) = (self.rotor_offset_m, lim.rotor_height_m);
+        [
             Vector3::new(a, a, h),
             Vector3::new(a, -a, h),
             Vector3::new(-a, a, h),
             Vector3::new(-a, -a, h),
         ]
-        .map(|c| p + r * c);
-        let touches = |point: &Vector3<T>, normal: &Vector3<T>| {
-            let u = normal.dot(&axis);
-            let reach = self.rotor_disc_radius_m * (T::one() - u * u).max(T::zero()).sqrt();
-            normal.dot(&(p - point)) <= self.hull_radius_m
-                || centres.iter().any(|c| normal.dot(&(c - point)) <= reach)
-        };
-        if let Some(g) = self.ground_z_m {
-            if touches(&Vector3::new(T::zero(), T::zero(), g), &Vector3::z()) {
-                return Some(CrashCause::Ground);
-            }
-        }
-        for plane in planes {
-            if touches(&plane.point_world, &plane.normal_world) {
-                return Some(CrashCause::Wall);
-            }
-        }
-        None
+        .iter()
+        .any(|c| normal.dot(&(p + r * c - point)) <= rim)
     }
 }
 

@@ -49,7 +49,7 @@ pub mod servo;
 pub mod system;
 
 pub use closed_loop::{ClosedLoop, RunError, RunSummary, StepOutcome, StepRecord};
-pub use crash::{Crash, CrashCause, CrashLimits};
+pub use crash::{Crash, CrashCause, CrashCheck, CrashLimits};
 pub use fault::{Fault, FaultError, FaultKind};
 pub use system::{
     ArmStops, InnerCommand, Plant, PlantConfig, PlantDiagnostics, PlantError, MAX_PLANES,

@@ -36,7 +36,7 @@
 
 use super::attitude::{quaternion_from_rpy, AttitudeController, AttitudeGains};
 use super::contact::{ContactForce, ContactState, Plane};
-use super::crash::{Crash, CrashCause, CrashLimits};
+use super::crash::{Crash, CrashCause, CrashCheck, CrashLimits};
 use super::disturbance::{Disturbance, ForcePoint};
 use super::fault::{Fault, FaultError, FaultKind};
 use super::quadrotor::{MixerSaturation, Quadrotor, QuadrotorError, QuadrotorParams};
@@ -343,6 +343,7 @@ pub struct Plant<T: Real> {
     caps: [T; 3],
     diagnostics: PlantDiagnostics,
     crash: Option<Crash<T>>,
+    crash_check: CrashCheck<T>,
     faults: FaultState<T>,
 }
 
@@ -484,6 +485,7 @@ impl<T: Real> Plant<T> {
             caps: [lit(0.28); 3],
             diagnostics: PlantDiagnostics::default(),
             crash: None,
+            crash_check: CrashCheck::new(&config.crash, &config.rotors),
             faults: FaultState::new(),
         };
         plant.reset_hover(Vector3::zeros(), T::zero(), &centre)?;
@@ -804,6 +806,8 @@ impl<T: Real> Plant<T> {
 
     /// Starts (`on`) or ends the effect of a fault on the models it changes
     /// in place.
+    #[cold]
+    #[inline(never)]
     fn switch_fault(&mut self, kind: FaultKind<T>, on: bool) {
         match kind {
             FaultKind::ServoStall { servo } => {
@@ -861,11 +865,8 @@ impl<T: Real> Plant<T> {
             return;
         }
         let cause = if finite {
-            self.config.crash.check(
-                &self.state,
-                &self.config.rotors,
-                self.planes.iter().flatten().map(|s| &s.plane),
-            )
+            self.crash_check
+                .check_finite(&self.state, self.planes.iter().flatten().map(|s| &s.plane))
         } else {
             Some(CrashCause::NonFiniteState)
         };
@@ -1235,6 +1236,8 @@ impl<T: Real> Plant<T> {
 
     /// The estimator's attitude without fixes: reset to each new fix, turned
     /// by the gyro's last sample over every inner step in between.
+    #[cold]
+    #[inline(never)]
     fn dead_reckon_attitude(&mut self) {
         let Some(fix) = self.mocap.latest() else {
             return;
