@@ -99,7 +99,8 @@ pub struct FaultsArgs {
     /// One JSON object per line instead of the table.
     #[arg(long)]
     pub json: bool,
-    /// Also write faults.md and faults.jsonl here.
+    /// Also write faults.md (the table with its explanation) and
+    /// faults.jsonl here.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Seed of every run.
@@ -284,7 +285,8 @@ pub fn faults(args: &FaultsArgs, out: &mut impl Write) -> Result<(), ScenarioCli
         };
         std::fs::create_dir_all(dir).map_err(|e| fail(dir, e))?;
         let md = dir.join("faults.md");
-        std::fs::write(&md, &table).map_err(|e| fail(&md, e))?;
+        let text = report::render_faults(&rows, start.elapsed().as_secs_f64());
+        std::fs::write(&md, text).map_err(|e| fail(&md, e))?;
         let jl = dir.join("faults.jsonl");
         let mut text = lines.join("\n");
         text.push('\n');

@@ -185,6 +185,10 @@ pub struct FaultRow {
     pub crash_time_s: Option<f64>,
     /// Largest `|p − p_d|` from the fault's start on, m.
     pub peak_position_error_m: f64,
+    /// The same figure of the fault-free run (over the faulty run's
+    /// window), m: what the task itself asks (in `wall` the setpoint lies
+    /// 0.2 m behind the wall).
+    pub nominal_peak_position_error_m: f64,
     /// Largest tilt from the fault's start on, rad.
     pub peak_tilt_rad: f64,
     /// Time from the fault's start until back on the fault-free path, s.
@@ -209,10 +213,16 @@ impl FaultRow {
             .traces
             .first()
             .map_or(empty, |t| t.records.as_slice());
+        let end_s = recs.last().map_or(f64::NEG_INFINITY, |r| r.time_s);
+        let window = |rs: &'_ [StepRecord<f64>]| {
+            rs.iter()
+                .filter(|r| r.time_s >= start_s - 1e-9 && r.time_s <= end_s + 1e-9)
+                .map(|r| (r.truth.position_world - r.setpoint.position_world).norm())
+                .fold(f64::NAN, f64::max)
+        };
         let after = || recs.iter().filter(|r| r.time_s >= start_s - 1e-9);
-        let peak_position_error_m = after()
-            .map(|r| (r.truth.position_world - r.setpoint.position_world).norm())
-            .fold(f64::NAN, f64::max);
+        let peak_position_error_m = window(recs);
+        let nominal_peak_position_error_m = window(base);
         let peak_tilt_rad = after().map(tilt_rad).fold(f64::NAN, f64::max);
         let max_servo_torque_over_cap_nm = recs
             .iter()
@@ -236,6 +246,7 @@ impl FaultRow {
             crash_cause: crash.map(|c| c.cause.as_str()),
             crash_time_s: crash.map(|c| c.time_s),
             peak_position_error_m,
+            nominal_peak_position_error_m,
             peak_tilt_rad,
             recovery_s,
             max_servo_torque_over_cap_nm,
@@ -330,6 +341,10 @@ pub const COLUMNS: &[Column] = &[
     Column {
         header: "peak_position_error_m",
         cell: |r| fmt_num(r.peak_position_error_m),
+    },
+    Column {
+        header: "fault-free peak error (m)",
+        cell: |r| fmt_num(r.nominal_peak_position_error_m),
     },
     Column {
         header: "peak_tilt_rad",

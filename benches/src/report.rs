@@ -498,32 +498,44 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
     })
 }
 
-/// The `## Faults in flight` section of the report.
-fn render_faults(rows: &[Result<faults::FaultRow, String>], wall_s: f64) -> String {
+/// The `## Faults in flight` section of the report (also `apm faults
+/// --out`'s `faults.md`): what each fault is, where it runs, the table.
+pub fn render_faults(rows: &[Result<faults::FaultRow, String>], wall_s: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "## Faults in flight (issue #11)\n");
     let _ = writeln!(
         s,
         "`apm faults`: every fault × controller in the scenario that fits the fault, injected in the plant's sensor, servo \
          and contact models (`apm_core::plant::fault`), {} runs in {:.1} s (the fault-free run of each controller and \
-         scenario beside them). `survived`: no crash, peak |p − p_d| < {} m after the fault's start, no non-finite command. \
+         scenario beside them; each run ends {} s after its fault, or with the scenario). `survived`: no crash, peak |p − p_d| < {} m after the fault's start, no non-finite command. \
          `recovery_s`: from the fault's start until the base is back within {} m of the fault-free run for good (— : not \
          by the end of the run, or crashed). A step whose input the controller refuses, or whose command is not finite, \
          holds the previous command (`rejected_steps`, `nonfinite_commands`). Faults and their placement:\n",
         rows.len(),
         wall_s,
+        faults::SETTLE_S,
         faults::SURVIVAL_POSITION_ERROR_M,
         faults::RECOVERY_TOLERANCE_M
     );
     for f in faults::FaultName::ALL {
         let (sc, t) = f.placement();
-        let _ = writeln!(
-            s,
-            "- `{}`: {} (`{sc}`, from {t} s)",
-            f.as_str(),
-            f.summary()
-        );
+        let when = if f == faults::FaultName::MagnetRelease {
+            format!(
+                "when the fault-free run first pulls the magnet with {} of its pull-off, per controller",
+                faults::MAGNET_LOAD_FRACTION
+            )
+        } else {
+            format!("from {t} s")
+        };
+        let _ = writeln!(s, "- `{}`: {} (`{sc}`, {when})", f.as_str(), f.summary());
     }
+    let _ = writeln!(
+        s,
+        "\nThe peak error counts what the task asks too: in `wall` the setpoint lies 0.2 m behind the wall, so the \
+         fault-free run's own peak is beside it. A `recovery_s` of — for `magnet-release` with a compliant base means \
+         the fault-free run is still held by its magnet at the end of the run (its base yields to the pull), not that \
+         the faulty one is lost."
+    );
     s.push('\n');
     s.push_str(&faults::markdown(rows));
     let lost: Vec<String> = rows
