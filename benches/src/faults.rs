@@ -291,7 +291,9 @@ fn recovery(faulty: &[StepRecord<f64>], nominal: &[StepRecord<f64>], start_s: f6
             back_at = Some(f.time_s);
         }
     }
-    back_at.map(|t| t - start_s)
+    // Record times are whole outer steps: round off the subtraction's
+    // last bits (to the microsecond).
+    back_at.map(|t| ((t - start_s) * 1e6).round() / 1e6)
 }
 
 /// One column of the fault table: header and cell.
