@@ -151,8 +151,8 @@ impl FaultName {
         }
     }
 
-    /// The plant fault starting at `start_s` (servo 0, plane slot 0: the
-    /// scenarios' only plane).
+    /// The plant fault starting at `start_s` (servo index 0, the paper's
+    /// Θ_1; plane slot 0, the scenarios' only plane).
     pub fn fault(self, start_s: f64) -> Fault<f64> {
         match self {
             FaultName::AccelSpike => Fault::accel_spike(start_s),

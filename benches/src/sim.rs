@@ -58,7 +58,8 @@ pub enum SimError {
     /// The plant could not be built.
     #[error("plant: {0}")]
     Plant(apm_core::plant::PlantError),
-    /// The closed loop stopped.
+    /// The closed loop refused to step (only after a crash, which
+    /// [`simulate`] stops at).
     #[error("{0}")]
     Run(RunError<f64>),
     /// The controller could not be built.

@@ -354,7 +354,7 @@ mod tests {
     }
 
     #[test]
-    fn validation_names_bad_figures() {
+    fn validation_refuses_bad_figures() {
         let good = CrashLimits::<f64>::assumed();
         assert!(good.is_valid());
         let mut l = good;

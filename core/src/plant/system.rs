@@ -3,6 +3,8 @@
 //!
 //! One inner step from `t = k dt`:
 //!
+//! 0. faults: an armed [`Fault`] that starts or ends at `t` changes the
+//!    models it acts on ([`super::fault`]);
 //! 1. arm: the pose from FK of the servo angles (warm-started Newton), the
 //!    tool tip in the world by eq. 1;
 //! 2. contact: the force on the tip from every plane ([`super::contact`]);
@@ -13,7 +15,9 @@
 //!    ([`super::quadrotor`]);
 //! 5. base: RK4 on eqs. 5-7 with `f_e` = tip force + string force and
 //!    `τ_e = (p_tip − p_B) × f_tip` (eq. 8) + disturbance torque;
-//! 6. sensors at `t + dt`: accelerometer sample, motion capture.
+//!    then the crash check of the new state ([`super::crash`], latched);
+//! 6. sensors at `t + dt`: accelerometer sample, motion capture (each
+//!    corrupted by an armed fault that acts at `t`).
 //!
 //! The arm is quasi-static for the base (paper section III-C): it adds no
 //! inertia, its weight is part of the total mass, and the tip force reaches
