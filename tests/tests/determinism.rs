@@ -102,6 +102,8 @@ fn scenario_json(name: &str, controller: &str, seed: u64) -> Vec<u8> {
         seed,
         json: true,
         out: None,
+        fault: None,
+        fault_at: None,
     };
     let mut out = Vec::new();
     cli_scenario::scenario(&args, &mut out).unwrap();

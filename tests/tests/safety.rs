@@ -144,6 +144,11 @@ fn the_fault_monitor_raises_no_false_alarm_in_the_paper_experiments() {
                     Err(e) if e.is_unsupported() => continue,
                     Err(e) => panic!("{} {}: {e}", sc.name, entry.name),
                 };
+                if outcome.crashed() {
+                    // A crashed run's last steps are anything but nominal
+                    // (workspace-limits' stress case crashes two of them).
+                    continue;
+                }
                 for trace in &outcome.traces {
                     for (k, r) in trace.records.iter().enumerate() {
                         let f = r.command.faults;

@@ -6,7 +6,7 @@
 
 use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
 use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
-use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
+use apm_benches::cli_scenario::{self, FaultsArgs, ReproduceArgs, ScenarioArgs};
 use apm_benches::soak::{self, SoakArgs};
 use clap::{Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -65,6 +65,8 @@ enum Cmd {
     /// Every scenario for every controller: report.md, CSV, PNG plots
     /// (byte-identical for a seed) and timings.md (not).
     Reproduce(ReproduceArgs),
+    /// Every fault of issue #11 for every controller: the fault table.
+    Faults(FaultsArgs),
     /// The full effective configuration of a controller, as TOML.
     Config(ControllerArgs),
     /// JSON-lines frames on stdin to JSON-lines commands on stdout.
@@ -127,6 +129,7 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
                 cli_kinematics::preset_section(),
                 cli_scenario::scenario_section(),
                 cli_scenario::controller_section(),
+                cli_scenario::fault_section(),
             ],
             &mut out,
         )?,
@@ -155,6 +158,10 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
                 }
             })?;
         }
+        Cmd::Faults(args) => cli_scenario::faults(&args, &mut out).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        })?,
     }
     Ok(())
 }
