@@ -54,7 +54,7 @@ fn any_command() -> apm_core::safety::CommandLimits<f64> {
         apm_core::laws::decomposition::ThrustLimits {
             min_thrust_n: 1e-9,
             max_thrust_n: 1e9,
-            max_tilt_rad: 1.5707,
+            max_tilt_rad: 1.5,
         },
         (-10.0, 10.0),
     )
