@@ -1,0 +1,161 @@
+//! # apm-firmware
+//!
+//! The paper's controller (`paper-compliant`) and PX4's cascade
+//! (`px4-cascade`) in `f32` on a Cortex-M4F (`thumbv7em-none-eabihf`),
+//! replaying the fixed frame sequence of [`apm_replay::frames`] and
+//! printing every command over semihosting ([`apm_replay::record`]), with
+//! the instructions and stack each step took. Run under QEMU's
+//! `mps2-an386` by `scripts/firmware-check`, which compares the commands
+//! with the host's `f64` run.
+//!
+//! Exit status (semihosting `SYS_EXIT`, QEMU's own exit code): success
+//! after the `done` line; failure on a configuration error, an output
+//! error, a panic or a fault, each printed first. A rejected step is not a
+//! failure: it is printed as such.
+#![no_std]
+#![no_main]
+
+mod counter;
+mod output;
+mod stack;
+
+use apm_core::{Command, Controller, StepError};
+use apm_replay::controllers::{self, PAPER, PX4};
+use apm_replay::frames::{fingerprint, frames, Frame, FRAME_COUNT};
+use apm_replay::record::Metrics;
+use core::fmt::{self, Write};
+use core::hint::black_box;
+use cortex_m_rt::{entry, exception, ExceptionFrame};
+use cortex_m_semihosting::{debug, hio};
+use counter::{nop_block, InstructionCounter, NOP_BLOCK_LEN};
+use output::{Output, OutputError};
+
+#[entry]
+fn main() -> ! {
+    let status = match run() {
+        Ok(()) => debug::EXIT_SUCCESS,
+        Err(failure) => {
+            report(format_args!("error {failure}"));
+            debug::EXIT_FAILURE
+        }
+    };
+    exit(status)
+}
+
+/// Why the run stopped before `done`.
+enum Failure {
+    /// The core peripherals were already taken.
+    Peripherals,
+    /// The paper controller's configuration was refused.
+    Paper(apm_core::paper::PaperConfigError<f32>),
+    /// PX4's configuration was refused.
+    Px4(apm_baselines::ConfigError<f32>),
+    /// Semihosting output failed.
+    Output(OutputError),
+}
+
+impl From<OutputError> for Failure {
+    fn from(e: OutputError) -> Self {
+        Failure::Output(e)
+    }
+}
+
+impl fmt::Display for Failure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Failure::Peripherals => f.write_str("core peripherals already taken"),
+            Failure::Paper(e) => write!(f, "{PAPER} configuration: {e}"),
+            Failure::Px4(e) => write!(f, "{PX4} configuration: {e}"),
+            Failure::Output(e) => write!(f, "output: {e}"),
+        }
+    }
+}
+
+fn run() -> Result<(), Failure> {
+    let core = cortex_m::Peripherals::take().ok_or(Failure::Peripherals)?;
+    let counter = InstructionCounter::start(core.SYST);
+    let mut out = Output::open()?;
+    out.line(format_args!("frames {FRAME_COUNT} {:08x}", fingerprint()))?;
+    let (nops, ()) = counter.count(nop_block);
+    out.line(format_args!("counter {nops} {NOP_BLOCK_LEN}"))?;
+
+    let mut paper = controllers::paper::<f32>().map_err(Failure::Paper)?;
+    replay(&mut out, &counter, PAPER, &mut paper)?;
+    let mut px4 = controllers::px4::<f32>().map_err(Failure::Px4)?;
+    replay(&mut out, &counter, PX4, &mut px4)?;
+
+    out.line(format_args!("done"))?;
+    Ok(())
+}
+
+/// Steps `controller` through every frame, printing each outcome with the
+/// instructions and stack the step took.
+fn replay<C: Controller<f32>>(
+    out: &mut Output,
+    counter: &InstructionCounter,
+    name: &str,
+    controller: &mut C,
+) -> Result<(), OutputError> {
+    for (index, frame) in frames().enumerate() {
+        let painted = stack::paint(cortex_m::register::msp::read());
+        let (instructions, outcome) =
+            counter.count(|| black_box(step(black_box(&mut *controller), black_box(&frame))));
+        let metrics = Metrics {
+            instructions: Some(instructions),
+            stack_bytes: Some(painted.used_bytes()),
+        };
+        out.step(name, index, metrics, &outcome)?;
+    }
+    Ok(())
+}
+
+/// One control step, kept out of line so that the count and the stack
+/// depth are those of a call a flight stack would make.
+#[inline(never)]
+fn step<C: Controller<f32>>(
+    controller: &mut C,
+    frame: &Frame<f32>,
+) -> Result<Command<f32>, StepError<f32>> {
+    controller.step(&frame.measurements, &frame.setpoint, frame.dt_s)
+}
+
+/// Prints one line to the host, if it listens (used on the failure paths,
+/// which have nothing better to do with an error).
+fn report(args: fmt::Arguments<'_>) {
+    if let Ok(mut stdout) = hio::hstdout() {
+        let _ = stdout.write_fmt(args);
+        let _ = stdout.write_str("\n");
+    }
+}
+
+fn exit(status: debug::ExitStatus) -> ! {
+    debug::exit(status);
+    // Under a debugger that ignores SYS_EXIT, stay here.
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// A panic cannot happen by design (every step's error is a value); if one
+/// does, it is printed and the run fails, so CI notices.
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+    report(format_args!("panic {info}"));
+    exit(debug::EXIT_FAILURE)
+}
+
+/// A fault is printed with the faulting address and fails the run.
+#[allow(unsafe_code)]
+#[exception]
+unsafe fn HardFault(frame: &ExceptionFrame) -> ! {
+    report(format_args!("hard fault at pc {:#010x}", frame.pc()));
+    exit(debug::EXIT_FAILURE)
+}
+
+/// No interrupt is enabled; one that fires anyway fails the run.
+#[allow(unsafe_code)]
+#[exception]
+unsafe fn DefaultHandler(irqn: i16) {
+    report(format_args!("unexpected exception {irqn}"));
+    exit(debug::EXIT_FAILURE)
+}
