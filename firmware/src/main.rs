@@ -4,7 +4,7 @@
 //! (`px4-cascade`) in `f32` on a Cortex-M4F (`thumbv7em-none-eabihf`),
 //! replaying the fixed frame sequence of [`apm_replay::frames`] and
 //! printing every command over semihosting ([`apm_replay::record`]), with
-//! the instructions and stack each step took. Run under QEMU's
+//! the instructions and stack each step took, and the program's stack peak. Run under QEMU's
 //! `mps2-an386` by `scripts/firmware-check`, which compares the commands
 //! with the host's `f64` run.
 //!
@@ -79,25 +79,34 @@ fn run() -> Result<(), Failure> {
     let (nops, ()) = counter.count(nop_block);
     out.line(format_args!("counter {nops} {NOP_BLOCK_LEN}"))?;
 
-    let mut paper = controllers::paper::<f32>().map_err(Failure::Paper)?;
-    replay(&mut out, &counter, PAPER, &mut paper)?;
-    let mut px4 = controllers::px4::<f32>().map_err(Failure::Px4)?;
-    replay(&mut out, &counter, PX4, &mut px4)?;
+    let sp = cortex_m::register::msp::read();
+    let painted = stack::paint(sp);
+    let paper = controllers::paper::<f32>().map_err(Failure::Paper);
+    let px4 = controllers::px4::<f32>().map_err(Failure::Px4);
+    let mut peak = stack::depth_of(sp) + painted.used_bytes();
+    let (mut paper, mut px4) = (paper?, px4?);
 
+    peak = peak.max(replay(&mut out, &counter, PAPER, &mut paper)?);
+    peak = peak.max(replay(&mut out, &counter, PX4, &mut px4)?);
+
+    out.line(format_args!("stack {peak}"))?;
     out.line(format_args!("done"))?;
     Ok(())
 }
 
 /// Steps `controller` through every frame, printing each outcome with the
-/// instructions and stack the step took.
+/// instructions and stack the step took; returns the deepest the stack
+/// went, from its top, over the steps and their output.
 fn replay<C: Controller<f32>>(
     out: &mut Output,
     counter: &InstructionCounter,
     name: &str,
     controller: &mut C,
-) -> Result<(), OutputError> {
+) -> Result<u32, OutputError> {
+    let mut peak = 0;
     for (index, frame) in frames().enumerate() {
-        let painted = stack::paint(cortex_m::register::msp::read());
+        let sp = cortex_m::register::msp::read();
+        let painted = stack::paint(sp);
         let (instructions, outcome) =
             counter.count(|| black_box(step(black_box(&mut *controller), black_box(&frame))));
         let metrics = Metrics {
@@ -105,8 +114,9 @@ fn replay<C: Controller<f32>>(
             stack_bytes: Some(painted.used_bytes()),
         };
         out.step(name, index, metrics, &outcome)?;
+        peak = peak.max(stack::depth_of(sp) + painted.used_bytes());
     }
-    Ok(())
+    Ok(peak)
 }
 
 /// One control step, kept out of line so that the count and the stack

@@ -1,7 +1,12 @@
-//! Stack used by a step, by painting: the free stack below the caller is
-//! filled with a pattern before the step, and the lowest word that no
-//! longer holds it afterwards marks how deep the step went.
+//! Stack use, by painting: the free stack below the caller is filled with
+//! a pattern before a piece of work (a step, a step and its output line,
+//! building the controllers), and the lowest word that no longer holds it
+//! afterwards marks how deep the work went. Added to the depth of the
+//! caller's own frame below the top of the stack ([`depth_of`]), that is
+//! the stack the whole program needed at that point.
 //!
+//! The painting function's own frame and guard (a few dozen bytes) are
+//! not painted, so a depth is never reported below them.
 //! Words the step reserves but never writes are not seen (they need no
 //! memory to be correct either), and a written word that happens to equal
 //! the pattern would hide the words above it; the pattern is chosen to be
@@ -21,6 +26,15 @@ extern "C" {
     /// End of the statics (`.bss`, `.uninit`), from cortex-m-rt's `link.x`:
     /// the stack may grow down to here.
     static __sheap: u32;
+    /// The initial stack pointer (top of RAM), from `link.x`.
+    static _stack_start: u32;
+}
+
+/// Bytes of stack in use at `sp`: from the initial stack pointer down.
+pub fn depth_of(sp: u32) -> u32 {
+    // Taking the address of a linker symbol reads nothing.
+    let top = core::ptr::addr_of!(_stack_start) as usize;
+    top.saturating_sub(sp as usize) as u32
 }
 
 /// A painted stack window, to be read back after the step.
@@ -54,7 +68,8 @@ pub fn paint(caller_sp: u32) -> Painted {
 
 impl Painted {
     /// Bytes of stack below the caller's stack pointer that were written
-    /// since [`paint`].
+    /// since [`paint`] (may be read more than once: after a step, then
+    /// after its output).
     pub fn used_bytes(&self) -> u32 {
         let mut p = self.bottom;
         // SAFETY: the same window `paint` wrote, below the caller's live

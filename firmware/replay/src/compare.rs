@@ -15,21 +15,29 @@
 //!   thrust decomposition's square roots and arctangents, the arm's IK),
 //!   and the filters carry the error of earlier steps forward, so a few
 //!   hundred `u` is the scale of an honest `f32` result.
-//! - `absolute`, per unit: errors that do not scale with the value itself,
-//!   where a small output is the difference of large terms. The sequence
-//!   holds a 5000 m/s² accelerometer frame, so the force estimate's terms
-//!   reach `m |a| ≈ 1.8e4` N, whose `f32` spacing is 2e-3 N; the low-pass
-//!   filter and the admittance carry that into later steps. Hence 2e-2 N
-//!   for forces and thrusts (≈ 1e-6 of the largest term), 2e-4 m for the
-//!   reference position (terms up to 50 m, the far-away frame, through the
-//!   admittance at `K = 25` N/m), 2e-4 rad for angles (an arctangent of
-//!   thrust components each good to 2e-2 N in ≥ 34 N, and the IK's servo
-//!   angles through a Jacobian of order one), and 1e-9 N·m for the torque
-//!   caps, which are configured constants.
+//! - `absolute`, per kind of field: the error of a small value that is the
+//!   difference of large terms, or that inherits a filter state built from
+//!   large inputs, does not scale with the value itself. Each bound is a
+//!   generous multiple of `u` times the largest term its computation sees
+//!   in this sequence:
+//!   - thrust and its components, 1e-3 N: `≈ 200 u` of the largest thrust,
+//!     `λ_max = 2.2 m g ≈ 76` N;
+//!   - force estimate, 2e-2 N: the 5000 m/s² accelerometer frame makes the
+//!     estimator's terms `m |a| ≈ 1.8e4` N (the estimate itself reaches
+//!     1.8e3 N), whose `f32` spacing is 2e-3 N, and the low-pass filter
+//!     carries that error into later frames (`≈ 20 u` of the largest term);
+//!   - reference position, 2e-4 m: the admittance turns that force into
+//!     references up to 12 m from the setpoint (`≈ 270 u` of it);
+//!   - angles, 5e-5 rad (attitude, yaw, servo angles): an arctangent of
+//!     thrust components good to 1e-3 N out of ≥ 20 N, and the arm's IK
+//!     of a pose exact to `u` through a Jacobian of order one;
+//!   - torque caps, 1e-9 N·m: configured constants (their `f32` rounding
+//!     is inside the relative part).
 //!
 //! The measured deviations (README, "firmware example") use a fraction of
-//! this allowance, and it is tight enough to catch a modelling error: the
-//! tests change the mass by 0.1 % and see the comparison fail.
+//! this allowance, and it is tight enough to catch a modelling error: a
+//! test changes the mass by 0.01 % (3.5 mN of hover thrust) and sees the
+//! comparison fail.
 
 use crate::record::{Outcome, StepRecord, FIELDS, FIELD_COUNT};
 use core::f64::consts::{PI, TAU};
@@ -44,16 +52,19 @@ pub struct Tolerance {
     pub absolute: [f64; FIELD_COUNT],
 }
 
-const N: f64 = 2e-2;
-const M: f64 = 2e-4;
-const RAD: f64 = 2e-4;
-const NM: f64 = 1e-9;
+const THRUST_N: f64 = 1e-3;
+const FORCE_N: f64 = 2e-2;
+const POSITION_M: f64 = 2e-4;
+const ANGLE_RAD: f64 = 5e-5;
+const TORQUE_NM: f64 = 1e-9;
 
 /// The tolerance of the module doc.
 pub const TOLERANCE: Tolerance = Tolerance {
     relative: 2e-5,
     absolute: [
-        N, RAD, RAD, RAD, N, N, N, M, M, M, RAD, N, N, N, RAD, RAD, RAD, NM, NM, NM,
+        THRUST_N, ANGLE_RAD, ANGLE_RAD, ANGLE_RAD, THRUST_N, THRUST_N, THRUST_N, POSITION_M,
+        POSITION_M, POSITION_M, ANGLE_RAD, FORCE_N, FORCE_N, FORCE_N, ANGLE_RAD, ANGLE_RAD,
+        ANGLE_RAD, TORQUE_NM, TORQUE_NM, TORQUE_NM,
     ],
 };
 
@@ -78,12 +89,12 @@ pub fn deviation(field: usize, host: f64, firmware: f64) -> f64 {
     }
 }
 
-/// The largest deviation seen for one field.
+/// The largest deviations seen for one field.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Worst {
-    /// `|firmware - host|`, in the field's unit.
+    /// Largest `|firmware - host|`, in the field's unit.
     pub deviation: f64,
-    /// That deviation over the allowed one (`<= 1` passes).
+    /// Largest deviation over the allowed one (`<= 1` passes).
     pub share: f64,
     /// Controller and frame where the share peaked.
     pub at: Option<(usize, usize)>,
@@ -235,7 +246,7 @@ impl Comparison {
                 }
                 // Every field is checked before the step counts, so the
                 // statistics only ever hold passing steps.
-                let mut shares = [0.0; FIELD_COUNT];
+                let mut deviations = [(0.0, 0.0); FIELD_COUNT];
                 for i in 0..FIELD_COUNT {
                     let d = deviation(i, hv[i], fv[i]).abs();
                     let allowed = self.tolerance.allowed(i, hv[i]);
@@ -250,16 +261,13 @@ impl Comparison {
                             allowed,
                         });
                     }
-                    shares[i] = d / allowed;
+                    deviations[i] = (d, d / allowed);
                 }
-                for i in 0..FIELD_COUNT {
-                    let w = &mut self.worst[i];
-                    if w.at.is_none() || shares[i] > w.share {
-                        *w = Worst {
-                            deviation: deviation(i, hv[i], fv[i]).abs(),
-                            share: shares[i],
-                            at: Some((controller, frame)),
-                        };
+                for (w, (d, share)) in self.worst.iter_mut().zip(deviations) {
+                    w.deviation = w.deviation.max(d);
+                    if w.at.is_none() || share > w.share {
+                        w.share = share;
+                        w.at = Some((controller, frame));
                     }
                 }
             }

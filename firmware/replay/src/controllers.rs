@@ -4,9 +4,11 @@
 //! `K_v = 25`, compliant arm) and PX4's cascade (`px4-cascade`, its
 //! defaults).
 
+use crate::frames::{frames, Frame};
 use apm_baselines::{ConfigError, Px4Cascade, Px4CascadeConfig};
 use apm_core::paper::{PaperConfig, PaperConfigError, PaperController};
-use apm_core::Real;
+use apm_core::{Command, Controller, Real, StepError};
+use core::fmt;
 
 /// Registry name of [`paper`].
 pub const PAPER: &str = "paper-compliant";
@@ -23,4 +25,55 @@ pub fn paper<T: Real>() -> Result<PaperController<T>, PaperConfigError<T>> {
 /// PX4's cascade, `Px4CascadeConfig::default()`.
 pub fn px4<T: Real>() -> Result<Px4Cascade<T>, ConfigError<T>> {
     Px4Cascade::new(Px4CascadeConfig::default())
+}
+
+/// A controller's configuration was refused.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BuildError<T> {
+    /// [`paper`]'s.
+    Paper(PaperConfigError<T>),
+    /// [`px4`]'s.
+    Px4(ConfigError<T>),
+}
+
+impl<T: fmt::Display + fmt::Debug> fmt::Display for BuildError<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BuildError::Paper(e) => write!(f, "{PAPER}: {e}"),
+            BuildError::Px4(e) => write!(f, "{PX4}: {e}"),
+        }
+    }
+}
+
+impl<T: fmt::Display + fmt::Debug> core::error::Error for BuildError<T> {}
+
+/// Both controllers through the whole sequence, in the firmware's order
+/// ([`NAMES`], then frame by frame), each frame converted to `T` by
+/// `convert`; `sink` gets the controller's name, the frame index and the
+/// step's result. The host's reference run; the firmware runs the same loop
+/// with its counters around each step.
+pub fn replay_all<T: Real>(
+    convert: impl Fn(&Frame<f32>) -> Frame<T>,
+    mut sink: impl FnMut(&'static str, usize, &Result<Command<T>, StepError<T>>),
+) -> Result<(), BuildError<T>> {
+    let mut paper = paper::<T>().map_err(BuildError::Paper)?;
+    replay(&mut paper, &convert, |i, r| sink(PAPER, i, r));
+    let mut px4 = px4::<T>().map_err(BuildError::Px4)?;
+    replay(&mut px4, &convert, |i, r| sink(PX4, i, r));
+    Ok(())
+}
+
+/// `controller` through the whole sequence.
+pub fn replay<T: Real, C: Controller<T>>(
+    controller: &mut C,
+    convert: impl Fn(&Frame<f32>) -> Frame<T>,
+    mut sink: impl FnMut(usize, &Result<Command<T>, StepError<T>>),
+) {
+    for (index, frame) in frames().enumerate() {
+        let f = convert(&frame);
+        sink(
+            index,
+            &controller.step(&f.measurements, &f.setpoint, f.dt_s),
+        );
+    }
 }

@@ -5,7 +5,7 @@
 //! simulation (the base does not respond to the commands): a hover with
 //! sensor noise, a step disturbance that displaces and rolls the base, a
 //! push, a setpoint change, an arm sweep through the workspace, single
-//! frames at the extremes of the valid input (largest and smallest `dt`,
+//! frames at the extremes of the valid input (near-largest and tiny `dt`,
 //! 69° of roll, upside down, 50 m from the setpoint, 30 m/s, yaw across ±π,
 //! a quaternion at the edge of the norm tolerance, an unreachable arm pose,
 //! about 500 g on the accelerometer), frames that every controller must reject
@@ -110,7 +110,9 @@ pub enum Phase {
 /// The valid extremes, one frame each, in sequence order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Extreme {
-    /// `dt` = 0.05 s, the controllers' largest accepted step.
+    /// `dt` = 0.049 s, just under the controllers' largest accepted step
+    /// (0.05 s: `0.05_f32` is above `0.05_f64`, so the bound itself would be
+    /// accepted in `f32` and refused in `f64`).
     LargestDt,
     /// `dt` = 0.1 ms.
     SmallestDt,
@@ -305,7 +307,7 @@ pub fn frame(index: usize) -> Option<Frame<f32>> {
             k = Kinematics::hover(index, P1, YAW1);
             setpoint = Setpoint::hover(Vector3::from(P1), YAW1);
             match x {
-                Extreme::LargestDt => dt_s = 0.05,
+                Extreme::LargestDt => dt_s = 0.049,
                 Extreme::SmallestDt => dt_s = 1e-4,
                 Extreme::Aggressive => {
                     k.rpy = [1.2, -0.9, YAW1];

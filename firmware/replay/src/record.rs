@@ -8,13 +8,16 @@
 //! counter <nops measured> <nops executed>
 //! step <controller> <frame> <instructions|-> <stack bytes|-> <status> <20 numbers, FIELDS>
 //! step <controller> <frame> <instructions|-> <stack bytes|-> rejected <kind> <value|-> <field>
+//! stack <peak bytes>
 //! done
 //! ```
 //!
 //! `status` is [`Status::as_str`](apm_core::Status::as_str); a rejected step names the
 //! [`StepError`] variant (`kind`), the offending value and the field, which
 //! is the rest of the line (PX4's field names contain spaces). The host's
-//! reference prints the same `step` lines with `-` for the two metrics.
+//! reference prints the same `step` lines with `-` for the two metrics,
+//! and neither the `counter` nor the `stack` line (the firmware's own
+//! measurements: its counter check, and the deepest its whole stack went).
 
 use apm_core::{Command, Real, StepError};
 use core::fmt;
@@ -162,6 +165,11 @@ pub enum Line<'a> {
     },
     /// One controller step.
     Step(StepRecord<'a>),
+    /// The deepest the firmware's stack went, from its top, bytes.
+    Stack {
+        /// Bytes.
+        peak_bytes: u32,
+    },
     /// The run completed.
     Done,
 }
@@ -234,7 +242,8 @@ impl<'a> StepRecord<'a> {
 /// Why a line did not parse; carries the offending text.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ParseError<'a> {
-    /// The first word is none of `frames`, `counter`, `step`, `done`.
+    /// The first word is none of `frames`, `counter`, `step`, `stack`,
+    /// `done`.
     UnknownLine(&'a str),
     /// The line ended before `what`.
     Missing {
@@ -318,6 +327,9 @@ pub fn parse_line(line: &str) -> Result<Line<'_>, ParseError<'_>> {
                 outcome,
             })
         }
+        "stack" => Line::Stack {
+            peak_bytes: t.parse("stack peak")?,
+        },
         "done" => Line::Done,
         other => return Err(ParseError::UnknownLine(other)),
     };
