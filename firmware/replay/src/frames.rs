@@ -94,9 +94,10 @@ pub enum Phase {
     /// A push along +x (0.8 m/s, then back), the y displacement decaying.
     Push,
     /// The setpoint jumps to `(0.5, -0.3, 1.3)` m, yaw 0.6 rad, with an arm
-    /// pose; the base follows.
+    /// pose; the base follows (critically damped, τ = 0.25 s).
     SetpointChange,
-    /// Hover at the new setpoint while the arm pose sweeps the workspace.
+    /// The arm pose sweeps the workspace while the base closes in on the
+    /// new setpoint.
     ArmSweep,
     /// Single frames at the extremes of the valid input ([`Extreme`]).
     Extreme(Extreme),
@@ -131,7 +132,8 @@ pub enum Extreme {
     QuaternionAtTolerance,
     /// Arm pose (0.30 m, 1.2 rad, 0): outside the workspace.
     UnreachableArm,
-    /// Arm pose at a corner of the paper's box: (0.13 m, 0.78, -0.78 rad).
+    /// Arm pose at a corner of the paper's box, (0.13 m, 0.78, -0.78 rad),
+    /// which the default geometry cannot reach.
     ArmBoxCorner,
     /// Accelerometer (1000, -1000, 5000) m/s².
     HugeAcceleration,
@@ -278,22 +280,14 @@ pub fn frame(index: usize) -> Option<Frame<f32>> {
             k.rpy[1] += k.acceleration[0] / GRAVITY_MPS2;
         }
         Phase::SetpointChange => {
-            let t = time_since(index, SETPOINT);
-            let (s, ds, dds) = critically_damped(1.0, APPROACH_TAU_S, t);
-            for i in 0..3 {
-                let d = P1[i] - P0[i];
-                k.position[i] += d * s;
-                k.velocity[i] += d * ds;
-                k.acceleration[i] = d * dds;
-            }
-            k.rpy[2] = YAW1 * s;
-            k.rates[2] += YAW1 * ds;
+            k.approach(time_since(index, SETPOINT));
             setpoint = Setpoint::hover(Vector3::from(P1), YAW1);
             setpoint.ee_desired = Some(ArmPose::new(0.19, 0.2, -0.15));
         }
         Phase::ArmSweep => {
+            // The base goes on approaching the new setpoint.
+            k.approach(time_since(index, SETPOINT));
             let t = time_since(index, ARM);
-            k = Kinematics::hover(index, P1, YAW1);
             setpoint = Setpoint::hover(Vector3::from(P1), YAW1);
             setpoint.ee_desired = Some(ArmPose::new(
                 0.175 + 0.035 * libm::sinf(TAU * t / 0.6),
@@ -492,6 +486,20 @@ impl Kinematics {
             quaternion_scale: 1.0,
             accel_noise: [n(12, 5e-2), n(13, 5e-2), n(14, 5e-2)],
         }
+    }
+
+    /// Adds the approach from `P0`, yaw 0, to `P1`, yaw `YAW1`, `t` s
+    /// after the setpoint changed (critically damped).
+    fn approach(&mut self, t: f32) {
+        let (s, ds, dds) = critically_damped(1.0, APPROACH_TAU_S, t);
+        for i in 0..3 {
+            let d = P1[i] - P0[i];
+            self.position[i] += d * s;
+            self.velocity[i] += d * ds;
+            self.acceleration[i] = d * dds;
+        }
+        self.rpy[2] += YAW1 * s;
+        self.rates[2] += YAW1 * ds;
     }
 
     fn measurements(&self) -> Measurements<f32> {
