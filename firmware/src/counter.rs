@@ -101,16 +101,23 @@ impl InstructionCounter {
     }
 }
 
-/// Exactly [`NOP_BLOCK_LEN`] `nop` instructions, inline.
+/// Ten copies of a string literal.
+macro_rules! ten {
+    ($s:expr) => {
+        concat!($s, $s, $s, $s, $s, $s, $s, $s, $s, $s)
+    };
+}
+
+/// Exactly [`NOP_BLOCK_LEN`] `nop` instructions, inline. Spelt out rather
+/// than `.rept`: the compiler sizes inline assembly by its statements, and
+/// must know the block is 2 kB to keep its literal loads in range.
 #[inline(always)]
 pub fn nop_block() {
     // SAFETY: `nop` has no effect on memory, registers or flags.
     #[allow(unsafe_code)]
     unsafe {
         core::arch::asm!(
-            ".rept 1000",
-            "nop",
-            ".endr",
+            ten!(ten!(ten!("nop\n"))),
             options(nomem, nostack, preserves_flags)
         );
     }
