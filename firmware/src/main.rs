@@ -103,6 +103,10 @@ fn replay<C: Controller<f32>>(
     name: &str,
     controller: &mut C,
 ) -> Result<u32, OutputError> {
+    out.line(format_args!(
+        "controller {name} {}",
+        core::mem::size_of::<C>()
+    ))?;
     let mut peak = 0;
     for (index, frame) in frames().enumerate() {
         let sp = cortex_m::register::msp::read();

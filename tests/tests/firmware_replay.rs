@@ -242,6 +242,13 @@ fn the_other_lines_parse_and_bad_lines_name_the_culprit() {
         parse_line("stack 6548"),
         Ok(Line::Stack { peak_bytes: 6548 })
     );
+    assert_eq!(
+        parse_line("controller px4-cascade 1180"),
+        Ok(Line::Controller {
+            name: "px4-cascade",
+            size_bytes: 1180
+        })
+    );
     assert_eq!(parse_line("done"), Ok(Line::Done));
     assert_eq!(
         parse_line("panic panicked at src/main.rs"),

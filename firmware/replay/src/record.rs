@@ -6,6 +6,7 @@
 //! ```text
 //! frames <count> <fingerprint, 8 hex digits>
 //! counter <nops measured> <nops executed>
+//! controller <name> <size in bytes>
 //! step <controller> <frame> <instructions|-> <stack bytes|-> <status> <20 numbers, FIELDS>
 //! step <controller> <frame> <instructions|-> <stack bytes|-> rejected <kind> <value|-> <field>
 //! stack <peak bytes>
@@ -16,8 +17,9 @@
 //! [`StepError`] variant (`kind`), the offending value and the field, which
 //! is the rest of the line (PX4's field names contain spaces). The host's
 //! reference prints the same `step` lines with `-` for the two metrics,
-//! and neither the `counter` nor the `stack` line (the firmware's own
-//! measurements: its counter check, and the deepest its whole stack went).
+//! and none of the `counter`, `controller` and `stack` lines (the
+//! firmware's own measurements: its counter check, the RAM each controller
+//! object takes on the target, and the deepest its whole stack went).
 
 use apm_core::{Command, Real, StepError};
 use core::fmt;
@@ -163,6 +165,14 @@ pub enum Line<'a> {
         /// `nop`s in the block.
         executed: u32,
     },
+    /// A controller about to be replayed, and the size of its object
+    /// (configuration and state) on the target.
+    Controller {
+        /// Registry name.
+        name: &'a str,
+        /// `size_of` the controller, bytes.
+        size_bytes: usize,
+    },
     /// One controller step.
     Step(StepRecord<'a>),
     /// The deepest the firmware's stack went, from its top, bytes.
@@ -242,8 +252,8 @@ impl<'a> StepRecord<'a> {
 /// Why a line did not parse; carries the offending text.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ParseError<'a> {
-    /// The first word is none of `frames`, `counter`, `step`, `stack`,
-    /// `done`.
+    /// The first word is none of `frames`, `counter`, `controller`,
+    /// `step`, `stack`, `done`.
     UnknownLine(&'a str),
     /// The line ended before `what`.
     Missing {
@@ -327,6 +337,10 @@ pub fn parse_line(line: &str) -> Result<Line<'_>, ParseError<'_>> {
                 outcome,
             })
         }
+        "controller" => Line::Controller {
+            name: t.next("controller name")?,
+            size_bytes: t.parse("controller size")?,
+        },
         "stack" => Line::Stack {
             peak_bytes: t.parse("stack peak")?,
         },

@@ -116,6 +116,7 @@ fn compare(path: &str) -> Result<(), CheckError> {
     let mut frames = None;
     let mut counter = None;
     let mut stack_peak = None;
+    let mut sizes = Vec::new();
     let mut done = false;
     let mut steps = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -127,6 +128,7 @@ fn compare(path: &str) -> Result<(), CheckError> {
         match parsed {
             Line::Frames { count, fingerprint } => frames = Some((count, fingerprint)),
             Line::Counter { measured, executed } => counter = Some((measured, executed)),
+            Line::Controller { name, size_bytes } => sizes.push((name, size_bytes)),
             Line::Step(s) => steps.push(s),
             Line::Stack { peak_bytes } => stack_peak = Some(peak_bytes),
             Line::Done => done = true,
@@ -174,6 +176,9 @@ fn compare(path: &str) -> Result<(), CheckError> {
     }
     for name in NAMES {
         println!("{}", metrics_summary(name, &steps)?);
+    }
+    for (name, bytes) in &sizes {
+        println!("{name}: the controller object takes {bytes} bytes on the target");
     }
     println!("stack: the firmware's peak, from the top of RAM, {stack_peak} bytes");
     let (identical, total) = identical_to_host_f32(&steps)?;
