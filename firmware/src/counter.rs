@@ -64,9 +64,9 @@ impl InstructionCounter {
             _syst: syst,
             overhead: 0,
         };
-        // The first interval after enabling the timer reads long (QEMU
-        // starts the count at the next tick); the smallest of a few is the
-        // cost of the reads.
+        // The first interval after enabling the timer reads one
+        // instruction long (observed: the timer has only just started); the
+        // smallest of a few is the cost of the reads.
         counter.overhead = (0..4)
             .map(|_| ticks_to_instructions(counter.ticks(|| ()).0))
             .min()

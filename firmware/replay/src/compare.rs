@@ -28,9 +28,11 @@
 //!     carries that error into later frames (`≈ 20 u` of the largest term);
 //!   - reference position, 2e-4 m: the admittance turns that force into
 //!     references up to 12 m from the setpoint (`≈ 270 u` of it);
-//!   - angles, 5e-5 rad (attitude, yaw, servo angles): an arctangent of
-//!     thrust components good to 1e-3 N out of ≥ 20 N, and the arm's IK
-//!     of a pose exact to `u` through a Jacobian of order one;
+//!   - angles, 5e-5 rad (attitude, yaw, servo angles): the attitude is an
+//!     arctangent of thrust components that `f32` holds to a few `u` of
+//!     76 N (≈ 5e-6 N) over a thrust of at least `λ_min = 0.1 m g ≈ 3.5`
+//!     N, so ≈ 1.5e-6 rad; the servo angles are the arm's IK of a pose
+//!     exact to `u`, through a Jacobian of order one;
 //!   - torque caps, 1e-9 N·m: configured constants (their `f32` rounding
 //!     is inside the relative part).
 //!

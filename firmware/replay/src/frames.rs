@@ -421,7 +421,7 @@ impl Fnv1a {
 
 /// Seconds from frame `start` to frame `index`.
 fn time_since(index: usize, start: usize) -> f32 {
-    // Exact: both are small integers.
+    // The index difference converts exactly (it is below 2^24).
     (index - start) as f32 * DT_S
 }
 
