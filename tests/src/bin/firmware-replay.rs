@@ -23,6 +23,15 @@ use std::fmt::{Display, Write as _};
 use std::io::Read as _;
 use std::process::ExitCode;
 
+/// Prints a line to stdout, ignoring a closed stdout (`| head`): the exit
+/// status still tells the outcome.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 /// Why a check failed.
 #[derive(Debug, thiserror::Error)]
 enum CheckError {
@@ -92,7 +101,7 @@ fn reference<T: Real + Display>(
     })
     .map_err(|e| CheckError::Build(e.to_string()))?;
     text.push_str("done\n");
-    print!("{text}");
+    say!("{}", text.trim_end());
     Ok(())
 }
 
@@ -158,7 +167,7 @@ fn compare(path: &str) -> Result<(), CheckError> {
             host: host.len(),
         });
     }
-    println!(
+    say!(
         "frames: {count}, fingerprint {firmware_fingerprint:08x} on both; \
          instruction counter: {executed} nops counted as {measured}"
     );
@@ -170,27 +179,27 @@ fn compare(path: &str) -> Result<(), CheckError> {
         if let Err(m) = comparison.check(controller, h, f) {
             disagree += 1;
             if disagree <= 20 {
-                println!("MISMATCH {m}");
+                say!("MISMATCH {m}");
             }
         }
     }
     for name in NAMES {
-        println!("{}", metrics_summary(name, &steps)?);
+        say!("{}", metrics_summary(name, &steps)?);
     }
     for (name, bytes) in &sizes {
-        println!("{name}: the controller object takes {bytes} bytes on the target");
+        say!("{name}: the controller object takes {bytes} bytes on the target");
     }
-    println!("stack: the firmware's peak, from the top of RAM, {stack_peak} bytes");
+    say!("stack: the firmware's peak, from the top of RAM, {stack_peak} bytes");
     let (identical, total) = identical_to_host_f32(&steps)?;
-    println!("bit for bit: {identical} of {total} firmware steps equal the host's f32 run");
-    println!("{}", deviation_table(&comparison));
+    say!("bit for bit: {identical} of {total} firmware steps equal the host's f32 run");
+    say!("{}", deviation_table(&comparison));
     if disagree > 0 {
         return Err(CheckError::Disagree {
             count: disagree,
             total: host.len(),
         });
     }
-    println!(
+    say!(
         "firmware-replay: all {} steps agree with the host's f64 run \
          ({} rejected by both); largest deviation {:.1} % of its allowance",
         comparison.steps,
