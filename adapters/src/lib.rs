@@ -7,5 +7,9 @@
 //! | module | talks to |
 //! | --- | --- |
 //! | [`arm`] | the seam between a controller's arm command and a servo bus |
+//! | [`frames`] | the library's ENU/FLU frames to MAVLink's NED/FRD, once |
+//! | [`mavlink`] | a PX4 autopilot over MAVLink: telemetry in, attitude setpoints out |
 
 pub mod arm;
+pub mod frames;
+pub mod mavlink;

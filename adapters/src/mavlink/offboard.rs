@@ -1,0 +1,373 @@
+//! The companion computer's side of PX4 offboard control: telemetry in,
+//! SET_ATTITUDE_TARGET and HEARTBEAT out, and the safety rules of issue #12.
+//!
+//! - No setpoint leaves before every telemetry stream is younger than
+//!   0.2 s; streaming stops as soon as one is older than 0.5 s (checked
+//!   again at every send), so PX4's own offboard-loss failsafe
+//!   (COM_OF_LOSS_T, COM_OBL_RC_ACT) takes over; each change is reported as
+//!   a [`GateEvent`] with its reason.
+//! - The vehicle is never armed nor switched to offboard unless
+//!   [`OffboardConfig::offboard_mode`] is set, and then only after 1 s of
+//!   uninterrupted streaming (PX4 refuses offboard without a setpoint
+//!   stream above 2 Hz).
+//! - HEARTBEAT at 1 Hz as MAV_TYPE_ONBOARD_CONTROLLER, from the start.
+
+use super::codec::{encode, Frame, FrameError, LinkCounters};
+use super::link::{Endpoint, EndpointError, Link};
+use super::setpoint::encode_attitude_target;
+use super::telemetry::{Freshness, Gate, GateEvent, Ingest, Skip, TelemetryCounters, Tracker};
+use super::thrust::{Normalised, ThrustCurve, ThrustError};
+use super::tlog::{unix_time_us, TlogWriter};
+use ::mavlink::dialects::common::{
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, COMMAND_LONG_DATA,
+    HEARTBEAT_DATA,
+};
+use ::mavlink::MavHeader;
+use apm_core::controller::{Command, Measurements};
+use std::io;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// PX4's custom main mode number of OFFBOARD (`px4_custom_mode.h`).
+pub const PX4_MAIN_MODE_OFFBOARD: u8 = 6;
+
+/// MAVLink component id of an onboard computer (MAV_COMP_ID_ONBOARD_COMPUTER).
+pub const COMPONENT_ONBOARD_COMPUTER: u8 = 191;
+
+/// Streamed setpoints needed before asking for offboard mode, s.
+pub const OFFBOARD_AFTER_S: f64 = 1.0;
+
+/// How the companion behaves.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OffboardConfig {
+    /// Newtons to PX4's normalised thrust.
+    pub thrust: ThrustCurve,
+    /// Start and stop ages of the stream.
+    pub freshness: Freshness,
+    /// Arm and switch to offboard after 1 s of streaming (`--offboard-mode`).
+    pub offboard_mode: bool,
+    /// Our system id (PX4's companion convention: the autopilot's, 1).
+    pub system_id: u8,
+    /// Our component id.
+    pub component_id: u8,
+}
+
+impl Default for OffboardConfig {
+    fn default() -> Self {
+        Self {
+            thrust: ThrustCurve::default(),
+            freshness: Freshness::default(),
+            offboard_mode: false,
+            system_id: 1,
+            component_id: COMPONENT_ONBOARD_COMPUTER,
+        }
+    }
+}
+
+/// What went wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum OffboardError {
+    /// The connection string.
+    #[error("{0}")]
+    Endpoint(#[from] EndpointError),
+    /// The link or the log.
+    #[error("{0}")]
+    Io(#[from] io::Error),
+    /// The thrust curve, or a thrust it refuses.
+    #[error("{0}")]
+    Thrust(#[from] ThrustError),
+    /// No setpoint may be sent now, for this reason.
+    #[error("not streaming: {0}")]
+    NotStreaming(String),
+}
+
+/// Something worth a log line.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// The autopilot's first heartbeat: the setpoints' target.
+    Target {
+        /// System id.
+        system: u8,
+        /// Component id.
+        component: u8,
+    },
+    /// The stream started or stopped.
+    Gate(GateEvent),
+    /// A telemetry message was skipped.
+    Skipped(Skip),
+    /// Bytes that made no frame.
+    Frame(FrameError),
+    /// Offboard mode and arming were requested.
+    OffboardRequested,
+    /// The autopilot answered a command.
+    CommandAck {
+        /// Which command.
+        command: MavCmd,
+        /// Its result.
+        result: MavResult,
+    },
+}
+
+/// The companion side of one MAVLink link.
+#[derive(Debug)]
+pub struct Offboard {
+    link: Link,
+    config: OffboardConfig,
+    tracker: Tracker,
+    gate: Gate,
+    sequence: u8,
+    started: Instant,
+    next_heartbeat: Instant,
+    tlog: Option<TlogWriter>,
+    offboard_requested: bool,
+    setpoints_sent: u64,
+    setpoints_clamped: u64,
+    frames: Vec<Frame>,
+    errors: Vec<FrameError>,
+}
+
+impl Offboard {
+    /// Opens `address` (a `mavlink` connection string, see
+    /// [`super::link`]) with `config`.
+    pub fn connect(address: &str, config: OffboardConfig) -> Result<Self, OffboardError> {
+        let endpoint: Endpoint = address.parse()?;
+        Self::new(Link::open(&endpoint)?, config)
+    }
+
+    /// Drives an open link; checks the thrust curve.
+    pub fn new(link: Link, config: OffboardConfig) -> Result<Self, OffboardError> {
+        config.thrust.validate()?;
+        let now = Instant::now();
+        Ok(Self {
+            link,
+            config,
+            tracker: Tracker::new(config.freshness),
+            gate: Gate::default(),
+            sequence: 0,
+            started: now,
+            next_heartbeat: now,
+            tlog: None,
+            offboard_requested: false,
+            setpoints_sent: 0,
+            setpoints_clamped: 0,
+            frames: Vec::new(),
+            errors: Vec::new(),
+        })
+    }
+
+    /// Records every frame received and sent to a `.tlog` at `path`.
+    pub fn record(&mut self, path: &Path) -> io::Result<()> {
+        self.tlog = Some(TlogWriter::create(path)?);
+        Ok(())
+    }
+
+    /// The telemetry tracker.
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    /// Whether setpoints are being streamed.
+    pub fn streaming(&self) -> bool {
+        self.gate.streaming()
+    }
+
+    /// Frame counters of the link.
+    pub fn link_counters(&self) -> LinkCounters {
+        self.link.counters()
+    }
+
+    /// Telemetry counters.
+    pub fn telemetry_counters(&self) -> TelemetryCounters {
+        self.tracker.counters()
+    }
+
+    /// SET_ATTITUDE_TARGETs sent, and how many of them had their thrust
+    /// clamped.
+    pub fn setpoints(&self) -> (u64, u64) {
+        (self.setpoints_sent, self.setpoints_clamped)
+    }
+
+    /// Receives and handles telemetry until `deadline`, sends the heartbeat
+    /// when due, updates the gate and, with `offboard_mode`, asks for
+    /// offboard mode once 1 s has been streamed. Log-worthy happenings go to
+    /// `events`.
+    pub fn poll_until(
+        &mut self,
+        deadline: Instant,
+        events: &mut Vec<Event>,
+    ) -> Result<(), OffboardError> {
+        loop {
+            let now = Instant::now();
+            if now >= self.next_heartbeat {
+                self.send_heartbeat()?;
+                self.next_heartbeat = now + Duration::from_secs(1);
+            }
+            let until = deadline.min(self.next_heartbeat);
+            self.frames.clear();
+            self.errors.clear();
+            self.link
+                .recv_until(until, &mut self.frames, &mut self.errors)?;
+            let now = Instant::now();
+            let t_us = unix_time_us();
+            for e in self.errors.drain(..) {
+                events.push(Event::Frame(e));
+            }
+            for f in std::mem::take(&mut self.frames) {
+                if let Some(w) = &mut self.tlog {
+                    w.write(t_us, &f.bytes)?;
+                }
+                match self.tracker.ingest(&f.header, &f.message, now) {
+                    Ingest::Heartbeat { locked: true } => {
+                        let (system, component) = (f.header.system_id, f.header.component_id);
+                        events.push(Event::Target { system, component });
+                    }
+                    Ingest::Skipped(s) => events.push(Event::Skipped(s)),
+                    _ => {}
+                }
+                if let MavMessage::COMMAND_ACK(a) = &f.message {
+                    events.push(Event::CommandAck {
+                        command: a.command,
+                        result: a.result,
+                    });
+                }
+            }
+            self.update_gate(now, events);
+            if self.config.offboard_mode
+                && !self.offboard_requested
+                && self.gate.streamed_s(now) >= OFFBOARD_AFTER_S
+            {
+                self.request_offboard()?;
+                self.offboard_requested = true;
+                events.push(Event::OffboardRequested);
+            }
+            if now >= deadline {
+                return Ok(());
+            }
+        }
+    }
+
+    fn update_gate(&mut self, now: Instant, events: &mut Vec<Event>) {
+        if let Some(e) = self.gate.update(&self.tracker, now) {
+            if matches!(e, GateEvent::Stopped(_)) {
+                self.offboard_requested = false;
+            }
+            events.push(Event::Gate(e));
+        }
+    }
+
+    /// The controller's input, while streaming (fresh telemetry).
+    pub fn measurements(&self, now: Instant) -> Option<Measurements<f64>> {
+        if self.gate.streaming() {
+            self.tracker.measurements(now)
+        } else {
+            None
+        }
+    }
+
+    /// Sends `command` as a SET_ATTITUDE_TARGET, if telemetry is still
+    /// fresh at `now` (the gate is checked again here, so no setpoint ever
+    /// leaves on telemetry older than the stop age).
+    pub fn send_setpoint(
+        &mut self,
+        command: &Command<f64>,
+        now: Instant,
+        events: &mut Vec<Event>,
+    ) -> Result<Normalised, OffboardError> {
+        self.update_gate(now, events);
+        if !self.gate.streaming() {
+            let why = self
+                .tracker
+                .check(now, false)
+                .err()
+                .unwrap_or_else(|| "waiting for fresh telemetry".into());
+            return Err(OffboardError::NotStreaming(why));
+        }
+        let target = self
+            .tracker
+            .target()
+            .ok_or_else(|| OffboardError::NotStreaming("no autopilot heartbeat".into()))?;
+        let e = encode_attitude_target(command, &self.config.thrust, target, self.boot_ms())?;
+        self.send(&MavMessage::SET_ATTITUDE_TARGET(e.message))?;
+        self.setpoints_sent += 1;
+        if e.thrust.clamped {
+            self.setpoints_clamped += 1;
+        }
+        Ok(e.thrust)
+    }
+
+    fn boot_ms(&self) -> u32 {
+        self.started.elapsed().as_millis() as u32
+    }
+
+    fn send(&mut self, message: &MavMessage) -> Result<(), OffboardError> {
+        let header = MavHeader {
+            system_id: self.config.system_id,
+            component_id: self.config.component_id,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let bytes = encode(header, message);
+        if self.link.send(&bytes)? {
+            if let Some(w) = &mut self.tlog {
+                w.write(unix_time_us(), &bytes)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn send_heartbeat(&mut self) -> Result<(), OffboardError> {
+        self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }))
+    }
+
+    /// MAV_CMD_DO_SET_MODE (custom, PX4 OFFBOARD), then
+    /// MAV_CMD_COMPONENT_ARM_DISARM (arm).
+    fn request_offboard(&mut self) -> Result<(), OffboardError> {
+        let Some((system, component)) = self.tracker.target() else {
+            return Ok(());
+        };
+        let long = |command, p1: f32, p2: f32| {
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: p1,
+                param2: p2,
+                param3: 0.0,
+                param4: 0.0,
+                param5: 0.0,
+                param6: 0.0,
+                param7: 0.0,
+                command,
+                target_system: system,
+                target_component: component,
+                confirmation: 0,
+            })
+        };
+        let custom = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32;
+        self.send(&long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            custom,
+            PX4_MAIN_MODE_OFFBOARD as f32,
+        ))?;
+        self.send(&long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0))
+    }
+
+    /// Writes the telemetry log out.
+    pub fn flush(&mut self) -> io::Result<()> {
+        match &mut self.tlog {
+            Some(w) => w.flush(),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for Offboard {
+    fn drop(&mut self) {
+        // Best effort: a log that cannot be written was reported at write.
+        let _ = self.flush();
+    }
+}
