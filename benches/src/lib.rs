@@ -6,6 +6,8 @@
 //!
 //! - [`registry`]: every controller, in one list (`apm list`).
 //! - [`cli_control`]: `apm config`, `apm step`, `apm bench-step`.
+//! - [`cli_fly`], [`vehicle`]: `apm fly` (a controller against an autopilot
+//!   over MAVLink) and `apm vehicle` (the plant served as a MAVLink vehicle).
 //! - [`cli_kinematics`]: `apm ik`, `apm fk`, `apm workspace`, `apm list`.
 //! - [`cli_scenario`]: `apm scenario`, `apm reproduce`.
 //! - [`scenarios`], [`sim`], [`report`]: the experiments, the closed loop
@@ -14,6 +16,7 @@
 //! - [`plot`]: line charts and heat maps on plotters with an embedded font.
 
 pub mod cli_control;
+pub mod cli_fly;
 pub mod cli_kinematics;
 pub mod cli_scenario;
 pub mod plot;
@@ -21,4 +24,6 @@ pub mod registry;
 pub mod report;
 pub mod scenarios;
 pub mod seeded;
+pub mod servo_port;
 pub mod sim;
+pub mod vehicle;

@@ -46,6 +46,11 @@
 //! # }
 //! ```
 
+/// The common dialect's messages, as the `mavlink` crate generates them.
+pub use ::mavlink::dialects::common as messages;
+/// A frame's sender and sequence.
+pub use ::mavlink::MavHeader;
+
 pub mod codec;
 pub mod link;
 pub mod offboard;

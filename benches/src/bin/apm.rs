@@ -5,8 +5,10 @@
 //! success, 2 on bad input (one-line reason on stderr), 1 on I/O failure.
 
 use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
+use apm_benches::cli_fly::{self, FlyArgs};
 use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
 use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
+use apm_benches::vehicle::{self, VehicleArgs};
 use clap::{Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -69,6 +71,10 @@ enum Cmd {
     Step(ControllerArgs),
     /// In-process median and p99 ns per step of every registered controller.
     BenchStep(BenchArgs),
+    /// A controller against an autopilot over MAVLink (PX4 offboard).
+    Fly(FlyArgs),
+    /// The plant served as a PX4-like MAVLink vehicle, in real time.
+    Vehicle(VehicleArgs),
 }
 
 /// A failed command: exit status and a one-line reason.
@@ -95,6 +101,15 @@ impl From<cli_control::CliError> for Failure {
         };
         Self {
             code,
+            message: e.to_string(),
+        }
+    }
+}
+
+impl From<cli_fly::FlyError> for Failure {
+    fn from(e: cli_fly::FlyError) -> Self {
+        Self {
+            code: e.exit_code(),
             message: e.to_string(),
         }
     }
@@ -137,6 +152,8 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
                 .map_err(Failure::from)?;
             cli_control::print_bench(&rows, args.json);
         }
+        Cmd::Fly(args) => cli_fly::fly(&args, &mut out)?,
+        Cmd::Vehicle(args) => vehicle::vehicle(&args, &mut out)?,
         Cmd::Reproduce(args) => cli_scenario::reproduce(&args).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),

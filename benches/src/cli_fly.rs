@@ -1,0 +1,423 @@
+//! `apm fly`: a registered controller against an autopilot over MAVLink
+//! ([`apm_adapters::mavlink::offboard::Offboard`]), at a fixed rate, in real
+//! time.
+//!
+//! One JSON line per setpoint sent goes to stdout: the command (as
+//! `apm step` prints it) with `t` (s since start), `autopilot_time_s`, the
+//! measured position `p`, the `setpoint` position and yaw, and the
+//! normalised thrust sent. Events (stream started or stopped and why,
+//! skipped telemetry, refused frames) go to stderr, with a summary of the
+//! counters at the end.
+
+use crate::cli_control::{command_json, ControllerArgs};
+use crate::servo_port::ServoPort;
+use apm_adapters::mavlink::offboard::{Event, Offboard, OffboardConfig, OffboardError};
+use apm_adapters::mavlink::telemetry::GateEvent;
+use apm_adapters::mavlink::thrust::ThrustCurve;
+use apm_core::controller::Setpoint;
+use apm_core::kinematics::ArmPose;
+use apm_core::rotation::yaw_of;
+use nalgebra::{Unit, Vector3};
+use serde::Deserialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// `apm fly` options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct FlyArgs {
+    /// The controller, its configuration and compliance.
+    #[command(flatten)]
+    pub controller: ControllerArgs,
+    /// MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT or
+    /// serial:PATH:BAUD.
+    #[arg(long)]
+    pub mavlink: String,
+    /// The arm's Dynamixel bus: PATH[:BAUD] (57600 baud by default).
+    #[arg(long, value_parser = ServoPort::parse)]
+    pub servos: Option<ServoPort>,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    pub rate: f64,
+    /// Stop after this many seconds (default: at the end of the setpoint
+    /// file, or never).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Timed setpoints, JSON lines `{"t": s, "p": [x, y, z], "yaw": rad}`
+    /// (optional "v", "a", "ee_desired"), t from the start of streaming.
+    /// Default: hold the first received position and yaw.
+    #[arg(long)]
+    pub setpoint: Option<PathBuf>,
+    /// Write every MAVLink frame received and sent to this .tlog.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Arm and switch the vehicle to offboard after 1 s of streaming.
+    #[arg(long)]
+    pub offboard_mode: bool,
+    /// The thrust curve, TOML (`hover_thrust`, `hover_force_n`, `linear`,
+    /// `quadratic`, `limit` = "clamp" | "reject").
+    #[arg(long)]
+    pub thrust_curve: Option<PathBuf>,
+}
+
+/// Why `apm fly` or `apm vehicle` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum FlyError {
+    /// A bad argument or input file (exit status 2).
+    #[error("{0}")]
+    Args(String),
+    /// The controller could not be built (exit status 2).
+    #[error("{0}")]
+    Control(#[from] crate::cli_control::CliError),
+    /// The link (exit status 1 for I/O, 2 otherwise).
+    #[error("{0}")]
+    Offboard(#[from] OffboardError),
+    /// I/O on stdout, the link or a log (exit status 1).
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+impl FlyError {
+    /// The exit status: 1 for I/O, 2 for bad input.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            FlyError::Io(_) | FlyError::Offboard(OffboardError::Io(_)) => 1,
+            FlyError::Control(crate::cli_control::CliError::Io(_)) => 1,
+            _ => 2,
+        }
+    }
+}
+
+/// Reads a thrust curve from TOML, or the default; validated.
+pub fn load_thrust_curve(path: Option<&Path>) -> Result<ThrustCurve, FlyError> {
+    let curve = match path {
+        None => ThrustCurve::default(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| FlyError::Args(format!("{}: {e}", p.display())))?;
+            toml::from_str(&text)
+                .map_err(|e| FlyError::Args(format!("{}: {}", p.display(), e.message())))?
+        }
+    };
+    curve
+        .validate()
+        .map_err(|e| FlyError::Args(format!("thrust curve: {e}")))?;
+    Ok(curve)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SetpointLine {
+    t: f64,
+    p: [f64; 3],
+    #[serde(default)]
+    v: [f64; 3],
+    #[serde(default)]
+    a: [f64; 3],
+    #[serde(default)]
+    yaw: f64,
+    #[serde(default)]
+    ee_desired: Option<[f64; 3]>,
+}
+
+/// Timed setpoints, each held until the next one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SetpointTrack {
+    points: Vec<(f64, Setpoint<f64>)>,
+}
+
+impl SetpointTrack {
+    /// Parses JSON lines (blank lines skipped); times must be finite,
+    /// non-negative and non-decreasing, every number finite.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let mut points: Vec<(f64, Setpoint<f64>)> = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let n = i + 1;
+            let l: SetpointLine =
+                serde_json::from_str(line).map_err(|e| format!("line {n}: {e}"))?;
+            if !(l.t.is_finite() && l.t >= 0.0) {
+                return Err(format!("line {n}: t = {} is not a finite time >= 0", l.t));
+            }
+            if let Some((t0, _)) = points.last() {
+                if l.t < *t0 {
+                    return Err(format!("line {n}: t = {} is before {t0}", l.t));
+                }
+            }
+            let sp = Setpoint {
+                position_world: Vector3::from(l.p),
+                velocity_world: Vector3::from(l.v),
+                acceleration_world: Vector3::from(l.a),
+                yaw: l.yaw,
+                ee_desired: l.ee_desired.map(|e| ArmPose {
+                    z_e: e[0],
+                    theta_e: e[1],
+                    psi_e: e[2],
+                }),
+            };
+            sp.check_finite().map_err(|e| format!("line {n}: {e}"))?;
+            points.push((l.t, sp));
+        }
+        if points.is_empty() {
+            return Err("no setpoints".into());
+        }
+        Ok(Self { points })
+    }
+
+    /// The setpoint in force at `t` (the first one before its time).
+    pub fn at(&self, t: f64) -> Setpoint<f64> {
+        let k = self.points.partition_point(|(ti, _)| *ti <= t);
+        self.points[k.saturating_sub(1)].1
+    }
+
+    /// Time of the last setpoint, s.
+    pub fn end_s(&self) -> f64 {
+        self.points.last().map_or(0.0, |p| p.0)
+    }
+}
+
+/// Writes one event line to stderr, stamped with seconds since `start`.
+pub fn log_event(start: Instant, e: &Event) {
+    let t = start.elapsed().as_secs_f64();
+    let text = match e {
+        Event::Target { system, component } => {
+            format!("autopilot: system {system}, component {component}")
+        }
+        Event::Gate(GateEvent::Started) => "streaming setpoints: telemetry fresh".into(),
+        Event::Gate(GateEvent::Stopped(why)) => {
+            format!("stopped streaming setpoints ({why}); the autopilot's failsafe takes over")
+        }
+        Event::Skipped(s) => format!("telemetry skipped: {s:?}"),
+        Event::Frame(f) => format!("frame refused: {f}"),
+        Event::OffboardRequested => "requested OFFBOARD mode and arming".into(),
+        Event::CommandAck { command, result } => format!("ack {command:?}: {result:?}"),
+    };
+    eprintln!("apm fly: {t:8.3} s: {text}");
+}
+
+/// `apm fly`.
+pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
+    if !(args.rate.is_finite() && args.rate >= 1.0 && args.rate <= 1000.0) {
+        return Err(FlyError::Args(format!(
+            "--rate {} is not in [1, 1000] Hz",
+            args.rate
+        )));
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(FlyError::Args(format!("--duration {d} is not positive")));
+        }
+    }
+    let track = match &args.setpoint {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| FlyError::Args(format!("{}: {e}", p.display())))?;
+            Some(
+                SetpointTrack::parse(&text)
+                    .map_err(|e| FlyError::Args(format!("{}: {e}", p.display())))?,
+            )
+        }
+        None => None,
+    };
+    if let Some(s) = &args.servos {
+        return Err(FlyError::Args(format!(
+            "--servos {}: this build has no Dynamixel bus (apm_adapters::dynamixel)",
+            s.path
+        )));
+    }
+    let thrust = load_thrust_curve(args.thrust_curve.as_deref())?;
+    let (entry, options) = args.controller.resolve()?;
+    let mut controller = entry
+        .build(&options)
+        .map_err(crate::cli_control::CliError::from)?
+        .controller;
+    let config = OffboardConfig {
+        thrust,
+        offboard_mode: args.offboard_mode,
+        ..OffboardConfig::default()
+    };
+    let mut link = Offboard::connect(&args.mavlink, config).map_err(|e| match e {
+        OffboardError::Io(io) => FlyError::Args(format!("--mavlink {}: {io}", args.mavlink)),
+        e => FlyError::Offboard(e),
+    })?;
+    if let Some(p) = &args.record {
+        link.record(p)
+            .map_err(|e| FlyError::Args(format!("--record {}: {e}", p.display())))?;
+    }
+    let period = Duration::from_secs_f64(1.0 / args.rate);
+    let nominal_dt = period.as_secs_f64();
+    let max_dt = (3.0 * nominal_dt).min(0.05);
+    let start = Instant::now();
+    let end = args.duration.map(|d| start + Duration::from_secs_f64(d));
+    let mut next = start;
+    let mut events = Vec::new();
+    let mut hold: Option<Setpoint<f64>> = None;
+    let mut streaming_since: Option<Instant> = None;
+    let mut last_step: Option<Instant> = None;
+    let (mut refused_steps, mut late_ticks) = (0u64, 0u64);
+    loop {
+        next += period;
+        let now = Instant::now();
+        if now > next + period {
+            // Far behind (a stalled host): skip the missed ticks.
+            late_ticks += 1;
+            next = now;
+        }
+        link.poll_until(next, &mut events)?;
+        for e in events.drain(..) {
+            log_event(start, &e);
+            match e {
+                Event::Gate(GateEvent::Started) => {
+                    // A new stream: the controller starts from scratch.
+                    controller.reset();
+                    last_step = None;
+                    streaming_since.get_or_insert(Instant::now());
+                }
+                Event::Gate(GateEvent::Stopped(_)) => last_step = None,
+                _ => {}
+            }
+        }
+        let now = Instant::now();
+        if end.is_some_and(|e| now >= e) {
+            break;
+        }
+        if let (Some(track), Some(t0), None) = (&track, streaming_since, args.duration) {
+            if (now - t0).as_secs_f64() >= track.end_s() {
+                break;
+            }
+        }
+        let Some(m) = link.measurements(now) else {
+            continue;
+        };
+        let t_stream = streaming_since.map_or(0.0, |t0| (now - t0).as_secs_f64());
+        let setpoint = match &track {
+            Some(track) => track.at(t_stream),
+            None => *hold.get_or_insert_with(|| {
+                Setpoint::hover(
+                    m.state.position_world,
+                    yaw_of(&Unit::new_normalize(m.state.attitude)),
+                )
+            }),
+        };
+        let dt = last_step.map_or(nominal_dt, |t| {
+            (now - t).as_secs_f64().clamp(0.25 * nominal_dt, max_dt)
+        });
+        let command = match controller.step(&m, &setpoint, dt) {
+            Ok(c) => c,
+            Err(e) => {
+                refused_steps += 1;
+                eprintln!(
+                    "apm fly: {:8.3} s: controller refused the step: {e}",
+                    start.elapsed().as_secs_f64()
+                );
+                continue;
+            }
+        };
+        last_step = Some(now);
+        match link.send_setpoint(&command, now, &mut events) {
+            Ok(thrust) => {
+                if thrust.clamped {
+                    eprintln!(
+                        "apm fly: {:8.3} s: thrust {:.3} N clamped to the curve's range",
+                        start.elapsed().as_secs_f64(),
+                        command.thrust_n
+                    );
+                }
+                let mut j = command_json(&command);
+                let p = m.state.position_world;
+                let sp = setpoint.position_world;
+                j["t"] = serde_json::json!(start.elapsed().as_secs_f64());
+                j["autopilot_time_s"] = serde_json::json!(link.tracker().autopilot_time_s());
+                j["p"] = serde_json::json!([p.x, p.y, p.z]);
+                j["setpoint"] = serde_json::json!({"p": [sp.x, sp.y, sp.z], "yaw": setpoint.yaw});
+                j["thrust_normalised"] = serde_json::json!(thrust.value);
+                j["thrust_clamped"] = serde_json::json!(thrust.clamped);
+                writeln!(out, "{j}")?;
+            }
+            Err(OffboardError::NotStreaming(_)) => {}
+            Err(OffboardError::Thrust(e)) => {
+                eprintln!(
+                    "apm fly: {:8.3} s: setpoint not sent: {e}",
+                    start.elapsed().as_secs_f64()
+                );
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    out.flush()?;
+    link.flush()?;
+    let l = link.link_counters();
+    let c = link.telemetry_counters();
+    let (sent, clamped) = link.setpoints();
+    eprintln!(
+        "apm fly: done after {:.3} s: {sent} setpoints sent ({clamped} thrust-clamped), \
+         {refused_steps} steps refused, {late_ticks} late ticks; frames {} ok, {} CRC errors, \
+         {} unknown, {} malformed; telemetry {} accepted, {} skipped \
+         (non-finite {}, out of order {}, stale {}, foreign {}, before heartbeat {})",
+        start.elapsed().as_secs_f64(),
+        l.frames,
+        l.crc_errors,
+        l.unknown_messages,
+        l.malformed,
+        c.accepted,
+        c.skipped(),
+        c.non_finite,
+        c.out_of_order,
+        c.stale,
+        c.foreign,
+        c.no_autopilot,
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn setpoint_track_holds_each_point_until_the_next() {
+        let t = SetpointTrack::parse(
+            "{\"t\": 0, \"p\": [0, 0, 1]}\n\n{\"t\": 2.5, \"p\": [1, 0, 1], \"yaw\": 0.5}\n",
+        )
+        .unwrap();
+        assert_eq!(t.at(0.0).position_world.x, 0.0);
+        assert_eq!(t.at(2.4).position_world.x, 0.0);
+        assert_eq!(t.at(2.5).position_world.x, 1.0);
+        assert_eq!(t.at(9.0).yaw, 0.5);
+        assert_eq!(t.end_s(), 2.5);
+    }
+
+    #[test]
+    fn setpoint_track_refuses_bad_lines_by_number() {
+        let e = SetpointTrack::parse("{\"t\": 1, \"p\": [0, 0, 1]}\n{\"t\": 0.5, \"p\": [0, 0, 1]}")
+            .unwrap_err();
+        assert!(e.starts_with("line 2: t = 0.5 is before 1"), "{e}");
+        let e = SetpointTrack::parse("{\"t\": 0, \"p\": [0, 0]}").unwrap_err();
+        assert!(e.starts_with("line 1:"), "{e}");
+        assert_eq!(SetpointTrack::parse("\n").unwrap_err(), "no setpoints");
+    }
+
+    #[test]
+    fn thrust_curve_file_is_validated() {
+        let dir = std::env::temp_dir().join(format!("apm-fly-curve-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("curve.toml");
+        std::fs::write(
+            &p,
+            "hover_thrust = 0.4\nhover_force_n = 30.0\nlinear = 1.0\nquadratic = -0.9\n",
+        )
+        .unwrap();
+        let e = load_thrust_curve(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("not monotonic") && e.contains("u = 1"), "{e}");
+        std::fs::write(
+            &p,
+            "hover_thrust = 0.4\nhover_force_n = 30.0\nlinear = 0.7\nquadratic = 0.3\n",
+        )
+        .unwrap();
+        let c = load_thrust_curve(Some(&p)).unwrap();
+        assert!((c.normalise(30.0).unwrap().value - 0.4).abs() < 1e-12);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
