@@ -96,9 +96,9 @@ mod tests {
     use core::f64::consts::{FRAC_PI_2, PI};
 
     fn q_rpy(r: f64, p: f64, y: f64) -> UnitQuaternion<f64> {
-        UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
-            from_rpy(r, p, y),
-        ))
+        UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(from_rpy(
+            r, p, y,
+        )))
     }
 
     fn rpy(q: &UnitQuaternion<f64>) -> [f64; 3] {

@@ -391,8 +391,9 @@ mod tests {
 
     #[test]
     fn setpoint_track_refuses_bad_lines_by_number() {
-        let e = SetpointTrack::parse("{\"t\": 1, \"p\": [0, 0, 1]}\n{\"t\": 0.5, \"p\": [0, 0, 1]}")
-            .unwrap_err();
+        let e =
+            SetpointTrack::parse("{\"t\": 1, \"p\": [0, 0, 1]}\n{\"t\": 0.5, \"p\": [0, 0, 1]}")
+                .unwrap_err();
         assert!(e.starts_with("line 2: t = 0.5 is before 1"), "{e}");
         let e = SetpointTrack::parse("{\"t\": 0, \"p\": [0, 0]}").unwrap_err();
         assert!(e.starts_with("line 1:"), "{e}");

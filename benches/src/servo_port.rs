@@ -57,6 +57,9 @@ mod tests {
             ServoPort::parse("/dev/ttyUSB0:0"),
             Err("baud rate '0' is not a positive integer".into())
         );
-        assert_eq!(ServoPort::parse(":57600"), Err("':57600' names no device".into()));
+        assert_eq!(
+            ServoPort::parse(":57600"),
+            Err("':57600' names no device".into())
+        );
     }
 }

@@ -27,10 +27,10 @@ use crate::servo_port::ServoPort;
 use crate::sim::paper_plant;
 use apm_adapters::mavlink::codec::{encode, Frame, FrameError};
 use apm_adapters::mavlink::link::{Endpoint, Link};
+use apm_adapters::mavlink::messages::{MavCmd, MavMessage, MavResult};
+use apm_adapters::mavlink::offboard::PX4_MAIN_MODE_OFFBOARD;
 use apm_adapters::mavlink::setpoint::decode_attitude_target;
 use apm_adapters::mavlink::vehicle::{command_ack, heartbeat, telemetry};
-use apm_adapters::mavlink::offboard::PX4_MAIN_MODE_OFFBOARD;
-use apm_adapters::mavlink::messages::{MavCmd, MavMessage, MavResult};
 use apm_adapters::mavlink::MavHeader;
 use apm_core::kinematics::ArmPose;
 use apm_core::plant::attitude::quaternion_from_rpy;
@@ -216,10 +216,7 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                         last_setpoint = Some(now);
                         if !following {
                             following = true;
-                            eprintln!(
-                                "apm vehicle: {:8.3} s: following setpoints",
-                                plant.time_s()
-                            );
+                            eprintln!("apm vehicle: {:8.3} s: following setpoints", plant.time_s());
                         }
                     }
                     Err(e) => {
@@ -262,8 +259,7 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                 );
                 return Ok(());
             }
-            let lost = last_setpoint
-                .is_none_or(|t| (now - t).as_secs_f64() > args.offboard_loss);
+            let lost = last_setpoint.is_none_or(|t| (now - t).as_secs_f64() > args.offboard_loss);
             if lost {
                 if following {
                     following = false;

@@ -204,7 +204,9 @@ impl FrameScanner {
                     Err(FrameError::Payload {
                         msgid,
                         reason: match e {
-                            ::mavlink::error::ParserError::InvalidEnum { .. } => "enum out of range",
+                            ::mavlink::error::ParserError::InvalidEnum { .. } => {
+                                "enum out of range"
+                            }
                             ::mavlink::error::ParserError::UnknownMessage { .. } => {
                                 "unknown message"
                             }

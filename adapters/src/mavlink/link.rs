@@ -32,7 +32,9 @@ pub enum Endpoint {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum EndpointError {
     /// Not `udpin:`, `udpout:` or `serial:`.
-    #[error("connection string '{0}' is not udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD")]
+    #[error(
+        "connection string '{0}' is not udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD"
+    )]
     Scheme(String),
     /// The address does not resolve.
     #[error("address '{0}' does not resolve to HOST:PORT")]
@@ -174,7 +176,10 @@ impl Link {
     ) -> io::Result<()> {
         loop {
             let now = Instant::now();
-            let Some(wait) = deadline.checked_duration_since(now).filter(|d| !d.is_zero()) else {
+            let Some(wait) = deadline
+                .checked_duration_since(now)
+                .filter(|d| !d.is_zero())
+            else {
                 return self.drain(frames, errors);
             };
             match &mut self.port {

@@ -241,6 +241,9 @@ impl Offboard {
                 events.push(Event::OffboardRequested);
             }
             if now >= deadline {
+                // One write per control period: a log cut by a crash or a
+                // kill keeps all but the last period.
+                self.flush()?;
                 return Ok(());
             }
         }

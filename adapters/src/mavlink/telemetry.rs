@@ -359,7 +359,15 @@ impl Tracker {
     fn take(&mut self, message: &MavMessage, now: Instant) -> Result<&'static [Stream], Skip> {
         match message {
             MavMessage::ATTITUDE_QUATERNION(a) => {
-                if !finite(&[a.q1, a.q2, a.q3, a.q4, a.rollspeed, a.pitchspeed, a.yawspeed]) {
+                if !finite(&[
+                    a.q1,
+                    a.q2,
+                    a.q3,
+                    a.q4,
+                    a.rollspeed,
+                    a.pitchspeed,
+                    a.yawspeed,
+                ]) {
                     return Err(Skip::NonFinite);
                 }
                 let q = unit([a.q1, a.q2, a.q3, a.q4])?;
@@ -423,7 +431,11 @@ impl Tracker {
     /// one no older than the stop age at `now`.
     pub fn measurements(&self, now: Instant) -> Option<Measurements<f64>> {
         let stop = self.freshness.stop_age_s;
-        if !self.ages_s(now).iter().all(|a| a.is_some_and(|a| a <= stop)) {
+        if !self
+            .ages_s(now)
+            .iter()
+            .all(|a| a.is_some_and(|a| a <= stop))
+        {
             return None;
         }
         Some(Measurements {
@@ -655,10 +667,7 @@ mod tests {
             tr.ingest(&AP, &pos(103, f32::INFINITY), t0),
             Ingest::Skipped(Skip::NonFinite)
         );
-        let other = MavHeader {
-            system_id: 9,
-            ..AP
-        };
+        let other = MavHeader { system_id: 9, ..AP };
         assert_eq!(
             tr.ingest(&other, &pos(104, -1.0), t0),
             Ingest::Skipped(Skip::Foreign)
@@ -740,7 +749,10 @@ mod tests {
         // 0.25 s after the samples: too old to start (0.2 s).
         assert_eq!(g.update(&tr, t0 + Duration::from_millis(250)), None);
         assert!(!g.streaming());
-        assert_eq!(g.update(&tr, t0 + Duration::from_millis(150)), Some(GateEvent::Started));
+        assert_eq!(
+            g.update(&tr, t0 + Duration::from_millis(150)),
+            Some(GateEvent::Started)
+        );
         // 0.45 s: still within the stop age (0.5 s).
         assert_eq!(g.update(&tr, t0 + Duration::from_millis(450)), None);
         assert!((g.streamed_s(t0 + Duration::from_millis(450)) - 0.3).abs() < 1e-9);

@@ -1,0 +1,345 @@
+//! `apm vehicle` and `apm fly` as two processes on 127.0.0.1: the plant
+//! served as a MAVLink vehicle, a controller flying it offboard.
+//!
+//! Each test runs in real time (≈ 13 s and ≈ 23 s, in parallel), picks free
+//! ports, and bounds every wait; the processes are killed when a test ends,
+//! passed or not.
+
+use apm_adapters::mavlink::codec::FrameScanner;
+use apm_adapters::mavlink::messages::{MavMessage, MavType};
+use apm_adapters::mavlink::tlog::{read_tlog, unix_time_us};
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read};
+use std::net::UdpSocket;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{channel, Receiver};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const APM: &str = env!("CARGO_BIN_EXE_apm");
+
+/// A child process killed on drop, its stdout as parsed JSON lines and its
+/// stderr kept for the failure message.
+struct Proc {
+    child: Child,
+    lines: Receiver<Value>,
+    stderr: Arc<Mutex<String>>,
+}
+
+impl Proc {
+    fn spawn(args: &[&str]) -> Self {
+        let mut child = Command::new(APM)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn apm");
+        let (tx, lines) = channel();
+        let out = child.stdout.take().expect("stdout");
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                if let Ok(v) = serde_json::from_str::<Value>(&line) {
+                    if tx.send(v).is_err() {
+                        break;
+                    }
+                }
+            }
+        });
+        let stderr = Arc::new(Mutex::new(String::new()));
+        let mut err = child.stderr.take().expect("stderr");
+        let keep = stderr.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = err.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                keep.lock()
+                    .unwrap()
+                    .push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        });
+        Self {
+            child,
+            lines,
+            stderr,
+        }
+    }
+
+    fn stderr(&self) -> String {
+        self.stderr.lock().unwrap().clone()
+    }
+
+    /// Collects lines until `done(line)` or `timeout`.
+    fn collect_until(
+        &self,
+        into: &mut Vec<Value>,
+        timeout: Duration,
+        done: impl Fn(&Value) -> bool,
+    ) -> bool {
+        let end = Instant::now() + timeout;
+        while let Some(left) = end.checked_duration_since(Instant::now()) {
+            match self.lines.recv_timeout(left) {
+                Ok(v) => {
+                    let stop = done(&v);
+                    into.push(v);
+                    if stop {
+                        return true;
+                    }
+                }
+                Err(_) => return false,
+            }
+        }
+        false
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("apm-loopback-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn f(v: &Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for k in path {
+        x = &x[*k];
+    }
+    x.as_f64().unwrap_or(f64::NAN)
+}
+
+fn vec3(v: &Value) -> [f64; 3] {
+    [0, 1, 2].map(|i| v[i].as_f64().unwrap_or(f64::NAN))
+}
+
+#[test]
+fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
+    let port = free_udp_port();
+    let dir = temp_dir("hover");
+    let tlog = dir.join("fly.tlog");
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--duration",
+        "40",
+    ]);
+    let fly = Proc::spawn(&[
+        "fly",
+        "--controller",
+        "paper-compliant",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--duration",
+        "40",
+        "--record",
+        tlog.to_str().unwrap(),
+    ]);
+    // The vehicle's truth until it has followed setpoints for 10 s.
+    let mut truth = Vec::new();
+    let started = vehicle.collect_until(&mut truth, Duration::from_secs(10), |v| {
+        v["offboard"].as_bool() == Some(true)
+    });
+    assert!(
+        started,
+        "vehicle never followed setpoints\nvehicle: {}\nfly: {}",
+        vehicle.stderr(),
+        fly.stderr()
+    );
+    let t_follow = f(truth.last().unwrap(), &["t"]);
+    let ok = vehicle.collect_until(&mut truth, Duration::from_secs(25), |v| {
+        f(v, &["t"]) >= t_follow + 10.0
+    });
+    assert!(ok, "vehicle stalled\n{}", vehicle.stderr());
+    let first = fly
+        .lines
+        .recv_timeout(Duration::from_secs(1))
+        .expect("fly prints its setpoints");
+    let hold = vec3(&first["setpoint"]["p"]);
+    let mut worst = 0.0f64;
+    let mut n = 0;
+    for v in truth.iter().filter(|v| f(v, &["t"]) >= t_follow) {
+        assert_eq!(v["offboard"].as_bool(), Some(true), "stream broke: {v}");
+        let p = vec3(&v["p"]);
+        let d =
+            ((p[0] - hold[0]).powi(2) + (p[1] - hold[1]).powi(2) + (p[2] - hold[2]).powi(2)).sqrt();
+        worst = worst.max(d);
+        n += 1;
+    }
+    assert!(n >= 990, "only {n} telemetry ticks in 10 s");
+    eprintln!("hover: largest distance from the held point over 10 s: {worst:.4} m");
+    assert!(
+        worst < 0.05,
+        "hover error reached {worst} m (hold {hold:?})"
+    );
+
+    // Kill the vehicle; listen on its port for what the companion still sends.
+    let mut vehicle = vehicle;
+    vehicle.child.kill().unwrap();
+    vehicle.child.wait().unwrap();
+    let killed = Instant::now();
+    let killed_us = unix_time_us();
+    let sock = UdpSocket::bind(("127.0.0.1", port)).expect("the vehicle's port is free again");
+    sock.set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    let (mut last_setpoint, mut heartbeats) = (None::<Duration>, 0);
+    let mut buf = [0u8; 2048];
+    let mut scanner = FrameScanner::new();
+    while killed.elapsed() < Duration::from_millis(1500) {
+        if let Ok(n) = sock.recv(&mut buf) {
+            let mut frames = Vec::new();
+            let _ = scanner.push_datagram(&buf[..n], &mut frames);
+            for fr in frames {
+                match fr.message {
+                    MavMessage::SET_ATTITUDE_TARGET(_) => last_setpoint = Some(killed.elapsed()),
+                    MavMessage::HEARTBEAT(_) => heartbeats += 1,
+                    _ => {}
+                }
+            }
+        }
+    }
+    // The companion is alive and sending here (heartbeats) ...
+    assert!(
+        heartbeats >= 1,
+        "no heartbeat after the kill\n{}",
+        fly.stderr()
+    );
+    // ... but its setpoints stop within 0.5 s of the last telemetry, which
+    // came before the kill (0.1 s of slack for this thread's own wake-ups).
+    eprintln!("after the kill: last setpoint seen at {last_setpoint:?}, {heartbeats} heartbeats");
+    if let Some(t) = last_setpoint {
+        assert!(
+            t < Duration::from_millis(600),
+            "setpoint {t:?} after the kill"
+        );
+    }
+    drop(sock);
+    let log = fly.stderr();
+    assert!(
+        log.contains("stopped streaming setpoints (") && log.contains("telemetry 0.5"),
+        "{log}"
+    );
+
+    // The companion's own log, to the microsecond.
+    let mut fly = fly;
+    fly.child.kill().unwrap();
+    fly.child.wait().unwrap();
+    let entries = read_tlog(&std::fs::read(&tlog).unwrap());
+    let last_rx = entries
+        .iter()
+        .filter(|(_, fr)| fr.header.component_id == 1)
+        .map(|(t, _)| *t)
+        .max()
+        .unwrap();
+    let ours: Vec<_> = entries
+        .iter()
+        .filter(|(_, fr)| fr.header.component_id == 191)
+        .collect();
+    let setpoints: Vec<u64> = ours
+        .iter()
+        .filter(|(_, fr)| matches!(fr.message, MavMessage::SET_ATTITUDE_TARGET(_)))
+        .map(|(t, _)| *t)
+        .collect();
+    let last_tx = *setpoints.last().unwrap();
+    assert!(last_rx <= killed_us);
+    let gap_s = (last_tx as f64 - last_rx as f64) * 1e-6;
+    assert!(
+        (0.40..=0.505).contains(&gap_s),
+        "last setpoint {gap_s} s after the last telemetry"
+    );
+    eprintln!("tlog: last setpoint {gap_s:.4} s after the last telemetry");
+    // ≈ 100 Hz while streaming.
+    let span_s = (last_tx - setpoints[0]) as f64 * 1e-6;
+    let rate = setpoints.len() as f64 / span_s;
+    assert!(rate > 80.0 && rate < 105.0, "setpoint rate {rate} Hz");
+    // HEARTBEAT at 1 Hz as an onboard controller.
+    let hb: Vec<u64> = ours
+        .iter()
+        .filter_map(|(t, fr)| match &fr.message {
+            MavMessage::HEARTBEAT(h) => {
+                assert_eq!(h.mavtype, MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+                Some(*t)
+            }
+            _ => None,
+        })
+        .collect();
+    let hb_rate = (hb.len() - 1) as f64 / ((hb[hb.len() - 1] - hb[0]) as f64 * 1e-6);
+    assert!((hb_rate - 1.0).abs() < 0.05, "heartbeat {hb_rate} Hz");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn string_pull_reference_shift_matches_the_in_process_scenario() {
+    use apm_benches::scenarios::{self, string_pull, ScenarioOptions};
+    let port = free_udp_port();
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--scenario",
+        string_pull::NAME,
+        "--duration",
+        "24",
+    ]);
+    let fly = Proc::spawn(&[
+        "fly",
+        "--controller",
+        "paper-compliant",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--duration",
+        "40",
+    ]);
+    let (a, b) = string_pull::STEADY;
+    let mut lines = Vec::new();
+    let ok = fly.collect_until(&mut lines, Duration::from_secs(40), |v| {
+        f(v, &["autopilot_time_s"]) >= b
+    });
+    assert!(
+        ok,
+        "fly stopped before {b} s\nfly: {}\nvehicle: {}",
+        fly.stderr(),
+        vehicle.stderr()
+    );
+    let shifts: Vec<f64> = lines
+        .iter()
+        .filter(|v| (a..b).contains(&f(v, &["autopilot_time_s"])))
+        .map(|v| vec3(&v["reference_p"])[1] - vec3(&v["setpoint"]["p"])[1])
+        .collect();
+    assert!(shifts.len() > 600, "{} samples in the window", shifts.len());
+    let loopback = shifts.iter().sum::<f64>() / shifts.len() as f64;
+    let entry = apm_benches::registry::find("paper-compliant").unwrap();
+    let in_process = scenarios::find(string_pull::NAME)
+        .unwrap()
+        .run(entry, &ScenarioOptions::default())
+        .unwrap()
+        .metric("steady_reference_shift_y_m")
+        .unwrap();
+    assert!(in_process > 0.01, "in-process shift {in_process} m");
+    let rel = (loopback - in_process).abs() / in_process.abs();
+    eprintln!(
+        "string-pull reference shift: loopback {loopback:.5} m, in process {in_process:.5} m ({:.2} %)",
+        100.0 * rel
+    );
+    assert!(
+        rel < 0.10,
+        "reference shift over MAVLink {loopback} m vs in process {in_process} m ({:.1} %)",
+        100.0 * rel
+    );
+}
