@@ -155,67 +155,61 @@ impl FrameScanner {
     /// The next frame or failure in the buffer; `None` when it needs more
     /// bytes.
     pub fn next_frame(&mut self) -> Option<Result<Frame, FrameError>> {
-        loop {
-            let b = &self.buffer[self.start..];
-            let Some(off) = b.iter().position(|&c| c == STX_V2 || c == STX_V1) else {
-                self.counters.bytes_skipped += b.len() as u64;
-                self.start = self.buffer.len();
-                return None;
-            };
-            self.counters.bytes_skipped += off as u64;
-            self.start += off;
-            let b = &self.buffer[self.start..];
-            let need = frame_len(b)?;
-            if b.len() < need {
-                return None;
-            }
-            let frame = &b[..need];
-            let (version, header, msgid, payload, body_end) = split(frame);
-            let Some(extra) = crc_extra(msgid) else {
-                self.counters.unknown_messages += 1;
-                self.start += need;
-                return Some(Err(FrameError::UnknownMessage(msgid)));
-            };
-            let computed = calculate_crc(&frame[1..body_end], extra);
-            let got = u16::from_le_bytes([frame[body_end], frame[body_end + 1]]);
-            if computed != got {
-                self.counters.crc_errors += 1;
-                // Resynchronise on the next start byte.
-                self.start += 1;
-                return Some(Err(FrameError::Crc {
-                    msgid,
-                    got,
-                    computed,
-                }));
-            }
-            self.start += need;
-            return Some(match MavMessage::parse(version, msgid, payload) {
-                Ok(message) => {
-                    self.counters.frames += 1;
-                    Ok(Frame {
-                        version,
-                        header,
-                        message,
-                        bytes: frame.to_vec(),
-                    })
-                }
-                Err(e) => {
-                    self.counters.malformed += 1;
-                    Err(FrameError::Payload {
-                        msgid,
-                        reason: match e {
-                            ::mavlink::error::ParserError::InvalidEnum { .. } => {
-                                "enum out of range"
-                            }
-                            ::mavlink::error::ParserError::UnknownMessage { .. } => {
-                                "unknown message"
-                            }
-                            _ => "bad payload",
-                        },
-                    })
-                }
-            });
+        let b = &self.buffer[self.start..];
+        let Some(off) = b.iter().position(|&c| c == STX_V2 || c == STX_V1) else {
+            self.counters.bytes_skipped += b.len() as u64;
+            self.start = self.buffer.len();
+            return None;
+        };
+        self.counters.bytes_skipped += off as u64;
+        self.start += off;
+        let b = &self.buffer[self.start..];
+        let need = frame_len(b)?;
+        if b.len() < need {
+            return None;
         }
+        let frame = &b[..need];
+        let (version, header, msgid, payload, body_end) = split(frame);
+        let Some(extra) = crc_extra(msgid) else {
+            self.counters.unknown_messages += 1;
+            self.start += need;
+            return Some(Err(FrameError::UnknownMessage(msgid)));
+        };
+        let computed = calculate_crc(&frame[1..body_end], extra);
+        let got = u16::from_le_bytes([frame[body_end], frame[body_end + 1]]);
+        if computed != got {
+            self.counters.crc_errors += 1;
+            // Resynchronise on the next start byte.
+            self.start += 1;
+            return Some(Err(FrameError::Crc {
+                msgid,
+                got,
+                computed,
+            }));
+        }
+        self.start += need;
+        Some(match MavMessage::parse(version, msgid, payload) {
+            Ok(message) => {
+                self.counters.frames += 1;
+                Ok(Frame {
+                    version,
+                    header,
+                    message,
+                    bytes: frame.to_vec(),
+                })
+            }
+            Err(e) => {
+                self.counters.malformed += 1;
+                Err(FrameError::Payload {
+                    msgid,
+                    reason: match e {
+                        ::mavlink::error::ParserError::InvalidEnum { .. } => "enum out of range",
+                        ::mavlink::error::ParserError::UnknownMessage { .. } => "unknown message",
+                        _ => "bad payload",
+                    },
+                })
+            }
+        })
     }
 }
 

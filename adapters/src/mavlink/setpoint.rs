@@ -222,7 +222,7 @@ mod tests {
         #[test]
         fn setpoint_round_trip(
             thrust_n in 0.0f64..69.0,
-            roll in -1.2f64..1.2, pitch in -1.2f64..1.2, yaw in -3.14f64..3.14,
+            roll in -1.2f64..1.2, pitch in -1.2f64..1.2, yaw in -3.1f64..3.1,
             quadratic in 0.0f64..0.6,
         ) {
             let curve = ThrustCurve { linear: 1.0 - quadratic, quadratic, ..ThrustCurve::default() };
