@@ -10,7 +10,10 @@
 //! counters at the end.
 
 use crate::cli_control::{command_json, ControllerArgs};
+use crate::lateness::Lateness;
 use crate::servo_port::ServoPort;
+use apm_adapters::arm::ArmSink;
+use apm_adapters::dynamixel::ArmBus;
 use apm_adapters::mavlink::offboard::{Event, Offboard, OffboardConfig, OffboardError};
 use apm_adapters::mavlink::telemetry::GateEvent;
 use apm_adapters::mavlink::thrust::ThrustCurve;
@@ -33,9 +36,14 @@ pub struct FlyArgs {
     /// serial:PATH:BAUD.
     #[arg(long)]
     pub mavlink: String,
-    /// The arm's Dynamixel bus: PATH[:BAUD] (57600 baud by default).
+    /// The arm's Dynamixel bus: PATH[:BAUD] (the servo configuration's baud
+    /// rate by default, 57600).
     #[arg(long, value_parser = ServoPort::parse)]
     pub servos: Option<ServoPort>,
+    /// The servo bus configuration, TOML (IDs, offsets, directions, ranges,
+    /// current fit; README "Dynamixel wiring and calibration").
+    #[arg(long)]
+    pub servo_config: Option<PathBuf>,
     /// Control rate, Hz.
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,
@@ -221,12 +229,19 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         }
         None => None,
     };
-    if let Some(s) = &args.servos {
-        return Err(FlyError::Args(format!(
-            "--servos {}: this build has no Dynamixel bus (apm_adapters::dynamixel)",
-            s.path
-        )));
-    }
+    let mut arm = match &args.servos {
+        Some(s) => {
+            let config =
+                ServoPort::load_config(args.servo_config.as_deref()).map_err(FlyError::Args)?;
+            let baud = s.baud.unwrap_or(config.baud_rate);
+            let mut bus = ArmBus::open(&s.path, baud, config)
+                .map_err(|e| FlyError::Args(format!("--servos {}: {e}", s.path)))?;
+            bus.start()
+                .map_err(|e| FlyError::Args(format!("--servos {}: {e}", s.path)))?;
+            Some(bus)
+        }
+        None => None,
+    };
     let thrust = load_thrust_curve(args.thrust_curve.as_deref())?;
     let (entry, options) = args.controller.resolve()?;
     let mut controller = entry
@@ -257,6 +272,9 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
     let mut streaming_since: Option<Instant> = None;
     let mut last_step: Option<Instant> = None;
     let (mut refused_steps, mut late_ticks) = (0u64, 0u64);
+    let mut servo_torques: Option<[f64; 3]> = None;
+    let mut lateness = Lateness::default();
+    let mut arm_message: Option<String> = None;
     loop {
         next += period;
         let now = Instant::now();
@@ -280,6 +298,7 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
             }
         }
         let now = Instant::now();
+        lateness.record(now.saturating_duration_since(next));
         if end.is_some_and(|e| now >= e) {
             break;
         }
@@ -288,9 +307,10 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
                 break;
             }
         }
-        let Some(m) = link.measurements(now) else {
+        let Some(mut m) = link.measurements(now) else {
             continue;
         };
+        m.servo_torques_nm = servo_torques;
         let t_stream = streaming_since.map_or(0.0, |t0| (now - t0).as_secs_f64());
         let setpoint = match &track {
             Some(track) => track.at(t_stream),
@@ -316,6 +336,21 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
             }
         };
         last_step = Some(now);
+        if let Some(bus) = &mut arm {
+            let r = bus.write(command.servo_angles_rad, command.torque_caps_nm);
+            servo_torques = r.torques_nm;
+            // Held or clamped arms are logged when the reason changes.
+            if r.message != arm_message {
+                if let Some(why) = &r.message {
+                    eprintln!(
+                        "apm fly: {:8.3} s: arm {}: {why}",
+                        start.elapsed().as_secs_f64(),
+                        if r.held { "held" } else { "clamped" }
+                    );
+                }
+                arm_message = r.message;
+            }
+        }
         match link.send_setpoint(&command, now, &mut events) {
             Ok(thrust) => {
                 if thrust.clamped {
@@ -353,10 +388,11 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
     let (sent, clamped) = link.setpoints();
     eprintln!(
         "apm fly: done after {:.3} s: {sent} setpoints sent ({clamped} thrust-clamped), \
-         {refused_steps} steps refused, {late_ticks} late ticks; frames {} ok, {} CRC errors, \
+         {refused_steps} steps refused, {late_ticks} ticks skipped, ticks behind the clock: {}; frames {} ok, {} CRC errors, \
          {} unknown, {} malformed; telemetry {} accepted, {} skipped \
          (non-finite {}, out of order {}, stale {}, foreign {}, before heartbeat {})",
         start.elapsed().as_secs_f64(),
+        lateness.summary(),
         l.frames,
         l.crc_errors,
         l.unknown_messages,

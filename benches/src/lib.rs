@@ -19,6 +19,7 @@ pub mod cli_control;
 pub mod cli_fly;
 pub mod cli_kinematics;
 pub mod cli_scenario;
+pub mod lateness;
 pub mod plot;
 pub mod registry;
 pub mod report;

@@ -6,14 +6,29 @@ pub struct ServoPort {
     /// Device path (or, for `apm vehicle`, where the emulated bus's
     /// pseudo-terminal is linked).
     pub path: String,
-    /// Baud rate.
-    pub baud: u32,
+    /// Baud rate, when given (otherwise the servo configuration's).
+    pub baud: Option<u32>,
 }
 
 impl ServoPort {
-    /// The XH430's factory baud rate (ROBOTIS e-Manual, XH430-W350, Baud
-    /// Rate (8): 1 = 57600 bps).
-    pub const DEFAULT_BAUD: u32 = 57_600;
+    /// Reads a servo-bus configuration from TOML, or the default (the
+    /// paper's arm); validated.
+    pub fn load_config(
+        path: Option<&std::path::Path>,
+    ) -> Result<apm_adapters::dynamixel::ServoBusConfig, String> {
+        let config: apm_adapters::dynamixel::ServoBusConfig = match path {
+            None => Default::default(),
+            Some(p) => {
+                let text =
+                    std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+                toml::from_str(&text).map_err(|e| format!("{}: {}", p.display(), e.message()))?
+            }
+        };
+        config
+            .validate()
+            .map_err(|e| format!("servo configuration: {e}"))?;
+        Ok(config)
+    }
 
     /// `PATH` or `PATH:BAUD`; a suffix after the last ':' that is not a
     /// number is part of the path.
@@ -25,9 +40,9 @@ impl ServoPort {
                     .ok()
                     .filter(|b| *b > 0)
                     .ok_or_else(|| format!("baud rate '{b}' is not a positive integer"))?;
-                (p, baud)
+                (p, Some(baud))
             }
-            _ => (s, Self::DEFAULT_BAUD),
+            _ => (s, None),
         };
         if path.is_empty() {
             return Err(format!("'{s}' names no device"));
@@ -49,10 +64,10 @@ mod tests {
             ServoPort::parse("/dev/ttyUSB0:1000000"),
             Ok(ServoPort {
                 path: "/dev/ttyUSB0".into(),
-                baud: 1_000_000
+                baud: Some(1_000_000)
             })
         );
-        assert_eq!(ServoPort::parse("/dev/ttyUSB0").unwrap().baud, 57_600);
+        assert_eq!(ServoPort::parse("/dev/ttyUSB0").unwrap().baud, None);
         assert_eq!(
             ServoPort::parse("/dev/ttyUSB0:0"),
             Err("baud rate '0' is not a positive integer".into())

@@ -9,6 +9,13 @@
 //! - SET_ATTITUDE_TARGET into the plant's inner loop
 //!   ([`apm_core::plant::InnerCommand`]), its thrust through the inverse of
 //!   the same thrust curve `apm fly` uses.
+//! - With `--servos PATH`, three emulated XH430s answer Protocol 2.0 on a
+//!   pseudo-terminal linked at PATH
+//!   ([`apm_adapters::dynamixel::spawn_emulated_bus`]): once their torque is
+//!   on, the goal angles and current limits written there are the plant's
+//!   servo goals and caps, and they report the plant's present angles and
+//!   motor torques. Without it the arm holds the workspace centre at the
+//!   stiff cap.
 //! - Before the first setpoint, and when setpoints stop for longer than
 //!   `--offboard-loss` (PX4's COM_OF_LOSS_T, 1 s by default), the inner loop
 //!   holds the vehicle level at hover thrust: a stand-in for PX4's own
@@ -23,8 +30,11 @@
 //! `thrust_n`, and whether it is following setpoints (`offboard`).
 
 use crate::cli_fly::{load_thrust_curve, FlyError};
+use crate::lateness::Lateness;
 use crate::servo_port::ServoPort;
 use crate::sim::paper_plant;
+use apm_adapters::arm::EmulatedArmState;
+use apm_adapters::dynamixel::spawn_emulated_bus;
 use apm_adapters::mavlink::codec::{encode, Frame, FrameError};
 use apm_adapters::mavlink::link::{Endpoint, Link};
 use apm_adapters::mavlink::messages::{MavCmd, MavMessage, MavResult};
@@ -39,7 +49,8 @@ use apm_core::plant::{InnerCommand, Plant};
 use apm_core::rotation::{to_rpy, yaw_of};
 use nalgebra::Vector3;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// `apm vehicle` options.
@@ -49,9 +60,13 @@ pub struct VehicleArgs {
     /// serial:PATH:BAUD.
     #[arg(long)]
     pub mavlink: String,
-    /// Answer as the arm's Dynamixel bus on a pseudo-terminal linked here.
+    /// Answer as the arm's Dynamixel bus on a pseudo-terminal linked here
+    /// (a `:BAUD` suffix is accepted and ignored: a pty has no baud rate).
     #[arg(long, value_parser = ServoPort::parse)]
     pub servos: Option<ServoPort>,
+    /// The servo bus configuration the emulated servos answer with, TOML.
+    #[arg(long)]
+    pub servo_config: Option<PathBuf>,
     /// hover (default) or string-pull (its disturbance on the paper's
     /// timeline).
     #[arg(long, default_value = "hover")]
@@ -73,9 +88,6 @@ pub struct VehicleArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
-
-/// A plant step run later than this after its due time counts as late.
-const LATE: Duration = Duration::from_millis(5);
 
 /// The scenarios `apm vehicle` serves.
 pub const SCENARIOS: &[&str] = &["hover", crate::scenarios::string_pull::NAME];
@@ -144,12 +156,6 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
             return Err(FlyError::Args(format!("--duration {d} is not positive")));
         }
     }
-    if let Some(s) = &args.servos {
-        return Err(FlyError::Args(format!(
-            "--servos {}: this build has no Dynamixel bus emulation (apm_adapters::dynamixel)",
-            s.path
-        )));
-    }
     let curve = load_thrust_curve(args.thrust_curve.as_deref())?;
     let mut plant = vehicle_plant(&args.scenario, args.seed)?;
     let endpoint: Endpoint = args
@@ -166,11 +172,24 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
         .geometry
         .inverse(&ArmPose::workspace_centre())
         .map_err(|e| FlyError::Args(format!("arm: {e:?}")))?;
-    let arm = InnerCommand {
+    let mut arm = InnerCommand {
         thrust_n: 0.0,
         attitude: nalgebra::UnitQuaternion::identity(),
         servo_angles_rad: centre.servo_angles_rad,
-        torque_caps_nm: [0.28; 3],
+        torque_caps_nm: [apm_core::laws::manipulator::STIFF_TORQUE_CAP_NM; 3],
+    };
+    // With --servos the arm's goals come from the emulated bus.
+    let bus_state = Arc::new(Mutex::new(EmulatedArmState::at(centre.servo_angles_rad)));
+    let _bus = match &args.servos {
+        Some(s) => {
+            let config =
+                ServoPort::load_config(args.servo_config.as_deref()).map_err(FlyError::Args)?;
+            Some(
+                spawn_emulated_bus(Path::new(&s.path), &config, Arc::clone(&bus_state))
+                    .map_err(|e| FlyError::Args(format!("--servos {}: {e}", s.path)))?,
+            )
+        }
+        None => None,
     };
     let mut command = hold(&plant, &arm);
     let end_step = args.duration.map(|d| (d / dt).round() as u64);
@@ -189,7 +208,8 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
     let mut last_setpoint: Option<Instant> = None;
     let mut following = false;
     let mut heard = false;
-    let (mut refused, mut late_steps) = (0u64, 0u64);
+    let mut refused = 0u64;
+    let mut lateness = Lateness::default();
     let mut frames: Vec<Frame> = Vec::new();
     let mut errors: Vec<FrameError> = Vec::new();
     let start = Instant::now();
@@ -244,15 +264,14 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
         }
         // Catch the plant up with the wall clock.
         while start + Duration::from_secs_f64(step as f64 * dt) <= now {
-            if now - (start + Duration::from_secs_f64(step as f64 * dt)) > LATE {
-                late_steps += 1;
-            }
+            lateness.record(now - (start + Duration::from_secs_f64(step as f64 * dt)));
             if end_step.is_some_and(|e| step >= e) {
                 out.flush()?;
                 eprintln!(
-                    "apm vehicle: done at {:.3} s: {refused} setpoints refused, {late_steps} steps \
-                     run more than 5 ms late; frames {} ok, {} CRC errors, {} malformed",
+                    "apm vehicle: done at {:.3} s: {refused} setpoints refused; plant steps behind \
+                     the clock: {}; frames {} ok, {} CRC errors, {} malformed",
                     plant.time_s(),
+                    lateness.summary(),
                     link.counters().frames,
                     link.counters().crc_errors,
                     link.counters().malformed
@@ -271,9 +290,20 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                 }
                 command = hold(&plant, &arm);
             }
+            command.servo_angles_rad = arm.servo_angles_rad;
+            command.torque_caps_nm = arm.torque_caps_nm;
             plant.step(&command);
             step += 1;
             if step % per_tick == 0 {
+                if args.servos.is_some() {
+                    let mut st = bus_state.lock().unwrap_or_else(|p| p.into_inner());
+                    if st.torque_enabled.iter().all(|on| *on) {
+                        arm.servo_angles_rad = st.goal_angles_rad;
+                        arm.torque_caps_nm = st.torque_caps_nm;
+                    }
+                    st.present_torques_nm = plant.servo_motor_torques_nm();
+                    st.present_angles_rad = plant.servo_angles_rad();
+                }
                 let m = plant.measurements();
                 let time_us = (step as f64 * dt * 1e6).round() as u64;
                 for msg in telemetry(time_us, &m) {
@@ -294,6 +324,8 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                         "v": [v.x, v.y, v.z],
                         "rpy": rpy,
                         "thrust_n": command.thrust_n,
+                        "servo_goals_rad": arm.servo_angles_rad,
+                        "torque_caps_nm": arm.torque_caps_nm,
                         "offboard": following,
                     })
                 )?;

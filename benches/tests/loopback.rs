@@ -133,13 +133,27 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
     let port = free_udp_port();
     let dir = temp_dir("hover");
     let tlog = dir.join("fly.tlog");
+    let servos = dir.join("servos");
     let vehicle = Proc::spawn(&[
         "vehicle",
         "--mavlink",
         &format!("udpin:127.0.0.1:{port}"),
+        "--servos",
+        servos.to_str().unwrap(),
         "--duration",
         "40",
     ]);
+    // The emulated bus's pseudo-terminal, linked by the vehicle.
+    let t0 = Instant::now();
+    while !servos.exists() && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        servos.exists(),
+        "no servo bus
+{}",
+        vehicle.stderr()
+    );
     let fly = Proc::spawn(&[
         "fly",
         "--controller",
@@ -150,6 +164,8 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
         "40",
         "--record",
         tlog.to_str().unwrap(),
+        "--servos",
+        servos.to_str().unwrap(),
     ]);
     // The vehicle's truth until it has followed setpoints for 10 s.
     let mut truth = Vec::new();
@@ -183,6 +199,30 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
         n += 1;
     }
     assert!(n >= 990, "only {n} telemetry ticks in 10 s");
+    // The arm's goals and caps came over the emulated Dynamixel bus: the
+    // vehicle's match the controller's to the servos' resolution (4096
+    // counts a turn, 1.5 mrad; the current limit's unit, ≈ 2 mN·m here).
+    let mut sent = Vec::new();
+    fly.collect_until(&mut sent, Duration::from_secs(1), |_| false);
+    let last_cmd = sent.last().unwrap_or(&first);
+    let (goal, cap) = (
+        vec3(&truth.last().unwrap()["servo_goals_rad"]),
+        vec3(&truth.last().unwrap()["torque_caps_nm"]),
+    );
+    let (want_goal, want_cap) = (
+        vec3(&last_cmd["servo_angles_rad"]),
+        vec3(&last_cmd["torque_caps_nm"]),
+    );
+    for i in 0..3 {
+        assert!(
+            (goal[i] - want_goal[i]).abs() < 2e-3,
+            "{goal:?} vs {want_goal:?}"
+        );
+        assert!(
+            (cap[i] - want_cap[i]).abs() < 3e-3,
+            "{cap:?} vs {want_cap:?}"
+        );
+    }
     eprintln!("hover: largest distance from the held point over 10 s: {worst:.4} m");
     assert!(
         worst < 0.05,

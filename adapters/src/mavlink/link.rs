@@ -80,6 +80,10 @@ impl std::str::FromStr for Endpoint {
     }
 }
 
+/// Longest sleep between two looks at a UDP socket: the latency a datagram
+/// may wait before it is read.
+const POLL_SLICE: Duration = Duration::from_micros(500);
+
 enum Port {
     Udp {
         socket: UdpSocket,
@@ -108,9 +112,14 @@ impl std::fmt::Debug for Link {
 impl Link {
     /// Opens `endpoint`.
     pub fn open(endpoint: &Endpoint) -> io::Result<Self> {
+        let udp = |a: SocketAddr| {
+            let s = UdpSocket::bind(a)?;
+            s.set_nonblocking(true)?;
+            Ok::<_, io::Error>(s)
+        };
         let port = match endpoint {
             Endpoint::UdpIn(a) => Port::Udp {
-                socket: UdpSocket::bind(a)?,
+                socket: udp(*a)?,
                 peer: None,
                 follow: true,
             },
@@ -121,7 +130,7 @@ impl Link {
                     "[::]:0".parse().expect("literal address")
                 };
                 Port::Udp {
-                    socket: UdpSocket::bind(any)?,
+                    socket: udp(any)?,
                     peer: Some(*a),
                     follow: false,
                 }
@@ -153,12 +162,17 @@ impl Link {
         self.scanner.counters()
     }
 
-    /// Sends one frame; `Ok(false)` when a `udpin` link has heard no one
-    /// yet, so has no one to send to.
+    /// Sends one frame; `Ok(false)` when it was not sent: a `udpin` link
+    /// that has heard no one yet, or a full UDP send buffer.
     pub fn send(&mut self, frame: &[u8]) -> io::Result<bool> {
         match &mut self.port {
             Port::Udp { socket, peer, .. } => match peer {
-                Some(p) => socket.send_to(frame, *p).map(|_| true),
+                // A full send buffer drops the datagram, as the network may.
+                Some(p) => match socket.send_to(frame, *p) {
+                    Ok(_) => Ok(true),
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(false),
+                    Err(e) => Err(e),
+                },
                 None => Ok(false),
             },
             Port::Serial(s) => s.write_all(frame).map(|()| true),
@@ -188,7 +202,8 @@ impl Link {
                     peer,
                     follow,
                 } => {
-                    socket.set_read_timeout(Some(wait))?;
+                    // The socket is non-blocking: a socket timeout would be
+                    // rounded to the kernel's tick (4-10 ms), a sleep is not.
                     match socket.recv_from(&mut self.buf) {
                         Ok((n, from)) => {
                             if *follow {
@@ -197,7 +212,7 @@ impl Link {
                             errors.extend(self.scanner.push_datagram(&self.buf[..n], frames));
                             return self.drain(frames, errors);
                         }
-                        Err(e) if is_timeout(&e) => {}
+                        Err(e) if is_timeout(&e) => std::thread::sleep(wait.min(POLL_SLICE)),
                         // A `udpout` peer that is not (yet) listening.
                         Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
                         Err(e) => return Err(e),
@@ -235,8 +250,7 @@ impl Link {
             follow,
         } = &mut self.port
         {
-            socket.set_nonblocking(true)?;
-            let r = loop {
+            loop {
                 match socket.recv_from(&mut self.buf) {
                     Ok((n, from)) => {
                         if *follow {
@@ -244,13 +258,11 @@ impl Link {
                         }
                         errors.extend(self.scanner.push_datagram(&self.buf[..n], frames));
                     }
-                    Err(e) if is_timeout(&e) => break Ok(()),
-                    Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => break Ok(()),
-                    Err(e) => break Err(e),
+                    Err(e) if is_timeout(&e) => return Ok(()),
+                    Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => return Ok(()),
+                    Err(e) => return Err(e),
                 }
-            };
-            socket.set_nonblocking(false)?;
-            r
+            }
         } else {
             Ok(())
         }
