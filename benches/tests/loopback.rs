@@ -383,3 +383,115 @@ fn string_pull_reference_shift_matches_the_in_process_scenario() {
         100.0 * rel
     );
 }
+
+/// Runs `apm ARGS`, returning its exit status and stderr.
+fn run(args: &[&str]) -> (Option<i32>, String) {
+    let out = Command::new(APM)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run apm");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn bad_arguments_exit_2_with_a_reason() {
+    let dir = temp_dir("args");
+    let curve = dir.join("curve.toml");
+    std::fs::write(
+        &curve,
+        "hover_thrust = 0.5\nhover_force_n = 34.6\nlinear = 1.0\nquadratic = -0.6\n",
+    )
+    .unwrap();
+    let setpoints = dir.join("sp.jsonl");
+    std::fs::write(
+        &setpoints,
+        "{\"t\": 1, \"p\": [0, 0, 1]}\n{\"t\": 0, \"p\": [0, 0, 1]}\n",
+    )
+    .unwrap();
+    let udp = "udpout:127.0.0.1:9";
+    let cases: [(&[&str], &str); 7] = [
+        (
+            &["fly", "--mavlink", "tcp:1.2.3.4:5"],
+            "is not udpin:HOST:PORT",
+        ),
+        (
+            &["fly", "--mavlink", udp, "--rate", "0"],
+            "--rate 0 is not in [1, 1000] Hz",
+        ),
+        (
+            &["fly", "--mavlink", udp, "--controller", "nope"],
+            "unknown controller 'nope'",
+        ),
+        (
+            &[
+                "fly",
+                "--mavlink",
+                udp,
+                "--thrust-curve",
+                curve.to_str().unwrap(),
+            ],
+            "not monotonic over [0, 1]: slope -0.19999999999999996 at u = 1",
+        ),
+        (
+            &[
+                "fly",
+                "--mavlink",
+                udp,
+                "--setpoint",
+                setpoints.to_str().unwrap(),
+            ],
+            "line 2: t = 0 is before 1",
+        ),
+        (&["fly", "--controller", "paper-compliant"], "--mavlink"),
+        (
+            &[
+                "vehicle",
+                "--mavlink",
+                "udpin:127.0.0.1:0",
+                "--scenario",
+                "nope",
+            ],
+            "--scenario nope: not one of hover, string-pull",
+        ),
+    ];
+    for (args, reason) in cases {
+        let (code, err) = run(args);
+        assert_eq!(code, Some(2), "{args:?}: {err}");
+        assert!(err.contains(reason), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: one line, got {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn fly_without_an_autopilot_sends_nothing_and_exits_0_at_duration() {
+    // Nobody listens on the port: the companion heartbeats, never streams.
+    let port = free_udp_port();
+    let t0 = Instant::now();
+    let out = Command::new(APM)
+        .args([
+            "fly",
+            "--mavlink",
+            &format!("udpout:127.0.0.1:{port}"),
+            "--duration",
+            "0.5",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .expect("run apm");
+    let wall = t0.elapsed();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.stdout.is_empty(), "no setpoint without telemetry");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("0 setpoints sent"), "{err}");
+    assert!(wall >= Duration::from_millis(500), "{wall:?}");
+}

@@ -176,11 +176,15 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             // clap's message spans several lines (usage, tip): keep the first.
+            // A first line ending in ':' ("required arguments were not
+            // provided:") is joined with the next, which names them.
             let text = e.render().to_string();
-            let line = text
-                .lines()
-                .find(|l| !l.trim().is_empty())
-                .unwrap_or("bad arguments");
+            let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+            let first = lines.next().unwrap_or("bad arguments");
+            let line = match (first.ends_with(':'), lines.next()) {
+                (true, Some(next)) => format!("{first} {next}"),
+                _ => first.to_string(),
+            };
             eprintln!("apm: {}", line.trim_start_matches("error: "));
             return ExitCode::from(2);
         }
