@@ -50,6 +50,8 @@
 pub use ::mavlink::dialects::common as messages;
 /// A frame's sender and sequence.
 pub use ::mavlink::MavHeader;
+/// What every message of a dialect offers (id, name, serialisation).
+pub use ::mavlink::Message;
 
 pub mod codec;
 pub mod link;
