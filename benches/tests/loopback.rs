@@ -297,6 +297,13 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
         .map(|(t, _)| *t)
         .collect();
     let last_tx = *setpoints.last().unwrap();
+    // Without --offboard-mode the vehicle is never armed nor switched.
+    assert!(
+        !ours
+            .iter()
+            .any(|(_, fr)| matches!(fr.message, MavMessage::COMMAND_LONG(_))),
+        "a command was sent without --offboard-mode"
+    );
     assert!(last_rx <= killed_us);
     let gap_s = (last_tx as f64 - last_rx as f64) * 1e-6;
     assert!(
@@ -494,4 +501,81 @@ fn fly_without_an_autopilot_sends_nothing_and_exits_0_at_duration() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("0 setpoints sent"), "{err}");
     assert!(wall >= Duration::from_millis(500), "{wall:?}");
+}
+
+#[test]
+fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
+    use apm_adapters::mavlink::messages::MavCmd;
+    let port = free_udp_port();
+    let dir = temp_dir("offboard");
+    let tlog = dir.join("fly.tlog");
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--duration",
+        "10",
+    ]);
+    let out = Command::new(APM)
+        .args(["fly", "--mavlink", &format!("udpout:127.0.0.1:{port}")])
+        .args(["--duration", "2.5", "--offboard-mode", "--record"])
+        .arg(&tlog)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run apm fly");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let entries = read_tlog(&std::fs::read(&tlog).unwrap());
+    let first_setpoint = entries
+        .iter()
+        .find(|(_, fr)| matches!(fr.message, MavMessage::SET_ATTITUDE_TARGET(_)))
+        .map(|(t, _)| *t)
+        .expect("setpoints were streamed");
+    let commands: Vec<(u64, MavCmd, f32, f32)> = entries
+        .iter()
+        .filter_map(|(t, fr)| match &fr.message {
+            MavMessage::COMMAND_LONG(c) => Some((*t, c.command, c.param1, c.param2)),
+            _ => None,
+        })
+        .collect();
+    // Set mode (custom, PX4 main mode 6 = OFFBOARD), then arm; once.
+    assert_eq!(commands.len(), 2, "{commands:?}");
+    assert_eq!(
+        (commands[0].1, commands[0].2, commands[0].3),
+        (MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0)
+    );
+    assert_eq!(
+        (commands[1].1, commands[1].2),
+        (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    );
+    let after_s = (commands[0].0 - first_setpoint) as f64 * 1e-6;
+    assert!(
+        (1.0..1.1).contains(&after_s),
+        "offboard requested {after_s} s after the first setpoint"
+    );
+    // The vehicle acknowledged both, and now reports OFFBOARD and armed.
+    let acks = entries
+        .iter()
+        .filter(|(_, fr)| {
+            matches!(&fr.message, MavMessage::COMMAND_ACK(a)
+            if a.result == apm_adapters::mavlink::messages::MavResult::MAV_RESULT_ACCEPTED)
+        })
+        .count();
+    assert_eq!(acks, 2, "{err}");
+    let last_hb = entries
+        .iter()
+        .rev()
+        .find_map(|(t, fr)| match &fr.message {
+            MavMessage::HEARTBEAT(h) if fr.header.component_id == 1 => Some((*t, h.custom_mode)),
+            _ => None,
+        })
+        .unwrap();
+    assert!(
+        last_hb.0 > commands[1].0,
+        "no vehicle heartbeat after the request"
+    );
+    assert_eq!(last_hb.1, 6 << 16, "vehicle not in OFFBOARD");
+    assert!(err.contains("requested OFFBOARD mode and arming"), "{err}");
+    drop(vehicle);
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -2,16 +2,18 @@
 //! normalised collective thrust `u ∈ [0, 1]` of SET_ATTITUDE_TARGET, and
 //! back (the emulated vehicle inverts the same curve).
 //!
-//! The model is PX4's own (parameter THR_MDL_FAC): the force is a linear
-//! plus quadratic fit in the normalised command,
+//! The model has the form of PX4's THR_MDL_FAC: the force is a linear plus
+//! quadratic fit in the normalised command,
 //!
 //! ```text
 //! s(u) = a u + b u²,      F(u) = F_h · s(u) / s(u_h)
 //! ```
 //!
 //! with `u_h` the normalised thrust that holds the vehicle (MPC_THR_HOVER)
-//! and `F_h` the weight it holds, `m g`. PX4's THR_MDL_FAC = f is
-//! `a = 1 − f`, `b = f`; only the ratio `a : b` matters. A curve whose force
+//! and `F_h` the weight it holds, `m g`; only the ratio `a : b` matters.
+//! When PX4's own THR_MDL_FAC is calibrated, PX4 already linearises its
+//! collective (force ∝ command), and the curve here is linear (`b = 0`);
+//! when it is 0, the fit here carries the rotors' `a u + b u²`. A curve whose force
 //! does not rise over all of `[0, 1]` cannot be inverted and is a
 //! configuration error.
 
