@@ -120,6 +120,8 @@ pub struct Offboard {
     next_heartbeat: Instant,
     tlog: Option<TlogWriter>,
     offboard_requested: bool,
+    /// When the present stream's first setpoint left.
+    first_setpoint: Option<Instant>,
     setpoints_sent: u64,
     setpoints_clamped: u64,
     frames: Vec<Frame>,
@@ -148,6 +150,7 @@ impl Offboard {
             next_heartbeat: now,
             tlog: None,
             offboard_requested: false,
+            first_setpoint: None,
             setpoints_sent: 0,
             setpoints_clamped: 0,
             frames: Vec::new(),
@@ -189,7 +192,8 @@ impl Offboard {
 
     /// Receives and handles telemetry until `deadline`, sends the heartbeat
     /// when due, updates the gate and, with `offboard_mode`, asks for
-    /// offboard mode once 1 s has been streamed. Log-worthy happenings go to
+    /// offboard mode once setpoints have been streamed for 1 s without a
+    /// break (counted from the stream's first setpoint). Log-worthy happenings go to
     /// `events`.
     pub fn poll_until(
         &mut self,
@@ -232,9 +236,13 @@ impl Offboard {
                 }
             }
             self.update_gate(now, events);
+            let streamed_s = self
+                .first_setpoint
+                .filter(|_| self.gate.streaming())
+                .map_or(0.0, |t| now.saturating_duration_since(t).as_secs_f64());
             if self.config.offboard_mode
                 && !self.offboard_requested
-                && self.gate.streamed_s(now) >= OFFBOARD_AFTER_S
+                && streamed_s >= OFFBOARD_AFTER_S
             {
                 self.request_offboard()?;
                 self.offboard_requested = true;
@@ -253,6 +261,7 @@ impl Offboard {
         if let Some(e) = self.gate.update(&self.tracker, now) {
             if matches!(e, GateEvent::Stopped(_)) {
                 self.offboard_requested = false;
+                self.first_setpoint = None;
             }
             events.push(Event::Gate(e));
         }
@@ -292,6 +301,7 @@ impl Offboard {
         let e = encode_attitude_target(command, &self.config.thrust, target, self.boot_ms())?;
         self.send(&MavMessage::SET_ATTITUDE_TARGET(e.message))?;
         self.setpoints_sent += 1;
+        self.first_setpoint.get_or_insert(now);
         if e.thrust.clamped {
             self.setpoints_clamped += 1;
         }
