@@ -8,6 +8,10 @@
 //! | --- | --- |
 //! | [`arm`] | the seam between a controller's arm command and a servo bus |
 //! | [`dynamixel`] | the arm's XH430 servos over Protocol 2.0, and an emulated bus |
+//! | [`frames`] | the library's ENU/FLU frames to MAVLink's NED/FRD, once |
+//! | [`mavlink`] | a PX4 autopilot over MAVLink: telemetry in, attitude setpoints out |
 
 pub mod arm;
 pub mod dynamixel;
+pub mod frames;
+pub mod mavlink;

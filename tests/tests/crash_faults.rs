@@ -550,7 +550,11 @@ fn the_fault_table_has_every_field_and_no_nonfinite_command_in_any_row() {
     }
     for entry in registry::all() {
         let c = entry.name;
-        assert_eq!(get(c, FaultName::AccelStuck).detected, ["accel_stale"], "{c}");
+        assert_eq!(
+            get(c, FaultName::AccelStuck).detected,
+            ["accel_stale"],
+            "{c}"
+        );
         assert_eq!(
             get(c, FaultName::MocapFrozen).detected,
             ["position_stale"],

@@ -5,9 +5,11 @@
 //! success, 2 on bad input (one-line reason on stderr), 1 on I/O failure.
 
 use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
+use apm_benches::cli_fly::{self, FlyArgs};
 use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
 use apm_benches::cli_scenario::{self, FaultsArgs, ReproduceArgs, ScenarioArgs};
 use apm_benches::soak::{self, SoakArgs};
+use apm_benches::vehicle::{self, VehicleArgs};
 use clap::{Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -77,6 +79,10 @@ enum Cmd {
     /// they run: finite values, the admittance reference back within 1 mm
     /// after each free phase, flat resident memory.
     Soak(SoakArgs),
+    /// A controller against an autopilot over MAVLink (PX4 offboard).
+    Fly(FlyArgs),
+    /// The plant served as a PX4-like MAVLink vehicle, in real time.
+    Vehicle(VehicleArgs),
 }
 
 /// A failed command: exit status and a one-line reason.
@@ -103,6 +109,15 @@ impl From<cli_control::CliError> for Failure {
         };
         Self {
             code,
+            message: e.to_string(),
+        }
+    }
+}
+
+impl From<cli_fly::FlyError> for Failure {
+    fn from(e: cli_fly::FlyError) -> Self {
+        Self {
+            code: e.exit_code(),
             message: e.to_string(),
         }
     }
@@ -146,6 +161,8 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
                 .map_err(Failure::from)?;
             cli_control::print_bench(&rows, args.json);
         }
+        Cmd::Fly(args) => cli_fly::fly(&args, &mut out)?,
+        Cmd::Vehicle(args) => vehicle::vehicle(&args, &mut out)?,
         Cmd::Reproduce(args) => cli_scenario::reproduce(&args).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
@@ -180,11 +197,15 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             // clap's message spans several lines (usage, tip): keep the first.
+            // A first line ending in ':' ("required arguments were not
+            // provided:") is joined with the next, which names them.
             let text = e.render().to_string();
-            let line = text
-                .lines()
-                .find(|l| !l.trim().is_empty())
-                .unwrap_or("bad arguments");
+            let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+            let first = lines.next().unwrap_or("bad arguments");
+            let line = match (first.ends_with(':'), lines.next()) {
+                (true, Some(next)) => format!("{first} {next}"),
+                _ => first.to_string(),
+            };
             eprintln!("apm: {}", line.trim_start_matches("error: "));
             return ExitCode::from(2);
         }
