@@ -210,12 +210,20 @@ pub fn step(
 ) -> Result<(), CliError> {
     let (entry, options) = args.resolve()?;
     let mut controller = entry.build(&options)?.controller;
-    for line in input.lines() {
-        let line = line?;
+    // Lines as bytes: a line that is not UTF-8 is a bad line like any
+    // other (a `rejected` reply), not the end of the stream.
+    for line in input.split(b'\n') {
+        let bytes = line?;
+        let bytes = bytes.strip_suffix(b"\r").unwrap_or(&bytes);
+        let Ok(line) = std::str::from_utf8(bytes) else {
+            let reply = serde_json::json!({"status": "rejected", "error": "bad frame: not UTF-8"});
+            writeln!(out, "{reply}")?;
+            continue;
+        };
         if line.trim().is_empty() {
             continue;
         }
-        let reply = match serde_json::from_str::<Frame>(&line) {
+        let reply = match serde_json::from_str::<Frame>(line) {
             Err(e) => serde_json::json!({"status": "rejected", "error": format!("bad frame: {e}")}),
             Ok(frame) => {
                 let (m, sp) = frame.split();

@@ -3,8 +3,8 @@
 //! and `config_toml`, and their bounded property tests).
 //!
 //! - [`check_step_lines`]: any bytes on `apm step`'s stdin give exactly one
-//!   reply line per non-blank input line (or, for input that is not UTF-8,
-//!   an I/O error and no panic). Every reply is a JSON object without a
+//!   reply line per non-blank input line (a line that is not UTF-8 is a
+//!   bad line, answered `rejected`). Every reply is a JSON object without a
 //!   `null` anywhere; a `rejected` one carries an error message; any other
 //!   is a command that, read back, passes the controller's
 //!   `command_limits().check`.
@@ -18,7 +18,7 @@
 //!   parser's first error.
 
 use crate::frames::{hostile, ByteStream, Frame, FrameGen};
-use apm_benches::cli_control::{self, CliError, ControllerArgs};
+use apm_benches::cli_control::{self, ControllerArgs};
 use apm_benches::registry::{BuildOptions, Entry};
 use apm_core::controller::{ActiveSet, Command, Status};
 use apm_core::kinematics::ArmPose;
@@ -79,7 +79,7 @@ pub enum ReplyViolation {
 /// What [`check_step_lines`] saw.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct StepLineCounts {
-    /// Input that is not UTF-8 (refused with an I/O error).
+    /// Input lines that are not UTF-8 (each answered `rejected`).
     pub not_utf8: u64,
     /// Reply lines that are commands.
     pub commands: u64,
@@ -114,18 +114,11 @@ pub fn check_step_lines(entry: &Entry, input: &[u8]) -> Result<StepLineCounts, R
         .command_limits();
     let mut out = Vec::new();
     let mut counts = StepLineCounts::default();
-    let utf8 = std::str::from_utf8(input);
-    match (cli_control::step(&args, input, &mut out), &utf8) {
-        (Ok(()), Ok(_)) => {}
-        (Err(CliError::Io(e)), Err(_)) if e.kind() == std::io::ErrorKind::InvalidData => {
-            counts.not_utf8 += 1;
-        }
-        (r, _) => {
-            return Err(ReplyViolation::StepFailed {
-                controller,
-                error: format!("{r:?} (input is UTF-8: {})", utf8.is_ok()),
-            })
-        }
+    if let Err(e) = cli_control::step(&args, input, &mut out) {
+        return Err(ReplyViolation::StepFailed {
+            controller,
+            error: format!("{e:?}"),
+        });
     }
     let text = String::from_utf8(out).map_err(|e| ReplyViolation::BadReply {
         controller,
@@ -133,15 +126,26 @@ pub fn check_step_lines(entry: &Entry, input: &[u8]) -> Result<StepLineCounts, R
         reason: format!("output is not UTF-8: {e}"),
     })?;
     let replies: Vec<&str> = text.lines().collect();
-    if let Ok(input) = utf8 {
-        let inputs = input.lines().filter(|l| !l.trim().is_empty()).count();
-        if inputs != replies.len() {
-            return Err(ReplyViolation::LineCount {
-                controller,
-                inputs,
-                replies: replies.len(),
-            });
+    // One reply per input line that is not blank: a line that is not
+    // UTF-8 is a bad line (a `rejected` reply), not the end of the input.
+    let mut inputs = 0;
+    for l in input.split(|&b| b == b'\n') {
+        let l = l.strip_suffix(b"\r").unwrap_or(l);
+        match std::str::from_utf8(l) {
+            Ok(t) if t.trim().is_empty() => {}
+            Ok(_) => inputs += 1,
+            Err(_) => {
+                inputs += 1;
+                counts.not_utf8 += 1;
+            }
         }
+    }
+    if inputs != replies.len() {
+        return Err(ReplyViolation::LineCount {
+            controller,
+            inputs,
+            replies: replies.len(),
+        });
     }
     for line in replies {
         let bad = |reason: String| ReplyViolation::BadReply {

@@ -171,3 +171,26 @@ fn the_fault_monitor_raises_no_false_alarm_in_the_paper_experiments() {
     // Impacts are rare: a handful of steps over every run.
     assert!(impacts < 20, "{impacts}");
 }
+
+#[test]
+fn a_line_that_is_not_utf8_is_rejected_and_the_stream_goes_on() {
+    let args = ControllerArgs {
+        controller: "paper-compliant".to_string(),
+        ..ControllerArgs::default()
+    };
+    let mut input = HOVER.as_bytes().to_vec();
+    input.extend_from_slice(b"\n{\"dt\": \xff\xfe}\r\n");
+    input.extend_from_slice(HOVER.as_bytes());
+    input.push(b'\n');
+    let mut out = Vec::new();
+    cli_control::step(&args, input.as_slice(), &mut out).unwrap();
+    let lines: Vec<serde_json::Value> = String::from_utf8(out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[1]["status"], "rejected");
+    assert_eq!(lines[1]["error"], "bad frame: not UTF-8");
+    assert_ne!(lines[2]["status"], "rejected");
+}
