@@ -381,34 +381,11 @@ impl<T: Real> ClosedLoop<T> {
     }
 }
 
-/// The first non-finite field of `c`, if any.
+/// The first non-finite field of `c` (named as `apm step` prints it), the
+/// one check of [`crate::safety::first_non_finite_field`].
 fn check_command<T: Real>(c: &Command<T>) -> Result<(), &'static str> {
-    let fields: [(&'static str, &[T]); 10] = [
-        ("thrust_n", core::slice::from_ref(&c.thrust_n)),
-        ("attitude_rpy", &c.attitude_rpy),
-        ("servo_angles_rad", &c.servo_angles_rad),
-        ("torque_caps_nm", &c.torque_caps_nm),
-        ("thrust_vector_world", c.thrust_vector_world.as_slice()),
-        (
-            "reference_position_world",
-            c.reference_position_world.as_slice(),
-        ),
-        (
-            "reference_velocity_world",
-            c.reference_velocity_world.as_slice(),
-        ),
-        ("reference_yaw", core::slice::from_ref(&c.reference_yaw)),
-        ("force_estimate_world", c.force_estimate_world.as_slice()),
-        ("torque_estimate_world", c.torque_estimate_world.as_slice()),
-    ];
-    let arm = [c.arm_pose.z_e, c.arm_pose.theta_e, c.arm_pose.psi_e];
-    for (name, values) in fields {
-        if !values.iter().all(|v| v.is_finite()) {
-            return Err(name);
-        }
+    match crate::safety::first_non_finite_field(c) {
+        None => Ok(()),
+        Some(field) => Err(field),
     }
-    if !arm.iter().all(|v| v.is_finite()) {
-        return Err("arm_pose");
-    }
-    Ok(())
 }
