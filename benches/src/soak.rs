@@ -45,7 +45,8 @@
 //! noise stays.
 
 use crate::registry::{self, Entry};
-use crate::sim::{min_jerk, paper_plant, thread_cpu_s};
+use crate::scenarios::wall::ApproachSchedule;
+use crate::sim::{paper_plant, thread_cpu_s};
 use apm_core::controller::{Command, Measurements, Setpoint, Status};
 use apm_core::kinematics::ArmPose;
 use apm_core::plant::contact::Plane;
@@ -64,11 +65,9 @@ pub const HOVER_M: [f64; 3] = [0.0, 0.0, 1.5];
 pub const OUTER_RATE_HZ: f64 = 100.0;
 /// Min-jerk approach to the pre-contact point, s into the cycle.
 pub const APPROACH_S: (f64, f64) = (0.0, 6.0);
-/// Distance before the touching point where the slow approach starts, m.
-pub const PRE_CONTACT_M: f64 = 0.05;
-/// Slow approach speed, m/s (the paper's "slow approach velocities",
-/// section IV-A; the `wall` scenario's).
-pub const SLOW_SPEED_MPS: f64 = 0.03;
+/// The slow approach's start before the touching point and its speed: the
+/// `wall` scenario's (the paper's "slow approach velocities", section IV-A).
+pub use crate::scenarios::wall::{PRE_CONTACT_M, SLOW_SPEED_MPS};
 /// Min-jerk retreat to the hover point, s into the cycle.
 pub const RETREAT_S: (f64, f64) = (20.0, 25.0);
 /// Start of the gust in the free phase, s into the cycle.
@@ -280,32 +279,16 @@ impl CyclePlan {
     /// The setpoint at `tau` s into the cycle, for the hovering tip's
     /// touching point at base x `x_touch` (m).
     pub fn setpoint(&self, x_touch: f64, tau: f64) -> Setpoint<f64> {
-        let p0 = Vector3::from(HOVER_M);
-        let x_pre = x_touch - PRE_CONTACT_M;
-        let x_push = x_touch + self.push_m;
-        let slow_end = APPROACH_S.1 + (x_push - x_pre) / SLOW_SPEED_MPS;
-        let (x, v, a) = if tau >= RETREAT_S.0 {
-            min_jerk(x_push, p0.x, RETREAT_S.0, RETREAT_S.1, tau)
-        } else if tau < APPROACH_S.1 {
-            min_jerk(p0.x, x_pre, APPROACH_S.0, APPROACH_S.1, tau)
-        } else if tau < slow_end {
-            (
-                x_pre + SLOW_SPEED_MPS * (tau - APPROACH_S.1),
-                SLOW_SPEED_MPS,
-                0.0,
-            )
-        } else {
-            (x_push, 0.0, 0.0)
+        let schedule = ApproachSchedule {
+            hover: HOVER_M,
+            approach: APPROACH_S,
+            retreat: RETREAT_S,
         };
-        Setpoint {
-            position_world: Vector3::new(x, p0.y, p0.z),
-            velocity_world: Vector3::new(v, 0.0, 0.0),
-            acceleration_world: Vector3::new(a, 0.0, 0.0),
-            yaw: 0.0,
-            ee_desired: (ARM_TASK_S.0..ARM_TASK_S.1)
-                .contains(&tau)
-                .then_some(self.arm_task),
-        }
+        let mut sp = schedule.setpoint(x_touch, x_touch + self.push_m, tau);
+        sp.ee_desired = (ARM_TASK_S.0..ARM_TASK_S.1)
+            .contains(&tau)
+            .then_some(self.arm_task);
+        sp
     }
 
     /// The gust of the cycle starting at `t0` (absolute plant time, s).

@@ -125,32 +125,62 @@ pub fn wall_plant(
     ))
 }
 
-/// The approach-hold-retreat setpoint: min-jerk to `PRE_CONTACT_M` before
-/// `x_touch`, slowly on to `x_final`, hold, min-jerk back.
-pub fn approach_setpoint(x_touch: f64, x_final: f64, t: f64) -> Setpoint<f64> {
-    let p0 = Vector3::from(HOVER);
-    let x_pre = x_touch - PRE_CONTACT_M;
-    let slow_end = APPROACH.1 + (x_final - x_pre) / SLOW_SPEED_MPS;
-    let (x, v, a) = if t >= RETREAT.0 {
-        min_jerk(x_final, p0.x, RETREAT.0, RETREAT.1, t)
-    } else if t < APPROACH.1 {
-        min_jerk(p0.x, x_pre, APPROACH.0, APPROACH.1, t)
-    } else if t < slow_end {
-        (
-            x_pre + SLOW_SPEED_MPS * (t - APPROACH.1),
-            SLOW_SPEED_MPS,
-            0.0,
-        )
-    } else {
-        (x_final, 0.0, 0.0)
+/// The timing of an approach-hold-retreat along x: min-jerk from hover to
+/// `PRE_CONTACT_M` before the touching point over `approach` (s), on at
+/// `SLOW_SPEED_MPS` to the push point, hold, min-jerk back over `retreat`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ApproachSchedule {
+    /// Hover position, m.
+    pub hover: [f64; 3],
+    /// Start and end of the min-jerk approach, s.
+    pub approach: (f64, f64),
+    /// Start and end of the min-jerk retreat, s.
+    pub retreat: (f64, f64),
+}
+
+impl ApproachSchedule {
+    /// The wall scenario's: hover at [`HOVER`], approach [`APPROACH`],
+    /// retreat [`RETREAT`].
+    pub const WALL: Self = Self {
+        hover: HOVER,
+        approach: APPROACH,
+        retreat: RETREAT,
     };
-    Setpoint {
-        position_world: Vector3::new(x, p0.y, p0.z),
-        velocity_world: Vector3::new(v, 0.0, 0.0),
-        acceleration_world: Vector3::new(a, 0.0, 0.0),
-        yaw: 0.0,
-        ee_desired: None,
+
+    /// The setpoint at `t` for the touching point at base x `x_touch` and
+    /// the push point `x_final` (m); yaw 0, no arm task.
+    pub fn setpoint(&self, x_touch: f64, x_final: f64, t: f64) -> Setpoint<f64> {
+        let p0 = Vector3::from(self.hover);
+        let (approach, retreat) = (self.approach, self.retreat);
+        let x_pre = x_touch - PRE_CONTACT_M;
+        let slow_end = approach.1 + (x_final - x_pre) / SLOW_SPEED_MPS;
+        let (x, v, a) = if t >= retreat.0 {
+            min_jerk(x_final, p0.x, retreat.0, retreat.1, t)
+        } else if t < approach.1 {
+            min_jerk(p0.x, x_pre, approach.0, approach.1, t)
+        } else if t < slow_end {
+            (
+                x_pre + SLOW_SPEED_MPS * (t - approach.1),
+                SLOW_SPEED_MPS,
+                0.0,
+            )
+        } else {
+            (x_final, 0.0, 0.0)
+        };
+        Setpoint {
+            position_world: Vector3::new(x, p0.y, p0.z),
+            velocity_world: Vector3::new(v, 0.0, 0.0),
+            acceleration_world: Vector3::new(a, 0.0, 0.0),
+            yaw: 0.0,
+            ee_desired: None,
+        }
     }
+}
+
+/// The approach-hold-retreat setpoint of the wall scenarios
+/// ([`ApproachSchedule::WALL`]).
+pub fn approach_setpoint(x_touch: f64, x_final: f64, t: f64) -> Setpoint<f64> {
+    ApproachSchedule::WALL.setpoint(x_touch, x_final, t)
 }
 
 /// Contact metrics common to `wall` and `angled-wall`.
