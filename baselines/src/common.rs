@@ -4,6 +4,7 @@
 //! paper controller's.
 
 use apm_core::controller::ActiveSet;
+use apm_core::envelope::{EnvelopeError, FlightEnvelope};
 use apm_core::laws::decomposition::{decompose, Decomposed, ThrustLimits, ThrustLimitsError};
 use apm_core::laws::manipulator::{
     ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
@@ -58,6 +59,8 @@ pub enum ConfigError<T> {
     InputLimits(InputLimitsError<T>),
     /// The fault monitor.
     Monitor(MonitorConfigError<T>),
+    /// The flight envelope (`apm_core::envelope`).
+    Envelope(EnvelopeError<T>),
     /// Contact-detection thresholds: need `0 <= off < on < set force`.
     Hysteresis {
         /// Leave-contact threshold, N.
@@ -96,6 +99,7 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for ConfigError<T> {
             ConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
             ConfigError::InputLimits(e) => write!(f, "{e}"),
             ConfigError::Monitor(e) => write!(f, "{e}"),
+            ConfigError::Envelope(e) => write!(f, "{e}"),
             ConfigError::Hysteresis { off, on, set_force } => write!(
                 f,
                 "need 0 <= contact_off_n ({off}) < contact_on_n ({on}) < set_force_n ({set_force})"
@@ -149,6 +153,7 @@ pub(crate) fn validate_vehicle<T: Real>(
     max_dt_s: T,
     thrust: &ThrustLimits<T>,
     input_limits: &InputLimits<T>,
+    envelope: &FlightEnvelope<T>,
 ) -> Result<(), ConfigError<T>> {
     positive("mass_kg", mass_kg)?;
     positive("gravity_mps2", gravity_mps2)?;
@@ -161,7 +166,10 @@ pub(crate) fn validate_vehicle<T: Real>(
     input_limits
         .validate(nominal_dt_s)
         .map_err(ConfigError::InputLimits)?;
-    thrust.validate().map_err(ConfigError::Thrust)
+    thrust.validate().map_err(ConfigError::Thrust)?;
+    envelope
+        .check(mass_kg, gravity_mps2, thrust, nominal_dt_s)
+        .map_err(ConfigError::Envelope)
 }
 
 /// The arm command for a config, validated.
@@ -210,49 +218,18 @@ pub(crate) fn status(arm_held: bool, active: ActiveSet) -> Status {
     }
 }
 
-/// Whether `Λ` points straight down (no horizontal part, `Λ_z <= 0`): the one
-/// input whose tilt limiting has no horizontal direction to keep (core's
-/// `ThrustLimits::limit` divides by `‖Λ_xy‖ = 0` there).
-fn straight_down<T: Real>(lam: &Vector3<T>) -> bool {
-    lam.x == T::zero() && lam.y == T::zero() && lam.z <= T::zero()
-}
-
-/// [`ThrustLimits::limit`], with a straight-down `Λ` mapped to the level
-/// minimum thrust (bits: minimum thrust and tilt).
-pub(crate) fn safe_limit<T: Real>(
-    limits: &ThrustLimits<T>,
-    lam: &Vector3<T>,
-) -> (Vector3<T>, ActiveSet) {
-    if straight_down(lam) {
-        let mut active = ActiveSet::default();
-        active.insert(ActiveSet::THRUST_MIN);
-        active.insert(ActiveSet::THRUST_TILT);
-        (
-            Vector3::new(T::zero(), T::zero(), limits.min_thrust_n),
-            active,
-        )
-    } else {
-        limits.limit(lam)
-    }
-}
-
 /// The decomposition of `Λ` for `yaw` (the same inner-loop interface as the
-/// paper's), or the typed output error; a straight-down `Λ` gives the level
-/// minimum thrust (see [`safe_limit`]).
+/// paper's, with its one saturation rule, `ThrustLimits::saturate`: vertical
+/// priority, so a downward demand gives the minimum thrust), or the typed
+/// output error.
 pub(crate) fn decompose_or_err<T: Real>(
     lam: &Vector3<T>,
     yaw: T,
     limits: &ThrustLimits<T>,
 ) -> Result<Decomposed<T>, StepError<T>> {
-    let down = straight_down(lam);
-    let input = if down { Vector3::zeros() } else { *lam };
-    let mut d = decompose(&input, yaw, limits).ok_or(StepError::NonFiniteOutput {
+    decompose(lam, yaw, limits).ok_or(StepError::NonFiniteOutput {
         field: "thrust_vector",
-    })?;
-    if down {
-        d.active.insert(ActiveSet::THRUST_TILT);
-    }
-    Ok(d)
+    })
 }
 
 /// The arm output for the setpoint's desired pose (or the default one).
@@ -328,15 +305,8 @@ mod tests {
         let d = decompose_or_err(&Vector3::new(0.0, 0.0, -50.0), 0.4, &limits).unwrap();
         assert_eq!(d.thrust_n, 3.0);
         assert_eq!(d.attitude_rpy, [0.0, 0.0, 0.4]);
-        assert!(
-            d.active.contains(ActiveSet::THRUST_TILT) && d.active.contains(ActiveSet::THRUST_MIN)
-        );
-        let (v, a) = safe_limit(&limits, &Vector3::new(0.0, 0.0, -50.0));
-        assert_eq!(v, Vector3::new(0.0, 0.0, 3.0));
-        assert!(a.contains(ActiveSet::THRUST_TILT));
-        // Anything else is core's limit, untouched.
-        let lam = Vector3::new(1.0, 2.0, 30.0);
-        assert_eq!(safe_limit(&limits, &lam), limits.limit(&lam));
+        assert_eq!(d.active.0, ActiveSet::THRUST_MIN);
+        assert!(decompose_or_err(&Vector3::new(f64::NAN, 0.0, 1.0), 0.0, &limits).is_err());
     }
 
     #[test]

@@ -51,6 +51,8 @@ use crate::common::{
     arm, arm_caps, arm_output, command_limits, decompose_or_err, in_range, monitor, positive,
     spectral_radius_2x2, status, validate_vehicle, ConfigError,
 };
+use apm_core::controller::ActiveSet;
+use apm_core::envelope::FlightEnvelope;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::force_estimator::{contact_torque, ForceEstimator};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
@@ -84,6 +86,10 @@ pub struct ForcePiConfig<T: Real> {
     /// missing.
     #[serde(default)]
     pub monitor: MonitorConfig<T>,
+    /// What the vehicle must fly beyond its thrust limits, checked at
+    /// start (`apm_core::envelope`); defaults when missing.
+    #[serde(default)]
+    pub envelope: FlightEnvelope<T>,
     /// Eq. 9 gains `K_p`, `K_d` (approach, and tangential in contact).
     pub position_pd: PositionPdConfig<T>,
     /// Limits of the decomposition's safe output.
@@ -122,6 +128,7 @@ impl<T: Real> Default for ForcePiConfig<T> {
             max_dt_s: paper.max_dt_s,
             input_limits: paper.input_limits,
             monitor: paper.monitor,
+            envelope: paper.envelope,
             position_pd: paper.position_pd,
             thrust: paper.thrust,
             force_estimator_alpha: paper.force_estimator_alpha,
@@ -181,6 +188,7 @@ impl<T: Real> ForcePi<T> {
             c.max_dt_s,
             &c.thrust,
             &c.input_limits,
+            &c.envelope,
         )?;
         let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2)
             .map_err(ConfigError::PositionPd)?;
@@ -280,7 +288,8 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
-        let q = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
+        let (q, sp, mut input_active) = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
+        let sp = &sp;
         let mut next = self.state;
         let r = q.to_rotation_matrix().into_inner();
         let n = self.normal;
@@ -321,13 +330,16 @@ impl<T: Real> Controller<T> for ForcePi<T> {
             next.integral_n = T::zero();
         }
 
-        let lam_pd = self.pd.thrust_vector(
+        let (lam_pd, approach_limited) = self.pd.thrust_vector_limited(
             &p,
             &v,
             &sp.position_world,
             &sp.velocity_world,
             &sp.acceleration_world,
         );
+        if approach_limited {
+            input_active.insert(ActiveSet::APPROACH_SPEED);
+        }
         let (lam, reference_position, reference_velocity) = if next.in_contact {
             let normal_thrust =
                 gravity_n + c.set_force_n + c.force_kp * err + next.integral_n - kd_n * v_n;
@@ -358,9 +370,10 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         next.last_thrust_n = d.thrust_n;
         next.last_thrust_vector = d.thrust_vector_world;
 
+        let active = d.active.union(input_active);
         let cmd = Command {
-            status: status(arm_out.held, d.active),
-            active: d.active,
+            status: status(arm_out.held, active),
+            active,
             thrust_n: d.thrust_n,
             attitude_rpy: d.attitude_rpy,
             thrust_vector_world: d.thrust_vector_world,

@@ -51,10 +51,11 @@
 //! `J = diag(0.030, 0.060, 0.085)` kg·m².
 
 use crate::common::{
-    arm, arm_caps, arm_output, command_limits, monitor, positive, safe_limit, spectral_radius_2x2,
-    status, validate_vehicle, ConfigError,
+    arm, arm_caps, arm_output, command_limits, monitor, positive, spectral_radius_2x2, status,
+    validate_vehicle, ConfigError,
 };
 use apm_core::controller::ActiveSet;
+use apm_core::envelope::FlightEnvelope;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::laws::position_pd::{PositionPd, PositionPdConfig};
@@ -91,6 +92,10 @@ pub struct LeeSe3Config<T: Real> {
     /// missing.
     #[serde(default)]
     pub monitor: MonitorConfig<T>,
+    /// What the vehicle must fly beyond its thrust limits, checked at
+    /// start (`apm_core::envelope`); defaults when missing.
+    #[serde(default)]
+    pub envelope: FlightEnvelope<T>,
     /// `k_x` (as `kp`, N/m) and `k_v` (as `kd`, N·s/m), symmetric positive
     /// definite, sampled-stable at `nominal_dt_s`.
     pub position_pd: PositionPdConfig<T>,
@@ -118,6 +123,7 @@ impl<T: Real> Default for LeeSe3Config<T> {
             max_dt_s: paper.max_dt_s,
             input_limits: paper.input_limits,
             monitor: paper.monitor,
+            envelope: paper.envelope,
             position_pd: paper.position_pd,
             attitude_gain: j.map(|x| x * lit(100.0)),
             rate_gain: j.map(|x| x * lit(20.0)),
@@ -209,6 +215,7 @@ impl<T: Real> LeeSe3<T> {
             c.max_dt_s,
             &c.thrust,
             &c.input_limits,
+            &c.envelope,
         )?;
         let pd = PositionPd::new(&c.position_pd, c.mass_kg, c.gravity_mps2)
             .map_err(ConfigError::PositionPd)?;
@@ -268,7 +275,8 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
-        let q = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
+        let (q, sp, input_active) = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
+        let sp = &sp;
         let mut next = self.state;
         let r = q.to_rotation_matrix().into_inner();
         // Lee's law reads no force: the monitor flags stale sensors only.
@@ -278,14 +286,18 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
             .assess(m, &r, &Vector3::zeros(), c.gravity_mps2);
 
         // F_d = −k_x e_x − k_v e_v + m g e3 + m a_d (eq. 9's form).
-        let f_desired = self.pd.thrust_vector(
+        let (f_desired, approach_limited) = self.pd.thrust_vector_limited(
             &m.state.position_world,
             &m.state.velocity_world,
             &sp.position_world,
             &sp.velocity_world,
             &sp.acceleration_world,
         );
-        let (f_limited, mut active) = safe_limit(&c.thrust, &f_desired);
+        let (f_limited, mut active) = c.thrust.saturate(&f_desired);
+        active = active.union(input_active);
+        if approach_limited {
+            active.insert(ActiveSet::APPROACH_SPEED);
+        }
         let b3d = f_limited / f_limited.norm();
         let rd = desired_rotation(&b3d, sp.yaw);
 

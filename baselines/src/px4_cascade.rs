@@ -34,9 +34,22 @@
 //! setpoint ([`body_z_to_attitude`]: `x_B = y_C × z_B`, `y_C = (−sin ψ,
 //! cos ψ, 0)`), which is exactly the Z-Y-X attitude `R_z(ψ) R_y(θ) R_x(φ)` of
 //! the paper's decomposition (both keep `x_B ⟂ y_C`); the command therefore
-//! goes through [`decompose`](apm_core::laws::decomposition::decompose), the
-//! same inner-loop interface as every other controller, and a test holds the
-//! equivalence.
+//! goes through the decomposition's angles, the same inner-loop interface as
+//! every other controller, and a test holds the equivalence.
+//!
+//! # Saturation: PX4's own
+//!
+//! Every other controller saturates by the workspace's one rule,
+//! `ThrustLimits::saturate` (vertical priority, `apm_core::laws::decomposition`).
+//! This baseline keeps PX4's stages instead, because it is PX4's controller
+//! and PX4's own unit tests pin their numbers (`PositionControlTest`:
+//! `PositionControlMaxThrustLimit`, the horizontal margin below full thrust;
+//! `PositionControlMinThrustLimit`, the minimum on the collective along the
+//! tilted axis; ported below). Both are vertical priority too: a downward
+//! request gives at most `λ_min` of vertical thrust, and the vertical never
+//! decreases as the vertical request grows. Its output lies in the norm set
+//! F and is decomposed as it is
+//! (`apm_core::laws::decomposition::decompose_own_saturation`).
 //!
 //! # NaN means "not controlled"
 //!
@@ -70,11 +83,12 @@
 //! `MPC_THR_XY_MARG` = 0.3 of full thrust, `0.3 λ_max`.
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_arm_setpoint, command_limits, decompose_or_err, in_range,
-    monitor, positive, status, validate_vehicle, ConfigError,
+    arm, arm_caps, arm_output, check_arm_setpoint, command_limits, in_range, monitor, positive,
+    status, validate_vehicle, ConfigError,
 };
 use apm_core::controller::ActiveSet;
-use apm_core::laws::decomposition::ThrustLimits;
+use apm_core::envelope::FlightEnvelope;
+use apm_core::laws::decomposition::{decompose_own_saturation, ThrustLimits};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::monitor::{FaultMonitor, Faults, MonitorConfig};
 use apm_core::paper::PaperConfig;
@@ -106,6 +120,10 @@ pub struct Px4CascadeConfig<T: Real> {
     /// missing.
     #[serde(default)]
     pub monitor: MonitorConfig<T>,
+    /// What the vehicle must fly beyond its thrust limits, checked at
+    /// start (`apm_core::envelope`); defaults when missing.
+    #[serde(default)]
+    pub envelope: FlightEnvelope<T>,
     /// Position P gain per axis (x, y, z), 1/s (`MPC_XY_P`, `MPC_Z_P`);
     /// positive, and `position_p · nominal_dt_s <= 1`.
     pub position_p: [T; 3],
@@ -147,6 +165,7 @@ impl<T: Real> Default for Px4CascadeConfig<T> {
             max_dt_s: paper.max_dt_s,
             input_limits: paper.input_limits,
             monitor: paper.monitor,
+            envelope: paper.envelope,
             position_p: [l(1.5), l(1.5), l(1.75)],
             velocity_p: [l(4.5), l(4.5), l(5.7)],
             velocity_i: [l(1.0), l(1.0), l(2.0)],
@@ -177,6 +196,7 @@ impl<T: Real> Px4CascadeConfig<T> {
             self.max_dt_s,
             &self.thrust,
             &self.input_limits,
+            &self.envelope,
         )?;
         let max_gain = T::one() / self.nominal_dt_s;
         for i in 0..3 {
@@ -490,7 +510,10 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         let q = m.validate()?;
         c.input_limits.check_measurements(m)?;
         check_setpoint(sp)?;
-        c.input_limits.check_setpoint(sp)?;
+        // A finite setpoint outside the envelope is clamped (NaN stays
+        // "not controlled"), as PX4 constrains its own setpoints.
+        let (sp, input_active) = c.input_limits.clamp_setpoint(sp);
+        let sp = &sp;
         let mut next = self.state;
         let rotation = q.to_rotation_matrix().into_inner();
         // PX4's cascade reads no force: the monitor flags stale sensors only.
@@ -543,6 +566,7 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
 
         // Acceleration → thrust with the tilt limit.
         let (lam, mut active) = thrust_from_acceleration(&acc_sp, c.mass_kg, g, &c.thrust);
+        active = active.union(input_active);
 
         // Vertical anti-windup, on the thrust before prioritisation (as PX4).
         if (lam.z <= c.thrust.min_thrust_n && vel_err.z <= T::zero())
@@ -579,7 +603,12 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
 
         // Attitude from body z and the yaw setpoint (NaN: hold the measured yaw).
         let yaw = if is_nan(sp.yaw) { yaw_of(&q) } else { sp.yaw };
-        let d = decompose_or_err(&lam, yaw, &c.thrust)?;
+        // PX4's own saturation stays (module doc): its output, in F, is
+        // decomposed as it is.
+        let d =
+            decompose_own_saturation(&lam, yaw, &c.thrust).ok_or(StepError::NonFiniteOutput {
+                field: "thrust_vector",
+            })?;
         active.0 |= d.active.0;
 
         let arm_out = arm_output(&next.arm, sp);
@@ -689,19 +718,14 @@ mod tests {
             );
             let mut c = ctrl();
             let limit = cfg.input_limits.max_acceleration_mps2;
-            if a.amax() > limit {
-                // Beyond the envelope the step refuses the request.
-                assert!(matches!(
-                    c.step(&m, &accel_only(a), 0.01),
-                    Err(StepError::OutOfRange {
-                        field: "setpoint.acceleration_world",
-                        ..
-                    })
-                ));
-                assert_eq!(c, ctrl());
-                continue;
-            }
             let cmd = c.step(&m, &accel_only(a), 0.01).unwrap();
+            // Beyond the envelope the request is clamped into it (PX4's
+            // PositionControlTest asks −100 m/s²) and the bit says so.
+            assert_eq!(
+                cmd.active.contains(ActiveSet::SETPOINT_ACCELERATION),
+                a.amax() > limit,
+                "{a:?}"
+            );
             let lam = cmd.thrust_vector_world;
             assert!(
                 tilt_of(&lam) <= alpha + 1e-9,
@@ -862,6 +886,134 @@ mod tests {
         assert!(
             c.state().integral_mps2.z > 0.0 && c.state().integral_mps2.xy() == Vector2::zeros()
         );
+    }
+
+    /// PX4's `PositionControlBasicTest` set-up in this crate's units: hover
+    /// thrust 0.5 of full thrust, so PX4's normalised thrust `u` is
+    /// `2 m g u` newtons (limits 0.1 and 0.9, margin 0.3), tilt 1 rad,
+    /// position gain 1, velocity limits 1 m/s; its velocity gains of 20 at
+    /// PX4's 0.1 s step would fail this crate's `K dt <= 1`, so the step is
+    /// 0.04 s (the first step's outputs below do not depend on it).
+    fn px4_test_controller() -> Px4Cascade<f64> {
+        let mut c = Px4CascadeConfig::<f64>::default();
+        let full = 2.0 * c.mass_kg * c.gravity_mps2;
+        c.nominal_dt_s = 0.04;
+        c.position_p = [1.0; 3];
+        c.velocity_p = [20.0; 3];
+        c.velocity_i = [20.0; 3];
+        c.velocity_d = [0.0; 3];
+        c.max_velocity_horizontal_mps = 1.0;
+        c.max_velocity_up_mps = 1.0;
+        c.max_velocity_down_mps = 1.0;
+        c.thrust = ThrustLimits {
+            min_thrust_n: 0.1 * full,
+            max_thrust_n: 0.9 * full,
+            max_tilt_rad: 1.0,
+        };
+        c.horizontal_margin_n = 0.3 * full;
+        // A 25 Hz outer loop under a 250 Hz attitude loop.
+        Px4Cascade::new(c).unwrap()
+    }
+
+    /// PX4-Autopilot `PositionControlTest.cpp`, `IdleThrustInput`: a
+    /// downward acceleration setpoint of 100 m/s² (now clamped into the
+    /// envelope's 50) gives the minimum thrust, level.
+    #[test]
+    fn px4_idle_thrust_input() {
+        let mut c = px4_test_controller();
+        let full = 2.0 * 3.53 * 9.81;
+        let m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        let cmd = c
+            .step(&m, &accel_only(Vector3::new(0.0, 0.0, -100.0)), 0.04)
+            .unwrap();
+        let v = cmd.thrust_vector_world;
+        assert_eq!((v.x, v.y), (0.0, 0.0));
+        assert!((v.z - 0.1 * full).abs() < 1e-12, "{v}");
+        assert!(cmd.active.contains(ActiveSet::SETPOINT_ACCELERATION));
+    }
+
+    /// `PositionControlMinThrustLimit`: 10 m ahead and 10 m below (NED
+    /// z = +10): the collective is the minimum, along the axis tilted by
+    /// the full 1 rad towards +x.
+    #[test]
+    fn px4_position_control_min_thrust_limit() {
+        let mut c = px4_test_controller();
+        let full = 2.0 * 3.53 * 9.81;
+        let m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        let sp = Setpoint::hover(Vector3::new(10.0, 0.0, -10.0), 0.0);
+        let cmd = c.step(&m, &sp, 0.04).unwrap();
+        assert!((cmd.thrust_n - 0.1 * full).abs() < 1e-12, "{cmd:?}");
+        assert!((cmd.thrust_vector_world.norm() - 0.1 * full).abs() < 1e-12);
+        assert!(cmd.attitude_rpy[0].abs() < 1e-12);
+        // PX4's pitch of −1 rad in FRD is +1 rad here (FLU): nose down, +x.
+        assert!(
+            (cmd.attitude_rpy[1] - 1.0).abs() < 1e-9,
+            "{:?}",
+            cmd.attitude_rpy
+        );
+    }
+
+    /// `PositionControlMaxThrustLimit`: 10 m ahead, 10 m to the side and
+    /// 10 m up: full thrust, of which the horizontal margin, split evenly.
+    #[test]
+    fn px4_position_control_max_thrust_limit() {
+        let mut c = px4_test_controller();
+        let full = 2.0 * 3.53 * 9.81;
+        let m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        let sp = Setpoint::hover(Vector3::new(10.0, 10.0, 10.0), 0.0);
+        let cmd = c.step(&m, &sp, 0.04).unwrap();
+        let v = cmd.thrust_vector_world;
+        let (max, margin) = (0.9 * full, 0.3 * full);
+        assert!((v.norm() - max).abs() < 1e-9, "{v}");
+        assert!((v.x - margin / 2f64.sqrt()).abs() < 1e-9, "{v}");
+        assert!((v.y - margin / 2f64.sqrt()).abs() < 1e-9, "{v}");
+        assert!(
+            (v.z - (max * max - margin * margin).sqrt()).abs() < 1e-9,
+            "{v}"
+        );
+        assert!((cmd.thrust_n - max).abs() < 1e-9);
+    }
+
+    /// `SetpointValidityAllCombinations`: every combination of set and
+    /// unset (NaN) position, velocity and acceleration per axis, set
+    /// values `combination / (j + 1)` (up to 511 m/s and m/s², far outside
+    /// the envelope: PX4 accepts them, and so does this baseline now, the
+    /// finite ones clamped): accepted exactly when every axis has a
+    /// setpoint and x, y come in pairs.
+    #[test]
+    fn px4_setpoint_validity_all_combinations() {
+        let m = Measurements::at_rest(Vector3::zeros(), 9.81);
+        for combination in 0u32..512 {
+            let mut sp = Setpoint {
+                position_world: NAN3,
+                velocity_world: NAN3,
+                acceleration_world: NAN3,
+                yaw: f64::NAN,
+                ee_desired: None,
+            };
+            for j in 0..9 {
+                if combination & (1 << j) != 0 {
+                    let value = combination as f64 / (j + 1) as f64;
+                    let (axis, quantity) = (j / 3, j % 3);
+                    match quantity {
+                        0 => sp.position_world[axis] = value,
+                        1 => sp.velocity_world[axis] = value,
+                        _ => sp.acceleration_world[axis] = value,
+                    }
+                }
+            }
+            let has = |bits: u32| bits & 7 != 0;
+            let expected = has(combination)
+                && has(combination >> 3)
+                && has(combination >> 6)
+                && (combination & 7) == ((combination >> 3) & 7);
+            let mut c = px4_test_controller();
+            let got = c.step(&m, &sp, 0.04);
+            assert_eq!(got.is_ok(), expected, "combination {combination}: {got:?}");
+            if let Ok(cmd) = got {
+                c.command_limits().check(&cmd).unwrap();
+            }
+        }
     }
 
     #[test]

@@ -84,6 +84,12 @@ pub struct ScenarioArgs {
     /// Also write the time series (CSV) and plots (PNG) here.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The move of the `moves` family (descend-3m, descend-5m, descend-10m,
+    /// climb-3m, lateral-3m, lateral-5m, diagonal, yaw-180, stop-5mps);
+    /// without it `moves` flies all nine and reports the worst of each
+    /// metric.
+    #[arg(long = "move", value_parser = scenarios::moves::Move::parse)]
+    pub motion: Option<scenarios::moves::Move>,
 }
 
 /// Arguments of `apm reproduce`.
@@ -207,6 +213,13 @@ pub fn run_with_config(
             names.join(", ")
         ))
     })?;
+    if args.motion.is_some() && sc.name != scenarios::moves::NAME {
+        return Err(ScenarioCliError::BadInput(format!(
+            "--move applies to the {} scenario, not {}",
+            scenarios::moves::NAME,
+            sc.name
+        )));
+    }
     let (entry, mut build) = args.controller.resolve()?;
     if let Some(text) = config_toml {
         build.config_toml = Some(text.to_string());
@@ -247,6 +260,7 @@ pub fn run_with_config(
         fault,
         stop_s: None,
         realism: args.realism,
+        motion: args.motion,
         ..ScenarioOptions::default()
     };
     sc.run(entry, &options).map_err(|e| match e {

@@ -108,8 +108,10 @@ impl<T: Real> Setpoint<T> {
 pub enum Status {
     /// The law's own output, nothing limited.
     Nominal,
-    /// The thrust vector was limited (magnitude or tilt) by the documented
-    /// safe output of the decomposition.
+    /// The thrust vector was limited (magnitude, tilt or minimum) by the
+    /// decomposition's saturation, a finite setpoint outside the input
+    /// envelope was clamped into it, or the position error was limited to
+    /// the approach speed; the active bits name which.
     Saturated,
     /// The desired arm pose is unreachable: the last valid servo angles are
     /// held.
@@ -154,8 +156,26 @@ impl ActiveSet {
     pub const SERVO_RANGE: u16 = 1 << 5;
     /// Minimum thrust.
     pub const THRUST_MIN: u16 = 1 << 6;
+    /// The setpoint's position lay outside the input envelope and was
+    /// clamped into it ([`crate::safety::InputLimits::clamp_setpoint`]).
+    pub const SETPOINT_POSITION: u16 = 1 << 7;
+    /// The setpoint's velocity was clamped into the envelope.
+    pub const SETPOINT_VELOCITY: u16 = 1 << 8;
+    /// The setpoint's feed-forward acceleration was clamped into the envelope.
+    pub const SETPOINT_ACCELERATION: u16 = 1 << 9;
+    /// The setpoint's yaw lay beyond the envelope and was wrapped into
+    /// (−π, π] (the same heading).
+    pub const SETPOINT_YAW: u16 = 1 << 10;
+    /// The setpoint's desired arm pose was clamped into the envelope.
+    pub const SETPOINT_ARM: u16 = 1 << 11;
+    /// The position error was limited before eq. 9 so that the approach
+    /// speed stays within its configured maximum
+    /// ([`crate::laws::position_pd::PositionPdConfig::max_approach_speed_mps`]).
+    pub const APPROACH_SPEED: u16 = 1 << 12;
+    /// Number of bits in use.
+    pub const COUNT: usize = 13;
     /// Names of the bits, in bit order.
-    pub const NAMES: [&'static str; 7] = [
+    pub const NAMES: [&'static str; Self::COUNT] = [
         "thrust_magnitude",
         "thrust_tilt",
         "workspace",
@@ -163,6 +183,12 @@ impl ActiveSet {
         "servo_torque",
         "servo_range",
         "thrust_min",
+        "setpoint_position",
+        "setpoint_velocity",
+        "setpoint_acceleration",
+        "setpoint_yaw",
+        "setpoint_arm",
+        "approach_speed",
     ];
 
     /// Whether `bit` is set.
@@ -176,6 +202,10 @@ impl ActiveSet {
     /// Whether no constraint is active.
     pub fn is_empty(self) -> bool {
         self.0 == 0
+    }
+    /// The union of two sets.
+    pub fn union(self, other: ActiveSet) -> ActiveSet {
+        ActiveSet(self.0 | other.0)
     }
 }
 

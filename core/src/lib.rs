@@ -18,6 +18,7 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod controller;
+pub mod envelope;
 mod fast_math;
 pub mod kinematics;
 pub mod laws;

@@ -19,7 +19,10 @@
 //! [`PaperController::finish`]); [`Controller::step`] is the two with nothing
 //! in between, the paper's law.
 
-use crate::controller::{Command, Controller, Measurements, Setpoint, Status, StepError};
+use crate::controller::{
+    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
+};
+use crate::envelope::{EnvelopeError, FlightEnvelope};
 use crate::kinematics::{ArmPose, GeometryConfig, Preset};
 use crate::laws::admittance::{Attitude, Reference, Translational, TranslationalConfig};
 use crate::laws::decomposition::{decompose_with_tilt, ThrustLimits, ThrustLimitsError};
@@ -68,6 +71,10 @@ pub struct PaperConfig<T: Real> {
     /// Sensor-fault thresholds ([`crate::monitor`]); defaults when missing.
     #[serde(default)]
     pub monitor: MonitorConfig<T>,
+    /// What the vehicle must fly beyond its thrust limits, checked at
+    /// start ([`crate::envelope`]); defaults when missing.
+    #[serde(default)]
+    pub envelope: FlightEnvelope<T>,
     /// Eq. 9 gains.
     pub position_pd: PositionPdConfig<T>,
     /// Limits of the decomposition's safe output.
@@ -104,6 +111,7 @@ impl<T: Real> PaperConfig<T> {
             max_dt_s: l(0.04),
             input_limits: InputLimits::px4_class(),
             monitor: MonitorConfig::default(),
+            envelope: FlightEnvelope::default(),
             position_pd: PositionPdConfig::diagonal(
                 [l(25.0), l(25.0), l(35.0)],
                 [l(16.0), l(16.0), l(20.0)],
@@ -211,6 +219,8 @@ pub enum PaperConfigError<T> {
     InputLimits(InputLimitsError<T>),
     /// The fault monitor.
     Monitor(MonitorConfigError<T>),
+    /// The flight envelope ([`crate::envelope`]).
+    Envelope(EnvelopeError<T>),
 }
 
 impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
@@ -242,6 +252,7 @@ impl<T: fmt::Display + fmt::Debug> fmt::Display for PaperConfigError<T> {
             PaperConfigError::Manipulator(e) => write!(f, "manipulator: {e}"),
             PaperConfigError::InputLimits(e) => write!(f, "{e}"),
             PaperConfigError::Monitor(e) => write!(f, "{e}"),
+            PaperConfigError::Envelope(e) => write!(f, "{e}"),
         }
     }
 }
@@ -283,6 +294,10 @@ pub struct Plan<T: Real> {
     pub arm_pose_previous: ArmPose<T>,
     /// Sensor faults detected in this step's input.
     pub faults: Faults,
+    /// The setpoint fields clamped into the input envelope
+    /// (`setpoint_*` bits) and the approach-speed limit
+    /// (`approach_speed`), if any: the step is `saturated`.
+    pub active: ActiveSet,
     update: Update<T>,
 }
 
@@ -345,6 +360,9 @@ impl<T: Real> PaperController<T> {
         pd.check_rate(c.nominal_dt_s)
             .map_err(PaperConfigError::PositionPd)?;
         c.thrust.validate().map_err(PaperConfigError::Thrust)?;
+        c.envelope
+            .check(c.mass_kg, c.gravity_mps2, &c.thrust, c.nominal_dt_s)
+            .map_err(PaperConfigError::Envelope)?;
         let dt = c.nominal_dt_s;
         // Parameters are validated even when the law is disabled, so a
         // config that switches it on later is known to be good.
@@ -408,10 +426,12 @@ impl<T: Real> PaperController<T> {
         sp: &Setpoint<T>,
         dt: T,
     ) -> Result<Plan<T>, StepError<T>> {
-        let q = self
-            .config
-            .input_limits
-            .check_input(m, sp, dt, self.config.max_dt_s)?;
+        let (q, clamped, setpoint_active) =
+            self.config
+                .input_limits
+                .check_input(m, sp, dt, self.config.max_dt_s)?;
+        // From here on the setpoint is the one inside the envelope.
+        let sp = &clamped;
         let st = &self.state;
         let rotation = q.to_rotation_matrix().into_inner();
 
@@ -461,13 +481,17 @@ impl<T: Real> PaperController<T> {
             rest
         };
         let reference_yaw = sp.yaw + yaw_out.value;
-        let thrust_vector_nominal = self.pd.thrust_vector(
+        let (thrust_vector_nominal, approach_limited) = self.pd.thrust_vector_limited(
             &m.state.position_world,
             &m.state.velocity_world,
             &reference.position_world,
             &reference.velocity_world,
             &reference.acceleration_world,
         );
+        let mut active = setpoint_active;
+        if approach_limited {
+            active.insert(ActiveSet::APPROACH_SPEED);
+        }
         Ok(Plan {
             rotation,
             reference,
@@ -480,6 +504,7 @@ impl<T: Real> PaperController<T> {
                 .unwrap_or(self.config.manipulator.default_pose),
             arm_pose_previous: arm_prev,
             faults,
+            active,
             update: Update {
                 dt,
                 force_world: force,
@@ -522,16 +547,17 @@ impl<T: Real> PaperController<T> {
         .ok_or(StepError::NonFiniteOutput {
             field: "thrust_vector",
         })?;
+        let active = d.active.union(plan.active);
         let status = if arm.held {
             Status::ArmHeld
-        } else if !d.active.is_empty() {
+        } else if !active.is_empty() {
             Status::Saturated
         } else {
             Status::Nominal
         };
         let cmd = Command {
             status,
-            active: d.active,
+            active,
             thrust_n: d.thrust_n,
             attitude_rpy: d.attitude_rpy,
             thrust_vector_world: d.thrust_vector_world,
@@ -601,8 +627,13 @@ impl<T: Real> Controller<T> for PaperController<T> {
         let pose = sp
             .ee_desired
             .unwrap_or(self.config.manipulator.default_pose);
-        let arm = self.arm.command(Some(&pose));
+        let mut arm = self.arm.command(Some(&pose));
         let plan = self.plan(m, sp, dt)?;
+        if plan.active.contains(ActiveSet::SETPOINT_ARM) {
+            // The pose was clamped into the envelope: the arm stage again,
+            // on the pose the plan flies.
+            arm = self.arm.command(Some(&plan.arm_pose_desired));
+        }
         let lam = plan.thrust_vector_nominal;
         self.finish_with_arm(&plan, &lam, &arm)
     }

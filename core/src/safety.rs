@@ -8,12 +8,16 @@
 //! goes through the same two checks:
 //!
 //! 1. **Input** ([`InputLimits`]): besides finiteness and a unit quaternion
-//!    ([`Measurements::validate`]), every measured and commanded quantity must
-//!    lie inside a physical envelope (sensor full scales, the vehicle's speed
-//!    class, the local frame's extent) and `dt` inside `[min_dt, max_dt]`.
-//!    Anything outside is a typed [`StepError`] (`rejected` in `apm step`)
+//!    ([`Measurements::validate`]), every measured quantity must lie inside a
+//!    physical envelope (sensor full scales, the vehicle's speed class, the
+//!    local frame's extent) and `dt` inside `[min_dt, max_dt]`. A
+//!    measurement outside is a typed [`StepError`] (`rejected` in `apm step`)
 //!    that names the field and carries the value and the bound; the
-//!    controller's state is untouched.
+//!    controller's state is untouched. A *setpoint* is a wish, not a
+//!    measurement: a finite one outside the envelope is clamped into it, as
+//!    PX4's position controller constrains its setpoints
+//!    ([`InputLimits::clamp_setpoint`]); the step runs, with status
+//!    `saturated` and the `setpoint_*` bit of each clamped field.
 //! 2. **Output** ([`CommandLimits::check`]): before a step commits anything,
 //!    its command must have every field finite, thrust in `[λ_min, λ_max]`,
 //!    the tilt of the thrust vector and of the attitude setpoint at most
@@ -27,7 +31,8 @@
 //! | case | outcome |
 //! | --- | --- |
 //! | a non-finite input field | [`StepError::NonFinite`], rejected |
-//! | a finite input outside the envelope (e.g. `reference.v = 1e300`) | [`StepError::OutOfRange`], rejected |
+//! | a finite measurement outside the envelope (e.g. `state.v = 1e300`) | [`StepError::OutOfRange`], rejected |
+//! | a finite setpoint outside the envelope (e.g. `reference.v = 1e300`, a position 1e6 m away, a −100 m/s² feed-forward) | clamped per axis into it (a yaw beyond `max_yaw_rad` wrapped into (−π, π], the same heading), status `saturated`, the field's `setpoint_*` bit |
 //! | `dt` subnormal, tiny, zero, negative, above `max_dt` or non-finite | [`StepError::TimeStep`], rejected |
 //! | input inside the envelope | no intermediate can overflow (bound below), the law runs |
 //! | eq. 9's thrust vector outside the thrust limits | the decomposition's documented safe output ([`crate::laws::decomposition`]), status `saturated` |
@@ -59,7 +64,7 @@
 //! | `max_arm_extension_m` | 1 m | ten times the arm's own reach; an unreachable pose inside it holds the arm (status `arm-held`) |
 //! | `max_arm_angle_rad` | π | a rotation; inside it, unreachable poses hold the arm |
 
-use crate::controller::{Command, Measurements, Setpoint, StepError};
+use crate::controller::{ActiveSet, Command, Measurements, Setpoint, StepError};
 use crate::laws::decomposition::ThrustLimits;
 use crate::scalar::{finite_probe, lit, Real};
 use core::fmt;
@@ -238,11 +243,11 @@ impl<T: Real> InputLimits<T> {
         }
     }
 
-    /// The setpoint inside the envelope. A NaN passes (PX4's "not
-    /// controlled", which px4-cascade honours; the other controllers refuse
-    /// it in [`Setpoint::check_finite`]).
-    #[inline]
-    pub fn check_setpoint(&self, sp: &Setpoint<T>) -> Result<(), StepError<T>> {
+    /// Whether the setpoint lies inside the envelope (a NaN passes: PX4's
+    /// "not controlled", which px4-cascade honours; the other controllers
+    /// refuse it in [`Setpoint::check_finite`]).
+    #[inline(always)]
+    fn setpoint_within(&self, sp: &Setpoint<T>) -> bool {
         let mut ok = within(&sp.position_world, self.max_position_m)
             & within(&sp.velocity_world, self.max_speed_mps)
             & within(&sp.acceleration_world, self.max_acceleration_mps2)
@@ -252,67 +257,74 @@ impl<T: Real> InputLimits<T> {
                 & !(ee.theta_e.abs() > self.max_arm_angle_rad)
                 & !(ee.psi_e.abs() > self.max_arm_angle_rad);
         }
-        if ok {
-            Ok(())
+        ok
+    }
+
+    /// The setpoint clamped into the envelope, and the bits of the fields
+    /// that were (module doc). Inside it, the setpoint itself, bit for bit.
+    /// Each axis is clamped to `±limit` on its own (the envelope is per
+    /// axis); a yaw beyond `±max_yaw_rad` is wrapped into (−π, π], which
+    /// keeps its heading (clamping it would not). A NaN stays NaN (PX4's
+    /// "not controlled").
+    #[inline]
+    pub fn clamp_setpoint(&self, sp: &Setpoint<T>) -> (Setpoint<T>, ActiveSet) {
+        if self.setpoint_within(sp) {
+            (*sp, ActiveSet::default())
         } else {
-            Err(self.first_setpoint_out_of_range(sp))
+            self.clamp_setpoint_outside(sp)
         }
     }
 
     #[cold]
     #[inline(never)]
-    fn first_setpoint_out_of_range(&self, sp: &Setpoint<T>) -> StepError<T> {
-        let groups: [(&'static str, &[T], T); 4] = [
+    fn clamp_setpoint_outside(&self, sp: &Setpoint<T>) -> (Setpoint<T>, ActiveSet) {
+        let mut active = ActiveSet::default();
+        let mut out = *sp;
+        let groups: [(&mut Vector3<T>, T, u16); 3] = [
             (
-                "setpoint.position_world",
-                sp.position_world.as_slice(),
+                &mut out.position_world,
                 self.max_position_m,
+                ActiveSet::SETPOINT_POSITION,
             ),
             (
-                "setpoint.velocity_world",
-                sp.velocity_world.as_slice(),
+                &mut out.velocity_world,
                 self.max_speed_mps,
+                ActiveSet::SETPOINT_VELOCITY,
             ),
             (
-                "setpoint.acceleration_world",
-                sp.acceleration_world.as_slice(),
+                &mut out.acceleration_world,
                 self.max_acceleration_mps2,
+                ActiveSet::SETPOINT_ACCELERATION,
             ),
-            ("setpoint.yaw", &[sp.yaw], self.max_yaw_rad),
         ];
-        for (field, values, limit) in groups {
-            if let Some(e) = first_outside(field, values, limit) {
-                return e;
-            }
-        }
-        if let Some(ee) = &sp.ee_desired {
-            let arm: [(&'static str, T, T); 3] = [
-                ("setpoint.ee_desired.z_e", ee.z_e, self.max_arm_extension_m),
-                (
-                    "setpoint.ee_desired.theta_e",
-                    ee.theta_e,
-                    self.max_arm_angle_rad,
-                ),
-                (
-                    "setpoint.ee_desired.psi_e",
-                    ee.psi_e,
-                    self.max_arm_angle_rad,
-                ),
-            ];
-            for (field, value, limit) in arm {
-                if let Some(e) = first_outside(field, &[value], limit) {
-                    return e;
+        for (v, limit, bit) in groups {
+            for x in v.iter_mut() {
+                if clamp_into(x, limit) {
+                    active.insert(bit);
                 }
             }
         }
-        StepError::NonFiniteOutput {
-            field: "input_limits",
+        if out.yaw.abs() > self.max_yaw_rad {
+            // `%` is the exact remainder (fmod), so even a yaw of 1e300
+            // lands in (−2π, 2π) before the wrap.
+            out.yaw = crate::rotation::wrap_pi(out.yaw % T::two_pi());
+            active.insert(ActiveSet::SETPOINT_YAW);
         }
+        if let Some(ee) = &mut out.ee_desired {
+            let mut arm = clamp_into(&mut ee.z_e, self.max_arm_extension_m);
+            arm |= clamp_into(&mut ee.theta_e, self.max_arm_angle_rad);
+            arm |= clamp_into(&mut ee.psi_e, self.max_arm_angle_rad);
+            if arm {
+                active.insert(ActiveSet::SETPOINT_ARM);
+            }
+        }
+        (out, active)
     }
 
     /// The whole input check of a controller that gives NaN no meaning:
     /// `dt`, finiteness and unit quaternion, the measurement envelope, a
-    /// finite setpoint inside the envelope. Returns the attitude.
+    /// finite setpoint, clamped into the envelope. Returns the attitude, the
+    /// setpoint to fly and the bits of its clamped fields.
     #[inline(always)]
     pub fn check_input(
         &self,
@@ -320,13 +332,27 @@ impl<T: Real> InputLimits<T> {
         sp: &Setpoint<T>,
         dt: T,
         max_dt: T,
-    ) -> Result<nalgebra::UnitQuaternion<T>, StepError<T>> {
+    ) -> Result<(nalgebra::UnitQuaternion<T>, Setpoint<T>, ActiveSet), StepError<T>> {
         self.check_dt(dt, max_dt)?;
         let q = m.validate()?;
         self.check_measurements(m)?;
         sp.check_finite()?;
-        self.check_setpoint(sp)?;
-        Ok(q)
+        let (sp, active) = self.clamp_setpoint(sp);
+        Ok((q, sp, active))
+    }
+}
+
+/// Clamps `x` into `[−limit, limit]` (NaN stays NaN); whether it moved.
+#[inline]
+fn clamp_into<T: Real>(x: &mut T, limit: T) -> bool {
+    if *x > limit {
+        *x = limit;
+        true
+    } else if *x < -limit {
+        *x = -limit;
+        true
+    } else {
+        false
     }
 }
 

@@ -76,20 +76,15 @@ pub struct ProgramConfig {
     /// more often the further out the demand (measured on the fuzzing's
     /// frames; `tests/tests/qp_hostile.rs` holds the rate now).
     ///
-    /// What it changes (the paper is silent: its law has no QP): nothing
-    /// when `‖Λ_nom‖ <= ρ_d λ_max`, which includes every step where no
-    /// thrust constraint is active (they need `‖Λ_nom‖ <= λ_max`), so the
-    /// equivalence with the paper's law is untouched. Beyond it, with exact
-    /// cones and `W_Λ = w I`, the minimiser is unchanged too whenever the
-    /// solution lies on the magnitude ball and not on the λ_min plane and
-    /// the demand is within `acos(1/ρ_d)` (75.5° for 4) of the tilt cone:
-    /// then `P_{C∩B}(a) = P_B(P_C(a))` (cone `C` with its apex at the
-    /// ball's centre) and `P_C` is positively homogeneous, so `a` and `t a`
-    /// with `‖t P_C(a)‖ >= λ_max` have the same projection (tested). In the
-    /// other cases (a demand pointing down or far outside the cone,
-    /// polyhedral cones, a general `W_Λ`) the command is the program's
-    /// minimiser for the shortened demand: inside every limit like any
-    /// other solution, and as far from the vehicle's reach as the demand.
+    /// What it changes (the paper is silent: its law has no QP): nothing.
+    /// Under vertical priority (the program's thrust objective) every
+    /// vertical demand below `λ_min` or above `λ_max` has the same
+    /// solution, and so has every horizontal demand beyond the slice's disc
+    /// (radius below `λ_max`); [`ProgramConfig::limit_demand`] clamps the
+    /// vertical into `[−ρ_d λ_max, ρ_d λ_max]` and shortens the horizontal
+    /// to `ρ_d λ_max`, so the program's minimiser is the same for the
+    /// limited demand as for the demand (exact cones and `W_Λ = w I`;
+    /// tested), and a demand inside both bounds is passed bit for bit.
     #[serde(default = "default_demand_limit_ratio")]
     pub demand_limit_ratio: f64,
 }
@@ -132,24 +127,29 @@ impl ProgramConfig {
         }
     }
 
-    /// `Λ_nom` shortened to at most `demand_limit_ratio · thrust.max_thrust_n`
-    /// along its direction ([`ProgramConfig::demand_limit_ratio`]); the
-    /// demand itself when it is that short or shorter (bit for bit).
-    /// Overflowing norms are handled: a vector whose Euclidean norm is not
-    /// representable is scaled by its largest component first.
+    /// `Λ_nom` brought within `L = demand_limit_ratio · thrust.max_thrust_n`
+    /// ([`ProgramConfig::demand_limit_ratio`]) without changing the
+    /// program's minimiser: the vertical clamped into `[−L, L]` (every
+    /// vertical below `λ_min` or above `λ_max` has the same vertical-priority
+    /// solution, and `L >= λ_max`), the horizontal part shortened to at most
+    /// `L` along its direction (any horizontal demand beyond the slice's
+    /// disc, whose radius is below `λ_max`, clamps to the same point). The
+    /// demand itself, bit for bit, when it is within both. Overflowing norms
+    /// are handled: the horizontal part is scaled by its largest entry first.
     pub fn limit_demand(&self, demand_n: &Vector3<f64>) -> Vector3<f64> {
         let limit = self.demand_limit_ratio * self.thrust.max_thrust_n;
-        let norm = demand_n.norm();
-        if norm <= limit {
-            return *demand_n;
+        let mut out = *demand_n;
+        out.z = out.z.clamp(-limit, limit);
+        let a = out.x.abs().max(out.y.abs());
+        if a > 0.0 {
+            let (ux, uy) = (out.x / a, out.y / a);
+            let un = (ux * ux + uy * uy).sqrt();
+            if a * un > limit {
+                out.x = ux / un * limit;
+                out.y = uy / un * limit;
+            }
         }
-        let unit = if norm.is_finite() {
-            demand_n / norm
-        } else {
-            let scaled = demand_n / demand_n.amax();
-            scaled / scaled.norm()
-        };
-        unit * limit
+        out
     }
 }
 

@@ -4,7 +4,7 @@
 //! ```text
 //! plan  = PaperController::plan(m, sp, dt)        f̃_e, admittance, eq. 9 → Λ_nom; q_des; q_p
 //! load  = f̃_e at the tip (single-point contact), or the measured servo torques
-//! Λ_d   = Λ_nom, shortened to ρ_d λ_max if longer (ProgramConfig::demand_limit_ratio)
+//! Λ_d   = Λ_nom within ρ_d λ_max, minimiser unchanged (ProgramConfig::limit_demand)
 //! lin   = linearise(q_p, load)                    Θ, J, κ, ∇κ, τ, ∂τ/∂q at q_p
 //! x*    = argmin program(Λ_d, q_des, lin, q̇_max min(dt, dt_nominal))
 //!       (a block, thrust or arm, whose nominal point is feasible takes it as
@@ -29,8 +29,9 @@
 //! instead (their generalised force `Jᵀ τ`, held over the step).
 //!
 //! **Fallback.** Any [`SolveFailure`] sends the saturated analytic command:
-//! Λ_nom limited into the program's thrust limits (`ThrustLimits::limit`:
-//! tilt turned to α_max, magnitude scaled into [λ_min, λ_max]) and q_des
+//! Λ_nom saturated into the program's thrust limits by the rule the
+//! program itself realises (`ThrustLimits::saturate`: vertical priority,
+//! `apm_core::laws::decomposition`) and q_des
 //! clamped into the box ∩ rate bounds; the status is `Fallback` and the
 //! failure is counted in [`QpStats`].
 //!
@@ -69,7 +70,7 @@ pub struct QpStats {
     /// Fallbacks by cause, indexed like [`SolveFailure::ALL`].
     pub failures: [u64; 10],
     /// Steps at which each [`ActiveSet`] bit was set, in bit order.
-    pub active_steps: [u64; 7],
+    pub active_steps: [u64; ActiveSet::COUNT],
     /// Steps with any constraint active (status `Constrained`).
     pub constrained_steps: u64,
     /// Solves the solver reported as inaccurate (still verified).
@@ -333,7 +334,7 @@ impl QpController {
         let mut lam = raw;
         lam.z = lam.z.max(self.limits.min_thrust_n);
         if !inside(&self.limits, &lam) {
-            lam = self.limits.limit(&lam).0;
+            lam = self.limits.saturate(&lam).0;
         }
         if geometry.inverse(&ArmPose::from_vector(&q)).is_err() {
             return Err(SolveFailure::Unreachable);
@@ -344,7 +345,7 @@ impl QpController {
 
     /// The saturated analytic command (module doc, "Fallback").
     fn fallback(&self, plan: &Plan<f64>, dt: f64) -> (Vector3<f64>, Vector3<f64>, ActiveSet) {
-        let (lam, mut active) = self.limits.limit(&plan.thrust_vector_nominal);
+        let (lam, mut active) = self.limits.saturate(&plan.thrust_vector_nominal);
         let w = &self.config.program.workspace;
         let lo = [w.z_min, -w.tilt_max, -w.tilt_max];
         let hi = [w.z_max, w.tilt_max, w.tilt_max];

@@ -30,11 +30,31 @@
 //! divided by its largest diagonal weight (`c_Λ`, `c_q`), which changes no
 //! minimiser and keeps the solvers' absolute tolerances meaningful.
 //!
+//! # Vertical priority
+//!
+//! The thrust block's objective is lexicographic, the rule every controller
+//! of the workspace saturates by (`apm_core::laws::decomposition`, module
+//! doc): first `|Λ_z − Λ_z,nom|` least over the thrust set, then the
+//! `W_Λ`-distance above among those minimisers. The first level has a
+//! closed form: every height in `[λ_min, top]` is feasible with
+//! `Λ_xy = 0` and no other is (`top = λ_max` for the exact cones,
+//! `λ_max cos ω` for the polyhedral ones, their top facet), so its
+//! minimiser is `clamp(Λ_z,nom, λ_min, top)`. The program states it as the
+//! bounds of its *vertical row*, an equality ([`Row::equality`]: a zero cone
+//! in Clarabel, `l = u` in OSQP) written every step, and the solvers solve
+//! the second level. Its bit names the limit the clamp hit (`THRUST_MIN`
+//! below, `THRUST_MAGNITUDE` above) and is empty when the clamp changed
+//! nothing, so an unclamped vertical leaves the block clear. With
+//! `W_Λ = w I` (the default) the second level is the radial clamp of
+//! `Λ_xy` into the slice's disc, so the program's command equals
+//! `ThrustLimits::saturate` on its limits wherever only thrust constraints
+//! bind (exact cones; the polyhedral slice is the inscribed polygon).
+//!
 //! # Constraints
 //!
 //! | rows | constraint | hard/soft | tag |
 //! | --- | --- | --- | --- |
-//! | 1 | `Λ_z >= λ_min` (convex inner bound of `‖Λ‖ >= λ_min`) | hard | `THRUST_MIN` |
+//! | 1 | `Λ_z = clamp(Λ_z,nom, λ_min, top)` (vertical priority; `Λ_z >= λ_min` is the convex inner bound of `‖Λ‖ >= λ_min`) | hard (equality) | `THRUST_MIN` / `THRUST_MAGNITUDE` when the clamp moved it |
 //! | SOC 4 / facets | `‖Λ‖ <= λ_max` | hard | `THRUST_MAGNITUDE` |
 //! | SOC 3 / facets | `‖(Λ_x, Λ_y)‖ <= tan α_max Λ_z` | hard | `THRUST_TILT` |
 //! | 3 | `max(box_lo, q_p − q̇_max dt) <= q <= min(box_hi, q_p + q̇_max dt)` | hard | `WORKSPACE` or `ARM_RATE`, whichever bound binds |
@@ -286,6 +306,11 @@ pub struct Row {
     pub tag_upper: u16,
     /// Unit the row's margin is measured in (margins are divided by it).
     pub scale: f64,
+    /// Held as the equality `a x = lower` (`lower == upper`), with a
+    /// multiplier of either sign: the thrust block's vertical row (module
+    /// doc, "Vertical priority"). Which rows are equalities is fixed at
+    /// construction.
+    pub equality: bool,
 }
 
 /// A compressed-sparse-column matrix with a fixed pattern.
@@ -384,6 +409,9 @@ pub struct Evaluation {
     /// Per block (thrust, arm): no row or cone of it is violated or within
     /// the active tolerance of binding.
     pub clear: Blocks,
+    /// Largest scaled violation per block (thrust, arm): what the polish of
+    /// one block is judged by, whatever the other's point.
+    pub block_violation: [f64; 2],
 }
 
 /// The program, its pattern and its per-step data.
@@ -413,6 +441,10 @@ pub struct Program {
     /// The last evaluation (point, active tolerance, result), until the
     /// next update.
     eval_cache: Option<([f64; N_VARS], f64, Evaluation)>,
+    /// The highest thrust vertical the model's thrust set holds with no
+    /// horizontal part, N: `λ_max` (exact), `λ_max cos ω` (polyhedral: its
+    /// top facet).
+    vertical_top_n: f64,
     /// A by rows: `row_entries[row_ptr[r]..row_ptr[r + 1]]` are row r's
     /// (column, position in `a.nzval`), by column.
     row_ptr: Vec<usize>,
@@ -460,15 +492,18 @@ impl Program {
         let mut ab = PatternBuilder::default();
         let lmax = spec.thrust.max_thrust_n / lh;
         let tan_a = spec.thrust.max_tilt_rad.tan();
-        // Λ_z >= λ_min.
+        // Λ_z = clamp(Λ_z,nom, λ_min, top): the first level of vertical
+        // priority, its bounds written per step (hover until then).
         ab.push(rows.len(), THRUST + 2, 1.0);
         rows.push(Row {
-            lower: spec.thrust.min_thrust_n / lh,
-            upper: inf,
-            tag_lower: ActiveSet::THRUST_MIN,
+            lower: 1.0,
+            upper: 1.0,
+            tag_lower: 0,
             tag_upper: 0,
             scale: 1.0,
+            equality: true,
         });
+        let mut vertical_top_n = spec.thrust.max_thrust_n;
         let mut socs = Vec::new();
         match spec.model {
             ConeModel::Exact => {
@@ -501,6 +536,7 @@ impl Program {
                         tag_lower: 0,
                         tag_upper: ActiveSet::THRUST_TILT,
                         scale: 1.0,
+                        equality: false,
                     });
                 }
                 let alpha = spec.thrust.max_tilt_rad;
@@ -509,6 +545,7 @@ impl Program {
                 let rings = ((nmf * alpha / pi).ceil() as usize).max(1);
                 let omega = alpha.sin() * pi / nmf + alpha / (2.0 * rings as f64);
                 let h = lmax * omega.cos();
+                vertical_top_n = spec.thrust.max_thrust_n * omega.cos();
                 let mut facet = |n: Vector3<f64>, rows: &mut Vec<Row>| {
                     let r = rows.len();
                     for i in 0..3 {
@@ -522,6 +559,7 @@ impl Program {
                         tag_lower: 0,
                         tag_upper: ActiveSet::THRUST_MAGNITUDE,
                         scale: 1.0,
+                        equality: false,
                     });
                 };
                 facet(Vector3::z(), &mut rows);
@@ -566,6 +604,7 @@ impl Program {
             tag_lower: 0,
             tag_upper: 0,
             scale: 1.0,
+            equality: false,
         };
         for i in 0..3 {
             let scale = if i == 0 { Z_SCALE_M } else { 1.0 };
@@ -662,6 +701,7 @@ impl Program {
             arm_groups: ArmGroups::ALL,
             pose_desired_scaled: [0.0; 3],
             eval_cache: None,
+            vertical_top_n,
             row_ptr,
             row_entries,
         }
@@ -777,6 +817,23 @@ impl Program {
             self.q[SLACK + i] =
                 c_q * s.slack_linear * s.torque_cap_nm[i] * self.col_scale[SLACK + i];
         }
+        // Vertical priority, level 1 (module doc): the vertical row holds
+        // Λ_z at the demand clamped into the heights the thrust set holds
+        // with no horizontal part; its bit names the limit the clamp hit.
+        let z = d.thrust_nominal_n.z;
+        let (lo, top) = (s.thrust.min_thrust_n, self.vertical_top_n);
+        let (bound, tag_lower, tag_upper) = if z < lo {
+            (lo, ActiveSet::THRUST_MIN, 0)
+        } else if z > top {
+            (top, 0, ActiveSet::THRUST_MAGNITUDE)
+        } else {
+            (z, 0, 0)
+        };
+        let vertical = &mut self.rows[0];
+        vertical.lower = bound / lh;
+        vertical.upper = vertical.lower;
+        vertical.tag_lower = tag_lower;
+        vertical.tag_upper = tag_upper;
 
         let base = self.arm_row;
         let qp = arm.pose;
@@ -1051,10 +1108,16 @@ impl Program {
             active: ActiveSet::default(),
             torque_excess_nm: 0.0,
             clear: Blocks::BOTH,
+            block_violation: [0.0; 2],
         };
         let margin = |m: f64, tag: u16, arm: bool, out: &mut Evaluation| {
+            let v = if m.is_nan() { f64::INFINITY } else { -m };
             if !(m >= -out.max_violation) {
-                out.max_violation = if m.is_nan() { f64::INFINITY } else { -m };
+                out.max_violation = v;
+            }
+            let b = usize::from(arm);
+            if !(m >= -out.block_violation[b]) {
+                out.block_violation[b] = v;
             }
             if !(m >= 0.0) || (m <= active_tolerance && tag != 0) {
                 if arm {
@@ -1070,6 +1133,32 @@ impl Program {
         for (r, row) in self.rows.iter().enumerate() {
             let v = self.ax[r];
             let arm = r >= self.arm_row;
+            if row.equality {
+                // Always binding; it leaves its block clear (the nominal
+                // point its minimiser) unless the clamp moved the bound
+                // (a tag is set) or the point is off it.
+                let dev = (v - row.lower).abs() / row.scale;
+                let dv = if dev.is_nan() { f64::INFINITY } else { dev };
+                if !(dev <= out.max_violation) {
+                    out.max_violation = dv;
+                }
+                let b = usize::from(arm);
+                if !(dev <= out.block_violation[b]) {
+                    out.block_violation[b] = dv;
+                }
+                let tag = row.tag_lower | row.tag_upper;
+                if !(dev <= active_tolerance) || tag != 0 {
+                    if arm {
+                        out.clear.arm = false;
+                    } else {
+                        out.clear.thrust = false;
+                    }
+                }
+                if tag != 0 {
+                    out.active.insert(tag);
+                }
+                continue;
+            }
             if row.lower.is_finite() {
                 margin((v - row.lower) / row.scale, row.tag_lower, arm, &mut out);
             }
@@ -1120,7 +1209,9 @@ impl Program {
     /// dropping the most negative multiplier (or, with more candidates than
     /// variables, the loosest candidate) and solving again, up to four
     /// times; the result is kept only if every multiplier is non-negative
-    /// and the point satisfies every row to `tol`, otherwise the solver's
+    /// (an equality's may have either sign, and is never dropped) and the
+    /// point satisfies every row and cone of its block to `tol` (the other
+    /// block may not be polished yet), otherwise the solver's
     /// point stays. A block with an active second-order cone or a singular
     /// system is left as it is. With no
     /// active row the polished block is the unconstrained minimiser itself,
@@ -1162,7 +1253,13 @@ impl Program {
             } else {
                 blocks.arm
             };
-            if !selected || (start == THRUST && soc_active) {
+            if !selected {
+                continue;
+            }
+            if start == THRUST && soc_active {
+                if self.polish_thrust_disc(x, tol) {
+                    report.thrust = true;
+                }
                 continue;
             }
             // Candidate active sides touching this block: (row, sign), sign·a x <= sign·bound.
@@ -1175,13 +1272,38 @@ impl Program {
             } else {
                 self.arm_row..self.rows.len()
             };
+            // Columns an equality of this block fixes alone (the vertical
+            // row): a row on those columns only is then redundant with it
+            // (the ball's top facet at the top of the clamp), and would make
+            // the active-set system singular.
+            let mut fixed = [false; N_VARS];
+            for r in block_rows.clone() {
+                let entries = &self.row_entries[self.row_ptr[r]..self.row_ptr[r + 1]];
+                if self.rows[r].equality && entries.len() == 1 {
+                    fixed[entries[0].0] = true;
+                }
+            }
             for r in block_rows {
                 let entries = &self.row_entries[self.row_ptr[r]..self.row_ptr[r + 1]];
                 if !entries.iter().any(|&(c, _)| c >= start && c < start + len) {
                     continue;
                 }
                 let row = &self.rows[r];
+                if !row.equality && entries.iter().all(|&(c, _)| fixed[c]) {
+                    continue;
+                }
                 let v = self.ax[r];
+                if row.equality {
+                    // An equality is always a candidate (sign 0: held, its
+                    // multiplier free, never dropped).
+                    if n_active == active.len() {
+                        too_many = true;
+                    } else {
+                        active[n_active] = (r, 0.0);
+                        n_active += 1;
+                    }
+                    continue;
+                }
                 for (bound, sign) in [(row.upper, 1.0), (row.lower, -1.0)] {
                     if bound.is_finite() && sign * (bound - v) / row.scale <= identify {
                         if n_active == active.len() {
@@ -1206,6 +1328,9 @@ impl Program {
                     let mut worst = 0;
                     let mut worst_margin = f64::NEG_INFINITY;
                     for (i, &(r, sign)) in active[..n_active].iter().enumerate() {
+                        if sign == 0.0 {
+                            continue;
+                        }
                         let bound = if sign > 0.0 {
                             self.rows[r].upper
                         } else {
@@ -1231,7 +1356,7 @@ impl Program {
                 let mut most_negative = None;
                 let mut value = -tol;
                 for i in 0..n_active {
-                    if sol[len + i] < value {
+                    if active[i].1 != 0.0 && sol[len + i] < value {
                         value = sol[len + i];
                         most_negative = Some(i);
                     }
@@ -1246,7 +1371,8 @@ impl Program {
                 // (At `tol`: the controller's verification of the final point
                 // is then this evaluation, remembered.)
                 let ev = self.evaluate_now(&candidate, tol);
-                if ev.max_violation <= tol {
+                let block = usize::from(start != THRUST);
+                if ev.block_violation[block] <= tol {
                     // The row buffer holds A x for the new x.
                     *x = candidate;
                     if start == THRUST {
@@ -1262,6 +1388,65 @@ impl Program {
             }
         }
         report
+    }
+
+    /// The thrust block's polish with a second-order cone binding (exact
+    /// cones): at the vertical row's height `z*` every cone is a disc about
+    /// the z axis (the tilt cone's radius `tan α z*`, the ball's
+    /// `√(λ_max² − z*²)`), so the block's minimiser is the nominal `Λ_xy`
+    /// clamped radially into the smaller disc: the active-set solution of
+    /// the binding cone, in closed form (module doc, "Vertical priority").
+    /// Taken when the block's weight is `diag(w, w, w_z)` (an isotropic
+    /// horizontal) and the point then meets every row and cone to `tol`;
+    /// otherwise the solver's point stays.
+    fn polish_thrust_disc(&mut self, x: &mut [f64; N_VARS], tol: f64) -> bool {
+        let e = self.col_scale;
+        // Diagonal thrust Hessian with equal horizontal weights: the scaled
+        // block is then the identity and the nominal is u = −e ⊙ q.
+        let mut diagonal = true;
+        for c in THRUST..THRUST + 3 {
+            for k in self.p.colptr[c]..self.p.colptr[c + 1] {
+                let r = self.p.rowval[k];
+                if r != c && r < THRUST + 3 && self.p.nzval[k] != 0.0 {
+                    diagonal = false;
+                }
+            }
+        }
+        if !diagonal || e[THRUST] != e[THRUST + 1] || !self.rows[0].equality {
+            return false;
+        }
+        let z = self.rows[0].lower;
+        let mut radius = f64::INFINITY;
+        for soc in &self.socs {
+            if soc.head_thrust[0] != 0.0 || soc.head_thrust[1] != 0.0 {
+                return false;
+            }
+            let head = soc.head_constant + soc.head_thrust[2] * z;
+            let r = if soc.tail.contains(&2) {
+                (head * head - z * z).max(0.0).sqrt()
+            } else {
+                head
+            };
+            radius = radius.min(r);
+        }
+        let a = [
+            -e[THRUST] * self.q[THRUST],
+            -e[THRUST + 1] * self.q[THRUST + 1],
+        ];
+        let rho = (a[0] * a[0] + a[1] * a[1]).sqrt();
+        let k = if rho > radius { radius / rho } else { 1.0 };
+        let mut candidate = *x;
+        candidate[THRUST] = a[0] * k / e[THRUST];
+        candidate[THRUST + 1] = a[1] * k / e[THRUST + 1];
+        candidate[THRUST + 2] = z / e[THRUST + 2];
+        let ev = self.evaluate_now(&candidate, tol);
+        if ev.block_violation[0] <= tol {
+            *x = candidate;
+            true
+        } else {
+            self.row_values(x);
+            false
+        }
     }
 
     /// `ax = A x` into the row buffer.
@@ -1301,6 +1486,8 @@ impl Program {
         }
         for (a_i, &(r, sign)) in active.iter().enumerate() {
             let i = len + a_i;
+            // An equality (sign 0) enters as `a x = upper`.
+            let sign = if sign == 0.0 { 1.0 } else { sign };
             kkt[(i, i)] = 0.0;
             // The other block's contribution to this row is a constant.
             let mut other = 0.0;

@@ -24,7 +24,7 @@ use crate::program::{
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT,
-    SolverStatus, SupportedConeT,
+    SolverStatus, SupportedConeT, ZeroConeT,
 };
 use std::borrow::Cow;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -448,7 +448,19 @@ impl ClarabelPart {
         let mut b_map = Vec::new();
         let mut upper_row = vec![usize::MAX; pattern.rows.len()];
         let mut lower_row = vec![usize::MAX; pattern.rows.len()];
+        // Equalities first (the zero cone, `upper − a x = 0`), then each
+        // finite side of the other rows.
         for (i, &r) in pattern.rows.iter().enumerate() {
+            if rows[r].equality {
+                upper_row[i] = b_map.len();
+                b_map.push(BoundSource::Upper(r));
+            }
+        }
+        let n_eq = b_map.len();
+        for (i, &r) in pattern.rows.iter().enumerate() {
+            if rows[r].equality {
+                continue;
+            }
             if rows[r].upper.is_finite() {
                 upper_row[i] = b_map.len();
                 b_map.push(BoundSource::Upper(r));
@@ -458,7 +470,7 @@ impl ClarabelPart {
                 b_map.push(BoundSource::Lower(r));
             }
         }
-        let n_lin = b_map.len();
+        let n_lin = b_map.len() - n_eq;
         let n = pattern.cols.len();
         let mut entries: Vec<(usize, usize, usize, f64)> = Vec::new(); // (col, row, src, factor)
         for j in 0..n {
@@ -473,7 +485,13 @@ impl ClarabelPart {
                 }
             }
         }
-        let mut cones = vec![NonnegativeConeT(n_lin)];
+        let mut cones = Vec::new();
+        if n_eq > 0 {
+            cones.push(ZeroConeT(n_eq));
+        }
+        if n_lin > 0 {
+            cones.push(NonnegativeConeT(n_lin));
+        }
         if pattern.socs {
             let e = program.column_scale();
             for soc in program.socs() {

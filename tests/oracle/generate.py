@@ -12,7 +12,11 @@ the crate's matrices, and writes the solutions to tests/oracle/fixture.json:
   formulas of the crate's `program` module doc: qpsol 'daqp'.
 
 Variables in physical units: thrust vector L (N), pose q = (z_e, theta_e,
-psi_e), torque slack s (N*m). Objective
+psi_e), torque slack s (N*m). The thrust objective is lexicographic
+(vertical priority): level 1 makes |L_z - L_nom,z| least over the thrust
+constraints, solved here as its own program by the same CasADi solver (not
+from the crate's closed form); level 2 is the whole program with L_z held at
+level 1's minimiser and the objective
 
     1/2 (L - L_nom)' W_L (L - L_nom) + 1/2 (q - q_des)' W_q (q - q_des)
         + sum_i (rho1 s_i + 1/2 rho2 s_i^2)
@@ -61,6 +65,65 @@ def polyhedral_rows(spec):
             phi = 2.0 * math.pi * k / m
             rows.append(([math.sin(beta) * math.cos(phi), math.sin(beta) * math.sin(phi), math.cos(beta)], h))
     return rows
+
+
+def thrust_rows(spec, lam, model, row):
+    """The thrust constraints on L (N), other than L_z >= L_min."""
+    t = spec["thrust"]
+    if model == "exact":
+        row(ca.sumsqr(lam) - t["max_thrust_n"] ** 2, -ca.inf, 0.0)
+        row(lam[0] ** 2 + lam[1] ** 2 - (math.tan(t["max_tilt_rad"]) * lam[2]) ** 2, -ca.inf, 0.0)
+    else:
+        for n, b in polyhedral_rows(spec):
+            row(n[0] * lam[0] + n[1] * lam[1] + n[2] * lam[2], -ca.inf, b)
+
+
+def solve(nlp, model, x0, lbx, ubx, lbg, ubg, name):
+    if model == "exact":
+        opts = {"ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-10, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+        solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    else:
+        opts = {"error_on_fail": False, "print_time": False}
+        solver = ca.qpsol(name, "daqp", nlp, opts)
+    res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    stats = solver.stats()
+    return np.array(res["x"]).flatten(), bool(stats.get("success", False)), str(stats.get("return_status", ""))
+
+
+def vertical_level(spec, case, model):
+    """Level 1 of vertical priority: the thrust vertical nearest the
+    demand's over the thrust constraints (L_z >= L_min and the cones)."""
+    t = spec["thrust"]
+    lam_nom = np.array(case["thrust_nominal_n"], dtype=float)
+    lam = ca.SX.sym("L", 3)
+    g, lbg, ubg = [], [], []
+
+    def row(expr, lo, hi):
+        g.append(expr)
+        lbg.append(lo)
+        ubg.append(hi)
+
+    row(lam[2], t["min_thrust_n"], ca.inf)
+    thrust_rows(spec, lam, model, row)
+    # Scaled by the hover thrust, as the rest of the program; daqp needs a
+    # positive definite Hessian, so L_x, L_y get a tiny weight, which changes
+    # no vertical minimiser (L_xy = 0 is feasible at every feasible height).
+    lh = spec["thrust_scale_n"]
+    f = 0.5 * ((lam[2] - lam_nom[2]) / lh) ** 2 + 0.5e-9 * ((lam[0] / lh) ** 2 + (lam[1] / lh) ** 2)
+    nlp = {"x": lam, "f": f, "g": ca.vertcat(*g)}
+    x0 = [0.0, 0.0, min(max(lam_nom[2], t["min_thrust_n"] * 1.01), t["max_thrust_n"] * 0.99)]
+    x, ok, status = solve(nlp, model, x0, [-ca.inf] * 3, [ca.inf] * 3, lbg, ubg, "oracle_vertical")
+    z = x[2]
+    # A minimiser within the solver's tolerance of the lowest or highest
+    # feasible height is taken there: at the top the slice's radius
+    # sqrt(L_max^2 - z^2) turns a 1e-12 error in z into 1e-5 N of
+    # horizontal thrust, which level 2 would then be free to use.
+    top = t["max_thrust_n"] if model == "exact" else max(b for n, b in polyhedral_rows(spec) if n == [0.0, 0.0, 1.0])
+    if abs(z - top) <= 1e-9 * top:
+        z = top
+    if abs(z - t["min_thrust_n"]) <= 1e-9 * top:
+        z = t["min_thrust_n"]
+    return z, ok, status
 
 
 def pose(spec, case, model):
@@ -117,13 +180,20 @@ def pose(spec, case, model):
         lbg.append(lo)
         ubg.append(hi)
 
-    row(lam[2], t["min_thrust_n"], ca.inf)
+    z_star, ok1, status1 = vertical_level(spec, case, model)
+    row(lam[2], z_star, z_star)
     if model == "exact":
-        row(ca.sumsqr(lam) - t["max_thrust_n"] ** 2, -ca.inf, 0.0)
-        row(lam[0] ** 2 + lam[1] ** 2 - (math.tan(t["max_tilt_rad"]) * lam[2]) ** 2, -ca.inf, 0.0)
+        # With the vertical held at z*, the ball and the tilt cone are discs
+        # about the z axis; posed as such (in hover-thrust units), and as
+        # bounds where the disc is a point (the ball's top), where a
+        # quadratic constraint would leave ipopt 1e-4 of slack.
+        r = min(math.tan(t["max_tilt_rad"]) * z_star, math.sqrt(max(t["max_thrust_n"] ** 2 - z_star ** 2, 0.0)))
+        if r == 0.0:
+            lbx[0] = ubx[0] = lbx[1] = ubx[1] = 0.0
+        else:
+            row((lam[0] / lh) ** 2 + (lam[1] / lh) ** 2 - (r / lh) ** 2, -ca.inf, 0.0)
     else:
-        for n, b in polyhedral_rows(spec):
-            row(n[0] * lam[0] + n[1] * lam[1] + n[2] * lam[2], -ca.inf, b)
+        thrust_rows(spec, lam, model, row)
     d = q - qp
     for i in range(3):
         theta = th[i] + ca.dot(jac[i], d)
@@ -135,17 +205,10 @@ def pose(spec, case, model):
 
     nlp = {"x": x, "f": f, "g": ca.vertcat(*g)}
     x0 = np.concatenate([np.clip(lam_nom / lh, -10, 10), np.clip(q_des, lbx[3:6], ubx[3:6]), np.zeros(3)])
-    x0[2] = max(x0[2], t["min_thrust_n"] / lh * 1.01)
-    if model == "exact":
-        opts = {"ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-10, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
-        solver = ca.nlpsol("oracle", "ipopt", nlp, opts)
-    else:
-        opts = {"error_on_fail": False, "print_time": False}
-        solver = ca.qpsol("oracle", "daqp", nlp, opts)
-    res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    status = solver.stats().get("return_status", "")
-    ok = solver.stats().get("success", False)
-    xs = np.array(res["x"]).flatten()
+    x0[2] = z_star / lh
+    xs, ok, status = solve(nlp, model, x0, lbx, ubx, lbg, ubg, "oracle")
+    ok = ok and ok1
+    status = f"{status1} / {status}"
     return {
         "thrust_n": list(xs[0:3] * lh),
         "pose": list(xs[3:6]),

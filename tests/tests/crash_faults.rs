@@ -582,6 +582,7 @@ fn scenario_json_carries_the_crash_fields() {
         fault_at: None,
         json: true,
         out: None,
+        motion: None,
     };
     let mut out = Vec::new();
     cli_scenario::scenario(&args, &mut out).unwrap();

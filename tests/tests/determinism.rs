@@ -105,6 +105,7 @@ fn scenario_json(name: &str, controller: &str, seed: u64) -> Vec<u8> {
         fault: None,
         realism: apm_core::plant::Realism::Ideal,
         fault_at: None,
+        motion: None,
     };
     let mut out = Vec::new();
     cli_scenario::scenario(&args, &mut out).unwrap();

@@ -18,11 +18,14 @@ fn limits() -> ThrustLimits<f64> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, rng_seed: proptest::test_runner::RngSeed::Fixed(0x6170_6d5f_6c61_7773), ..ProptestConfig::default() })]
 
-    /// R_z(ψ_d) R_y(θ_d) R_x(φ_d) e3 λ = Λ for every Λ inside the limits.
+    /// R_z(ψ_d) R_y(θ_d) R_x(φ_d) e3 λ = Λ for every Λ inside the limits
+    /// (the feasible set C: Λ_z >= λ_min, tilt <= α_max, ‖Λ‖ <= λ_max).
     #[test]
-    fn decomposition_inverts(tilt in 0.0..0.599f64, azimuth in -PI..PI, n in 3.47..76.1f64, yaw in -PI..PI) {
-        let lam = Vector3::new(tilt.sin() * azimuth.cos(), tilt.sin() * azimuth.sin(), tilt.cos()) * n;
+    fn decomposition_inverts(tilt in 0.0..0.599f64, azimuth in -PI..PI, frac in 0.0..1.0f64, yaw in -PI..PI) {
         let l = limits();
+        let (lo, hi) = (l.min_thrust_n / tilt.cos() * (1.0 + 1e-9), l.max_thrust_n * (1.0 - 1e-9));
+        let n = lo + frac * (hi - lo);
+        let lam = Vector3::new(tilt.sin() * azimuth.cos(), tilt.sin() * azimuth.sin(), tilt.cos()) * n;
         prop_assert!(l.strictly_inside(&lam), "{:?}", lam);
         let d = decompose(&lam, yaw, &l).unwrap();
         prop_assert!(d.active.is_empty());
@@ -40,8 +43,24 @@ proptest! {
         prop_assert!(d.thrust_n.is_finite() && d.attitude_rpy.iter().all(|a| a.is_finite()));
         prop_assert!(d.thrust_n >= l.min_thrust_n - 1e-9 && d.thrust_n <= l.max_thrust_n + 1e-9);
         let v = d.thrust_vector_world;
-        prop_assert!(v.z > 0.0);
+        prop_assert!(v.z >= l.min_thrust_n);
         prop_assert!(v.xy().norm() <= l.max_tilt_rad.tan() * v.z * (1.0 + 1e-9));
+        // Vertical priority: the vertical is the demand's, clamped.
+        prop_assert_eq!(v.z, z.clamp(l.min_thrust_n, l.max_thrust_n));
+        // A downward (or weak) demand never pushes up by more than λ_min.
+        if z <= l.min_thrust_n {
+            prop_assert_eq!(v.z, l.min_thrust_n);
+        }
+    }
+
+    /// For a fixed horizontal demand, the saturated vertical never decreases
+    /// as the vertical demand grows.
+    #[test]
+    fn saturated_vertical_is_monotone(x in -200.0..200.0f64, y in -200.0..200.0f64, z in -200.0..200.0f64, dz in 0.0..50.0f64) {
+        let l = limits();
+        let (a, _) = l.saturate(&Vector3::new(x, y, z));
+        let (b, _) = l.saturate(&Vector3::new(x, y, z + dz));
+        prop_assert!(b.z >= a.z, "{} then {}", a.z, b.z);
     }
 
     /// A constant force gives e = K_v⁻¹ F for any positive-definite diagonal M, B, K.

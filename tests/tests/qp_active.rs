@@ -7,12 +7,14 @@
 //!    around the previous pose, core's Jacobian and central differences of
 //!    core's maps for the linearised rows), plus the true servo angles in
 //!    range and the decomposition not saturating what the program produced;
-//! 2. is optimal: the KKT conditions hold at the solver's point, certified
-//!    by brute force over the active set (every subset of the active
-//!    constraints small enough to be independent, least squares with faer,
-//!    accepted when the multipliers are non-negative and the stationarity
-//!    residual is below 1e-4 of the gradient for the arm block, 1e-3 for
-//!    the thrust block, whose cones the polish does not refine).
+//! 2. is optimal: for the arm block the KKT conditions hold at the
+//!    solver's point, certified by brute force over the active set (every
+//!    subset of the active constraints small enough to be independent,
+//!    least squares with faer, accepted when the multipliers are
+//!    non-negative and the stationarity residual is below 1e-2 of the
+//!    gradient); the thrust block is the vertical-priority minimiser,
+//!    computed here from the config's limits alone, to 1e-9 of the hover
+//!    thrust.
 //!
 //! `qp-osqp` is held to (1) on the same cases (its optimality is the
 //! agreement with Clarabel on the polyhedral program, `qp_agreement`).
@@ -192,36 +194,18 @@ fn check_case(c: &mut QpController, case: &Case, kkt: bool) -> Result<(u16, f64)
     if !kkt {
         return Ok((cmd.active.0, 0.0));
     }
-    // KKT of the thrust block at the solver's point.
-    let wl = Matrix3::from_fn(|i, j| p.thrust_weight[i][j]);
-    let grad_l = DVector::from_iterator(
-        3,
-        (wl * (raw_l - plan.thrust_vector_nominal)).iter().copied(),
-    );
-    let mut act: Vec<DVector<f64>> = Vec::new();
-    let near = |v: f64| v >= -1e-6;
-    if near(raw_l.norm() / t.max_thrust_n - 1.0) {
-        act.push(DVector::from_iterator(
-            3,
-            (raw_l / raw_l.norm()).iter().copied(),
-        ));
-    }
-    let h = raw_l.xy().norm();
-    if h > 0.0 && near((h - t.max_tilt_rad.tan() * raw_l.z) / raw_l.z) {
-        act.push(DVector::from_vec(vec![
-            raw_l.x / h,
-            raw_l.y / h,
-            -t.max_tilt_rad.tan(),
-        ]));
-    }
-    if near(1.0 - raw_l.z / t.min_thrust_n) {
-        act.push(DVector::from_vec(vec![0.0, 0.0, -1.0]));
-    }
-    let r_thrust = kkt_residual(
-        &grad_l,
-        &act,
-        1e-5 * cfg.paper.mass_kg * 9.81 * wl.diagonal().max(),
-    );
+    // The thrust block's minimiser from first principles (vertical
+    // priority, the lexicographic objective): level 1 the demand's vertical
+    // clamped into [λ_min, λ_max], level 2 the nearest point of that
+    // height's disc, radius min(tan α z, √(λ_max² − z²)), for W_Λ = w I.
+    let demand = plan.thrust_vector_nominal;
+    let z_want = demand.z.clamp(t.min_thrust_n, t.max_thrust_n);
+    let radius = (t.max_tilt_rad.tan() * z_want)
+        .min((t.max_thrust_n.powi(2) - z_want * z_want).max(0.0).sqrt());
+    let h = demand.xy().norm();
+    let k = if h > radius { radius / h } else { 1.0 };
+    let want = Vector3::new(demand.x * k, demand.y * k, z_want);
+    let r_thrust = (raw_l - want).norm() / (cfg.paper.mass_kg * 9.81);
     // KKT of the arm block (q, s) at the solver's point.
     let wq = Matrix3::from_fn(|i, j| p.pose_weight[i][j]);
     let gq = wq * (raw_q - plan.arm_pose_desired.to_vector());
@@ -282,6 +266,10 @@ fn check_case(c: &mut QpController, case: &Case, kkt: bool) -> Result<(u16, f64)
     // below a floor (1e-5 of the hover thrust, 1e-5 m of z_e) count as
     // stationary. The polish makes most cases exact (about 1e-12); the
     // bound covers the cases it leaves to the interior point's accuracy.
+    prop_assert!(
+        r_thrust <= 1e-9,
+        "thrust {raw_l} is not the vertical-priority minimiser {want} of the demand {demand} ({r_thrust:e})"
+    );
     let r = r_thrust.max(r_arm);
     prop_assert!(
         r <= 1e-2,

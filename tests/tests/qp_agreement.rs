@@ -111,7 +111,15 @@ fn clarabel_and_osqp_agree_on_the_polyhedral_program() {
         }
         let gap = (0..9).map(|i| (xc[i] - xo[i]).abs()).fold(0.0, f64::max);
         *worst = worst.max(gap);
-        prop_assert!(gap <= 1e-4, "clarabel {xc:?}\nosqp     {xo:?}");
+        let f = |x: &[f64; 9]| (0..3).map(|i| (x[i] + program.q()[i]).powi(2)).sum::<f64>();
+        prop_assert!(
+            gap <= 1e-4,
+            "clarabel {xc:?}\nosqp     {xo:?}\nthrust objective {} vs {}, violation {} vs {}",
+            f(&xc),
+            f(&xo),
+            ec.max_violation,
+            eo.max_violation
+        );
         Ok(())
     });
     if let Err(e) = result {

@@ -246,9 +246,18 @@ fn polyhedral_cones_lie_inside_the_exact_ones() {
             rng.uniform(-60.0, 60.0),
             rng.uniform(0.0, 80.0),
         );
+        // The vertical row holds Λ_z at the demand's clamped vertical: with
+        // the point itself as the demand it is met, and only the cones'
+        // facets (and the λ_min bound) decide.
+        program
+            .update(&apm_qp_admittance::StepData {
+                thrust_nominal_n: lam,
+                ..data
+            })
+            .unwrap();
         let x = program.scale(&lam, &arm.pose, &Vector3::zeros());
         let ev = program.evaluate(&x, 0.0);
-        if ev.max_violation == 0.0 {
+        if ev.max_violation <= 1e-15 && lam.z >= t.min_thrust_n {
             inside += 1;
             assert!(
                 lam.norm() <= t.max_thrust_n * (1.0 + 1e-12),

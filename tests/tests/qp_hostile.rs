@@ -3,10 +3,9 @@
 //! should be rare, not the answer to every extreme frame).
 //!
 //! - The demand limit (`ProgramConfig::demand_limit_ratio`): its unit
-//!   behaviour, its validation, and the lemma its doc rests on: with exact
-//!   cones and `W_Λ = I`, a demand far outside the ball but within
-//!   `acos(1/ρ_d)` of the tilt cone is solved to the same thrust as the
-//!   unlimited demand, `P_B(P_C(a))` in closed form.
+//!   behaviour, its validation, and the property its doc rests on: under
+//!   vertical priority the limited demand has the same minimiser as the
+//!   demand, the closed form of `ThrustLimits::saturate`.
 //! - OSQP over the fuzzing's frames (`apm_tests::frames`): the iteration
 //!   cap's iterate is kept only when the polish makes it an exact KKT point
 //!   (`SolveQuality::Unconverged`); those steps happen, they agree with
@@ -39,7 +38,7 @@ fn bytes(seed: u64, n: usize) -> Vec<u8> {
 }
 
 #[test]
-fn the_demand_limit_keeps_short_demands_and_shortens_long_ones() {
+fn the_demand_limit_keeps_short_demands_and_clamps_long_ones() {
     let c = QpConfig::clarabel(PaperConfig::compliant()).program;
     let limit = c.demand_limit_ratio * c.thrust.max_thrust_n;
     assert_eq!(c.demand_limit_ratio, 4.0);
@@ -49,20 +48,21 @@ fn the_demand_limit_keeps_short_demands_and_shortens_long_ones() {
         [kept.x.to_bits(), kept.y.to_bits(), kept.z.to_bits()],
         [short.x.to_bits(), short.y.to_bits(), short.z.to_bits()]
     );
+    // The vertical is clamped into [−L, L], the horizontal part shortened
+    // to L along its direction.
     let long = Vector3::new(3e5, -4e5, 1.2e6);
     let cut = c.limit_demand(&long);
-    assert!(
-        (cut.norm() - limit).abs() <= 1e-12 * limit,
-        "{}",
-        cut.norm()
-    );
-    assert!((cut.normalize() - long.normalize()).amax() < 1e-15);
+    assert_eq!(cut.z, limit);
+    assert!((cut.xy().norm() - limit).abs() <= 1e-12 * limit, "{cut}");
+    assert!((cut.xy().normalize() - long.xy().normalize()).amax() < 1e-15);
+    let down = c.limit_demand(&Vector3::new(0.0, 1.0, -1e9));
+    assert_eq!(down, Vector3::new(0.0, 1.0, -limit));
     // A norm that overflows: the direction survives.
     let huge = Vector3::new(f64::MAX, -f64::MAX, 0.5 * f64::MAX);
     let cut = c.limit_demand(&huge);
     assert!(cut.iter().all(|v| v.is_finite()));
-    assert!((cut.norm() - limit).abs() <= 1e-12 * limit);
-    assert!((cut.normalize() - Vector3::new(2.0, -2.0, 1.0) / 3.0).amax() < 1e-15);
+    assert_eq!(cut.z, limit);
+    assert!((cut.xy().normalize() - Vector3::new(1.0, -1.0, 0.0).normalize().xy()).amax() < 1e-15);
 }
 
 #[test]
@@ -90,30 +90,12 @@ fn the_demand_limit_is_validated_and_old_configs_take_its_default() {
     assert_eq!(parsed, c);
 }
 
-/// `P_B(P_C(a))`: the projection onto the circular cone of half-angle `alpha`
-/// about +z, then radially into the ball of radius `r`.
-fn cone_then_ball(a: &Vector3<f64>, alpha: f64, r: f64) -> Vector3<f64> {
-    let rho = a.xy().norm();
-    let (s, c) = alpha.sin_cos();
-    let p = if rho <= a.z * alpha.tan() {
-        *a
-    } else if rho * c + a.z * s <= 0.0 {
-        Vector3::zeros()
-    } else {
-        // Onto the generator d = (sin α · a_xy/ρ, cos α).
-        let t = rho * s + a.z * c;
-        let u = a.xy() / rho;
-        Vector3::new(t * s * u.x, t * s * u.y, t * c)
-    };
-    if p.norm() > r {
-        p * (r / p.norm())
-    } else {
-        p
-    }
-}
-
+/// Far demands in every direction (10 m to 10 km of position error): with
+/// the demand limit and without it the command is the same, and it is the
+/// vertical-priority saturation of the unlimited demand on the program's
+/// limits (`ThrustLimits::saturate`), to round-off.
 #[test]
-fn a_limited_demand_within_reach_of_the_cone_keeps_its_exact_solution() {
+fn a_limited_demand_keeps_its_exact_solution() {
     let cfg = QpConfig::clarabel(PaperConfig::compliant());
     assert_eq!(cfg.solver.cone_model(), ConeModel::Exact);
     let t = cfg.program.thrust;
@@ -122,10 +104,9 @@ fn a_limited_demand_within_reach_of_the_cone_keeps_its_exact_solution() {
     unlimited_cfg.program.demand_limit_ratio = 1e12;
     let mut unlimited = QpController::new(unlimited_cfg).unwrap();
     let mut rng = Rng(11);
-    let max_angle = (1.0 / cfg.program.demand_limit_ratio).acos() - 0.05;
-    let (mut checked, mut worst) = (0, [0.0f64; 2]);
+    let mut worst = [0.0f64; 2];
+    let mut downward = 0;
     for _ in 0..300 {
-        // A position error along a random direction, 10 to 1e4 m away.
         let m = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), 9.81);
         let dir = rng.vec(1.0).normalize();
         let dist = 10f64.powf(1.0 + 3.0 * rng.uniform(0.0, 1.0));
@@ -135,33 +116,23 @@ fn a_limited_demand_within_reach_of_the_cone_keeps_its_exact_solution() {
         let a = limited.step(&m, &sp, 0.01).unwrap();
         let b = unlimited.step(&m, &sp, 0.01).unwrap();
         let demand = limited.last_trace().unwrap().thrust_nominal_n;
-        // Angle between the demand and the cone (0 inside it).
-        let off_axis = demand.xy().norm().atan2(demand.z);
-        if demand.norm() < 10.0 * t.max_thrust_n || off_axis - t.max_tilt_rad > max_angle {
-            continue;
-        }
-        checked += 1;
-        let expected = cone_then_ball(&demand, t.max_tilt_rad, t.max_thrust_n);
-        // Clarabel's interior point ends 1e-5 (relative) from the exact
-        // point on a ball-active solution (measured: 1.2e-5 at worst).
-        for (i, (name, cmd, tol)) in [("limited", &a, 5e-5), ("unlimited", &b, 5e-5)]
-            .into_iter()
-            .enumerate()
-        {
-            let err = (cmd.thrust_vector_world - expected).amax();
-            worst[i] = worst[i].max(err / t.max_thrust_n);
+        downward += usize::from(demand.z < 0.0);
+        let (expected, _) = t.saturate(&demand);
+        for (i, (name, cmd)) in [("limited", &a), ("unlimited", &b)].into_iter().enumerate() {
+            let err = (cmd.thrust_vector_world - expected).amax() / t.max_thrust_n;
+            worst[i] = worst[i].max(err);
             assert!(
-                err < tol * t.max_thrust_n,
-                "{name}: demand {demand:?}: {:?} vs closed form {expected:?} ({err:e})",
+                err < 1e-12,
+                "{name}: demand {demand:?}: {:?} vs {expected:?} ({err:e})",
                 cmd.thrust_vector_world
             );
         }
     }
     eprintln!(
-        "{checked} demands, worst relative error limited {:e}, unlimited {:e}",
+        "worst relative error limited {:e}, unlimited {:e}; {downward} downward demands",
         worst[0], worst[1]
     );
-    assert!(checked >= 100, "only {checked} demands in range");
+    assert!(downward >= 100, "{downward}");
 }
 
 #[test]
@@ -209,7 +180,7 @@ fn osqp_keeps_verified_iterates_at_its_cap_and_rarely_falls_back() {
                 compared += 1;
                 assert!(
                     same,
-                    "case {case}: OSQP's kept iterate {:?} vs Clarabel {:?}",
+                    "case {case}: OSQP's kept iterate {:?} vs Clarabel {:?}\n",
                     ta.sent, tb.sent
                 );
             }

@@ -26,9 +26,12 @@ fn step_lines(controller: &str, lines: &[String]) -> Vec<serde_json::Value> {
 }
 
 #[test]
-fn the_issues_overflowing_frame_is_rejected_by_every_controller_naming_the_field() {
-    // A hovering frame whose reference.v is [0, -1e300, 0.28]: on the landed
-    // main, eq. 9 overflowed and `apm step` printed nulls as "saturated".
+fn the_issues_overflowing_frame_is_clamped_by_every_controller_naming_the_field() {
+    // A hovering frame whose reference.v is [0, -1e300, 0.28]: on an early
+    // main, eq. 9 overflowed and `apm step` printed nulls as "saturated";
+    // then it was refused; now the setpoint is clamped into the envelope
+    // (|v| <= 50 m/s per axis), as PX4 constrains its setpoints, and the step
+    // runs, saturated, with the field's bit.
     let bad = HOVER.replace(r#""v": [0,0,0], "a""#, r#""v": [0.0, -1e+300, 0.28], "a""#);
     assert_ne!(bad, HOVER);
     for entry in registry::all() {
@@ -37,13 +40,35 @@ fn the_issues_overflowing_frame_is_rejected_by_every_controller_naming_the_field
             &[HOVER.to_string(), bad.clone(), HOVER.to_string()],
         );
         assert_eq!(out.len(), 3);
-        assert_eq!(out[1]["status"], "rejected", "{}: {}", entry.name, out[1]);
-        let err = out[1]["error"].as_str().unwrap();
+        // Saturated; a QP variant whose program then limits the thrust
+        // says constrained.
+        let status = out[1]["status"].as_str().unwrap();
         assert!(
-            err.contains("setpoint.velocity_world") && err.contains("-1e300"),
-            "{}: {err}",
+            status == "saturated" || (entry.family == "qp" && status == "constrained"),
+            "{}: {}",
+            entry.name,
+            out[1]
+        );
+        let active: Vec<&str> = out[1]["active"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
+        assert!(
+            active.contains(&"setpoint_velocity"),
+            "{}: {active:?}",
             entry.name
         );
+        assert!(
+            !out[1].to_string().contains("null"),
+            "{}: {}",
+            entry.name,
+            out[1]
+        );
+        let thrust = out[1]["thrust_n"].as_f64().unwrap();
+        assert!(thrust.is_finite() && thrust <= 2.2 * 3.53 * 9.81 * (1.0 + 1e-9));
+
         // The good frames around it are commands, identical (the rejection
         // changed nothing), with no null anywhere.
         for line in [&out[0], &out[2]] {
@@ -67,37 +92,33 @@ fn the_issues_overflowing_frame_is_rejected_by_every_controller_naming_the_field
 fn every_controller_refuses_the_same_out_of_envelope_input_with_the_same_error() {
     let hover = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), 9.81);
     let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
-    type Poke = fn(&mut Measurements<f64>, &mut Setpoint<f64>, &mut f64);
-    let cases: [(&str, Poke); 9] = [
-        ("state.position_world", |m, _, _| {
+    type Poke = fn(&mut Measurements<f64>, &mut f64);
+    let cases: [(&str, Poke); 7] = [
+        ("state.position_world", |m, _| {
             m.state.position_world.x = 1.0e4 * (1.0 + 1e-15)
         }),
-        ("state.velocity_world", |m, _, _| {
+        ("state.velocity_world", |m, _| {
             m.state.velocity_world.z = -51.0
         }),
-        ("state.angular_velocity_body", |m, _, _| {
+        ("state.angular_velocity_body", |m, _| {
             m.state.angular_velocity_body.y = 36.0
         }),
-        ("specific_force_body", |m, _, _| {
+        ("specific_force_body", |m, _| {
             m.specific_force_body.x = 1e300
         }),
-        ("servo_torques_nm", |m, _, _| {
+        ("servo_torques_nm", |m, _| {
             m.servo_torques_nm = Some([0.0, 0.0, -5.5])
         }),
-        ("setpoint.acceleration_world", |_, s, _| {
-            s.acceleration_world.y = f64::MAX
-        }),
-        ("setpoint.yaw", |_, s, _| s.yaw = 1.0e3 + 1.0),
-        ("dt", |_, _, dt| *dt = 1e-310),
-        ("dt", |_, _, dt| *dt = 0.0019),
+        ("dt", |_, dt| *dt = 1e-310),
+        ("dt", |_, dt| *dt = 0.0019),
     ];
     for entry in registry::all() {
         let mut c = entry.build(&BuildOptions::default()).unwrap().controller;
         let reference = c.step(&hover, &sp, 0.01).unwrap();
         for (field, poke) in cases {
-            let (mut m, mut s, mut dt) = (hover, sp, 0.01);
-            poke(&mut m, &mut s, &mut dt);
-            match c.step(&m, &s, dt) {
+            let (mut m, mut dt) = (hover, 0.01);
+            poke(&mut m, &mut dt);
+            match c.step(&m, &sp, dt) {
                 Err(StepError::OutOfRange { field: f, .. }) => assert_eq!(f, field),
                 Err(StepError::TimeStep { dt: got, min, .. }) => {
                     assert_eq!(field, "dt");
@@ -120,6 +141,91 @@ fn every_controller_refuses_the_same_out_of_envelope_input_with_the_same_error()
         edge.specific_force_body.z = 160.0;
         let cmd = c.step(&edge, &sp, 0.04).unwrap();
         c.command_limits().check(&cmd).unwrap();
+    }
+}
+
+/// A finite setpoint outside the envelope is clamped into it by every
+/// controller: the step runs, `saturated`, with the bit of the field, and
+/// the command is the one of the clamped setpoint, bit for bit. (PX4's own
+/// PositionControlTest feeds −100 m/s² and 59 m/s setpoints.)
+#[test]
+fn every_controller_clamps_the_same_out_of_envelope_setpoint_naming_the_field() {
+    use apm_core::controller::{ActiveSet, Status};
+    let hover = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), 9.81);
+    let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
+    type Poke = fn(&mut Setpoint<f64>);
+    let cases: [(u16, Poke, Poke); 6] = [
+        (
+            ActiveSet::SETPOINT_ACCELERATION,
+            |s| s.acceleration_world.y = f64::MAX,
+            |s| s.acceleration_world.y = 50.0,
+        ),
+        (
+            ActiveSet::SETPOINT_ACCELERATION,
+            |s| s.acceleration_world.z = -100.0,
+            |s| s.acceleration_world.z = -50.0,
+        ),
+        (
+            ActiveSet::SETPOINT_VELOCITY,
+            |s| s.velocity_world.x = 59.0,
+            |s| s.velocity_world.x = 50.0,
+        ),
+        (
+            ActiveSet::SETPOINT_POSITION,
+            |s| s.position_world.y = -1e9,
+            |s| s.position_world.y = -1e4,
+        ),
+        (
+            ActiveSet::SETPOINT_YAW,
+            |s| s.yaw = 1.0e3 + 1.0,
+            |s| s.yaw = apm_core::rotation::wrap_pi((1.0e3 + 1.0) % core::f64::consts::TAU),
+        ),
+        (
+            ActiveSet::SETPOINT_ARM,
+            |s| {
+                s.ee_desired = Some(apm_core::kinematics::ArmPose {
+                    z_e: 3.0,
+                    theta_e: 0.0,
+                    psi_e: -9.0,
+                })
+            },
+            |s| {
+                s.ee_desired = Some(apm_core::kinematics::ArmPose {
+                    z_e: 1.0,
+                    theta_e: 0.0,
+                    psi_e: -core::f64::consts::PI,
+                })
+            },
+        ),
+    ];
+    for entry in registry::all() {
+        for (bit, outside, clamped) in cases {
+            let mut a = entry.build(&BuildOptions::default()).unwrap().controller;
+            let mut b = entry.build(&BuildOptions::default()).unwrap().controller;
+            let (mut s, mut t) = (sp, sp);
+            outside(&mut s);
+            clamped(&mut t);
+            let x = a
+                .step(&hover, &s, 0.01)
+                .unwrap_or_else(|e| panic!("{}: {e}", entry.name));
+            let y = b.step(&hover, &t, 0.01).unwrap();
+            assert!(x.active.contains(bit), "{}: {:?}", entry.name, x.active);
+            assert!(
+                matches!(
+                    x.status,
+                    Status::Saturated | Status::ArmHeld | Status::Constrained
+                ),
+                "{}: {:?}",
+                entry.name,
+                x.status
+            );
+            // The same command as the clamped setpoint's, but for the bit.
+            let mut x_bits = x;
+            x_bits.active = y.active;
+            x_bits.status = y.status;
+            assert_eq!(x_bits, y, "{}", entry.name);
+            a.command_limits().check(&x).unwrap();
+        }
     }
 }
 

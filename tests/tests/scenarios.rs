@@ -331,6 +331,7 @@ fn scenario_json_has_the_contract_fields() {
         fault_at: None,
         json: true,
         out: None,
+        motion: None,
     };
     let mut out = Vec::new();
     cli_scenario::scenario(&args, &mut out).unwrap();

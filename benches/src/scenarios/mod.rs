@@ -12,8 +12,10 @@
 //! | `angled-wall` | fig. 10 | the wall turned 15° about z |
 //! | `tracking` | Table I | 16 approaches to a vertical target |
 //! | `workspace-limits` | (QP issue) | wall pushed hard, θ_e asked past π/4: limits kept or not |
+//! | `moves` | (flight envelope) | large steps: descents, climb, lateral, diagonal, yaw, a stop from 5 m/s |
 
 pub mod angled_wall;
+pub mod moves;
 pub mod string_pull;
 pub mod tracking;
 pub mod wall;
@@ -54,6 +56,9 @@ pub struct ScenarioOptions {
     /// The inner loop's yaw-rate integral limit instead of PX4's default,
     /// rad/s² (the angled wall's sweep; both models).
     pub yaw_rate_integral_limit_radps2: Option<f64>,
+    /// The move of the `moves` family to fly (`apm scenario moves --move`);
+    /// `None` flies them all.
+    pub motion: Option<moves::Move>,
 }
 
 impl ScenarioOptions {
@@ -112,6 +117,9 @@ impl ScenarioOptions {
         }
         if let Some(l) = self.yaw_rate_integral_limit_radps2 {
             parts.push(format!("yaw I limit {l} rad/s²"));
+        }
+        if let Some(m) = self.motion {
+            parts.push(format!("move {}", m.as_str()));
         }
         parts.join(", ")
     }
@@ -349,6 +357,16 @@ pub static SCENARIOS: &[Scenario] = &[
         reproduce_variants: defaults_only,
         fault_start_s: 20.0,
         run: workspace_limits::run,
+    },
+    Scenario {
+        name: moves::NAME,
+        summary: moves::SUMMARY,
+        figure: "flight envelope",
+        paper_values: moves::PAPER,
+        report_metrics: moves::REPORT,
+        reproduce_variants: moves::variants,
+        fault_start_s: 1.0,
+        run: moves::run,
     },
 ];
 

@@ -12,6 +12,27 @@
 //! is sampled: [`PositionPd::check_rate`] refuses gains that make the sampled
 //! loop (ZOH double integrator of mass `m` under this PD) unstable at the
 //! configured step.
+//!
+//! # Where the paper is silent: a far setpoint
+//!
+//! Eq. 9 asks a force proportional to the position error, so a setpoint
+//! 10 m away asks for ten times what one 1 m away does, and the vehicle
+//! accelerates until the thrust saturates. PX4 bounds what a far setpoint
+//! asks in its position loop (`PositionControl::_positionControl`: the
+//! velocity setpoint `K_p,pos (p_sp − p)` constrained to the velocity limits,
+//! `ControlMath::constrainXY`). Eq. 9 has no velocity setpoint, but its
+//! error dynamics `m ë + K_d ė + K_p e = 0` approach at the speed
+//! `ė = −K_d⁻¹ K_p e` once the acceleration has died out, so the same bound
+//! is a limit on the error:
+//!
+//! ```text
+//! e ← e · min(1, v_max / ‖K_d⁻¹ K_p e‖)
+//! ```
+//!
+//! ([`PositionPdConfig::max_approach_speed_mps`]; `None`, the paper
+//! presets' value, leaves eq. 9 as printed). The direction of `K_d⁻¹ K_p e`
+//! is kept, and with the error limited the law is eq. 9 about a nearer
+//! point on the way.
 
 use crate::scalar::{lit, Real};
 use core::fmt;
@@ -24,6 +45,12 @@ pub struct PositionPdConfig<T> {
     pub kp: [[T; 3]; 3],
     /// `K_d`, N·s/m, symmetric positive definite.
     pub kd: [[T; 3]; 3],
+    /// The largest approach speed a far setpoint may ask, m/s (module doc:
+    /// the position error is limited to `‖K_d⁻¹ K_p e‖ <= v_max` before
+    /// eq. 9). Positive and finite; `None` (missing from the TOML) leaves
+    /// eq. 9 unlimited, as the paper prints it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_approach_speed_mps: Option<T>,
 }
 
 impl<T: Real> PositionPdConfig<T> {
@@ -33,7 +60,14 @@ impl<T: Real> PositionPdConfig<T> {
         Self {
             kp: [[kp[0], z, z], [z, kp[1], z], [z, z, kp[2]]],
             kd: [[kd[0], z, z], [z, kd[1], z], [z, z, kd[2]]],
+            max_approach_speed_mps: None,
         }
+    }
+
+    /// The same gains with the approach speed limited to `v_max` m/s.
+    pub fn with_approach_limit(mut self, v_max: T) -> Self {
+        self.max_approach_speed_mps = Some(v_max);
+        self
     }
 }
 
@@ -63,6 +97,8 @@ pub enum PdError<T> {
     },
     /// Mass not positive.
     Mass(T),
+    /// The approach-speed limit is not positive and finite.
+    ApproachSpeed(T),
 }
 
 impl<T: fmt::Display> fmt::Display for PdError<T> {
@@ -79,6 +115,9 @@ impl<T: fmt::Display> fmt::Display for PdError<T> {
                 "position gains are unstable at dt = {dt} s (sampled spectral radius {spectral_radius})"
             ),
             PdError::Mass(m) => write!(f, "mass {m} kg must be positive and finite"),
+            PdError::ApproachSpeed(v) => {
+                write!(f, "max_approach_speed_mps {v} must be positive and finite")
+            }
         }
     }
 }
@@ -92,6 +131,8 @@ pub struct PositionPd<T: Real> {
     /// the paper's and every preset's): eq. 9 then multiplies per axis, the
     /// same numbers as the full products, which only add exact zeros.
     diagonal: bool,
+    /// `(K_d⁻¹ K_p, v_max)` of the approach-speed limit, when configured.
+    approach: Option<(Matrix3<T>, T)>,
     mass: T,
     gravity: T,
 }
@@ -127,10 +168,23 @@ impl<T: Real> PositionPd<T> {
         spd_check("kd", &kd)?;
         let off_diagonal_zero =
             |k: &Matrix3<T>| (0..3).all(|i| (0..3).all(|j| i == j || k[(i, j)] == T::zero()));
+        let approach = match config.max_approach_speed_mps {
+            None => None,
+            Some(v) if v.is_finite() && v > T::zero() => {
+                // K_d is positive definite (checked), so invertible.
+                let kd_inv = kd.try_inverse().ok_or(PdError::NotPositiveDefinite {
+                    gain: "kd",
+                    min_eigenvalue: T::zero(),
+                })?;
+                Some((kd_inv * kp, v))
+            }
+            Some(v) => return Err(PdError::ApproachSpeed(v)),
+        };
         Ok(Self {
             kp,
             kd,
             diagonal: off_diagonal_zero(&kp) && off_diagonal_zero(&kd),
+            approach,
             mass,
             gravity,
         })
@@ -215,7 +269,14 @@ impl<T: Real> PositionPd<T> {
         self.gravity
     }
 
-    /// Eq. 9: `Λ = m a_d + m g e3 - K_d (v - v_d) - K_p (p - p_d)`, world, N.
+    /// The approach-speed limit, m/s, if configured.
+    pub fn max_approach_speed_mps(&self) -> Option<T> {
+        self.approach.map(|(_, v)| v)
+    }
+
+    /// Eq. 9: `Λ = m a_d + m g e3 - K_d (v - v_d) - K_p (p - p_d)`, world, N
+    /// (with the position error limited to the approach speed, when
+    /// configured: module doc).
     #[inline(always)]
     pub fn thrust_vector(
         &self,
@@ -225,7 +286,39 @@ impl<T: Real> PositionPd<T> {
         desired_velocity: &Vector3<T>,
         desired_acceleration: &Vector3<T>,
     ) -> Vector3<T> {
-        let e = position - desired_position;
+        self.thrust_vector_limited(
+            position,
+            velocity,
+            desired_position,
+            desired_velocity,
+            desired_acceleration,
+        )
+        .0
+    }
+
+    /// [`Self::thrust_vector`], and whether the approach-speed limit
+    /// shortened the position error (the `approach_speed` bit).
+    #[inline(always)]
+    pub fn thrust_vector_limited(
+        &self,
+        position: &Vector3<T>,
+        velocity: &Vector3<T>,
+        desired_position: &Vector3<T>,
+        desired_velocity: &Vector3<T>,
+        desired_acceleration: &Vector3<T>,
+    ) -> (Vector3<T>, bool) {
+        let mut e = position - desired_position;
+        let mut limited = false;
+        if let Some((m, v_max)) = &self.approach {
+            // ‖K_d⁻¹ K_p e‖ <= v_max, squared to keep the root off the
+            // common path.
+            let s = m * e;
+            let n2 = s.norm_squared();
+            if n2 > *v_max * *v_max {
+                e *= *v_max / n2.sqrt();
+                limited = true;
+            }
+        }
         let e_dot = velocity - desired_velocity;
         let mut lam = if self.diagonal {
             let (kp, kd) = (&self.kp, &self.kd);
@@ -238,7 +331,7 @@ impl<T: Real> PositionPd<T> {
             desired_acceleration * self.mass - self.kd * e_dot - self.kp * e
         };
         lam.z += self.mass * self.gravity;
-        lam
+        (lam, limited)
     }
 }
 
@@ -326,6 +419,46 @@ mod tests {
             PositionPd::new(&c, 0.0, 9.81).err(),
             Some(PdError::Mass(0.0))
         );
+    }
+
+    #[test]
+    fn the_approach_limit_bounds_what_a_far_setpoint_asks() {
+        let cfg = PositionPdConfig::diagonal([30.0, 30.0, 40.0], [20.0, 20.0, 24.0]);
+        let limited = PositionPd::new(&cfg.with_approach_limit(2.0), 3.53, 9.81).unwrap();
+        let free = pd();
+        let z = Vector3::zeros();
+        // Near: the limit does not bind, eq. 9 bit for bit.
+        let p = Vector3::new(0.3, -0.2, 0.1);
+        let (a, hit) = limited.thrust_vector_limited(&p, &z, &z, &z, &z);
+        assert!(!hit);
+        assert_eq!(a, free.thrust_vector(&p, &z, &z, &z, &z));
+        // Far: the error is scaled so that ‖K_d⁻¹ K_p e‖ = v_max, along e's
+        // own K_d⁻¹ K_p direction.
+        let far = Vector3::new(0.0, 30.0, -40.0);
+        let (a, hit) = limited.thrust_vector_limited(&far, &z, &z, &z, &z);
+        assert!(hit);
+        let speed = Vector3::new(a.x / 20.0, a.y / 20.0, (a.z - 3.53 * 9.81) / 24.0);
+        assert!((speed.norm() - 2.0).abs() < 1e-12, "{speed}");
+        // The steady approach: K_d (v − v_d) balances K_p e at v_max.
+        let (b, _) = limited.thrust_vector_limited(&far, &speed, &z, &z, &z);
+        assert!(
+            (b - Vector3::new(0.0, 0.0, 3.53 * 9.81)).norm() < 1e-9,
+            "{b}"
+        );
+        // 10 km away asks the same as 100 m away.
+        let (c, _) = limited.thrust_vector_limited(&(far * 1e3), &z, &z, &z, &z);
+        let (d, _) = limited.thrust_vector_limited(&(far * 10.0), &z, &z, &z, &z);
+        assert!((c - d).norm() < 1e-9);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert_eq!(
+                PositionPd::new(&cfg.with_approach_limit(bad), 3.53, 9.81)
+                    .err()
+                    .map(|e| format!("{e}")),
+                Some(format!(
+                    "max_approach_speed_mps {bad} must be positive and finite"
+                ))
+            );
+        }
     }
 
     #[test]

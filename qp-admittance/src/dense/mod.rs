@@ -6,37 +6,22 @@
 //! # Thrust part
 //!
 //! ```text
-//! min ½ (Λ − a)ᵀ W (Λ − a)   s.t.  Λ_z >= λ_min,  ‖Λ_xy‖ <= tan α Λ_z,  ‖Λ‖ <= λ_max
+//! level 1:  min |Λ_z − a_z|                         s.t.  Λ ∈ C
+//! level 2:  min ½ (Λ − a)ᵀ W (Λ − a)  at that Λ_z   s.t.  Λ ∈ C
+//! C = { Λ_z >= λ_min,  ‖Λ_xy‖ <= tan α Λ_z,  ‖Λ‖ <= λ_max }
 //! ```
 //!
 //! with `W = diag(w_h, w_h, w_z)` (the default `W_Λ = I` is of this form;
 //! [`crate::solver::DenseBackend::new`] refuses any other weight with a
-//! typed error). The feasible set and the objective are both symmetric
-//! under rotations about the z axis, so the minimiser lies in the
-//! half-plane through the z axis and `a`: with `ρ` the coordinate along
-//! `a_xy / ‖a_xy‖` the program is the 2-D projection of `(ρ_a, z_a)`, in
-//! `diag(w_h, w_z)`, onto the convex region bounded by three pieces: the
-//! segment `z = λ_min`, the segment `ρ = tan α z`, and an arc of the circle
-//! `ρ² + z² = λ_max²`. The cones are handled exactly, not as facets.
-//!
-//! The minimiser of a strictly convex function over a convex region is
-//! either the unconstrained minimiser `a` (if feasible), or on the relative
-//! interior of one boundary piece (it is then the minimiser over that
-//! piece's supporting line or disc: a KKT point of the one-constraint
-//! program, which is convex, hence its unique solution), or at a vertex.
-//! [`thrust::ThrustProblem::solve`] therefore evaluates the finite list of
-//! candidates (`a`; its projections onto the line `z = λ_min`, the line
-//! `ρ = tan α z` and the disc; the three pairwise intersections of the
-//! pieces) and returns the feasible one of least objective. The line
-//! projections are closed forms. The disc projection is
-//! `y(μ) = (W + μI)⁻¹ W a` with `μ > 0` the root of
-//! `φ(μ) = 1/‖y(μ)‖ − 1/λ_max`: φ is increasing and concave on `μ >= 0`
-//! (the trust-region secular function of Moré and Sorensen, 1983),
-//! `φ(0) < 0` when `a` is outside the disc and
-//! `φ(μ_hi) >= 0` at `μ_hi = max(w) ‖a‖ / λ_max`, so Newton's method from
-//! `μ = 0` rises monotonically inside the bracket `[0, μ_hi]` and
-//! converges quadratically; the number of steps is capped by
-//! [`Tolerances::root_steps`].
+//! typed error): vertical priority, the program's thrust objective
+//! ([`crate::program`], "Vertical priority"). Level 1's minimiser is
+//! `z = clamp(a_z, λ_min, λ_max)` (every such height holds `Λ_xy = 0`, no
+//! other height is in C); at that height C's slice is the disc of radius
+//! `min(tan α z, √(λ_max² − z²))` (the tilt cone's and the ball's, the
+//! smaller), and level 2's minimiser, in any weight `w_h I` on `Λ_xy`, is
+//! `a_xy` clamped radially into it. [`thrust::ThrustProblem::solve`] is
+//! these two closed forms; the cones are handled exactly, not as facets,
+//! and `w_z` does not enter.
 //!
 //! # Arm part
 //!
