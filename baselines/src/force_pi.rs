@@ -29,7 +29,13 @@
 //! feed-forward, a PI on the force error, and velocity damping.
 //!
 //! Contact detection has hysteresis on `f_c`: it enters above `contact_on_n`
-//! and leaves below `contact_off_n`. Entering initialises `I_f` so that the
+//! and leaves below `contact_off_n`; and it needs the speed along `n` at most
+//! `contact_max_speed_mps` (entering and staying): a surface stops the
+//! vehicle, while the air drag of a fast move reads as a pressing force too
+//! (the accelerometer estimate sees every external force), and a force loop
+//! that took it for contact would press against the air for ever, flying
+//! off along `n` (it did: 13 m off the goal in the `moves` scenario's
+//! lab-plant descents). Entering initialises `I_f` so that the
 //! normal thrust is continuous (bumpless transfer, clamped); leaving clears
 //! it. Anti-windup: `|I_f| <= I_max`, and `I_f` is frozen at a step whose
 //! thrust the decomposition limited (conditional integration).
@@ -106,6 +112,11 @@ pub struct ForcePiConfig<T: Real> {
     pub contact_on_n: T,
     /// Leave contact when `f_c` drops below this, N (`0 <= off < on < F_d`).
     pub contact_off_n: T,
+    /// The largest speed along `n` at which a pressing force counts as
+    /// contact, m/s (> 0): a surface stops the vehicle, air does not
+    /// (module doc, "Contact detection"); defaults when missing.
+    #[serde(default = "default_contact_max_speed")]
+    pub contact_max_speed_mps: T,
     /// Proportional gain on the force error, N/N (`>= 0`).
     pub force_kp: T,
     /// Integral gain on the force error, 1/s (`>= 0`).
@@ -114,6 +125,12 @@ pub struct ForcePiConfig<T: Real> {
     pub force_integral_limit_n: T,
     /// The arm.
     pub manipulator: ManipulatorConfig<T>,
+}
+
+/// [`ForcePiConfig::contact_max_speed_mps`]'s default, 0.5 m/s (configs
+/// written before it existed load with it).
+fn default_contact_max_speed<T: Real>() -> T {
+    lit(0.5)
 }
 
 impl<T: Real> Default for ForcePiConfig<T> {
@@ -136,6 +153,7 @@ impl<T: Real> Default for ForcePiConfig<T> {
             set_force_n: l(3.0),
             contact_on_n: l(1.0),
             contact_off_n: l(0.5),
+            contact_max_speed_mps: default_contact_max_speed(),
             force_kp: l(0.5),
             force_ki: l(2.0),
             force_integral_limit_n: l(5.0),
@@ -208,6 +226,7 @@ impl<T: Real> ForcePi<T> {
         }
         let normal = n / norm;
         positive("set_force_n", c.set_force_n)?;
+        positive("contact_max_speed_mps", c.contact_max_speed_mps)?;
         let (off, on, f) = (c.contact_off_n, c.contact_on_n, c.set_force_n);
         if !(off >= T::zero() && off < on && on < f) {
             return Err(ConfigError::Hysteresis {
@@ -317,7 +336,10 @@ impl<T: Real> Controller<T> for ForcePi<T> {
 
         // Contact detection with hysteresis.
         let was_in_contact = next.in_contact;
-        if !was_in_contact && f_c > c.contact_on_n {
+        // Moving along n faster than a contact allows: no surface is there,
+        // whatever the estimate (drag at speed reads as a pressing force).
+        let free = v_n.abs() > c.contact_max_speed_mps;
+        if !was_in_contact && f_c > c.contact_on_n && !free {
             next.in_contact = true;
             // Bumpless: keep the normal thrust of the previous step.
             let i0 = next.last_thrust_vector.dot(&n) - gravity_n - c.set_force_n - c.force_kp * err
@@ -325,7 +347,7 @@ impl<T: Real> Controller<T> for ForcePi<T> {
             next.integral_n = i0
                 .max(-c.force_integral_limit_n)
                 .min(c.force_integral_limit_n);
-        } else if was_in_contact && f_c < c.contact_off_n {
+        } else if was_in_contact && (f_c < c.contact_off_n || free) {
             next.in_contact = false;
             next.integral_n = T::zero();
         }

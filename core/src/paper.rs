@@ -91,12 +91,20 @@ pub struct PaperConfig<T: Real> {
     pub manipulator: ManipulatorConfig<T>,
 }
 
+/// The approach-speed limit of every preset, m/s
+/// ([`PositionPdConfig::max_approach_speed_mps`]): 2 m/s, an assumption
+/// (the paper's experiments approach at well under 0.5 m/s and never reach
+/// it, so no paper figure moves; PX4's own defaults for comparison:
+/// `MPC_Z_VEL_MAX_UP` 3 m/s, `MPC_Z_VEL_MAX_DN` 1.5 m/s).
+pub const DEFAULT_APPROACH_SPEED_MPS: f64 = 2.0;
+
 impl<T: Real> PaperConfig<T> {
     /// Admittance off (the paper's "stiff" base, `b_s`), compliant arm.
     ///
     /// Gains not given by the paper (assumptions): `K_p = diag(25, 25, 35)`
     /// N/m, `K_d = diag(16, 16, 20)` N·s/m (damping ratio ≈ 0.85 on x, y for
-    /// 3.53 kg), α = 0.1 per 10 ms step, tilt ≤ 0.6 rad, thrust in
+    /// 3.53 kg), the approach speed limited to
+    /// [`DEFAULT_APPROACH_SPEED_MPS`], α = 0.1 per 10 ms step, tilt ≤ 0.6 rad, thrust in
     /// [0.1, 2.2] m g, 100 Hz outer loop (the motion capture's rate), steps
     /// accepted in [2 ms, 40 ms] (PX4's position loop's clamp) inside the
     /// envelope of [`InputLimits::px4_class`].
@@ -115,7 +123,8 @@ impl<T: Real> PaperConfig<T> {
             position_pd: PositionPdConfig::diagonal(
                 [l(25.0), l(25.0), l(35.0)],
                 [l(16.0), l(16.0), l(20.0)],
-            ),
+            )
+            .with_approach_limit(l(DEFAULT_APPROACH_SPEED_MPS)),
             thrust: ThrustLimits {
                 min_thrust_n: l(0.1) * m * g,
                 max_thrust_n: l(2.2) * m * g,

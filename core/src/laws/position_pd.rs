@@ -23,16 +23,17 @@
 //! `ControlMath::constrainXY`). Eq. 9 has no velocity setpoint, but its
 //! error dynamics `m ë + K_d ė + K_p e = 0` approach at the speed
 //! `ė = −K_d⁻¹ K_p e` once the acceleration has died out, so the same bound
-//! is a limit on the error:
+//! is a limit on the error. As PX4 limits the horizontal speed by its norm
+//! and the vertical apart, with `s = K_d⁻¹ K_p e`:
 //!
 //! ```text
-//! e ← e · min(1, v_max / ‖K_d⁻¹ K_p e‖)
+//! s_xy ← s_xy · min(1, v_max / ‖s_xy‖),   s_z ← clamp(s_z, −v_max, v_max),   e ← (K_d⁻¹ K_p)⁻¹ s
 //! ```
 //!
-//! ([`PositionPdConfig::max_approach_speed_mps`]; `None`, the paper
-//! presets' value, leaves eq. 9 as printed). The direction of `K_d⁻¹ K_p e`
-//! is kept, and with the error limited the law is eq. 9 about a nearer
-//! point on the way.
+//! ([`PositionPdConfig::max_approach_speed_mps`]; `None` leaves eq. 9 as
+//! printed). The horizontal direction is kept, the vertical limit does not
+//! touch the horizontal error (diagonal gains), and with the error limited
+//! the law is eq. 9 about a nearer point on the way.
 
 use crate::scalar::{lit, Real};
 use core::fmt;
@@ -131,8 +132,9 @@ pub struct PositionPd<T: Real> {
     /// the paper's and every preset's): eq. 9 then multiplies per axis, the
     /// same numbers as the full products, which only add exact zeros.
     diagonal: bool,
-    /// `(K_d⁻¹ K_p, v_max)` of the approach-speed limit, when configured.
-    approach: Option<(Matrix3<T>, T)>,
+    /// `(K_d⁻¹ K_p, its inverse, v_max)` of the approach-speed limit, when
+    /// configured.
+    approach: Option<(Matrix3<T>, Matrix3<T>, T)>,
     mass: T,
     gravity: T,
 }
@@ -172,11 +174,13 @@ impl<T: Real> PositionPd<T> {
             None => None,
             Some(v) if v.is_finite() && v > T::zero() => {
                 // K_d is positive definite (checked), so invertible.
-                let kd_inv = kd.try_inverse().ok_or(PdError::NotPositiveDefinite {
-                    gain: "kd",
+                let singular = |gain| PdError::NotPositiveDefinite {
+                    gain,
                     min_eigenvalue: T::zero(),
-                })?;
-                Some((kd_inv * kp, v))
+                };
+                let kd_inv = kd.try_inverse().ok_or(singular("kd"))?;
+                let kp_inv = kp.try_inverse().ok_or(singular("kp"))?;
+                Some((kd_inv * kp, kp_inv * kd, v))
             }
             Some(v) => return Err(PdError::ApproachSpeed(v)),
         };
@@ -271,7 +275,7 @@ impl<T: Real> PositionPd<T> {
 
     /// The approach-speed limit, m/s, if configured.
     pub fn max_approach_speed_mps(&self) -> Option<T> {
-        self.approach.map(|(_, v)| v)
+        self.approach.map(|(_, _, v)| v)
     }
 
     /// Eq. 9: `Λ = m a_d + m g e3 - K_d (v - v_d) - K_p (p - p_d)`, world, N
@@ -309,14 +313,36 @@ impl<T: Real> PositionPd<T> {
     ) -> (Vector3<T>, bool) {
         let mut e = position - desired_position;
         let mut limited = false;
-        if let Some((m, v_max)) = &self.approach {
-            // ‖K_d⁻¹ K_p e‖ <= v_max, squared to keep the root off the
-            // common path.
-            let s = m * e;
-            let n2 = s.norm_squared();
-            if n2 > *v_max * *v_max {
-                e *= *v_max / n2.sqrt();
+        if let Some((m, m_inv, v_max)) = &self.approach {
+            let v_max = *v_max;
+            let mut s = if self.diagonal {
+                Vector3::new(m[(0, 0)] * e.x, m[(1, 1)] * e.y, m[(2, 2)] * e.z)
+            } else {
+                m * e
+            };
+            // ‖s_xy‖ <= v_max (squared: the root off the common path) and
+            // |s_z| <= v_max.
+            let h2 = s.x * s.x + s.y * s.y;
+            if h2 > v_max * v_max {
+                let k = v_max / h2.sqrt();
+                s.x *= k;
+                s.y *= k;
                 limited = true;
+            }
+            if s.z.abs() > v_max {
+                s.z = v_max.copysign(s.z);
+                limited = true;
+            }
+            if limited {
+                e = if self.diagonal {
+                    Vector3::new(
+                        m_inv[(0, 0)] * s.x,
+                        m_inv[(1, 1)] * s.y,
+                        m_inv[(2, 2)] * s.z,
+                    )
+                } else {
+                    m_inv * s
+                };
             }
         }
         let e_dot = velocity - desired_velocity;
@@ -432,13 +458,19 @@ mod tests {
         let (a, hit) = limited.thrust_vector_limited(&p, &z, &z, &z, &z);
         assert!(!hit);
         assert_eq!(a, free.thrust_vector(&p, &z, &z, &z, &z));
-        // Far: the error is scaled so that ‖K_d⁻¹ K_p e‖ = v_max, along e's
-        // own K_d⁻¹ K_p direction.
-        let far = Vector3::new(0.0, 30.0, -40.0);
+        // Far: the error is limited so that the approach is at v_max
+        // horizontally (its direction kept) and vertically.
+        let far = Vector3::new(30.0, 40.0, -40.0);
         let (a, hit) = limited.thrust_vector_limited(&far, &z, &z, &z, &z);
         assert!(hit);
         let speed = Vector3::new(a.x / 20.0, a.y / 20.0, (a.z - 3.53 * 9.81) / 24.0);
-        assert!((speed.norm() - 2.0).abs() < 1e-12, "{speed}");
+        assert!((speed.xy().norm() - 2.0).abs() < 1e-12, "{speed}");
+        assert!((speed.xy().normalize() + Vector3::new(0.6, 0.8, 0.0).xy()).norm() < 1e-12);
+        assert!((speed.z - 2.0).abs() < 1e-12, "{speed}");
+        // The vertical limit leaves the horizontal error alone.
+        let (b_up, _) =
+            limited.thrust_vector_limited(&(far + Vector3::new(0.0, 0.0, 500.0)), &z, &z, &z, &z);
+        assert_eq!(b_up.xy(), a.xy());
         // The steady approach: K_d (v − v_d) balances K_p e at v_max.
         let (b, _) = limited.thrust_vector_limited(&far, &speed, &z, &z, &z);
         assert!(
