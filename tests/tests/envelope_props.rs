@@ -68,9 +68,11 @@ fn the_issues_frame_never_pushes_up() {
     // px4-cascade limits its descent rate (PX4's MPC_Z_VEL_MAX_DN, 1 m/s),
     // which is its own position-error limit: with it off (1 km/s) it gives
     // the minimum too; with it on, the thrust of a 1 m/s descent.
-    let mut cfg = apm_baselines::px4_cascade::Px4CascadeConfig::<f64>::default();
-    cfg.max_velocity_down_mps = 1e3;
-    cfg.max_velocity_horizontal_mps = 1e3;
+    let cfg = apm_baselines::px4_cascade::Px4CascadeConfig::<f64> {
+        max_velocity_down_mps: 1e3,
+        max_velocity_horizontal_mps: 1e3,
+        ..Default::default()
+    };
     let mut px4 = apm_baselines::px4_cascade::Px4Cascade::new(cfg).unwrap();
     use apm_core::Controller;
     let cmd = px4.step(&m, &sp, 0.01).unwrap();
@@ -114,8 +116,8 @@ fn the_vertical_thrust_is_monotone_in_the_vertical_error() {
         prop::array::uniform3(-100.0f64..100.0),
         prop::array::uniform3(-20.0f64..20.0),
         0.0f64..0.5,
-        -3.14f64..3.14,
-        -3.14f64..3.14,
+        -core::f64::consts::PI..core::f64::consts::PI,
+        -core::f64::consts::PI..core::f64::consts::PI,
         prop::array::uniform3(-1.0e4f64..1.0e4),
         prop::array::uniform3(-50.0f64..50.0),
         prop::array::uniform3(-50.0f64..50.0),
