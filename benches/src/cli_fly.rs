@@ -8,6 +8,17 @@
 //! normalised thrust sent. Events (stream started or stopped and why,
 //! skipped telemetry, refused frames) go to stderr, with a summary of the
 //! counters at the end.
+//!
+//! **Refused input.** A controller refuses a step whose measurements lie
+//! outside its envelope (a diverged estimate, a sensor past its full
+//! scale). One refused step holds nothing (PX4 keeps the last setpoint);
+//! `--failsafe-after N` of them in a row (default: 0.2 s of steps) hand the
+//! vehicle over for good: `apm fly` stops streaming, commands the
+//! autopilot's land mode (MAV_CMD_NAV_LAND, repeated until acknowledged),
+//! logs why, and waits until the vehicle reports it has landed (landed
+//! state ON_GROUND, or disarmed) or the link is gone (no heartbeat for 3 s),
+//! then exits with status 3; after `--land-timeout` seconds it gives up
+//! waiting, status 3 too.
 
 use crate::cli_control::{command_json, ControllerArgs};
 use crate::lateness::Lateness;
@@ -66,7 +77,19 @@ pub struct FlyArgs {
     /// `quadratic`, `limit` = "clamp" | "reject").
     #[arg(long)]
     pub thrust_curve: Option<PathBuf>,
+    /// Refused steps in a row after which control is handed to the
+    /// autopilot's land mode (default: 0.2 s worth at --rate).
+    #[arg(long)]
+    pub failsafe_after: Option<u32>,
+    /// Seconds to wait, after the hand-over, for the vehicle to report it
+    /// has landed.
+    #[arg(long, default_value_t = 60.0)]
+    pub land_timeout: f64,
 }
+
+/// Seconds without an autopilot heartbeat after which the link counts as
+/// gone (after a hand-over).
+pub const LINK_GONE_S: f64 = 3.0;
 
 /// Why `apm fly` or `apm vehicle` stopped.
 #[derive(Debug, thiserror::Error)]
@@ -83,17 +106,70 @@ pub enum FlyError {
     /// I/O on stdout, the link or a log (exit status 1).
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    /// Control was handed over to the autopilot's failsafe, and how it
+    /// ended (exit status 3: the vehicle or the link failed).
+    #[error("{0}")]
+    Failsafe(String),
 }
 
 impl FlyError {
-    /// The exit status: 1 for I/O, 2 for bad input.
+    /// The exit status: 1 for I/O, 2 for bad input, 3 after a hand-over to
+    /// the autopilot's failsafe.
     pub fn exit_code(&self) -> u8 {
         match self {
             FlyError::Io(_) | FlyError::Offboard(OffboardError::Io(_)) => 1,
             FlyError::Control(crate::cli_control::CliError::Io(_)) => 1,
+            FlyError::Failsafe(_) => 3,
             _ => 2,
         }
     }
+}
+
+/// The attitude loop `apm fly`'s setpoints go to, Hz: PX4's
+/// `mc_att_control` on a Pixhawk 4 runs on each attitude estimate, 250 Hz.
+pub const AUTOPILOT_ATTITUDE_RATE_HZ: f64 = 250.0;
+
+/// `apm fly`'s flight-envelope checks at start (the flight-envelope issue,
+/// §3), each refused with its numbers:
+///
+/// - `--rate` at most the autopilot's attitude loop
+///   ([`AUTOPILOT_ATTITUDE_RATE_HZ`]): a faster outer loop changes the
+///   setpoint before it has been flown;
+/// - the thrust curve's hover force within 10 % of the controller's own
+///   hover thrust `m g`: a curve for another vehicle maps the controller's
+///   hover to the wrong throttle (a 1 kg configuration flown through the
+///   3.53 kg curve asks 14 % throttle to hover);
+/// - the curve's full-throttle force at least 1.1 `m g`: the hover margin
+///   of `apm_core::envelope`, on what the autopilot can actually produce.
+pub fn check_flight_envelope(
+    rate_hz: f64,
+    curve: &ThrustCurve,
+    controller: &dyn apm_core::Controller<f64>,
+) -> Result<(), FlyError> {
+    if rate_hz > AUTOPILOT_ATTITUDE_RATE_HZ {
+        return Err(FlyError::Args(format!(
+            "--rate {rate_hz} Hz is faster than the autopilot's attitude loop \
+             ({AUTOPILOT_ATTITUDE_RATE_HZ} Hz): its setpoints would change before they are flown"
+        )));
+    }
+    let hover = controller.hover_thrust_n();
+    if !((curve.hover_force_n - hover).abs() <= 0.1 * hover) {
+        return Err(FlyError::Args(format!(
+            "thrust curve: hover_force_n = {} N is not the controller's hover thrust m g = {hover:.4} N \
+             (within 10 %): the curve is for another vehicle (set hover_force_n = {hover:.4}, or \
+             configure the controller's mass_kg)",
+            curve.hover_force_n
+        )));
+    }
+    let full = curve.max_thrust_n();
+    if !(full >= 1.1 * hover) {
+        return Err(FlyError::Args(format!(
+            "thrust curve: full throttle gives {full:.4} N, below 1.1 m g = {:.4} N: \
+             the vehicle could not climb from hover",
+            1.1 * hover
+        )));
+    }
+    Ok(())
 }
 
 /// Reads a thrust curve from TOML, or the default; validated.
@@ -220,6 +296,17 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
             return Err(FlyError::Args(format!("--duration {d} is not positive")));
         }
     }
+    if !(args.land_timeout.is_finite() && args.land_timeout > 0.0) {
+        return Err(FlyError::Args(format!(
+            "--land-timeout {} is not positive",
+            args.land_timeout
+        )));
+    }
+    let failsafe_after = match args.failsafe_after {
+        Some(0) => return Err(FlyError::Args("--failsafe-after must be at least 1".into())),
+        Some(n) => n,
+        None => (0.2 * args.rate).ceil() as u32,
+    };
     let track = match &args.setpoint {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -250,6 +337,7 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         .build(&options)
         .map_err(crate::cli_control::CliError::from)?
         .controller;
+    check_flight_envelope(args.rate, &thrust, controller.as_ref())?;
     let config = OffboardConfig {
         thrust,
         offboard_mode: args.offboard_mode,
@@ -277,6 +365,9 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
     let mut streaming_since: Option<Instant> = None;
     let mut last_step: Option<Instant> = None;
     let (mut refused_steps, mut late_ticks) = (0u64, 0u64);
+    let mut refused_in_a_row = 0u32;
+    let mut handed_over_at: Option<Instant> = None;
+    let mut was_armed = false;
     let mut servo_torques: Option<[f64; 3]> = None;
     let mut lateness = Lateness::default();
     let mut arm_message: Option<String> = None;
@@ -304,6 +395,57 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         }
         let now = Instant::now();
         lateness.record(now.saturating_duration_since(next));
+        was_armed |= link.tracker().armed() == Some(true);
+        if let Some(t0) = handed_over_at {
+            // Handed over: no more steps; wait for the landing or the end of
+            // the link.
+            let tracker = link.tracker();
+            let landed = tracker.landed_state()
+                == Some(
+                    apm_adapters::mavlink::messages::MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                );
+            let disarmed = was_armed && tracker.armed() == Some(false);
+            let gone = tracker.heartbeat_age_s(now).is_none_or(|a| a > LINK_GONE_S);
+            let waited = (now - t0).as_secs_f64();
+            let why = link.handed_over().unwrap_or("").to_string();
+            let outcome = if landed {
+                Some(format!(
+                    "the vehicle landed {waited:.1} s after the hand-over"
+                ))
+            } else if disarmed {
+                Some(format!(
+                    "the vehicle disarmed {waited:.1} s after the hand-over"
+                ))
+            } else if gone {
+                Some(format!(
+                    "the link is gone (no heartbeat for {LINK_GONE_S} s)"
+                ))
+            } else if waited >= args.land_timeout {
+                Some(format!(
+                    "no landing reported within --land-timeout {} s",
+                    args.land_timeout
+                ))
+            } else {
+                None
+            };
+            if let Some(outcome) = outcome {
+                eprintln!(
+                    "apm fly: {:8.3} s: {outcome}",
+                    start.elapsed().as_secs_f64()
+                );
+                out.flush()?;
+                link.flush()?;
+                return Err(FlyError::Failsafe(format!(
+                    "control handed to the autopilot's land mode ({why}); {outcome}{}",
+                    if link.land_accepted() {
+                        ""
+                    } else {
+                        "; the land command was never acknowledged"
+                    }
+                )));
+            }
+            continue;
+        }
         if end.is_some_and(|e| now >= e) {
             break;
         }
@@ -330,13 +472,27 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
             (now - t).as_secs_f64().clamp(min_dt, max_dt)
         });
         let command = match controller.step(&m, &setpoint, dt) {
-            Ok(c) => c,
+            Ok(c) => {
+                refused_in_a_row = 0;
+                c
+            }
             Err(e) => {
                 refused_steps += 1;
+                refused_in_a_row += 1;
                 eprintln!(
                     "apm fly: {:8.3} s: controller refused the step: {e}",
                     start.elapsed().as_secs_f64()
                 );
+                if refused_in_a_row >= failsafe_after {
+                    let why = format!("{refused_in_a_row} steps in a row refused, the last: {e}");
+                    eprintln!(
+                        "apm fly: {:8.3} s: handing over to the autopilot: {why}; \
+                         setpoints stopped, commanding LAND",
+                        start.elapsed().as_secs_f64()
+                    );
+                    link.hand_over_to_land(&why)?;
+                    handed_over_at = Some(Instant::now());
+                }
                 continue;
             }
         };
@@ -439,6 +595,54 @@ mod tests {
         let e = SetpointTrack::parse("{\"t\": 0, \"p\": [0, 0]}").unwrap_err();
         assert!(e.starts_with("line 1:"), "{e}");
         assert_eq!(SetpointTrack::parse("\n").unwrap_err(), "no setpoints");
+    }
+
+    #[test]
+    fn the_flight_envelope_is_checked_at_start_with_its_numbers() {
+        let entry = crate::registry::find("paper-compliant").unwrap();
+        let c = entry
+            .build(&crate::registry::BuildOptions::default())
+            .unwrap()
+            .controller;
+        let curve = ThrustCurve::default();
+        check_flight_envelope(100.0, &curve, c.as_ref()).unwrap();
+        check_flight_envelope(250.0, &curve, c.as_ref()).unwrap();
+        let e = check_flight_envelope(300.0, &curve, c.as_ref())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--rate 300 Hz") && e.contains("250 Hz"), "{e}");
+        // A curve for a 1 kg vehicle under the 3.53 kg controller.
+        let light = ThrustCurve {
+            hover_force_n: 9.81,
+            ..curve
+        };
+        let e = check_flight_envelope(100.0, &light, c.as_ref())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("hover_force_n = 9.81 N") && e.contains("34.6293 N"),
+            "{e}"
+        );
+        // Hover at 95 % throttle: full throttle 36.45 N < 1.1 m g = 38.09 N.
+        let weak = ThrustCurve {
+            hover_thrust: 0.95,
+            ..curve
+        };
+        let e = check_flight_envelope(100.0, &weak, c.as_ref())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("full throttle gives 36.45") && e.contains("38.0922"),
+            "{e}"
+        );
+        // apm vehicle: the paper plant with its own curve passes; another
+        // vehicle's curve does not.
+        let plant = crate::vehicle::vehicle_plant("hover", 1).unwrap();
+        crate::vehicle::check_vehicle_envelope(&plant, &curve).unwrap();
+        let e = crate::vehicle::check_vehicle_envelope(&plant, &light)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("hover_force_n = 9.81 N"), "{e}");
     }
 
     #[test]

@@ -26,6 +26,7 @@ pub mod cli_fly;
 pub mod cli_kinematics;
 pub mod cli_scenario;
 pub mod compliance;
+pub mod envelope;
 pub mod faults;
 pub mod fidelity;
 pub mod lateness;

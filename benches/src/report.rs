@@ -518,6 +518,36 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
             options.threads,
         )?);
     }
+    // The flight-envelope matrix: this run's `moves` jobs for its own
+    // plant, the other plant run here.
+    let mut envelope_wall_s = 0.0;
+    if options.only.is_empty() || options.only.iter().any(|n| n == scenarios::moves::NAME) {
+        let mine: Vec<crate::envelope::MoveRow> = jobs
+            .iter()
+            .zip(&results)
+            .filter(|(j, _)| j.scenario.name == scenarios::moves::NAME)
+            .filter_map(|(j, d)| match (&d.outcome, j.options.motion) {
+                (Ok(o), Some(m)) => Some(crate::envelope::MoveRow::from_outcome(m, o)),
+                _ => None,
+            })
+            .collect();
+        let other_realism = match options.realism {
+            apm_core::plant::Realism::Lab => apm_core::plant::Realism::Ideal,
+            apm_core::plant::Realism::Ideal => apm_core::plant::Realism::Lab,
+        };
+        eprintln!(
+            "apm: flight envelope ({} plant) ...",
+            other_realism.as_str()
+        );
+        let t0 = Instant::now();
+        let other = crate::envelope::run_all(options.seed, options.threads, other_realism);
+        envelope_wall_s = t0.elapsed().as_secs_f64();
+        let (lab, ideal) = match options.realism {
+            apm_core::plant::Realism::Lab => (mine, other),
+            apm_core::plant::Realism::Ideal => (other, mine),
+        };
+        text.push_str(&crate::envelope::render_section(&lab, &ideal));
+    }
     // No time in report.md (it is byte-identical): the fault table's goes
     // to TIMINGS_FILE.
     text.push_str(&render_faults(&fault_rows, None));
@@ -534,6 +564,10 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         timings,
         "\nThe fault table (`apm faults`, {} runs): {fault_wall_s:.1} s (wall clock).",
         fault_rows.len()
+    );
+    let _ = writeln!(
+        timings,
+        "\nThe flight envelope's runs on the other plant: {envelope_wall_s:.1} s (wall clock)."
     );
     std::fs::write(&path, timings).map_err(io_err(&path))?;
     Ok(Summary {

@@ -27,6 +27,21 @@
 //!   changed (besides the 1 Hz ones), so a client sees the new state
 //!   without waiting up to a second for it.
 //!
+//! - MAV_CMD_NAV_LAND switches it to a land mode, as PX4's AUTO.LAND: it
+//!   stops following setpoints, holds the horizontal position where the
+//!   command found it and descends at 0.7 m/s (PX4's `MPC_LAND_SPEED`) on
+//!   its own true state (an autopilot lands on its own estimator, which the
+//!   `--estimate-fault` below leaves alone); 5 cm above the touchdown
+//!   height (the landing gear, the crash model's 0.15 m hull) it is on the
+//!   ground: it disarms and the plant stops. EXTENDED_SYS_STATE reports
+//!   IN_AIR, LANDING and ON_GROUND (1 Hz and on each change), the heartbeat
+//!   the AUTO.LAND mode and the disarm.
+//! - `--estimate-fault velocity-glitch|position-jump --estimate-fault-at S`:
+//!   from S on, the state estimate sent to the companion is broken as a
+//!   diverged EKF's: the velocity 80 m/s off in x, or the position 20 km
+//!   off, both outside every controller's input envelope
+//!   (`apm_core::safety`), so `apm fly`'s controller refuses every step.
+//!
 //! The plant steps at its inner rate (1 kHz) against the wall clock. One
 //! JSON line per telemetry tick goes to stdout: plant time `t`, true
 //! position `p`, velocity `v`, roll-pitch-yaw `rpy`, the inner loop's
@@ -40,10 +55,14 @@ use apm_adapters::arm::EmulatedArmState;
 use apm_adapters::dynamixel::spawn_emulated_bus;
 use apm_adapters::mavlink::codec::{encode, Frame, FrameError};
 use apm_adapters::mavlink::link::{Endpoint, Link};
+use apm_adapters::mavlink::messages::MavLandedState;
 use apm_adapters::mavlink::messages::{MavCmd, MavMessage, MavResult};
 use apm_adapters::mavlink::offboard::PX4_MAIN_MODE_OFFBOARD;
 use apm_adapters::mavlink::setpoint::decode_attitude_target;
-use apm_adapters::mavlink::vehicle::{command_ack, heartbeat, telemetry};
+use apm_adapters::mavlink::thrust::ThrustCurve;
+use apm_adapters::mavlink::vehicle::{
+    command_ack, extended_sys_state, heartbeat, heartbeat_landing, telemetry,
+};
 use apm_adapters::mavlink::MavHeader;
 use apm_core::kinematics::ArmPose;
 use apm_core::plant::attitude::quaternion_from_rpy;
@@ -90,6 +109,134 @@ pub struct VehicleArgs {
     /// Seed of the plant's noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Break the state estimate sent to the companion (module doc):
+    /// velocity-glitch | position-jump.
+    #[arg(long, value_parser = EstimateFault::parse)]
+    pub estimate_fault: Option<EstimateFault>,
+    /// When the estimate fault starts, s of plant time.
+    #[arg(long, default_value_t = 5.0)]
+    pub estimate_fault_at: f64,
+}
+
+/// A fault of the state estimate the vehicle reports (module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EstimateFault {
+    /// The velocity 80 m/s off along x.
+    VelocityGlitch,
+    /// The position 20 km off along x.
+    PositionJump,
+}
+
+impl EstimateFault {
+    /// `--estimate-fault`'s parser.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "velocity-glitch" => Ok(EstimateFault::VelocityGlitch),
+            "position-jump" => Ok(EstimateFault::PositionJump),
+            other => Err(format!(
+                "unknown estimate fault '{other}' (known: velocity-glitch, position-jump)"
+            )),
+        }
+    }
+
+    /// Breaks `m` as this fault does.
+    pub fn apply(self, m: &mut apm_core::controller::Measurements<f64>) {
+        match self {
+            EstimateFault::VelocityGlitch => m.state.velocity_world.x += 80.0,
+            EstimateFault::PositionJump => m.state.position_world.x += 2.0e4,
+        }
+    }
+}
+
+/// `apm vehicle`'s flight-envelope checks at start (the flight-envelope
+/// issue, §3): the plant's rotors hold hover with 10 % each side (its
+/// total thrust from idle to full speed), and the thrust curve the
+/// setpoints are read through maps hover to the plant's own weight
+/// (within 10 %) and reaches 1.1 m g at full throttle.
+pub fn check_vehicle_envelope(plant: &Plant<f64>, curve: &ThrustCurve) -> Result<(), FlyError> {
+    let c = plant.config();
+    let hover = c.body.mass() * c.body.gravity();
+    let q = &c.rotors;
+    let per_rotor = |w: f64| q.thrust_coefficient * w * w;
+    let (lo, hi) = (
+        4.0 * per_rotor(q.rotor_speed_min),
+        4.0 * per_rotor(q.rotor_speed_max),
+    );
+    if !(lo <= 0.9 * hover && hi >= 1.1 * hover) {
+        return Err(FlyError::Args(format!(
+            "the vehicle's rotors give {lo:.4}..{hi:.4} N in all: hover m g = {hover:.4} N needs \
+             10 % each side"
+        )));
+    }
+    if !((curve.hover_force_n - hover).abs() <= 0.1 * hover) {
+        return Err(FlyError::Args(format!(
+            "thrust curve: hover_force_n = {} N is not the vehicle's weight m g = {hover:.4} N \
+             (within 10 %)",
+            curve.hover_force_n
+        )));
+    }
+    if !(curve.max_thrust_n() >= 1.1 * hover) {
+        return Err(FlyError::Args(format!(
+            "thrust curve: full throttle gives {:.4} N, below 1.1 m g = {:.4} N",
+            curve.max_thrust_n(),
+            1.1 * hover
+        )));
+    }
+    Ok(())
+}
+
+/// PX4's `MPC_LAND_SPEED` default, m/s.
+pub const LAND_SPEED_MPS: f64 = 0.7;
+/// Height above the touchdown height at which the land mode counts the
+/// vehicle on the ground, m.
+pub const TOUCHDOWN_MARGIN_M: f64 = 0.05;
+
+/// What the emulated autopilot is doing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Mode {
+    /// Setpoints, or the level hold when they stop.
+    Offboard,
+    /// AUTO.LAND: hold `xy`, descend.
+    Land { xy: [f64; 2], yaw: f64 },
+    /// On the ground, disarmed; the plant stopped.
+    Landed,
+}
+
+/// The land mode's command: hold `xy` (P on position 1 /s, limited to
+/// 1 m/s, P on velocity 2 /s), descend at [`LAND_SPEED_MPS`] (P on the
+/// vertical velocity 3 /s), through the one thrust saturation of the
+/// workspace (tilt at most 0.35 rad).
+fn land_command(
+    plant: &Plant<f64>,
+    xy: [f64; 2],
+    yaw: f64,
+    arm: &InnerCommand<f64>,
+) -> InnerCommand<f64> {
+    let body = plant.config().body;
+    let (m, g) = (body.mass(), body.gravity());
+    let s = plant.state();
+    let (p, v) = (s.position_world, s.velocity_world);
+    let mut v_sp = Vector3::new(xy[0] - p.x, xy[1] - p.y, 0.0);
+    let n = v_sp.norm();
+    if n > 1.0 {
+        v_sp /= n;
+    }
+    let mut a = (v_sp - Vector3::new(v.x, v.y, 0.0)) * 2.0;
+    a.z = (-LAND_SPEED_MPS - v.z) * 3.0;
+    let limits = apm_core::laws::decomposition::ThrustLimits {
+        min_thrust_n: 0.1 * m * g,
+        max_thrust_n: 2.0 * m * g,
+        max_tilt_rad: 0.35,
+    };
+    let lam = (a + Vector3::new(0.0, 0.0, g)) * m;
+    match apm_core::laws::decomposition::decompose(&lam, yaw, &limits) {
+        Some(d) => InnerCommand {
+            thrust_n: d.thrust_n,
+            attitude: quaternion_from_rpy(&d.attitude_rpy),
+            ..*arm
+        },
+        None => hold(plant, arm),
+    }
 }
 
 /// The scenarios `apm vehicle` serves.
@@ -159,8 +306,15 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
             return Err(FlyError::Args(format!("--duration {d} is not positive")));
         }
     }
+    if !(args.estimate_fault_at.is_finite() && args.estimate_fault_at >= 0.0) {
+        return Err(FlyError::Args(format!(
+            "--estimate-fault-at {} must be finite and >= 0",
+            args.estimate_fault_at
+        )));
+    }
     let curve = load_thrust_curve(args.thrust_curve.as_deref())?;
     let mut plant = vehicle_plant(&args.scenario, args.seed)?;
+    check_vehicle_envelope(&plant, &curve)?;
     let endpoint: Endpoint = args
         .mavlink
         .parse()
@@ -208,6 +362,19 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
         link.send(&bytes).map(|_| ())
     };
     let (mut armed, mut offboard) = (true, false);
+    let mut mode = Mode::Offboard;
+    let touchdown_z = plant.config().crash.ground_z_m.unwrap_or(0.0)
+        + plant.config().crash.hull_radius_m
+        + TOUCHDOWN_MARGIN_M;
+    let heartbeat_now = |armed: bool, offboard: bool, mode: Mode| match mode {
+        Mode::Offboard => heartbeat(armed, offboard),
+        Mode::Land { .. } | Mode::Landed => heartbeat_landing(armed),
+    };
+    let landed_state = |mode: Mode| match mode {
+        Mode::Offboard => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+        Mode::Land { .. } => MavLandedState::MAV_LANDED_STATE_LANDING,
+        Mode::Landed => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+    };
     let mut last_setpoint: Option<Instant> = None;
     let mut following = false;
     let mut heard = false;
@@ -229,9 +396,11 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
         for f in &frames {
             if !heard {
                 heard = true;
-                send(&mut link, &heartbeat(armed, offboard))?;
+                send(&mut link, &heartbeat_now(armed, offboard, mode))?;
             }
             match &f.message {
+                // The land mode follows no setpoint (PX4's AUTO.LAND).
+                MavMessage::SET_ATTITUDE_TARGET(_) if mode != Mode::Offboard => {}
                 MavMessage::SET_ATTITUDE_TARGET(m) => match decode_attitude_target(m, &curve) {
                     Ok(t) => {
                         command.thrust_n = t.thrust_n;
@@ -248,8 +417,27 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                     }
                 },
                 MavMessage::COMMAND_LONG(c) => {
-                    let before = (armed, offboard);
+                    let before = (armed, offboard, mode);
                     let result = match c.command {
+                        MavCmd::MAV_CMD_NAV_LAND if mode == Mode::Offboard && armed => {
+                            let s = plant.state();
+                            mode = Mode::Land {
+                                xy: [s.position_world.x, s.position_world.y],
+                                yaw: yaw_of(&s.attitude),
+                            };
+                            offboard = false;
+                            eprintln!(
+                                "apm vehicle: {:8.3} s: land mode: descending at {LAND_SPEED_MPS} m/s from {:.2} m",
+                                plant.time_s(),
+                                s.position_world.z
+                            );
+                            MavResult::MAV_RESULT_ACCEPTED
+                        }
+                        // Landing or landed already: accepted again, nothing changes.
+                        MavCmd::MAV_CMD_NAV_LAND if mode != Mode::Offboard => {
+                            MavResult::MAV_RESULT_ACCEPTED
+                        }
+                        MavCmd::MAV_CMD_NAV_LAND => MavResult::MAV_RESULT_DENIED,
                         MavCmd::MAV_CMD_DO_SET_MODE => {
                             offboard = c.param2 as u8 == PX4_MAIN_MODE_OFFBOARD;
                             MavResult::MAV_RESULT_ACCEPTED
@@ -262,8 +450,9 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                     };
                     eprintln!("apm vehicle: command {:?}: {result:?}", c.command);
                     send(&mut link, &command_ack(c.command, result))?;
-                    if (armed, offboard) != before {
-                        send(&mut link, &heartbeat(armed, offboard))?;
+                    if (armed, offboard, mode) != before {
+                        send(&mut link, &heartbeat_now(armed, offboard, mode))?;
+                        send(&mut link, &extended_sys_state(landed_state(mode)))?;
                     }
                 }
                 _ => {}
@@ -286,7 +475,20 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                 return Ok(());
             }
             let lost = last_setpoint.is_none_or(|t| (now - t).as_secs_f64() > args.offboard_loss);
-            if lost {
+            if let Mode::Land { xy, yaw } = mode {
+                if plant.state().position_world.z <= touchdown_z {
+                    mode = Mode::Landed;
+                    armed = false;
+                    eprintln!(
+                        "apm vehicle: {:8.3} s: on the ground; disarmed",
+                        plant.time_s()
+                    );
+                    send(&mut link, &heartbeat_now(armed, offboard, mode))?;
+                    send(&mut link, &extended_sys_state(landed_state(mode)))?;
+                } else {
+                    command = land_command(&plant, xy, yaw, &arm);
+                }
+            } else if lost && mode == Mode::Offboard {
                 if following {
                     following = false;
                     eprintln!(
@@ -299,7 +501,11 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
             }
             command.servo_angles_rad = arm.servo_angles_rad;
             command.torque_caps_nm = arm.torque_caps_nm;
-            plant.step(&command);
+            // On the ground the plant stops (the motors are off); time and
+            // telemetry go on.
+            if mode != Mode::Landed {
+                plant.step(&command);
+            }
             step += 1;
             if step % per_tick == 0 {
                 if args.servos.is_some() {
@@ -311,13 +517,19 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                     st.present_torques_nm = plant.servo_motor_torques_nm();
                     st.present_angles_rad = plant.servo_angles_rad();
                 }
-                let m = plant.measurements();
+                let mut m = plant.measurements();
+                if let Some(fault) = args.estimate_fault {
+                    if plant.time_s() >= args.estimate_fault_at {
+                        fault.apply(&mut m);
+                    }
+                }
                 let time_us = (step as f64 * dt * 1e6).round() as u64;
                 for msg in telemetry(time_us, &m) {
                     send(&mut link, &msg)?;
                 }
                 if step % 1000 == 0 {
-                    send(&mut link, &heartbeat(armed, offboard))?;
+                    send(&mut link, &heartbeat_now(armed, offboard, mode))?;
+                    send(&mut link, &extended_sys_state(landed_state(mode)))?;
                 }
                 let s = plant.state();
                 let (p, v) = (s.position_world, s.velocity_world);
@@ -333,7 +545,13 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                         "thrust_n": command.thrust_n,
                         "servo_goals_rad": arm.servo_angles_rad,
                         "torque_caps_nm": arm.torque_caps_nm,
-                        "offboard": following,
+                        "offboard": following && mode == Mode::Offboard,
+                        "mode": match mode {
+                            Mode::Offboard => "offboard",
+                            Mode::Land { .. } => "land",
+                            Mode::Landed => "landed",
+                        },
+                        "armed": armed,
                     })
                 )?;
             }

@@ -581,3 +581,91 @@ fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
     drop(vehicle);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The vehicle's estimate diverges (80 m/s in x, outside every
+/// controller's envelope) 4 s in: `apm fly`'s controller refuses every
+/// step, and after 0.2 s of them `apm fly` stops streaming, commands LAND,
+/// waits for the vehicle to report it is on the ground, and exits with
+/// status 3; the vehicle descends at its land speed and stops on the
+/// ground, with no climb on the way.
+#[test]
+fn refused_measurements_hand_the_vehicle_over_to_its_land_mode() {
+    let port = free_udp_port();
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--duration",
+        "30",
+        "--estimate-fault",
+        "velocity-glitch",
+        "--estimate-fault-at",
+        "4",
+    ]);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut fly = Proc::spawn(&[
+        "fly",
+        "--controller",
+        "paper-compliant",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--offboard-mode",
+    ]);
+    let mut truth = Vec::new();
+    let landed = vehicle.collect_until(&mut truth, Duration::from_secs(25), |v| {
+        v["mode"].as_str() == Some("landed")
+    });
+    assert!(
+        landed,
+        "the vehicle never landed\nvehicle: {}\nfly: {}",
+        vehicle.stderr(),
+        fly.stderr()
+    );
+    // apm fly exits by itself, with status 3, once the landing is reported.
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = fly.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "apm fly did not exit after the landing\n{}",
+            fly.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let err = fly.stderr();
+    assert_eq!(status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("handing over to the autopilot: 20 steps in a row refused")
+            && err.contains("state.velocity_world")
+            && err.contains("ack MAV_CMD_NAV_LAND: MAV_RESULT_ACCEPTED")
+            && err.contains("the vehicle landed"),
+        "{err}"
+    );
+    // The truth: hovering at 1.5 m until the fault, then a descent at the
+    // land speed to the ground, never above the hover height.
+    let start_z = vec3(&truth[0]["p"])[2];
+    let z = |v: &Value| vec3(&v["p"])[2];
+    let highest = truth.iter().map(z).fold(f64::NEG_INFINITY, f64::max);
+    let last = truth.last().unwrap();
+    assert!(
+        highest < 1.5 + 0.1,
+        "climbed to {highest} m (start {start_z})"
+    );
+    assert!(z(last) < 0.25, "stopped at {} m", z(last));
+    assert_eq!(last["armed"].as_bool(), Some(false));
+    let landing: Vec<&Value> = truth
+        .iter()
+        .filter(|v| v["mode"].as_str() == Some("land"))
+        .collect();
+    assert!(landing.len() > 100, "{} land ticks", landing.len());
+    let fastest = landing
+        .iter()
+        .map(|v| vec3(&v["v"])[2])
+        .fold(f64::INFINITY, f64::min);
+    assert!(fastest > -1.0, "descended at {fastest} m/s");
+    // The hand-over came 0.2 s (20 steps at 100 Hz) after the fault.
+    let t_land = f(landing[0], &["t"]);
+    assert!((4.0..5.0).contains(&t_land), "land mode at {t_land} s");
+}

@@ -455,6 +455,12 @@ pub trait Controller<T: Real = f64> {
     /// ([`crate::safety::CommandLimits::check`] holds each one to it before
     /// the step commits).
     fn command_limits(&self) -> crate::safety::CommandLimits<T>;
+
+    /// The hover thrust `m g` of the vehicle the controller is configured
+    /// for, N: the force its commands balance gravity with, which an
+    /// adapter's thrust curve must map to the autopilot's hover throttle
+    /// (`apm fly` checks it at start).
+    fn hover_thrust_n(&self) -> T;
 }
 
 #[cfg(test)]

@@ -656,6 +656,10 @@ impl<T: Real> Controller<T> for PaperController<T> {
     fn command_limits(&self) -> CommandLimits<T> {
         self.limits
     }
+
+    fn hover_thrust_n(&self) -> T {
+        self.config.mass_kg * self.config.gravity_mps2
+    }
 }
 
 #[cfg(test)]

@@ -450,6 +450,10 @@ impl Controller<f64> for QpController {
         self.paper.command_limits()
     }
 
+    fn hover_thrust_n(&self) -> f64 {
+        self.paper.hover_thrust_n()
+    }
+
     fn reset(&mut self) {
         self.paper.reset();
         self.x = self.x_initial;

@@ -76,6 +76,10 @@ impl Controller<f64> for Fixed {
     fn command_limits(&self) -> apm_core::safety::CommandLimits<f64> {
         any_command()
     }
+
+    fn hover_thrust_n(&self) -> f64 {
+        3.53 * 9.81
+    }
 }
 
 fn arena_plant() -> Plant<f64> {
@@ -271,6 +275,10 @@ impl Controller<f64> for Flaky {
     fn reset(&mut self) {}
     fn command_limits(&self) -> apm_core::safety::CommandLimits<f64> {
         any_command()
+    }
+
+    fn hover_thrust_n(&self) -> f64 {
+        3.53 * 9.81
     }
 }
 

@@ -95,6 +95,10 @@ impl Controller<f64> for TinyPd {
     fn command_limits(&self) -> apm_core::safety::CommandLimits<f64> {
         tiny_limits()
     }
+
+    fn hover_thrust_n(&self) -> f64 {
+        3.53 * 9.81
+    }
 }
 
 fn hover_plant(config: PlantConfig<f64>, at: Vector3<f64>) -> Plant<f64> {
@@ -394,6 +398,10 @@ fn a_non_finite_command_is_counted_and_the_previous_command_held() {
         fn reset(&mut self) {}
         fn command_limits(&self) -> apm_core::safety::CommandLimits<f64> {
             tiny_limits()
+        }
+
+        fn hover_thrust_n(&self) -> f64 {
+            3.53 * 9.81
         }
     }
     let plant = hover_plant(PlantConfig::paper(1), Vector3::zeros());

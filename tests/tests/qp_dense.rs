@@ -308,6 +308,10 @@ impl Controller<f64> for Lockstep {
         self.dense.command_limits()
     }
 
+    fn hover_thrust_n(&self) -> f64 {
+        self.dense.hover_thrust_n()
+    }
+
     fn reset(&mut self) {
         self.dense.reset();
         self.f64s.warm_start();

@@ -11,6 +11,12 @@
 //!   uninterrupted streaming (PX4 refuses offboard without a setpoint
 //!   stream above 2 Hz).
 //! - HEARTBEAT at 1 Hz as MAV_TYPE_ONBOARD_CONTROLLER, from the start.
+//! - [`Offboard::hand_over_to_land`] ends offboard control for good: no
+//!   setpoint leaves after it, and MAV_CMD_NAV_LAND asks the autopilot's
+//!   land mode (PX4: AUTO.LAND at the present position), repeated each
+//!   second until acknowledged (the flight-envelope issue: a controller
+//!   that refuses its input must not leave the vehicle to a setpoint
+//!   timeout alone).
 
 use super::codec::{encode, Frame, FrameError, LinkCounters};
 use super::link::{Endpoint, EndpointError, Link};
@@ -126,7 +132,17 @@ pub struct Offboard {
     setpoints_clamped: u64,
     frames: Vec<Frame>,
     errors: Vec<FrameError>,
+    /// Why offboard control was handed over to the autopilot's land mode.
+    handed_over: Option<String>,
+    /// When to send MAV_CMD_NAV_LAND again (until acknowledged).
+    next_land_request: Option<Instant>,
+    land_requests: u32,
+    land_accepted: bool,
 }
+
+/// MAV_CMD_NAV_LAND is sent again each second until acknowledged, at most
+/// this many times.
+pub const LAND_REQUESTS_MAX: u32 = 10;
 
 impl Offboard {
     /// Opens `address` (a `mavlink` connection string, see
@@ -155,7 +171,56 @@ impl Offboard {
             setpoints_clamped: 0,
             frames: Vec::new(),
             errors: Vec::new(),
+            handed_over: None,
+            next_land_request: None,
+            land_requests: 0,
+            land_accepted: false,
         })
+    }
+
+    /// Ends offboard control for good and asks the autopilot to land
+    /// (module doc): every later [`Self::send_setpoint`] is refused.
+    pub fn hand_over_to_land(&mut self, reason: &str) -> Result<(), OffboardError> {
+        if self.handed_over.is_none() {
+            self.handed_over = Some(reason.to_string());
+            self.offboard_requested = true;
+            self.request_land()?;
+        }
+        Ok(())
+    }
+
+    /// Why control was handed over, if it was.
+    pub fn handed_over(&self) -> Option<&str> {
+        self.handed_over.as_deref()
+    }
+
+    /// Whether the autopilot accepted MAV_CMD_NAV_LAND.
+    pub fn land_accepted(&self) -> bool {
+        self.land_accepted
+    }
+
+    fn request_land(&mut self) -> Result<(), OffboardError> {
+        let Some((system, component)) = self.tracker.target() else {
+            return Ok(());
+        };
+        // NaN position and yaw: land where it is, as it is (PX4).
+        let nan = f32::NAN;
+        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: 0.0,
+            param2: 0.0,
+            param3: 0.0,
+            param4: nan,
+            param5: nan,
+            param6: nan,
+            param7: nan,
+            command: MavCmd::MAV_CMD_NAV_LAND,
+            target_system: system,
+            target_component: component,
+            confirmation: self.land_requests.min(255) as u8,
+        }))?;
+        self.land_requests += 1;
+        self.next_land_request = Some(Instant::now() + Duration::from_secs(1));
+        Ok(())
     }
 
     /// Records every frame received and sent to a `.tlog` at `path`.
@@ -229,11 +294,23 @@ impl Offboard {
                     _ => {}
                 }
                 if let MavMessage::COMMAND_ACK(a) = &f.message {
+                    if a.command == MavCmd::MAV_CMD_NAV_LAND
+                        && a.result == MavResult::MAV_RESULT_ACCEPTED
+                    {
+                        self.land_accepted = true;
+                    }
                     events.push(Event::CommandAck {
                         command: a.command,
                         result: a.result,
                     });
                 }
+            }
+            if self.handed_over.is_some()
+                && !self.land_accepted
+                && self.land_requests < LAND_REQUESTS_MAX
+                && self.next_land_request.is_none_or(|t| now >= t)
+            {
+                self.request_land()?;
             }
             self.update_gate(now, events);
             let streamed_s = self
@@ -242,6 +319,7 @@ impl Offboard {
                 .map_or(0.0, |t| now.saturating_duration_since(t).as_secs_f64());
             if self.config.offboard_mode
                 && !self.offboard_requested
+                && self.handed_over.is_none()
                 && streamed_s >= OFFBOARD_AFTER_S
             {
                 self.request_offboard()?;
@@ -290,6 +368,11 @@ impl Offboard {
         command: &Command<f64>,
         events: &mut Vec<Event>,
     ) -> Result<Normalised, OffboardError> {
+        if let Some(why) = &self.handed_over {
+            return Err(OffboardError::NotStreaming(format!(
+                "handed over to the autopilot's land mode: {why}"
+            )));
+        }
         let now = Instant::now();
         self.update_gate(now, events);
         if !self.gate.streaming() {

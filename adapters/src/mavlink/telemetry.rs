@@ -22,7 +22,9 @@
 //! autopilot reboot: the stream restarts from the next one.
 
 use crate::frames::{attitude_enu_flu_from_ned_frd, enu_from_ned, flu_from_frd};
-use ::mavlink::dialects::common::{MavAutopilot, MavFrame, MavMessage, MavType};
+use ::mavlink::dialects::common::{
+    MavAutopilot, MavFrame, MavLandedState, MavMessage, MavModeFlag, MavType,
+};
 use ::mavlink::MavHeader;
 use apm_core::controller::{BaseState, Measurements};
 use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
@@ -188,6 +190,10 @@ pub struct Tracker {
     velocity_enu: Vector3<f64>,
     specific_force_flu: Vector3<f64>,
     counters: TelemetryCounters,
+    /// The armed flag of the autopilot's last heartbeat.
+    armed: Option<bool>,
+    /// The landed state of its last EXTENDED_SYS_STATE.
+    landed_state: Option<MavLandedState>,
 }
 
 /// A reboot is assumed after this many out-of-order samples in a row.
@@ -224,7 +230,20 @@ impl Tracker {
             velocity_enu: Vector3::zeros(),
             specific_force_flu: Vector3::zeros(),
             counters: TelemetryCounters::default(),
+            armed: None,
+            landed_state: None,
         }
+    }
+
+    /// Whether the autopilot's last heartbeat said armed (`None`: none yet).
+    pub fn armed(&self) -> Option<bool> {
+        self.armed
+    }
+
+    /// The autopilot's last reported landed state (EXTENDED_SYS_STATE;
+    /// `None`: none yet).
+    pub fn landed_state(&self) -> Option<MavLandedState> {
+        self.landed_state
     }
 
     /// The freshness thresholds.
@@ -290,18 +309,29 @@ impl Tracker {
                 return Ingest::Ignored;
             }
             let id = (header.system_id, header.component_id);
+            let armed = hb
+                .base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
             return match self.target {
                 None => {
                     self.target = Some(id);
                     self.heartbeat_at = Some(now);
+                    self.armed = Some(armed);
                     Ingest::Heartbeat { locked: true }
                 }
                 Some(t) if t == id => {
                     self.heartbeat_at = Some(now);
+                    self.armed = Some(armed);
                     Ingest::Heartbeat { locked: false }
                 }
                 Some(_) => Ingest::Skipped(Skip::Foreign),
             };
+        }
+        if let MavMessage::EXTENDED_SYS_STATE(e) = message {
+            if self.target == Some((header.system_id, header.component_id)) {
+                self.landed_state = Some(e.landed_state);
+            }
+            return Ingest::Ignored;
         }
         let telemetry = matches!(
             message,

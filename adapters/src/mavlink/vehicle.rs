@@ -88,6 +88,29 @@ pub fn heartbeat(armed: bool, offboard: bool) -> MavMessage {
     })
 }
 
+/// PX4's custom main mode AUTO (`px4_custom_mode.h`).
+pub const PX4_MAIN_MODE_AUTO: u8 = 4;
+/// PX4's AUTO sub mode LAND.
+pub const PX4_AUTO_SUB_MODE_LAND: u8 = 6;
+
+/// The autopilot's HEARTBEAT in AUTO.LAND (PX4's land mode), armed or not.
+pub fn heartbeat_landing(armed: bool) -> MavMessage {
+    let mut m = heartbeat(armed, false);
+    if let MavMessage::HEARTBEAT(hb) = &mut m {
+        hb.custom_mode =
+            ((PX4_MAIN_MODE_AUTO as u32) << 16) | ((PX4_AUTO_SUB_MODE_LAND as u32) << 24);
+    }
+    m
+}
+
+/// EXTENDED_SYS_STATE with `landed_state` (a multicopter: no VTOL state).
+pub fn extended_sys_state(landed_state: ::mavlink::dialects::common::MavLandedState) -> MavMessage {
+    MavMessage::EXTENDED_SYS_STATE(::mavlink::dialects::common::EXTENDED_SYS_STATE_DATA {
+        vtol_state: ::mavlink::dialects::common::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+        landed_state,
+    })
+}
+
 /// COMMAND_ACK of `command` with `result`.
 pub fn command_ack(command: MavCmd, result: MavResult) -> MavMessage {
     MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result })
