@@ -109,7 +109,6 @@ BAD_FRAMES = [
     ("state.q", [2.0, 0.0, 0.0, 0.0], "state.q"),
     ("state.zz", 1.0, "state.zz"),
     ("reference.p[2]", "one", "reference.p[2]"),
-    ("reference.v", [0.0, -1e300, 0.28], "reference.v"),
     ("state.omega", [0.0, 0.0, 1e4], "state.omega"),
     ("accel_body", [0.0, 0.0, 1e6], "accel_body"),
     ("ee_desired", {"z_e": 0.175, "theta_e": 0.0}, "ee_desired.psi_e"),
@@ -152,6 +151,20 @@ def test_step_equals_apm_step_line_by_line(name):
             good += 1
     assert good == len(frames)
     assert rejected == len(stream) - len(frames) == 12
+
+
+def test_a_setpoint_outside_the_envelope_is_clamped_not_refused():
+    # A finite setpoint beyond the input envelope (|v| <= 50 m/s per axis)
+    # is clamped into it, as PX4 constrains its setpoints: the step runs,
+    # saturated, with the field's bit, and apm step says the same.
+    c = apm.Controller("paper-compliant")
+    bad = with_change(hover_frame(), "reference.v", [0.0, -1e300, 0.28])
+    reply = c.step(bad)
+    assert reply["status"] == "saturated"
+    assert "setpoint_velocity" in reply["active"]
+    assert reply["thrust_n"] <= 2.2 * 3.53 * 9.81 * (1 + 1e-9)
+    line = json.loads(run_apm("step", stdin=apm.frame_line(bad) + "\n").stdout)
+    assert canonical(line) == canonical(reply)
 
 
 @pytest.mark.parametrize("path,value,field", BAD_FRAMES)
