@@ -9,7 +9,11 @@ use apm_benches::envelope::{self, MoveRow};
 use apm_core::plant::Realism;
 
 fn check(rows: &[MoveRow], realism: Realism) {
-    assert_eq!(rows.len(), 13 * 9, "{realism:?}: every controller × move ran");
+    assert_eq!(
+        rows.len(),
+        13 * 9,
+        "{realism:?}: every controller × move ran"
+    );
     for r in rows {
         let what = format!("{realism:?} {} {}", r.controller, r.motion.as_str());
         assert_eq!(r.crash, None, "{what}: crashed");
@@ -20,7 +24,11 @@ fn check(rows: &[MoveRow], realism: Realism) {
             r.settling_time_s.is_finite() || soft_on_lab,
             "{what}: never within 0.1 m"
         );
-        assert!(r.peak_tilt_rad < 0.7, "{what}: tilted {} rad", r.peak_tilt_rad);
+        assert!(
+            r.peak_tilt_rad < 0.7,
+            "{what}: tilted {} rad",
+            r.peak_tilt_rad
+        );
     }
 }
 
