@@ -148,7 +148,14 @@ impl<T: Real> ThrustLimits<T> {
     /// Whether Λ lies in the closed feasible set `C` (module doc), where
     /// [`Self::saturate`] returns it unchanged.
     pub fn contains(&self, lam: &Vector3<T>) -> bool {
-        let (st, ct) = self.tilt_sin_cos();
+        self.contains_with_tilt(lam, self.tilt_sin_cos())
+    }
+
+    /// [`Self::contains`] with `(sin α_max, cos α_max)` precomputed: `h / Λ_z
+    /// <= tan α_max` as `h cos α_max <= Λ_z sin α_max`, squared to keep the
+    /// square root `h` off the common path.
+    #[inline(always)]
+    fn contains_with_tilt(&self, lam: &Vector3<T>, (st, ct): (T, T)) -> bool {
         let h2 = lam.x * lam.x + lam.y * lam.y;
         lam.z >= self.min_thrust_n
             && h2 * ct * ct <= st * st * lam.z * lam.z
@@ -178,14 +185,8 @@ impl<T: Real> ThrustLimits<T> {
     /// [`Self::saturate_with_tilt`], and the saturated vector's magnitude.
     #[inline]
     fn saturate_with_norm(&self, lam: &Vector3<T>, tilt: (T, T)) -> (Vector3<T>, T, ActiveSet) {
-        let (st, ct) = tilt;
-        let h2 = lam.x * lam.x + lam.y * lam.y;
-        let n2 = h2 + lam.z * lam.z;
-        let (lo, hi) = (self.min_thrust_n, self.max_thrust_n);
-        // Inside C: the demand itself, with the norm the paper's λ = ‖Λ‖
-        // (h / Λ_z <= tan α_max as h cos α_max <= Λ_z sin α_max, squared to
-        // keep the square root h off the common path).
-        if lam.z >= lo && h2 * ct * ct <= st * st * lam.z * lam.z && n2 <= hi * hi {
+        // Inside C: the demand itself, with the norm the paper's λ = ‖Λ‖.
+        if self.contains_with_tilt(lam, tilt) {
             return (*lam, lam.norm(), ActiveSet::default());
         }
         self.saturate_outside(lam, tilt)
@@ -270,22 +271,27 @@ pub fn decompose_with_tilt<T: Real>(
         return None;
     }
     let (v, thrust, active) = limits.saturate_with_norm(lam, tilt);
+    Some(Decomposed {
+        thrust_n: thrust,
+        attitude_rpy: attitude_of(&v, yaw),
+        thrust_vector_world: v,
+        active,
+    })
+}
+
+/// `(φ_d, θ_d, ψ_d)` of the module doc for a thrust vector `v` with
+/// `v_z > 0`. λ Λ̂ = R_z(ψ)ᵀ Λ: atan2 is scale-free, so the angles need no
+/// division by λ; φ_d = -asin(Λ̂₂) as -atan2(Λ̂₂, √(Λ̂₁² + Λ̂₃²)) (the same on
+/// a unit vector, better conditioned near ±π/2), in one pair of atan2 lanes
+/// with θ_d.
+#[inline(always)]
+fn attitude_of<T: Real>(v: &Vector3<T>, yaw: T) -> [T; 3] {
     let (s, c) = sin_cos(yaw);
-    // λ Λ̂ = R_z(ψ)ᵀ Λ: atan2 is scale-free, so the angles need no division
-    // by λ; φ_d = -asin(Λ̂₂) as -atan2(Λ̂₂, √(Λ̂₁² + Λ̂₃²)) (the same on a unit
-    // vector, better conditioned near ±π/2), in one pair of atan2 lanes with
-    // θ_d.
     let hx = c * v.x + s * v.y;
     let hy = -s * v.x + c * v.y;
     let hz = v.z;
     let [roll, pitch] = atan2_lanes([hy, hx], [(hx * hx + hz * hz).sqrt(), hz]);
-    let roll = -roll;
-    Some(Decomposed {
-        thrust_n: thrust,
-        attitude_rpy: [roll, pitch, yaw],
-        thrust_vector_world: v,
-        active,
-    })
+    [-roll, pitch, yaw]
 }
 
 /// [`decompose`] for a law that saturates by a rule of its own and hands
@@ -316,14 +322,9 @@ pub fn decompose_own_saturation<T: Real>(
     if !in_f {
         return decompose(lam, yaw, limits);
     }
-    let (s, c) = sin_cos(yaw);
-    let hx = c * lam.x + s * lam.y;
-    let hy = -s * lam.x + c * lam.y;
-    let hz = lam.z;
-    let [roll, pitch] = atan2_lanes([hy, hx], [(hx * hx + hz * hz).sqrt(), hz]);
     Some(Decomposed {
         thrust_n: n,
-        attitude_rpy: [-roll, pitch, yaw],
+        attitude_rpy: attitude_of(lam, yaw),
         thrust_vector_world: *lam,
         active: ActiveSet::default(),
     })
