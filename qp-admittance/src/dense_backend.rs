@@ -239,8 +239,8 @@ impl<T: RealField + Copy> DenseBackend<T> {
 
     /// Solves the selected blocks of the program's present data into `x`
     /// (scaled variables; the other entries are left as they are). The
-    /// returned iterations are the thrust part's Newton steps plus the arm
-    /// part's active-set iterations.
+    /// returned iterations are the arm part's active-set iterations (the
+    /// thrust part is a closed form).
     pub fn solve_blocks(
         &mut self,
         program: &Program,

@@ -119,14 +119,8 @@ pub struct Tolerances<T> {
     /// "Verification").
     pub kkt: T,
     /// A row counts as violated above this (scaled units per unit row
-    /// norm); the thrust part's relative feasibility slack.
+    /// norm).
     pub feasibility: T,
-    /// A thrust constraint within this (relative) counts as binding.
-    pub active: T,
-    /// Relative step at which the ball's Newton iteration stops.
-    pub root: T,
-    /// Newton steps of the ball projection, at most.
-    pub root_steps: u32,
     /// A row whose primal direction has `‖z‖² <= dependence ‖d‖²` depends
     /// on the active rows.
     pub dependence: T,
@@ -152,9 +146,6 @@ impl<T: RealField + Copy> Tolerances<T> {
             // the slack row σ_3 >= 0 and leg 3's torque row both binding;
             // 4 ulp keeps every step within 5.2e-7, tests/qp_dense.rs).
             feasibility: eps * convert(if f64_like { 64.0 } else { 4.0 }),
-            active: eps.sqrt() * convert(0.01),
-            root: eps * convert(4.0),
-            root_steps: 60,
             dependence: eps * convert(1e3),
         }
     }

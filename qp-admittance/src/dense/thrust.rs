@@ -4,7 +4,9 @@
 //! `apm_core::laws::decomposition`), in closed form.
 
 use super::{DenseFailure, Tolerances};
-use nalgebra::RealField;
+use apm_core::controller::ActiveSet;
+use apm_core::laws::decomposition::ThrustLimits;
+use nalgebra::{RealField, Vector3};
 
 /// Bits of [`ThrustSolution::active`].
 pub struct ThrustActive;
@@ -99,10 +101,10 @@ impl<T: RealField + Copy> ThrustProblem<T> {
     }
 
     /// Solves the thrust part for the nominal `a` (module doc, "Thrust
-    /// part"): level 1 clamps `a_z` into `[λ_min, λ_max]`; level 2 clamps
-    /// `a_xy` radially into the slice's disc, radius
-    /// `min(tan α z, √(λ_max² − z²))`. Then verified
-    /// ([`ThrustSolution::kkt_residual`]).
+    /// part"): `apm_core`'s `ThrustLimits::saturate` on these limits (level
+    /// 1 clamps `a_z` into `[λ_min, λ_max]`; level 2 clamps `a_xy` radially
+    /// into the slice's disc, radius `min(tan α z, √(λ_max² − z²))`), then
+    /// verified here ([`ThrustSolution::kkt_residual`]).
     pub fn solve(
         &self,
         nominal: [T; 3],
@@ -115,53 +117,56 @@ impl<T: RealField + Copy> ThrustProblem<T> {
             ThrustDataError::Invalid { value, .. } => DenseFailure::NonFinite { value },
         })?;
         let zero = T::zero();
+        let one = T::one();
         let (l, r, t) = (self.min_vertical, self.max_magnitude, self.tan_max_tilt);
+        // Both levels are the workspace's one saturation rule.
+        let k = (one + t * t).sqrt();
+        let limits = ThrustLimits {
+            min_thrust_n: l,
+            max_thrust_n: r,
+            max_tilt_rad: t.atan(),
+        };
+        let (v, bits) = limits.saturate_with_tilt(
+            &Vector3::new(nominal[0], nominal[1], nominal[2]),
+            (t / k, one / k),
+        );
+        let (x, y, z) = (v.x, v.y, v.z);
         let mut active = 0u8;
-        // Level 1: the vertical.
-        let z = if nominal[2] < l {
-            active |= ThrustActive::MIN;
-            l
-        } else if nominal[2] > r {
-            active |= ThrustActive::MAGNITUDE;
-            r
-        } else {
-            nominal[2]
-        };
-        // Level 2: the horizontal, radially into the slice's disc.
-        let r_tilt = t * z;
-        let r_ball = (r * r - z * z).max(zero).sqrt();
-        let (radius, bit) = if r_tilt <= r_ball {
-            (r_tilt, ThrustActive::TILT)
-        } else {
-            (r_ball, ThrustActive::MAGNITUDE)
-        };
-        let a = nominal[0].abs().max(nominal[1].abs());
-        let (mut x, mut y) = (nominal[0], nominal[1]);
-        let mut rho_a = zero;
-        let mut rho = zero;
-        if a > zero {
-            let (ux, uy) = (nominal[0] / a, nominal[1] / a);
-            let un = (ux * ux + uy * uy).sqrt();
-            rho_a = a * un;
-            rho = rho_a;
-            if rho_a > radius {
-                active |= bit;
-                rho = radius;
-                let k = radius / un;
-                (x, y) = (ux * k, uy * k);
+        for (from, to) in [
+            (ActiveSet::THRUST_MIN, ThrustActive::MIN),
+            (ActiveSet::THRUST_TILT, ThrustActive::TILT),
+            (ActiveSet::THRUST_MAGNITUDE, ThrustActive::MAGNITUDE),
+        ] {
+            if bits.contains(from) {
+                active |= to;
             }
         }
+        // ρ_a (the nominal's horizontal norm, scaled first: it may overflow)
+        // and ρ, for the multipliers and the verification.
+        let radius = (t * z).min((r * r - z * z).max(zero).sqrt());
+        let a = nominal[0].abs().max(nominal[1].abs());
+        let rho_a = if a > zero {
+            let (ux, uy) = (nominal[0] / a, nominal[1] / a);
+            a * (ux * ux + uy * uy).sqrt()
+        } else {
+            zero
+        };
+        let rho = (x * x + y * y).sqrt();
         // Multipliers: the vertical row's (sign free), and the binding
         // disc's on level 2, `w_h (ρ_a − ρ) >= 0` (the other zero).
         let mut multipliers = [zero; 3];
         multipliers[0] = self.weight_vertical * (nominal[2] - z);
-        if rho < rho_a {
-            let k = if bit == ThrustActive::TILT { 1 } else { 2 };
+        if (x, y) != (nominal[0], nominal[1]) {
+            // Clamped by the tilt disc, or else by the ball's.
+            let k = if bits.contains(ActiveSet::THRUST_TILT) {
+                1
+            } else {
+                2
+            };
             multipliers[k] = self.weight_horizontal * (rho_a - rho);
         }
         // Verification: feasibility of the point, and that level 2 is the
         // nearest point of its disc (ρ = min(ρ_a, radius)), to round-off.
-        let one = T::one();
         let norm = (rho * rho + z * z).sqrt();
         let primal = (l - z).max(z - r).max(rho - t * z).max(norm - r).max(zero) / (one + r);
         let stationarity = if rho_a.is_finite() {
