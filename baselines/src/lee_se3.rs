@@ -67,7 +67,7 @@ use apm_core::scalar::{lit, Real};
 use apm_core::{Command, Controller, Measurements, Setpoint, StepError};
 use nalgebra::{Matrix3, Vector3};
 
-/// The plant's assumed inertia, kg·m² (`apm_core::plant`), Lee's `J`.
+/// The plant's assumed inertia, kg·m² (`apm_plant`), Lee's `J`.
 pub const DEFAULT_INERTIA_KG_M2: [f64; 3] = [0.030, 0.060, 0.085];
 
 /// Configuration of [`LeeSe3`]; TOML through serde, validated by

@@ -3,7 +3,7 @@
 //! exactly), optionally against a spring-damper wall; and a rigid body driven
 //! by thrust and body torque, for the geometric controller's own attitude
 //! law. The full plant (rotors, inner loop, servos, contact) is
-//! `apm_core::plant`, used by the workspace's integration tests.
+//! `apm_plant`, used by the workspace's integration tests.
 
 use apm_core::rotation::from_rpy;
 use apm_core::{Command, Measurements};

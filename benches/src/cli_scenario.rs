@@ -8,7 +8,7 @@ use crate::faults::{self, FaultName};
 use crate::registry::BuildError;
 use crate::report::{self, ReproduceOptions};
 use crate::scenarios::{self, ScenarioOptions};
-use apm_core::plant::Realism;
+use apm_plant::Realism;
 use std::io::Write;
 use std::path::PathBuf;
 

@@ -5,7 +5,7 @@
 use crate::registry::{self, Entry};
 use crate::scenarios::moves::{self, Move};
 use crate::scenarios::{Outcome, ScenarioOptions};
-use apm_core::plant::Realism;
+use apm_plant::Realism;
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;

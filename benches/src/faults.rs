@@ -1,6 +1,6 @@
 //! `apm faults`: every fault of issue #11 × every registered controller, each
 //! in the scenario that fits the fault best, injected in the plant's models
-//! ([`apm_core::plant::fault`]), never in a controller.
+//! ([`apm_plant::fault`]), never in a controller.
 //!
 //! | fault | scenario, start | why there |
 //! | --- | --- | --- |
@@ -32,7 +32,7 @@
 //!   crash);
 //! - `max_servo_torque_over_cap_nm`: largest `|τ_motor| − cap` over the run;
 //! - `nonfinite_commands`, `rejected_steps`: the closed loop's counters
-//!   ([`apm_core::plant::ClosedLoop`]: such a step holds the previous
+//!   ([`apm_plant::ClosedLoop`]: such a step holds the previous
 //!   command);
 //! - `survived`: no crash, `peak_position_error_m` < 1 m and no non-finite
 //!   command.
@@ -47,7 +47,7 @@ use crate::registry::{self, Entry};
 use crate::report::fmt_num;
 use crate::scenarios::{self, Outcome, ScenarioError, ScenarioOptions};
 use crate::sim::tilt_rad;
-use apm_core::plant::{Fault, Realism, StepRecord};
+use apm_plant::{Fault, Realism, StepRecord};
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;

@@ -16,7 +16,7 @@
 //! - **Every other lab magnitude** ([`LAB_SWEEPS`]): each is swept over
 //!   its plausible range with the others as cited, Table I against it
 //!   ([`lab_sweep`]). The magnitudes with no published figure (module table
-//!   of `apm_core::plant::realism`) are among them, so whatever decides a
+//!   of `apm_plant::realism`) are among them, so whatever decides a
 //!   result is on a plot.
 //! - **The angled wall** (`angled-wall`, paper-yaw-shaping): the steady
 //!   yaw is `ψ = (τ − τ_I) / (J K_P,rate k_ψ (1 − 1/K_ψ))` in the inner
@@ -31,11 +31,11 @@ use crate::registry::Compliance;
 use crate::registry::{self, Entry};
 use crate::report::ReportError;
 use crate::scenarios::{self, angled_wall, tracking, wall, Outcome, ScenarioOptions};
-use apm_core::plant::attitude::AttitudeGains;
-use apm_core::plant::contact::Plane;
-use apm_core::plant::realism::LabState;
-use apm_core::plant::rigid_body::{ASSUMED_INERTIA_DIAG, GRAVITY, PAPER_MASS_KG};
-use apm_core::plant::{LabEffects, LabParams, Realism};
+use apm_plant::attitude::AttitudeGains;
+use apm_plant::contact::Plane;
+use apm_plant::realism::LabState;
+use apm_plant::rigid_body::{ASSUMED_INERTIA_DIAG, GRAVITY, PAPER_MASS_KG};
+use apm_plant::{LabEffects, LabParams, Realism};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -135,7 +135,7 @@ fn get_com(p: &LabParams<f64>) -> f64 {
 }
 
 /// The lab magnitudes other than the thrust spread, each over its plausible
-/// range (module table of `apm_core::plant::realism`).
+/// range (module table of `apm_plant::realism`).
 pub const LAB_SWEEPS: [LabSweep; 7] = [
     LabSweep {
         name: "IMU vibration (σ per 1 kHz sample)",
@@ -329,7 +329,7 @@ pub fn yaw_sweep(
 }
 
 /// The vehicle's yaw inertia I_zz, kg·m² (the plant's assumed inertia,
-/// `apm_core::plant::rigid_body::ASSUMED_INERTIA_DIAG`).
+/// `apm_plant::rigid_body::ASSUMED_INERTIA_DIAG`).
 pub const I_ZZ_KG_M2: f64 = ASSUMED_INERTIA_DIAG[2];
 
 /// The inner loop's yaw gains of the plant (`AttitudeGains::assumed`, PX4's
@@ -435,7 +435,7 @@ pub fn wall_model_params(ramp: f64, image: f64) -> LabParams<f64> {
 pub fn pull_at_the_wall(params: &LabParams<f64>) -> f64 {
     let s = LabState::new(LabEffects::draw(*params, 0), 0, [0.0; 3]);
     let thrust = PAPER_MASS_KG * GRAVITY;
-    let rotors = apm_core::plant::quadrotor::QuadrotorParams::<f64>::assumed();
+    let rotors = apm_plant::quadrotor::QuadrotorParams::<f64>::assumed();
     let a = rotors.arm_length_m / 2f64.sqrt();
     let hubs = rotors.rotor_offsets_body();
     let Some(wall) = Plane::new(
@@ -600,7 +600,7 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
     let _ = writeln!(
         s,
         "`--realism lab` (the default) adds the lab's imperfections, each with its source (or the statement \
-         that none was found) in `apm_core::plant::realism`: motion-capture noise and latency, IMU vibration \
+         that none was found) in `apm_plant::realism`: motion-capture noise and latency, IMU vibration \
          (σ {:.1} m/s² per 1 kHz sample) and gyro noise ({:.4} rad/s), rotor drag ({:.3} /s in the rotor \
          plane) in an indoor airflow (first-order Dryden form, σ {:.2} m/s), the pull of a nearby wall ({:.0} % \
          of thrust at zero gap), the thrust gain of an uncompensated battery (cells uniform in {:.2}-{:.2} V, \
@@ -725,7 +725,7 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
          placement z is {:.1} × its tracking z, ours {:.1} ×: our tip stays where it first touches (stick friction \
          and the magnet hold it); the paper names the effect this plant lacks, the end-effector moving on the \
          target at initial contact before the magnet fixes it (a rebound and slide of the tip, not in the contact \
-         model of `apm_core::plant::contact`).\n",
+         model of `apm_plant::contact`).\n",
         cell(TABLE_I_M[1], 1e3),
         cell(metric(&ideal, tracking::TRIAL_METRICS[1].0), 1e3),
         PAPER_MASS_KG * GRAVITY * 0.01 / K_V_N_PER_M * 1e3,
@@ -855,7 +855,7 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         s,
         "### The near-wall pull: the chosen ramp against a derivation\n\nNo measurement of the pull was found, so \
          the cited ramp (2 % of thrust at zero gap, 0 at one rotor diameter) is a choice. It is checked against a \
-         derivation from published pieces (`apm_core::plant::realism::LabState::near_wall_wrench_world`: \
+         derivation from published pieces (`apm_plant::realism::LabState::near_wall_wrench_world`: \
          momentum theory's inflow, the wall's image of each rotor's sink as in Cheeseman and Bennett's \
          ground-effect model, Faessler et al.'s rotor drag), which falls as 1/d² instead; the rows below run it in \
          the ramp's place. Pull: with both front discs' edges at the wall, level, in hover. Contact: seeds 1-{} of \

@@ -14,7 +14,7 @@
 //! - [`cli_scenario`]: `apm scenario`, `apm reproduce`, `apm faults`.
 //! - [`faults`]: every fault × controller of issue #11, the fault table.
 //! - [`scenarios`], [`sim`], [`report`]: the experiments, the closed loop
-//!   around `apm_core::plant`, and `report.md`.
+//!   around `apm_plant`, and `report.md`.
 //! - [`soak`]: `apm soak`, hours of alternating contact and free flight,
 //!   checked as they run.
 //! - [`seeded`]: the seeded generator of every bench's and test's varied inputs.

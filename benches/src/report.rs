@@ -3,7 +3,7 @@
 //! figure beside ours), CSV time series and PNG plots in the spirit of the
 //! paper's figs. 6-10, and the fault table of [`crate::faults`].
 //!
-//! A run that crashed ([`apm_core::plant::crash`]) is a result, not a
+//! A run that crashed ([`apm_plant::crash`]) is a result, not a
 //! failure: its row says `crashed` with the cause and time, every figure of
 //! it is followed by "(crashed)", and the paper's claims are checked only on
 //! runs that did not crash (the crashed ones are listed).
@@ -20,8 +20,8 @@ use crate::plot;
 use crate::registry::{self, Entry};
 use crate::scenarios::{self, Outcome, Scenario, ScenarioOptions, Trace};
 use crate::sim::{csv_row, true_rpy, CSV_COLUMNS};
-use apm_core::plant::StepRecord;
 use apm_core::rotation::wrap_pi;
+use apm_plant::StepRecord;
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -41,7 +41,7 @@ pub struct ReproduceOptions {
     /// Only these scenarios (all when empty).
     pub only: Vec<String>,
     /// The plant model of every run.
-    pub realism: apm_core::plant::Realism,
+    pub realism: apm_plant::Realism,
 }
 
 /// What [`reproduce`] did.
@@ -532,8 +532,8 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
             })
             .collect();
         let other_realism = match options.realism {
-            apm_core::plant::Realism::Lab => apm_core::plant::Realism::Ideal,
-            apm_core::plant::Realism::Ideal => apm_core::plant::Realism::Lab,
+            apm_plant::Realism::Lab => apm_plant::Realism::Ideal,
+            apm_plant::Realism::Ideal => apm_plant::Realism::Lab,
         };
         eprintln!(
             "apm: flight envelope ({} plant) ...",
@@ -543,8 +543,8 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         let other = crate::envelope::run_all(options.seed, options.threads, other_realism);
         envelope_wall_s = t0.elapsed().as_secs_f64();
         let (lab, ideal) = match options.realism {
-            apm_core::plant::Realism::Lab => (mine, other),
-            apm_core::plant::Realism::Ideal => (other, mine),
+            apm_plant::Realism::Lab => (mine, other),
+            apm_plant::Realism::Ideal => (other, mine),
         };
         text.push_str(&crate::envelope::render_section(&lab, &ideal));
     }
@@ -632,7 +632,7 @@ pub fn render_faults(rows: &[Result<faults::FaultRow, String>], wall_s: Option<f
     let _ = writeln!(
         s,
         "`apm faults`: every fault × controller in the scenario that fits the fault, injected in the plant's sensor, servo \
-         and contact models (`apm_core::plant::fault`), {} runs{} (the fault-free run of each controller and \
+         and contact models (`apm_plant::fault`), {} runs{} (the fault-free run of each controller and \
          scenario beside them; each run ends {} s after its fault, or with the scenario). `survived`: no crash, peak |p − p_d| < {} m after the fault's start, no non-finite command. \
          `recovery_s`: from the fault's start until the base is back within {} m of the fault-free run for good (— : not \
          by the end of the run, or crashed). A step whose input the controller refuses, or whose command is not finite, \
@@ -883,7 +883,7 @@ fn render(
     let _ = writeln!(
         s,
         "`apm reproduce --seed {} --realism {}`: {} runs of {} scenarios × {} registered controllers. \
-         Plant: `apm_core::plant` (rigid body eqs. 5-7 by RK4 at 1 kHz, quad-X rotors with lag and limits, PX4-style attitude/rate loop, \
+         Plant: `apm_plant` (rigid body eqs. 5-7 by RK4 at 1 kHz, quad-X rotors with lag and limits, PX4-style attitude/rate loop, \
          IMU and 100 Hz motion capture with noise and 10 ms latency, XH430-like torque-capped servos, tool-tip contact with eq. 8); \
          every figure the paper does not give is an assumption documented in its source. Units: SI (m, rad, N, N·m). \
          This file, the plots and the CSV files depend on the seed only (byte-identical across runs and `--threads`); \
@@ -911,7 +911,7 @@ fn render(
     let _ = writeln!(
         s,
         "A run crashes when a rotor disc (12\" propellers) or the hull touches a wall or the ground, the tilt passes 90°, \
-         the base leaves the 6 × 6 × 4 m arena or its state is not finite (`apm_core::plant::crash`); the run ends there. \
+         the base leaves the 6 × 6 × 4 m arena or its state is not finite (`apm_plant::crash`); the run ends there. \
          Their figures below are marked \"(crashed)\" and no claim above uses them.\n"
     );
     if crashed.is_empty() {

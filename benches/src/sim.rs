@@ -1,10 +1,10 @@
 //! Running a registered controller in closed loop against
-//! [`apm_core::plant`], keeping the records, and the helpers the scenarios
+//! [`apm_plant`], keeping the records, and the helpers the scenarios
 //! use to turn them into metrics and CSV time series.
 
 use apm_core::controller::{Controller, Setpoint};
-use apm_core::plant::{ClosedLoop, Crash, CrashLimits, Plant, PlantConfig, RunError, StepRecord};
 use apm_core::rotation::{to_rpy, wrap_pi};
+use apm_plant::{ClosedLoop, Crash, CrashLimits, Plant, PlantConfig, RunError, StepRecord};
 use nalgebra::Vector3;
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -22,7 +22,7 @@ pub struct Run {
     /// the wall time elsewhere).
     pub cpu_s: f64,
     /// Quiet plant failures (FK, torque map, mixer saturation).
-    pub diagnostics: apm_core::plant::PlantDiagnostics,
+    pub diagnostics: apm_plant::PlantDiagnostics,
     /// The crash that ended the run early (its last record carries it).
     pub crash: Option<Crash<f64>>,
     /// Outer steps at which the controller refused its input (the previous
@@ -57,7 +57,7 @@ pub fn thread_cpu_s() -> Option<f64> {
 pub enum SimError {
     /// The plant could not be built.
     #[error("plant: {0}")]
-    Plant(apm_core::plant::PlantError),
+    Plant(apm_plant::PlantError),
     /// The closed loop refused to step (only after a crash, which
     /// [`simulate`] stops at).
     #[error("{0}")]

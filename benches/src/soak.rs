@@ -37,7 +37,7 @@
 //! - resident memory (`VmRSS`), sampled at the end of every cycle, grows by
 //!   less than [`RSS_GROWTH_LIMIT_KIB`] after the warm-up cycles.
 //!
-//! The plant is the paper's ([`PlantConfig::paper`](apm_core::plant::PlantConfig::paper)) with the accelerometer's
+//! The plant is the paper's ([`PlantConfig::paper`](apm_plant::PlantConfig::paper)) with the accelerometer's
 //! constant bias removed, as an IMU calibration removes it: with it, the force
 //! estimate carries `m b` ≈ (0.05, −0.04, 0.07) N for ever, and eq. 10 turns
 //! that into a standing reference offset `m b / K_v` ≈ 2-3 mm, a calibration
@@ -49,10 +49,10 @@ use crate::scenarios::wall::ApproachSchedule;
 use crate::sim::{paper_plant, thread_cpu_s};
 use apm_core::controller::{Command, Measurements, Setpoint, Status};
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::contact::Plane;
-use apm_core::plant::disturbance::{Disturbance, Profile};
-use apm_core::plant::rng::Rng;
-use apm_core::plant::{ClosedLoop, Plant, PlantError, RunError, StepRecord};
+use apm_core::rng::Rng;
+use apm_plant::contact::Plane;
+use apm_plant::disturbance::{Disturbance, Profile};
+use apm_plant::{ClosedLoop, Plant, PlantError, RunError, StepRecord};
 use nalgebra::Vector3;
 use std::io::Write;
 use std::time::Instant;

@@ -7,7 +7,7 @@
 //!   noisy motion capture, mean accelerometer, gyro), HEARTBEAT at 1 Hz as a
 //!   PX4 quadrotor ([`apm_adapters::mavlink::vehicle`]).
 //! - SET_ATTITUDE_TARGET into the plant's inner loop
-//!   ([`apm_core::plant::InnerCommand`]), its thrust through the inverse of
+//!   ([`apm_plant::InnerCommand`]), its thrust through the inverse of
 //!   the same thrust curve `apm fly` uses.
 //! - With `--servos PATH`, three emulated XH430s answer Protocol 2.0 on a
 //!   pseudo-terminal linked at PATH
@@ -65,10 +65,10 @@ use apm_adapters::mavlink::vehicle::{
 };
 use apm_adapters::mavlink::MavHeader;
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::attitude::quaternion_from_rpy;
-use apm_core::plant::disturbance::{Disturbance, Profile};
-use apm_core::plant::{InnerCommand, Plant};
+use apm_core::rotation::quaternion_from_rpy;
 use apm_core::rotation::{to_rpy, yaw_of};
+use apm_plant::disturbance::{Disturbance, Profile};
+use apm_plant::{InnerCommand, Plant};
 use nalgebra::Vector3;
 use std::io::Write;
 use std::path::{Path, PathBuf};

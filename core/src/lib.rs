@@ -1,6 +1,6 @@
 //! # apm-core
 //!
-//! Control laws, kinematics, estimation and plant model of the aerial parallel
+//! Control laws, kinematics and estimation of the aerial parallel
 //! manipulator with *shared compliance* (Stephens, Orr, Kocer, Nguyen, Kovac,
 //! "An Aerial Parallel Manipulator with Shared Compliance"): an underactuated
 //! quadrotor whose translational and attitude layers run admittance control
@@ -24,7 +24,7 @@ pub mod kinematics;
 pub mod laws;
 pub mod monitor;
 pub mod paper;
-pub mod plant;
+pub mod rng;
 pub mod rotation;
 pub mod safety;
 pub mod scalar;

@@ -2,7 +2,7 @@
 //! `R = R_z(ψ) R_y(θ) R_x(φ)` (section IV-A).
 
 use crate::scalar::Real;
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Unit, UnitQuaternion, Vector3};
 
 /// Rotation about x by `a` radians.
 #[inline]
@@ -32,6 +32,15 @@ pub fn rot_z<T: Real>(a: T) -> Matrix3<T> {
 #[inline]
 pub fn from_rpy<T: Real>(roll: T, pitch: T, yaw: T) -> Matrix3<T> {
     rot_z(yaw) * rot_y(pitch) * rot_x(roll)
+}
+
+/// Unit quaternion `R_z(ψ) R_y(θ) R_x(φ)` of roll, pitch, yaw `[φ, θ, ψ]`
+/// (an attitude setpoint; [`from_rpy`] as a quaternion).
+pub fn quaternion_from_rpy<T: Real>(rpy: &[T; 3]) -> UnitQuaternion<T> {
+    let qz = UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::z()), rpy[2]);
+    let qy = UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::y()), rpy[1]);
+    let qx = UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::x()), rpy[0]);
+    qz * qy * qx
 }
 
 /// Roll, pitch, yaw `[φ, θ, ψ]` of a rotation matrix in the Z-Y-X convention.

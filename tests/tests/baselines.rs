@@ -1,4 +1,4 @@
-//! The baselines (`apm-baselines`) in the closed loop of `apm_core::plant`
+//! The baselines (`apm-baselines`) in the closed loop of `apm_plant`
 //! (rotors with lag, PX4-style inner loop, noisy sensors, torque-limited
 //! servos, tool-tip contact), and through the registry as the CLI builds
 //! them.
@@ -7,10 +7,10 @@ use apm_baselines::{ForcePi, ForcePiConfig, LeeSe3, LeeSe3Config, Px4Cascade, Px
 use apm_benches::registry::{self, BuildError, BuildOptions, Compliance};
 use apm_core::kinematics::ArmPose;
 use apm_core::paper::{PaperConfig, PaperController};
-use apm_core::plant::contact::Plane;
-use apm_core::plant::{ClosedLoop, Plant, PlantConfig};
 use apm_core::rotation::from_rpy;
 use apm_core::{Controller, Setpoint};
+use apm_plant::contact::Plane;
+use apm_plant::{ClosedLoop, Plant, PlantConfig};
 use nalgebra::Vector3;
 
 const SEED: u64 = 20240611;

@@ -13,10 +13,10 @@ use apm_core::controller::{
     ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
 };
 use apm_core::kinematics::{ArmPose, Geometry, Preset};
-use apm_core::plant::contact::Plane;
-use apm_core::plant::quadrotor::QuadrotorParams;
-use apm_core::plant::rigid_body::{GRAVITY, PAPER_MASS_KG};
-use apm_core::plant::{
+use apm_plant::contact::Plane;
+use apm_plant::quadrotor::QuadrotorParams;
+use apm_plant::rigid_body::{GRAVITY, PAPER_MASS_KG};
+use apm_plant::{
     ClosedLoop, Crash, CrashCause, CrashLimits, Fault, Plant, StepOutcome, StepRecord,
 };
 use nalgebra::Vector3;
@@ -100,7 +100,7 @@ fn fly(
 
 /// Smallest signed distance of the four rotor discs to `plane`, found by
 /// walking each disc's rim (independent of the closed form in
-/// `apm_core::plant::crash`).
+/// `apm_plant::crash`).
 fn rim_distance(r: &StepRecord<f64>, plane: &Plane<f64>) -> f64 {
     let lim = CrashLimits::<f64>::assumed();
     let a = QuadrotorParams::<f64>::assumed().arm_length_m / 2f64.sqrt();
@@ -210,7 +210,7 @@ fn falling_hits_the_ground_and_climbing_leaves_the_arena() {
     assert!((0.83..1.2).contains(&crash.time_s), "{}", crash.time_s);
     // Further steps of a crashed loop are refused, naming the crash.
     let mut plant = arena_plant();
-    plant.set_state(apm_core::plant::rigid_body::RigidBodyState::at_rest(
+    plant.set_state(apm_plant::rigid_body::RigidBodyState::at_rest(
         Vector3::new(0.0, 0.0, 0.1),
     ));
     let mut cl = ClosedLoop::with_default_rate(plant).unwrap();
@@ -220,7 +220,7 @@ fn falling_hits_the_ground_and_climbing_leaves_the_arena() {
     assert_eq!(rec.crash.map(|c| c.cause), Some(CrashCause::Ground));
     assert!(matches!(
         cl.step(&mut climb, &Setpoint::hover(Vector3::from(HOVER), 0.0)),
-        Err(apm_core::plant::RunError::Crashed(Crash {
+        Err(apm_plant::RunError::Crashed(Crash {
             cause: CrashCause::Ground,
             ..
         }))
@@ -316,7 +316,7 @@ fn fault_run(scenario: &str, controller: &str, fault: Option<Fault<f64>>) -> Out
             fault,
             // The fault models' own figures, on the plant they were written
             // for (the lab's drift would move the dead-reckoning bounds).
-            realism: apm_core::plant::Realism::Ideal,
+            realism: apm_plant::Realism::Ideal,
             ..ScenarioOptions::default()
         },
     )
@@ -586,7 +586,7 @@ fn scenario_json_carries_the_crash_fields() {
         k_psi: None,
         seed: 1,
         fault: Some(FaultName::ContactLoss),
-        realism: apm_core::plant::Realism::Ideal,
+        realism: apm_plant::Realism::Ideal,
         fault_at: None,
         json: true,
         out: None,

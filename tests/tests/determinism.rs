@@ -13,8 +13,8 @@ use apm_benches::report::TIMINGS_FILE;
 use apm_benches::scenarios::wall;
 use apm_benches::sim::csv_row;
 use apm_core::controller::Setpoint;
-use apm_core::plant::disturbance::{Disturbance, Profile};
-use apm_core::plant::{ClosedLoop, StepRecord};
+use apm_plant::disturbance::{Disturbance, Profile};
+use apm_plant::{ClosedLoop, StepRecord};
 use clap::Parser;
 use nalgebra::Vector3;
 use std::collections::BTreeMap;
@@ -103,7 +103,7 @@ fn scenario_json(name: &str, controller: &str, seed: u64) -> Vec<u8> {
         json: true,
         out: None,
         fault: None,
-        realism: apm_core::plant::Realism::Ideal,
+        realism: apm_plant::Realism::Ideal,
         fault_at: None,
         motion: None,
     };

@@ -7,8 +7,8 @@ use apm_benches::fidelity::{self, CELL_HALF_RANGES_V, LAB_SWEEPS, YAW_I_LIMITS};
 use apm_benches::registry;
 use apm_benches::scenarios::{self, Outcome, ScenarioOptions};
 use apm_benches::sim::paper_plant;
-use apm_core::plant::rigid_body::PAPER_MASS_KG;
-use apm_core::plant::{LabEffects, LabParams, Plant, Realism};
+use apm_plant::rigid_body::PAPER_MASS_KG;
+use apm_plant::{LabEffects, LabParams, Plant, Realism};
 
 fn run(scenario: &str, controller: &str, options: &ScenarioOptions) -> Outcome {
     scenarios::find(scenario)
@@ -112,7 +112,7 @@ fn lab_plant_draws_its_flight_from_the_seed() {
     bad.lab = Some(LabEffects::draw(p, 1));
     assert!(matches!(
         Plant::new(bad),
-        Err(apm_core::plant::PlantError::Parameter("lab"))
+        Err(apm_plant::PlantError::Parameter("lab"))
     ));
 }
 

@@ -6,7 +6,7 @@
 //! soft admittance holds the lab plant's disturbances 0.15 m off).
 
 use apm_benches::envelope::{self, MoveRow};
-use apm_core::plant::Realism;
+use apm_plant::Realism;
 
 fn check(rows: &[MoveRow], realism: Realism) {
     assert_eq!(

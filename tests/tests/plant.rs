@@ -1,4 +1,4 @@
-//! The plant model (`apm_core::plant`) on its own and in closed loop with a
+//! The plant model (`apm_plant`) on its own and in closed loop with a
 //! tiny PD written here (so these tests do not depend on any registered
 //! controller): hover equilibrium, allocation, integrator accuracy, servo
 //! back-driving, contact law, accelerometer, latency, eq. 8, determinism.
@@ -7,11 +7,11 @@ use apm_core::controller::{
     ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
 };
 use apm_core::kinematics::{ArmPose, Geometry, Preset};
-use apm_core::plant::contact::Plane;
-use apm_core::plant::disturbance::{Disturbance, Profile};
-use apm_core::plant::quadrotor::{Quadrotor, QuadrotorParams};
-use apm_core::plant::rigid_body::{BodyInput, RigidBody, RigidBodyState, GRAVITY, PAPER_MASS_KG};
-use apm_core::plant::{ClosedLoop, Plant, PlantConfig, StepRecord};
+use apm_plant::contact::Plane;
+use apm_plant::disturbance::{Disturbance, Profile};
+use apm_plant::quadrotor::{Quadrotor, QuadrotorParams};
+use apm_plant::rigid_body::{BodyInput, RigidBody, RigidBodyState, GRAVITY, PAPER_MASS_KG};
+use apm_plant::{ClosedLoop, Plant, PlantConfig, StepRecord};
 use nalgebra::{UnitQuaternion, Vector3};
 
 const MG: f64 = PAPER_MASS_KG * GRAVITY;
@@ -185,12 +185,8 @@ fn accelerometer_reads_plus_g_at_rest() {
     // With noise and bias: the mean over a held hover is g e3 + bias.
     let cfg = PlantConfig::paper(1);
     let mut noisy = hover_plant(cfg, p0);
-    let cmd = apm_core::plant::InnerCommand::new(
-        MG,
-        [0.0; 3],
-        TinyPd::new(0.0, 0.0, 0.28).angles,
-        [0.28; 3],
-    );
+    let cmd =
+        apm_plant::InnerCommand::new(MG, [0.0; 3], TinyPd::new(0.0, 0.0, 0.28).angles, [0.28; 3]);
     let mut sum = Vector3::zeros();
     let n = 2000;
     for _ in 0..n {
@@ -210,12 +206,8 @@ fn motion_capture_is_delayed_by_its_latency() {
     let mut cfg = PlantConfig::paper(1).ideal_sensors();
     cfg.mocap.latency_s = 0.01;
     let mut delayed = hover_plant(cfg, p0);
-    let cmd = apm_core::plant::InnerCommand::new(
-        MG,
-        [0.0; 3],
-        TinyPd::new(0.0, 0.0, 0.28).angles,
-        [0.28; 3],
-    );
+    let cmd =
+        apm_plant::InnerCommand::new(MG, [0.0; 3], TinyPd::new(0.0, 0.0, 0.28).angles, [0.28; 3]);
     let mut moved = *delayed.state();
     moved.position_world.x += 0.5;
     delayed.set_state(moved);
@@ -318,12 +310,8 @@ fn string_at_the_tool_tip_turns_the_base_by_eq_8() {
         Profile::ramp_hold_release(0.0, 0.0, 10.0, 0.0),
     ));
     let tip = plant.tip_world();
-    let cmd = apm_core::plant::InnerCommand::new(
-        MG,
-        [0.0; 3],
-        TinyPd::new(0.0, 0.0, 0.28).angles,
-        [0.28; 3],
-    );
+    let cmd =
+        apm_plant::InnerCommand::new(MG, [0.0; 3], TinyPd::new(0.0, 0.0, 0.28).angles, [0.28; 3]);
     plant.step(&cmd);
     let d = tip - p0;
     let expect = d.cross(&Vector3::new(0.0, 0.5, 0.0));
@@ -411,7 +399,7 @@ fn a_non_finite_command_is_counted_and_the_previous_command_held() {
         .unwrap();
     assert_eq!(
         rec.outcome,
-        apm_core::plant::StepOutcome::NonFiniteCommand { field: "thrust_n" }
+        apm_plant::StepOutcome::NonFiniteCommand { field: "thrust_n" }
     );
     // Before any command was sent, the held one is a level hover at m g.
     assert_eq!(rec.command.thrust_n, MG);
@@ -419,7 +407,7 @@ fn a_non_finite_command_is_counted_and_the_previous_command_held() {
     assert_eq!((cl.nonfinite_commands(), cl.rejected_steps()), (1, 0));
     // The plant itself shrugs off NaN inner commands.
     let mut plant = hover_plant(PlantConfig::paper(1), Vector3::zeros());
-    let cmd = apm_core::plant::InnerCommand {
+    let cmd = apm_plant::InnerCommand {
         thrust_n: f64::NAN,
         attitude: UnitQuaternion::identity(),
         servo_angles_rad: [f64::NAN; 3],

@@ -6,7 +6,7 @@ use apm_benches::cli_control::ControllerArgs;
 use apm_benches::cli_scenario::{self, ScenarioArgs};
 use apm_benches::registry::{self, Compliance};
 use apm_benches::scenarios::{self, Outcome, ScenarioOptions};
-use apm_core::plant::Realism;
+use apm_plant::Realism;
 
 fn run(scenario: &str, controller: &str, options: ScenarioOptions) -> Outcome {
     let sc = scenarios::find(scenario).unwrap();
@@ -242,7 +242,7 @@ fn wall_orders_as_fig_9_and_servos_respect_their_caps() {
 /// section, issue #14, which explains why this plant cannot hold ≈6°).
 #[test]
 fn angled_wall_turns_towards_the_wall_by_less_than_it_and_further_with_a_lower_k_psi() {
-    use apm_core::plant::contact::Plane;
+    use apm_plant::contact::Plane;
     let shaped = |k: Option<f64>, arm: Option<Compliance>| {
         run(
             "angled-wall",

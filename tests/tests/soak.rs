@@ -9,7 +9,7 @@ use apm_benches::soak::{
 };
 use apm_core::controller::Setpoint;
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::{ClosedLoop, Plant, PlantConfig};
+use apm_plant::{ClosedLoop, Plant, PlantConfig};
 use clap::Parser;
 use nalgebra::Vector3;
 use std::sync::{Mutex, MutexGuard};

@@ -12,7 +12,7 @@ use super::thrust::{Normalised, ThrustCurve, ThrustError};
 use crate::frames::{attitude_enu_flu_from_ned_frd, attitude_ned_frd_from_enu_flu};
 use ::mavlink::dialects::common::{AttitudeTargetTypemask, SET_ATTITUDE_TARGET_DATA};
 use apm_core::controller::Command;
-use apm_core::plant::attitude::quaternion_from_rpy;
+use apm_core::rotation::quaternion_from_rpy;
 use nalgebra::{Quaternion, Unit, UnitQuaternion};
 
 /// The type mask sent: body roll, pitch and yaw rates ignored.

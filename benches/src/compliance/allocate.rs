@@ -30,7 +30,7 @@ use super::{certify_config, paper_config_of, positive, ArmAlongNormal, Certifica
 use crate::registry::BuildOptions;
 use apm_core::laws::manipulator::COMPLIANT_TORQUE_CAP_NM;
 use apm_core::paper::PaperConfig;
-use apm_core::plant::PlantConfig;
+use apm_plant::PlantConfig;
 use std::fmt;
 
 /// Margin of the cap over the static load of the push: the touch's peak

@@ -137,7 +137,7 @@ fn stable_at(model: &LoopModel, k_c: f64) -> Result<bool, ComplianceError> {
 
 /// `model` against a surface of stiffness `k_c`: the normal damping keeps
 /// the model's damping ratio against the plant's mass
-/// (`c_c ∝ √k_c`, as [`apm_core::plant::contact::Plane::new`] sizes its
+/// (`c_c ∝ √k_c`, as [`apm_plant::contact::Plane::new`] sizes its
 /// 60 N·s/m for 1000 N/m), the tangential stick keeps its ratio to k_c.
 pub fn with_contact_stiffness(model: &LoopModel, k_c: f64) -> LoopModel {
     let mut m = *model;

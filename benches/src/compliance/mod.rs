@@ -23,7 +23,7 @@ use crate::registry::{self, BuildOptions};
 use crate::scenarios::wall;
 use apm_core::kinematics::{ArmPose, Geometry};
 use apm_core::paper::PaperConfig;
-use apm_core::plant::PlantConfig;
+use apm_plant::PlantConfig;
 use model::{ArmSpring, InnerAxis, LoopModel, YawLaw};
 use nalgebra::{Matrix3, Vector3};
 
@@ -110,7 +110,7 @@ pub struct ArmAlongNormal {
     /// `max_i |(Tᵀ e_x)_i|`, N·m/N: the servos hold a push `F` while
     /// `F · this ≤ cap + τ_c`.
     pub torque_per_force_m: f64,
-    /// Servo position P, N·m/rad (the plant's [`apm_core::plant::servo`]).
+    /// Servo position P, N·m/rad (the plant's [`apm_plant::servo`]).
     pub servo_stiffness_nm_per_rad: f64,
     /// Servo damping while it holds: back-EMF `τ_stall / ω_nl` plus viscous
     /// friction, N·m·s/rad.
@@ -216,7 +216,7 @@ pub fn loop_model(
     let dt = config.nominal_dt_s;
     let latency_steps = (plant.mocap.latency_s / dt).round().max(0.0) as usize;
     // The plant's default surface (Plane::new), scaled to k_c.
-    let plane = apm_core::plant::contact::Plane::new(Vector3::zeros(), -Vector3::x())
+    let plane = apm_plant::contact::Plane::new(Vector3::zeros(), -Vector3::x())
         .ok_or_else(|| ComplianceError::Build("default contact plane".into()))?;
     let base = LoopModel {
         dt_s: dt,

@@ -91,7 +91,7 @@ use nalgebra::{DMatrix, DVector};
 use std::ops::AddAssign;
 
 /// The inner attitude loop of one axis as the plant models it
-/// ([`apm_core::plant::attitude`]), linearised: no clamps.
+/// ([`apm_plant::attitude`]), linearised: no clamps.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InnerAxis {
     /// Attitude P, 1/s.

@@ -15,7 +15,7 @@ use super::certify::{K_C_MAX_N_PER_M, K_C_MIN_N_PER_M};
 use super::{certify_config, wall_touch, ArmAlongNormal, ComplianceError};
 use crate::plot::{self, PlotError};
 use apm_core::paper::PaperConfig;
-use apm_core::plant::PlantConfig;
+use apm_plant::PlantConfig;
 use std::path::Path;
 
 /// `K_v` grid of the plot, N/m.

@@ -7,9 +7,9 @@ use crate::registry::BoxedController;
 use crate::scenarios::wall::{self, approach_setpoint};
 use crate::sim::{mean_over, paper_plant, simulate, Run, SimError};
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::contact::Plane;
-use apm_core::plant::realism::Realism;
-use apm_core::plant::{Plant, PlantConfig};
+use apm_plant::contact::Plane;
+use apm_plant::realism::Realism;
+use apm_plant::{Plant, PlantConfig};
 use nalgebra::Vector3;
 
 /// The plant every verification run flies: the scenarios' own
@@ -51,7 +51,7 @@ pub struct WallFigures {
 pub const TOUCH_WINDOW_S: f64 = 2.0;
 
 /// The first loss of contact within [`TOUCH_WINDOW_S`] of the first touch.
-fn touch_opens_after(records: &[apm_core::plant::StepRecord<f64>]) -> Option<f64> {
+fn touch_opens_after(records: &[apm_plant::StepRecord<f64>]) -> Option<f64> {
     let first = records.iter().position(|r| r.in_contact)?;
     let t0 = records[first].time_s;
     records[first..]

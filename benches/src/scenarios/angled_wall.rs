@@ -53,8 +53,8 @@ use super::wall::{
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::{Compliance, Entry};
 use crate::sim::{max_over, mean_over, simulate, true_rpy};
-use apm_core::plant::contact::Plate;
 use apm_core::rotation::wrap_pi;
+use apm_plant::contact::Plate;
 
 /// Scenario name.
 pub const NAME: &str = "angled-wall";
@@ -124,7 +124,7 @@ pub fn build_options(options: &ScenarioOptions) -> ScenarioOptions {
 }
 
 /// Yaw torque about the CoM of the tip force (eq. 8), N·m.
-fn lever_torque_z(r: &apm_core::plant::StepRecord<f64>) -> f64 {
+fn lever_torque_z(r: &apm_plant::StepRecord<f64>) -> f64 {
     (r.tip_world - r.truth.position_world)
         .cross(&r.tip_force_world)
         .z

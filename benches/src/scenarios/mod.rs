@@ -1,6 +1,6 @@
 //! The paper's experiments (section V) as closed-loop scenarios, one file
 //! each. Every scenario runs one registered controller against the plant of
-//! [`apm_core::plant`] and returns named metrics in SI units plus the time
+//! [`apm_plant`] and returns named metrics in SI units plus the time
 //! series it was computed from.
 //!
 //! | name | paper | what is measured |
@@ -25,9 +25,7 @@ pub mod yaw_shaping;
 
 use crate::registry::{BuildError, BuildOptions, Compliance, Entry};
 use crate::sim::{Run, SimError};
-use apm_core::plant::{
-    Crash, Fault, FaultError, LabParams, Plant, PlantConfig, Realism, StepRecord,
-};
+use apm_plant::{Crash, Fault, FaultError, LabParams, Plant, PlantConfig, Realism, StepRecord};
 
 /// Options of one scenario run (the CLI's flags).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -48,7 +46,7 @@ pub struct ScenarioOptions {
     /// fault table's runs; metrics over later windows are then NaN).
     pub stop_s: Option<f64>,
     /// The plant model (`apm scenario --realism`): the lab's imperfections
-    /// (the default) or the ideal plant ([`apm_core::plant::realism`]).
+    /// (the default) or the ideal plant ([`apm_plant::realism`]).
     pub realism: Realism,
     /// Magnitudes of the lab's imperfections instead of
     /// [`LabParams::cited`] (the report's parameter sweeps; lab only).

@@ -29,8 +29,8 @@ use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate, tilt_rad, true_rpy, Run};
 use apm_core::controller::Setpoint;
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::{CrashLimits, Plant};
 use apm_core::rotation::wrap_pi;
+use apm_plant::{CrashLimits, Plant};
 use nalgebra::Vector3;
 
 /// Scenario name.
@@ -163,8 +163,8 @@ pub fn metrics(mv: Move, run: &Run) -> Vec<(&'static str, f64)> {
     let goal = Vector3::from(goal);
     let r = &run.records;
     let end = r.last().map_or(0.0, |x| x.time_s);
-    let err = |x: &apm_core::plant::StepRecord<f64>| (x.truth.position_world - goal).norm();
-    let yaw_err = |x: &apm_core::plant::StepRecord<f64>| wrap_pi(true_rpy(x)[2] - yaw_goal).abs();
+    let err = |x: &apm_plant::StepRecord<f64>| (x.truth.position_world - goal).norm();
+    let yaw_err = |x: &apm_plant::StepRecord<f64>| wrap_pi(true_rpy(x)[2] - yaw_goal).abs();
     let final_error = mean_over(r, DURATION_S - 2.0, DURATION_S, err);
     let top = start[2].max(goal.z);
     let overshoot = max_over(r, 0.0, DURATION_S, |x| x.truth.position_world.z - top).max(0.0);

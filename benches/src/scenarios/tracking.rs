@@ -23,9 +23,9 @@ use crate::sim::{mean_over, min_jerk, simulate, Run, SimError};
 use crate::stats::MeanCi;
 use apm_core::controller::Setpoint;
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::contact::Plane;
-use apm_core::plant::rng::Rng;
-use apm_core::plant::Plant;
+use apm_core::rng::Rng;
+use apm_plant::contact::Plane;
+use apm_plant::Plant;
 use nalgebra::Vector3;
 
 /// Scenario name.

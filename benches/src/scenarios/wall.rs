@@ -24,8 +24,8 @@ use crate::registry::{Compliance, Entry};
 use crate::sim::{max_over, mean_over, min_jerk, paper_plant, simulate, Run, SimError};
 use apm_core::controller::Setpoint;
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::contact::{Plane, Plate};
-use apm_core::plant::Plant;
+use apm_plant::contact::{Plane, Plate};
+use apm_plant::Plant;
 use nalgebra::Vector3;
 
 /// Scenario name.
@@ -105,7 +105,7 @@ pub fn wall_plant(
 
 /// [`wall_plant`] from the plant configuration `config`.
 pub fn wall_plant_with(
-    config: apm_core::plant::PlantConfig<f64>,
+    config: apm_plant::PlantConfig<f64>,
     yaw_rad: f64,
     magnet_n: Option<f64>,
     plate: Option<Plate<f64>>,

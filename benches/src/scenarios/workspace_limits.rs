@@ -71,9 +71,8 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
     )?;
     let r = &run.records;
     let all = (0.0, f64::INFINITY);
-    let count = |f: &dyn Fn(&apm_core::plant::StepRecord<f64>) -> bool| {
-        r.iter().filter(|s| f(s)).count() as f64
-    };
+    let count =
+        |f: &dyn Fn(&apm_plant::StepRecord<f64>) -> bool| r.iter().filter(|s| f(s)).count() as f64;
     let bounds = WorkspaceBox::<f64>::paper();
     let bit = |b: u16| count(&|s| s.command.active.contains(b));
     let metrics = vec![

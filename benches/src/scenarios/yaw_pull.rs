@@ -17,9 +17,9 @@ use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate, yaw_error, SimError};
 use apm_core::controller::Setpoint;
 use apm_core::kinematics::ArmPose;
-use apm_core::plant::disturbance::{Disturbance, Profile};
-use apm_core::plant::Plant;
 use apm_core::rotation::wrap_pi;
+use apm_plant::disturbance::{Disturbance, Profile};
+use apm_plant::Plant;
 use nalgebra::Vector3;
 
 /// Scenario name.

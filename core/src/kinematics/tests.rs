@@ -792,7 +792,7 @@ fn torque_derivative_matches_central_differences_of_both_torque_maps() {
     // fourth-order central difference (h = 1e-5: truncation ~h⁴, rounding
     // ~ε/h, both below 1e-10 of the torques' scale).
     let g = default();
-    let mut rng = crate::plant::rng::Rng::new(0x9e37_79b9_7f4a_7c15);
+    let mut rng = crate::rng::Rng::new(0x9e37_79b9_7f4a_7c15);
     let mut next = || rng.uniform();
     let h = 1e-5;
     let (mut checked, mut worst) = (0, 0.0f64);

@@ -475,7 +475,7 @@ mod tests {
     fn it_is_the_lexicographic_minimiser_over_a_sample_of_the_set() {
         let l = limits();
         let t = 0.7f64.tan();
-        let mut rng = crate::plant::rng::Rng::new(7);
+        let mut rng = crate::rng::Rng::new(7);
         for _ in 0..400 {
             let mut u = || 300.0 * rng.uniform() - 150.0;
             let lam = Vector3::new(u(), u(), u());

@@ -662,7 +662,7 @@ mod tests {
     fn kept_gram_factor_is_bit_identical_to_a_fresh_one() {
         // Six random rows in five variables; pairs of active sets sharing a
         // prefix (an added row, a dropped row, a reordered tail).
-        let mut rng = apm_core::plant::rng::Rng::new(0x2545_f491_4f6c_dd1d);
+        let mut rng = apm_core::rng::Rng::new(0x2545_f491_4f6c_dd1d);
         let mut next = || 2.0 * rng.uniform() - 1.0;
         let n = 5;
         let mut h = [[0.0; MAX_VARS]; MAX_VARS];

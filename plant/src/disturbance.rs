@@ -2,7 +2,7 @@
 //! a force at the CoM (a string tied to the vehicle) and a torque about world
 //! z, each scaled by a time profile.
 
-use crate::scalar::{lit, Real};
+use apm_core::scalar::{lit, Real};
 use nalgebra::Vector3;
 
 /// Ramp-hold-release profile in `[0, 1]`: 0 before `start_s`, a linear ramp

@@ -23,8 +23,8 @@
 //! rate errors, and `ω̇_f` the low-pass-filtered derivative of the measured
 //! rate (derivative on measurement).
 
-use crate::scalar::{lit, Real};
-use nalgebra::{Matrix3, Quaternion, Unit, UnitQuaternion, Vector3};
+use apm_core::scalar::{lit, Real};
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 /// Gains of the inner loop. Defaults are assumptions, see
 /// [`AttitudeGains::assumed`].
@@ -224,19 +224,11 @@ impl<T: Real> AttitudeController<T> {
     }
 }
 
-/// Unit quaternion of the Z-Y-X attitude setpoint (φ, θ, ψ).
-pub fn quaternion_from_rpy<T: Real>(rpy: &[T; 3]) -> UnitQuaternion<T> {
-    let qz = UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::z()), rpy[2]);
-    let qy = UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::y()), rpy[1]);
-    let qx = UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::x()), rpy[0]);
-    qz * qy * qx
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::rigid_body::{BodyInput, RigidBody, RigidBodyState};
-    use crate::rotation::{from_rpy, to_rpy};
+    use crate::rigid_body::{BodyInput, RigidBody, RigidBodyState};
+    use apm_core::rotation::{from_rpy, quaternion_from_rpy, to_rpy};
 
     #[test]
     fn rpy_quaternion_matches_rotation_convention() {

@@ -28,7 +28,7 @@
 use super::contact::Plane;
 use super::quadrotor::QuadrotorParams;
 use super::rigid_body::RigidBodyState;
-use crate::scalar::{lit, Real};
+use apm_core::scalar::{lit, Real};
 use nalgebra::Vector3;
 
 /// Why a run crashed.

@@ -20,7 +20,7 @@
 //! the attitude by the gyro's rate, as an EKF without its external aiding
 //! does for a short outage. It holds nothing else.
 
-use crate::scalar::{lit, Real};
+use apm_core::scalar::{lit, Real};
 use nalgebra::Vector3;
 
 /// What goes wrong.

@@ -26,8 +26,8 @@
 //! stream of the seed, so a lab run is as repeatable as an ideal one.
 
 use super::contact::Plane;
-use super::rng::Rng;
-use crate::scalar::{lit, Real};
+use apm_core::rng::Rng;
+use apm_core::scalar::{lit, Real};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Which plant model runs.
@@ -147,10 +147,8 @@ impl<T: Real> LabParams<T> {
             super::quadrotor::QuadrotorParams::<f64>::assumed().thrust_coefficient,
         )
         .unwrap_or(f64::NAN);
-        let hover_radps = libm::sqrt(
-            crate::plant::rigid_body::PAPER_MASS_KG * crate::plant::rigid_body::GRAVITY
-                / (4.0 * k_f),
-        );
+        let hover_radps =
+            libm::sqrt(crate::rigid_body::PAPER_MASS_KG * crate::rigid_body::GRAVITY / (4.0 * k_f));
         let f_hz = Self::BLADES * hover_radps / core::f64::consts::TAU;
         let gain = 1.0 / libm::sqrt(1.0 + libm::pow(f_hz / Self::PX4_ACCEL_CUTOFF_HZ, 4.0));
         let per_period = Self::RAW_VIBRATION_STD_MPS2 * gain;

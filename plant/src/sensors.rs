@@ -8,8 +8,8 @@
 //! none); each is on its `assumed()` constructor.
 
 use super::rigid_body::RigidBodyState;
-use super::rng::Rng;
-use crate::scalar::{lit, Real};
+use apm_core::rng::Rng;
+use apm_core::scalar::{lit, Real};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Accelerometer noise and bias.

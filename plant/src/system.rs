@@ -38,7 +38,7 @@
 //! against their `(θ_e, ψ_e)` torques), well below the plate's own tipping
 //! limit for the compliant caps.
 
-use super::attitude::{quaternion_from_rpy, AttitudeController, AttitudeGains};
+use super::attitude::{AttitudeController, AttitudeGains};
 use super::contact::{ContactForce, ContactState, Plane};
 use super::crash::{Crash, CrashCause, CrashCheck, CrashLimits};
 use super::disturbance::{Disturbance, ForcePoint};
@@ -46,15 +46,16 @@ use super::fault::{Fault, FaultError, FaultKind};
 use super::quadrotor::{MixerSaturation, Quadrotor, QuadrotorError, QuadrotorParams};
 use super::realism::{LabEffects, LabParams, LabState, Realism};
 use super::rigid_body::{BodyInput, RigidBody, RigidBodyState};
-use super::rng::Rng;
 use super::sensors::{
     Accelerometer, AccelerometerParams, Gyroscope, MocapParams, MocapSample, MotionCapture,
     SensorError,
 };
 use super::servo::{Servo, ServoParams};
-use crate::controller::{BaseState, Measurements};
-use crate::kinematics::{ArmPose, Geometry, Preset};
-use crate::scalar::{lit, Real};
+use apm_core::controller::{BaseState, Measurements};
+use apm_core::kinematics::{ArmPose, Geometry, Preset};
+use apm_core::rng::Rng;
+use apm_core::rotation::quaternion_from_rpy;
+use apm_core::scalar::{lit, Real};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 /// Most contact planes a plant holds.

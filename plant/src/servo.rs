@@ -20,7 +20,7 @@
 //! datasheet (stall torque, no-load speed at 12 V); see
 //! [`ServoParams::xh430`].
 
-use crate::scalar::{lit, Real};
+use apm_core::scalar::{lit, Real};
 
 /// Servo figures.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -34,12 +34,12 @@
 use super::crash::Crash;
 use super::rigid_body::RigidBodyState;
 use super::system::{InnerCommand, Plant, PlantError};
-use crate::controller::{
+use apm_core::controller::{
     ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
 };
-use crate::kinematics::ArmPose;
-use crate::rotation::to_rpy;
-use crate::scalar::{lit, Real};
+use apm_core::kinematics::ArmPose;
+use apm_core::rotation::to_rpy;
+use apm_core::scalar::{lit, Real};
 use nalgebra::Vector3;
 
 /// Why [`ClosedLoop::step`] could not step.
@@ -261,7 +261,7 @@ impl<T: Real> ClosedLoop<T> {
             arm_pose: self.plant.arm_pose(),
             servo_angles_rad: self.plant.servo_angles_rad(),
             torque_caps_nm: self.plant.torque_caps_nm(),
-            faults: crate::monitor::Faults::default(),
+            faults: apm_core::monitor::Faults::default(),
         }
     }
 
@@ -382,9 +382,9 @@ impl<T: Real> ClosedLoop<T> {
 }
 
 /// The first non-finite field of `c` (named as `apm step` prints it), the
-/// one check of [`crate::safety::first_non_finite_field`].
+/// one check of [`apm_core::safety::first_non_finite_field`].
 fn check_command<T: Real>(c: &Command<T>) -> Result<(), &'static str> {
-    match crate::safety::first_non_finite_field(c) {
+    match apm_core::safety::first_non_finite_field(c) {
         None => Ok(()),
         Some(field) => Err(field),
     }

@@ -1,9 +1,11 @@
-//! Plant model of the closed-loop simulation (paper sections III-C, IV, V):
+//! # apm-plant
+//!
+//! The plant model of the closed-loop simulation (paper sections III-C, IV, V):
 //! the flying base as a rigid body (eqs. 5-7), its rotors and mixer, a
 //! PX4-style inner attitude loop, the IMU and motion-capture sensors, the
 //! arm's torque-limited servos, tool-tip contact with planes (eq. 8) and the
 //! string-pull disturbances; [`closed_loop`] runs any
-//! [`Controller`](crate::controller::Controller) against it.
+//! [`Controller`](apm_core::controller::Controller) against it.
 //!
 //! | paper | here |
 //! | --- | --- |
@@ -14,9 +16,9 @@
 //! | Dynamixel XH430, current limit (section IV-B) | [`servo`] |
 //! | single-point contact, eq. 8; magnet (sections III-C, V-C) | [`contact`], [`system`] |
 //! | string pulls (section V-A) | [`disturbance`] |
-//! | (issue #11) crashes: rotor discs, tilt, ground, box | [`crash`] |
-//! | (issue #11) faults in the sensors, servos and contact | [`fault`] |
-//! | (issue #14) the lab's imperfections, each with its source | [`realism`] |
+//! | crashes: rotor discs, tilt, ground, box | [`crash`] |
+//! | faults in the sensors, servos and contact | [`fault`] |
+//! | the lab's imperfections, each with its source | [`realism`] |
 //!
 //! Every figure the paper does not give is an assumption, documented on the
 //! constructor that sets it; in short (SI units):
@@ -34,7 +36,12 @@
 //! | crash | 12" rotor discs (0.1524 m) 0.04 m above the CoM, hull 0.15 m, tilt 90° |
 //!
 //! The runs are repeatable bit for bit: every noise source draws from its
-//! own [`rng::Rng`] stream of the configured seed.
+//! own [`apm_core::rng::Rng`] stream of the configured seed.
+//!
+//! No flight stack links this crate: it depends on `apm-core` only, and
+//! `apm-core` knows nothing of it. `no_std` without its default `std`
+//! feature, like `apm-core`.
+#![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod attitude;
 pub mod closed_loop;
@@ -45,7 +52,6 @@ pub mod fault;
 pub mod quadrotor;
 pub mod realism;
 pub mod rigid_body;
-pub mod rng;
 pub mod sensors;
 pub mod servo;
 pub mod system;

@@ -24,7 +24,7 @@
 //!         ⎣ −c     −c      c      c   ⎦      c = k_m / k_f
 //! ```
 
-use crate::scalar::{lit, Real};
+use apm_core::scalar::{lit, Real};
 use nalgebra::{Matrix4, Matrix6x4, Vector3, Vector4};
 
 /// Rotor and frame figures. Every default is an assumption (the paper gives
@@ -324,7 +324,7 @@ impl<T: Real> Quadrotor<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::rigid_body::{GRAVITY, PAPER_MASS_KG};
+    use crate::rigid_body::{GRAVITY, PAPER_MASS_KG};
 
     fn quad() -> Quadrotor<f64> {
         Quadrotor::new(QuadrotorParams::assumed(), PAPER_MASS_KG * GRAVITY).unwrap()

@@ -19,7 +19,7 @@
 //! Inputs are held constant over a step (zero-order hold, as the 1 kHz inner
 //! loop holds its rotor commands).
 
-use crate::scalar::{lit, Real};
+use apm_core::scalar::{lit, Real};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 /// The base's state.

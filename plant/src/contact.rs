@@ -52,7 +52,7 @@
 //! part up to their torque caps, and the plate turns against them beyond
 //! that ([`super::system`]).
 
-use crate::scalar::{lit, Real};
+use apm_core::scalar::{lit, Real};
 use nalgebra::{Unit, Vector3};
 
 /// A contact plane and its contact law. Every default figure is an
