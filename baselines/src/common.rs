@@ -3,8 +3,8 @@
 //! check) that makes every baseline's [`Command`] the same kind of data as the
 //! paper controller's.
 
-use apm_core::controller::ActiveSet;
 use apm_core::envelope::{EnvelopeError, FlightEnvelope};
+use apm_core::interface::ActiveSet;
 use apm_core::laws::decomposition::{decompose, Decomposed, ThrustLimits, ThrustLimitsError};
 use apm_core::laws::manipulator::{
     ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,

@@ -57,13 +57,14 @@ use crate::common::{
     arm, arm_caps, arm_output, command_limits, decompose_or_err, in_range, monitor, positive,
     spectral_radius_2x2, status, validate_vehicle, ConfigError,
 };
-use apm_core::controller::ActiveSet;
 use apm_core::envelope::FlightEnvelope;
+use apm_core::interface::ActiveSet;
+use apm_core::interface::Faults;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::laws::force_estimator::{contact_torque, ForceEstimator};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::laws::position_pd::{PositionPd, PositionPdConfig};
-use apm_core::monitor::{FaultMonitor, Faults, MonitorConfig};
+use apm_core::monitor::{FaultMonitor, MonitorConfig};
 use apm_core::paper::PaperConfig;
 use apm_core::safety::{CommandLimits, InputLimits};
 use apm_core::scalar::{lit, Real};

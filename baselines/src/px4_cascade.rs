@@ -86,11 +86,12 @@ use crate::common::{
     arm, arm_caps, arm_output, check_arm_setpoint, command_limits, in_range, monitor, positive,
     status, validate_vehicle, ConfigError,
 };
-use apm_core::controller::ActiveSet;
 use apm_core::envelope::FlightEnvelope;
+use apm_core::interface::ActiveSet;
+use apm_core::interface::Faults;
 use apm_core::laws::decomposition::{decompose_own_saturation, ThrustLimits};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
-use apm_core::monitor::{FaultMonitor, Faults, MonitorConfig};
+use apm_core::monitor::{FaultMonitor, MonitorConfig};
 use apm_core::paper::PaperConfig;
 use apm_core::rotation::yaw_of;
 use apm_core::safety::{CommandLimits, InputLimits};

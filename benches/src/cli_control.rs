@@ -2,7 +2,8 @@
 //! registry, driven from the command line.
 
 use crate::registry::{self, BuildOptions, Compliance};
-use apm_core::controller::{BaseState, Command, Controller, Measurements, Setpoint, Status};
+use apm_core::controller::Controller;
+use apm_core::interface::{BaseState, Command, Measurements, Setpoint, Status};
 use apm_core::kinematics::ArmPose;
 use nalgebra::{Quaternion, Vector3};
 use serde::Deserialize;
@@ -358,13 +359,13 @@ pub fn reply_json(result: Result<Command<f64>, apm_core::StepError<f64>>) -> ser
 /// line `apm step` prints.
 pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
     let v = |x: &Vector3<f64>| [x.x, x.y, x.z];
-    let active: Vec<&str> = apm_core::controller::ActiveSet::NAMES
+    let active: Vec<&str> = apm_core::interface::ActiveSet::NAMES
         .iter()
         .enumerate()
         .filter(|(i, _)| cmd.active.contains(1 << i))
         .map(|(_, n)| *n)
         .collect();
-    let faults: Vec<&str> = apm_core::monitor::Faults::NAMES
+    let faults: Vec<&str> = apm_core::interface::Faults::NAMES
         .iter()
         .enumerate()
         .filter(|(i, _)| cmd.faults.contains(1 << i))

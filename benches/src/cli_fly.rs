@@ -28,7 +28,7 @@ use apm_adapters::dynamixel::ArmBus;
 use apm_adapters::mavlink::offboard::{Event, Offboard, OffboardConfig, OffboardError};
 use apm_adapters::mavlink::telemetry::GateEvent;
 use apm_adapters::mavlink::thrust::ThrustCurve;
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_core::rotation::yaw_of;
 use nalgebra::{Unit, Vector3};

@@ -201,7 +201,7 @@ pub struct FaultRow {
     pub nonfinite_commands: u64,
     /// Outer steps at which the controller refused its input.
     pub rejected_steps: u64,
-    /// The monitor's flags ([`apm_core::monitor::Faults::NAMES`]) the
+    /// The monitor's flags ([`apm_core::interface::Faults::NAMES`]) the
     /// controller raised from the fault's start on.
     pub detected: Vec<&'static str>,
 }
@@ -240,7 +240,7 @@ impl FaultRow {
             recovery(recs, base, start_s)
         };
         let flags = after().fold(0u8, |acc, r| acc | r.command.faults.0);
-        let detected = apm_core::monitor::Faults::NAMES
+        let detected = apm_core::interface::Faults::NAMES
             .iter()
             .enumerate()
             .filter(|(i, _)| flags & (1 << i) != 0)

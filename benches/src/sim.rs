@@ -2,7 +2,8 @@
 //! [`apm_plant`], keeping the records, and the helpers the scenarios
 //! use to turn them into metrics and CSV time series.
 
-use apm_core::controller::{Controller, Setpoint};
+use apm_core::controller::Controller;
+use apm_core::interface::Setpoint;
 use apm_core::rotation::{to_rpy, wrap_pi};
 use apm_plant::{ClosedLoop, Crash, CrashLimits, Plant, PlantConfig, RunError, StepRecord};
 use nalgebra::Vector3;

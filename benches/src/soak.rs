@@ -47,7 +47,7 @@
 use crate::registry::{self, Entry};
 use crate::scenarios::wall::ApproachSchedule;
 use crate::sim::{paper_plant, thread_cpu_s};
-use apm_core::controller::{Command, Measurements, Setpoint, Status};
+use apm_core::interface::{Command, Measurements, Setpoint, Status};
 use apm_core::kinematics::ArmPose;
 use apm_core::rng::Rng;
 use apm_plant::contact::Plane;

@@ -140,7 +140,7 @@ impl EstimateFault {
     }
 
     /// Breaks `m` as this fault does.
-    pub fn apply(self, m: &mut apm_core::controller::Measurements<f64>) {
+    pub fn apply(self, m: &mut apm_core::interface::Measurements<f64>) {
         match self {
             EstimateFault::VelocityGlitch => m.state.velocity_world.x += 80.0,
             EstimateFault::PositionJump => m.state.position_world.x += 2.0e4,

@@ -20,6 +20,7 @@
 pub mod controller;
 pub mod envelope;
 mod fast_math;
+pub mod interface;
 pub mod kinematics;
 pub mod laws;
 pub mod monitor;
@@ -29,5 +30,6 @@ pub mod rotation;
 pub mod safety;
 pub mod scalar;
 
-pub use controller::{Command, Controller, Measurements, Setpoint, Status, StepError};
+pub use controller::Controller;
+pub use interface::{Command, Measurements, Setpoint, Status, StepError};
 pub use scalar::Real;

@@ -18,42 +18,10 @@
 //! flagged: the accelerometer test needs a changing gyro, and the position
 //! test needs motion. The thresholds are configured ([`MonitorConfig`]).
 
-use crate::controller::Measurements;
+use crate::interface::{Faults, Measurements};
 use crate::scalar::{lit, Real};
 use core::fmt;
 use nalgebra::{Matrix3, Vector3};
-
-/// Bit set of the faults a controller detected at a step.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub struct Faults(pub u8);
-
-impl Faults {
-    /// The raw force estimate is beyond what the vehicle can produce.
-    pub const FORCE_IMPLAUSIBLE: u8 = 1 << 0;
-    /// The accelerometer is stuck.
-    pub const ACCEL_STALE: u8 = 1 << 1;
-    /// The position estimate is frozen while the base moves.
-    pub const POSITION_STALE: u8 = 1 << 2;
-    /// Names of the bits, in bit order (as `apm step` prints them).
-    pub const NAMES: [&'static str; 3] = ["force_implausible", "accel_stale", "position_stale"];
-
-    /// Whether `bit` is set.
-    pub fn contains(self, bit: u8) -> bool {
-        self.0 & bit != 0
-    }
-    /// Sets `bit`.
-    pub fn insert(&mut self, bit: u8) {
-        self.0 |= bit;
-    }
-    /// Whether no fault was detected.
-    pub fn is_empty(self) -> bool {
-        self.0 == 0
-    }
-    /// Whether the force estimate must not take this step's sample.
-    pub fn holds_force(self) -> bool {
-        self.0 & (Self::FORCE_IMPLAUSIBLE | Self::ACCEL_STALE) != 0
-    }
-}
 
 /// Thresholds of the monitor (module doc).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

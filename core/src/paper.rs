@@ -19,10 +19,10 @@
 //! [`PaperController::finish`]); [`Controller::step`] is the two with nothing
 //! in between, the paper's law.
 
-use crate::controller::{
-    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
-};
+use crate::controller::Controller;
 use crate::envelope::{EnvelopeError, FlightEnvelope};
+use crate::interface::Faults;
+use crate::interface::{ActiveSet, Command, Measurements, Setpoint, Status, StepError};
 use crate::kinematics::{ArmPose, GeometryConfig, Preset};
 use crate::laws::admittance::{Attitude, Reference, Translational, TranslationalConfig};
 use crate::laws::decomposition::{decompose_with_tilt, ThrustLimits, ThrustLimitsError};
@@ -34,7 +34,7 @@ use crate::laws::manipulator::{
 use crate::laws::position_pd::{PdError, PositionPd, PositionPdConfig};
 use crate::laws::second_order::{SecondOrderError, SecondOrderOutput, SecondOrderParams};
 use crate::laws::shaping::{ShapingError, StateShaping};
-use crate::monitor::{FaultMonitor, Faults, MonitorConfig, MonitorConfigError};
+use crate::monitor::{FaultMonitor, MonitorConfig, MonitorConfigError};
 use crate::rotation::yaw_of;
 use crate::safety::{CommandLimits, InputLimits, InputLimitsError};
 use crate::scalar::{lit, Real};

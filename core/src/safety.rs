@@ -64,7 +64,7 @@
 //! | `max_arm_extension_m` | 1 m | ten times the arm's own reach; an unreachable pose inside it holds the arm (status `arm-held`) |
 //! | `max_arm_angle_rad` | π | a rotation; inside it, unreachable poses hold the arm |
 
-use crate::controller::{ActiveSet, Command, Measurements, Setpoint, StepError};
+use crate::interface::{ActiveSet, Command, Measurements, Setpoint, StepError};
 use crate::laws::decomposition::ThrustLimits;
 use crate::scalar::{finite_probe, lit, Real};
 use core::fmt;
@@ -179,7 +179,7 @@ impl<T: Real> InputLimits<T> {
     /// non-finite `dt` is refused).
     #[inline]
     pub fn check_dt(&self, dt: T, max_dt: T) -> Result<(), StepError<T>> {
-        crate::controller::check_dt(dt, self.min_dt_s, max_dt)
+        crate::interface::check_dt(dt, self.min_dt_s, max_dt)
     }
 
     /// The measurements inside the envelope. Finiteness is
@@ -417,7 +417,7 @@ impl<T: Real> CommandLimits<T> {
     /// rescaling leaves.
     #[inline]
     pub fn tolerance() -> T {
-        T::default_epsilon() * lit(4096.0)
+        crate::scalar::limit_tolerance()
     }
 
     /// Holds `cmd` to the invariant of the module doc: every field finite,

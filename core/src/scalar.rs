@@ -35,6 +35,27 @@ pub fn all_finite<T: Real>(values: &[T]) -> bool {
     finite_probe(values) == T::zero()
 }
 
+/// Whether `x` is NaN (RealField has no `is_nan`).
+#[inline(always)]
+pub fn is_nan<T: Real>(x: T) -> bool {
+    x.partial_cmp(&x).is_none()
+}
+
+/// `+∞` in the working float type.
+#[inline]
+pub fn infinity<T: Real>() -> T {
+    T::one() / T::zero()
+}
+
+/// The rounding a physical limit may be exceeded by: relative, a few
+/// thousand ulps of the float type (1e-12 in f64, 5e-4 in f32), far below
+/// any physical meaning and far above the few ulps a rescaling leaves
+/// (`safety::CommandLimits::tolerance`).
+#[inline]
+pub fn limit_tolerance<T: Real>() -> T {
+    T::default_epsilon() * lit(4096.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

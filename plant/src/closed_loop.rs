@@ -34,9 +34,8 @@
 use super::crash::Crash;
 use super::rigid_body::RigidBodyState;
 use super::system::{InnerCommand, Plant, PlantError};
-use apm_core::controller::{
-    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
-};
+use apm_core::controller::Controller;
+use apm_core::interface::{ActiveSet, Command, Measurements, Setpoint, Status, StepError};
 use apm_core::kinematics::ArmPose;
 use apm_core::rotation::to_rpy;
 use apm_core::scalar::{lit, Real};
@@ -261,7 +260,7 @@ impl<T: Real> ClosedLoop<T> {
             arm_pose: self.plant.arm_pose(),
             servo_angles_rad: self.plant.servo_angles_rad(),
             torque_caps_nm: self.plant.torque_caps_nm(),
-            faults: apm_core::monitor::Faults::default(),
+            faults: apm_core::interface::Faults::default(),
         }
     }
 

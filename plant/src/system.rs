@@ -51,7 +51,7 @@ use super::sensors::{
     SensorError,
 };
 use super::servo::{Servo, ServoParams};
-use apm_core::controller::{BaseState, Measurements};
+use apm_core::interface::{BaseState, Measurements};
 use apm_core::kinematics::{ArmPose, Geometry, Preset};
 use apm_core::rng::Rng;
 use apm_core::rotation::quaternion_from_rpy;

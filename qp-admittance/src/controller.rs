@@ -46,9 +46,8 @@ use crate::program::{Blocks, Program, StepData, N_VARS, POSE};
 use crate::solver::{
     Backend, ClarabelBackend, DenseBackend, OsqpBackend, SolveFailure, SolveQuality,
 };
-use apm_core::controller::{
-    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
-};
+use apm_core::controller::Controller;
+use apm_core::interface::{ActiveSet, Command, Measurements, Setpoint, Status, StepError};
 use apm_core::kinematics::ArmPose;
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::paper::{PaperController, Plan};

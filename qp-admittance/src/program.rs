@@ -121,7 +121,7 @@
 //! 52 rows (polyhedral) or 25 rows and two cones (exact).
 
 use crate::linearise::ArmLinearisation;
-use apm_core::controller::ActiveSet;
+use apm_core::interface::ActiveSet;
 use apm_core::kinematics::WorkspaceBox;
 use apm_core::laws::decomposition::ThrustLimits;
 use nalgebra::{Matrix3, Vector3};

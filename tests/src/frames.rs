@@ -21,7 +21,7 @@
 //! bounds `[min_dt, max_dt]` ± 1 ulp, subnormal, ±0, negative and
 //! non-finite steps among the hostile values.
 
-use apm_core::controller::QUATERNION_NORM_TOLERANCE;
+use apm_core::interface::QUATERNION_NORM_TOLERANCE;
 use apm_core::kinematics::ArmPose;
 use apm_core::safety::InputLimits;
 use apm_core::{Measurements, Setpoint};

@@ -20,7 +20,7 @@
 use crate::frames::{hostile, ByteStream, Frame, FrameGen};
 use apm_benches::cli_control::{self, ControllerArgs};
 use apm_benches::registry::{BuildOptions, Entry};
-use apm_core::controller::{ActiveSet, Command, Status};
+use apm_core::interface::{ActiveSet, Command, Status};
 use apm_core::kinematics::ArmPose;
 use apm_core::StepError;
 use nalgebra::Vector3;
@@ -228,13 +228,13 @@ pub fn command_from_json(v: &Value) -> Result<Command<f64>, String> {
             .ok_or_else(|| format!("unknown active constraint {name}"))?;
         active.insert(1 << bit);
     }
-    let mut faults = apm_core::monitor::Faults::default();
+    let mut faults = apm_core::interface::Faults::default();
     for name in v["faults"]
         .as_array()
         .ok_or("faults is not an array")?
         .iter()
     {
-        let bit = apm_core::monitor::Faults::NAMES
+        let bit = apm_core::interface::Faults::NAMES
             .iter()
             .position(|n| Some(*n) == name.as_str())
             .ok_or_else(|| format!("unknown fault {name}"))?;

@@ -9,9 +9,8 @@ use apm_benches::faults::{self, FaultName};
 use apm_benches::registry::{self, BuildOptions};
 use apm_benches::scenarios::{self, CrashReport, Outcome, ScenarioOptions, Trace};
 use apm_benches::sim::{paper_plant, simulate, tilt_rad, Run};
-use apm_core::controller::{
-    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
-};
+use apm_core::controller::Controller;
+use apm_core::interface::{ActiveSet, Command, Measurements, Setpoint, Status, StepError};
 use apm_core::kinematics::{ArmPose, Geometry, Preset};
 use apm_plant::contact::Plane;
 use apm_plant::quadrotor::QuadrotorParams;
@@ -43,7 +42,7 @@ fn command(thrust_n: f64, attitude_rpy: [f64; 3]) -> Command<f64> {
         arm_pose: ArmPose::workspace_centre(),
         servo_angles_rad: angles,
         torque_caps_nm: [0.28; 3],
-        faults: apm_core::monitor::Faults::default(),
+        faults: apm_core::interface::Faults::default(),
     }
 }
 

@@ -12,7 +12,7 @@ use apm_benches::registry::{self, BuildOptions};
 use apm_benches::report::TIMINGS_FILE;
 use apm_benches::scenarios::wall;
 use apm_benches::sim::csv_row;
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_plant::disturbance::{Disturbance, Profile};
 use apm_plant::{ClosedLoop, StepRecord};
 use clap::Parser;

@@ -3,9 +3,8 @@
 //! controller): hover equilibrium, allocation, integrator accuracy, servo
 //! back-driving, contact law, accelerometer, latency, eq. 8, determinism.
 
-use apm_core::controller::{
-    ActiveSet, Command, Controller, Measurements, Setpoint, Status, StepError,
-};
+use apm_core::controller::Controller;
+use apm_core::interface::{ActiveSet, Command, Measurements, Setpoint, Status, StepError};
 use apm_core::kinematics::{ArmPose, Geometry, Preset};
 use apm_plant::contact::Plane;
 use apm_plant::disturbance::{Disturbance, Profile};
@@ -86,7 +85,7 @@ impl Controller<f64> for TinyPd {
             arm_pose: ArmPose::workspace_centre(),
             servo_angles_rad: self.angles,
             torque_caps_nm: [self.caps; 3],
-            faults: apm_core::monitor::Faults::default(),
+            faults: apm_core::interface::Faults::default(),
         })
     }
 

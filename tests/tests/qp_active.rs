@@ -384,12 +384,12 @@ fn run(osqp: bool) {
     // Every kind of constraint was exercised.
     eprintln!(
         "active counts by bit {:?}",
-        apm_core::controller::ActiveSet::NAMES
+        apm_core::interface::ActiveSet::NAMES
             .iter()
             .zip(seen)
             .collect::<Vec<_>>()
     );
-    for (name, n) in apm_core::controller::ActiveSet::NAMES.iter().zip(seen) {
+    for (name, n) in apm_core::interface::ActiveSet::NAMES.iter().zip(seen) {
         // The default arm keeps its servos in range and its legs closed over
         // these cases (the box cuts off before either binds); the rows are
         // checked above whenever they do.

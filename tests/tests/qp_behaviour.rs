@@ -136,7 +136,7 @@ fn a_solver_failure_sends_the_saturated_command_and_is_counted() {
     assert!((tilt - t.max_tilt_rad).abs() < 1e-9, "tilt {tilt}");
     assert!(cmd
         .active
-        .contains(apm_core::controller::ActiveSet::THRUST_TILT));
+        .contains(apm_core::interface::ActiveSet::THRUST_TILT));
     // The arm moved one rate step towards the clamped target, inside the box.
     let prev = ArmPose::<f64>::workspace_centre();
     let step = c.program.max_rate[1] * 0.01;

@@ -34,7 +34,7 @@ mod support;
 use apm_benches::cli_control::varied_inputs;
 use apm_benches::registry::{self, BuildError, BuildOptions, Built, Entry};
 use apm_benches::scenarios::{self, ScenarioOptions};
-use apm_core::controller::{Command, Measurements, Setpoint, StepError};
+use apm_core::interface::{Command, Measurements, Setpoint, StepError};
 use apm_core::kinematics::{ArmPose, Geometry};
 use apm_core::paper::PaperConfig;
 use apm_core::{Controller, Status};

@@ -5,7 +5,7 @@
 use apm_benches::cli_control::{self, ControllerArgs};
 use apm_benches::registry::{self, BuildOptions};
 use apm_benches::scenarios::{self, ScenarioOptions};
-use apm_core::monitor::Faults;
+use apm_core::interface::Faults;
 use apm_core::{Measurements, Setpoint, StepError};
 use nalgebra::Vector3;
 
@@ -150,7 +150,7 @@ fn every_controller_refuses_the_same_out_of_envelope_input_with_the_same_error()
 /// PositionControlTest feeds −100 m/s² and 59 m/s setpoints.)
 #[test]
 fn every_controller_clamps_the_same_out_of_envelope_setpoint_naming_the_field() {
-    use apm_core::controller::{ActiveSet, Status};
+    use apm_core::interface::{ActiveSet, Status};
     let hover = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), 9.81);
     let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0), 0.0);
     type Poke = fn(&mut Setpoint<f64>);

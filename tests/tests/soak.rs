@@ -7,7 +7,7 @@ use apm_benches::soak::{
     self, first_non_finite, ranges, CyclePlan, SoakArgs, SoakError, SoakOptions, SoakReport,
     CYCLE_S, RESIDUAL_LIMIT_M,
 };
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_plant::{ClosedLoop, Plant, PlantConfig};
 use clap::Parser;

@@ -6,7 +6,7 @@
 //! | --- | --- |
 //! | [`codec`] | framing, CRC and the counters of everything refused |
 //! | [`link`] | `udpin:` / `udpout:` / `serial:` transports |
-//! | [`telemetry`] | HEARTBEAT, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU, ODOMETRY into [`apm_core::controller::Measurements`]; the freshness gate |
+//! | [`telemetry`] | HEARTBEAT, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU, ODOMETRY into [`apm_core::interface::Measurements`]; the freshness gate |
 //! | [`thrust`] | newtons to PX4's normalised thrust and back |
 //! | [`setpoint`] | SET_ATTITUDE_TARGET both ways |
 //! | [`offboard`] | the companion's loop: heartbeat, gate, setpoints, offboard mode |
@@ -17,7 +17,8 @@
 //!
 //! ```no_run
 //! use apm_adapters::mavlink::offboard::{Offboard, OffboardConfig};
-//! use apm_core::controller::{Controller, Setpoint};
+//! use apm_core::controller::Controller;
+//! use apm_core::interface::Setpoint;
 //! use std::time::{Duration, Instant};
 //!
 //! # fn run(controller: &mut dyn Controller<f64>) -> Result<(), Box<dyn std::error::Error>> {

@@ -29,7 +29,7 @@ use ::mavlink::dialects::common::{
     HEARTBEAT_DATA,
 };
 use ::mavlink::MavHeader;
-use apm_core::controller::{Command, Measurements};
+use apm_core::interface::{Command, Measurements};
 use std::io;
 use std::path::Path;
 use std::time::{Duration, Instant};

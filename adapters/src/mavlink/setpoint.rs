@@ -11,7 +11,7 @@
 use super::thrust::{Normalised, ThrustCurve, ThrustError};
 use crate::frames::{attitude_enu_flu_from_ned_frd, attitude_ned_frd_from_enu_flu};
 use ::mavlink::dialects::common::{AttitudeTargetTypemask, SET_ATTITUDE_TARGET_DATA};
-use apm_core::controller::Command;
+use apm_core::interface::Command;
 use apm_core::rotation::quaternion_from_rpy;
 use nalgebra::{Quaternion, Unit, UnitQuaternion};
 
@@ -111,7 +111,7 @@ pub fn decode_attitude_target(
     }
     let q = Quaternion::new(m.q[0] as f64, m.q[1] as f64, m.q[2] as f64, m.q[3] as f64);
     let norm = q.norm();
-    if (norm - 1.0).abs() > apm_core::controller::QUATERNION_NORM_TOLERANCE {
+    if (norm - 1.0).abs() > apm_core::interface::QUATERNION_NORM_TOLERANCE {
         return Err(TargetError::NonUnit(norm));
     }
     Ok(AttitudeTarget {
@@ -126,7 +126,7 @@ mod tests {
     use crate::mavlink::codec::{encode, FrameScanner};
     use ::mavlink::dialects::common::MavMessage;
     use ::mavlink::MavHeader;
-    use apm_core::controller::{ActiveSet, Status};
+    use apm_core::interface::{ActiveSet, Status};
     use apm_core::kinematics::ArmPose;
     use nalgebra::Vector3;
     use proptest::prelude::*;
@@ -146,7 +146,7 @@ mod tests {
             arm_pose: ArmPose::workspace_centre(),
             servo_angles_rad: [0.0; 3],
             torque_caps_nm: [0.28; 3],
-            faults: apm_core::monitor::Faults::default(),
+            faults: apm_core::interface::Faults::default(),
         }
     }
 

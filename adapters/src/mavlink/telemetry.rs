@@ -26,7 +26,7 @@ use ::mavlink::dialects::common::{
     MavAutopilot, MavFrame, MavLandedState, MavMessage, MavModeFlag, MavType,
 };
 use ::mavlink::MavHeader;
-use apm_core::controller::{BaseState, Measurements};
+use apm_core::interface::{BaseState, Measurements};
 use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
 use std::time::{Duration, Instant};
 
@@ -209,7 +209,7 @@ fn v3(x: f32, y: f32, z: f32) -> Vector3<f64> {
 
 fn unit(q: [f32; 4]) -> Result<UnitQuaternion<f64>, Skip> {
     let q = Quaternion::new(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64);
-    if (q.norm() - 1.0).abs() > apm_core::controller::QUATERNION_NORM_TOLERANCE {
+    if (q.norm() - 1.0).abs() > apm_core::interface::QUATERNION_NORM_TOLERANCE {
         return Err(Skip::NonUnitQuaternion);
     }
     Ok(Unit::new_normalize(q))

@@ -9,7 +9,7 @@ use ::mavlink::dialects::common::{
     MavType, ATTITUDE_QUATERNION_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
     LOCAL_POSITION_NED_DATA,
 };
-use apm_core::controller::Measurements;
+use apm_core::interface::Measurements;
 use nalgebra::{Unit, Vector3};
 
 /// ATTITUDE_QUATERNION, LOCAL_POSITION_NED and HIGHRES_IMU of `m` at
@@ -126,7 +126,7 @@ mod tests {
     use super::*;
     use crate::mavlink::telemetry::{Freshness, Tracker};
     use ::mavlink::MavHeader;
-    use apm_core::controller::BaseState;
+    use apm_core::interface::BaseState;
     use nalgebra::{Quaternion, UnitQuaternion};
     use std::time::Instant;
 

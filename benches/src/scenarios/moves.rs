@@ -27,7 +27,7 @@
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate, tilt_rad, true_rpy, Run};
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_core::rotation::wrap_pi;
 use apm_plant::{CrashLimits, Plant};

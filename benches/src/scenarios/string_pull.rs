@@ -13,7 +13,7 @@
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate};
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_plant::disturbance::{Disturbance, Profile};
 use apm_plant::Plant;

@@ -21,7 +21,7 @@ use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::Entry;
 use crate::sim::{mean_over, min_jerk, simulate, Run, SimError};
 use crate::stats::MeanCi;
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_core::rng::Rng;
 use apm_plant::contact::Plane;

@@ -22,7 +22,7 @@
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::{Compliance, Entry};
 use crate::sim::{max_over, mean_over, min_jerk, paper_plant, simulate, Run, SimError};
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_plant::contact::{Plane, Plate};
 use apm_plant::Plant;

@@ -14,7 +14,7 @@ use super::wall::{approach_setpoint, wall_plant_with, DURATION_S};
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate};
-use apm_core::controller::{ActiveSet, Status};
+use apm_core::interface::{ActiveSet, Status};
 use apm_core::kinematics::{ArmPose, WorkspaceBox};
 
 /// Scenario name.

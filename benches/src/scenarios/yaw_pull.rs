@@ -15,7 +15,7 @@
 use super::{build, outcome, Outcome, ScenarioError, ScenarioOptions};
 use crate::registry::Entry;
 use crate::sim::{max_over, mean_over, simulate, yaw_error, SimError};
-use apm_core::controller::Setpoint;
+use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_core::rotation::wrap_pi;
 use apm_plant::disturbance::{Disturbance, Profile};

@@ -21,8 +21,9 @@
 
 use super::geometry::{Geometry, Leg};
 use super::inverse::PoseTrig;
-use super::jacobian::{constraint_derivatives, is_nan};
+use super::jacobian::constraint_derivatives;
 use super::ArmPose;
+use crate::scalar::is_nan;
 use crate::scalar::{lit, Real};
 use core::fmt;
 use nalgebra::{Matrix3, Vector3};
@@ -252,7 +253,7 @@ fn max_residual_m<T: Real>(l: T, big_l: T, a: &[T; 3], b: &[T; 3], sc: &[(T, T);
         let r = ((g[i] + big_l * big_l).max(T::zero()).sqrt() - big_l).abs();
         // NaN only from overflow far from any solution.
         worst = if is_nan(r) {
-            super::jacobian::infinity()
+            crate::scalar::infinity()
         } else {
             worst.max(r)
         };

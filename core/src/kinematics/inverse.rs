@@ -44,10 +44,10 @@
 //! trigonometry.
 
 use super::geometry::{Geometry, Leg};
-use super::jacobian::{infinity, is_nan};
 use super::ArmPose;
 use crate::fast_math::{atan2, atan2_lanes, sin_cos};
 use crate::scalar::{all_finite, Real};
+use crate::scalar::{infinity, is_nan};
 use core::fmt;
 use nalgebra::Vector3;
 

@@ -44,7 +44,7 @@ use super::geometry::Geometry;
 use super::inverse::{check_pose, leg_angle, LegRoots, PoseTrig};
 use super::{ArmPose, KinematicsError};
 use crate::rotation::{rot_x, rot_y};
-use crate::scalar::{lit, Real};
+use crate::scalar::{infinity, is_nan, lit, Real};
 use nalgebra::{Matrix3, Vector3};
 
 /// The arm's Jacobian at one pose, with the constraint derivatives it is
@@ -220,18 +220,6 @@ fn cos_third_acos<T: Real>(h: T) -> T {
     let low = quad(0) + quad(1) * u4;
     let high = quad(2) + quad(3) * u4;
     low + (high + c(16) * u8) * u8
-}
-
-/// Whether `x` is NaN (RealField has no `is_nan`).
-#[inline(always)]
-pub(crate) fn is_nan<T: Real>(x: T) -> bool {
-    x.partial_cmp(&x).is_none()
-}
-
-/// `+∞` in the working float type.
-#[inline]
-pub(crate) fn infinity<T: Real>() -> T {
-    T::one() / T::zero()
 }
 
 /// 2-norm condition number `σ_max / σ_min` of a 3×3 matrix M; `+∞` if M

@@ -8,9 +8,9 @@
 
 use super::geometry::{Geometry, Leg};
 use super::inverse::{check_pose, leg_angle, LegRoots, PoseTrig};
-use super::jacobian::{infinity, is_nan};
 use super::{ArmPose, IkError};
 use crate::fast_math::atan2;
+use crate::scalar::{infinity, is_nan};
 use crate::scalar::{lit, Real};
 use lanes::Raw;
 

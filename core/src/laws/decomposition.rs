@@ -82,8 +82,8 @@
 //! (`THRUST_MIN`, `THRUST_TILT`, `THRUST_MAGNITUDE`), and the step's status
 //! becomes `Saturated`.
 
-use crate::controller::ActiveSet;
 use crate::fast_math::{atan2_lanes, sin_cos};
+use crate::interface::ActiveSet;
 use crate::scalar::Real;
 use core::fmt;
 use nalgebra::Vector3;
@@ -299,7 +299,7 @@ fn attitude_of<T: Real>(v: &Vector3<T>, yaw: T) -> [T; 3] {
 /// α_max}` (px4-cascade's PX4 stages: PX4's vertical priority with its
 /// horizontal margin, and its minimum on the collective along a tilted
 /// axis, which PX4's own unit tests pin): such a vector is decomposed as it
-/// is (to the rounding of [`crate::safety::CommandLimits::tolerance`]);
+/// is (to the rounding of [`crate::scalar::limit_tolerance`]);
 /// anything else takes [`ThrustLimits::saturate`]. `None` only for
 /// non-finite input.
 pub fn decompose_own_saturation<T: Real>(
@@ -310,7 +310,7 @@ pub fn decompose_own_saturation<T: Real>(
     if !(lam.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
         return None;
     }
-    let tol = crate::safety::CommandLimits::<T>::tolerance();
+    let tol = crate::scalar::limit_tolerance::<T>();
     let one = T::one();
     let n = lam.norm();
     let (st, ct) = limits.tilt_sin_cos();

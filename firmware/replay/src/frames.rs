@@ -22,7 +22,7 @@
 //! specific force `B a = Rᵀ (p̈ + g e3)` of the trajectory's acceleration,
 //! plus noise.
 
-use apm_core::controller::BaseState;
+use apm_core::interface::BaseState;
 use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint};
 use core::f32::consts::{PI, TAU};

@@ -4,7 +4,7 @@
 //! `apm_core::laws::decomposition`), in closed form.
 
 use super::{DenseFailure, Tolerances};
-use apm_core::controller::ActiveSet;
+use apm_core::interface::ActiveSet;
 use apm_core::laws::decomposition::ThrustLimits;
 use nalgebra::{RealField, Vector3};
 

@@ -20,8 +20,9 @@
 
 use super::super::geometry::Geometry;
 use super::super::inverse::PoseTrig;
-use super::super::jacobian::{infinity, is_nan, COS_TWO_THIRDS_ACOS};
+use super::super::jacobian::COS_TWO_THIRDS_ACOS;
 use crate::fast_math::atan2_lanes;
+use crate::scalar::{infinity, is_nan};
 use crate::scalar::{lit, Real};
 use core::ops::{Add, Div, Mul, Neg, Sub};
 
