@@ -13,10 +13,10 @@
 //! Run: `cargo bench -p apm-benches --bench controllers`; criterion writes
 //! each median to `target/criterion/controller_step/<name>/new/estimates.json`.
 
-use apm_benches::registry::{self, BuildOptions};
-use apm_benches::seeded::Rng;
 use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint};
+use apm_sim::registry::{self, BuildOptions};
+use apm_sim::seeded::Rng;
 use criterion::{black_box, criterion_main, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
 

@@ -9,9 +9,9 @@
 //! Run: `cargo bench -p apm-benches --bench kinematics`; criterion writes
 //! each median to `target/criterion/kinematics/<name>/new/estimates.json`.
 
-use apm_benches::seeded::Rng;
 use apm_core::kinematics::workspace::{self, Grid};
 use apm_core::kinematics::{ArmPose, Geometry, Preset, WorkspaceBox};
+use apm_sim::seeded::Rng;
 use criterion::{black_box, criterion_main, Criterion};
 use nalgebra::Vector3;
 use std::time::Duration;

@@ -14,12 +14,12 @@
 //! every controller and its ratio to `paper-compliant`, from a plain timing
 //! loop in the same process. Run: `cargo bench -p apm-benches --bench qp`.
 
-use apm_benches::registry::{self, BoxedController, BuildOptions};
-use apm_benches::seeded::Rng;
 use apm_core::kinematics::ArmPose;
 use apm_core::paper::PaperConfig;
 use apm_core::{Measurements, Setpoint};
 use apm_qp_admittance::{QpConfig, QpController};
+use apm_sim::registry::{self, BoxedController, BuildOptions};
+use apm_sim::seeded::Rng;
 use criterion::{black_box, BatchSize, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::time::Instant;

@@ -3,12 +3,12 @@
 //! Every wall run goes through `compliance::verify::wall_run` (one plant,
 //! pinned in `verification_plant`); tolerances leave room for sensor noise.
 
-use apm_benches::compliance::allocate::{allocate, Target};
-use apm_benches::compliance::verify::{verification_plant, wall_run, WallFigures};
-use apm_benches::compliance::{certify_config, Certificate};
-use apm_benches::registry::{self, BoxedController, BuildOptions};
-use apm_benches::scenarios::{self, ScenarioOptions};
 use apm_core::paper::PaperConfig;
+use apm_sim::compliance::allocate::{allocate, Target};
+use apm_sim::compliance::verify::{verification_plant, wall_run, WallFigures};
+use apm_sim::compliance::{certify_config, Certificate};
+use apm_sim::registry::{self, BoxedController, BuildOptions};
+use apm_sim::scenarios::{self, ScenarioOptions};
 
 /// The surface damping `certify` pairs with `k_c` (the plant's 60 N·s/m
 /// at 1000 N/m, same damping ratio).

@@ -333,7 +333,7 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
 
 #[test]
 fn string_pull_reference_shift_matches_the_in_process_scenario() {
-    use apm_benches::scenarios::{self, string_pull, ScenarioOptions};
+    use apm_sim::scenarios::{self, string_pull, ScenarioOptions};
     let port = free_udp_port();
     let vehicle = Proc::spawn(&[
         "vehicle",
@@ -371,7 +371,7 @@ fn string_pull_reference_shift_matches_the_in_process_scenario() {
         .collect();
     assert!(shifts.len() > 600, "{} samples in the window", shifts.len());
     let loopback = shifts.iter().sum::<f64>() / shifts.len() as f64;
-    let entry = apm_benches::registry::find("paper-compliant").unwrap();
+    let entry = apm_sim::registry::find("paper-compliant").unwrap();
     let in_process = scenarios::find(string_pull::NAME)
         .unwrap()
         .run(entry, &ScenarioOptions::default())

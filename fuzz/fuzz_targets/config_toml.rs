@@ -11,7 +11,7 @@
 
 #![no_main]
 
-use apm_benches::registry;
+use apm_sim::registry;
 use apm_tests::frames::ByteStream;
 use apm_tests::replies::{check_config, mutate_config};
 use libfuzzer_sys::fuzz_target;

@@ -1,4 +1,4 @@
-//! `apm step`'s line parser and writer (`apm_benches::cli_control::step`,
+//! `apm step`'s line parser and writer (`apm_benches::cli::control::step`,
 //! what the binary runs) over the input as stdin, checked by
 //! `apm_tests::replies::check_step_lines`: one reply per non-blank line,
 //! each a JSON object without `null`, a rejection with its reason or a
@@ -10,7 +10,7 @@
 
 #![no_main]
 
-use apm_benches::registry;
+use apm_sim::registry;
 use apm_tests::frames::{ByteStream, FrameGen};
 use apm_tests::replies::{check_step_lines, step_lines};
 use libfuzzer_sys::fuzz_target;

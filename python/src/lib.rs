@@ -8,22 +8,22 @@
 //!
 //! | Python | `apm` | library function |
 //! | --- | --- | --- |
-//! | `apm.list()` | `apm list` | [`cli_scenario::list_sections`] |
+//! | `apm.list()` | `apm list` | [`scenario_cli::list_sections`] |
 //! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] |
-//! | `Controller.step(frame)` | one `apm step` line | [`cli_control::parse_frame`], [`cli_control::step_inputs`], [`cli_control::command_json`] |
-//! | `Controller.step_arrays(...)` | (the same numbers) | [`cli_control::frame_inputs`], [`cli_control::step_inputs`], [`cli_control::command_json`] |
-//! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`cli_kinematics::ik_json`], [`cli_kinematics::fk_json`] |
-//! | `apm.scenario(name, controller, seed, **options)` | `apm scenario --json` | [`cli_scenario::run`] (arguments parsed by the CLI's own `ScenarioArgs`) |
+//! | `Controller.step(frame)` | one `apm step` line | [`protocol::parse_frame`], [`protocol::step_inputs`], [`protocol::command_json`] |
+//! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], [`protocol::command_json`] |
+//! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik_json`], [`kinematics::fk_json`] |
+//! | `apm.scenario(name, controller, seed, **options)` | `apm scenario --json` | [`scenario_cli::run`] (arguments parsed by the CLI's own `ScenarioArgs`) |
 //!
 //! The exceptions (`apm.StepError`, `apm.ConfigError`, `apm.ScenarioError`,
 //! `apm.KinematicsError`) are defined in Python (`apm/_errors.py`); each
 //! carries the message `apm` prints and the field it names.
 
-use apm_benches::cli_control::{self, FrameArrays, Rejected};
-use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, KinCliError, PresetArg};
-use apm_benches::cli_scenario::{self, ScenarioArgs, ScenarioCliError};
-use apm_benches::registry::{self, BoxedController, BuildError, BuildOptions};
-use apm_benches::sim::{csv_row, CSV_COLUMNS};
+use apm_benches::cli::kinematics::{self, FkArgs, IkArgs, KinCliError, PresetArg};
+use apm_benches::cli::scenario::{self as scenario_cli, ScenarioArgs, ScenarioCliError};
+use apm_sim::protocol::{self, FrameArrays, Rejected};
+use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions};
+use apm_sim::run::{csv_row, CSV_COLUMNS};
 use clap::Parser;
 use numpy::{PyArray1, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError};
@@ -576,13 +576,13 @@ impl Controller {
     fn step<'py>(&self, py: Python<'py>, frame: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         // The line `apm step` would read: the same parser and messages.
         let line = frame_line(py, frame)?;
-        let (m, sp, dt) = cli_control::parse_frame(&line).map_err(|r| step_error(py, &r))?;
+        let (m, sp, dt) = protocol::parse_frame(&line).map_err(|r| step_error(py, &r))?;
         let cmd = {
             let mut c = self.lock()?;
-            cli_control::step_inputs(c.as_mut(), &m, &sp, dt)
+            protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        json_to_py(py, &cli_control::command_json(&cmd), false)
+        json_to_py(py, &protocol::command_json(&cmd), false)
     }
 
     /// One control step from numbers: positions m, velocities m/s, `q` the
@@ -624,13 +624,13 @@ impl Controller {
         let torques = servo_torques_nm
             .map(|t| fixed(py, "servo_torques_nm", t))
             .transpose()?;
-        let (m, sp) = cli_control::frame_inputs(&frame, torques);
+        let (m, sp) = protocol::frame_inputs(&frame, torques);
         let cmd = {
             let mut c = self.lock()?;
-            cli_control::step_inputs(c.as_mut(), &m, &sp, dt)
+            protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        json_to_py(py, &cli_control::command_json(&cmd), true)
+        json_to_py(py, &protocol::command_json(&cmd), true)
     }
 
     /// Back to the state of a freshly built controller.
@@ -692,7 +692,7 @@ fn frame_line(py: Python<'_>, frame: &Bound<'_, PyAny>) -> PyResult<String> {
 #[pyo3(name = "list")]
 fn list_sections(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);
-    for section in cli_scenario::list_sections() {
+    for section in scenario_cli::list_sections() {
         let items = PyDict::new(py);
         for (name, description) in &section.items {
             items.set_item(name, description)?;
@@ -730,7 +730,7 @@ fn ik<'py>(
         },
         json: true,
     };
-    let v = cli_kinematics::ik_json(&args).map_err(|e| kinematics_error(py, &e))?;
+    let v = kinematics::ik_json(&args).map_err(|e| kinematics_error(py, &e))?;
     json_to_py(py, &v, false)
 }
 
@@ -753,7 +753,7 @@ fn fk<'py>(
         },
         json: true,
     };
-    let v = cli_kinematics::fk_json(&args).map_err(|e| kinematics_error(py, &e))?;
+    let v = kinematics::fk_json(&args).map_err(|e| kinematics_error(py, &e))?;
     json_to_py(py, &v, false)
 }
 
@@ -854,7 +854,7 @@ fn scenario<'py>(
         }
     }
     let outcome = py
-        .detach(|| cli_scenario::run_with_config(&args, config.as_deref()))
+        .detach(|| scenario_cli::run_with_config(&args, config.as_deref()))
         .map_err(|e: ScenarioCliError| error(py, Kind::Scenario, &e.to_string(), None))?;
     let result = json_to_py(py, &outcome.to_json(), false)?;
     let series = PyDict::new(py);

@@ -23,9 +23,9 @@
 //!    frame or refuse it for another reason (its own pairing rules).
 
 use crate::frames::Frame;
-use apm_benches::registry::{self, BoxedController, BuildError, BuildOptions};
 use apm_core::safety::CommandLimits;
 use apm_core::{Command, Status, StepError};
+use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions};
 use std::fmt;
 
 /// The controller that gives a NaN setpoint field a meaning (PX4's "not

@@ -18,11 +18,11 @@
 //!   parser's first error.
 
 use crate::frames::{hostile, ByteStream, Frame, FrameGen};
-use apm_benches::cli_control::{self, ControllerArgs};
-use apm_benches::registry::{BuildOptions, Entry};
+use apm_benches::cli::control::{self, ControllerArgs};
 use apm_core::interface::{ActiveSet, Command, Status};
 use apm_core::kinematics::ArmPose;
 use apm_core::StepError;
+use apm_sim::registry::{BuildOptions, Entry};
 use nalgebra::Vector3;
 use serde_json::Value;
 
@@ -114,7 +114,7 @@ pub fn check_step_lines(entry: &Entry, input: &[u8]) -> Result<StepLineCounts, R
         .command_limits();
     let mut out = Vec::new();
     let mut counts = StepLineCounts::default();
-    if let Err(e) = cli_control::step(&args, input, &mut out) {
+    if let Err(e) = control::step(&args, input, &mut out) {
         return Err(ReplyViolation::StepFailed {
             controller,
             error: format!("{e:?}"),
@@ -187,7 +187,7 @@ fn contains_null(v: &Value) -> bool {
 }
 
 /// A command read back from its `apm step` reply
-/// (`cli_control::command_json`). The reply has no reference velocity (it
+/// (`control::command_json`). The reply has no reference velocity (it
 /// is set to zero) and names the active constraints (their bits are set).
 pub fn command_from_json(v: &Value) -> Result<Command<f64>, String> {
     let num = |key: &str| -> Result<f64, String> {

@@ -7,10 +7,10 @@
 //! never the bad ones, and after every bad input the next good step of both
 //! must return exactly the same result.
 
-use apm_benches::registry::{self, BuildOptions};
-use apm_benches::seeded::Rng;
 use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint, StepError};
+use apm_sim::registry::{self, BuildOptions};
+use apm_sim::seeded::Rng;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 fn good(rng: &mut Rng) -> (Measurements<f64>, Setpoint<f64>) {

@@ -4,13 +4,13 @@
 //! them.
 
 use apm_baselines::{ForcePi, ForcePiConfig, LeeSe3, LeeSe3Config, Px4Cascade, Px4CascadeConfig};
-use apm_benches::registry::{self, BuildError, BuildOptions, Compliance};
 use apm_core::kinematics::ArmPose;
 use apm_core::paper::{PaperConfig, PaperController};
 use apm_core::rotation::from_rpy;
 use apm_core::{Controller, Setpoint};
 use apm_plant::contact::Plane;
 use apm_plant::{ClosedLoop, Plant, PlantConfig};
+use apm_sim::registry::{self, BuildError, BuildOptions, Compliance};
 use nalgebra::Vector3;
 
 const SEED: u64 = 20240611;

@@ -1,8 +1,8 @@
 //! `apm config` and `apm step` contracts, through the library functions the
 //! binary calls.
 
-use apm_benches::cli_control::{self, ControllerArgs};
-use apm_benches::registry::{self, BuildOptions};
+use apm_benches::cli::control::{self, ControllerArgs};
+use apm_sim::registry::{self, BuildOptions};
 
 fn args(controller: &str) -> ControllerArgs {
     ControllerArgs {
@@ -52,7 +52,7 @@ const GOOD2: &str = r#"{"dt": 0.01, "state": {"p": [0.1,0.01,1], "v": [0,0.2,0],
 fn run(controller: &str, lines: &[&str]) -> Vec<serde_json::Value> {
     let input = lines.join("\n");
     let mut out = Vec::new();
-    cli_control::step(&args(controller), input.as_bytes(), &mut out).unwrap();
+    control::step(&args(controller), input.as_bytes(), &mut out).unwrap();
     String::from_utf8(out)
         .unwrap()
         .lines()
@@ -109,7 +109,7 @@ fn command_fields_are_all_there() {
 
 #[test]
 fn bench_step_passes_repeat_the_run_step_for_step() {
-    use apm_benches::cli_control::{bench_step, BenchArgs};
+    use apm_benches::cli::control::{bench_step, BenchArgs};
     let args = BenchArgs {
         json: true,
         steps: 3000,

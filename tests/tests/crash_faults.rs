@@ -3,12 +3,8 @@
 //! counted, every fault is injected where and when it says, and the fault
 //! table has every field with no non-finite command in any row.
 
-use apm_benches::cli_control::ControllerArgs;
-use apm_benches::cli_scenario::{self, ScenarioArgs};
-use apm_benches::faults::{self, FaultName};
-use apm_benches::registry::{self, BuildOptions};
-use apm_benches::scenarios::{self, CrashReport, Outcome, ScenarioOptions, Trace};
-use apm_benches::sim::{paper_plant, simulate, tilt_rad, Run};
+use apm_benches::cli::control::ControllerArgs;
+use apm_benches::cli::scenario::{self, ScenarioArgs};
 use apm_core::controller::Controller;
 use apm_core::interface::{ActiveSet, Command, Measurements, Setpoint, Status, StepError};
 use apm_core::kinematics::{ArmPose, Geometry, Preset};
@@ -18,6 +14,10 @@ use apm_plant::rigid_body::{GRAVITY, PAPER_MASS_KG};
 use apm_plant::{
     ClosedLoop, Crash, CrashCause, CrashLimits, Fault, Plant, StepOutcome, StepRecord,
 };
+use apm_sim::faults::{self, FaultName};
+use apm_sim::registry::{self, BuildOptions};
+use apm_sim::run::{paper_plant, simulate, tilt_rad, Run};
+use apm_sim::scenarios::{self, CrashReport, Outcome, ScenarioOptions, Trace};
 use nalgebra::Vector3;
 
 const HOVER: [f64; 3] = [0.0, 0.0, 1.5];
@@ -592,7 +592,7 @@ fn scenario_json_carries_the_crash_fields() {
         motion: None,
     };
     let mut out = Vec::new();
-    cli_scenario::scenario(&args, &mut out).unwrap();
+    scenario::scenario(&args, &mut out).unwrap();
     let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
     assert_eq!(v["crashed"], false);
     assert!(v["crash_cause"].is_null() && v["crash_time_s"].is_null());
@@ -636,7 +636,7 @@ fn scenario_json_carries_the_crash_fields() {
         ..args
     };
     assert_eq!(
-        cli_scenario::scenario(&bad, &mut Vec::new())
+        scenario::scenario(&bad, &mut Vec::new())
             .unwrap_err()
             .exit_code(),
         2

@@ -6,15 +6,15 @@
 //! trivially small), so a comparison of two empty or constant outputs
 //! cannot pass.
 
-use apm_benches::cli_control::ControllerArgs;
-use apm_benches::cli_scenario::{self, ReproduceArgs, ScenarioArgs};
-use apm_benches::registry::{self, BuildOptions};
+use apm_benches::cli::control::ControllerArgs;
+use apm_benches::cli::scenario::{self, ReproduceArgs, ScenarioArgs};
 use apm_benches::report::TIMINGS_FILE;
-use apm_benches::scenarios::wall;
-use apm_benches::sim::csv_row;
 use apm_core::interface::Setpoint;
 use apm_plant::disturbance::{Disturbance, Profile};
 use apm_plant::{ClosedLoop, StepRecord};
+use apm_sim::registry::{self, BuildOptions};
+use apm_sim::run::csv_row;
+use apm_sim::scenarios::wall;
 use clap::Parser;
 use nalgebra::Vector3;
 use std::collections::BTreeMap;
@@ -42,7 +42,7 @@ fn wall_records(controller: &str, seed: u64) -> Vec<StepRecord<f64>> {
         c.as_mut(),
         12.0,
         |t| {
-            let (x, v, a) = apm_benches::sim::min_jerk(0.0, x_push, 3.0, 9.0, t);
+            let (x, v, a) = apm_sim::run::min_jerk(0.0, x_push, 3.0, 9.0, t);
             Setpoint {
                 position_world: Vector3::new(x, 0.0, wall::HOVER[2]),
                 velocity_world: Vector3::new(v, 0.0, 0.0),
@@ -108,7 +108,7 @@ fn scenario_json(name: &str, controller: &str, seed: u64) -> Vec<u8> {
         motion: None,
     };
     let mut out = Vec::new();
-    cli_scenario::scenario(&args, &mut out).unwrap();
+    scenario::scenario(&args, &mut out).unwrap();
     out
 }
 
@@ -179,7 +179,7 @@ fn reproduce(threads: usize, label: &str) -> (PathBuf, BTreeMap<String, Vec<u8>>
     ];
     let parsed = Reproduce::try_parse_from(argv).unwrap();
     assert_eq!(parsed.args.threads, Some(threads));
-    cli_scenario::reproduce(&parsed.args).unwrap();
+    scenario::reproduce(&parsed.args).unwrap();
     let map = files(&dir);
     (dir, map)
 }

@@ -14,11 +14,11 @@
 //! controllers turned a downward demand into an upward push and climbed
 //! away (paper-compliant to 900 m).
 
-use apm_benches::registry::{self, BoxedController, BuildOptions, Entry};
 use apm_core::paper::PaperConfig;
 use apm_core::rotation::from_rpy;
 use apm_core::{Command, Measurements, Setpoint};
 use apm_qp_admittance::QpConfig;
+use apm_sim::registry::{self, BoxedController, BuildOptions, Entry};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};

@@ -2,13 +2,13 @@
 //! plant adds its imperfections repeatably; the figures the report sweeps
 //! move the way the physics says.
 
-use apm_benches::cli_scenario::parse_realism;
-use apm_benches::fidelity::{self, CELL_HALF_RANGES_V, LAB_SWEEPS, YAW_I_LIMITS};
-use apm_benches::registry;
-use apm_benches::scenarios::{self, Outcome, ScenarioOptions};
-use apm_benches::sim::paper_plant;
+use apm_benches::cli::scenario::parse_realism;
 use apm_plant::rigid_body::PAPER_MASS_KG;
 use apm_plant::{LabEffects, LabParams, Plant, Realism};
+use apm_sim::fidelity::{self, CELL_HALF_RANGES_V, LAB_SWEEPS, YAW_I_LIMITS};
+use apm_sim::registry;
+use apm_sim::run::paper_plant;
+use apm_sim::scenarios::{self, Outcome, ScenarioOptions};
 
 fn run(scenario: &str, controller: &str, options: &ScenarioOptions) -> Outcome {
     scenarios::find(scenario)
@@ -74,7 +74,7 @@ fn lab_is_the_default_repeatable_and_differs_from_ideal() {
     assert_eq!(a.metrics, b.metrics, "same seed, same lab run");
     let i = run("tracking", "paper-compliant", &ideal());
     // The thrust mismatch alone moves z by centimetres (module doc of
-    // apm_benches::fidelity); the ideal plant's error is millimetres.
+    // apm_sim::fidelity); the ideal plant's error is millimetres.
     assert!(
         m(&a, "rmse_z_m") > 5.0 * m(&i, "rmse_z_m"),
         "lab {} vs ideal {}",

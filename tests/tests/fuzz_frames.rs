@@ -18,7 +18,7 @@
 //! proptest shrinks the bytes towards hover frames and prints the culprit.
 //! Run with `--nocapture` for the counts.
 
-use apm_benches::registry;
+use apm_sim::registry;
 use apm_tests::frames::{ByteStream, FrameGen, FrameKind};
 use apm_tests::lockstep::{counts_table, InputCounts, Lockstep, INPUT_ERROR_KINDS, STATUSES};
 use apm_tests::replies::{

@@ -1,12 +1,12 @@
 //! The flight envelope on the full plant: every registered controller
-//! survives every move of the `moves` family (`apm_benches::scenarios::moves`)
+//! survives every move of the `moves` family (`apm_sim::scenarios::moves`)
 //! on the lab and the ideal plant: no crash, never more than 0.5 m above
 //! the higher of start and goal, within 0.2 m of the goal after 30 s, and
 //! settled into 0.1 m except where the report says why not (paper-soft's
 //! soft admittance holds the lab plant's disturbances 0.15 m off).
 
-use apm_benches::envelope::{self, MoveRow};
 use apm_plant::Realism;
+use apm_sim::envelope::{self, MoveRow};
 
 fn check(rows: &[MoveRow], realism: Realism) {
     assert_eq!(

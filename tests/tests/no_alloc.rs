@@ -10,10 +10,10 @@
 //! family must count zero.
 #![allow(unsafe_code)] // `GlobalAlloc` is an unsafe trait: the counting allocator below.
 
-use apm_benches::registry::{self, BuildOptions};
-use apm_benches::seeded::Rng;
 use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint};
+use apm_sim::registry::{self, BuildOptions};
+use apm_sim::seeded::Rng;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

@@ -169,7 +169,7 @@ fn a_dense_step_allocates_nothing() {
     );
     // And on bench-step's inputs, with the default configuration.
     let mut c = QpController::new(QpConfig::dense(PaperConfig::compliant())).unwrap();
-    let data: Vec<_> = apm_benches::cli_control::varied_inputs();
+    let data: Vec<_> = apm_benches::cli::control::varied_inputs();
     let (allocs, bytes, solves) = per_step(&mut c, &data);
     assert!(solves > 500, "{solves} solves");
     assert_eq!(

@@ -9,7 +9,6 @@
 #[allow(unused)]
 mod support;
 
-use apm_benches::registry::{self, BuildOptions, Compliance};
 use apm_core::kinematics::{ArmPose, Geometry, GeometryConfig, Preset};
 use apm_core::paper::PaperConfig;
 use apm_core::{Controller, Measurements, Setpoint, Status};
@@ -17,6 +16,7 @@ use apm_qp_admittance::linearise::{linearise, TipLoad};
 use apm_qp_admittance::{
     ConeModel, Program, QpConfig, QpConfigError, QpController, SolveFailure, SolverConfig,
 };
+use apm_sim::registry::{self, BuildOptions, Compliance};
 use nalgebra::Vector3;
 use support::*;
 

@@ -31,9 +31,7 @@
 #[allow(unused)]
 mod support;
 
-use apm_benches::cli_control::varied_inputs;
-use apm_benches::registry::{self, BuildError, BuildOptions, Built, Entry};
-use apm_benches::scenarios::{self, ScenarioOptions};
+use apm_benches::cli::control::varied_inputs;
 use apm_core::interface::{Command, Measurements, Setpoint, StepError};
 use apm_core::kinematics::{ArmPose, Geometry};
 use apm_core::paper::PaperConfig;
@@ -46,6 +44,8 @@ use apm_qp_admittance::{
     ArmGroups, Blocks, ClarabelSettings, DenseBackend, DenseSettings, Program, QpConfig,
     QpController, StepData,
 };
+use apm_sim::registry::{self, BuildError, BuildOptions, Built, Entry};
+use apm_sim::scenarios::{self, ScenarioOptions};
 use nalgebra::Vector3;
 use std::ops::Range;
 use std::sync::Mutex;

@@ -2,11 +2,11 @@
 //! issue's own overflowing frame through `apm step`, the shared input
 //! envelope, and the fault monitor's silence in the paper's experiments.
 
-use apm_benches::cli_control::{self, ControllerArgs};
-use apm_benches::registry::{self, BuildOptions};
-use apm_benches::scenarios::{self, ScenarioOptions};
+use apm_benches::cli::control::{self, ControllerArgs};
 use apm_core::interface::Faults;
 use apm_core::{Measurements, Setpoint, StepError};
+use apm_sim::registry::{self, BuildOptions};
+use apm_sim::scenarios::{self, ScenarioOptions};
 use nalgebra::Vector3;
 
 const HOVER: &str = r#"{"dt": 0.01, "state": {"p": [0,0,1], "v": [0,0,0], "q": [1,0,0,0], "omega": [0,0,0]}, "accel_body": [0,0,9.81], "reference": {"p": [0,0,1], "v": [0,0,0], "a": [0,0,0], "yaw": 0}}"#;
@@ -17,7 +17,7 @@ fn step_lines(controller: &str, lines: &[String]) -> Vec<serde_json::Value> {
         ..ControllerArgs::default()
     };
     let mut out = Vec::new();
-    cli_control::step(&args, lines.join("\n").as_bytes(), &mut out).unwrap();
+    control::step(&args, lines.join("\n").as_bytes(), &mut out).unwrap();
     String::from_utf8(out)
         .unwrap()
         .lines()
@@ -289,7 +289,7 @@ fn a_line_that_is_not_utf8_is_rejected_and_the_stream_goes_on() {
     input.extend_from_slice(HOVER.as_bytes());
     input.push(b'\n');
     let mut out = Vec::new();
-    cli_control::step(&args, input.as_slice(), &mut out).unwrap();
+    control::step(&args, input.as_slice(), &mut out).unwrap();
     let lines: Vec<serde_json::Value> = String::from_utf8(out)
         .unwrap()
         .lines()

@@ -2,11 +2,11 @@
 //! with the paper's registered controllers; the gains come from each
 //! controller's own configuration, not from constants here.
 
-use apm_benches::cli_control::ControllerArgs;
-use apm_benches::cli_scenario::{self, ScenarioArgs};
-use apm_benches::registry::{self, Compliance};
-use apm_benches::scenarios::{self, Outcome, ScenarioOptions};
+use apm_benches::cli::control::ControllerArgs;
+use apm_benches::cli::scenario::{self, ScenarioArgs};
 use apm_plant::Realism;
+use apm_sim::registry::{self, Compliance};
+use apm_sim::scenarios::{self, Outcome, ScenarioOptions};
 
 fn run(scenario: &str, controller: &str, options: ScenarioOptions) -> Outcome {
     let sc = scenarios::find(scenario).unwrap();
@@ -334,7 +334,7 @@ fn scenario_json_has_the_contract_fields() {
         motion: None,
     };
     let mut out = Vec::new();
-    cli_scenario::scenario(&args, &mut out).unwrap();
+    scenario::scenario(&args, &mut out).unwrap();
     let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
     assert_eq!(v["scenario"], "string-pull");
     assert_eq!(v["controller"], "paper-compliant");
@@ -355,7 +355,7 @@ fn scenario_json_has_the_contract_fields() {
         ..args
     };
     assert_eq!(
-        cli_scenario::scenario(&bad, &mut Vec::new())
+        scenario::scenario(&bad, &mut Vec::new())
             .unwrap_err()
             .exit_code(),
         2

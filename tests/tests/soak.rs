@@ -2,14 +2,15 @@
 //! they catch what they are meant to catch, the cycles differ and are
 //! reproducible. (The hour-long run is the command's job, not a test's.)
 
-use apm_benches::registry;
-use apm_benches::soak::{
-    self, first_non_finite, ranges, CyclePlan, SoakArgs, SoakError, SoakOptions, SoakReport,
-    CYCLE_S, RESIDUAL_LIMIT_M,
-};
+use apm_benches::cli::soak::SoakArgs;
 use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_plant::{ClosedLoop, Plant, PlantConfig};
+use apm_sim::registry;
+use apm_sim::soak::{
+    self, first_non_finite, ranges, CyclePlan, SoakError, SoakOptions, SoakReport, CYCLE_S,
+    RESIDUAL_LIMIT_M,
+};
 use clap::Parser;
 use nalgebra::Vector3;
 use std::sync::{Mutex, MutexGuard};
@@ -248,7 +249,7 @@ fn apm_soak_json_reports_both_default_controllers() {
         Soak::try_parse_from(["soak", "--hours", "0.02", "--json", "--seed", "4"]).unwrap();
     assert_eq!(parsed.args.controllers, soak::DEFAULT_CONTROLLERS);
     let mut out = Vec::new();
-    soak::run(&parsed.args, &|| 0, &mut out).unwrap();
+    soak::run(&(&parsed.args).into(), &|| 0, &mut out).unwrap();
     let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
     assert_eq!(v["seed"], 4);
     assert_eq!(v["residual_limit_m"], RESIDUAL_LIMIT_M);
@@ -265,7 +266,7 @@ fn apm_soak_json_reports_both_default_controllers() {
     }
     // Unknown controllers are bad input.
     let bad = Soak::try_parse_from(["soak", "--controllers", "nope"]).unwrap();
-    let e = soak::run(&bad.args, &|| 0, &mut Vec::new()).unwrap_err();
+    let e = soak::run(&(&bad.args).into(), &|| 0, &mut Vec::new()).unwrap_err();
     assert_eq!(e.exit_code(), 2);
     assert!(e.to_string().contains("'nope'"), "{e}");
 }

@@ -4,13 +4,14 @@
 //! [`run`]. Numbers go to stdout, progress to stderr; exit status 0 on
 //! success, 2 on bad input (one-line reason on stderr), 1 on I/O failure.
 
-use apm_benches::cli_compliance::{self, AllocateArgs, CertifyArgs};
-use apm_benches::cli_control::{self, BenchArgs, ControllerArgs};
-use apm_benches::cli_fly::{self, FlyArgs};
-use apm_benches::cli_kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
-use apm_benches::cli_scenario::{self, FaultsArgs, ReproduceArgs, ScenarioArgs};
-use apm_benches::soak::{self, SoakArgs};
-use apm_benches::vehicle::{self, VehicleArgs};
+use apm_benches::cli::compliance::{self, AllocateArgs, CertifyArgs};
+use apm_benches::cli::control::{self, BenchArgs, ControllerArgs};
+use apm_benches::cli::fly::{self, FlyArgs};
+use apm_benches::cli::kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
+use apm_benches::cli::scenario::{self, FaultsArgs, ReproduceArgs, ScenarioArgs};
+use apm_benches::cli::soak::SoakArgs;
+use apm_benches::hil::vehicle::{self, VehicleArgs};
+use apm_sim::soak;
 use clap::{Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -98,8 +99,8 @@ struct Failure {
     message: String,
 }
 
-impl From<cli_kinematics::KinCliError> for Failure {
-    fn from(e: cli_kinematics::KinCliError) -> Self {
+impl From<kinematics::KinCliError> for Failure {
+    fn from(e: kinematics::KinCliError) -> Self {
         Self {
             code: e.exit_code(),
             message: e.to_string(),
@@ -107,9 +108,9 @@ impl From<cli_kinematics::KinCliError> for Failure {
     }
 }
 
-impl From<cli_control::CliError> for Failure {
-    fn from(e: cli_control::CliError) -> Self {
-        let code = if matches!(e, cli_control::CliError::Io(_)) {
+impl From<control::CliError> for Failure {
+    fn from(e: control::CliError) -> Self {
+        let code = if matches!(e, control::CliError::Io(_)) {
             1
         } else {
             2
@@ -121,8 +122,8 @@ impl From<cli_control::CliError> for Failure {
     }
 }
 
-impl From<cli_fly::FlyError> for Failure {
-    fn from(e: cli_fly::FlyError) -> Self {
+impl From<fly::FlyError> for Failure {
+    fn from(e: fly::FlyError) -> Self {
         Self {
             code: e.exit_code(),
             message: e.to_string(),
@@ -143,48 +144,49 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     match cmd {
-        Cmd::Ik(args) => cli_kinematics::ik(&args, &mut out)?,
-        Cmd::Fk(args) => cli_kinematics::fk(&args, &mut out)?,
-        Cmd::Workspace(args) => cli_kinematics::workspace(&args, &mut out)?,
-        Cmd::List => cli_kinematics::list(&cli_scenario::list_sections(), &mut out)?,
-        Cmd::Scenario(args) => cli_scenario::scenario(&args, &mut out).map_err(|e| Failure {
+        Cmd::Ik(args) => kinematics::ik(&args, &mut out)?,
+        Cmd::Fk(args) => kinematics::fk(&args, &mut out)?,
+        Cmd::Workspace(args) => kinematics::workspace(&args, &mut out)?,
+        Cmd::List => kinematics::list(&scenario::list_sections(), &mut out)?,
+        Cmd::Scenario(args) => scenario::scenario(&args, &mut out).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
         })?,
-        Cmd::Config(args) => cli_control::config(&args).map_err(Failure::from)?,
+        Cmd::Config(args) => control::config(&args).map_err(Failure::from)?,
         Cmd::Step(args) => {
-            cli_control::step(&args, std::io::stdin().lock(), &mut out).map_err(Failure::from)?
+            control::step(&args, std::io::stdin().lock(), &mut out).map_err(Failure::from)?
         }
         Cmd::BenchStep(args) => {
-            let rows = cli_control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed))
+            let rows = control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed))
                 .map_err(Failure::from)?;
-            cli_control::print_bench(&rows, args.json);
+            control::print_bench(&rows, args.json);
         }
-        Cmd::Fly(args) => cli_fly::fly(&args, &mut out)?,
+        Cmd::Fly(args) => fly::fly(&args, &mut out)?,
         Cmd::Vehicle(args) => vehicle::vehicle(&args, &mut out)?,
-        Cmd::Reproduce(args) => cli_scenario::reproduce(&args).map_err(|e| Failure {
+        Cmd::Reproduce(args) => scenario::reproduce(&args).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
         })?,
         Cmd::Soak(args) => {
-            soak::run(&args, &|| ALLOCATIONS.load(Ordering::Relaxed), &mut out).map_err(|e| {
-                Failure {
-                    code: e.exit_code(),
-                    message: e.to_string(),
-                }
+            soak::run(
+                &(&args).into(),
+                &|| ALLOCATIONS.load(Ordering::Relaxed),
+                &mut out,
+            )
+            .map_err(|e| Failure {
+                code: e.exit_code(),
+                message: e.to_string(),
             })?;
         }
-        Cmd::Certify(args) => cli_compliance::certify(&args, &mut out).map_err(|e| Failure {
+        Cmd::Certify(args) => compliance::certify(&args, &mut out).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
         })?,
-        Cmd::Allocate(args) => {
-            cli_compliance::allocate_cmd(&args, &mut out).map_err(|e| Failure {
-                code: e.exit_code(),
-                message: e.to_string(),
-            })?
-        }
-        Cmd::Faults(args) => cli_scenario::faults(&args, &mut out).map_err(|e| Failure {
+        Cmd::Allocate(args) => compliance::allocate_cmd(&args, &mut out).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        })?,
+        Cmd::Faults(args) => scenario::faults(&args, &mut out).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
         })?,

@@ -1,0 +1,36 @@
+//! # apm-sim
+//!
+//! The experiment library: everything `apm` runs, as typed functions, with
+//! no command line and no plotting (the `apm` binary in `apm-benches`
+//! parses arguments and draws; the Python package calls this crate
+//! directly).
+//!
+//! - [`registry`]: every controller by name, built from its configuration.
+//! - [`protocol`]: the `apm step` protocol, one JSON frame in and one JSON
+//!   reply out per control step.
+//! - [`scenarios`], [`run`]: the paper's experiments in closed loop around
+//!   [`apm_plant`], and their metrics.
+//! - [`envelope`]: every controller on every move of the flight envelope.
+//! - [`faults`]: every fault × controller, the fault table.
+//! - [`fidelity`]: the lab plant's magnitudes swept against the paper.
+//! - [`soak`]: hours of alternating contact and free flight, checked.
+//! - [`compliance`]: the stability certificate and the compliance
+//!   allocation.
+//! - [`format`], [`stats`], [`lateness`], [`seeded`], [`pool`]: number
+//!   formatting, means with confidence intervals, loop lateness, seeded
+//!   inputs and the one thread pool.
+
+pub mod compliance;
+pub mod envelope;
+pub mod faults;
+pub mod fidelity;
+pub mod format;
+pub mod lateness;
+pub mod pool;
+pub mod protocol;
+pub mod registry;
+pub mod run;
+pub mod scenarios;
+pub mod seeded;
+pub mod soak;
+pub mod stats;
