@@ -1,13 +1,13 @@
 //! PX4's multicopter position controller, as a baseline.
 //!
-//! Source: PX4-Autopilot, `src/modules/mc_pos_control/PositionControl/`
+//! Source: PX4-Autopilot (v1.16), `src/modules/mc_pos_control/PositionControl/`
 //! (`PositionControl.cpp`: `_positionControl`, `_velocityControl`,
 //! `_accelerationControl`, `_inputValid`; `ControlMath.cpp`: `limitTilt`,
-//! `constrainXY`, `bodyzToAttitude`), and the PX4 user guide, "Controller
-//! Diagrams: Multicopter Position Controller". Written here from that
-//! description in this crate's conventions: world z **up** (PX4 is NED), SI
-//! thrust in newtons (PX4 normalises by the hover thrust; here the hover
-//! thrust is `m g`, so PX4's `acc · T_hover / g` is `m · acc`).
+//! `constrainXY`, `thrustToAttitude`, `bodyzToAttitude`), and the PX4 user
+//! guide, "Controller Diagrams: Multicopter Position Controller". Written
+//! here from that description in this crate's conventions: world z **up**
+//! (PX4 is NED), SI thrust in newtons (PX4 normalises by the hover thrust;
+//! here the hover thrust is `m g`, so PX4's `acc · T_hover / g` is `m · acc`).
 //!
 //! # The cascade, per step
 //!
@@ -89,7 +89,7 @@ use crate::common::{
 use apm_core::envelope::FlightEnvelope;
 use apm_core::interface::ActiveSet;
 use apm_core::interface::Faults;
-use apm_core::laws::decomposition::{decompose_own_saturation, ThrustLimits};
+use apm_core::laws::decomposition::{decompose_own_saturation, Decomposed, ThrustLimits};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::monitor::{FaultMonitor, MonitorConfig};
 use apm_core::paper::PaperConfig;
@@ -97,7 +97,7 @@ use apm_core::rotation::yaw_of;
 use apm_core::safety::{CommandLimits, InputLimits};
 use apm_core::scalar::{lit, Real};
 use apm_core::{Command, Controller, Measurements, Setpoint, StepError};
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 
 /// Configuration of [`Px4Cascade`]; TOML through serde, validated by
 /// [`Px4Cascade::new`]. Defaults: [`Px4CascadeConfig::default`].
@@ -410,11 +410,12 @@ pub fn limit_tilt<T: Real>(body_z: &Vector3<T>, max_tilt: T) -> (Vector3<T>, boo
     }
 }
 
-/// PX4's `_accelerationControl` in newtons: the body z axis along
-/// `(a_x, a_y, g)` (gravity assumed for the attitude), tilt-limited, and the
-/// vertical thrust `m (a_z + g)` projected on it, at least `λ_min`. Returns
-/// Λ and the limits hit (tilt, minimum thrust).
-pub fn thrust_from_acceleration<T: Real>(
+/// PX4 v1.16 `PositionControl::_accelerationControl`, in newtons: the body
+/// z axis along `(a_x, a_y, g)` (gravity assumed for the attitude),
+/// tilt-limited ([`limit_tilt`]), and the vertical thrust `m (a_z + g)`
+/// projected on it, at least `λ_min` (the minimum on the collective).
+/// Returns Λ and the limits hit (tilt, minimum thrust).
+pub fn acceleration_control<T: Real>(
     acceleration_world: &Vector3<T>,
     mass_kg: T,
     gravity_mps2: T,
@@ -497,41 +498,55 @@ pub fn body_z_to_attitude<T: Real>(body_z: &Vector3<T>, yaw: T) -> Matrix3<T> {
     Matrix3::from_columns(&[x, y, z])
 }
 
-impl<T: Real> Controller<T> for Px4Cascade<T> {
-    fn step(
-        &mut self,
+/// The velocity setpoint of PX4's `_positionControl`, per axis; `None` where
+/// the axis is not velocity-controlled (no position and no velocity set).
+type VelocitySetpoint<T> = [Option<T>; 3];
+
+/// What PX4's `_velocityControl` leaves for the rest of the step.
+#[derive(Clone, Copy, Debug)]
+struct VelocityControl<T: Real> {
+    /// The thrust vector Λ after vertical priority, world, N.
+    thrust_world: Vector3<T>,
+    /// The limits hit: tilt and minimum collective (`_accelerationControl`),
+    /// magnitude (vertical priority).
+    active: ActiveSet,
+    /// The acceleration setpoint `a_sp`, m/s².
+    acceleration_setpoint: Vector3<T>,
+    /// The velocity integrator after this step, m/s².
+    integral: Vector3<T>,
+}
+
+impl<T: Real> Px4Cascade<T> {
+    /// The input check: the shared envelope (`apm_core::safety`) with the
+    /// setpoint's finiteness PX4's own (NaN means "not controlled",
+    /// [`check_setpoint`]), then a finite setpoint outside the envelope
+    /// clamped (NaN stays "not controlled"), as PX4 constrains its own
+    /// setpoints. Returns the attitude, the setpoint to fly and the bits of
+    /// its clamped fields.
+    fn check_input(
+        &self,
         m: &Measurements<T>,
         sp: &Setpoint<T>,
         dt: T,
-    ) -> Result<Command<T>, StepError<T>> {
+    ) -> Result<(UnitQuaternion<T>, Setpoint<T>, ActiveSet), StepError<T>> {
         let c = &self.config;
-        // The shared envelope (apm_core::safety); only the setpoint's
-        // finiteness is PX4's own: NaN means "not controlled".
         c.input_limits.check_dt(dt, c.max_dt_s)?;
         let q = m.validate()?;
         c.input_limits.check_measurements(m)?;
         check_setpoint(sp)?;
-        // A finite setpoint outside the envelope is clamped (NaN stays
-        // "not controlled"), as PX4 constrains its own setpoints.
         let (sp, input_active) = c.input_limits.clamp_setpoint(sp);
-        let sp = &sp;
-        let mut next = self.state;
-        let rotation = q.to_rotation_matrix().into_inner();
-        // PX4's cascade reads no force: the monitor flags stale sensors only.
-        let faults: Faults;
-        (faults, next.monitor) =
-            next.monitor
-                .assess(m, &rotation, &Vector3::zeros(), c.gravity_mps2);
-        let g = c.gravity_mps2;
-        let p = m.state.position_world;
-        let v = m.state.velocity_world;
-        // W v̇ = R a_B − g e3 (the acceleration PX4's D term reads).
-        let mut accel = rotation * m.specific_force_body;
-        accel.z -= g;
+        Ok((q, sp, input_active))
+    }
 
-        // P on position: v_sp = v_ff + K_p,pos (p_sp − p), NaN terms dropped.
+    /// PX4 v1.16 `PositionControl::_positionControl`: P on position,
+    /// `v_sp = v_ff + K_p,pos ∘ (p_sp − p)` with NaN terms dropped
+    /// (`addIfNotNanVector3f`), then its limits: horizontally
+    /// `‖v_sp,xy‖ <= v_max,xy` with the position part first
+    /// ([`constrain_xy`]), vertically `−v_max,down <= v_sp,z <= v_max,up`.
+    fn position_control(&self, sp: &Setpoint<T>, p: &Vector3<T>) -> VelocitySetpoint<T> {
+        let c = &self.config;
         let mut vel_from_position = Vector3::zeros();
-        let mut vel_sp: [Option<T>; 3] = [None; 3];
+        let mut vel_sp: VelocitySetpoint<T> = [None; 3];
         for i in 0..3 {
             let from_position = set(sp.position_world[i]).map(|pd| c.position_p[i] * (pd - p[i]));
             if let Some(x) = from_position {
@@ -549,14 +564,34 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         if let Some(vz) = vel_sp[2] {
             vel_sp[2] = Some(vz.max(-c.max_velocity_down_mps).min(c.max_velocity_up_mps));
         }
+        vel_sp
+    }
 
-        // PID on velocity: a_sp = a_ff + K_p e_v + ∫ − K_d a, NaN terms dropped.
+    /// PX4 v1.16 `PositionControl::_velocityControl`: PID on velocity,
+    /// `a_sp = a_ff + K_p,vel ∘ e_v + ∫ − K_d,vel ∘ a` (NaN terms dropped;
+    /// `accel` is the measured `W v̇`), the thrust from
+    /// [`acceleration_control`] (called here, as PX4 calls
+    /// `_accelerationControl`), the vertical anti-windup on that thrust,
+    /// vertical priority with the horizontal margin
+    /// ([`prioritize_vertical`]), the horizontal tracking anti-windup, and
+    /// the integrator's update from `integral` (`|∫_z| <= g`).
+    fn velocity_control(
+        &self,
+        sp: &Setpoint<T>,
+        vel_sp: &VelocitySetpoint<T>,
+        v: &Vector3<T>,
+        accel: &Vector3<T>,
+        integral: &Vector3<T>,
+        dt: T,
+    ) -> VelocityControl<T> {
+        let c = &self.config;
+        let g = c.gravity_mps2;
         let mut vel_err = Vector3::zeros();
         let mut acc_sp = Vector3::zeros();
         for i in 0..3 {
             let pid = vel_sp[i].map(|vs| {
                 let e = vs - v[i];
-                c.velocity_p[i] * e + next.integral_mps2[i] - c.velocity_d[i] * accel[i]
+                c.velocity_p[i] * e + integral[i] - c.velocity_d[i] * accel[i]
             });
             if let Some(vs) = vel_sp[i] {
                 vel_err[i] = vs - v[i];
@@ -565,9 +600,7 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
             acc_sp[i] = add_if_set(set(sp.acceleration_world[i]), pid).unwrap_or(T::zero());
         }
 
-        // Acceleration → thrust with the tilt limit.
-        let (lam, mut active) = thrust_from_acceleration(&acc_sp, c.mass_kg, g, &c.thrust);
-        active = active.union(input_active);
+        let (lam, mut active) = acceleration_control(&acc_sp, c.mass_kg, g, &c.thrust);
 
         // Vertical anti-windup, on the thrust before prioritisation (as PX4).
         if (lam.z <= c.thrust.min_thrust_n && vel_err.z <= T::zero())
@@ -596,34 +629,99 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
                 vel_err[i] -= lit::<T>(2.0) / c.velocity_p[i] * (requested[i] - limited[i]);
             }
         }
+        let mut integral = *integral;
         for i in 0..3 {
-            next.integral_mps2[i] += c.velocity_i[i] * vel_err[i] * dt;
+            integral[i] += c.velocity_i[i] * vel_err[i] * dt;
         }
-        next.integral_mps2.z = next.integral_mps2.z.max(-g).min(g);
-        next.acceleration_setpoint_mps2 = acc_sp;
+        integral.z = integral.z.max(-g).min(g);
+        VelocityControl {
+            thrust_world: lam,
+            active,
+            acceleration_setpoint: acc_sp,
+            integral,
+        }
+    }
 
-        // Attitude from body z and the yaw setpoint (NaN: hold the measured yaw).
-        let yaw = if is_nan(sp.yaw) { yaw_of(&q) } else { sp.yaw };
-        // PX4's own saturation stays (module doc): its output, in F, is
-        // decomposed as it is.
-        let d =
-            decompose_own_saturation(&lam, yaw, &c.thrust).ok_or(StepError::NonFiniteOutput {
+    /// PX4 v1.16 `ControlMath::thrustToAttitude` (through
+    /// `bodyzToAttitude`, [`body_z_to_attitude`]): the attitude setpoint
+    /// from the body z axis along Λ and the yaw setpoint, and the collective
+    /// `‖Λ‖`. PX4's own saturation stays (module doc): its output, in F, is
+    /// decomposed as it is (`decompose_own_saturation`), whose Z-Y-X angles
+    /// are `bodyzToAttitude`'s rotation.
+    fn thrust_to_attitude(
+        &self,
+        thrust_world: &Vector3<T>,
+        yaw: T,
+    ) -> Result<Decomposed<T>, StepError<T>> {
+        decompose_own_saturation(thrust_world, yaw, &self.config.thrust).ok_or(
+            StepError::NonFiniteOutput {
                 field: "thrust_vector",
-            })?;
-        active.0 |= d.active.0;
+            },
+        )
+    }
+}
 
+/// What the command reports as tracked, as PX4's
+/// `PositionControl::getLocalPositionSetpoint` does: the position setpoint
+/// and `_positionControl`'s velocity setpoint, the measured value on an axis
+/// that has none (so the command stays finite).
+fn local_position_setpoint<T: Real>(
+    sp: &Setpoint<T>,
+    vel_sp: &VelocitySetpoint<T>,
+    p: &Vector3<T>,
+    v: &Vector3<T>,
+) -> (Vector3<T>, Vector3<T>) {
+    let mut reference_position = *p;
+    let mut reference_velocity = *v;
+    for i in 0..3 {
+        if let Some(x) = set(sp.position_world[i]) {
+            reference_position[i] = x;
+        }
+        if let Some(x) = vel_sp[i] {
+            reference_velocity[i] = x;
+        }
+    }
+    (reference_position, reference_velocity)
+}
+
+impl<T: Real> Controller<T> for Px4Cascade<T> {
+    /// Input check, then PX4's stages in its order (`PositionControl::update`
+    /// and `getAttitudeSetpoint`): [`Self::position_control`],
+    /// [`Self::velocity_control`] (which runs [`acceleration_control`]),
+    /// [`Self::thrust_to_attitude`]; then the command, and the state
+    /// committed last.
+    fn step(
+        &mut self,
+        m: &Measurements<T>,
+        sp: &Setpoint<T>,
+        dt: T,
+    ) -> Result<Command<T>, StepError<T>> {
+        let (q, sp, input_active) = self.check_input(m, sp, dt)?;
+        let sp = &sp;
+        let c = &self.config;
+        let mut next = self.state;
+        let rotation = q.to_rotation_matrix().into_inner();
+        // PX4's cascade reads no force: the monitor flags stale sensors only.
+        let faults: Faults;
+        (faults, next.monitor) =
+            next.monitor
+                .assess(m, &rotation, &Vector3::zeros(), c.gravity_mps2);
+        let p = m.state.position_world;
+        let v = m.state.velocity_world;
+        // W v̇ = R a_B − g e3 (the acceleration PX4's D term reads).
+        let mut accel = rotation * m.specific_force_body;
+        accel.z -= c.gravity_mps2;
+
+        let vel_sp = self.position_control(sp, &p);
+        let vel = self.velocity_control(sp, &vel_sp, &v, &accel, &next.integral_mps2, dt);
+        // A NaN yaw holds the measured yaw (as PX4's `update`).
+        let yaw = if is_nan(sp.yaw) { yaw_of(&q) } else { sp.yaw };
+        let d = self.thrust_to_attitude(&vel.thrust_world, yaw)?;
+
+        let active = vel.active.union(input_active).union(d.active);
         let arm_out = arm_output(&next.arm, sp);
         next.arm.commit(&arm_out);
-        let mut reference_position = p;
-        let mut reference_velocity = v;
-        for i in 0..3 {
-            if let Some(x) = set(sp.position_world[i]) {
-                reference_position[i] = x;
-            }
-            if let Some(x) = vel_sp[i] {
-                reference_velocity[i] = x;
-            }
-        }
+        let (reference_position, reference_velocity) = local_position_setpoint(sp, &vel_sp, &p, &v);
         let cmd = Command {
             status: status(arm_out.held, active),
             active,
@@ -641,11 +739,13 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
             faults,
         };
         self.limits.check(&cmd)?;
-        if !next.integral_mps2.iter().all(|x| x.is_finite()) {
+        if !vel.integral.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput {
                 field: "velocity integral",
             });
         }
+        next.integral_mps2 = vel.integral;
+        next.acceleration_setpoint_mps2 = vel.acceleration_setpoint;
         self.state = next;
         Ok(cmd)
     }
@@ -715,7 +815,7 @@ mod tests {
         for k in 0..20_000 {
             let scale = 10f64.powf(rng.uniform(-2.0, 6.0));
             let a = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * scale;
-            let (lam, _) = thrust_from_acceleration(&a, cfg.mass_kg, cfg.gravity_mps2, &cfg.thrust);
+            let (lam, _) = acceleration_control(&a, cfg.mass_kg, cfg.gravity_mps2, &cfg.thrust);
             assert!(
                 tilt_of(&lam) <= alpha + 1e-9,
                 "request {a:?}: tilt {}",
@@ -775,7 +875,7 @@ mod tests {
         // The horizontal direction is kept.
         assert!((lam.y / lam.x + 20.0 / 30.0).abs() < 1e-9);
         // Plain scaling of the vector would have given less vertical thrust.
-        let (raw, _) = thrust_from_acceleration(
+        let (raw, _) = acceleration_control(
             &Vector3::new(30.0, -20.0, 40.0),
             cfg.mass_kg,
             9.81,
@@ -786,7 +886,7 @@ mod tests {
         // Small horizontal request (below the margin): it is kept whole and
         // vertical takes the rest of λ_max.
         let a = Vector3::new(0.4, 0.0, 45.0);
-        let (raw, _) = thrust_from_acceleration(&a, cfg.mass_kg, 9.81, &cfg.thrust);
+        let (raw, _) = acceleration_control(&a, cfg.mass_kg, 9.81, &cfg.thrust);
         assert!(raw.xy().norm() < margin && raw.norm() > max);
         let mut c = ctrl();
         let lam = c
@@ -857,7 +957,7 @@ mod tests {
         let cmd = c.step(&m, &sp, 0.01).unwrap();
         // a_sp,xy = K_p,vel (v_sp − v) (zero integral, level and unaccelerated).
         let a = Vector3::new(4.5 * 0.4, 4.5 * -0.3, 0.0);
-        let (lam, _) = thrust_from_acceleration(&a, cfg.mass_kg, 9.81, &cfg.thrust);
+        let (lam, _) = acceleration_control(&a, cfg.mass_kg, 9.81, &cfg.thrust);
         assert!((cmd.thrust_vector_world - lam).norm() < 1e-9);
         // The position does not matter on x, y; the reference reports it measured.
         let mut far = m;
@@ -877,7 +977,7 @@ mod tests {
         let mut c = ctrl();
         for _ in 0..50 {
             let cmd = c.step(&m, &accel_only(a), 0.01).unwrap();
-            let (lam, _) = thrust_from_acceleration(&a, cfg.mass_kg, 9.81, &cfg.thrust);
+            let (lam, _) = acceleration_control(&a, cfg.mass_kg, 9.81, &cfg.thrust);
             assert!((cmd.thrust_vector_world - lam).norm() < 1e-9);
         }
         // Nothing was integrated on uncontrolled axes.
