@@ -4,17 +4,17 @@
 //! paper controller's.
 
 use apm_core::envelope::{EnvelopeError, FlightEnvelope};
-use apm_core::interface::ActiveSet;
+use apm_core::interface::{ActiveSet, Faults};
 use apm_core::laws::decomposition::{decompose, Decomposed, ThrustLimits, ThrustLimitsError};
 use apm_core::laws::manipulator::{
-    ArmOutput, ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
+    ManipulatorCommand, ManipulatorConfig, ManipulatorError, COMPLIANT_TORQUE_CAP_NM,
     STIFF_TORQUE_CAP_NM,
 };
 use apm_core::laws::position_pd::PdError;
 use apm_core::monitor::{FaultMonitor, MonitorConfig, MonitorConfigError};
 use apm_core::safety::{CommandLimits, InputLimits, InputLimitsError};
 use apm_core::scalar::{lit, Real};
-use apm_core::{Setpoint, Status, StepError};
+use apm_core::{Command, Setpoint, Status, StepError};
 use core::fmt;
 use nalgebra::Vector3;
 
@@ -232,9 +232,71 @@ pub(crate) fn decompose_or_err<T: Real>(
     })
 }
 
-/// The arm output for the setpoint's desired pose (or the default one).
-pub(crate) fn arm_output<T: Real>(arm: &ManipulatorCommand<T>, sp: &Setpoint<T>) -> ArmOutput<T> {
-    arm.command(sp.ee_desired.as_ref())
+/// What a command reports the law tracked.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Reference<T: Real> {
+    /// Reference position, world frame, m.
+    pub position_world: Vector3<T>,
+    /// Reference velocity, world frame, m/s.
+    pub velocity_world: Vector3<T>,
+    /// Reference yaw, rad.
+    pub yaw: T,
+}
+
+impl<T: Real> Reference<T> {
+    /// The setpoint itself, for a law that tracks all of it.
+    pub(crate) fn setpoint(sp: &Setpoint<T>) -> Self {
+        Self {
+            position_world: sp.position_world,
+            velocity_world: sp.velocity_world,
+            yaw: sp.yaw,
+        }
+    }
+}
+
+/// The output stage every baseline ends its step with. The arm command for
+/// the setpoint's desired pose (or the default one), committed to `arm` (the
+/// step's copy of the state, so a refused command leaves the controller as
+/// it was); then the command: `thrust`'s thrust, attitude setpoint and
+/// thrust vector (the decomposition's, or a law's own setpoint in the same
+/// form), the constraints of `thrust.active` and `active` (what the law hit
+/// before the thrust stage: clamped setpoints, approach limit), the status
+/// ([`status`]), `reference`, the external wrench estimate `[force,
+/// torque]` (world frame; zero for a law that reads no force), the servo
+/// angles and torque caps, and `faults`; held to `limits`
+/// ([`CommandLimits::check`]).
+pub(crate) fn command<T: Real>(
+    limits: &CommandLimits<T>,
+    arm: &mut ManipulatorCommand<T>,
+    sp: &Setpoint<T>,
+    thrust: &Decomposed<T>,
+    active: ActiveSet,
+    reference: Reference<T>,
+    wrench_estimate: [Vector3<T>; 2],
+    faults: Faults,
+) -> Result<Command<T>, StepError<T>> {
+    let arm_out = arm.command(sp.ee_desired.as_ref());
+    arm.commit(&arm_out);
+    let active = thrust.active.union(active);
+    let [force, torque] = wrench_estimate;
+    let cmd = Command {
+        status: status(arm_out.held, active),
+        active,
+        thrust_n: thrust.thrust_n,
+        attitude_rpy: thrust.attitude_rpy,
+        thrust_vector_world: thrust.thrust_vector_world,
+        reference_position_world: reference.position_world,
+        reference_velocity_world: reference.velocity_world,
+        reference_yaw: reference.yaw,
+        force_estimate_world: force,
+        torque_estimate_world: torque,
+        arm_pose: arm_out.pose,
+        servo_angles_rad: arm_out.servo_angles_rad,
+        torque_caps_nm: arm.torque_caps_nm(),
+        faults,
+    };
+    limits.check(&cmd)?;
+    Ok(cmd)
 }
 
 /// The fault monitor of a baseline, validated.

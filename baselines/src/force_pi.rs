@@ -54,8 +54,8 @@
 //! no force controller).
 
 use crate::common::{
-    arm, arm_caps, arm_output, command_limits, decompose_or_err, in_range, monitor, positive,
-    spectral_radius_2x2, status, validate_vehicle, ConfigError,
+    arm, arm_caps, command, command_limits, decompose_or_err, in_range, monitor, positive,
+    spectral_radius_2x2, validate_vehicle, ConfigError, Reference,
 };
 use apm_core::envelope::FlightEnvelope;
 use apm_core::interface::ActiveSet;
@@ -388,34 +388,28 @@ impl<T: Real> Controller<T> for ForcePi<T> {
         let lever_body = g.mount_position_body()
             + g.mount_rotation_body() * g.tip_position_manipulator(&arm_prev);
         let torque = contact_torque(&r, &lever_body, &force);
-        let arm_out = arm_output(&next.arm, sp);
-        next.arm.commit(&arm_out);
-        next.last_thrust_n = d.thrust_n;
-        next.last_thrust_vector = d.thrust_vector_world;
-
-        let active = d.active.union(input_active);
-        let cmd = Command {
-            status: status(arm_out.held, active),
-            active,
-            thrust_n: d.thrust_n,
-            attitude_rpy: d.attitude_rpy,
-            thrust_vector_world: d.thrust_vector_world,
-            reference_position_world: reference_position,
-            reference_velocity_world: reference_velocity,
-            reference_yaw: sp.yaw,
-            force_estimate_world: force,
-            torque_estimate_world: torque,
-            arm_pose: arm_out.pose,
-            servo_angles_rad: arm_out.servo_angles_rad,
-            torque_caps_nm: next.arm.torque_caps_nm(),
-            faults,
+        let reference = Reference {
+            position_world: reference_position,
+            velocity_world: reference_velocity,
+            yaw: sp.yaw,
         };
-        self.limits.check(&cmd)?;
+        let cmd = command(
+            &self.limits,
+            &mut next.arm,
+            sp,
+            &d,
+            input_active,
+            reference,
+            [force, torque],
+            faults,
+        )?;
         if !next.integral_n.is_finite() {
             return Err(StepError::NonFiniteOutput {
                 field: "force integral",
             });
         }
+        next.last_thrust_n = d.thrust_n;
+        next.last_thrust_vector = d.thrust_vector_world;
         self.state = next;
         Ok(cmd)
     }

@@ -51,13 +51,13 @@
 //! `J = diag(0.030, 0.060, 0.085)` kg·m².
 
 use crate::common::{
-    arm, arm_caps, arm_output, command_limits, monitor, positive, spectral_radius_2x2, status,
-    validate_vehicle, ConfigError,
+    arm, arm_caps, command, command_limits, monitor, positive, spectral_radius_2x2,
+    validate_vehicle, ConfigError, Reference,
 };
 use apm_core::envelope::FlightEnvelope;
 use apm_core::interface::ActiveSet;
 use apm_core::interface::Faults;
-use apm_core::laws::decomposition::ThrustLimits;
+use apm_core::laws::decomposition::{Decomposed, ThrustLimits};
 use apm_core::laws::manipulator::{ManipulatorCommand, ManipulatorConfig};
 use apm_core::laws::position_pd::{PositionPd, PositionPdConfig};
 use apm_core::monitor::{FaultMonitor, MonitorConfig};
@@ -276,7 +276,7 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
         dt: T,
     ) -> Result<Command<T>, StepError<T>> {
         let c = &self.config;
-        let (q, sp, input_active) = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
+        let (q, sp, mut input_active) = c.input_limits.check_input(m, sp, dt, c.max_dt_s)?;
         let sp = &sp;
         let mut next = self.state;
         let r = q.to_rotation_matrix().into_inner();
@@ -294,11 +294,10 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
             &sp.velocity_world,
             &sp.acceleration_world,
         );
-        let (f_limited, mut active) = c.thrust.saturate(&f_desired);
-        active = active.union(input_active);
         if approach_limited {
-            active.insert(ActiveSet::APPROACH_SPEED);
+            input_active.insert(ActiveSet::APPROACH_SPEED);
         }
+        let (f_limited, mut active) = c.thrust.saturate(&f_desired);
         let b3d = f_limited / f_limited.norm();
         let rd = desired_rotation(&b3d, sp.yaw);
 
@@ -341,25 +340,23 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
             projected_thrust_n: projected,
         });
 
-        let arm_out = arm_output(&next.arm, sp);
-        next.arm.commit(&arm_out);
-        let cmd = Command {
-            status: status(arm_out.held, active),
-            active,
+        // Lee's own setpoint (`R_d` converted directly, module doc).
+        let setpoint = Decomposed {
             thrust_n: thrust,
             attitude_rpy: to_rpy(&rd),
             thrust_vector_world: b3d * thrust,
-            reference_position_world: sp.position_world,
-            reference_velocity_world: sp.velocity_world,
-            reference_yaw: sp.yaw,
-            force_estimate_world: Vector3::zeros(),
-            torque_estimate_world: Vector3::zeros(),
-            arm_pose: arm_out.pose,
-            servo_angles_rad: arm_out.servo_angles_rad,
-            torque_caps_nm: next.arm.torque_caps_nm(),
-            faults,
+            active,
         };
-        self.limits.check(&cmd)?;
+        let cmd = command(
+            &self.limits,
+            &mut next.arm,
+            sp,
+            &setpoint,
+            input_active,
+            Reference::setpoint(sp),
+            [Vector3::zeros(); 2],
+            faults,
+        )?;
         if !(moment.iter().all(|x| x.is_finite()) && omega_d.iter().all(|x| x.is_finite())) {
             return Err(StepError::NonFiniteOutput {
                 field: "moment_body",

@@ -83,8 +83,8 @@
 //! `MPC_THR_XY_MARG` = 0.3 of full thrust, `0.3 λ_max`.
 
 use crate::common::{
-    arm, arm_caps, arm_output, check_arm_setpoint, command_limits, in_range, monitor, positive,
-    status, validate_vehicle, ConfigError,
+    arm, arm_caps, check_arm_setpoint, command, command_limits, in_range, monitor, positive,
+    validate_vehicle, ConfigError, Reference,
 };
 use apm_core::envelope::FlightEnvelope;
 use apm_core::interface::ActiveSet;
@@ -662,26 +662,30 @@ impl<T: Real> Px4Cascade<T> {
 }
 
 /// What the command reports as tracked, as PX4's
-/// `PositionControl::getLocalPositionSetpoint` does: the position setpoint
-/// and `_positionControl`'s velocity setpoint, the measured value on an axis
-/// that has none (so the command stays finite).
+/// `PositionControl::getLocalPositionSetpoint` does: the position setpoint,
+/// `_positionControl`'s velocity setpoint and the yaw flown, the measured
+/// value on an axis that has none (so the command stays finite).
 fn local_position_setpoint<T: Real>(
     sp: &Setpoint<T>,
     vel_sp: &VelocitySetpoint<T>,
     p: &Vector3<T>,
     v: &Vector3<T>,
-) -> (Vector3<T>, Vector3<T>) {
-    let mut reference_position = *p;
-    let mut reference_velocity = *v;
+    yaw: T,
+) -> Reference<T> {
+    let mut reference = Reference {
+        position_world: *p,
+        velocity_world: *v,
+        yaw,
+    };
     for i in 0..3 {
         if let Some(x) = set(sp.position_world[i]) {
-            reference_position[i] = x;
+            reference.position_world[i] = x;
         }
         if let Some(x) = vel_sp[i] {
-            reference_velocity[i] = x;
+            reference.velocity_world[i] = x;
         }
     }
-    (reference_position, reference_velocity)
+    reference
 }
 
 impl<T: Real> Controller<T> for Px4Cascade<T> {
@@ -718,27 +722,16 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
         let yaw = if is_nan(sp.yaw) { yaw_of(&q) } else { sp.yaw };
         let d = self.thrust_to_attitude(&vel.thrust_world, yaw)?;
 
-        let active = vel.active.union(input_active).union(d.active);
-        let arm_out = arm_output(&next.arm, sp);
-        next.arm.commit(&arm_out);
-        let (reference_position, reference_velocity) = local_position_setpoint(sp, &vel_sp, &p, &v);
-        let cmd = Command {
-            status: status(arm_out.held, active),
-            active,
-            thrust_n: d.thrust_n,
-            attitude_rpy: d.attitude_rpy,
-            thrust_vector_world: d.thrust_vector_world,
-            reference_position_world: reference_position,
-            reference_velocity_world: reference_velocity,
-            reference_yaw: yaw,
-            force_estimate_world: Vector3::zeros(),
-            torque_estimate_world: Vector3::zeros(),
-            arm_pose: arm_out.pose,
-            servo_angles_rad: arm_out.servo_angles_rad,
-            torque_caps_nm: next.arm.torque_caps_nm(),
+        let cmd = command(
+            &self.limits,
+            &mut next.arm,
+            sp,
+            &d,
+            vel.active.union(input_active),
+            local_position_setpoint(sp, &vel_sp, &p, &v, yaw),
+            [Vector3::zeros(); 2],
             faults,
-        };
-        self.limits.check(&cmd)?;
+        )?;
         if !vel.integral.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput {
                 field: "velocity integral",
