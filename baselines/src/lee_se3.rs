@@ -382,8 +382,9 @@ impl<T: Real> Controller<T> for LeeSe3<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_plant::{Lcg, PointMass, RigidBody};
+    use crate::test_plant::{uniform, PointMass, RigidBody};
     use apm_core::laws::decomposition::decompose;
+    use apm_core::rng::Rng;
     use apm_core::rotation::from_rpy;
     use apm_core::Status;
     use nalgebra::{Quaternion, Rotation3, Unit};
@@ -392,20 +393,20 @@ mod tests {
         LeeSe3::new(LeeSe3Config::default()).unwrap()
     }
 
-    fn random_rotation(rng: &mut Lcg) -> Matrix3<f64> {
+    fn random_rotation(rng: &mut Rng) -> Matrix3<f64> {
         let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
-        Rotation3::from_axis_angle(&Unit::new_normalize(axis), rng.uniform(-3.0, 3.0)).into_inner()
+        Rotation3::from_axis_angle(&Unit::new_normalize(axis), uniform(rng, -3.0, 3.0)).into_inner()
     }
 
     #[test]
     fn so3_attitude_error_is_zero_on_the_desired_attitude() {
-        let mut rng = Lcg::new(11);
+        let mut rng = Rng::new(11);
         for _ in 0..1000 {
             let rd = random_rotation(&mut rng);
             assert!(attitude_error(&rd, &rd).norm() < 1e-15);
             // R = R_d exp(θ â) gives e_R = sin θ · a.
             let a = Unit::new_normalize(Vector3::new(rng.normal(), rng.normal(), rng.normal()));
-            let theta = rng.uniform(-1.5, 1.5);
+            let theta = uniform(&mut rng, -1.5, 1.5);
             let r = rd * Rotation3::from_axis_angle(&a, theta).into_inner();
             let e = attitude_error(&r, &rd);
             assert!(
@@ -443,16 +444,16 @@ mod tests {
 
     #[test]
     fn desired_rotation_has_the_desired_body_z_and_heading() {
-        let mut rng = Lcg::new(5);
+        let mut rng = Rng::new(5);
         let limits = LeeSe3Config::<f64>::default().thrust;
         for _ in 0..1000 {
             // Inside the tilt limit, where the decomposition leaves Λ as it is.
             let lam = Vector3::new(
-                rng.uniform(-15.0, 15.0),
-                rng.uniform(-15.0, 15.0),
-                rng.uniform(40.0, 60.0),
+                uniform(&mut rng, -15.0, 15.0),
+                uniform(&mut rng, -15.0, 15.0),
+                uniform(&mut rng, 40.0, 60.0),
             );
-            let yaw = rng.uniform(-3.1, 3.1);
+            let yaw = uniform(&mut rng, -3.1, 3.1);
             let b3d = lam.normalize();
             let rd = desired_rotation(&b3d, yaw);
             assert!(

@@ -759,8 +759,9 @@ impl<T: Real> Controller<T> for Px4Cascade<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_plant::{Lcg, PointMass};
+    use crate::test_plant::{uniform, PointMass};
     use apm_core::laws::decomposition::decompose;
+    use apm_core::rng::Rng;
     use apm_core::rotation::from_rpy;
     use apm_core::Status;
     use nalgebra::{Quaternion, UnitQuaternion};
@@ -803,10 +804,10 @@ mod tests {
     fn tilt_limit_holds_for_any_acceleration_request() {
         let cfg = Px4CascadeConfig::<f64>::default();
         let alpha = cfg.thrust.max_tilt_rad;
-        let mut rng = Lcg::new(7);
+        let mut rng = Rng::new(7);
         let m = Measurements::at_rest(Vector3::zeros(), 9.81);
         for k in 0..20_000 {
-            let scale = 10f64.powf(rng.uniform(-2.0, 6.0));
+            let scale = 10f64.powf(uniform(&mut rng, -2.0, 6.0));
             let a = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * scale;
             let (lam, _) = acceleration_control(&a, cfg.mass_kg, cfg.gravity_mps2, &cfg.thrust);
             assert!(
@@ -911,14 +912,14 @@ mod tests {
     #[test]
     fn body_z_to_attitude_is_the_decompositions_attitude() {
         let cfg = Px4CascadeConfig::<f64>::default();
-        let mut rng = Lcg::new(3);
+        let mut rng = Rng::new(3);
         for _ in 0..2000 {
             let lam = Vector3::new(
-                rng.uniform(-15.0, 15.0),
-                rng.uniform(-15.0, 15.0),
-                rng.uniform(20.0, 60.0),
+                uniform(&mut rng, -15.0, 15.0),
+                uniform(&mut rng, -15.0, 15.0),
+                uniform(&mut rng, 20.0, 60.0),
             );
-            let yaw = rng.uniform(-3.1, 3.1);
+            let yaw = uniform(&mut rng, -3.1, 3.1);
             let d = decompose(&lam, yaw, &cfg.thrust).unwrap();
             let r_euler = from_rpy(d.attitude_rpy[0], d.attitude_rpy[1], d.attitude_rpy[2]);
             let r_px4 = body_z_to_attitude(&d.thrust_vector_world, yaw);

@@ -5,6 +5,7 @@
 //! law. The full plant (rotors, inner loop, servos, contact) is
 //! `apm_plant`, used by the workspace's integration tests.
 
+use apm_core::rng::Rng;
 use apm_core::rotation::from_rpy;
 use apm_core::{Command, Measurements};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -12,31 +13,9 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 pub const MASS: f64 = 3.53;
 pub const G: f64 = 9.81;
 
-/// A seeded linear congruential generator (tests only).
-pub struct Lcg(u64);
-
-impl Lcg {
-    pub fn new(seed: u64) -> Self {
-        Self(
-            seed.wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407),
-        )
-    }
-    pub fn next_f64(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
-    }
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next_f64()
-    }
-    pub fn normal(&mut self) -> f64 {
-        let u1 = self.next_f64().max(1e-300);
-        let u2 = self.next_f64();
-        (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
-    }
+/// Uniform on `[lo, hi)` from core's seeded generator.
+pub fn uniform(rng: &mut Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.uniform()
 }
 
 /// A plane the body cannot enter without a spring-damper reaction:
