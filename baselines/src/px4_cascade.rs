@@ -690,10 +690,9 @@ fn local_position_setpoint<T: Real>(
 
 impl<T: Real> Controller<T> for Px4Cascade<T> {
     /// Input check, then PX4's stages in its order (`PositionControl::update`
-    /// and `getAttitudeSetpoint`): [`Self::position_control`],
-    /// [`Self::velocity_control`] (which runs [`acceleration_control`]),
-    /// [`Self::thrust_to_attitude`]; then the command, and the state
-    /// committed last.
+    /// and `getAttitudeSetpoint`): `position_control`, `velocity_control`
+    /// (which runs [`acceleration_control`]), `thrust_to_attitude`; then the
+    /// command, and the state committed last.
     fn step(
         &mut self,
         m: &Measurements<T>,
