@@ -1,4 +1,6 @@
-//! # apm-adapters
+#![doc = include_str!("../README.md")]
+//!
+//! ## In detail
 //!
 //! The way off the bench: what connects an [`apm_core::Controller`]'s
 //! [`apm_core::Command`] to an autopilot and to the arm's servos. `apm-core`

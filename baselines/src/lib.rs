@@ -1,4 +1,6 @@
-//! # apm-baselines
+#![doc = include_str!("../README.md")]
+//!
+//! ## In detail
 //!
 //! The controllers an aerial-robotics engineer would otherwise pick for the
 //! aerial parallel manipulator, each behind [`apm_core::Controller`] so that

@@ -1,4 +1,6 @@
-//! # apm-benches
+#![doc = include_str!("../README.md")]
+//!
+//! ## In detail
 //!
 //! The `apm` binary (`src/bin/apm.rs`) over [`apm_sim`], and the criterion
 //! benches (`benches/`).
@@ -14,3 +16,43 @@
 pub mod cli;
 pub mod hil;
 pub mod report;
+
+/// The Rust examples of the README and of the book (`docs/src/`),
+/// compiled and run as doctests by `cargo test`.
+#[cfg(doctest)]
+mod book {
+    #[doc = include_str!("../../README.md")]
+    struct Readme;
+    #[doc = include_str!("../../docs/src/SUMMARY.md")]
+    struct Summary;
+    #[doc = include_str!("../../docs/src/cli.md")]
+    struct Cli;
+    #[doc = include_str!("../../docs/src/compliance.md")]
+    struct Compliance;
+    #[doc = include_str!("../../docs/src/controllers.md")]
+    struct Controllers;
+    #[doc = include_str!("../../docs/src/faults.md")]
+    struct Faults;
+    #[doc = include_str!("../../docs/src/fidelity.md")]
+    struct Fidelity;
+    #[doc = include_str!("../../docs/src/flying.md")]
+    struct Flying;
+    #[doc = include_str!("../../docs/src/frames-and-units.md")]
+    struct FramesAndUnits;
+    #[doc = include_str!("../../docs/src/introduction.md")]
+    struct Introduction;
+    #[doc = include_str!("../../docs/src/paper-mapping.md")]
+    struct PaperMapping;
+    #[doc = include_str!("../../docs/src/performance.md")]
+    struct Performance;
+    #[doc = include_str!("../../docs/src/porting.md")]
+    struct Porting;
+    #[doc = include_str!("../../docs/src/python.md")]
+    struct Python;
+    #[doc = include_str!("../../docs/src/qp-variants.md")]
+    struct QpVariants;
+    #[doc = include_str!("../../docs/src/reliability.md")]
+    struct Reliability;
+    #[doc = include_str!("../../docs/src/safety.md")]
+    struct Safety;
+}

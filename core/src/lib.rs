@@ -1,4 +1,6 @@
-//! # apm-core
+#![doc = include_str!("../README.md")]
+//!
+//! ## In detail
 //!
 //! Control laws, kinematics and estimation of the aerial parallel
 //! manipulator with *shared compliance* (Stephens, Orr, Kocer, Nguyen, Kovac,

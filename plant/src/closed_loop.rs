@@ -345,12 +345,32 @@ impl<T: Real> ClosedLoop<T> {
         &mut self,
         controller: &mut C,
         duration_s: T,
+        setpoint: S,
+        on_step: F,
+    ) -> Result<RunSummary<T>, RunError<T>>
+    where
+        C: Controller<T> + ?Sized,
+        S: FnMut(T) -> Setpoint<T>,
+        F: FnMut(&StepRecord<T>),
+    {
+        self.run_with_events(controller, duration_s, setpoint, |_, _| {}, on_step)
+    }
+
+    /// [`ClosedLoop::run`] with `event(t, plant)` called before every outer
+    /// step, ahead of the setpoint (a scenario adds planes, switches
+    /// magnets, injects faults there). The workspace's one simulation loop.
+    pub fn run_with_events<C, S, E, F>(
+        &mut self,
+        controller: &mut C,
+        duration_s: T,
         mut setpoint: S,
+        mut event: E,
         mut on_step: F,
     ) -> Result<RunSummary<T>, RunError<T>>
     where
         C: Controller<T> + ?Sized,
         S: FnMut(T) -> Setpoint<T>,
+        E: FnMut(T, &mut Plant<T>),
         F: FnMut(&StepRecord<T>),
     {
         let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(0.0);
@@ -362,7 +382,9 @@ impl<T: Real> ClosedLoop<T> {
         };
         let mut taken = 0;
         for _ in 0..steps {
-            let sp = setpoint(self.plant.time_s());
+            let t = self.plant.time_s();
+            event(t, &mut self.plant);
+            let sp = setpoint(t);
             let rec = self.step(controller, &sp)?;
             taken += 1;
             on_step(&rec);

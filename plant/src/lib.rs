@@ -1,4 +1,6 @@
-//! # apm-plant
+#![doc = include_str!("../README.md")]
+//!
+//! ## In detail
 //!
 //! The plant model of the closed-loop simulation (paper sections III-C, IV, V):
 //! the flying base as a rigid body (eqs. 5-7), its rotors and mixer, a

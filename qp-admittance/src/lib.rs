@@ -1,4 +1,6 @@
-//! # apm-qp-admittance
+#![doc = include_str!("../README.md")]
+//!
+//! ## In detail
 //!
 //! The constrained shared-compliance controller: the paper's cascaded PD and
 //! admittance (section IV, eqs. 9-12) with a small convex program between

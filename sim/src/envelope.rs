@@ -6,8 +6,6 @@ use crate::registry::{self, Entry};
 use crate::scenarios::moves::{self, Move};
 use crate::scenarios::{Outcome, ScenarioOptions};
 use apm_plant::Realism;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 /// One controller on one move.
 #[derive(Clone, Debug, PartialEq)]
@@ -55,33 +53,22 @@ pub fn run_all(seed: u64, threads: usize, realism: Realism) -> Vec<MoveRow> {
         .iter()
         .flat_map(|e| Move::ALL.into_iter().map(move |m| (e, m)))
         .collect();
-    let next = AtomicUsize::new(0);
-    let done: Mutex<Vec<(usize, MoveRow)>> = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..threads.max(1).min(work.len()) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some(&(entry, motion)) = work.get(i) else {
-                    break;
-                };
-                let options = ScenarioOptions {
-                    seed,
-                    realism,
-                    motion: Some(motion),
-                    ..ScenarioOptions::default()
-                };
-                match moves::run(entry, &options) {
-                    Ok(o) => {
-                        if let Ok(mut d) = done.lock() {
-                            d.push((i, MoveRow::from_outcome(motion, &o)));
-                        }
-                    }
-                    Err(e) => eprintln!("apm: moves / {} / {}: {e}", entry.name, motion.as_str()),
-                }
-            });
+    crate::pool::map(&work, threads, |&(entry, motion)| {
+        let options = ScenarioOptions {
+            seed,
+            realism,
+            motion: Some(motion),
+            ..ScenarioOptions::default()
+        };
+        match moves::run(entry, &options) {
+            Ok(o) => Some(MoveRow::from_outcome(motion, &o)),
+            Err(e) => {
+                eprintln!("apm: moves / {} / {}: {e}", entry.name, motion.as_str());
+                None
+            }
         }
-    });
-    let mut rows = done.into_inner().unwrap_or_default();
-    rows.sort_by_key(|(i, _)| *i);
-    rows.into_iter().map(|(_, r)| r).collect()
+    })
+    .into_iter()
+    .flatten()
+    .collect()
 }

@@ -49,8 +49,6 @@ use crate::run::tilt_rad;
 use crate::scenarios::{self, Outcome, ScenarioError, ScenarioOptions};
 use apm_plant::{Fault, Realism, StepRecord};
 use std::fmt::Write as _;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 /// Within this distance of the fault-free run the base counts as
 /// recovered, m.
@@ -532,23 +530,13 @@ pub fn run_all_with(seed: u64, jobs: usize, realism: Realism) -> Vec<Result<Faul
         .iter()
         .flat_map(|e| places.iter().map(move |s| (e, *s)))
         .collect();
-    let next = AtomicUsize::new(0);
-    let done: Mutex<Vec<Result<FaultRow, String>>> = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..jobs.max(1).min(work.len().max(1)) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some((entry, scenario)) = work.get(i) else {
-                    break;
-                };
-                let rows = rows_for(entry, scenario, seed, realism);
-                if let Ok(mut d) = done.lock() {
-                    d.extend(rows);
-                }
-            });
-        }
-    });
-    let mut rows = done.into_inner().unwrap_or_default();
+    let mut rows: Vec<Result<FaultRow, String>> =
+        crate::pool::map(&work, jobs, |(entry, scenario)| {
+            rows_for(entry, scenario, seed, realism)
+        })
+        .into_iter()
+        .flatten()
+        .collect();
     let order = |r: &Result<FaultRow, String>| match r {
         Ok(r) => (
             FaultName::ALL

@@ -220,32 +220,6 @@ fn entry(name: &str) -> Result<&'static Entry, FidelityError> {
     registry::find(name).ok_or_else(|| FidelityError::Missing(name.to_string()))
 }
 
-/// Runs `f` over `items` on up to `threads` threads, results in order.
-fn par_map<I: Sync, R: Send>(items: &[I], threads: usize, f: impl Fn(&I) -> R + Sync) -> Vec<R> {
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let out: std::sync::Mutex<Vec<Option<R>>> =
-        std::sync::Mutex::new((0..items.len()).map(|_| None).collect());
-    std::thread::scope(|s| {
-        for _ in 0..threads.clamp(1, items.len().max(1)) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                if i >= items.len() {
-                    break;
-                }
-                let r = f(&items[i]);
-                if let Ok(mut o) = out.lock() {
-                    o[i] = Some(r);
-                }
-            });
-        }
-    });
-    out.into_inner()
-        .unwrap_or_default()
-        .into_iter()
-        .flatten()
-        .collect()
-}
-
 /// `scenario` for `controller` under `options`.
 pub fn run(
     scenario: &str,
@@ -273,7 +247,7 @@ pub struct ThrustPoint {
 /// `tracking` (paper-compliant, lab) for every half-range of
 /// [`CELL_HALF_RANGES_V`], the other lab figures as cited.
 pub fn thrust_sweep(seed: u64, threads: usize) -> Result<Vec<ThrustPoint>, FidelityError> {
-    let runs = par_map(&CELL_HALF_RANGES_V, threads, |&h| {
+    let runs = crate::pool::map(&CELL_HALF_RANGES_V, threads, |&h| {
         let mut p = LabParams::<f64>::cited();
         let mid = 0.5 * (p.cell_voltage_range_v.0 + p.cell_voltage_range_v.1);
         p.cell_voltage_range_v = (mid - h, mid + h);
@@ -314,7 +288,7 @@ pub fn lab_sweep(
     seed: u64,
     threads: usize,
 ) -> Result<Vec<(f64, Outcome)>, FidelityError> {
-    let runs = par_map(&sweep_values(sweep), threads, |&v| {
+    let runs = crate::pool::map(&sweep_values(sweep), threads, |&v| {
         let mut p = LabParams::<f64>::cited();
         (sweep.set)(&mut p, v);
         let o = ScenarioOptions {
@@ -335,7 +309,7 @@ pub fn yaw_sweep(
     realism: Realism,
     threads: usize,
 ) -> Result<Vec<(f64, Outcome)>, FidelityError> {
-    let runs = par_map(&YAW_I_LIMITS, threads, |&l| {
+    let runs = crate::pool::map(&YAW_I_LIMITS, threads, |&l| {
         let o = ScenarioOptions {
             seed,
             realism,
@@ -387,7 +361,7 @@ pub fn kpsi_sweep(
             items.push((k, limit));
         }
     }
-    let runs = par_map(&items, threads, |&(k, limit)| {
+    let runs = crate::pool::map(&items, threads, |&(k, limit)| {
         let o = ScenarioOptions {
             seed,
             realism: Realism::Lab,
@@ -519,7 +493,7 @@ pub fn wall_model_check(seed: u64, threads: usize) -> Result<Vec<WallModelPoint>
             ));
         }
     }
-    let runs = par_map(&jobs, threads, |(scenario, controller, o)| {
+    let runs = crate::pool::map(&jobs, threads, |(scenario, controller, o)| {
         run(scenario, controller, o)
     });
     let mut runs = runs.into_iter();

@@ -78,8 +78,8 @@ pub fn simulate<S, E>(
     plant: Plant<f64>,
     outer_rate_hz: f64,
     duration_s: f64,
-    mut setpoint: S,
-    mut event: E,
+    setpoint: S,
+    event: E,
 ) -> Result<Run, SimError>
 where
     S: FnMut(f64) -> Setpoint<f64>,
@@ -91,16 +91,10 @@ where
     controller.reset();
     let cpu0 = thread_cpu_s();
     let start = Instant::now();
-    for _ in 0..steps {
-        let t = cl.time_s();
-        event(t, cl.plant_mut());
-        let sp = setpoint(t);
-        let rec = cl.step(controller, &sp).map_err(SimError::Run)?;
-        records.push(rec);
-        if rec.crash.is_some() {
-            break;
-        }
-    }
+    cl.run_with_events(controller, duration_s, setpoint, event, |rec| {
+        records.push(*rec)
+    })
+    .map_err(SimError::Run)?;
     let wall_s = start.elapsed().as_secs_f64();
     let cpu_s = match (cpu0, thread_cpu_s()) {
         (Some(a), Some(b)) if b > a => b - a,

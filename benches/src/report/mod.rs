@@ -31,7 +31,6 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// Options of [`reproduce`].
@@ -390,37 +389,18 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
     std::fs::create_dir_all(&csv_dir).map_err(io_err(&csv_dir))?;
     let jobs = jobs(options);
     let total = jobs.len();
-    let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Done>>> = Mutex::new((0..total).map(|_| None).collect());
     progress(0, total, "");
-    std::thread::scope(|s| {
-        for _ in 0..options.threads.max(1).min(total.max(1)) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                if i >= total {
-                    break;
-                }
-                let job = &jobs[i];
-                let done = run_job(job, &csv_dir);
-                if let Ok(mut r) = results.lock() {
-                    r[i] = Some(done);
-                }
-                let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
-                progress(
-                    n,
-                    total,
-                    &format!("{} / {}", job.scenario.name, job.entry.name),
-                );
-            });
-        }
+    let results: Vec<Done> = apm_sim::pool::map(&jobs, options.threads, |job| {
+        let done = run_job(job, &csv_dir);
+        let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
+        progress(
+            n,
+            total,
+            &format!("{} / {}", job.scenario.name, job.entry.name),
+        );
+        done
     });
-    let results: Vec<Done> = results
-        .into_inner()
-        .unwrap_or_default()
-        .into_iter()
-        .flatten()
-        .collect();
     let wall_s = start.elapsed().as_secs_f64();
     // Plots: per scenario signal, the paper's controllers on one chart and
     // the others (QP variants, baselines) on a second, every run a line.
@@ -523,8 +503,12 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         .iter()
         .filter(|r| r.as_ref().map_or(true, |r| !r.survived))
         .count();
+    let text = anchored(&text);
     let path = out.join("report.md");
-    std::fs::write(&path, text).map_err(io_err(&path))?;
+    std::fs::write(&path, &text).map_err(io_err(&path))?;
+    let path = out.join(HEADLINE_FILE);
+    let headline = render_headline(&text, total, crashed, fault_rows.len(), faults_not_survived);
+    std::fs::write(&path, headline).map_err(io_err(&path))?;
     let path = out.join(TIMINGS_FILE);
     let mut timings = render_timings(&results, options, wall_s);
     let _ = writeln!(
@@ -545,6 +529,82 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         faults_not_survived,
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The headline figures of `report.md`, for the README's front page:
+/// the section "The paper's claims, checked" and the run counts.
+pub const HEADLINE_FILE: &str = "headline.md";
+
+/// The name of the mdBook anchor around a `## ` section of `report.md`
+/// (`docs/` includes the sections by these names): a scenario's own name,
+/// else a fixed word per section.
+fn anchor_name(heading: &str) -> String {
+    let h = heading.trim_start_matches('#').trim();
+    if let Some(rest) = h.strip_prefix('`') {
+        return rest.split('`').next().unwrap_or(rest).to_string();
+    }
+    let first = h.split_whitespace().next().unwrap_or("");
+    match first {
+        "The" => "claims",
+        "Crashed" => "crashed",
+        "Fidelity:" | "Fidelity" => "fidelity",
+        "Flight" => "envelope",
+        "Faults" => "faults",
+        "Designing" => "compliance",
+        _ => "section",
+    }
+    .to_string()
+}
+
+/// `text` with each `## ` section between mdBook's `ANCHOR` and
+/// `ANCHOR_END` comments (invisible in the rendered Markdown).
+pub fn anchored(text: &str) -> String {
+    let mut out = String::with_capacity(text.len() + 1024);
+    let mut open: Option<String> = None;
+    for line in text.lines() {
+        if line.starts_with("## ") {
+            if let Some(name) = open.take() {
+                let _ = writeln!(out, "<!-- ANCHOR_END: {name} -->\n");
+            }
+            let name = anchor_name(line);
+            let _ = writeln!(out, "<!-- ANCHOR: {name} -->");
+            open = Some(name);
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    if let Some(name) = open {
+        let _ = writeln!(out, "<!-- ANCHOR_END: {name} -->");
+    }
+    out
+}
+
+/// `headline.md`: the claims section's list and the counts of the run.
+fn render_headline(
+    report: &str,
+    runs: usize,
+    crashed: usize,
+    fault_runs: usize,
+    faults_not_survived: usize,
+) -> String {
+    let mut s = String::new();
+    let claims: Vec<&str> = report
+        .lines()
+        .skip_while(|l| !l.starts_with("## The paper's claims"))
+        .skip(1)
+        .take_while(|l| !l.starts_with("<!-- ANCHOR_END"))
+        .filter(|l| l.starts_with("- "))
+        .collect();
+    for c in claims {
+        let _ = writeln!(s, "{c}");
+    }
+    let _ = writeln!(
+        s,
+        "- {runs} closed-loop runs of every scenario × controller, {crashed} crashed (report, \"Crashed runs\"); \
+         {} of {fault_runs} fault runs survived (report, \"Faults in flight\")",
+        fault_runs.saturating_sub(faults_not_survived)
+    );
+    s
 }
 
 /// The `## Designing the compliance` section (issue #15): the stable
