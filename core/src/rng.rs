@@ -26,6 +26,17 @@ impl SplitMix64 {
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
+
+    /// The state, from which [`SplitMix64::new`] continues the stream.
+    pub const fn state(&self) -> u64 {
+        self.state
+    }
+
+    /// The next uniform number in [0, 1): the top 53 bits of
+    /// [`SplitMix64::next_u64`].
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
 }
 
 /// xoshiro256** with a cached second Box-Muller normal.

@@ -1,21 +1,30 @@
 //! The seeded generator every bench and registry-wide test draws its varied
-//! inputs from (SplitMix64: tiny, fast, and the same stream on every
-//! machine, so runs compare input for input).
+//! inputs from: core's [`SplitMix64`] (tiny, fast, and the same stream on
+//! every machine, so runs compare input for input) with ranged draws.
 
+use apm_core::rng::SplitMix64;
 use nalgebra::Vector3;
 
-/// SplitMix64 (Steele, Lea, Flood, 2014) over a 64-bit state; `Rng(seed)`.
+/// [`SplitMix64`] (Steele, Lea, Flood, 2014) over a 64-bit state,
+/// `Rng(seed)`, with ranged uniforms.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Rng(pub u64);
 
 impl Rng {
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        let mut g = SplitMix64::new(self.0);
+        let x = g.next_u64();
+        self.0 = g.state();
+        x
+    }
+
     /// The next uniform number in [0, 1).
     pub fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        let mut g = SplitMix64::new(self.0);
+        let x = g.uniform();
+        self.0 = g.state();
+        x
     }
 
     /// Uniform in [lo, hi).

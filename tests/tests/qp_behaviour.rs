@@ -198,9 +198,9 @@ fn linearisation_bounds_hold_for_random_steps() {
     for _ in 0..2000 {
         let qp = interior_pose(&mut rng, &g);
         let d = Vector3::new(
-            rng.uniform(-1.0, 1.0) * step[0],
-            rng.uniform(-1.0, 1.0) * step[1],
-            rng.uniform(-1.0, 1.0) * step[2],
+            rng.range(-1.0, 1.0) * step[0],
+            rng.range(-1.0, 1.0) * step[1],
+            rng.range(-1.0, 1.0) * step[2],
         );
         let lin = lin_fd(&g, &qp, &TipLoad::None).unwrap();
         let q = qp + d;
@@ -242,9 +242,9 @@ fn polyhedral_cones_lie_inside_the_exact_ones() {
     let mut inside = 0;
     for _ in 0..20000 {
         let lam = Vector3::new(
-            rng.uniform(-60.0, 60.0),
-            rng.uniform(-60.0, 60.0),
-            rng.uniform(0.0, 80.0),
+            rng.range(-60.0, 60.0),
+            rng.range(-60.0, 60.0),
+            rng.range(0.0, 80.0),
         );
         // The vertical row holds Λ_z at the demand's clamped vertical: with
         // the point itself as the demand it is met, and only the cones'

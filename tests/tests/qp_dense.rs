@@ -402,18 +402,18 @@ fn agrees_with_clarabel_with_one_two_and_three_active_rows_per_part() {
         };
         let spread = [0.3, 1.0, 2.5][(rng.next_u64() % 3) as usize];
         let lam = Vector3::new(
-            rng.uniform(-spread, spread),
-            rng.uniform(-spread, spread),
-            rng.uniform(0.0, 1.0 + spread),
+            rng.range(-spread, spread),
+            rng.range(-spread, spread),
+            rng.range(0.0, 1.0 + spread),
         ) * lh;
         let max_step =
-            Vector3::from(cfg.program.max_rate) * cfg.paper.nominal_dt_s * rng.uniform(0.2, 1.0);
+            Vector3::from(cfg.program.max_rate) * cfg.paper.nominal_dt_s * rng.range(0.2, 1.0);
         // Each coordinate asked inside (factor 0.5) or past (factor 2) its
         // rate step, so 0 to 3 pose rows bind.
         let qd = qp
             + Vector3::from_fn(|k, _| {
                 let factor = if rng.next_u64() % 2 == 0 { 0.5 } else { 2.0 };
-                rng.uniform(-1.0, 1.0) * factor * max_step[k]
+                rng.range(-1.0, 1.0) * factor * max_step[k]
             });
         let d = StepData {
             thrust_nominal_n: lam,

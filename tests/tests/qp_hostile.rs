@@ -24,17 +24,11 @@ use apm_tests::frames::{ByteStream, FrameGen};
 use nalgebra::Vector3;
 use support::Rng;
 
-/// Deterministic bytes (xorshift64) for the frame generator.
+/// Deterministic bytes (the workspace's seeded generator) for the frame
+/// generator.
 fn bytes(seed: u64, n: usize) -> Vec<u8> {
-    let mut s = seed | 1;
-    (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 32) as u8
-        })
-        .collect()
+    let mut rng = Rng(seed);
+    (0..n).map(|_| (rng.next_u64() >> 56) as u8).collect()
 }
 
 #[test]
@@ -109,7 +103,7 @@ fn a_limited_demand_keeps_its_exact_solution() {
     for _ in 0..300 {
         let m = Measurements::at_rest(Vector3::new(0.0, 0.0, 1.0), 9.81);
         let dir = rng.vec(1.0).normalize();
-        let dist = 10f64.powf(1.0 + 3.0 * rng.uniform(0.0, 1.0));
+        let dist = 10f64.powf(1.0 + 3.0 * rng.range(0.0, 1.0));
         let sp = Setpoint::hover(Vector3::new(0.0, 0.0, 1.0) + dir * dist, 0.0);
         limited.reset();
         unlimited.reset();

@@ -72,17 +72,17 @@ fn cases() -> Vec<StepData> {
         let lh = s.thrust_scale_n;
         let spread = if rng.next_u64() % 2 == 0 { 0.2 } else { 1.5 };
         let lam = Vector3::new(
-            rng.uniform(-spread, spread),
-            rng.uniform(-spread, spread),
-            rng.uniform(0.5, 1.0 + spread),
+            rng.range(-spread, spread),
+            rng.range(-spread, spread),
+            rng.range(0.5, 1.0 + spread),
         ) * lh;
         let qd = qp
             + Vector3::new(
-                rng.uniform(-0.05, 0.05),
-                rng.uniform(-0.5, 0.5),
-                rng.uniform(-0.5, 0.5),
+                rng.range(-0.05, 0.05),
+                rng.range(-0.5, 0.5),
+                rng.range(-0.5, 0.5),
             );
-        let frac = rng.uniform(0.2, 1.0);
+        let frac = rng.range(0.2, 1.0);
         out.push(StepData {
             thrust_nominal_n: lam,
             pose_desired: qd,

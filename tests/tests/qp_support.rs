@@ -117,28 +117,8 @@ pub(crate) struct Case {
     pub(crate) dt: f64,
 }
 
-/// Small deterministic generator (SplitMix64) for the cases.
-pub(crate) struct Rng(pub u64);
-
-impl Rng {
-    pub(crate) fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    pub(crate) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    pub(crate) fn vec(&mut self, r: f64) -> Vector3<f64> {
-        Vector3::new(
-            self.uniform(-r, r),
-            self.uniform(-r, r),
-            self.uniform(-r, r),
-        )
-    }
-}
+/// The workspace's seeded generator (SplitMix64) for the cases.
+pub(crate) use apm_sim::seeded::Rng;
 
 /// Measurements at `p`, attitude (roll, pitch, yaw), velocity `v`, with an
 /// accelerometer consistent with thrust `thrust_n` along the body z axis
@@ -192,9 +172,9 @@ pub(crate) fn approach(c: &mut QpController, case: &Case, max_steps: usize) -> O
 pub(crate) fn interior_pose(rng: &mut Rng, g: &Geometry<f64>) -> Vector3<f64> {
     loop {
         let q = Vector3::new(
-            0.175 + rng.uniform(-0.02, 0.02),
-            rng.uniform(-0.2, 0.2),
-            rng.uniform(-0.2, 0.2),
+            0.175 + rng.range(-0.02, 0.02),
+            rng.range(-0.2, 0.2),
+            rng.range(-0.2, 0.2),
         );
         if let Ok(j) = g.jacobian(&ArmPose::from_vector(&q)) {
             let (lo, hi) = g.servo_range_rad();
