@@ -2,9 +2,11 @@
 //! [`QpConfig::validate`]): the paper's configuration it wraps, the
 //! program's weights and limits, and the solver's settings.
 
+use crate::backend::SetupError;
+use crate::dense_backend::DenseSettings;
 use crate::linearise::LinearisationBounds;
 use crate::program::{ConeModel, ProgramSpec};
-use crate::solver::{ClarabelSettings, DenseSettings, OsqpSettings, SetupError};
+use crate::solver::{ClarabelSettings, OsqpSettings};
 use apm_core::kinematics::workspace::{analyse, Grid};
 use apm_core::kinematics::{Geometry, WorkspaceBox};
 use apm_core::laws::decomposition::{ThrustLimits, ThrustLimitsError};

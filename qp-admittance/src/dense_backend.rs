@@ -4,11 +4,11 @@
 //! previous step's active set). Its points are verified by the solver
 //! (KKT residual) and need no polish.
 
+use crate::backend::{SetupError, SolveFailure, SolveQuality, SolveReport};
 use crate::dense::{
     iteration_bound, ActiveSetQp, DenseFailure, ThrustProblem, Tolerances, MAX_ROWS, MAX_VARS,
 };
 use crate::program::{ArmGroups, Blocks, Part, Program, N_VARS, POSE, SLACK, THRUST};
-use crate::solver::{SetupError, SolveFailure, SolveQuality, SolveReport};
 use nalgebra::RealField;
 
 /// The dense solver's settings as the config carries them.

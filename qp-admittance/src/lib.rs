@@ -13,6 +13,7 @@
 //! | --- | --- |
 //! | [`program`] | the program: variables, objective, constraints, cones (formulas there) |
 //! | [`linearise`] | the arm's maps linearised at the previous pose, and the error bounds |
+//! | [`backend`] | what the back ends share: how a solve ended, why a set-up failed |
 //! | [`solver`] | Clarabel (exact cones) and OSQP (polyhedral cones, warm-started) |
 //! | [`config`] | the validated configuration (weights, every limit, solver settings) |
 //! | [`controller`] | [`QpController`]: plan → program → verify → finish, with the fallback |
@@ -29,6 +30,8 @@
 //! `thumbv7em-none-eabihf`).
 #![cfg_attr(not(feature = "std"), no_std)]
 
+#[cfg(feature = "std")]
+pub mod backend;
 #[cfg(feature = "std")]
 pub mod config;
 #[cfg(feature = "std")]
