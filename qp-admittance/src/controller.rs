@@ -40,12 +40,12 @@
 //! snapped exactly into them, so `finish`'s decomposition never saturates a
 //! program solution (and its bits, should they ever appear, are kept).
 
+use crate::backend::{Backend, Polished, SetupError, SolveFailure, SolveQuality, SolveReport};
 use crate::config::{QpConfig, QpConfigError, SolverConfig};
+use crate::dense_backend::DenseBackend;
 use crate::linearise::{generalised_force_from_torques, linearise, LinearisationBounds, TipLoad};
 use crate::program::{Blocks, Program, StepData, N_VARS, POSE};
-use crate::solver::{
-    Backend, ClarabelBackend, DenseBackend, OsqpBackend, SolveFailure, SolveQuality,
-};
+use crate::solver::{ClarabelBackend, OsqpBackend};
 use apm_core::controller::Controller;
 use apm_core::interface::{ActiveSet, Command, Measurements, Setpoint, Status, StepError};
 use apm_core::kinematics::ArmPose;
@@ -113,12 +113,14 @@ pub struct StepTrace {
     pub iterations: u32,
 }
 
-/// The paper's law with the program between its plan and its output stage.
-pub struct QpController {
+/// The paper's law with the program between its plan and its output
+/// stage, the program solved by the back end `B` (by default the one the
+/// config's [`SolverConfig`] names, [`AnyBackend`]).
+pub struct QpController<B: Backend = AnyBackend> {
     config: QpConfig,
     paper: PaperController<f64>,
     program: Program,
-    backend: Backend,
+    backend: B,
     limits: ThrustLimits<f64>,
     bounds: LinearisationBounds,
     x: [f64; N_VARS],
@@ -127,7 +129,7 @@ pub struct QpController {
     trace: Option<StepTrace>,
 }
 
-impl core::fmt::Debug for QpController {
+impl<B: Backend> core::fmt::Debug for QpController<B> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("QpController")
             .field("solver", &self.backend.name())
@@ -137,8 +139,20 @@ impl core::fmt::Debug for QpController {
 }
 
 impl QpController {
-    /// Validates `config` ([`QpConfig::validate`]) and builds the solver once.
+    /// Validates `config` ([`QpConfig::validate`]) and builds the solver it
+    /// names once.
     pub fn new(config: QpConfig) -> Result<Self, QpConfigError> {
+        let solver = config.solver;
+        Self::with_backend(config, &solver)
+    }
+}
+
+impl<B: Backend> QpController<B> {
+    /// Validates `config` ([`QpConfig::validate`]) and builds the back end
+    /// `B` once with `settings`: those of `config.solver`, which also sets
+    /// the program's cone model ([`QpController::new`] passes it itself to
+    /// [`AnyBackend`]).
+    pub fn with_backend(config: QpConfig, settings: &B::Settings) -> Result<Self, QpConfigError> {
         let (spec, bounds) = config.validate()?;
         let paper = PaperController::new(config.paper).map_err(QpConfigError::Paper)?;
         let mut program = Program::new(spec);
@@ -160,17 +174,7 @@ impl QpController {
         program
             .update(&data)
             .map_err(|e| QpConfigError::Geometry(e.to_string()))?;
-        let backend = match &config.solver {
-            SolverConfig::Clarabel(s) => Backend::Clarabel(Box::new(
-                ClarabelBackend::new(&program, s).map_err(QpConfigError::Setup)?,
-            )),
-            SolverConfig::Osqp(s) => Backend::Osqp(Box::new(
-                OsqpBackend::new(&program, s).map_err(QpConfigError::Setup)?,
-            )),
-            SolverConfig::Dense(s) => Backend::Dense(Box::new(
-                DenseBackend::new(&program, s).map_err(QpConfigError::Setup)?,
-            )),
-        };
+        let backend = B::new(&program, settings).map_err(QpConfigError::Setup)?;
         let x_initial = program.scale(&hover, &pose.to_vector(), &Vector3::zeros());
         let mut me = Self {
             limits: config.program.thrust,
@@ -184,7 +188,7 @@ impl QpController {
             stats: QpStats::default(),
             trace: None,
         };
-        me.backend.warm_start(&x_initial);
+        me.backend.restart(&x_initial);
         Ok(me)
     }
 
@@ -298,7 +302,7 @@ impl QpController {
         if !blocks.arm {
             self.x[POSE..].copy_from_slice(&nominal[POSE..]);
         }
-        let polished = self.backend.solve_polished(
+        let polished = self.backend.solve_polished_blocks(
             &mut self.program,
             &mut self.x,
             blocks,
@@ -377,7 +381,7 @@ fn inside(l: &ThrustLimits<f64>, lam: &Vector3<f64>) -> bool {
         && lam.xy().norm() <= l.max_tilt_rad.tan() * lam.z
 }
 
-impl Controller<f64> for QpController {
+impl<B: Backend> Controller<f64> for QpController<B> {
     fn step(
         &mut self,
         m: &Measurements<f64>,
@@ -424,7 +428,7 @@ impl Controller<f64> for QpController {
                 s.fallbacks += 1;
                 s.failures[f.index()] += 1;
                 self.backend
-                    .warm_start(&self.program.scale(&lam, &q, &Vector3::zeros()));
+                    .restart(&self.program.scale(&lam, &q, &Vector3::zeros()));
             }
             None => s.solved += 1,
         }
@@ -456,8 +460,80 @@ impl Controller<f64> for QpController {
     fn reset(&mut self) {
         self.paper.reset();
         self.x = self.x_initial;
-        self.backend.warm_start(&self.x_initial);
+        self.backend.restart(&self.x_initial);
         self.stats = QpStats::default();
         self.trace = None;
+    }
+}
+
+/// The back end a [`SolverConfig`] names, boxed (the dense solver's arrays
+/// are large): each call goes to the one inside.
+pub enum AnyBackend {
+    /// The dense solver (f64).
+    Dense(Box<DenseBackend<f64>>),
+    /// Clarabel.
+    Clarabel(Box<ClarabelBackend>),
+    /// OSQP.
+    Osqp(Box<OsqpBackend>),
+}
+
+/// `$call` on the back end inside `$any`, bound to `$b`.
+macro_rules! inside {
+    ($any:expr, $b:ident => $call:expr) => {
+        match $any {
+            AnyBackend::Dense($b) => $call,
+            AnyBackend::Clarabel($b) => $call,
+            AnyBackend::Osqp($b) => $call,
+        }
+    };
+}
+
+impl Backend for AnyBackend {
+    type Settings = SolverConfig;
+
+    fn new(program: &Program, settings: &SolverConfig) -> Result<Self, SetupError> {
+        Ok(match settings {
+            SolverConfig::Clarabel(s) => {
+                AnyBackend::Clarabel(Box::new(ClarabelBackend::new(program, s)?))
+            }
+            SolverConfig::Osqp(s) => AnyBackend::Osqp(Box::new(OsqpBackend::new(program, s)?)),
+            SolverConfig::Dense(s) => AnyBackend::Dense(Box::new(DenseBackend::new(program, s)?)),
+        })
+    }
+
+    fn name(&self) -> &'static str {
+        inside!(self, b => b.name())
+    }
+
+    fn solve_blocks(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Result<SolveReport, SolveFailure> {
+        inside!(self, b => b.solve_blocks(program, x, blocks))
+    }
+
+    fn retry(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Option<Result<SolveReport, SolveFailure>> {
+        inside!(self, b => b.retry(program, x, blocks))
+    }
+
+    fn solve_polished_blocks(
+        &mut self,
+        program: &mut Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+        tol: f64,
+    ) -> Result<Polished, SolveFailure> {
+        inside!(self, b => b.solve_polished_blocks(program, x, blocks, tol))
+    }
+
+    fn restart(&mut self, x: &[f64; N_VARS]) {
+        inside!(self, b => b.restart(x))
     }
 }

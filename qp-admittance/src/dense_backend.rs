@@ -4,11 +4,13 @@
 //! previous step's active set). Its points are verified by the solver
 //! (KKT residual) and need no polish.
 
-use crate::backend::{SetupError, SolveFailure, SolveQuality, SolveReport};
+use crate::backend::{
+    for_each_part, Backend, Polished, SetupError, SolveFailure, SolveQuality, SolveReport,
+};
 use crate::dense::{
     iteration_bound, ActiveSetQp, DenseFailure, ThrustProblem, Tolerances, MAX_ROWS, MAX_VARS,
 };
-use crate::program::{ArmGroups, Blocks, Part, Program, N_VARS, POSE, SLACK, THRUST};
+use crate::program::{ArmGroups, Blocks, Part, PolishReport, Program, N_VARS, POSE, SLACK, THRUST};
 use nalgebra::RealField;
 
 /// The dense solver's settings as the config carries them.
@@ -79,11 +81,13 @@ fn to_f64<T: RealField + Copy>(v: T) -> f64 {
     v.to_subset().unwrap_or(f64::NAN)
 }
 
-impl<T: RealField + Copy> DenseBackend<T> {
+impl<T: RealField + Copy> Backend for DenseBackend<T> {
+    type Settings = DenseSettings;
+
     /// Builds the solver for the program's fixed data: the exact cone
     /// model, and a thrust weight `diag(w_h, w_h, w_z)` (module doc of
     /// [`crate::dense`]).
-    pub fn new(program: &Program, settings: &DenseSettings) -> Result<Self, SetupError> {
+    fn new(program: &Program, settings: &DenseSettings) -> Result<Self, SetupError> {
         let spec = program.spec();
         if program.socs().is_empty() {
             return Err(SetupError::DenseNeedsExactCones);
@@ -215,6 +219,69 @@ impl<T: RealField + Copy> DenseBackend<T> {
         })
     }
 
+    fn name(&self) -> &'static str {
+        "dense"
+    }
+
+    /// The returned iterations are the arm part's active-set iterations
+    /// (the thrust part is a closed form).
+    fn solve_blocks(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Result<SolveReport, SolveFailure> {
+        let mut residuals = (T::zero(), T::zero());
+        let report = for_each_part(program, blocks, x, |part, x| {
+            let iterations = match part {
+                Part::Thrust => {
+                    let (iterations, residual) = self.solve_thrust(program, x)?;
+                    residuals.0 = residual;
+                    iterations
+                }
+                Part::Arm(groups) => {
+                    let (iterations, residual) = self.solve_arm(program, groups, x)?;
+                    residuals.1 = residual;
+                    iterations
+                }
+            };
+            Ok(SolveReport {
+                quality: SolveQuality::Solved,
+                iterations,
+                unconverged: Blocks::NONE,
+            })
+        })?;
+        self.residuals = residuals;
+        Ok(report)
+    }
+
+    /// The solve alone: its points are exact and verified by the solver
+    /// (KKT residual), so no polish.
+    fn solve_polished_blocks(
+        &mut self,
+        program: &mut Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+        _tol: f64,
+    ) -> Result<Polished, SolveFailure> {
+        let report = self.solve_blocks(program, x, blocks)?;
+        Ok(Polished {
+            report,
+            polish: PolishReport {
+                thrust: blocks.thrust,
+                arm: blocks.arm,
+            },
+            resolved: false,
+        })
+    }
+
+    /// Forgets the warm-start active set ([`DenseBackend::warm_start`]).
+    fn restart(&mut self, _x: &[f64; N_VARS]) {
+        self.warm_start();
+    }
+}
+
+impl<T: RealField + Copy> DenseBackend<T> {
     /// The iteration cap of the arm part with `groups` ([`ArmGroups`]
     /// bits): the bound of [`crate::dense`]'s module doc.
     pub fn iteration_cap(&self, groups: u8) -> u32 {
@@ -237,108 +304,99 @@ impl<T: RealField + Copy> DenseBackend<T> {
         self.n_warm = 0;
     }
 
-    /// Solves the selected blocks of the program's present data into `x`
-    /// (scaled variables; the other entries are left as they are). The
-    /// returned iterations are the arm part's active-set iterations (the
-    /// thrust part is a closed form).
-    pub fn solve_blocks(
-        &mut self,
+    /// The thrust part in closed form into `x`: its iterations and KKT
+    /// residual.
+    fn solve_thrust(
+        &self,
         program: &Program,
         x: &mut [f64; N_VARS],
-        blocks: Blocks,
-    ) -> Result<SolveReport, SolveFailure> {
-        let mut iterations = 0;
-        let mut residuals = (T::zero(), T::zero());
-        if blocks.thrust {
-            let q = program.q();
-            let e = &self.thrust_col_scale;
-            // q_i = −w̃_i a_i e_i with w̃_i = 1 / e_i²: a_i = −q_i e_i.
-            let a = [
-                to_t(-q[THRUST] * e[0]),
-                to_t(-q[THRUST + 1] * e[1]),
-                to_t(-q[THRUST + 2] * e[2]),
-            ];
-            let s = self.thrust.solve(a, &self.tol).map_err(failure)?;
-            for i in 0..3 {
-                x[THRUST + i] = to_f64(s.thrust[i]) / e[i];
-            }
-            iterations += s.iterations;
-            residuals.0 = s.kkt_residual;
+    ) -> Result<(u32, T), SolveFailure> {
+        let q = program.q();
+        let e = &self.thrust_col_scale;
+        // q_i = −w̃_i a_i e_i with w̃_i = 1 / e_i²: a_i = −q_i e_i.
+        let a = [
+            to_t(-q[THRUST] * e[0]),
+            to_t(-q[THRUST + 1] * e[1]),
+            to_t(-q[THRUST + 2] * e[2]),
+        ];
+        let s = self.thrust.solve(a, &self.tol).map_err(failure)?;
+        for i in 0..3 {
+            x[THRUST + i] = to_f64(s.thrust[i]) / e[i];
         }
-        if blocks.arm {
-            let groups = program.arm_groups();
-            let part = &self.parts[(groups & ArmGroups::ALL) as usize];
-            let torque = groups & ArmGroups::TORQUE != 0;
-            let qp = &mut self.qps[usize::from(torque)];
-            let n = part.n;
-            // The QP is posed in δ = x − x_c around the centre x_c of the
-            // present pose bounds (σ_c = 0), its data formed in f64: the
-            // rows' bounds are then the margins at the centre, not absolute
-            // values that cancel in T (what keeps f32 accurate).
-            let e = program.column_scale();
-            let bounds = program.pose_bounds();
-            let mut centre = [0.0f64; MAX_VARS];
-            for k in 0..3 {
-                centre[k] = 0.5 * (bounds[k].0 + bounds[k].1) / e[POSE + k];
-            }
-            let mut c = [T::zero(); MAX_VARS];
-            for i in 0..n {
-                let mut v = program.q()[self.arm_cols[i]];
-                for k in 0..n {
-                    v += self.arm_hessian[i][k] * centre[k];
-                }
-                c[i] = to_t(v);
-            }
-            qp.set_linear(&c).map_err(failure)?;
-            qp.set_iteration_cap(part.cap);
-            qp.clear_rows();
-            let rows = program.rows();
-            let nz = &program.a().nzval;
-            for ar in &part.rows[..part.n_rows] {
-                let mut normal = [0.0f64; MAX_VARS];
-                for &(col, k) in &ar.entries[..ar.len] {
-                    if let Some(i) = self.arm_cols[..n].iter().position(|&c| c == col) {
-                        normal[i] = nz[k];
-                    }
-                }
-                let at_centre: f64 = (0..n).map(|i| normal[i] * centre[i]).sum();
-                let mut nt = [T::zero(); MAX_VARS];
-                for i in 0..n {
-                    nt[i] = to_t(normal[i]);
-                }
-                let row = &rows[ar.row];
-                let id = (2 * ar.row) as u16;
-                if row.upper.is_finite() {
-                    qp.push_row(&nt, to_t(row.upper - at_centre), id + 1)
-                        .map_err(failure)?;
-                }
-                if row.lower.is_finite() {
-                    nt.iter_mut().for_each(|v| *v = -*v);
-                    qp.push_row(&nt, to_t(at_centre - row.lower), id)
-                        .map_err(failure)?;
-                }
-            }
-            debug_assert!(qp.rows() <= MAX_ROWS);
-            let s = qp
-                .solve(&self.warm[..self.n_warm], &self.tol)
-                .map_err(failure)?;
-            for i in 0..n {
-                x[self.arm_cols[i]] = centre[i] + to_f64(s.x[i]);
-            }
-            if !torque {
-                x[SLACK..SLACK + 3].iter_mut().for_each(|v| *v = 0.0);
-            }
-            self.warm = s.active;
-            self.n_warm = s.n_active;
-            iterations += s.iterations;
-            residuals.1 = s.kkt_residual;
+        Ok((s.iterations, s.kkt_residual))
+    }
+
+    /// The arm part of the row groups `groups` by the active-set QP,
+    /// warm-started from the last active set, into `x` (σ left to the
+    /// caller when the part has no torque rows): its iterations and KKT
+    /// residual.
+    fn solve_arm(
+        &mut self,
+        program: &Program,
+        groups: u8,
+        x: &mut [f64; N_VARS],
+    ) -> Result<(u32, T), SolveFailure> {
+        let part = &self.parts[(groups & ArmGroups::ALL) as usize];
+        let torque = groups & ArmGroups::TORQUE != 0;
+        let qp = &mut self.qps[usize::from(torque)];
+        let n = part.n;
+        // The QP is posed in δ = x − x_c around the centre x_c of the
+        // present pose bounds (σ_c = 0), its data formed in f64: the
+        // rows' bounds are then the margins at the centre, not absolute
+        // values that cancel in T (what keeps f32 accurate).
+        let e = program.column_scale();
+        let bounds = program.pose_bounds();
+        let mut centre = [0.0f64; MAX_VARS];
+        for k in 0..3 {
+            centre[k] = 0.5 * (bounds[k].0 + bounds[k].1) / e[POSE + k];
         }
-        self.residuals = residuals;
-        Ok(SolveReport {
-            quality: SolveQuality::Solved,
-            iterations,
-            unconverged: Blocks::NONE,
-        })
+        let mut c = [T::zero(); MAX_VARS];
+        for i in 0..n {
+            let mut v = program.q()[self.arm_cols[i]];
+            for k in 0..n {
+                v += self.arm_hessian[i][k] * centre[k];
+            }
+            c[i] = to_t(v);
+        }
+        qp.set_linear(&c).map_err(failure)?;
+        qp.set_iteration_cap(part.cap);
+        qp.clear_rows();
+        let rows = program.rows();
+        let nz = &program.a().nzval;
+        for ar in &part.rows[..part.n_rows] {
+            let mut normal = [0.0f64; MAX_VARS];
+            for &(col, k) in &ar.entries[..ar.len] {
+                if let Some(i) = self.arm_cols[..n].iter().position(|&c| c == col) {
+                    normal[i] = nz[k];
+                }
+            }
+            let at_centre: f64 = (0..n).map(|i| normal[i] * centre[i]).sum();
+            let mut nt = [T::zero(); MAX_VARS];
+            for i in 0..n {
+                nt[i] = to_t(normal[i]);
+            }
+            let row = &rows[ar.row];
+            let id = (2 * ar.row) as u16;
+            if row.upper.is_finite() {
+                qp.push_row(&nt, to_t(row.upper - at_centre), id + 1)
+                    .map_err(failure)?;
+            }
+            if row.lower.is_finite() {
+                nt.iter_mut().for_each(|v| *v = -*v);
+                qp.push_row(&nt, to_t(at_centre - row.lower), id)
+                    .map_err(failure)?;
+            }
+        }
+        debug_assert!(qp.rows() <= MAX_ROWS);
+        let s = qp
+            .solve(&self.warm[..self.n_warm], &self.tol)
+            .map_err(failure)?;
+        for i in 0..n {
+            x[self.arm_cols[i]] = centre[i] + to_f64(s.x[i]);
+        }
+        self.warm = s.active;
+        self.n_warm = s.n_active;
+        Ok((s.iterations, s.kkt_residual))
     }
 }
 

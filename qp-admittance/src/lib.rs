@@ -47,13 +47,15 @@ pub mod program;
 pub mod solver;
 
 #[cfg(feature = "std")]
+pub use backend::{Backend, SolveFailure};
+#[cfg(feature = "std")]
 pub use config::{ProgramConfig, QpConfig, QpConfigError, SolverConfig};
 #[cfg(feature = "std")]
-pub use controller::{QpController, QpStats, StepTrace};
+pub use controller::{AnyBackend, QpController, QpStats, StepTrace};
 #[cfg(feature = "std")]
 pub use program::{ArmGroups, Blocks, ConeModel, Part, Program, ProgramSpec, StepData};
 #[cfg(feature = "std")]
-pub use solver::{ClarabelSettings, DenseBackend, DenseSettings, OsqpSettings, SolveFailure};
+pub use solver::{ClarabelSettings, DenseBackend, DenseSettings, OsqpSettings};
 
 #[cfg(all(test, feature = "std"))]
 mod tests {

@@ -1,15 +1,13 @@
-//! The back ends of [`crate::program::Program`]: Clarabel (interior
-//! point; exact or polyhedral cones), OSQP (ADMM; polyhedral cones,
-//! warm-started) and the dense solver ([`DenseBackend`], exact cones,
-//! `crate::dense`). Each builds one solver per [`Part`] of the program (the
-//! thrust block, and the arm block with each combination of its row
+//! The back ends of [`crate::program::Program`] on Clarabel (interior
+//! point; exact or polyhedral cones) and OSQP (ADMM; polyhedral cones,
+//! warm-started), each a [`Backend`]; the dense solver's ([`DenseBackend`],
+//! exact cones, `crate::dense`) is re-exported here, with the types of
+//! `crate::backend`. Each builds one solver per [`Part`] of the program
+//! (the thrust block, and the arm block with each combination of its row
 //! groups: `crate::program`, "Reduction") once, and then only has its
 //! values rewritten: `q`, the arm rows of `A`, and the bounds. A solve runs
 //! the thrust part and the arm part the program's present
 //! [`Program::arm_groups`] select (or only the blocks asked for).
-//!
-//! How a solve ended is a [`SolveReport`] or a [`SolveFailure`]; a failure is
-//! never an error of the step, it sends the controller to its fallback.
 //!
 //! Allocation: OSQP's C solve does not use the Rust allocator, and the
 //! Rust-side updates borrow preallocated buffers: an OSQP step counts zero
@@ -17,11 +15,10 @@
 //! makes one allocation per call (about 400 bytes, measured by the test
 //! `qp_alloc`; from inside the solver, not from this crate).
 
-pub use crate::backend::{SetupError, SolveFailure, SolveQuality, SolveReport};
+use crate::backend::for_each_part;
+pub use crate::backend::{Backend, Polished, SetupError, SolveFailure, SolveQuality, SolveReport};
 pub use crate::dense_backend::{DenseBackend, DenseSettings};
-use crate::program::{
-    ArmGroups, Blocks, ConeModel, Part, PolishReport, Program, N_VARS, SLACK, THRUST,
-};
+use crate::program::{Blocks, ConeModel, Part, Program, N_VARS, THRUST};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT,
@@ -251,42 +248,6 @@ impl PartPattern {
     }
 }
 
-/// Adds one part's report to a solve's.
-fn merge(total: &mut SolveReport, part: SolveReport) {
-    total.iterations += part.iterations;
-    total.quality = total.quality.max(part.quality);
-}
-
-/// The part to solve for each selected block (module doc); σ is zero when
-/// the arm part holds no torque rows.
-fn for_each_part(
-    program: &Program,
-    blocks: Blocks,
-    x: &mut [f64; N_VARS],
-    mut solve: impl FnMut(Part, &mut [f64; N_VARS]) -> Result<SolveReport, SolveFailure>,
-) -> Result<SolveReport, SolveFailure> {
-    let mut report = SolveReport {
-        quality: SolveQuality::Solved,
-        iterations: 0,
-        unconverged: Blocks::NONE,
-    };
-    if blocks.thrust {
-        let part = solve(Part::Thrust, x)?;
-        report.unconverged.thrust = part.quality == SolveQuality::Unconverged;
-        merge(&mut report, part);
-    }
-    if blocks.arm {
-        let groups = program.arm_groups();
-        let part = solve(Part::Arm(groups), x)?;
-        report.unconverged.arm = part.quality == SolveQuality::Unconverged;
-        merge(&mut report, part);
-        if groups & ArmGroups::TORQUE == 0 {
-            x[SLACK..SLACK + 3].iter_mut().for_each(|v| *v = 0.0);
-        }
-    }
-    Ok(report)
-}
-
 /// Where a Clarabel row takes its bound from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum BoundSource {
@@ -488,9 +449,11 @@ pub struct ClarabelBackend {
     parts: Vec<ClarabelPart>,
 }
 
-impl ClarabelBackend {
+impl Backend for ClarabelBackend {
+    type Settings = ClarabelSettings;
+
     /// Builds a solver per part on the program's present data.
-    pub fn new(program: &Program, settings: &ClarabelSettings) -> Result<Self, SetupError> {
+    fn new(program: &Program, settings: &ClarabelSettings) -> Result<Self, SetupError> {
         let parts = Part::all()
             .map(|part| ClarabelPart::new(program, part, settings))
             .collect::<Result<Vec<_>, _>>()
@@ -501,36 +464,11 @@ impl ClarabelBackend {
         Ok(Self { parts })
     }
 
-    /// Writes the program's present data into the solvers and solves both
-    /// blocks; the point goes to `x` (scaled variables).
-    pub fn solve(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-    ) -> Result<SolveReport, SolveFailure> {
-        self.solve_blocks(program, x, Blocks::BOTH)
+    fn name(&self) -> &'static str {
+        "clarabel"
     }
 
-    /// [`ClarabelBackend::solve`] then [`Program::polish`] at `tol`, as the
-    /// controller does (see [`Backend::solve_polished`]).
-    pub fn solve_polished(
-        &mut self,
-        program: &mut Program,
-        x: &mut [f64; N_VARS],
-        tol: f64,
-    ) -> Result<Polished, SolveFailure> {
-        let report = self.solve(program, x)?;
-        let polish = program.polish(x, tol);
-        Ok(Polished {
-            report,
-            polish,
-            resolved: false,
-        })
-    }
-
-    /// [`ClarabelBackend::solve`] of the selected blocks; the others' entries
-    /// of `x` are left as they are.
-    pub fn solve_blocks(
+    fn solve_blocks(
         &mut self,
         program: &Program,
         x: &mut [f64; N_VARS],
@@ -541,6 +479,9 @@ impl ClarabelBackend {
             parts[part.index()].solve(program, x)
         })
     }
+
+    /// Nothing to restart: the interior point starts afresh every solve.
+    fn restart(&mut self, _x: &[f64; N_VARS]) {}
 }
 
 fn fill_values(
@@ -793,9 +734,11 @@ pub struct OsqpBackend {
     polish_retry: bool,
 }
 
-impl OsqpBackend {
+impl Backend for OsqpBackend {
+    type Settings = OsqpSettings;
+
     /// Builds a problem per part on the program's present data.
-    pub fn new(program: &Program, settings: &OsqpSettings) -> Result<Self, SetupError> {
+    fn new(program: &Program, settings: &OsqpSettings) -> Result<Self, SetupError> {
         if !program.socs().is_empty() {
             return Err(SetupError::OsqpNeedsPolyhedral);
         }
@@ -814,36 +757,12 @@ impl OsqpBackend {
         })
     }
 
-    /// Writes the program's present data into the solvers and solves both
-    /// blocks from the previous point; the result goes to `x` (scaled
-    /// variables).
-    pub fn solve(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-    ) -> Result<SolveReport, SolveFailure> {
-        self.solve_blocks(program, x, Blocks::BOTH)
+    fn name(&self) -> &'static str {
+        "osqp"
     }
 
-    /// [`OsqpBackend::solve`] then [`Program::polish`] at `tol`, with the
-    /// second chance of [`OsqpSettings::polish_retry`], as the controller
-    /// does (see [`Backend::solve_polished`]).
-    pub fn solve_polished(
-        &mut self,
-        program: &mut Program,
-        x: &mut [f64; N_VARS],
-        tol: f64,
-    ) -> Result<Polished, SolveFailure> {
-        let report = self.solve(program, x)?;
-        polish_with_retry(program, x, Blocks::BOTH, tol, report, |program, x| {
-            (self.polish_retry && !self.polish)
-                .then(|| self.resolve_polished(program, x, Blocks::BOTH))
-        })
-    }
-
-    /// [`OsqpBackend::solve`] of the selected blocks; the others' entries of
-    /// `x` are left as they are.
-    pub fn solve_blocks(
+    /// Each part from its previous point (type doc).
+    fn solve_blocks(
         &mut self,
         program: &Program,
         x: &mut [f64; N_VARS],
@@ -880,6 +799,28 @@ impl OsqpBackend {
         Ok(report)
     }
 
+    /// With [`OsqpSettings::polish_retry`] (and OSQP's polish not already
+    /// on): [`OsqpBackend::resolve_polished`].
+    fn retry(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Option<Result<SolveReport, SolveFailure>> {
+        (self.polish_retry && !self.polish).then(|| self.resolve_polished(program, x, blocks))
+    }
+
+    /// Warm-starts the next solve at `x` with zero duals.
+    fn restart(&mut self, x: &[f64; N_VARS]) {
+        self.x_last = *x;
+        self.y_last.iter_mut().for_each(|v| *v = 0.0);
+        for part in &mut self.parts {
+            part.warm_start(&self.x_last, &self.y_last);
+        }
+    }
+}
+
+impl OsqpBackend {
     /// Solves the last solve's parts again from where they stopped (same
     /// data, OSQP's warm start) with OSQP's polish on for this solve: the
     /// second chance of a solution that failed verification
@@ -909,164 +850,5 @@ impl OsqpBackend {
         })?;
         self.x_last = *x;
         Ok(report)
-    }
-
-    /// Warm-starts the next solve at `x` (scaled) with zero duals (after a
-    /// reset or a fallback, when the stored point is stale).
-    pub fn warm_start(&mut self, x: &[f64; N_VARS]) {
-        self.x_last = *x;
-        self.y_last.iter_mut().for_each(|v| *v = 0.0);
-        for part in &mut self.parts {
-            part.warm_start(&self.x_last, &self.y_last);
-        }
-    }
-}
-
-/// A solve followed by the crate's polish ([`Backend::solve_polished`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Polished {
-    /// The solver's report (iterations of both solves if there were two).
-    pub report: SolveReport,
-    /// What the final polish did.
-    pub polish: PolishReport,
-    /// The first point could not be polished and the back end solved again
-    /// ([`OsqpSettings::polish_retry`]).
-    pub resolved: bool,
-}
-
-/// Polishes the solved blocks of `x`; if a solved block stays unpolished
-/// (no consistent active set: the solver's point is passed on only to its
-/// own accuracy, or fails verification), runs `retry` (the back end's
-/// second chance, if any) and polishes its point.
-fn polish_with_retry(
-    program: &mut Program,
-    x: &mut [f64; N_VARS],
-    blocks: Blocks,
-    tol: f64,
-    report: SolveReport,
-    retry: impl FnOnce(&Program, &mut [f64; N_VARS]) -> Option<Result<SolveReport, SolveFailure>>,
-) -> Result<Polished, SolveFailure> {
-    // An unconverged block is kept only as an exact KKT point (SolveQuality::Unconverged).
-    let kept = |unconverged: Blocks, polish: PolishReport| {
-        if (unconverged.thrust && !polish.thrust) || (unconverged.arm && !polish.arm) {
-            Err(SolveFailure::IterationLimit)
-        } else {
-            Ok(())
-        }
-    };
-    let polish = program.polish_blocks(x, tol, blocks);
-    let unpolished = (blocks.thrust && !polish.thrust) || (blocks.arm && !polish.arm);
-    if unpolished {
-        if let Some(again) = retry(program, x) {
-            let second = again?;
-            let polish = program.polish_blocks(x, tol, blocks);
-            kept(second.unconverged, polish)?;
-            return Ok(Polished {
-                report: SolveReport {
-                    quality: second.quality,
-                    iterations: report.iterations + second.iterations,
-                    unconverged: second.unconverged,
-                },
-                polish,
-                resolved: true,
-            });
-        }
-    }
-    kept(report.unconverged, polish)?;
-    Ok(Polished {
-        report,
-        polish,
-        resolved: false,
-    })
-}
-
-/// The back end a controller runs (a config enum; `match` per step).
-pub enum Backend {
-    /// The dense solver (f64).
-    Dense(Box<DenseBackend<f64>>),
-    /// Clarabel.
-    Clarabel(Box<ClarabelBackend>),
-    /// OSQP.
-    Osqp(Box<OsqpBackend>),
-}
-
-impl Backend {
-    /// Solves the program's present data into `x`.
-    #[inline]
-    pub fn solve(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-    ) -> Result<SolveReport, SolveFailure> {
-        self.solve_blocks(program, x, Blocks::BOTH)
-    }
-
-    /// Solves the selected blocks of the program's present data into `x`
-    /// (the other entries are left as they are).
-    #[inline]
-    pub fn solve_blocks(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-        blocks: Blocks,
-    ) -> Result<SolveReport, SolveFailure> {
-        match self {
-            Backend::Clarabel(b) => b.solve_blocks(program, x, blocks),
-            Backend::Osqp(b) => b.solve_blocks(program, x, blocks),
-            Backend::Dense(b) => b.solve_blocks(program, x, blocks),
-        }
-    }
-
-    /// Solves the selected blocks, then polishes them on their active sets
-    /// at `tol` ([`Program::polish_blocks`]); a solved block the polish
-    /// cannot make exact gets the back end's second chance where it has one
-    /// (OSQP with [`OsqpSettings::polish_retry`]: solved again from where it
-    /// stopped with OSQP's own polish) and is polished again. What the
-    /// controller does every step, and what the tests that drive a back end
-    /// directly call.
-    pub fn solve_polished(
-        &mut self,
-        program: &mut Program,
-        x: &mut [f64; N_VARS],
-        blocks: Blocks,
-        tol: f64,
-    ) -> Result<Polished, SolveFailure> {
-        let report = self.solve_blocks(program, x, blocks)?;
-        if let Backend::Dense(_) = self {
-            // Exact and verified by the solver (KKT residual): no polish.
-            return Ok(Polished {
-                report,
-                polish: PolishReport {
-                    thrust: blocks.thrust,
-                    arm: blocks.arm,
-                },
-                resolved: false,
-            });
-        }
-        polish_with_retry(program, x, blocks, tol, report, |program, x| match self {
-            Backend::Osqp(b) if b.polish_retry && !b.polish => {
-                Some(b.resolve_polished(program, x, blocks))
-            }
-            _ => None,
-        })
-    }
-
-    /// Restarts the next solve from `x` (OSQP; Clarabel's interior point
-    /// starts afresh every solve anyway).
-    pub fn warm_start(&mut self, x: &[f64; N_VARS]) {
-        match self {
-            Backend::Osqp(b) => b.warm_start(x),
-            Backend::Dense(b) => b.warm_start(),
-            Backend::Clarabel(_) => {}
-        }
-    }
-
-    /// "clarabel", "osqp" or "dense".
-    pub fn name(&self) -> &'static str {
-        match self {
-            Backend::Clarabel(_) => "clarabel",
-            Backend::Osqp(_) => "osqp",
-            Backend::Dense(_) => "dense",
-        }
     }
 }

@@ -18,7 +18,7 @@ mod support;
 use apm_core::kinematics::ArmPose;
 use apm_core::paper::PaperConfig;
 use apm_qp_admittance::linearise::{linearise, TipLoad};
-use apm_qp_admittance::solver::{ClarabelBackend, OsqpBackend};
+use apm_qp_admittance::solver::{Backend, ClarabelBackend, OsqpBackend};
 use apm_qp_admittance::{ClarabelSettings, ConeModel, OsqpSettings, Program, QpConfig, StepData};
 use nalgebra::Vector3;
 use proptest::prelude::*;

@@ -41,7 +41,7 @@ use apm_core::{Controller, Status};
 use apm_qp_admittance::dense::iteration_bound;
 use apm_qp_admittance::linearise::{linearise, TipLoad};
 use apm_qp_admittance::program::{N_VARS, POSE, THRUST};
-use apm_qp_admittance::solver::ClarabelBackend;
+use apm_qp_admittance::solver::{Backend, ClarabelBackend};
 use apm_qp_admittance::{
     ArmGroups, Blocks, ClarabelSettings, DenseBackend, DenseSettings, Program, QpConfig,
     QpController, StepData,

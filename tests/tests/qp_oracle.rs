@@ -21,7 +21,9 @@ mod support;
 use apm_core::kinematics::{ArmPose, Geometry};
 use apm_core::paper::PaperConfig;
 use apm_qp_admittance::linearise::{linearise, TipLoad};
-use apm_qp_admittance::solver::{ClarabelBackend, DenseBackend, DenseSettings, OsqpBackend};
+use apm_qp_admittance::solver::{
+    Backend, ClarabelBackend, DenseBackend, DenseSettings, OsqpBackend,
+};
 use apm_qp_admittance::{
     ClarabelSettings, ConeModel, OsqpSettings, Program, ProgramSpec, QpConfig, StepData,
 };
