@@ -241,11 +241,23 @@ impl PartPattern {
         }
     }
 
-    fn scatter_x(&self, xs: &[f64], x: &mut [f64; N_VARS]) {
+    /// Writes the part's solution `xs` into its columns of `x`; refuses
+    /// one with a non-finite entry or of another length (`x` untouched).
+    fn scatter_x(&self, xs: &[f64], x: &mut [f64; N_VARS]) -> Result<(), SolveFailure> {
+        if xs.len() != self.cols.len() || !xs.iter().all(|v| v.is_finite()) {
+            return Err(SolveFailure::NonFinite);
+        }
         for (&c, &v) in self.cols.iter().zip(xs) {
             x[c] = v;
         }
+        Ok(())
     }
+}
+
+/// Runs `call`, a call into a solver, with a panic caught as
+/// [`SolveFailure::Panicked`].
+fn guarded<R>(call: impl FnOnce() -> R) -> Result<R, SolveFailure> {
+    catch_unwind(AssertUnwindSafe(call)).map_err(|_| SolveFailure::Panicked)
 }
 
 /// Where a Clarabel row takes its bound from.
@@ -400,7 +412,8 @@ impl ClarabelPart {
         x: &mut [f64; N_VARS],
     ) -> Result<SolveReport, SolveFailure> {
         self.fill(program);
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
+        // A panic, then a refused update.
+        guarded(|| {
             self.solver
                 .update_q(&self.q)
                 .map_err(|_| SolveFailure::DataUpdate)?;
@@ -411,13 +424,8 @@ impl ClarabelPart {
                 .update_b(&self.b)
                 .map_err(|_| SolveFailure::DataUpdate)?;
             self.solver.solve();
-            Ok::<(), SolveFailure>(())
-        }));
-        match outcome {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(e),
-            Err(_) => return Err(SolveFailure::Panicked),
-        }
+            Ok(())
+        })??;
         let sol = &self.solver.solution;
         let quality = match sol.status {
             SolverStatus::Solved => SolveQuality::Solved,
@@ -431,10 +439,7 @@ impl ClarabelPart {
             }
             _ => return Err(SolveFailure::Numerical),
         };
-        if !sol.x.iter().all(|v| v.is_finite()) {
-            return Err(SolveFailure::NonFinite);
-        }
-        self.pattern.scatter_x(&sol.x, x);
+        self.pattern.scatter_x(&sol.x, x)?;
         Ok(SolveReport {
             quality,
             iterations: sol.iterations,
@@ -622,7 +627,7 @@ impl OsqpPart {
             *v = y[r];
         }
         let (problem, xs, ys) = (&mut self.problem, &self.x_start, &self.y_start);
-        let _ = catch_unwind(AssertUnwindSafe(|| problem.warm_start(xs, ys)));
+        let _ = guarded(|| problem.warm_start(xs, ys));
     }
 
     /// Solves from the part's previous point; writes x (the part's columns)
@@ -658,7 +663,7 @@ impl OsqpPart {
         };
         let (problem, pattern) = (&mut self.problem, &self.pattern);
         let (l, u, q) = (&self.l, &self.u, &self.q);
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
+        guarded(|| {
             problem.update_lin_cost(q);
             if send_a {
                 problem.update_A(a);
@@ -679,11 +684,7 @@ impl OsqpPart {
                 }
                 _ => return Err(SolveFailure::Numerical),
             };
-            let xs = sol.x();
-            if xs.len() != n || !xs.iter().all(|v| v.is_finite()) {
-                return Err(SolveFailure::NonFinite);
-            }
-            pattern.scatter_x(xs, x);
+            pattern.scatter_x(sol.x(), x)?;
             for (&r, &v) in pattern.rows.iter().zip(sol.y()) {
                 y[r] = v;
             }
@@ -692,8 +693,7 @@ impl OsqpPart {
                 iterations,
                 unconverged: Blocks::NONE,
             })
-        }));
-        outcome.unwrap_or(Err(SolveFailure::Panicked))
+        })?
     }
 }
 
@@ -840,12 +840,10 @@ impl OsqpBackend {
         let report = for_each_part(program, blocks, x, |part, x| {
             let p = &mut parts[part.index()];
             let problem = &mut p.problem;
-            catch_unwind(AssertUnwindSafe(|| problem.update_polish(true)))
-                .map_err(|_| SolveFailure::Panicked)?;
+            guarded(|| problem.update_polish(true))?;
             let out = p.solve(program, x, y_last);
             let problem = &mut p.problem;
-            catch_unwind(AssertUnwindSafe(|| problem.update_polish(*polish)))
-                .map_err(|_| SolveFailure::Panicked)?;
+            guarded(|| problem.update_polish(*polish))?;
             out
         })?;
         self.x_last = *x;
