@@ -103,8 +103,8 @@ pub enum SolveQuality {
     /// every multiplier `>= −tol`), which is then the program's minimiser
     /// however far the ADMM was from converging; otherwise the solve is a
     /// [`SolveFailure::IterationLimit`]. (The arm block with torque rows and
-    /// large slack is where ADMM stalls: issue #11's fuzzing,
-    /// `tests/tests/qp_hostile.rs`.)
+    /// large slack is where ADMM stalls, as the fuzzing on hostile frames
+    /// found: `tests/tests/qp_hostile.rs`.)
     Unconverged,
 }
 

@@ -69,9 +69,10 @@ pub struct ProgramConfig {
     /// shortened to that length along its own direction before it enters
     /// the program (`ProgramConfig::limit_demand`). `>= 1`; default 4.
     ///
-    /// Why: a finite but extreme setpoint (the fuzzing of issue #11 feeds
-    /// 1e4 m position errors and 50 m/s² feed-forwards) makes eq. 9 ask
-    /// for 1e3–1e5 times the vehicle's thrust. The thrust block is then a
+    /// Why: a finite but extreme setpoint (the fuzzing on hostile frames,
+    /// `apm_tests::frames`, feeds 1e4 m position errors and 50 m/s²
+    /// feed-forwards) makes eq. 9 ask for 1e3–1e5 times the vehicle's
+    /// thrust. The thrust block is then a
     /// projection from a point that far away, an almost linear program on
     /// the polyhedral cones, and OSQP's ADMM ran into its 4,000-iteration
     /// cap on most such steps: beyond about 30 λ_max it fell back

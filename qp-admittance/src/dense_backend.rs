@@ -18,7 +18,8 @@ use nalgebra::RealField;
 #[serde(deny_unknown_fields)]
 pub struct DenseSettings {
     /// Largest KKT residual a point may have (scaled program units; the
-    /// f64 default is issue #13's 1e-10). An f32 back end uses
+    /// f64 default, 1e-10, is the bound the dense solver is held to:
+    /// [`Tolerances::for_type`]). An f32 back end uses
     /// `max(kkt_tolerance, 1e-4)`.
     pub kkt_tolerance: f64,
 }

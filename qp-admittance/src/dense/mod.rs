@@ -1,7 +1,8 @@
-//! The dense solver of the program's two parts (issue #13): `no_std`,
-//! allocation-free, generic over the float type (`T: RealField + Copy`,
-//! f64 and f32), with a bounded number of iterations and a verified
-//! result. [`crate::solver::DenseBackend`] maps the program onto it.
+//! The dense solver of the program's two parts, the constraint layer
+//! without Clarabel or OSQP (`qp-dense`): `no_std`, allocation-free,
+//! generic over the float type (`T: RealField + Copy`, f64 and f32), with
+//! a bounded number of iterations and a verified result.
+//! [`crate::solver::DenseBackend`] maps the program onto it.
 //!
 //! # Thrust part
 //!
@@ -127,9 +128,10 @@ pub struct Tolerances<T> {
 }
 
 impl<T: RealField + Copy> Tolerances<T> {
-    /// Tolerances for `T`: KKT residual `1e-10` in f64 (the issue's bound)
-    /// and `1e-4` in f32 (about 800 ulp of a unit datum); the others a few
-    /// hundred ulp, but for f32's row feasibility (4 ulp, see below).
+    /// Tolerances for `T`: KKT residual `1e-10` in f64 (the bound the
+    /// dense solver is held to) and `1e-4` in f32 (about 800 ulp of a unit
+    /// datum); the others a few hundred ulp, but for f32's row feasibility
+    /// (4 ulp, see below).
     pub fn for_type() -> Self {
         let eps = T::default_epsilon();
         let f64_like = eps < convert(1e-10);
