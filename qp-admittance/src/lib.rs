@@ -13,10 +13,10 @@
 //! | --- | --- |
 //! | [`program`] | the program: variables, objective, constraints, cones (formulas there) |
 //! | [`linearise`] | the arm's maps linearised at the previous pose, and the error bounds |
-//! | [`backend`] | what the back ends share: how a solve ended, why a set-up failed |
+//! | [`backend`] | the [`Backend`] trait the three back ends implement, how a solve ended, why a set-up failed |
 //! | [`solver`] | Clarabel (exact cones) and OSQP (polyhedral cones, warm-started) |
 //! | [`config`] | the validated configuration (weights, every limit, solver settings) |
-//! | [`controller`] | [`QpController`]: plan → program → verify → finish, with the fallback |
+//! | [`controller`] | [`QpController`]: plan → program → verify → finish, with the fallback; [`AnyBackend`], the back end the config names |
 //! | [`dense`] | the `no_std` dense solver of the two parts (exact thrust projection, Goldfarb-Idnani), f32 and f64 |
 //! | `dense_backend` | [`solver::DenseBackend`]: the program mapped onto [`dense`] |
 //!
