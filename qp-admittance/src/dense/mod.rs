@@ -13,16 +13,16 @@
 //! ```
 //!
 //! with `W = diag(w_h, w_h, w_z)` (the default `W_Λ = I` is of this form;
-//! [`crate::solver::DenseBackend::new`] refuses any other weight with a
-//! typed error): vertical priority, the program's thrust objective
-//! ([`crate::program`], "Vertical priority"). Level 1's minimiser is
-//! `z = clamp(a_z, λ_min, λ_max)` (every such height holds `Λ_xy = 0`, no
-//! other height is in C); at that height C's slice is the disc of radius
-//! `min(tan α z, √(λ_max² − z²))` (the tilt cone's and the ball's, the
-//! smaller), and level 2's minimiser, in any weight `w_h I` on `Λ_xy`, is
-//! `a_xy` clamped radially into it. [`thrust::ThrustProblem::solve`] is
-//! these two closed forms; the cones are handled exactly, not as facets,
-//! and `w_z` does not enter.
+//! the set-up of [`crate::solver::DenseBackend`], `Backend::new`, refuses
+//! any other weight with a typed error): vertical priority, the program's
+//! thrust objective ([`crate::program`], "Vertical priority"). Level 1's
+//! minimiser is `z = clamp(a_z, λ_min, λ_max)` (every such height holds
+//! `Λ_xy = 0`, no other height is in C); at that height C's slice is the
+//! disc of radius `min(tan α z, √(λ_max² − z²))` (the tilt cone's and the
+//! ball's, the smaller), and level 2's minimiser, in any weight `w_h I` on
+//! `Λ_xy`, is `a_xy` clamped radially into it.
+//! [`thrust::ThrustProblem::solve`] is these two closed forms; the cones
+//! are handled exactly, not as facets, and `w_z` does not enter.
 //!
 //! # Arm part
 //!
