@@ -15,9 +15,10 @@
 //! | --- | --- |
 //! | [`program`] | the program: variables, objective, constraints, cones (formulas there) |
 //! | [`linearise`] | the arm's maps linearised at the previous pose, and the error bounds |
+//! | [`backend`] | the [`Backend`] trait the three back ends implement, how a solve ended, why a set-up failed |
 //! | [`solver`] | Clarabel (exact cones) and OSQP (polyhedral cones, warm-started) |
 //! | [`config`] | the validated configuration (weights, every limit, solver settings) |
-//! | [`controller`] | [`QpController`]: plan → program → verify → finish, with the fallback |
+//! | [`controller`] | [`QpController`]: plan → program → verify → finish, with the fallback; [`AnyBackend`], the back end the config names |
 //! | [`dense`] | the `no_std` dense solver of the two parts (exact thrust projection, Goldfarb-Idnani), f32 and f64 |
 //! | `dense_backend` | [`solver::DenseBackend`]: the program mapped onto [`dense`] |
 //!
@@ -31,6 +32,8 @@
 //! `thumbv7em-none-eabihf`).
 #![cfg_attr(not(feature = "std"), no_std)]
 
+#[cfg(feature = "std")]
+pub mod backend;
 #[cfg(feature = "std")]
 pub mod config;
 #[cfg(feature = "std")]
@@ -46,13 +49,15 @@ pub mod program;
 pub mod solver;
 
 #[cfg(feature = "std")]
+pub use backend::{Backend, SolveFailure};
+#[cfg(feature = "std")]
 pub use config::{ProgramConfig, QpConfig, QpConfigError, SolverConfig};
 #[cfg(feature = "std")]
-pub use controller::{QpController, QpStats, StepTrace};
+pub use controller::{AnyBackend, QpController, QpStats, StepTrace};
 #[cfg(feature = "std")]
 pub use program::{ArmGroups, Blocks, ConeModel, Part, Program, ProgramSpec, StepData};
 #[cfg(feature = "std")]
-pub use solver::{ClarabelSettings, DenseBackend, DenseSettings, OsqpSettings, SolveFailure};
+pub use solver::{ClarabelSettings, DenseBackend, DenseSettings, OsqpSettings};
 
 #[cfg(all(test, feature = "std"))]
 mod tests {

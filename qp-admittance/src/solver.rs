@@ -1,15 +1,13 @@
-//! The back ends of [`crate::program::Program`]: Clarabel (interior
-//! point; exact or polyhedral cones), OSQP (ADMM; polyhedral cones,
-//! warm-started) and the dense solver ([`DenseBackend`], exact cones,
-//! `crate::dense`). Each builds one solver per [`Part`] of the program (the
-//! thrust block, and the arm block with each combination of its row
+//! The back ends of [`crate::program::Program`] on Clarabel (interior
+//! point; exact or polyhedral cones) and OSQP (ADMM; polyhedral cones,
+//! warm-started), each a [`Backend`]; the dense solver's ([`DenseBackend`],
+//! exact cones, `crate::dense`) is re-exported here, with the types of
+//! `crate::backend`. Each builds one solver per [`Part`] of the program
+//! (the thrust block, and the arm block with each combination of its row
 //! groups: `crate::program`, "Reduction") once, and then only has its
 //! values rewritten: `q`, the arm rows of `A`, and the bounds. A solve runs
 //! the thrust part and the arm part the program's present
 //! [`Program::arm_groups`] select (or only the blocks asked for).
-//!
-//! How a solve ended is a [`SolveReport`] or a [`SolveFailure`]; a failure is
-//! never an error of the step, it sends the controller to its fallback.
 //!
 //! Allocation: OSQP's C solve does not use the Rust allocator, and the
 //! Rust-side updates borrow preallocated buffers: an OSQP step counts zero
@@ -17,10 +15,10 @@
 //! makes one allocation per call (about 400 bytes, measured by the test
 //! `qp_alloc`; from inside the solver, not from this crate).
 
+use crate::backend::for_each_part;
+pub use crate::backend::{Backend, Polished, SetupError, SolveFailure, SolveQuality, SolveReport};
 pub use crate::dense_backend::{DenseBackend, DenseSettings};
-use crate::program::{
-    ArmGroups, Blocks, ConeModel, Part, PolishReport, Program, N_VARS, SLACK, THRUST,
-};
+use crate::program::{Blocks, ConeModel, Part, Program, N_VARS, THRUST};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT,
@@ -169,138 +167,6 @@ impl Default for OsqpSettings {
     }
 }
 
-/// How a solve that produced a point ended, from best to worst (a solve of
-/// several parts reports its worst).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-pub enum SolveQuality {
-    /// Converged to the requested tolerance.
-    Solved,
-    /// Converged to a reduced tolerance (Clarabel `AlmostSolved`, OSQP
-    /// `SolvedInaccurate`); the controller still verifies the point.
-    Inaccurate,
-    /// OSQP stopped at its iteration limit. Its last iterate goes to the
-    /// crate's polish ([`Program::polish`]) and nowhere else: the step keeps
-    /// it only if the polish turns every such block into an exact KKT
-    /// point (stationary on its active set, every row satisfied to `tol`,
-    /// every multiplier `>= −tol`), which is then the program's minimiser
-    /// however far the ADMM was from converging; otherwise the solve is a
-    /// [`SolveFailure::IterationLimit`]. (The arm block with torque rows and
-    /// large slack is where ADMM stalls: issue #11's fuzzing,
-    /// `tests/tests/qp_hostile.rs`.)
-    Unconverged,
-}
-
-/// A solve that produced a point.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SolveReport {
-    /// The worst of its parts.
-    pub quality: SolveQuality,
-    /// Iterations taken.
-    pub iterations: u32,
-    /// The blocks whose part ended [`SolveQuality::Unconverged`].
-    pub unconverged: Blocks,
-}
-
-/// Why a solve produced no usable point.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, thiserror::Error)]
-pub enum SolveFailure {
-    /// The solver reports the program infeasible (primal or dual).
-    #[error("infeasible")]
-    Infeasible,
-    /// The iteration or time limit was reached (OSQP's iteration limit: and
-    /// the polish could not make the last iterate exact,
-    /// [`SolveQuality::Unconverged`]).
-    #[error("iteration limit")]
-    IterationLimit,
-    /// The solver stopped on a numerical error or lack of progress.
-    #[error("numerical failure")]
-    Numerical,
-    /// The solver refused the data update.
-    #[error("data update refused")]
-    DataUpdate,
-    /// The solution has a NaN or infinite entry.
-    #[error("non-finite solution")]
-    NonFinite,
-    /// The solver panicked (caught; the step falls back).
-    #[error("solver panicked")]
-    Panicked,
-    /// The data could not be written into the program.
-    #[error("invalid program data")]
-    Data,
-    /// The point failed the controller's verification.
-    #[error("verification failed")]
-    Verification,
-    /// The verified pose has no inverse kinematics.
-    #[error("pose unreachable")]
-    Unreachable,
-    /// The arm could not be linearised at the previous pose.
-    #[error("linearisation failed")]
-    Linearisation,
-}
-
-impl SolveFailure {
-    /// Every failure, in a fixed order (for counters).
-    pub const ALL: [SolveFailure; 10] = [
-        SolveFailure::Infeasible,
-        SolveFailure::IterationLimit,
-        SolveFailure::Numerical,
-        SolveFailure::DataUpdate,
-        SolveFailure::NonFinite,
-        SolveFailure::Panicked,
-        SolveFailure::Data,
-        SolveFailure::Verification,
-        SolveFailure::Unreachable,
-        SolveFailure::Linearisation,
-    ];
-
-    /// Index into [`SolveFailure::ALL`].
-    pub fn index(self) -> usize {
-        SolveFailure::ALL
-            .iter()
-            .position(|f| *f == self)
-            .unwrap_or(0)
-    }
-}
-
-/// Why a back end could not be built.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum SetupError {
-    /// The dense solver takes the exact cone model only.
-    #[error("the dense solver needs the exact cone model")]
-    DenseNeedsExactCones,
-    /// The dense solver's thrust part takes `W_Λ = diag(w_h, w_h, w_z)`.
-    #[error(
-        "the dense solver needs thrust_weight = diag(w_h, w_h, w_z) (off-form part {asymmetry})"
-    )]
-    DenseThrustWeight {
-        /// Largest off-diagonal entry or `|W_xx − W_yy|`.
-        asymmetry: f64,
-    },
-    /// The dense solver's KKT tolerance is not in (0, 1e-2).
-    #[error("dense kkt_tolerance = {value} is not in (0, 1e-2)")]
-    DenseTolerance {
-        /// Its value.
-        value: f64,
-    },
-    /// The dense solver refused the program's fixed data.
-    #[error("dense set-up failed: {reason}")]
-    DenseData {
-        /// Its message.
-        reason: String,
-    },
-    /// OSQP takes polyhedral cones only.
-    #[error("OSQP needs the polyhedral cone model")]
-    OsqpNeedsPolyhedral,
-    /// The solver refused the problem or its settings.
-    #[error("{solver} set-up failed: {reason}")]
-    Solver {
-        /// "clarabel" or "osqp".
-        solver: &'static str,
-        /// Its message.
-        reason: String,
-    },
-}
-
 /// One part's matrices in the part's own indices (module doc).
 struct PartPattern {
     /// Program columns of the part's variables.
@@ -375,47 +241,23 @@ impl PartPattern {
         }
     }
 
-    fn scatter_x(&self, xs: &[f64], x: &mut [f64; N_VARS]) {
+    /// Writes the part's solution `xs` into its columns of `x`; refuses
+    /// one with a non-finite entry or of another length (`x` untouched).
+    fn scatter_x(&self, xs: &[f64], x: &mut [f64; N_VARS]) -> Result<(), SolveFailure> {
+        if xs.len() != self.cols.len() || !xs.iter().all(|v| v.is_finite()) {
+            return Err(SolveFailure::NonFinite);
+        }
         for (&c, &v) in self.cols.iter().zip(xs) {
             x[c] = v;
         }
+        Ok(())
     }
 }
 
-/// Adds one part's report to a solve's.
-fn merge(total: &mut SolveReport, part: SolveReport) {
-    total.iterations += part.iterations;
-    total.quality = total.quality.max(part.quality);
-}
-
-/// The part to solve for each selected block (module doc); σ is zero when
-/// the arm part holds no torque rows.
-fn for_each_part(
-    program: &Program,
-    blocks: Blocks,
-    x: &mut [f64; N_VARS],
-    mut solve: impl FnMut(Part, &mut [f64; N_VARS]) -> Result<SolveReport, SolveFailure>,
-) -> Result<SolveReport, SolveFailure> {
-    let mut report = SolveReport {
-        quality: SolveQuality::Solved,
-        iterations: 0,
-        unconverged: Blocks::NONE,
-    };
-    if blocks.thrust {
-        let part = solve(Part::Thrust, x)?;
-        report.unconverged.thrust = part.quality == SolveQuality::Unconverged;
-        merge(&mut report, part);
-    }
-    if blocks.arm {
-        let groups = program.arm_groups();
-        let part = solve(Part::Arm(groups), x)?;
-        report.unconverged.arm = part.quality == SolveQuality::Unconverged;
-        merge(&mut report, part);
-        if groups & ArmGroups::TORQUE == 0 {
-            x[SLACK..SLACK + 3].iter_mut().for_each(|v| *v = 0.0);
-        }
-    }
-    Ok(report)
+/// Runs `call`, a call into a solver, with a panic caught as
+/// [`SolveFailure::Panicked`].
+fn guarded<R>(call: impl FnOnce() -> R) -> Result<R, SolveFailure> {
+    catch_unwind(AssertUnwindSafe(call)).map_err(|_| SolveFailure::Panicked)
 }
 
 /// Where a Clarabel row takes its bound from.
@@ -570,7 +412,8 @@ impl ClarabelPart {
         x: &mut [f64; N_VARS],
     ) -> Result<SolveReport, SolveFailure> {
         self.fill(program);
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
+        // A panic, then a refused update.
+        guarded(|| {
             self.solver
                 .update_q(&self.q)
                 .map_err(|_| SolveFailure::DataUpdate)?;
@@ -581,13 +424,8 @@ impl ClarabelPart {
                 .update_b(&self.b)
                 .map_err(|_| SolveFailure::DataUpdate)?;
             self.solver.solve();
-            Ok::<(), SolveFailure>(())
-        }));
-        match outcome {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(e),
-            Err(_) => return Err(SolveFailure::Panicked),
-        }
+            Ok(())
+        })??;
         let sol = &self.solver.solution;
         let quality = match sol.status {
             SolverStatus::Solved => SolveQuality::Solved,
@@ -601,10 +439,7 @@ impl ClarabelPart {
             }
             _ => return Err(SolveFailure::Numerical),
         };
-        if !sol.x.iter().all(|v| v.is_finite()) {
-            return Err(SolveFailure::NonFinite);
-        }
-        self.pattern.scatter_x(&sol.x, x);
+        self.pattern.scatter_x(&sol.x, x)?;
         Ok(SolveReport {
             quality,
             iterations: sol.iterations,
@@ -619,9 +454,11 @@ pub struct ClarabelBackend {
     parts: Vec<ClarabelPart>,
 }
 
-impl ClarabelBackend {
+impl Backend for ClarabelBackend {
+    type Settings = ClarabelSettings;
+
     /// Builds a solver per part on the program's present data.
-    pub fn new(program: &Program, settings: &ClarabelSettings) -> Result<Self, SetupError> {
+    fn new(program: &Program, settings: &ClarabelSettings) -> Result<Self, SetupError> {
         let parts = Part::all()
             .map(|part| ClarabelPart::new(program, part, settings))
             .collect::<Result<Vec<_>, _>>()
@@ -632,36 +469,11 @@ impl ClarabelBackend {
         Ok(Self { parts })
     }
 
-    /// Writes the program's present data into the solvers and solves both
-    /// blocks; the point goes to `x` (scaled variables).
-    pub fn solve(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-    ) -> Result<SolveReport, SolveFailure> {
-        self.solve_blocks(program, x, Blocks::BOTH)
+    fn name(&self) -> &'static str {
+        "clarabel"
     }
 
-    /// [`ClarabelBackend::solve`] then [`Program::polish`] at `tol`, as the
-    /// controller does (see [`Backend::solve_polished`]).
-    pub fn solve_polished(
-        &mut self,
-        program: &mut Program,
-        x: &mut [f64; N_VARS],
-        tol: f64,
-    ) -> Result<Polished, SolveFailure> {
-        let report = self.solve(program, x)?;
-        let polish = program.polish(x, tol);
-        Ok(Polished {
-            report,
-            polish,
-            resolved: false,
-        })
-    }
-
-    /// [`ClarabelBackend::solve`] of the selected blocks; the others' entries
-    /// of `x` are left as they are.
-    pub fn solve_blocks(
+    fn solve_blocks(
         &mut self,
         program: &Program,
         x: &mut [f64; N_VARS],
@@ -672,6 +484,9 @@ impl ClarabelBackend {
             parts[part.index()].solve(program, x)
         })
     }
+
+    /// Nothing to restart: the interior point starts afresh every solve.
+    fn restart(&mut self, _x: &[f64; N_VARS]) {}
 }
 
 fn fill_values(
@@ -812,7 +627,7 @@ impl OsqpPart {
             *v = y[r];
         }
         let (problem, xs, ys) = (&mut self.problem, &self.x_start, &self.y_start);
-        let _ = catch_unwind(AssertUnwindSafe(|| problem.warm_start(xs, ys)));
+        let _ = guarded(|| problem.warm_start(xs, ys));
     }
 
     /// Solves from the part's previous point; writes x (the part's columns)
@@ -848,7 +663,7 @@ impl OsqpPart {
         };
         let (problem, pattern) = (&mut self.problem, &self.pattern);
         let (l, u, q) = (&self.l, &self.u, &self.q);
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
+        guarded(|| {
             problem.update_lin_cost(q);
             if send_a {
                 problem.update_A(a);
@@ -869,11 +684,7 @@ impl OsqpPart {
                 }
                 _ => return Err(SolveFailure::Numerical),
             };
-            let xs = sol.x();
-            if xs.len() != n || !xs.iter().all(|v| v.is_finite()) {
-                return Err(SolveFailure::NonFinite);
-            }
-            pattern.scatter_x(xs, x);
+            pattern.scatter_x(sol.x(), x)?;
             for (&r, &v) in pattern.rows.iter().zip(sol.y()) {
                 y[r] = v;
             }
@@ -882,8 +693,7 @@ impl OsqpPart {
                 iterations,
                 unconverged: Blocks::NONE,
             })
-        }));
-        outcome.unwrap_or(Err(SolveFailure::Panicked))
+        })?
     }
 }
 
@@ -924,9 +734,11 @@ pub struct OsqpBackend {
     polish_retry: bool,
 }
 
-impl OsqpBackend {
+impl Backend for OsqpBackend {
+    type Settings = OsqpSettings;
+
     /// Builds a problem per part on the program's present data.
-    pub fn new(program: &Program, settings: &OsqpSettings) -> Result<Self, SetupError> {
+    fn new(program: &Program, settings: &OsqpSettings) -> Result<Self, SetupError> {
         if !program.socs().is_empty() {
             return Err(SetupError::OsqpNeedsPolyhedral);
         }
@@ -945,36 +757,12 @@ impl OsqpBackend {
         })
     }
 
-    /// Writes the program's present data into the solvers and solves both
-    /// blocks from the previous point; the result goes to `x` (scaled
-    /// variables).
-    pub fn solve(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-    ) -> Result<SolveReport, SolveFailure> {
-        self.solve_blocks(program, x, Blocks::BOTH)
+    fn name(&self) -> &'static str {
+        "osqp"
     }
 
-    /// [`OsqpBackend::solve`] then [`Program::polish`] at `tol`, with the
-    /// second chance of [`OsqpSettings::polish_retry`], as the controller
-    /// does (see [`Backend::solve_polished`]).
-    pub fn solve_polished(
-        &mut self,
-        program: &mut Program,
-        x: &mut [f64; N_VARS],
-        tol: f64,
-    ) -> Result<Polished, SolveFailure> {
-        let report = self.solve(program, x)?;
-        polish_with_retry(program, x, Blocks::BOTH, tol, report, |program, x| {
-            (self.polish_retry && !self.polish)
-                .then(|| self.resolve_polished(program, x, Blocks::BOTH))
-        })
-    }
-
-    /// [`OsqpBackend::solve`] of the selected blocks; the others' entries of
-    /// `x` are left as they are.
-    pub fn solve_blocks(
+    /// Each part from its previous point (type doc).
+    fn solve_blocks(
         &mut self,
         program: &Program,
         x: &mut [f64; N_VARS],
@@ -1011,6 +799,28 @@ impl OsqpBackend {
         Ok(report)
     }
 
+    /// With [`OsqpSettings::polish_retry`] (and OSQP's polish not already
+    /// on): [`OsqpBackend::resolve_polished`].
+    fn retry(
+        &mut self,
+        program: &Program,
+        x: &mut [f64; N_VARS],
+        blocks: Blocks,
+    ) -> Option<Result<SolveReport, SolveFailure>> {
+        (self.polish_retry && !self.polish).then(|| self.resolve_polished(program, x, blocks))
+    }
+
+    /// Warm-starts the next solve at `x` with zero duals.
+    fn restart(&mut self, x: &[f64; N_VARS]) {
+        self.x_last = *x;
+        self.y_last.iter_mut().for_each(|v| *v = 0.0);
+        for part in &mut self.parts {
+            part.warm_start(&self.x_last, &self.y_last);
+        }
+    }
+}
+
+impl OsqpBackend {
     /// Solves the last solve's parts again from where they stopped (same
     /// data, OSQP's warm start) with OSQP's polish on for this solve: the
     /// second chance of a solution that failed verification
@@ -1030,174 +840,13 @@ impl OsqpBackend {
         let report = for_each_part(program, blocks, x, |part, x| {
             let p = &mut parts[part.index()];
             let problem = &mut p.problem;
-            catch_unwind(AssertUnwindSafe(|| problem.update_polish(true)))
-                .map_err(|_| SolveFailure::Panicked)?;
+            guarded(|| problem.update_polish(true))?;
             let out = p.solve(program, x, y_last);
             let problem = &mut p.problem;
-            catch_unwind(AssertUnwindSafe(|| problem.update_polish(*polish)))
-                .map_err(|_| SolveFailure::Panicked)?;
+            guarded(|| problem.update_polish(*polish))?;
             out
         })?;
         self.x_last = *x;
         Ok(report)
-    }
-
-    /// Warm-starts the next solve at `x` (scaled) with zero duals (after a
-    /// reset or a fallback, when the stored point is stale).
-    pub fn warm_start(&mut self, x: &[f64; N_VARS]) {
-        self.x_last = *x;
-        self.y_last.iter_mut().for_each(|v| *v = 0.0);
-        for part in &mut self.parts {
-            part.warm_start(&self.x_last, &self.y_last);
-        }
-    }
-}
-
-/// A solve followed by the crate's polish ([`Backend::solve_polished`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Polished {
-    /// The solver's report (iterations of both solves if there were two).
-    pub report: SolveReport,
-    /// What the final polish did.
-    pub polish: PolishReport,
-    /// The first point could not be polished and the back end solved again
-    /// ([`OsqpSettings::polish_retry`]).
-    pub resolved: bool,
-}
-
-/// Polishes the solved blocks of `x`; if a solved block stays unpolished
-/// (no consistent active set: the solver's point is passed on only to its
-/// own accuracy, or fails verification), runs `retry` (the back end's
-/// second chance, if any) and polishes its point.
-fn polish_with_retry(
-    program: &mut Program,
-    x: &mut [f64; N_VARS],
-    blocks: Blocks,
-    tol: f64,
-    report: SolveReport,
-    retry: impl FnOnce(&Program, &mut [f64; N_VARS]) -> Option<Result<SolveReport, SolveFailure>>,
-) -> Result<Polished, SolveFailure> {
-    // An unconverged block is kept only as an exact KKT point (SolveQuality::Unconverged).
-    let kept = |unconverged: Blocks, polish: PolishReport| {
-        if (unconverged.thrust && !polish.thrust) || (unconverged.arm && !polish.arm) {
-            Err(SolveFailure::IterationLimit)
-        } else {
-            Ok(())
-        }
-    };
-    let polish = program.polish_blocks(x, tol, blocks);
-    let unpolished = (blocks.thrust && !polish.thrust) || (blocks.arm && !polish.arm);
-    if unpolished {
-        if let Some(again) = retry(program, x) {
-            let second = again?;
-            let polish = program.polish_blocks(x, tol, blocks);
-            kept(second.unconverged, polish)?;
-            return Ok(Polished {
-                report: SolveReport {
-                    quality: second.quality,
-                    iterations: report.iterations + second.iterations,
-                    unconverged: second.unconverged,
-                },
-                polish,
-                resolved: true,
-            });
-        }
-    }
-    kept(report.unconverged, polish)?;
-    Ok(Polished {
-        report,
-        polish,
-        resolved: false,
-    })
-}
-
-/// The back end a controller runs (a config enum; `match` per step).
-pub enum Backend {
-    /// The dense solver (f64).
-    Dense(Box<DenseBackend<f64>>),
-    /// Clarabel.
-    Clarabel(Box<ClarabelBackend>),
-    /// OSQP.
-    Osqp(Box<OsqpBackend>),
-}
-
-impl Backend {
-    /// Solves the program's present data into `x`.
-    #[inline]
-    pub fn solve(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-    ) -> Result<SolveReport, SolveFailure> {
-        self.solve_blocks(program, x, Blocks::BOTH)
-    }
-
-    /// Solves the selected blocks of the program's present data into `x`
-    /// (the other entries are left as they are).
-    #[inline]
-    pub fn solve_blocks(
-        &mut self,
-        program: &Program,
-        x: &mut [f64; N_VARS],
-        blocks: Blocks,
-    ) -> Result<SolveReport, SolveFailure> {
-        match self {
-            Backend::Clarabel(b) => b.solve_blocks(program, x, blocks),
-            Backend::Osqp(b) => b.solve_blocks(program, x, blocks),
-            Backend::Dense(b) => b.solve_blocks(program, x, blocks),
-        }
-    }
-
-    /// Solves the selected blocks, then polishes them on their active sets
-    /// at `tol` ([`Program::polish_blocks`]); a solved block the polish
-    /// cannot make exact gets the back end's second chance where it has one
-    /// (OSQP with [`OsqpSettings::polish_retry`]: solved again from where it
-    /// stopped with OSQP's own polish) and is polished again. What the
-    /// controller does every step, and what the tests that drive a back end
-    /// directly call.
-    pub fn solve_polished(
-        &mut self,
-        program: &mut Program,
-        x: &mut [f64; N_VARS],
-        blocks: Blocks,
-        tol: f64,
-    ) -> Result<Polished, SolveFailure> {
-        let report = self.solve_blocks(program, x, blocks)?;
-        if let Backend::Dense(_) = self {
-            // Exact and verified by the solver (KKT residual): no polish.
-            return Ok(Polished {
-                report,
-                polish: PolishReport {
-                    thrust: blocks.thrust,
-                    arm: blocks.arm,
-                },
-                resolved: false,
-            });
-        }
-        polish_with_retry(program, x, blocks, tol, report, |program, x| match self {
-            Backend::Osqp(b) if b.polish_retry && !b.polish => {
-                Some(b.resolve_polished(program, x, blocks))
-            }
-            _ => None,
-        })
-    }
-
-    /// Restarts the next solve from `x` (OSQP; Clarabel's interior point
-    /// starts afresh every solve anyway).
-    pub fn warm_start(&mut self, x: &[f64; N_VARS]) {
-        match self {
-            Backend::Osqp(b) => b.warm_start(x),
-            Backend::Dense(b) => b.warm_start(),
-            Backend::Clarabel(_) => {}
-        }
-    }
-
-    /// "clarabel", "osqp" or "dense".
-    pub fn name(&self) -> &'static str {
-        match self {
-            Backend::Clarabel(_) => "clarabel",
-            Backend::Osqp(_) => "osqp",
-            Backend::Dense(_) => "dense",
-        }
     }
 }

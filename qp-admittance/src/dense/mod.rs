@@ -1,7 +1,8 @@
-//! The dense solver of the program's two parts (issue #13): `no_std`,
-//! allocation-free, generic over the float type (`T: RealField + Copy`,
-//! f64 and f32), with a bounded number of iterations and a verified
-//! result. [`crate::solver::DenseBackend`] maps the program onto it.
+//! The dense solver of the program's two parts, the constraint layer
+//! without Clarabel or OSQP (`qp-dense`): `no_std`, allocation-free,
+//! generic over the float type (`T: RealField + Copy`, f64 and f32), with
+//! a bounded number of iterations and a verified result.
+//! [`crate::solver::DenseBackend`] maps the program onto it.
 //!
 //! # Thrust part
 //!
@@ -12,16 +13,16 @@
 //! ```
 //!
 //! with `W = diag(w_h, w_h, w_z)` (the default `W_Λ = I` is of this form;
-//! [`crate::solver::DenseBackend::new`] refuses any other weight with a
-//! typed error): vertical priority, the program's thrust objective
-//! ([`crate::program`], "Vertical priority"). Level 1's minimiser is
-//! `z = clamp(a_z, λ_min, λ_max)` (every such height holds `Λ_xy = 0`, no
-//! other height is in C); at that height C's slice is the disc of radius
-//! `min(tan α z, √(λ_max² − z²))` (the tilt cone's and the ball's, the
-//! smaller), and level 2's minimiser, in any weight `w_h I` on `Λ_xy`, is
-//! `a_xy` clamped radially into it. [`thrust::ThrustProblem::solve`] is
-//! these two closed forms; the cones are handled exactly, not as facets,
-//! and `w_z` does not enter.
+//! the set-up of [`crate::solver::DenseBackend`], `Backend::new`, refuses
+//! any other weight with a typed error): vertical priority, the program's
+//! thrust objective ([`crate::program`], "Vertical priority"). Level 1's
+//! minimiser is `z = clamp(a_z, λ_min, λ_max)` (every such height holds
+//! `Λ_xy = 0`, no other height is in C); at that height C's slice is the
+//! disc of radius `min(tan α z, √(λ_max² − z²))` (the tilt cone's and the
+//! ball's, the smaller), and level 2's minimiser, in any weight `w_h I` on
+//! `Λ_xy`, is `a_xy` clamped radially into it.
+//! [`thrust::ThrustProblem::solve`] is these two closed forms; the cones
+//! are handled exactly, not as facets, and `w_z` does not enter.
 //!
 //! # Arm part
 //!
@@ -127,9 +128,10 @@ pub struct Tolerances<T> {
 }
 
 impl<T: RealField + Copy> Tolerances<T> {
-    /// Tolerances for `T`: KKT residual `1e-10` in f64 (the issue's bound)
-    /// and `1e-4` in f32 (about 800 ulp of a unit datum); the others a few
-    /// hundred ulp, but for f32's row feasibility (4 ulp, see below).
+    /// Tolerances for `T`: KKT residual `1e-10` in f64 (the bound the
+    /// dense solver is held to) and `1e-4` in f32 (about 800 ulp of a unit
+    /// datum); the others a few hundred ulp, but for f32's row feasibility
+    /// (4 ulp, see below).
     pub fn for_type() -> Self {
         let eps = T::default_epsilon();
         let f64_like = eps < convert(1e-10);
