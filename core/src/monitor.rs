@@ -1,5 +1,5 @@
 //! Fault detection on the live input: what a controller can tell about a
-//! sensor from the input alone, step by step (issue #11, "where a controller
+//! sensor from the input alone, step by step ("where a controller
 //! can detect a fault, it must").
 //!
 //! The paper assumes clean motion capture and a healthy accelerometer. A

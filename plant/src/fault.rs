@@ -4,7 +4,7 @@
 //! start of an inner step. [`Plant::set_fault`](super::Plant::set_fault)
 //! arms it.
 //!
-//! | kind | in the plant | default (issue #11) |
+//! | kind | in the plant | default |
 //! | --- | --- | --- |
 //! | [`FaultKind::AccelSpike`] | added to every accelerometer sample | 50 m/s² along body x, 0.05 s |
 //! | [`FaultKind::AccelStuck`] | the accelerometer repeats the last reading it handed over | 2 s |
@@ -120,7 +120,7 @@ impl<T: core::fmt::Display> core::fmt::Display for FaultError<T> {
 }
 
 impl<T: Real> Fault<T> {
-    /// The spike's magnitude, m/s² (issue #11).
+    /// The spike's magnitude, m/s².
     pub const SPIKE_MPS2: f64 = 50.0;
     /// The spike's length, s.
     pub const SPIKE_S: f64 = 0.05;

@@ -1,4 +1,4 @@
-//! The lab's imperfections (issue #14): what a real indoor flight of this
+//! The lab's imperfections: what a real indoor flight of this
 //! vehicle has that the ideal plant does not, each with its magnitude and
 //! where the magnitude comes from.
 //!
@@ -36,7 +36,7 @@ pub enum Realism {
     /// The lab's imperfections on top of the ideal plant ([`LabEffects`]).
     #[default]
     Lab,
-    /// The plant without them: bit-identical to the model before issue #14.
+    /// The plant without them: bit-identical to the model before the lab effects were added.
     Ideal,
 }
 

@@ -91,9 +91,13 @@ def scenario(
     **options: Any,
 ) -> Dict[str, Any]:
     """``apm scenario NAME --json`` plus ``series``: {run: {column:
-    float64 array}}; ``options`` are ``apm scenario``'s flags
-    (``base="stiff"``, ``k_psi=2.0``, ``fault="accel-spike"``, ...) and
-    ``config``. Releases the GIL while it runs."""
+    float64 array}}; ``options`` are ``apm scenario``'s flags: ``base`` and
+    ``arm`` (``"stiff"`` | ``"compliant"``), ``k_psi`` and ``fault_at``
+    (numbers), ``realism`` (``"lab"`` | ``"ideal"``), ``fault``
+    (``"accel-spike"``, ...), ``move`` (``"descend-3m"``, ...), and
+    ``config`` (a dict or TOML text); ``None`` leaves one at its default,
+    any other keyword is a ``ScenarioError``. Releases the GIL while it
+    runs."""
 
 __all__ = [
     "ApmError",

@@ -3,7 +3,9 @@ line prints for the same input and the field it is about."""
 
 from __future__ import annotations
 
-from typing import Optional
+# No `typing` import: it would be most of `import apm`'s time (about 20 ms
+# of 27), and with postponed annotations the hints below are never
+# evaluated.
 
 
 class ApmError(ValueError):
@@ -11,7 +13,7 @@ class ApmError(ValueError):
     ``field`` the dotted path of the offending entry (``None`` where
     nothing narrower than the whole input is to blame)."""
 
-    def __init__(self, message: str, field: Optional[str] = None) -> None:
+    def __init__(self, message: str, field: str | None = None) -> None:
         super().__init__(message)
         self.message = message
         self.field = field

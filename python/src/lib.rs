@@ -8,23 +8,28 @@
 //!
 //! | Python | `apm` | library function |
 //! | --- | --- | --- |
-//! | `apm.list()` | `apm list` | [`scenario_cli::list_sections`] |
+//! | `apm.list()` | `apm list` | [`experiment::list_sections`] |
 //! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] |
 //! | `Controller.step(frame)` | one `apm step` line | [`protocol::parse_frame`], [`protocol::step_inputs`], [`protocol::command_json`] |
 //! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], [`protocol::command_json`] |
-//! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik_json`], [`kinematics::fk_json`] |
-//! | `apm.scenario(name, controller, seed, **options)` | `apm scenario --json` | [`scenario_cli::run`] (arguments parsed by the CLI's own `ScenarioArgs`) |
+//! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik`], [`kinematics::fk`], [`kinematics::IkReport::to_json`], [`kinematics::FkReport::to_json`] |
+//! | `apm.scenario(name, controller, seed, **options)` | `apm scenario --json` | [`experiment::ScenarioRequest::run`] (the keyword options are its fields), [`Outcome::to_json`](apm_sim::scenarios::Outcome::to_json) |
 //!
 //! The exceptions (`apm.StepError`, `apm.ConfigError`, `apm.ScenarioError`,
 //! `apm.KinematicsError`) are defined in Python (`apm/_errors.py`); each
 //! carries the message `apm` prints and the field it names.
+//!
+//! The crate links `apm-sim`'s typed API and `apm-core`, not the command
+//! line (`apm-benches`, clap, plotting, the serial stack).
 
-use apm_benches::cli::kinematics::{self, FkArgs, IkArgs, KinCliError, PresetArg};
-use apm_benches::cli::scenario::{self as scenario_cli, ScenarioArgs, ScenarioCliError};
+use apm_core::kinematics::ArmPose;
+use apm_sim::experiment::{self, ExperimentError, ScenarioRequest};
+use apm_sim::faults::FaultName;
+use apm_sim::kinematics::{self, KinematicsQueryError};
 use apm_sim::protocol::{self, FrameArrays, Rejected};
-use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions};
+use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions, Compliance};
 use apm_sim::run::{csv_row, CSV_COLUMNS};
-use clap::Parser;
+use apm_sim::scenarios::moves::Move;
 use numpy::{PyArray1, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
@@ -478,6 +483,16 @@ fn build_error(py: Python<'_>, e: &BuildError, text: Option<&str>) -> PyErr {
     error(py, Kind::Config, &e.to_string(), field.as_deref())
 }
 
+/// The `ConfigError` of a controller name the registry does not know, as
+/// `apm` words it; `field` is the argument that named it.
+fn unknown_controller(py: Python<'_>, name: &str, field: &str) -> PyErr {
+    let e = ExperimentError::UnknownController {
+        name: name.to_string(),
+        known: registry::names().join(", "),
+    };
+    error(py, Kind::Config, &e.to_string(), Some(field))
+}
+
 // ---------------------------------------------------------------------------
 // Controller
 
@@ -536,17 +551,7 @@ impl Controller {
     #[new]
     #[pyo3(signature = (name, config = None))]
     fn new(py: Python<'_>, name: &str, config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        let entry = registry::find(name).ok_or_else(|| {
-            error(
-                py,
-                Kind::Config,
-                &format!(
-                    "unknown controller '{name}' (known: {})",
-                    registry::names().join(", ")
-                ),
-                Some("name"),
-            )
-        })?;
+        let entry = registry::find(name).ok_or_else(|| unknown_controller(py, name, "name"))?;
         let given_config = config.map(|c| config_text(py, c)).transpose()?;
         let options = BuildOptions {
             config_toml: given_config.clone(),
@@ -692,7 +697,7 @@ fn frame_line(py: Python<'_>, frame: &Bound<'_, PyAny>) -> PyResult<String> {
 #[pyo3(name = "list")]
 fn list_sections(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);
-    for section in scenario_cli::list_sections() {
+    for section in experiment::list_sections() {
         let items = PyDict::new(py);
         for (name, description) in &section.items {
             items.set_item(name, description)?;
@@ -702,12 +707,14 @@ fn list_sections(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     Ok(out)
 }
 
-fn kinematics_error(py: Python<'_>, e: &KinCliError) -> PyErr {
+fn kinematics_error(py: Python<'_>, e: &KinematicsQueryError) -> PyErr {
     let field = match e {
-        KinCliError::BadInput(m) if m.starts_with("unknown preset") => Some("preset"),
+        KinematicsQueryError::UnknownPreset { .. } => Some("preset".to_string()),
+        // The flag `z-e` is the argument `z_e`.
+        KinematicsQueryError::NonFinite { name, .. } => Some(name.replace('-', "_")),
         _ => None,
     };
-    error(py, Kind::Kinematics, &e.to_string(), field)
+    error(py, Kind::Kinematics, &e.to_string(), field.as_deref())
 }
 
 /// `apm ik --json` as a dict: servo angles (rad) and parasitic x_e (m) for
@@ -721,17 +728,10 @@ fn ik<'py>(
     psi_e: f64,
     preset: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let args = IkArgs {
-        z_e,
-        theta_e,
-        psi_e,
-        preset: PresetArg {
-            preset: preset.to_string(),
-        },
-        json: true,
-    };
-    let v = kinematics::ik_json(&args).map_err(|e| kinematics_error(py, &e))?;
-    json_to_py(py, &v, false)
+    let report = kinematics::parse_preset(preset)
+        .and_then(|p| kinematics::ik(ArmPose::new(z_e, theta_e, psi_e), p))
+        .map_err(|e| kinematics_error(py, &e))?;
+    json_to_py(py, &report.to_json(), false)
 }
 
 /// `apm fk --json` as a dict: the arm pose for servo angles theta1..3 (rad).
@@ -744,57 +744,153 @@ fn fk<'py>(
     theta3: f64,
     preset: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let args = FkArgs {
-        theta1,
-        theta2,
-        theta3,
-        preset: PresetArg {
-            preset: preset.to_string(),
-        },
-        json: true,
+    let report = kinematics::parse_preset(preset)
+        .and_then(|p| kinematics::fk([theta1, theta2, theta3], p))
+        .map_err(|e| kinematics_error(py, &e))?;
+    json_to_py(py, &report.to_json(), false)
+}
+
+/// `apm.scenario`'s keyword options: `apm scenario`'s flags with `_` for
+/// `-` (`--k-psi` is `k_psi`), and `config`.
+const SCENARIO_OPTIONS: [&str; 8] = [
+    "base", "arm", "k_psi", "realism", "fault", "fault_at", "move", "config",
+];
+
+/// The `ScenarioError` of a keyword option, naming it as the field.
+fn option_error(py: Python<'_>, key: &str, message: &str) -> PyErr {
+    error(py, Kind::Scenario, message, Some(key))
+}
+
+fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "?".into())
+}
+
+fn repr(v: &Bound<'_, PyAny>) -> String {
+    v.repr()
+        .map(|r| r.to_string())
+        .unwrap_or_else(|_| type_name(v))
+}
+
+/// A named option's value (`base="stiff"`, `fault="accel-spike"`): a str
+/// the option's own parser accepts.
+fn named_option<T>(
+    py: Python<'_>,
+    key: &str,
+    v: &Bound<'_, PyAny>,
+    parse: impl Fn(&str) -> Result<T, String>,
+) -> PyResult<T> {
+    let Ok(s) = v.cast::<PyString>() else {
+        return Err(option_error(
+            py,
+            key,
+            &format!(
+                "invalid value {} for '{key}': a name (str), not a {}",
+                repr(v),
+                type_name(v)
+            ),
+        ));
     };
-    let v = kinematics::fk_json(&args).map_err(|e| kinematics_error(py, &e))?;
-    json_to_py(py, &v, false)
+    let text = s.to_cow()?;
+    parse(&text).map_err(|reason| {
+        option_error(
+            py,
+            key,
+            &format!("invalid value '{text}' for '{key}': {reason}"),
+        )
+    })
 }
 
-/// `apm scenario`'s arguments, parsed by the CLI's own definition.
-#[derive(Parser, Debug)]
-#[command(name = "apm.scenario", no_binary_name = true)]
-struct ScenarioCommand {
-    #[command(flatten)]
-    args: ScenarioArgs,
-}
-
-/// The command-line arguments of `apm scenario` for `options`: `k_psi=2`
-/// is `--k-psi 2`, `flag=True` is `--flag`, `False` / `None` leave an
-/// option out.
-fn option_argv(options: &Bound<'_, PyDict>, argv: &mut Vec<String>) -> PyResult<()> {
-    for (k, v) in options.iter() {
-        let key: String = k.extract()?;
-        let flag = format!("--{}", key.replace('_', "-"));
-        if v.is_none() {
-            continue;
-        }
-        if let Ok(b) = v.cast::<PyBool>() {
-            if b.is_true() {
-                argv.push(flag);
-            }
-            continue;
-        }
-        argv.push(flag);
-        argv.push(v.str()?.to_cow()?.into_owned());
+/// A numeric option's value (`k_psi=2.5`, `fault_at=12`): a float or an
+/// int (not a bool, not text).
+fn number_option(py: Python<'_>, key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let refuse = || {
+        option_error(
+            py,
+            key,
+            &format!(
+                "invalid value {} for '{key}': a number (float or int), not a {}",
+                repr(v),
+                type_name(v)
+            ),
+        )
+    };
+    if v.cast::<PyBool>().is_ok() || v.cast::<PyString>().is_ok() {
+        return Err(refuse());
     }
-    Ok(())
+    v.extract::<f64>().map_err(|_| refuse())
+}
+
+/// The request of `apm.scenario(name, controller, seed, **options)`: each
+/// keyword option sets its field of [`ScenarioRequest`] (`None` or `False`
+/// leaves it at its default); an unknown keyword or a value of the wrong kind is a
+/// `ScenarioError` naming the keyword. `config` (a dict or TOML text)
+/// replaces `config`, the configuration of the controller passed.
+fn scenario_request(
+    py: Python<'_>,
+    name: &str,
+    controller: &str,
+    seed: u64,
+    options: Option<&Bound<'_, PyDict>>,
+    mut config: Option<String>,
+) -> PyResult<ScenarioRequest> {
+    let mut request = ScenarioRequest::new(name, controller);
+    request.seed = seed;
+    for (k, v) in options.into_iter().flat_map(|o| o.iter()) {
+        let key: String = k.extract()?;
+        let known = SCENARIO_OPTIONS.contains(&key.as_str());
+        if !known {
+            return Err(option_error(
+                py,
+                &key,
+                &format!(
+                    "unexpected argument '{key}' (known: {})",
+                    SCENARIO_OPTIONS.join(", ")
+                ),
+            ));
+        }
+        // `None` (and, as before, `False`) leave the option at its default.
+        if v.is_none() || v.cast::<PyBool>().is_ok_and(|b| !b.is_true()) {
+            continue;
+        }
+        match key.as_str() {
+            "base" => request.base = Some(named_option(py, &key, &v, Compliance::parse)?),
+            "arm" => request.arm = Some(named_option(py, &key, &v, Compliance::parse)?),
+            "k_psi" => request.k_psi = Some(number_option(py, &key, &v)?),
+            "realism" => request.realism = named_option(py, &key, &v, experiment::parse_realism)?,
+            "fault" => request.fault = Some(named_option(py, &key, &v, FaultName::parse)?),
+            "fault_at" => request.fault_at = Some(number_option(py, &key, &v)?),
+            "move" => request.motion = Some(named_option(py, &key, &v, Move::parse)?),
+            _ => config = Some(config_text(py, &v)?),
+        }
+    }
+    request.config_toml = config;
+    Ok(request)
+}
+
+/// The keyword option a refused request is about, where one is.
+fn request_field(e: &ExperimentError) -> Option<&'static str> {
+    match e {
+        ExperimentError::UnknownScenario { .. } => Some("name"),
+        ExperimentError::MoveNotForScenario { .. } => Some("move"),
+        ExperimentError::UnknownController { .. } => Some("controller"),
+        ExperimentError::KPsi(_) => Some("k_psi"),
+        ExperimentError::FaultAtWithoutFault | ExperimentError::FaultAt(_) => Some("fault_at"),
+        _ => None,
+    }
 }
 
 /// `apm scenario NAME --controller C --seed S --json` in-process: the
 /// `--json` object as a dict, plus `series`: {run label: {column: float64
 /// numpy array}} with the columns of the scenario's CSV. `options` are
 /// `apm scenario`'s other flags (`base="stiff"`, `arm=...`, `k_psi=2.0`,
-/// `fault="accel-spike"`, `fault_at=12.0`, ...), and `config` a dict or
-/// TOML text. `controller` is a registry name or an `apm.Controller`
-/// (its name and configuration; the scenario builds its own instance).
-/// The GIL is released while the scenario runs.
+/// `realism="ideal"`, `fault="accel-spike"`, `fault_at=12.0`,
+/// `move="descend-3m"`), and `config` a dict or TOML text. `controller` is
+/// a registry name or an `apm.Controller` (its name and configuration; the
+/// scenario builds its own instance). The GIL is released while the
+/// scenario runs.
 #[pyfunction]
 #[pyo3(signature = (name, controller, seed = 1, **options))]
 fn scenario<'py>(
@@ -804,7 +900,7 @@ fn scenario<'py>(
     seed: u64,
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let (controller_name, mut config) = match controller.cast::<Controller>() {
+    let (controller_name, config) = match controller.cast::<Controller>() {
         Ok(c) => (c.get().entry.name.to_string(), c.get().given_config.clone()),
         Err(_) => (
             controller.extract::<String>().map_err(|_| {
@@ -813,49 +909,20 @@ fn scenario<'py>(
             None,
         ),
     };
-    let mut argv = vec![
-        name.to_string(),
-        "--controller".to_string(),
-        controller_name,
-        "--seed".to_string(),
-        seed.to_string(),
-    ];
-    if let Some(options) = options {
-        let rest = options.copy()?;
-        if let Some(c) = rest.get_item("config")? {
-            rest.del_item("config")?;
-            if !c.is_none() {
-                config = Some(config_text(py, &c)?);
-            }
-        }
-        option_argv(&rest, &mut argv)?;
-    }
-    let args = ScenarioCommand::try_parse_from(&argv)
-        .map_err(|e| {
-            let text = e.render().to_string();
-            let line = text
-                .lines()
-                .next()
-                .unwrap_or("bad option")
-                .trim_start_matches("error: ");
-            error(py, Kind::Scenario, line, None)
-        })?
-        .args;
-    // A configuration the controller refuses is a ConfigError, as for
-    // `apm.Controller`.
-    let (entry, mut build) = args
-        .controller
-        .resolve()
-        .map_err(|e| error(py, Kind::Config, &e.to_string(), Some("controller")))?;
-    build.config_toml.clone_from(&config);
-    if let Err(e) = entry.build(&build) {
+    let request = scenario_request(py, name, &controller_name, seed, options, config)?;
+    // A controller name or configuration the registry refuses is a
+    // ConfigError, as for `apm.Controller`; an option the controller lacks
+    // is left to the scenario (a ScenarioError, as `apm scenario` says it).
+    let entry = registry::find(&request.controller)
+        .ok_or_else(|| unknown_controller(py, &request.controller, "controller"))?;
+    if let Err(e) = entry.build(&request.controller_options()) {
         if !matches!(e, BuildError::Unsupported { .. }) {
-            return Err(build_error(py, &e, config.as_deref()));
+            return Err(build_error(py, &e, request.config_toml.as_deref()));
         }
     }
     let outcome = py
-        .detach(|| scenario_cli::run_with_config(&args, config.as_deref()))
-        .map_err(|e: ScenarioCliError| error(py, Kind::Scenario, &e.to_string(), None))?;
+        .detach(|| request.run())
+        .map_err(|e| error(py, Kind::Scenario, &e.to_string(), request_field(&e)))?;
     let result = json_to_py(py, &outcome.to_json(), false)?;
     let series = PyDict::new(py);
     for trace in &outcome.traces {

@@ -57,12 +57,14 @@ fn pytest_suite_passes() {
     let built = std::fs::metadata(&module)
         .and_then(|m| m.modified())
         .expect("the extension's mtime");
+    // The crates the extension is built from (python/Cargo.toml's path
+    // dependencies and theirs).
     let sources = [
         "core/src",
+        "plant/src",
         "qp-admittance/src",
         "baselines/src",
-        "adapters/src",
-        "benches/src",
+        "sim/src",
         "python/src",
     ]
     .iter()

@@ -1,4 +1,4 @@
-//! `apm faults`: every fault of issue #11 × every registered controller, each
+//! `apm faults`: every fault of the plant's catalogue × every registered controller, each
 //! in the scenario that fits the fault best, injected in the plant's models
 //! ([`apm_plant::fault`]), never in a controller.
 //!
@@ -63,10 +63,10 @@ pub const MAGNET_LOAD_FRACTION: f64 = 0.5;
 pub const SETTLE_S: f64 = 8.0;
 
 /// Above this peak position error a run does not count as survived, m
-/// (issue #11).
+///.
 pub const SURVIVAL_POSITION_ERROR_M: f64 = 1.0;
 
-/// The faults of issue #11, by their command-line names.
+/// The faults, by their command-line names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum FaultName {
     /// 50 m/s² on the accelerometer (body x) for 0.05 s.
@@ -266,7 +266,7 @@ impl FaultRow {
         }
     }
 
-    /// The `apm faults --json` object (issue #11's fields; non-finite and
+    /// The `apm faults --json` object (the table's fields; non-finite and
     /// missing values are null).
     pub fn to_json(&self) -> serde_json::Value {
         let num =

@@ -1,4 +1,4 @@
-//! The report's fidelity section (issue #14): the paper's figures beside
+//! The report's fidelity section: the paper's figures beside
 //! ours under both plant models with 95 % confidence intervals over the
 //! trials, and the results plotted against the parameters that decide them
 //! over their plausible ranges (no parameter is set to land on a figure).

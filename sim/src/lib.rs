@@ -16,15 +16,23 @@
 //! - [`soak`]: hours of alternating contact and free flight, checked.
 //! - [`compliance`]: the stability certificate and the compliance
 //!   allocation.
+//! - [`experiment`]: one named scenario for one named controller from a
+//!   typed request (`apm scenario`, `apm.scenario`), and `apm list`'s
+//!   sections.
+//! - [`kinematics`]: the arm's inverse and forward kinematics queries
+//!   (`apm ik`, `apm fk`, `apm.ik`, `apm.fk`) and their JSON.
 //! - [`format`], [`stats`], [`lateness`], [`seeded`], [`pool`]: number
 //!   formatting, means with confidence intervals, loop lateness, seeded
 //!   inputs and the one thread pool.
 
+#[cfg(feature = "compliance")]
 pub mod compliance;
 pub mod envelope;
+pub mod experiment;
 pub mod faults;
 pub mod fidelity;
 pub mod format;
+pub mod kinematics;
 pub mod lateness;
 pub mod pool;
 pub mod protocol;

@@ -380,7 +380,7 @@ pub static ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "paper-compliant-yaw",
-        summary: "translational admittance K_v=25I and yaw attitude admittance K=50 together (the paper's future work, issue #15)",
+        summary: "translational admittance K_v=25I and yaw attitude admittance K=50 together (the paper's future work)",
         family: "paper",
         build: paper_compliant_yaw,
     },

@@ -74,7 +74,7 @@ pub const RETREAT_S: (f64, f64) = (20.0, 25.0);
 pub const GUST_START_S: f64 = 28.0;
 /// Ramp of the gust, s.
 pub const GUST_RAMP_S: f64 = 0.5;
-/// Largest |p_r − p_d| allowed at the end of a free phase, m (issue #11).
+/// Largest |p_r − p_d| allowed at the end of a free phase, m.
 pub const RESIDUAL_LIMIT_M: f64 = 1e-3;
 /// The end of the free phase over which p_r − p_d is averaged, s.
 pub const RESIDUAL_WINDOW_S: f64 = 5.0;

@@ -1,4 +1,4 @@
-//! Mean and 95 % confidence interval over repeated trials (issue #14): the
+//! Mean and 95 % confidence interval over repeated trials: the
 //! Student t interval `mean ± t₀.₉₇₅(n−1) s/√n` of the trials that gave a
 //! finite value.
 

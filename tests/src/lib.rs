@@ -9,7 +9,7 @@
 //! scenarios' paper behaviour.
 //!
 //! The library holds what the property tests share with the cargo-fuzz
-//! targets under `fuzz/` (issue #11, section 2):
+//! targets under `fuzz/`:
 //!
 //! - [`frames`]: hostile step inputs decoded from bytes;
 //! - [`lockstep`]: every registered controller held to the safety contract

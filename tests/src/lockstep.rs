@@ -1,4 +1,4 @@
-//! The safety contract of issue #11, section 1, checked frame by frame over
+//! The safety contract, checked frame by frame over
 //! every registered controller at once: the harness of the bounded property
 //! test and of the cargo-fuzz targets.
 //!

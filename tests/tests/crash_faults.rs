@@ -228,7 +228,10 @@ fn falling_hits_the_ground_and_climbing_leaves_the_arena() {
 
 #[test]
 fn no_paper_experiment_crashes_for_any_paper_controller() {
-    for sc in scenarios::all().iter().filter(|s| s.figure != "QP issue") {
+    for sc in scenarios::all()
+        .iter()
+        .filter(|s| s.figure != "stress case")
+    {
         for entry in registry::all().iter().filter(|e| e.family == "paper") {
             for o in (sc.reproduce_variants)(entry) {
                 let out = sc.run(entry, &ScenarioOptions { seed: 1, ..o }).unwrap();

@@ -40,7 +40,7 @@ fn m(o: &Outcome, name: &str) -> f64 {
 
 /// `--realism ideal` gives today's figures exactly: these are the metrics of
 /// `apm scenario NAME --controller C --json` (seed 1) on the tree before
-/// issue #14 (commit 93cb7d2), which had no realism.
+/// the lab-realism change (commit 93cb7d2), which had no realism.
 #[test]
 fn ideal_pins_the_model_before_issue_14_bit_for_bit() {
     let t = run("tracking", "paper-compliant", &ideal());

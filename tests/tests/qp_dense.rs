@@ -1,4 +1,4 @@
-//! `qp-dense` (issue #13) against `qp-clarabel`, and its own guarantees:
+//! `qp-dense` against `qp-clarabel`, and its own guarantees:
 //!
 //! - on every step of `apm bench-step`'s inputs (its 2,000 warm-up steps and
 //!   its default 100,000 timed steps) and of every `apm reproduce` scenario

@@ -1,4 +1,4 @@
-//! The QP controllers on hostile but valid input (issue #11: `fallback`
+//! The QP controllers on hostile but valid input (`fallback`
 //! means the solver failed on input the controller accepted as valid, so it
 //! should be rare, not the answer to every extreme frame).
 //!

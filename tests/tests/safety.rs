@@ -1,4 +1,4 @@
-//! Flight-grade safety across the registry (issue #11, section 1): the
+//! Flight-grade safety across the registry: the
 //! issue's own overflowing frame through `apm step`, the shared input
 //! envelope, and the fault monitor's silence in the paper's experiments.
 

@@ -239,7 +239,7 @@ fn wall_orders_as_fig_9_and_servos_respect_their_caps() {
 ///
 /// On the ideal plant only: the turn is a fraction of a degree, and the
 /// lab's imperfections move it by as much (`apm reproduce`'s fidelity
-/// section, issue #14, which explains why this plant cannot hold ≈6°).
+/// section, which explains why this plant cannot hold ≈6°).
 #[test]
 fn angled_wall_turns_towards_the_wall_by_less_than_it_and_further_with_a_lower_k_psi() {
     use apm_plant::contact::Plane;

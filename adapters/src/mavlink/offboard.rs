@@ -1,5 +1,5 @@
 //! The companion computer's side of PX4 offboard control: telemetry in,
-//! SET_ATTITUDE_TARGET and HEARTBEAT out, and the safety rules of issue #12.
+//! SET_ATTITUDE_TARGET and HEARTBEAT out, and its safety rules.
 //!
 //! - No setpoint leaves before every telemetry stream is younger than
 //!   0.2 s; streaming stops as soon as one is older than 0.5 s (checked

@@ -34,9 +34,9 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Freshness {
     /// Streaming starts only when every stream is younger than this, s
-    /// (issue #12: 0.2 s).
+    /// (default 0.2 s).
     pub start_age_s: f64,
-    /// Streaming stops when any stream is older than this, s (issue #12:
+    /// Streaming stops when any stream is older than this, s (default
     /// 0.5 s, so PX4's own offboard failsafe, COM_OF_LOSS_T, takes over).
     pub stop_age_s: f64,
     /// Streaming stops when the autopilot's HEARTBEAT is older than this, s
@@ -535,7 +535,7 @@ pub enum GateEvent {
     Stopped(String),
 }
 
-/// Start at fresh telemetry, stop at stale: the hysteresis of issue #12
+/// Start at fresh telemetry, stop at stale: the hysteresis of the offboard rules
 /// (start within 0.2 s, stop beyond 0.5 s).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Gate {

@@ -69,7 +69,7 @@ enum Cmd {
     /// Every scenario for every controller: report.md, CSV, PNG plots
     /// (byte-identical for a seed) and timings.md (not).
     Reproduce(ReproduceArgs),
-    /// Every fault of issue #11 for every controller: the fault table.
+    /// Every fault of the plant's catalogue for every controller: the fault table.
     Faults(FaultsArgs),
     /// The full effective configuration of a controller, as TOML.
     Config(ControllerArgs),

@@ -1,4 +1,4 @@
-//! `apm certify` and `apm allocate` (issue #15): the stability certificate
+//! `apm certify` and `apm allocate`: the stability certificate
 //! of a controller's shared compliance against a surface, and the
 //! allocation of a tool-tip stiffness to `K_v` and the servo caps.
 

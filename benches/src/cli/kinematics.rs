@@ -1,13 +1,13 @@
 //! `apm ik`, `apm fk`, `apm workspace` and `apm list`: the arm's kinematics
 //! (paper section III-A-2/B, `shared/design/KINEMATICS.md`) from the command
-//! line. Numbers go to stdout, progress to stderr; bad input is an
+//! line. `ik` and `fk` parse their flags into [`apm_sim::kinematics`]'s
+//! typed queries and print the report; `workspace` sweeps and plots.
+//! Numbers go to stdout, progress to stderr; bad input is an
 //! [`KinCliError`] with exit status 2.
 
 use apm_core::kinematics::workspace::{self, Grid, Sample};
-use apm_core::kinematics::{
-    ArmPose, FkError, FkSolution, Geometry, GeometryConfig, IkError, IkSolution, Preset,
-    WorkspaceBox,
-};
+use apm_core::kinematics::{ArmPose, Geometry, GeometryConfig, IkError, Preset, WorkspaceBox};
+use apm_sim::kinematics::{self as query, geometry_json, KinematicsQueryError};
 use serde_json::json;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -15,19 +15,19 @@ use std::time::Instant;
 
 use crate::report::plot::{self, HeatMapStyle, HeatPanel};
 
+pub use apm_sim::experiment::{preset_section, ListSection};
+
 /// Errors of the kinematics commands.
 #[derive(Debug, thiserror::Error)]
 pub enum KinCliError {
-    /// Bad input (unknown preset, grid size out of bounds, non-finite
-    /// number): exit status 2.
+    /// Bad input of `apm workspace` (grid size out of bounds): exit
+    /// status 2.
     #[error("{0}")]
     BadInput(String),
-    /// The pose has no servo angles: exit status 2.
-    #[error("unreachable pose: {0}")]
-    Unreachable(IkError<f64>),
-    /// Forward kinematics failed: exit status 2.
+    /// An unknown preset, a non-finite number, an unreachable pose or
+    /// servo angles without a pose: exit status 2.
     #[error("{0}")]
-    Forward(FkError<f64>),
+    Query(#[from] KinematicsQueryError),
     /// Writing output failed: exit status 1.
     #[error("{0}")]
     Io(String),
@@ -40,7 +40,7 @@ impl KinCliError {
     /// The process exit status for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            KinCliError::BadInput(_) | KinCliError::Unreachable(_) | KinCliError::Forward(_) => 2,
+            KinCliError::BadInput(_) | KinCliError::Query(_) => 2,
             KinCliError::Io(_) | KinCliError::Plot(_) => 1,
         }
     }
@@ -61,14 +61,7 @@ pub struct PresetArg {
 impl PresetArg {
     /// The preset and its geometry.
     pub fn resolve(&self) -> Result<(Preset, Geometry<f64>), KinCliError> {
-        let preset = Preset::from_name(&self.preset).ok_or_else(|| {
-            let known: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
-            KinCliError::BadInput(format!(
-                "unknown preset '{}' (known: {})",
-                self.preset,
-                known.join(", ")
-            ))
-        })?;
+        let preset = query::parse_preset(&self.preset)?;
         Ok((preset, Geometry::preset(preset)))
     }
 }
@@ -127,17 +120,6 @@ pub struct WorkspaceArgs {
     pub n: usize,
 }
 
-fn geometry_json(g: &Geometry<f64>) -> serde_json::Value {
-    let c = g.config();
-    json!({
-        "r": c.r, "b": c.b, "l": c.l, "L": c.big_l,
-        "servo_range_rad": [c.servo_min_rad, c.servo_max_rad],
-        "tool_length": c.tool_length,
-        "mount_position_body": c.mount_position_body,
-        "mount_rpy_body": c.mount_rpy_body,
-    })
-}
-
 fn geometry_line(preset: Preset, g: &Geometry<f64>) -> String {
     format!(
         "{}: r {} b {} l {} L {} m, servos [{:.4}, {:.4}] rad",
@@ -151,108 +133,29 @@ fn geometry_line(preset: Preset, g: &Geometry<f64>) -> String {
     )
 }
 
-fn finite(name: &str, x: f64) -> Result<f64, KinCliError> {
-    if x.is_finite() {
-        Ok(x)
-    } else {
-        Err(KinCliError::BadInput(format!(
-            "--{name} must be a finite number, got {x}"
-        )))
-    }
+/// `apm ik`'s query: [`query::ik`] of its pose for its preset.
+pub fn ik_report(args: &IkArgs) -> Result<query::IkReport, KinCliError> {
+    let preset = query::parse_preset(&args.preset.preset)?;
+    let pose = ArmPose::new(args.z_e, args.theta_e, args.psi_e);
+    Ok(query::ik(pose, preset)?)
 }
 
-/// `apm ik`'s arguments solved: preset, geometry, pose, IK and the scaled
-/// condition number (where the Jacobian exists).
-struct IkRun {
-    preset: Preset,
-    g: Geometry<f64>,
-    pose: ArmPose<f64>,
-    ik: IkSolution<f64>,
-    condition: Option<f64>,
-}
-
-fn solve_ik(args: &IkArgs) -> Result<IkRun, KinCliError> {
-    let (preset, g) = args.preset.resolve()?;
-    let pose = ArmPose::new(
-        finite("z-e", args.z_e)?,
-        finite("theta-e", args.theta_e)?,
-        finite("psi-e", args.psi_e)?,
-    );
-    let ik = g.inverse(&pose).map_err(KinCliError::Unreachable)?;
-    let condition = g.jacobian(&pose).ok().map(|j| j.condition);
-    Ok(IkRun {
-        preset,
-        g,
-        pose,
-        ik,
-        condition,
-    })
-}
-
-/// `apm fk`'s arguments solved (Newton from the workspace centre): preset,
-/// geometry, servo angles and the FK.
-struct FkRun {
-    preset: Preset,
-    g: Geometry<f64>,
-    angles: [f64; 3],
-    s: FkSolution<f64>,
-}
-
-fn solve_fk(args: &FkArgs) -> Result<FkRun, KinCliError> {
-    let (preset, g) = args.preset.resolve()?;
-    let angles = [
-        finite("theta1", args.theta1)?,
-        finite("theta2", args.theta2)?,
-        finite("theta3", args.theta3)?,
-    ];
-    let s = g
-        .forward_detailed(&angles, &ArmPose::workspace_centre())
-        .map_err(KinCliError::Forward)?;
-    Ok(FkRun {
-        preset,
-        g,
-        angles,
-        s,
-    })
-}
-
-/// The object `apm ik --json` prints: `{preset, pose, servo_angles_rad,
-/// servo_angles_deg, x_e, condition, geometry: {r, b, l, L, ...}}`
-/// (`apm.ik` returns it as a dict).
-pub fn ik_json(args: &IkArgs) -> Result<serde_json::Value, KinCliError> {
-    let IkRun {
-        preset,
-        g,
-        pose,
-        ik,
-        condition,
-    } = solve_ik(args)?;
-    Ok(json!({
-        "preset": preset.name(),
-        "pose": {"z_e": pose.z_e, "theta_e": pose.theta_e, "psi_e": pose.psi_e},
-        "servo_angles_rad": ik.servo_angles_rad,
-        "servo_angles_deg": ik.servo_angles_rad.map(f64::to_degrees),
-        "x_e": ik.x_e,
-        "condition": condition,
-        "geometry": geometry_json(&g),
-    }))
+/// `apm fk`'s query: [`query::fk`] of its servo angles for its preset.
+pub fn fk_report(args: &FkArgs) -> Result<query::FkReport, KinCliError> {
+    let preset = query::parse_preset(&args.preset.preset)?;
+    Ok(query::fk([args.theta1, args.theta2, args.theta3], preset)?)
 }
 
 /// `apm ik`: prints Θ_1..3 (rad), x_e and the geometry; `--json` prints one
 /// object `{preset, pose, servo_angles_rad, servo_angles_deg, x_e,
-/// condition, geometry: {r, b, l, L, ...}}`.
+/// condition, geometry: {r, b, l, L, ...}}` ([`query::IkReport::to_json`]).
 pub fn ik(args: &IkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     let w = |e: std::io::Error| KinCliError::Io(format!("stdout: {e}"));
+    let report = ik_report(args)?;
     if args.json {
-        return writeln!(out, "{}", ik_json(args)?).map_err(w);
+        return writeln!(out, "{}", report.to_json()).map_err(w);
     }
-    let IkRun {
-        preset,
-        g,
-        ik,
-        condition,
-        ..
-    } = solve_ik(args)?;
+    let ik = report.solution;
     let deg = ik.servo_angles_rad.map(f64::to_degrees);
     let [a, b, c] = ik.servo_angles_rad;
     writeln!(out, "servo_angles_rad  {a:.12} {b:.12} {c:.12}").map_err(w)?;
@@ -264,43 +167,28 @@ pub fn ik(args: &IkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     .map_err(w)?;
     // (+ 0.0 prints -0.0 as 0.)
     writeln!(out, "x_e_m             {:.12}", ik.x_e + 0.0).map_err(w)?;
-    if let Some(k) = condition {
+    if let Some(k) = report.condition {
         writeln!(out, "condition         {k:.4}").map_err(w)?;
     }
-    writeln!(out, "geometry          {}", geometry_line(preset, &g)).map_err(w)?;
+    writeln!(
+        out,
+        "geometry          {}",
+        geometry_line(report.preset, &report.geometry)
+    )
+    .map_err(w)?;
     Ok(())
 }
 
-/// The object `apm fk --json` prints: `{preset, servo_angles_rad, z_e,
-/// theta_e, psi_e, x_e, iterations, residual_m, in_servo_range, geometry}`
-/// (`apm.fk` returns it as a dict).
-pub fn fk_json(args: &FkArgs) -> Result<serde_json::Value, KinCliError> {
-    let FkRun {
-        preset,
-        g,
-        angles,
-        s,
-    } = solve_fk(args)?;
-    let p = s.pose;
-    Ok(json!({
-        "preset": preset.name(),
-        "servo_angles_rad": angles,
-        "z_e": p.z_e, "theta_e": p.theta_e, "psi_e": p.psi_e, "x_e": s.x_e,
-        "iterations": s.iterations,
-        "residual_m": s.residual_m,
-        "in_servo_range": g.inverse(&p).is_ok(),
-        "geometry": geometry_json(&g),
-    }))
-}
-
 /// `apm fk`: prints z_e, θ_e, ψ_e, x_e (Newton from the workspace centre);
-/// `--json` prints one object with those, the iterations and the residual.
+/// `--json` prints one object with those, the iterations and the residual
+/// ([`query::FkReport::to_json`]).
 pub fn fk(args: &FkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     let w = |e: std::io::Error| KinCliError::Io(format!("stdout: {e}"));
+    let report = fk_report(args)?;
     if args.json {
-        return writeln!(out, "{}", fk_json(args)?).map_err(w);
+        return writeln!(out, "{}", report.to_json()).map_err(w);
     }
-    let FkRun { preset, g, s, .. } = solve_fk(args)?;
+    let s = report.solution;
     let p = s.pose;
     writeln!(out, "z_e_m        {:.12}", p.z_e).map_err(w)?;
     writeln!(out, "theta_e_rad  {:.12}", p.theta_e + 0.0).map_err(w)?;
@@ -312,7 +200,12 @@ pub fn fk(args: &FkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
         s.iterations, s.residual_m
     )
     .map_err(w)?;
-    writeln!(out, "geometry     {}", geometry_line(preset, &g)).map_err(w)?;
+    writeln!(
+        out,
+        "geometry     {}",
+        geometry_line(report.preset, &report.geometry)
+    )
+    .map_err(w)?;
     Ok(())
 }
 
@@ -659,26 +552,6 @@ fn plot_slices(
         &panels(&conditions, &titles, nx, ny),
     )?;
     Ok(())
-}
-
-/// One titled list of `apm list`.
-#[derive(Clone, Debug)]
-pub struct ListSection {
-    /// Heading, e.g. `presets`.
-    pub title: String,
-    /// `(name, one-line description)` pairs.
-    pub items: Vec<(String, String)>,
-}
-
-/// The geometry presets as an `apm list` section.
-pub fn preset_section() -> ListSection {
-    ListSection {
-        title: "presets".into(),
-        items: Preset::ALL
-            .iter()
-            .map(|p| (p.name().to_string(), p.description().to_string()))
-            .collect(),
-    }
 }
 
 /// `apm list`: prints each section's heading and its `name  description`

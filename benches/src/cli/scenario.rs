@@ -1,13 +1,14 @@
 //! `apm scenario` (one scenario for one controller, optionally with a
-//! fault), `apm reproduce` (every scenario for every registered controller,
-//! written to a report) and `apm faults` (every fault × controller).
+//! fault: the flags parsed into [`apm_sim::experiment::ScenarioRequest`],
+//! run by `apm-sim`, printed), `apm reproduce` (every scenario for every
+//! registered controller, written to a report) and `apm faults` (every
+//! fault × controller).
 
 use crate::cli::control::{CliError, ControllerArgs};
-use crate::cli::kinematics::ListSection;
 use crate::report::{self, ReproduceOptions};
 use apm_plant::Realism;
+use apm_sim::experiment::{ExperimentError, ScenarioRequest};
 use apm_sim::faults::{self, FaultName};
-use apm_sim::registry::BuildError;
 use apm_sim::scenarios::{self, ScenarioOptions};
 use std::io::Write;
 use std::path::PathBuf;
@@ -42,16 +43,25 @@ impl From<CliError> for ScenarioCliError {
     }
 }
 
+impl From<ExperimentError> for ScenarioCliError {
+    fn from(e: ExperimentError) -> Self {
+        if e.is_bad_input() {
+            ScenarioCliError::BadInput(e.to_string())
+        } else {
+            ScenarioCliError::Failed(e.to_string())
+        }
+    }
+}
+
 impl From<std::io::Error> for ScenarioCliError {
     fn from(e: std::io::Error) -> Self {
         ScenarioCliError::Failed(format!("stdout: {e}"))
     }
 }
 
-/// `--realism`'s parser: `lab` or `ideal`.
-pub fn parse_realism(s: &str) -> Result<Realism, String> {
-    Realism::from_name(s).ok_or_else(|| format!("unknown realism '{s}' (known: lab, ideal)"))
-}
+pub use apm_sim::experiment::{
+    controller_section, fault_section, list_sections, parse_realism, scenario_section,
+};
 
 /// Arguments of `apm scenario`.
 #[derive(clap::Args, Debug, Clone)]
@@ -144,132 +154,35 @@ pub struct FaultsArgs {
     pub threads: Option<usize>,
 }
 
-/// Every section of `apm list`: presets, scenarios, controllers, faults.
-pub fn list_sections() -> Vec<ListSection> {
-    vec![
-        crate::cli::kinematics::preset_section(),
-        scenario_section(),
-        controller_section(),
-        fault_section(),
-    ]
-}
-
-/// The faults as an `apm list` section.
-pub fn fault_section() -> ListSection {
-    ListSection {
-        title: "faults".into(),
-        items: FaultName::ALL
-            .iter()
-            .map(|f| {
-                let (sc, t) = f.placement();
-                (
-                    f.as_str().to_string(),
-                    format!("{} (apm faults: {sc} at {t} s)", f.summary()),
-                )
-            })
-            .collect(),
-    }
-}
-
-/// The scenarios as an `apm list` section.
-pub fn scenario_section() -> ListSection {
-    ListSection {
-        title: "scenarios".into(),
-        items: scenarios::all()
-            .iter()
-            .map(|s| (s.name.to_string(), s.summary.to_string()))
-            .collect(),
-    }
-}
-
-/// The registered controllers as an `apm list` section.
-pub fn controller_section() -> ListSection {
-    ListSection {
-        title: "controllers".into(),
-        items: apm_sim::registry::all()
-            .iter()
-            .map(|e| (e.name.to_string(), e.summary.to_string()))
-            .collect(),
+impl ScenarioArgs {
+    /// The typed request of these flags, with the controller's
+    /// configuration given as TOML text (the `--config` file's content).
+    pub fn request(&self, config_toml: Option<String>) -> ScenarioRequest {
+        ScenarioRequest {
+            scenario: self.name.clone(),
+            controller: self.controller.controller.clone(),
+            seed: self.seed,
+            realism: self.realism,
+            base: self.controller.base,
+            arm: self.controller.arm,
+            k_psi: self.k_psi,
+            fault: self.fault,
+            fault_at: self.fault_at,
+            motion: self.motion,
+            config_toml,
+        }
     }
 }
 
 /// Runs the scenario `apm scenario` asks for (the whole command but its
-/// output).
+/// output). The names are checked before the `--config` file is read.
 pub fn run(args: &ScenarioArgs) -> Result<scenarios::Outcome, ScenarioCliError> {
-    run_with_config(args, None)
-}
-
-/// [`run`] with the controller's configuration given as TOML text, in
-/// place of the file of `--config` (the Python package's `config=`).
-pub fn run_with_config(
-    args: &ScenarioArgs,
-    config_toml: Option<&str>,
-) -> Result<scenarios::Outcome, ScenarioCliError> {
-    let sc = scenarios::find(&args.name).ok_or_else(|| {
-        let names: Vec<_> = scenarios::all().iter().map(|s| s.name).collect();
-        ScenarioCliError::BadInput(format!(
-            "unknown scenario '{}' (known: {})",
-            args.name,
-            names.join(", ")
-        ))
-    })?;
-    if args.motion.is_some() && sc.name != scenarios::moves::NAME {
-        return Err(ScenarioCliError::BadInput(format!(
-            "--move applies to the {} scenario, not {}",
-            scenarios::moves::NAME,
-            sc.name
-        )));
+    let mut request = args.request(None);
+    if args.controller.config.is_some() {
+        request.resolve()?;
+        request.config_toml = args.controller.resolve()?.1.config_toml;
     }
-    let (entry, mut build) = args.controller.resolve()?;
-    if let Some(text) = config_toml {
-        build.config_toml = Some(text.to_string());
-    }
-    if let Some(k) = args.k_psi {
-        if !(k.is_finite() && k > 1.0) {
-            return Err(ScenarioCliError::BadInput(format!(
-                "--k-psi {k} must be finite and > 1"
-            )));
-        }
-    }
-    if args.fault_at.is_some() && args.fault.is_none() {
-        return Err(ScenarioCliError::BadInput(String::from(
-            "--fault-at needs --fault",
-        )));
-    }
-    let fault = match args.fault {
-        Some(f) => {
-            let start = args.fault_at.unwrap_or_else(|| match f.placement() {
-                (name, t) if name == sc.name => t,
-                _ => sc.fault_start_s,
-            });
-            if !(start.is_finite() && start >= 0.0) {
-                return Err(ScenarioCliError::BadInput(format!(
-                    "--fault-at {start} must be finite and >= 0"
-                )));
-            }
-            Some(f.fault(start))
-        }
-        None => None,
-    };
-    let options = ScenarioOptions {
-        seed: args.seed,
-        base: build.base,
-        arm: build.arm,
-        config_toml: build.config_toml,
-        yaw_shaping_stiffness: args.k_psi,
-        fault,
-        stop_s: None,
-        realism: args.realism,
-        motion: args.motion,
-        ..ScenarioOptions::default()
-    };
-    sc.run(entry, &options).map_err(|e| match e {
-        scenarios::ScenarioError::Build(
-            b @ (BuildError::Config(_) | BuildError::Invalid(_) | BuildError::Unsupported { .. }),
-        ) => ScenarioCliError::BadInput(b.to_string()),
-        f @ scenarios::ScenarioError::Fault { .. } => ScenarioCliError::BadInput(f.to_string()),
-        other => ScenarioCliError::Failed(other.to_string()),
-    })
+    Ok(request.run()?)
 }
 
 /// `apm scenario`: runs it, prints the metrics (a table, or JSON with

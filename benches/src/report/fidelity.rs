@@ -32,10 +32,7 @@ fn ratio(ours: f64, paper: f64) -> String {
 pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportError> {
     let mut s = String::new();
     let c = LabParams::<f64>::cited();
-    let _ = writeln!(
-        s,
-        "## Fidelity: the lab against the ideal plant (issue #14)\n"
-    );
+    let _ = writeln!(s, "## Fidelity: the lab against the ideal plant\n");
     let _ = writeln!(
         s,
         "`--realism lab` (the default) adds the lab's imperfections, each with its source (or the statement \

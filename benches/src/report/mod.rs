@@ -607,7 +607,7 @@ fn render_headline(
     s
 }
 
-/// The `## Designing the compliance` section (issue #15): the stable
+/// The `## Designing the compliance` section: the stable
 /// region in `(K_v, k_c)` for both arms, plotted to
 /// `compliance-region.png`.
 fn render_compliance_region(out: &Path) -> Result<String, ReportError> {
@@ -622,7 +622,7 @@ fn render_compliance_region(out: &Path) -> Result<String, ReportError> {
         },
     })?;
     let mut s = String::new();
-    let _ = writeln!(s, "\n## Designing the compliance (issue #15)\n");
+    let _ = writeln!(s, "\n## Designing the compliance\n");
     let _ = writeln!(
         s,
         "![stable region](compliance-region.png)\n\nPaper-compliant's law (M_v 1, B_v 10) with K_v varied; \
@@ -655,7 +655,7 @@ fn render_compliance_region(out: &Path) -> Result<String, ReportError> {
 /// --out`); the reproduction's report leaves it out, to stay byte-identical.
 pub fn render_faults(rows: &[Result<faults::FaultRow, String>], wall_s: Option<f64>) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "## Faults in flight (issue #11)\n");
+    let _ = writeln!(s, "## Faults in flight\n");
     let _ = writeln!(
         s,
         "`apm faults`: every fault × controller in the scenario that fits the fault, injected in the plant's sensor, servo \

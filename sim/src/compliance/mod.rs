@@ -1,4 +1,4 @@
-//! Compliance design (issue #15): a stability certificate for the shared
+//! Compliance design: a stability certificate for the shared
 //! compliance against a surface, and the allocation of a wanted tool-tip
 //! stiffness between the base's admittance and the arm's torque caps.
 //!

@@ -1,5 +1,5 @@
 //! The closed loop about hover in contact, linearised and sampled at the
-//! controller's rate (issue #15).
+//! controller's rate.
 //!
 //! # What is in it
 //!

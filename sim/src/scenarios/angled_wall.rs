@@ -34,7 +34,7 @@
 //! unless `--arm` or `--config` says otherwise; `--arm compliant` shows the
 //! other case.
 //!
-//! # Why this plant cannot hold ≈6° (issue #14)
+//! # Why this plant cannot hold ≈6°
 //!
 //! Quasi-statically, `ψ = (τ − τ_I) / (I_zz K_P,rate k_ψ (1 − 1/K_ψ))`:
 //! `τ` the net contact yaw torque (plate moment + lever), `τ_I` what the

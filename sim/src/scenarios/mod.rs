@@ -11,7 +11,7 @@
 //! | `wall` | fig. 9 | vertical wall, x_d behind it, base × arm compliance |
 //! | `angled-wall` | fig. 10 | the wall turned 15° about z |
 //! | `tracking` | Table I | 16 approaches to a vertical target |
-//! | `workspace-limits` | (QP issue) | wall pushed hard, θ_e asked past π/4: limits kept or not |
+//! | `workspace-limits` | (stress case) | wall pushed hard, θ_e asked past π/4: limits kept or not |
 //! | `moves` | (flight envelope) | large steps: descents, climb, lateral, diagonal, yaw, a stop from 5 m/s |
 
 pub mod angled_wall;
@@ -349,7 +349,7 @@ pub static SCENARIOS: &[Scenario] = &[
     Scenario {
         name: workspace_limits::NAME,
         summary: workspace_limits::SUMMARY,
-        figure: "QP issue",
+        figure: "stress case",
         paper_values: workspace_limits::PAPER,
         report_metrics: workspace_limits::REPORT,
         reproduce_variants: defaults_only,
