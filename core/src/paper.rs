@@ -429,6 +429,11 @@ impl<T: Real> PaperController<T> {
     /// The nominal law of one step, with nothing committed: checks the
     /// input, updates the force estimate, runs the admittance and shaping
     /// filters on a copy of the state, and evaluates eq. 9 on the reference.
+    ///
+    /// Inlined into each step that calls it: the plan is a large value, and
+    /// where the compiler kept it a call (its choice moves with the crate
+    /// that instantiates the controller) the copies cost 13 % of the step.
+    #[inline(always)]
     pub fn plan(
         &self,
         m: &Measurements<T>,
@@ -539,8 +544,9 @@ impl<T: Real> PaperController<T> {
     }
 
     /// [`Self::finish`] with the arm stage already evaluated (it is pure:
-    /// [`ManipulatorCommand::command`] commits nothing).
-    #[inline]
+    /// [`ManipulatorCommand::command`] commits nothing). Inlined like
+    /// [`Self::plan`].
+    #[inline(always)]
     fn finish_with_arm(
         &mut self,
         plan: &Plan<T>,

@@ -112,8 +112,9 @@ impl<T: Real> Translational<T> {
     }
 
     /// What [`Translational::step`] would return and the per-axis outputs to
-    /// [`commit`](Translational::commit), without advancing.
-    #[inline]
+    /// [`commit`](Translational::commit), without advancing. Always
+    /// inlined, as [`crate::paper::PaperController::plan`] is.
+    #[inline(always)]
     pub fn advance(
         &self,
         force_world: &Vector3<T>,
