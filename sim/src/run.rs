@@ -7,7 +7,6 @@ use apm_core::interface::Setpoint;
 use apm_core::rotation::{to_rpy, wrap_pi};
 use apm_plant::{ClosedLoop, Crash, CrashLimits, Plant, PlantConfig, RunError, StepRecord};
 use nalgebra::Vector3;
-use std::fmt::Write as _;
 use std::time::Instant;
 
 /// A finished simulation: every outer-step record and the time it took.
@@ -323,24 +322,6 @@ pub fn csv_row(r: &StepRecord<f64>) -> Vec<f64> {
         c.torque_caps_nm.iter().cloned().fold(f64::NAN, f64::max),
         r.servo_torque_over_cap_nm,
     ]
-}
-
-/// The records as CSV text with [`CSV_COLUMNS`].
-pub fn records_csv(records: &[StepRecord<f64>]) -> String {
-    let mut s = String::with_capacity(records.len() * 600);
-    s.push_str(&CSV_COLUMNS.join(","));
-    s.push('\n');
-    for r in records {
-        let row = csv_row(r);
-        for (i, v) in row.iter().enumerate() {
-            if i > 0 {
-                s.push(',');
-            }
-            let _ = write!(s, "{v}");
-        }
-        s.push('\n');
-    }
-    s
 }
 
 /// Yaw error `wrap(ψ − ψ_d)` of a record (truth), rad.
