@@ -332,13 +332,9 @@ impl<B: Backend> QpController<B> {
         for i in 0..3 {
             q[i] = raw_q[i].clamp(bounds[i].0, bounds[i].1);
         }
-        // Λ_z >= λ_min first (a change within the verify tolerance), then
-        // the tilt and magnitude (rotation in the vertical plane, scaling).
-        let mut lam = raw;
-        lam.z = lam.z.max(self.limits.min_thrust_n);
-        if !inside(&self.limits, &lam) {
-            lam = self.limits.saturate(&lam).0;
-        }
+        // The workspace's one saturation (vertical priority): the identity
+        // inside the limits, else a change within the verify tolerance.
+        let lam = self.limits.saturate(&raw).0;
         if geometry.inverse(&ArmPose::from_vector(&q)).is_err() {
             return Err(SolveFailure::Unreachable);
         }
@@ -372,13 +368,6 @@ impl<B: Backend> QpController<B> {
         }
         (lam, q, active)
     }
-}
-
-/// Whether Λ satisfies the program's thrust limits (closed).
-fn inside(l: &ThrustLimits<f64>, lam: &Vector3<f64>) -> bool {
-    lam.z >= l.min_thrust_n
-        && lam.norm() <= l.max_thrust_n
-        && lam.xy().norm() <= l.max_tilt_rad.tan() * lam.z
 }
 
 impl<B: Backend> Controller<f64> for QpController<B> {
