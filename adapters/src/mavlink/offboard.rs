@@ -205,19 +205,12 @@ impl Offboard {
         };
         // NaN position and yaw: land where it is, as it is (PX4).
         let nan = f32::NAN;
-        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: 0.0,
-            param2: 0.0,
-            param3: 0.0,
-            param4: nan,
-            param5: nan,
-            param6: nan,
-            param7: nan,
-            command: MavCmd::MAV_CMD_NAV_LAND,
-            target_system: system,
-            target_component: component,
-            confirmation: self.land_requests.min(255) as u8,
-        }))?;
+        self.send(&command_long(
+            (system, component),
+            MavCmd::MAV_CMD_NAV_LAND,
+            [0.0, 0.0, 0.0, nan, nan, nan, nan],
+            self.land_requests.min(255) as u8,
+        ))?;
         self.land_requests += 1;
         self.next_land_request = Some(Instant::now() + Duration::from_secs(1));
         Ok(())
@@ -435,19 +428,12 @@ impl Offboard {
             return Ok(());
         };
         let long = |command, p1: f32, p2: f32| {
-            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: p1,
-                param2: p2,
-                param3: 0.0,
-                param4: 0.0,
-                param5: 0.0,
-                param6: 0.0,
-                param7: 0.0,
+            command_long(
+                (system, component),
                 command,
-                target_system: system,
-                target_component: component,
-                confirmation: 0,
-            })
+                [p1, p2, 0.0, 0.0, 0.0, 0.0, 0.0],
+                0,
+            )
         };
         let custom = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32;
         self.send(&long(
@@ -472,4 +458,27 @@ impl Drop for Offboard {
         // Best effort: a log that cannot be written was reported at write.
         let _ = self.flush();
     }
+}
+
+/// A COMMAND_LONG to `target` (system, component) with `params` 1-7.
+fn command_long(
+    (target_system, target_component): (u8, u8),
+    command: MavCmd,
+    params: [f32; 7],
+    confirmation: u8,
+) -> MavMessage {
+    let [param1, param2, param3, param4, param5, param6, param7] = params;
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1,
+        param2,
+        param3,
+        param4,
+        param5,
+        param6,
+        param7,
+        command,
+        target_system,
+        target_component,
+        confirmation,
+    })
 }
