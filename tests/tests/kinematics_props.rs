@@ -493,14 +493,7 @@ fn workspace_figures() {
             ),
         }
     }
-    let crossing = Geometry::new(GeometryConfig {
-        r: 0.04,
-        b: 0.05,
-        l: 0.08,
-        big_l: 0.16,
-        ..GeometryConfig::preset(Preset::Default)
-    })
-    .unwrap();
+    let crossing = Geometry::new(GeometryConfig::singularity_crossing()).unwrap();
     let s = workspace::analyse(&crossing, &grid);
     println!(
         "r 0.04 b 0.05 l 0.08 L 0.16: reachable {:.2} %, det > 0 at {}, < 0 at {}, crosses singularity: {}, max condition {:.3e}",
@@ -518,14 +511,7 @@ fn workspace_figures() {
 /// on the Default preset it never does (the property tests above).
 #[test]
 fn crossing_geometry_fk_from_centre_can_land_on_the_other_mode() {
-    let g = Geometry::new(GeometryConfig {
-        r: 0.04,
-        b: 0.05,
-        l: 0.08,
-        big_l: 0.16,
-        ..GeometryConfig::preset(Preset::Default)
-    })
-    .unwrap();
+    let g = Geometry::new(GeometryConfig::singularity_crossing()).unwrap();
     let grid = Grid::cube(25, WorkspaceBox::paper());
     let mut worst = 0.0f64;
     workspace::sweep(&g, &grid, |s| {

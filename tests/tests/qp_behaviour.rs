@@ -38,13 +38,7 @@ fn config_refuses_thrust_limits_looser_than_the_decomposition() {
 fn config_refuses_a_box_that_crosses_a_singularity() {
     // KINEMATICS.md: r 0.04, b 0.05, l 0.08, L 0.16 m changes the sign of det G_x inside the box.
     let mut c = QpConfig::clarabel(PaperConfig::compliant());
-    c.paper.manipulator.geometry = GeometryConfig {
-        r: 0.04,
-        b: 0.05,
-        l: 0.08,
-        big_l: 0.16,
-        ..GeometryConfig::preset(Preset::Default)
-    };
+    c.paper.manipulator.geometry = GeometryConfig::singularity_crossing();
     let g = Geometry::new(c.paper.manipulator.geometry).unwrap();
     if !g.is_reachable(&c.paper.manipulator.default_pose) {
         c.paper.manipulator.default_pose = ArmPose::new(0.15, 0.0, 0.0);

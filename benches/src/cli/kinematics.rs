@@ -6,7 +6,7 @@
 //! [`KinCliError`] with exit status 2.
 
 use apm_core::kinematics::workspace::{self, Grid, Sample};
-use apm_core::kinematics::{ArmPose, Geometry, GeometryConfig, IkError, Preset, WorkspaceBox};
+use apm_core::kinematics::{ArmPose, Geometry, IkError, Preset, WorkspaceBox};
 use apm_sim::kinematics::{self as query, geometry_json, KinematicsQueryError};
 use serde_json::json;
 use std::io::Write;
@@ -315,8 +315,8 @@ pub fn workspace(args: &WorkspaceArgs, out: &mut impl Write) -> Result<(), KinCl
     run_workspace(preset.name(), &g, args.n, &args.out, out)
 }
 
-/// The body of `apm workspace` for any geometry (tests use it on the
-/// crossing geometry of KINEMATICS.md).
+/// The body of `apm workspace` for any geometry (the tests run it on
+/// KINEMATICS.md's singularity-crossing geometry).
 pub fn run_workspace(
     name: &str,
     g: &Geometry<f64>,
@@ -575,19 +575,6 @@ pub fn list(sections: &[ListSection], out: &mut impl Write) -> std::io::Result<(
     Ok(())
 }
 
-/// The crossing geometry of KINEMATICS.md (r 0.04, b 0.05, l 0.08,
-/// L 0.16 m), for comparisons.
-pub fn crossing_geometry() -> Geometry<f64> {
-    Geometry::new(GeometryConfig {
-        r: 0.04,
-        b: 0.05,
-        l: 0.08,
-        big_l: 0.16,
-        ..GeometryConfig::preset(Preset::Default)
-    })
-    .expect("valid geometry")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -632,6 +619,31 @@ mod tests {
         };
         let e = ik(&bad, &mut Vec::new()).unwrap_err();
         assert!(e.to_string().contains("default, authors"), "{e}");
+    }
+
+    #[test]
+    fn workspace_reports_the_crossing_geometry_as_crossing() {
+        let dir =
+            std::env::temp_dir().join(format!("apm-workspace-crossing-{}", std::process::id()));
+        let crossing =
+            Geometry::new(apm_core::kinematics::GeometryConfig::singularity_crossing()).unwrap();
+        let mut out = Vec::new();
+        run_workspace("crossing", &crossing, 9, &dir, &mut out).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(text.contains("crosses_singularity   true"), "{text}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary["geometry"]["b"].as_f64(), Some(0.05));
+        assert!(summary["summary"]["det_sign_positive"].as_u64().unwrap() > 0);
+        assert!(summary["summary"]["det_sign_negative"].as_u64().unwrap() > 0);
+        // 9^3 rows and the header.
+        let rows = std::fs::read_to_string(dir.join("workspace.csv"))
+            .unwrap()
+            .lines()
+            .count();
+        assert_eq!(rows, 9 * 9 * 9 + 1);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

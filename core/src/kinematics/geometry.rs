@@ -114,6 +114,22 @@ impl<T: Real> GeometryConfig<T> {
         }
     }
 
+    /// KINEMATICS.md's singularity-crossing example: r 0.04, b 0.05,
+    /// l 0.08, L 0.16 m on the default mounting, tool and servo range.
+    /// `det G_x` changes sign inside the paper's workspace box, so the
+    /// forward kinematics has two assembly modes there and the torque map
+    /// meets a parallel singularity. Not a flying preset: the tests and
+    /// the QP's configuration check use it as the geometry to refuse.
+    pub fn singularity_crossing() -> Self {
+        Self {
+            r: lit(0.04),
+            b: lit(0.05),
+            l: lit(0.08),
+            big_l: lit(0.16),
+            ..Self::preset(Preset::Default)
+        }
+    }
+
     /// Checks the configuration; see [`Geometry::new`].
     pub fn build(self) -> Result<Geometry<T>, GeometryError<T>> {
         Geometry::new(self)

@@ -535,14 +535,7 @@ fn reach_ends_at_servo_limits_or_ambiguity_never_at_a_serial_singularity() {
 fn torques_refuse_a_parallel_singularity() {
     // KINEMATICS.md's r 0.04, b 0.05, l 0.08, L 0.16 geometry: det G_x
     // changes sign inside the box. Bisect between a pose of each sign.
-    let g = Geometry::new(GeometryConfig {
-        r: 0.04,
-        b: 0.05,
-        l: 0.08,
-        big_l: 0.16,
-        ..GeometryConfig::preset(Preset::Default)
-    })
-    .unwrap();
+    let g = Geometry::new(GeometryConfig::singularity_crossing()).unwrap();
     let grid = Grid::cube(15, WorkspaceBox::paper());
     let (mut pos, mut neg) = (None, None);
     workspace::sweep(&g, &grid, |s| {
@@ -717,14 +710,7 @@ fn default_preset_keeps_one_det_sign_and_the_crossing_geometry_does_not() {
         "{d:?}"
     );
     assert!(!d.crosses_singularity && d.det_sign_positive == 0, "{d:?}");
-    let crossing = Geometry::new(GeometryConfig {
-        r: 0.04,
-        b: 0.05,
-        l: 0.08,
-        big_l: 0.16,
-        ..GeometryConfig::preset(Preset::Default)
-    })
-    .unwrap();
+    let crossing = Geometry::new(GeometryConfig::singularity_crossing()).unwrap();
     let c = workspace::analyse(&crossing, &grid);
     assert!(
         c.crosses_singularity && c.det_sign_positive > 0 && c.det_sign_negative > 0,

@@ -638,14 +638,7 @@ mod tests {
         let kinds = check_grid(&authors, &grid(11, 9, 9, (0.05, 0.3), 1.0));
         assert!(kinds[0] > 0, "{kinds:?}");
         // A geometry whose reachable set crosses det G_x = 0 in the box.
-        let crossing = Geometry::new(GeometryConfig {
-            r: 0.04,
-            b: 0.05,
-            l: 0.08,
-            big_l: 0.16,
-            ..GeometryConfig::preset(Preset::Default)
-        })
-        .unwrap();
+        let crossing = Geometry::new(GeometryConfig::singularity_crossing()).unwrap();
         let b = WorkspaceBox::paper();
         let kinds = check_grid(&crossing, &grid(15, 15, 15, (b.z_min, b.z_max), b.tilt_max));
         assert!(kinds[0] > 0, "{kinds:?}");
