@@ -567,3 +567,248 @@ pub fn decider(k: usize, sweeps: &[(String, Vec<&Outcome>)]) -> Option<Decider> 
         })
         .max_by(|a, b| (a.high_m - a.low_m).total_cmp(&(b.high_m - b.low_m)))
 }
+
+/// Table I's five figures ([`tracking::TRIAL_METRICS`]' means) of `o`, m
+/// (NaN where the outcome lacks one).
+pub fn table_i_means(o: &Outcome) -> [f64; 5] {
+    tracking::TRIAL_METRICS.map(|(mean, _)| metric(o, mean))
+}
+
+/// The 95 % confidence half-widths of [`table_i_means`], m.
+pub fn table_i_cis(o: &Outcome) -> [f64; 5] {
+    tracking::TRIAL_METRICS.map(|(_, ci)| metric(o, ci))
+}
+
+/// Table I under one plant: the five figures with their 95 % confidence
+/// half-widths over the trials, and how many trials crashed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TableI {
+    /// Per-trial means ([`TABLE_I_LABELS`] order), m.
+    pub mean_m: [f64; 5],
+    /// Their 95 % confidence half-widths (Student t), m.
+    pub ci_m: [f64; 5],
+    /// Trials that crashed, of [`tracking::TRIALS`].
+    pub crashed: usize,
+}
+
+impl TableI {
+    fn of(o: &Outcome) -> Self {
+        Self {
+            mean_m: table_i_means(o),
+            ci_m: table_i_cis(o),
+            crashed: crashed_trials(o),
+        }
+    }
+}
+
+/// One point of the thrust-gain sweep: the spread and Table I there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ThrustRow {
+    /// Thrust-gain spread, ± fraction.
+    pub spread: f64,
+    /// Table I's figures ([`TABLE_I_LABELS`] order), m.
+    pub figures_m: [f64; 5],
+}
+
+/// One value of a [`LabSweep`] and Table I there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SweepRow {
+    /// The magnitude, in [`LabSweep::unit`].
+    pub value: f64,
+    /// Whether it is the cited value.
+    pub cited: bool,
+    /// Table I's figures ([`TABLE_I_LABELS`] order), m.
+    pub figures_m: [f64; 5],
+    /// Trials that crashed, of [`tracking::TRIALS`].
+    pub crashed: usize,
+}
+
+/// One [`LabSweep`] over its range.
+pub struct SweepTable {
+    /// What was swept.
+    pub sweep: &'static LabSweep,
+    /// Its cited value, in [`LabSweep::unit`].
+    pub cited: f64,
+    /// Ascending values ([`sweep_values`]).
+    pub rows: Vec<SweepRow>,
+}
+
+/// One near-wall model of [`wall_model_check`], reduced to its figures.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallModelRow {
+    /// [`WALL_MODELS`]' label, or "ideal plant".
+    pub label: &'static str,
+    /// [`pull_at_the_wall`] of the row's magnitudes, fraction of thrust
+    /// (`None`: the ideal plant).
+    pub pull_fraction: Option<f64>,
+    /// Table I's figures under it, m.
+    pub figures_m: [f64; 5],
+    /// Seeds of `1..=CONTACT_SEEDS` on which the wall held the tip.
+    pub contact_held: usize,
+    /// Steady yaw on the angled wall without the yaw-rate integral, rad.
+    pub steady_yaw_no_integral_rad: f64,
+}
+
+/// One yaw-rate integral limit of the angled-wall sweep, lab and ideal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct YawRow {
+    /// The yaw-rate integral limit, rad/s².
+    pub limit_radps2: f64,
+    /// Steady yaw on the lab plant, rad.
+    pub lab_yaw_rad: f64,
+    /// Net contact yaw torque on the lab plant (plate moment plus the tip
+    /// force's lever), N·m.
+    pub lab_net_torque_nm: f64,
+    /// Steady yaw on the ideal plant, rad.
+    pub ideal_yaw_rad: f64,
+    /// Net contact yaw torque on the ideal plant, N·m.
+    pub ideal_net_torque_nm: f64,
+}
+
+/// One K_ψ of the angled-wall sweep (lab), with PX4's yaw-rate integral
+/// and without it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KpsiRow {
+    /// eq. 12's K_ψ.
+    pub k_psi: f64,
+    /// [`yaw_stiffness_nm_per_rad`] at it, N·m/rad.
+    pub stiffness_nm_per_rad: f64,
+    /// Steady yaw with PX4's integral, rad.
+    pub yaw_with_integral_rad: f64,
+    /// Steady yaw without it, rad.
+    pub yaw_without_integral_rad: f64,
+}
+
+/// Every figure of the report's fidelity section, computed; the report
+/// renders it (Markdown and plots) without running anything.
+pub struct Study {
+    /// The seed every run used.
+    pub seed: u64,
+    /// The cited lab magnitudes (the rows' baseline).
+    pub cited: LabParams<f64>,
+    /// Table I on the lab plant.
+    pub lab: TableI,
+    /// Table I on the ideal plant.
+    pub ideal: TableI,
+    /// For each of Table I's figures, the lab magnitude whose range moves
+    /// it most ([`decider`] over the thrust spread and every sweep).
+    pub deciders: [Option<Decider>; 5],
+    /// The thrust-gain sweep, ascending spread.
+    pub thrust: Vec<ThrustRow>,
+    /// Every [`LAB_SWEEPS`] entry, in that order.
+    pub sweeps: Vec<SweepTable>,
+    /// [`WALL_MODELS`] and the ideal plant.
+    pub wall_models: Vec<WallModelRow>,
+    /// The angled wall against the yaw-rate integral limit
+    /// ([`YAW_I_LIMITS`]).
+    pub yaw: Vec<YawRow>,
+    /// The angled wall against K_ψ ([`K_PSI`]).
+    pub kpsi: Vec<KpsiRow>,
+}
+
+/// The net contact yaw torque of an angled-wall outcome: the flush plate's
+/// moment plus the tip force's lever, N·m.
+pub fn net_contact_yaw_torque_nm(o: &Outcome) -> f64 {
+    metric(o, "steady_plate_moment_z_nm") + metric(o, "steady_lever_torque_z_nm")
+}
+
+/// Runs everything the fidelity section shows: Table I on both plants, the
+/// thrust and lab sweeps, the near-wall models and the angled wall's yaw
+/// against the integral limit and K_ψ.
+pub fn study(seed: u64, threads: usize) -> Result<Study, FidelityError> {
+    let options = |realism| ScenarioOptions {
+        seed,
+        realism,
+        ..ScenarioOptions::default()
+    };
+    let lab = run(tracking::NAME, TRACKING_CONTROLLER, &options(Realism::Lab))?;
+    let ideal = run(
+        tracking::NAME,
+        TRACKING_CONTROLLER,
+        &options(Realism::Ideal),
+    )?;
+    let thrust = thrust_sweep(seed, threads)?;
+    let mut lab_runs = Vec::new();
+    for sw in &LAB_SWEEPS {
+        lab_runs.push(lab_sweep(sw, seed, threads)?);
+    }
+    let mut all: Vec<(String, Vec<&Outcome>)> = vec![(
+        String::from("thrust gain spread"),
+        thrust.iter().map(|p| &p.outcome).collect(),
+    )];
+    for (sw, runs) in LAB_SWEEPS.iter().zip(&lab_runs) {
+        all.push((sw.name.to_string(), runs.iter().map(|(_, o)| o).collect()));
+    }
+    let deciders = core::array::from_fn(|k| decider(k, &all));
+    let cited = LabParams::<f64>::cited();
+    let sweeps = LAB_SWEEPS
+        .iter()
+        .zip(&lab_runs)
+        .map(|(sweep, runs)| {
+            let c = (sweep.cited)(&cited);
+            SweepTable {
+                sweep,
+                cited: c,
+                rows: runs
+                    .iter()
+                    .map(|(v, o)| SweepRow {
+                        value: *v,
+                        cited: (v - c).abs() <= 1e-9 * c.abs().max(1.0),
+                        figures_m: table_i_means(o),
+                        crashed: crashed_trials(o),
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    let wall_models = wall_model_check(seed, threads)?
+        .iter()
+        .map(|m| WallModelRow {
+            label: m.label,
+            pull_fraction: m.params.as_ref().map(pull_at_the_wall),
+            figures_m: table_i_means(&m.tracking),
+            contact_held: m.contact_held,
+            steady_yaw_no_integral_rad: metric(&m.angled_no_integral, "steady_yaw_rad"),
+        })
+        .collect();
+    let yaw_lab = yaw_sweep(seed, Realism::Lab, threads)?;
+    let yaw_ideal = yaw_sweep(seed, Realism::Ideal, threads)?;
+    let yaw = yaw_lab
+        .iter()
+        .zip(&yaw_ideal)
+        .map(|((l, a), (_, b))| YawRow {
+            limit_radps2: *l,
+            lab_yaw_rad: metric(a, "steady_yaw_rad"),
+            lab_net_torque_nm: net_contact_yaw_torque_nm(a),
+            ideal_yaw_rad: metric(b, "steady_yaw_rad"),
+            ideal_net_torque_nm: net_contact_yaw_torque_nm(b),
+        })
+        .collect();
+    let kpsi = kpsi_sweep(seed, threads)?
+        .iter()
+        .map(|(k, with, without)| KpsiRow {
+            k_psi: *k,
+            stiffness_nm_per_rad: yaw_stiffness_nm_per_rad(*k),
+            yaw_with_integral_rad: metric(with, "steady_yaw_rad"),
+            yaw_without_integral_rad: metric(without, "steady_yaw_rad"),
+        })
+        .collect();
+    Ok(Study {
+        seed,
+        cited,
+        lab: TableI::of(&lab),
+        ideal: TableI::of(&ideal),
+        deciders,
+        thrust: thrust
+            .iter()
+            .map(|p| ThrustRow {
+                spread: p.spread,
+                figures_m: table_i_means(&p.outcome),
+            })
+            .collect(),
+        sweeps,
+        wall_models,
+        yaw,
+        kpsi,
+    })
+}

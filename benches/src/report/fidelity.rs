@@ -1,12 +1,12 @@
 //! The `## Fidelity` section of `report.md`: the lab against the ideal
-//! plant, rendered from [`apm_sim::fidelity`]'s sweeps, with its plots.
+//! plant, rendered from [`apm_sim::fidelity::Study`] (which runs
+//! everything), with its plots. Nothing here runs a scenario.
 
 use super::plot;
 use super::ReportError;
 use apm_plant::rigid_body::{GRAVITY, PAPER_MASS_KG};
-use apm_plant::{LabParams, Realism};
 use apm_sim::fidelity::*;
-use apm_sim::scenarios::{tracking, Outcome, ScenarioOptions};
+use apm_sim::scenarios::tracking;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -28,10 +28,16 @@ fn ratio(ours: f64, paper: f64) -> String {
 
 /// The `## Fidelity` section of `report.md` and its plots
 /// (`fidelity-thrust.png`, `fidelity-yaw.png` and one per [`LAB_SWEEPS`]
-/// entry in `out`).
+/// entry in `out`): [`study`], then [`render`].
 pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportError> {
+    render(&study(seed, threads)?, out)
+}
+
+/// The section's Markdown for `study`, writing its plots into `out`.
+pub fn render(study: &Study, out: &Path) -> Result<String, ReportError> {
     let mut s = String::new();
-    let c = LabParams::<f64>::cited();
+    let seed = study.seed;
+    let c = &study.cited;
     let _ = writeln!(s, "## Fidelity: the lab against the ideal plant\n");
     let _ = writeln!(
         s,
@@ -57,33 +63,15 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         c.servo_backlash_rad.to_degrees(),
     );
     // Table I, side by side.
-    let lab = run(
-        tracking::NAME,
-        TRACKING_CONTROLLER,
-        &ScenarioOptions {
-            seed,
-            realism: Realism::Lab,
-            ..ScenarioOptions::default()
-        },
-    )?;
-    let ideal = run(
-        tracking::NAME,
-        TRACKING_CONTROLLER,
-        &ScenarioOptions {
-            seed,
-            realism: Realism::Ideal,
-            ..ScenarioOptions::default()
-        },
-    )?;
+    let (lab, ideal) = (&study.lab, &study.ideal);
     let _ = writeln!(s, "### Table I, `{TRACKING_CONTROLLER}` (mm)\n");
     let _ = writeln!(
         s,
         "| figure | paper | lab (mean ± 95 % CI) | lab / paper | ideal (mean ± 95 % CI) | ideal / paper |\n|---|---:|---:|---:|---:|---:|"
     );
-    for (k, (mean, ci)) in tracking::TRIAL_METRICS.iter().enumerate() {
-        let p = TABLE_I_M[k];
-        let (lm, lc) = (metric(&lab, mean), metric(&lab, ci));
-        let (im, ic) = (metric(&ideal, mean), metric(&ideal, ci));
+    for (k, &p) in TABLE_I_M.iter().enumerate() {
+        let (lm, lc) = (lab.mean_m[k], lab.ci_m[k]);
+        let (im, ic) = (ideal.mean_m[k], ideal.ci_m[k]);
         let _ = writeln!(
             s,
             "| {} | {} | {} ± {} | {} | {} ± {} | {} |",
@@ -100,23 +88,10 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
     let _ = writeln!(
         s,
         "\nCrashed trials: lab {} of {n}, ideal {} of {n}.\n",
-        crashed_trials(&lab),
-        crashed_trials(&ideal),
+        lab.crashed,
+        ideal.crashed,
         n = tracking::TRIALS
     );
-    // Every sweep, for the reading of the table.
-    let thrust = thrust_sweep(seed, threads)?;
-    let mut lab_runs = Vec::new();
-    for sw in &LAB_SWEEPS {
-        lab_runs.push(lab_sweep(sw, seed, threads)?);
-    }
-    let mut all: Vec<(String, Vec<&Outcome>)> = vec![(
-        String::from("thrust gain spread"),
-        thrust.iter().map(|p| &p.outcome).collect(),
-    )];
-    for (sw, runs) in LAB_SWEEPS.iter().zip(&lab_runs) {
-        all.push((sw.name.to_string(), runs.iter().map(|(_, o)| o).collect()));
-    }
     let _ = writeln!(
         s,
         "Reading the table: for each figure, the lab magnitude whose plausible range (the sweeps below) moves it \
@@ -126,9 +101,8 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         s,
         "| figure | lab / paper | in 0.5×-2× | decided by | span over its range |\n|---|---:|---|---|---:|"
     );
-    for (k, (mean, _)) in tracking::TRIAL_METRICS.iter().enumerate() {
-        let r = metric(&lab, mean) / TABLE_I_M[k];
-        let d = decider(k, &all);
+    for (k, d) in study.deciders.iter().enumerate() {
+        let r = lab.mean_m[k] / TABLE_I_M[k];
         let _ = writeln!(
             s,
             "| {} | {:.2} | {} | {} | {} |",
@@ -147,10 +121,7 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
             )),
         );
     }
-    let (rz, pz) = (
-        metric(&lab, tracking::TRIAL_METRICS[2].0),
-        metric(&lab, tracking::TRIAL_METRICS[4].0),
-    );
+    let (rz, pz) = (lab.mean_m[2], lab.mean_m[4]);
     let _ = writeln!(
         s,
         "\nThe paper's y tracking figure ({} mm) is below even the ideal plant's ({} mm). Two mechanisms feed the \
@@ -163,7 +134,7 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
          target at initial contact before the magnet fixes it (a rebound and slide of the tip, not in the contact \
          model of `apm_plant::contact`).\n",
         cell(TABLE_I_M[1], 1e3),
-        cell(metric(&ideal, tracking::TRIAL_METRICS[1].0), 1e3),
+        cell(ideal.mean_m[1], 1e3),
         PAPER_MASS_KG * GRAVITY * 0.01 / K_V_N_PER_M * 1e3,
         c.misalignment_std_rad.to_degrees(),
         PAPER_MASS_KG * GRAVITY * c.misalignment_std_rad.sin() / K_V_N_PER_M * 1e3,
@@ -171,15 +142,16 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         pz / rz,
     );
     // Thrust sweep.
-    let series = |name: &str| -> Vec<(f64, f64)> {
+    let thrust = &study.thrust;
+    let series = |k: usize| -> Vec<(f64, f64)> {
         thrust
             .iter()
-            .map(|p| (p.spread * 100.0, metric(&p.outcome, name) * 1e3))
+            .map(|p| (p.spread * 100.0, p.figures_m[k] * 1e3))
             .collect()
     };
-    let rzs = series("rmse_z_m_trial_mean");
-    let pzs = series("placement_error_z_m_trial_mean");
-    let rxs = series("rmse_x_m_trial_mean");
+    let rzs = series(2);
+    let pzs = series(4);
+    let rxs = series(0);
     let x_max = thrust.last().map_or(10.0, |p| p.spread * 100.0);
     let paper_rz = [(0.0, TABLE_I_M[2] * 1e3), (x_max, TABLE_I_M[2] * 1e3)];
     let paper_pz = [(0.0, TABLE_I_M[4] * 1e3), (x_max, TABLE_I_M[4] * 1e3)];
@@ -208,12 +180,8 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         s,
         "| thrust gain spread [± %] | rmse x | rmse z | placement z | rmse z / paper | placement z / paper |\n|---:|---:|---:|---:|---:|---:|"
     );
-    for p in &thrust {
-        let (x, z, pl) = (
-            metric(&p.outcome, "rmse_x_m_trial_mean"),
-            metric(&p.outcome, "rmse_z_m_trial_mean"),
-            metric(&p.outcome, "placement_error_z_m_trial_mean"),
-        );
+    for p in thrust {
+        let (x, z, pl) = (p.figures_m[0], p.figures_m[2], p.figures_m[4]);
         let _ = writeln!(
             s,
             "| {:.1} | {} | {} | {} | {} | {} |",
@@ -233,38 +201,35 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
          as lab / paper (mean over the trials). The cited value is marked *; \"no published figure\" means none \
          was found and the value is a choice.\n"
     );
-    for (sw, runs) in LAB_SWEEPS.iter().zip(&lab_runs) {
-        let cited = (sw.cited)(&c);
+    for table in &study.sweeps {
+        let (sw, cited) = (table.sweep, table.cited);
         let _ = writeln!(
             s,
             "**{}** [{}] ({}):\n\n| value | rmse x | rmse y | rmse z | placement y | placement z | crashed trials |\n|---:|---:|---:|---:|---:|---:|---:|",
             sw.name, sw.unit, sw.source
         );
-        for (v, o) in runs {
-            let mark = if (v - cited).abs() <= 1e-9 * cited.abs().max(1.0) {
-                "*"
-            } else {
-                ""
-            };
-            let r: Vec<String> = tracking::TRIAL_METRICS
+        for row in &table.rows {
+            let (v, mark) = (row.value, if row.cited { "*" } else { "" });
+            let r: Vec<String> = row
+                .figures_m
                 .iter()
-                .enumerate()
-                .map(|(k, (m, _))| ratio(metric(o, m), TABLE_I_M[k]))
+                .zip(TABLE_I_M)
+                .map(|(f, p)| ratio(*f, p))
                 .collect();
             let _ = writeln!(
                 s,
                 "| {v:.3}{mark} | {} | {} of {} |",
                 r.join(" | "),
-                crashed_trials(o),
+                row.crashed,
                 tracking::TRIALS
             );
         }
-        let lines: Vec<Vec<(f64, f64)>> = tracking::TRIAL_METRICS
-            .iter()
-            .enumerate()
-            .map(|(k, (m, _))| {
-                runs.iter()
-                    .map(|(v, o)| (*v, metric(o, m) / TABLE_I_M[k]))
+        let lines: Vec<Vec<(f64, f64)>> = (0..TABLE_I_M.len())
+            .map(|k| {
+                table
+                    .rows
+                    .iter()
+                    .map(|row| (row.value, row.figures_m[k] / TABLE_I_M[k]))
                     .collect()
             })
             .collect();
@@ -286,7 +251,6 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         let _ = writeln!(s, "\n![{}]({})\n", sw.name, sw.file);
     }
     // The near-wall pull: the chosen ramp against its derivation.
-    let models = wall_model_check(seed, threads)?;
     let _ = writeln!(
         s,
         "### The near-wall pull: the chosen ramp against a derivation\n\nNo measurement of the pull was found, so \
@@ -303,26 +267,18 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         s,
         "| near-wall model | pull at the wall [% thrust] | rmse x / paper | placement y / paper | b_c m_s holds the wall | angled wall, no yaw integral: steady yaw [°] |\n|---|---:|---:|---:|---:|---:|"
     );
-    for m in &models {
+    for m in &study.wall_models {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} of {} | {:.2} |",
             m.label,
-            m.params.as_ref().map_or(String::from("-"), |p| format!(
-                "{:.2}",
-                100.0 * pull_at_the_wall(p)
-            )),
-            ratio(
-                metric(&m.tracking, tracking::TRIAL_METRICS[0].0),
-                TABLE_I_M[0]
-            ),
-            ratio(
-                metric(&m.tracking, tracking::TRIAL_METRICS[3].0),
-                TABLE_I_M[3]
-            ),
+            m.pull_fraction
+                .map_or(String::from("-"), |p| format!("{:.2}", 100.0 * p)),
+            ratio(m.figures_m[0], TABLE_I_M[0]),
+            ratio(m.figures_m[3], TABLE_I_M[3]),
             m.contact_held,
             CONTACT_SEEDS,
-            metric(&m.angled_no_integral, "steady_yaw_rad").to_degrees()
+            m.steady_yaw_no_integral_rad.to_degrees()
         );
     }
     let _ = writeln!(
@@ -343,14 +299,16 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
          (`tests/tests/scenarios.rs`) runs seed 1, on which the cited plant holds the wall.\n"
     );
     // The angled wall.
-    let yaw_lab = yaw_sweep(seed, Realism::Lab, threads)?;
-    let yaw_ideal = yaw_sweep(seed, Realism::Ideal, threads)?;
-    let deg = |v: &[(f64, Outcome)]| -> Vec<(f64, f64)> {
-        v.iter()
-            .map(|(l, o)| (*l, metric(o, "steady_yaw_rad").to_degrees()))
-            .collect()
-    };
-    let (dl, di) = (deg(&yaw_lab), deg(&yaw_ideal));
+    let dl: Vec<(f64, f64)> = study
+        .yaw
+        .iter()
+        .map(|y| (y.limit_radps2, y.lab_yaw_rad.to_degrees()))
+        .collect();
+    let di: Vec<(f64, f64)> = study
+        .yaw
+        .iter()
+        .map(|y| (y.limit_radps2, y.ideal_yaw_rad.to_degrees()))
+        .collect();
     let l_max = YAW_I_LIMITS[YAW_I_LIMITS.len() - 1];
     let paper_yaw = [(0.0, 6.0), (l_max, 6.0)];
     let yaw_png = "fidelity-yaw.png";
@@ -373,20 +331,20 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         s,
         "| yaw-rate integral limit [rad/s²] | lab: steady yaw [°] | lab: net contact yaw torque [N·m] | ideal: steady yaw [°] | ideal: net torque [N·m] | lab / paper |\n|---:|---:|---:|---:|---:|---:|"
     );
-    let net =
-        |o: &Outcome| metric(o, "steady_plate_moment_z_nm") + metric(o, "steady_lever_torque_z_nm");
     let (mut net_max, mut lab_moves) = (0.0f64, 0.0f64);
-    for ((l, a), (_, b)) in yaw_lab.iter().zip(&yaw_ideal) {
-        let (ya, yb) = (metric(a, "steady_yaw_rad"), metric(b, "steady_yaw_rad"));
-        net_max = net_max.max(net(a).abs()).max(net(b).abs());
+    for y in &study.yaw {
+        let (l, ya, yb) = (y.limit_radps2, y.lab_yaw_rad, y.ideal_yaw_rad);
+        net_max = net_max
+            .max(y.lab_net_torque_nm.abs())
+            .max(y.ideal_net_torque_nm.abs());
         lab_moves = lab_moves.max((ya - yb).abs().to_degrees());
         let _ = writeln!(
             s,
             "| {l} | {:.2} | {:.3} | {:.2} | {:.3} | {} |",
             ya.to_degrees(),
-            net(a),
+            y.lab_net_torque_nm,
             yb.to_degrees(),
-            net(b),
+            y.ideal_net_torque_nm,
             ratio(ya, FIG10_YAW_RAD)
         );
     }
@@ -400,23 +358,23 @@ pub fn section(out: &Path, seed: u64, threads: usize) -> Result<String, ReportEr
         s,
         "| K_ψ | yaw stiffness [N·m/rad] | steady yaw, PX4 integral [°] | steady yaw, no integral [°] | no integral / paper |\n|---:|---:|---:|---:|---:|"
     );
-    let kpsi = kpsi_sweep(seed, threads)?;
-    for (k, with, without) in &kpsi {
-        let y0 = metric(without, "steady_yaw_rad");
+    let kpsi = &study.kpsi;
+    for row in kpsi {
+        let y0 = row.yaw_without_integral_rad;
         let _ = writeln!(
             s,
-            "| {k} | {:.3} | {:.2} | {:.2} | {} |",
-            yaw_stiffness_nm_per_rad(*k),
-            metric(with, "steady_yaw_rad").to_degrees(),
+            "| {} | {:.3} | {:.2} | {:.2} | {} |",
+            row.k_psi,
+            row.stiffness_nm_per_rad,
+            row.yaw_with_integral_rad.to_degrees(),
             y0.to_degrees(),
             ratio(y0, FIG10_YAW_RAD)
         );
     }
     s.push('\n');
     let no_integral = |i: usize| {
-        kpsi.get(i).map_or(f64::NAN, |(_, _, o)| {
-            metric(o, "steady_yaw_rad").to_degrees()
-        })
+        kpsi.get(i)
+            .map_or(f64::NAN, |row| row.yaw_without_integral_rad.to_degrees())
     };
     let (y_soft, y_stiff) = (no_integral(0), no_integral(kpsi.len().saturating_sub(1)));
     let at = |v: &[(f64, f64)], l: f64| {
