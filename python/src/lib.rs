@@ -776,11 +776,11 @@ fn repr(v: &Bound<'_, PyAny>) -> String {
 
 /// A named option's value (`base="stiff"`, `fault="accel-spike"`): a str
 /// the option's own parser accepts.
-fn named_option<T>(
+fn named_option<T, E: std::fmt::Display>(
     py: Python<'_>,
     key: &str,
     v: &Bound<'_, PyAny>,
-    parse: impl Fn(&str) -> Result<T, String>,
+    parse: impl Fn(&str) -> Result<T, E>,
 ) -> PyResult<T> {
     let Ok(s) = v.cast::<PyString>() else {
         return Err(option_error(

@@ -226,8 +226,9 @@ impl ExperimentError {
 }
 
 /// `--realism`'s names: `lab` or `ideal`.
-pub fn parse_realism(s: &str) -> Result<Realism, String> {
-    Realism::from_name(s).ok_or_else(|| format!("unknown realism '{s}' (known: lab, ideal)"))
+pub fn parse_realism(s: &str) -> Result<Realism, crate::names::UnknownName> {
+    Realism::from_name(s)
+        .ok_or_else(|| crate::names::UnknownName::new("realism", s, ["lab", "ideal"]))
 }
 
 /// One titled list of `apm list`.
@@ -379,7 +380,7 @@ mod tests {
         assert_eq!(titles, ["presets", "scenarios", "controllers", "faults"]);
         assert_eq!(parse_realism("ideal"), Ok(Realism::Ideal));
         assert_eq!(
-            parse_realism("real").unwrap_err(),
+            parse_realism("real").unwrap_err().to_string(),
             "unknown realism 'real' (known: lab, ideal)"
         );
     }

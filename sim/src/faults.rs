@@ -126,14 +126,11 @@ impl FaultName {
     }
 
     /// The name's fault, or a message listing the known names.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, crate::names::UnknownName> {
         Self::ALL
             .into_iter()
             .find(|f| f.as_str() == s)
-            .ok_or_else(|| {
-                let names: Vec<_> = Self::ALL.iter().map(|f| f.as_str()).collect();
-                format!("unknown fault '{s}' (known: {})", names.join(", "))
-            })
+            .ok_or_else(|| crate::names::UnknownName::new("fault", s, Self::ALL.map(Self::as_str)))
     }
 
     /// The scenario that fits the fault best and when the fault starts
@@ -392,7 +389,7 @@ pub const COLUMNS: &[Column] = &[
 ];
 
 /// The rows as a markdown table (failed rows as a list below it).
-pub fn markdown(rows: &[Result<FaultRow, String>]) -> String {
+pub fn markdown(rows: &[Result<FaultRow, FaultRunError>]) -> String {
     let mut s = String::new();
     s.push('|');
     for c in COLUMNS {
@@ -426,6 +423,41 @@ pub fn markdown(rows: &[Result<FaultRow, String>]) -> String {
     s
 }
 
+/// Why a row of the fault table has no figures: a run it needs failed.
+#[derive(Debug, thiserror::Error)]
+pub enum FaultRunError {
+    /// The fault's placement names a scenario that is not registered.
+    #[error("no scenario {scenario}")]
+    NoScenario {
+        /// The placement's scenario.
+        scenario: &'static str,
+    },
+    /// The fault-free run every row of the scenario compares with failed.
+    #[error("{controller} / {} / {scenario} (fault-free run): {source}", fault.as_str())]
+    FaultFree {
+        /// The controller.
+        controller: &'static str,
+        /// The row's fault.
+        fault: FaultName,
+        /// The scenario.
+        scenario: &'static str,
+        /// Why the run failed (shared by the scenario's rows).
+        source: std::sync::Arc<ScenarioError>,
+    },
+    /// The run with the fault failed.
+    #[error("{controller} / {} / {scenario}: {source}", fault.as_str())]
+    Faulted {
+        /// The controller.
+        controller: &'static str,
+        /// The fault.
+        fault: FaultName,
+        /// The scenario.
+        scenario: &'static str,
+        /// Why the run failed.
+        source: ScenarioError,
+    },
+}
+
 /// The faults of `scenario`, in table order.
 fn faults_in(scenario: &str) -> Vec<FaultName> {
     FaultName::ALL
@@ -441,11 +473,10 @@ fn rows_for(
     scenario: &'static str,
     seed: u64,
     realism: Realism,
-) -> Vec<Result<FaultRow, String>> {
+) -> Vec<Result<FaultRow, FaultRunError>> {
     let Some(sc) = scenarios::find(scenario) else {
-        return vec![Err(format!("no scenario {scenario}"))];
+        return vec![Err(FaultRunError::NoScenario { scenario })];
     };
-    let label = |f: FaultName| format!("{} / {} / {}", entry.name, f.as_str(), scenario);
     let base = ScenarioOptions {
         seed,
         realism,
@@ -460,10 +491,18 @@ fn rows_for(
     let nominal = match sc.run(entry, &nominal_options) {
         Ok(o) => o,
         Err(e) => {
+            let source = std::sync::Arc::new(e);
             return faults
                 .into_iter()
-                .map(|f| Err(format!("{} (fault-free run): {e}", label(f))))
-                .collect()
+                .map(|fault| {
+                    Err(FaultRunError::FaultFree {
+                        controller: entry.name,
+                        fault,
+                        scenario,
+                        source: source.clone(),
+                    })
+                })
+                .collect();
         }
     };
     faults
@@ -480,7 +519,12 @@ fn rows_for(
             };
             sc.run(entry, &options)
                 .map(|o| FaultRow::from_runs(f, start, &o, &nominal))
-                .map_err(|e: ScenarioError| format!("{}: {e}", label(f)))
+                .map_err(|source| FaultRunError::Faulted {
+                    controller: entry.name,
+                    fault: f,
+                    scenario,
+                    source,
+                })
         })
         .collect()
 }
@@ -513,12 +557,16 @@ fn magnet_load_time(nominal: &Outcome) -> Option<f64> {
 /// Every fault × every registered controller on `jobs` threads, rows in
 /// fault order then registry order, on the default plant model
 /// ([`Realism::Lab`]).
-pub fn run_all(seed: u64, jobs: usize) -> Vec<Result<FaultRow, String>> {
+pub fn run_all(seed: u64, jobs: usize) -> Vec<Result<FaultRow, FaultRunError>> {
     run_all_with(seed, jobs, Realism::default())
 }
 
 /// [`run_all`] on the plant model `realism`.
-pub fn run_all_with(seed: u64, jobs: usize, realism: Realism) -> Vec<Result<FaultRow, String>> {
+pub fn run_all_with(
+    seed: u64,
+    jobs: usize,
+    realism: Realism,
+) -> Vec<Result<FaultRow, FaultRunError>> {
     let mut places: Vec<&'static str> = Vec::new();
     for f in FaultName::ALL {
         let s = f.placement().0;
@@ -530,14 +578,14 @@ pub fn run_all_with(seed: u64, jobs: usize, realism: Realism) -> Vec<Result<Faul
         .iter()
         .flat_map(|e| places.iter().map(move |s| (e, *s)))
         .collect();
-    let mut rows: Vec<Result<FaultRow, String>> =
+    let mut rows: Vec<Result<FaultRow, FaultRunError>> =
         crate::pool::map(&work, jobs, |(entry, scenario)| {
             rows_for(entry, scenario, seed, realism)
         })
         .into_iter()
         .flatten()
         .collect();
-    let order = |r: &Result<FaultRow, String>| match r {
+    let order = |r: &Result<FaultRow, FaultRunError>| match r {
         Ok(r) => (
             FaultName::ALL
                 .iter()
@@ -552,4 +600,42 @@ pub fn run_all_with(seed: u64, jobs: usize, realism: Realism) -> Vec<Result<Faul
     };
     rows.sort_by_key(order);
     rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_placement_without_its_scenario_is_a_typed_row_error() {
+        let entry = registry::find("paper-compliant").unwrap();
+        let rows = rows_for(entry, "no-such-scenario", 1, Realism::Ideal);
+        assert_eq!(rows.len(), 1);
+        match &rows[0] {
+            Err(e @ FaultRunError::NoScenario { scenario }) => {
+                assert_eq!(*scenario, "no-such-scenario");
+                assert_eq!(e.to_string(), "no scenario no-such-scenario");
+            }
+            other => panic!("{other:?}"),
+        }
+        // The table lists it below the rows, by its message.
+        let table = markdown(&rows);
+        assert!(
+            table.ends_with("\n- failed: no scenario no-such-scenario\n"),
+            "{table}"
+        );
+    }
+
+    #[test]
+    fn fault_names_parse_and_refuse_with_the_known_ones() {
+        assert_eq!(FaultName::parse("servo-stall"), Ok(FaultName::ServoStall));
+        let e = FaultName::parse("servo-stal").unwrap_err();
+        assert_eq!(e.kind, "fault");
+        assert_eq!(e.known.len(), FaultName::ALL.len());
+        assert!(
+            e.to_string()
+                .starts_with("unknown fault 'servo-stal' (known: accel-spike, "),
+            "{e}"
+        );
+    }
 }

@@ -34,6 +34,7 @@ pub mod fidelity;
 pub mod format;
 pub mod kinematics;
 pub mod lateness;
+pub mod names;
 pub mod pool;
 pub mod protocol;
 pub mod registry;

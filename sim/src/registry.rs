@@ -32,11 +32,15 @@ impl Compliance {
     }
 
     /// Parses `"stiff"` / `"compliant"`.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, crate::names::UnknownName> {
         match s {
             "stiff" => Ok(Compliance::Stiff),
             "compliant" => Ok(Compliance::Compliant),
-            other => Err(format!("'{other}' is neither 'stiff' nor 'compliant'")),
+            other => Err(crate::names::UnknownName::new(
+                "compliance",
+                other,
+                ["stiff", "compliant"],
+            )),
         }
     }
 }

@@ -121,7 +121,9 @@ fn realism_flag_parses_both_names_and_refuses_others() {
     assert_eq!(parse_realism("lab"), Ok(Realism::Lab));
     assert_eq!(parse_realism("ideal"), Ok(Realism::Ideal));
     let e = parse_realism("real").unwrap_err();
-    assert!(e.contains("real") && e.contains("lab, ideal"), "{e}");
+    assert_eq!((e.kind, e.name.as_str()), ("realism", "real"));
+    assert_eq!(e.known, ["lab", "ideal"]);
+    assert!(e.to_string().contains("'real' (known: lab, ideal)"), "{e}");
 }
 
 /// The report's thrust sweep: with the other lab effects as cited, the z

@@ -653,7 +653,10 @@ fn render_compliance_region(out: &Path) -> Result<String, ReportError> {
 ///
 /// `wall_s`: the table's wall-clock time, printed when given (`apm faults
 /// --out`); the reproduction's report leaves it out, to stay byte-identical.
-pub fn render_faults(rows: &[Result<faults::FaultRow, String>], wall_s: Option<f64>) -> String {
+pub fn render_faults(
+    rows: &[Result<faults::FaultRow, faults::FaultRunError>],
+    wall_s: Option<f64>,
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "## Faults in flight\n");
     let _ = writeln!(

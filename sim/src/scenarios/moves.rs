@@ -121,10 +121,9 @@ impl Move {
     }
 
     /// `--move`'s parser.
-    pub fn parse(name: &str) -> Result<Move, String> {
+    pub fn parse(name: &str) -> Result<Move, crate::names::UnknownName> {
         Move::from_name(name).ok_or_else(|| {
-            let known: Vec<&str> = Move::ALL.iter().map(|m| m.as_str()).collect();
-            format!("unknown move '{name}' (known: {})", known.join(", "))
+            crate::names::UnknownName::new("move", name, Move::ALL.map(Move::as_str))
         })
     }
 
