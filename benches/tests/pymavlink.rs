@@ -3,11 +3,9 @@
 //! entry, to the same messages, senders, values and microsecond timestamps
 //! as the Rust reader.
 //!
-//! Needs the venv of `benches/tests/pymavlink/setup`; run with
-//! `cargo test --release -p apm-benches --features pymavlink-crosscheck
-//! --test pymavlink` (`.ci/run` does). With the feature on, a missing venv
-//! fails the test rather than skipping it.
-#![cfg(feature = "pymavlink-crosscheck")]
+//! Needs the venv of `benches/tests/pymavlink/setup`, which `scripts/setup`
+//! makes; it is part of the README's test command. A missing venv fails the
+//! test, naming the script, rather than skipping it.
 
 use apm_adapters::mavlink::messages::MavMessage;
 use apm_adapters::mavlink::tlog::read_tlog;

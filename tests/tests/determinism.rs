@@ -1,6 +1,7 @@
 //! Same seed, same bytes: the simulator's records, `apm scenario --json` and
 //! every deterministic file of `apm reproduce` (everything but
-//! `timings.md`), across runs and across `--threads 1` and `--threads 2`.
+//! `timings.md`), across runs and across `--threads 1` and `--threads 2`
+//! (the latter against the golden digests of a two-thread run).
 //!
 //! Each check also runs a different seed (or asserts the output is not
 //! trivially small), so a comparison of two empty or constant outputs
@@ -173,7 +174,7 @@ fn reproduce(threads: usize, label: &str) -> (PathBuf, BTreeMap<String, Vec<u8>>
         "--out".to_string(),
         dir.display().to_string(),
         "--seed".to_string(),
-        "3".to_string(),
+        "1".to_string(),
         "--threads".to_string(),
         threads.to_string(),
     ];
@@ -184,26 +185,55 @@ fn reproduce(threads: usize, label: &str) -> (PathBuf, BTreeMap<String, Vec<u8>>
     (dir, map)
 }
 
+/// `sha256sum`'s digest of every file `files` holds, keyed as
+/// `scripts/golden` names them (`./` and the path in the report directory).
+fn sha256_of(dir: &Path, files: &BTreeMap<String, Vec<u8>>) -> BTreeMap<String, String> {
+    let names: Vec<String> = files.keys().map(|k| format!("./{k}")).collect();
+    let out = std::process::Command::new("sha256sum")
+        .args(&names)
+        .current_dir(dir)
+        .output()
+        .expect("sha256sum runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.split_once("  "))
+        .map(|(h, n)| (n.to_string(), h.to_string()))
+        .collect()
+}
+
+/// The committed digests of `apm reproduce --seed 1 --threads 2`
+/// (benches/tests/golden/reproduce.sha256, `scripts/golden`'s output),
+/// report files only.
+fn golden_report_digests() -> BTreeMap<String, String> {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../benches/tests/golden/reproduce.sha256");
+    std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter_map(|l| l.split_once("  "))
+        .filter(|(_, n)| n.starts_with("./"))
+        .map(|(h, n)| (n.to_string(), h.to_string()))
+        .collect()
+}
+
+/// One run on one worker thread against the golden digests, which
+/// `scripts/golden` takes from a run on two (the golden test,
+/// benches/tests/golden.rs, repeats that run): same bytes across runs and
+/// across thread counts, without running the report three times here.
 #[test]
 fn apm_reproduce_output_is_byte_identical_across_runs_and_thread_counts() {
     let (dir1, mut one) = reproduce(1, "t1");
-    let (dir2a, mut two_a) = reproduce(2, "t2a");
-    let (dir2b, mut two_b) = reproduce(2, "t2b");
-    // The timings are the one file allowed to differ; each run writes it.
-    for (label, map, threads) in [
-        ("t1", &mut one, 1),
-        ("t2a", &mut two_a, 2),
-        ("t2b", &mut two_b, 2),
-    ] {
-        let timings = map
-            .remove(TIMINGS_FILE)
-            .unwrap_or_else(|| panic!("{label}: no {TIMINGS_FILE}"));
-        let text = String::from_utf8(timings).unwrap();
-        assert!(
-            text.contains(&format!("on {threads} worker threads")),
-            "{label}: {text}"
-        );
-    }
+    let timings = one
+        .remove(TIMINGS_FILE)
+        .unwrap_or_else(|| panic!("no {TIMINGS_FILE}"));
+    let text = String::from_utf8(timings).unwrap();
+    assert!(text.contains("on 1 worker threads"), "{text}");
     // A full report: report.md, every scenario's plots and CSV files.
     assert!(one.len() > 100, "only {} files", one.len());
     let report = String::from_utf8(one["report.md"].clone()).unwrap();
@@ -233,20 +263,22 @@ fn apm_reproduce_output_is_byte_identical_across_runs_and_thread_counts() {
     assert!(one
         .keys()
         .any(|k| k.starts_with("csv") && k.ends_with(".csv")));
-    for (label, other) in [("--threads 2", &two_a), ("--threads 2, again", &two_b)] {
-        assert_eq!(
-            one.keys().collect::<Vec<_>>(),
-            other.keys().collect::<Vec<_>>(),
-            "{label}: other files"
-        );
-        for (name, bytes) in &one {
-            assert!(
-                &other[name] == bytes,
-                "{label}: {name} differs from the --threads 1 run"
-            );
-        }
-    }
-    for dir in [dir1, dir2a, dir2b] {
-        let _ = std::fs::remove_dir_all(dir);
-    }
+    let now = sha256_of(&dir1, &one);
+    let golden = golden_report_digests();
+    assert_eq!(
+        now.keys().collect::<Vec<_>>(),
+        golden.keys().collect::<Vec<_>>(),
+        "--threads 1 wrote other files than the golden --threads 2 run"
+    );
+    let differ: Vec<&String> = golden
+        .iter()
+        .filter(|(name, h)| now.get(*name) != Some(h))
+        .map(|(name, _)| name)
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "--threads 1 differs from the golden --threads 2 run in {differ:?} \
+         (if the golden file is stale, the golden test says so too)"
+    );
+    let _ = std::fs::remove_dir_all(dir1);
 }
