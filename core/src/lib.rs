@@ -20,6 +20,7 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod controller;
+pub mod design;
 pub mod envelope;
 mod fast_math;
 pub mod interface;
@@ -31,6 +32,7 @@ pub mod rng;
 pub mod rotation;
 pub mod safety;
 pub mod scalar;
+pub mod vehicle;
 
 pub use controller::Controller;
 pub use interface::{Command, Measurements, Setpoint, Status, StepError};
