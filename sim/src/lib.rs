@@ -27,6 +27,7 @@
 
 #[cfg(feature = "compliance")]
 pub mod compliance;
+pub mod derivation;
 pub mod envelope;
 pub mod experiment;
 pub mod faults;
@@ -43,3 +44,4 @@ pub mod scenarios;
 pub mod seeded;
 pub mod soak;
 pub mod stats;
+pub mod vehicle;

@@ -6,7 +6,9 @@
 //! pick it up from there.
 
 use apm_baselines::{ForcePi, ForcePiConfig, LeeSe3, LeeSe3Config, Px4Cascade, Px4CascadeConfig};
+use apm_core::design::PaperDesign;
 use apm_core::paper::{PaperConfig, PaperController};
+use apm_core::vehicle::{Vehicle, VehicleDescription};
 use apm_core::Controller;
 
 /// A boxed controller as the CLI and the simulator drive it.
@@ -64,6 +66,42 @@ pub struct BuildOptions {
     pub yaw_shaping_stiffness: Option<f64>,
     /// Translational admittance stiffness `K_v` (turns it on).
     pub translational_stiffness: Option<f64>,
+    /// The vehicle the default configuration is derived for
+    /// ([`apm_core::design`]); `None`: the paper's ([`Vehicle::Paper`]),
+    /// whose derived configs are the presets bit for bit. A
+    /// `config_toml` replaces the derived config whole; either way the
+    /// thrust range is checked against the vehicle.
+    pub vehicle: Option<VehicleDescription<f64>>,
+}
+
+impl BuildOptions {
+    /// The vehicle these options fly ([`BuildOptions::vehicle`]).
+    pub fn vehicle(&self) -> VehicleDescription<f64> {
+        self.vehicle.unwrap_or_else(|| Vehicle::Paper.description())
+    }
+
+    /// The paper config `design` gives on [`BuildOptions::vehicle`].
+    pub fn paper_config(&self, design: &PaperDesign<f64>) -> PaperConfig<f64> {
+        PaperConfig::for_vehicle(&self.vehicle(), design)
+    }
+}
+
+/// The start check every controller's thrust range gets against the
+/// vehicle: a minimum thrust at or above what the rotors can give cannot
+/// be flown.
+pub fn check_thrust_range(
+    min_thrust_n: f64,
+    vehicle: &VehicleDescription<f64>,
+) -> Result<(), BuildError> {
+    let t_max = vehicle.max_total_thrust_n();
+    if min_thrust_n >= t_max {
+        return Err(BuildError::Invalid(format!(
+            "thrust.min_thrust_n = {min_thrust_n} N is not below the vehicle's maximum {t_max} N \
+             ({} rotors × {} N)",
+            vehicle.rotor_count, vehicle.max_thrust_per_rotor_n
+        )));
+    }
+    Ok(())
 }
 
 /// Why a controller could not be built.
@@ -190,6 +228,7 @@ fn paper_with(
     default: PaperConfig<f64>,
 ) -> Result<Built, BuildError> {
     let config = apply_paper_options(parse_config(o, default)?, o);
+    check_thrust_range(config.thrust.min_thrust_n, &o.vehicle())?;
     let controller =
         PaperController::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
     Ok(Built {
@@ -199,25 +238,48 @@ fn paper_with(
 }
 
 fn paper_stiff(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    paper_with(n, o, PaperConfig::stiff())
+    paper_with(n, o, o.paper_config(&PaperDesign::stiff()))
 }
 fn paper_compliant(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    paper_with(n, o, PaperConfig::compliant())
+    paper_with(n, o, o.paper_config(&PaperDesign::compliant()))
 }
+/// Fig. 6's soft base: the compliant one with `K_v = 5` N/m (the damping
+/// kept, as [`PaperConfig::soft`]).
 fn paper_soft(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    paper_with(n, o, PaperConfig::soft())
+    let mut c = o.paper_config(&PaperDesign::compliant());
+    c.translational_admittance.params.stiffness = [5.0; 3];
+    paper_with(n, o, c)
 }
 fn paper_yaw_k50(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    paper_with(n, o, PaperConfig::stiff().with_yaw_admittance(50.0))
+    paper_with(
+        n,
+        o,
+        o.paper_config(&PaperDesign::stiff())
+            .with_yaw_admittance(50.0),
+    )
 }
 fn paper_yaw_k25(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    paper_with(n, o, PaperConfig::stiff().with_yaw_admittance(25.0))
+    paper_with(
+        n,
+        o,
+        o.paper_config(&PaperDesign::stiff())
+            .with_yaw_admittance(25.0),
+    )
 }
 fn paper_compliant_yaw(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    paper_with(n, o, PaperConfig::compliant().with_yaw_admittance(50.0))
+    paper_with(
+        n,
+        o,
+        o.paper_config(&PaperDesign::compliant())
+            .with_yaw_admittance(50.0),
+    )
 }
 fn paper_yaw_shaping(n: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    paper_with(n, o, PaperConfig::stiff().with_yaw_shaping(1.5))
+    paper_with(
+        n,
+        o,
+        o.paper_config(&PaperDesign::stiff()).with_yaw_shaping(1.5),
+    )
 }
 
 /// Refuses the paper-only options a baseline lacks (it has no admittance
@@ -250,6 +312,7 @@ fn px4_cascade(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError
     if let Some(stiff) = stiff_arm {
         config = config.with_stiff_arm(stiff);
     }
+    check_thrust_range(config.thrust.min_thrust_n, &o.vehicle())?;
     let controller = Px4Cascade::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
     Ok(Built {
         controller: Box::new(controller),
@@ -262,6 +325,7 @@ fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     if let Some(stiff) = stiff_arm {
         config = config.with_stiff_arm(stiff);
     }
+    check_thrust_range(config.thrust.min_thrust_n, &o.vehicle())?;
     let controller = LeeSe3::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
     Ok(Built {
         controller: Box::new(controller),
@@ -274,6 +338,7 @@ fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     if let Some(stiff) = stiff_arm {
         config = config.with_stiff_arm(stiff);
     }
+    check_thrust_range(config.thrust.min_thrust_n, &o.vehicle())?;
     let controller = ForcePi::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
     Ok(Built {
         controller: Box::new(controller),
@@ -308,6 +373,7 @@ fn qp_with(
     default: apm_qp_admittance::QpConfig,
 ) -> Result<Built, BuildError> {
     let config = qp_config_applied(name, o, default)?;
+    check_thrust_range(config.paper.thrust.min_thrust_n, &o.vehicle())?;
     let controller = apm_qp_admittance::QpController::new(config)
         .map_err(|e| BuildError::Invalid(e.to_string()))?;
     Ok(Built {
@@ -332,21 +398,21 @@ fn qp_clarabel(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError
     qp_with(
         name,
         o,
-        apm_qp_admittance::QpConfig::clarabel(PaperConfig::compliant()),
+        apm_qp_admittance::QpConfig::clarabel(o.paper_config(&PaperDesign::compliant())),
     )
 }
 fn qp_dense(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     qp_with(
         name,
         o,
-        apm_qp_admittance::QpConfig::dense(PaperConfig::compliant()),
+        apm_qp_admittance::QpConfig::dense(o.paper_config(&PaperDesign::compliant())),
     )
 }
 fn qp_osqp(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     qp_with(
         name,
         o,
-        apm_qp_admittance::QpConfig::osqp(PaperConfig::compliant()),
+        apm_qp_admittance::QpConfig::osqp(o.paper_config(&PaperDesign::compliant())),
     )
 }
 

@@ -98,6 +98,7 @@ fn scenario_json(name: &str, controller: &str, seed: u64) -> Vec<u8> {
             config: None,
             base: None,
             arm: None,
+            vehicle: None,
         },
         k_psi: None,
         seed,

@@ -22,6 +22,9 @@ pub enum CliError {
     /// I/O.
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    /// `--vehicle` named no preset and no valid description.
+    #[error("{0}")]
+    Vehicle(#[from] apm_sim::vehicle::VehicleArgError),
     /// Anything else worth one line.
     #[error("{0}")]
     Other(String),
@@ -42,6 +45,11 @@ pub struct ControllerArgs {
     /// Arm compliance (servo torque caps 0.28 / 0.06 N·m): stiff | compliant.
     #[arg(long, value_parser = Compliance::parse)]
     pub arm: Option<Compliance>,
+    /// The vehicle the configuration is derived for: a preset (paper,
+    /// hummingbird, crazyflie, px4-sih) or a TOML vehicle description.
+    /// Default: paper (3.53 kg).
+    #[arg(long, value_name = "NAME|FILE")]
+    pub vehicle: Option<String>,
 }
 
 impl ControllerArgs {
@@ -63,17 +71,30 @@ impl ControllerArgs {
                 config_toml,
                 base: self.base,
                 arm: self.arm,
+                vehicle: self
+                    .vehicle
+                    .as_deref()
+                    .map(apm_sim::vehicle::resolve)
+                    .transpose()?,
                 ..BuildOptions::default()
             },
         ))
     }
 }
 
-/// `apm config`: the full effective configuration as TOML.
+/// `apm config`: the full effective configuration as TOML; with
+/// `--vehicle`, each number derived from the vehicle carries its formula
+/// as a comment ([`apm_sim::derivation::annotate`]).
 pub fn config(args: &ControllerArgs) -> Result<(), CliError> {
     let (entry, options) = args.resolve()?;
     let built = entry.build(&options)?;
-    print!("{}", built.config_toml);
+    match (&options.vehicle, &options.config_toml) {
+        (Some(v), None) => print!(
+            "{}",
+            apm_sim::derivation::annotate(entry, &built.config_toml, v)
+        ),
+        _ => print!("{}", built.config_toml),
+    }
     Ok(())
 }
 

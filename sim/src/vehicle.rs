@@ -1,0 +1,108 @@
+//! `--vehicle NAME|FILE` (and Python's `vehicle=`): a preset's name or a
+//! TOML file holding a [`VehicleDescription`], checked before anything
+//! runs.
+
+use apm_core::vehicle::{Vehicle, VehicleDescription, VehicleError};
+use std::path::{Path, PathBuf};
+
+/// Why a `--vehicle` argument gave no description. Each names the file
+/// (or the name) and what is wrong with it.
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleArgError {
+    /// Neither a preset's name nor a readable file.
+    #[error(
+        "--vehicle {name}: no preset of that name (known: {known}) and no such file ({source})"
+    )]
+    Unknown {
+        /// The argument.
+        name: String,
+        /// The presets.
+        known: String,
+        /// Why the file could not be read.
+        source: std::io::Error,
+    },
+    /// The file is not a vehicle description.
+    #[error("{}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The TOML error (it names the key and line).
+        message: String,
+    },
+    /// The description parses but a figure is wrong.
+    #[error("{}: {error}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The field and its value.
+        error: VehicleError<f64>,
+    },
+}
+
+/// The presets' names, comma-separated.
+pub fn preset_names() -> String {
+    Vehicle::ALL.map(Vehicle::name).join(", ")
+}
+
+/// The description `arg` names: a preset ([`Vehicle::name`]) or a TOML file
+/// ([`parse`]).
+pub fn resolve(arg: &str) -> Result<VehicleDescription<f64>, VehicleArgError> {
+    if let Some(v) = Vehicle::from_name(arg) {
+        return Ok(v.description());
+    }
+    let path = Path::new(arg);
+    let text = std::fs::read_to_string(path).map_err(|source| VehicleArgError::Unknown {
+        name: arg.to_string(),
+        known: preset_names(),
+        source,
+    })?;
+    parse(&text, path)
+}
+
+/// A description from TOML text (`path` names it in errors), validated.
+pub fn parse(text: &str, path: &Path) -> Result<VehicleDescription<f64>, VehicleArgError> {
+    let d: VehicleDescription<f64> = toml::from_str(text).map_err(|e| VehicleArgError::Parse {
+        path: path.to_path_buf(),
+        message: e.to_string().trim_end().replace('\n', " "),
+    })?;
+    d.validate().map_err(|error| VehicleArgError::Invalid {
+        path: path.to_path_buf(),
+        error,
+    })?;
+    Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_resolve_by_name_and_files_by_path() {
+        assert_eq!(resolve("px4-sih").unwrap().mass_kg, 1.0);
+        let dir = std::env::temp_dir().join(format!("apm-vehicle-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("mine.toml");
+        let mut d = Vehicle::Px4Sih.description::<f64>();
+        d.mass_kg = 1.2;
+        std::fs::write(&file, toml::to_string(&d).unwrap()).unwrap();
+        assert_eq!(resolve(file.to_str().unwrap()).unwrap(), d);
+        // A misspelt key names itself; a bad figure names the field.
+        let text = toml::to_string(&d).unwrap().replace("mass_kg", "mass");
+        std::fs::write(&file, &text).unwrap();
+        let e = resolve(file.to_str().unwrap()).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("{}: ", file.display())) && e.contains("`mass`"),
+            "{e}"
+        );
+        d.max_thrust_per_rotor_n = 2.0;
+        std::fs::write(&file, toml::to_string(&d).unwrap()).unwrap();
+        let e = resolve(file.to_str().unwrap()).unwrap_err().to_string();
+        assert!(e.contains("cannot hover") && e.contains("8 N"), "{e}");
+        let e = resolve("no-such-vehicle").unwrap_err().to_string();
+        assert!(
+            e.contains("known: paper, hummingbird, crazyflie, px4-sih"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
