@@ -49,6 +49,10 @@ pub struct EmulatedArmState {
     pub torque_enabled: [bool; 3],
     /// Operating mode per servo (5: current-based position).
     pub operating_mode: [u8; 3],
+    /// Current Limit (38) per servo, units of 2.69 mA, 0-1193: what the
+    /// servos power up with, then what their control tables hold (a
+    /// technician may have lowered it, even to 0).
+    pub current_limit_units: [u16; 3],
     /// Present load torques the plant computed, N·m (Present Current).
     pub present_torques_nm: [f64; 3],
     /// Present angles the plant computed, rad (Present Position).
@@ -59,13 +63,16 @@ pub struct EmulatedArmState {
 }
 
 impl EmulatedArmState {
-    /// A bus at power-up: torque off, goals at `angles_rad`, zero caps.
+    /// A bus at power-up: torque off, goals at `angles_rad`, zero caps, the
+    /// factory Current Limit (1193 units).
     pub fn at(angles_rad: [f64; 3]) -> Self {
         Self {
             goal_angles_rad: angles_rad,
             torque_caps_nm: [0.0; 3],
             torque_enabled: [false; 3],
             operating_mode: [3; 3],
+            current_limit_units: [crate::dynamixel::control_table::XH430_MAX_CURRENT_LIMIT_UNITS;
+                3],
             present_torques_nm: [0.0; 3],
             present_angles_rad: angles_rad,
             packets_served: 0,
@@ -83,6 +90,7 @@ mod tests {
         assert_eq!(s.torque_enabled, [false; 3]);
         // XH430's factory operating mode is 3 (position control).
         assert_eq!(s.operating_mode, [3; 3]);
+        assert_eq!(s.current_limit_units, [1193; 3]);
         assert_eq!(s.present_angles_rad, [0.1, -0.2, 0.3]);
     }
 }

@@ -13,8 +13,10 @@
 //! Goals go into the shared [`EmulatedArmState`] in the IK's convention,
 //! through the same [`ServoBusConfig`] calibration and current fit the
 //! adapter uses; Present Current and Present Position are computed from it
-//! at each read. [`EmulatedBus::set_fault`] makes a servo silent, answer
-//! with an error number, or raise the hardware-error alert.
+//! at each read. Each servo's Current Limit (38) at power-up is the state's
+//! (`current_limit_units`, e.g. 0 or a low value a technician left).
+//! [`EmulatedBus::set_fault`] makes a servo silent, answer with an error
+//! number, or raise the hardware-error alert.
 //!
 //! [`packet`]: super::packet
 //! [`control_table`]: super::control_table
@@ -166,17 +168,15 @@ impl Shared {
                 .unwrap_or(1);
             s.set(ct::BAUD_RATE, &[baud as u8]);
             s.set(ct::OPERATING_MODE, &[state.operating_mode[i]]);
-            s.set(
-                ct::CURRENT_LIMIT,
-                &ct::XH430_MAX_CURRENT_LIMIT_UNITS.to_le_bytes(),
-            );
+            let limit = state.current_limit_units[i];
+            s.set(ct::CURRENT_LIMIT, &limit.to_le_bytes());
             s.set(ct::TORQUE_ENABLE, &[u8::from(state.torque_enabled[i])]);
             let goal = calibration.counts_from_angle(finite_or_zero(state.goal_angles_rad[i]));
             s.set(ct::GOAL_POSITION, &goal.to_le_bytes());
             let units = config
                 .current_fit
                 .units_from_torque(finite_or_zero(state.torque_caps_nm[i]))
-                .min(u32::from(ct::XH430_MAX_CURRENT_LIMIT_UNITS)) as u16;
+                .min(u32::from(limit)) as u16;
             s.set(ct::GOAL_CURRENT, &units.to_le_bytes());
             s
         });
@@ -219,6 +219,7 @@ impl Shared {
             state.torque_caps_nm[i] = self.config.current_fit.torque_from_units(units);
             state.torque_enabled[i] = s.table[usize::from(ct::TORQUE_ENABLE)] != 0;
             state.operating_mode[i] = s.table[usize::from(ct::OPERATING_MODE)];
+            state.current_limit_units[i] = s.u16_at(ct::CURRENT_LIMIT);
         }
     }
 
@@ -493,7 +494,9 @@ impl Drop for EmulatedBus {
 /// symlink there, refusing to replace anything else) and answers Protocol
 /// 2.0 on it from a thread as the three XH430s of `config` would, sharing
 /// goals and present values with `state`. The servos start as `state`
-/// says (torque, operating mode, goals) with the factory Current Limit 1193.
+/// says (torque, operating mode, goals, Current Limit: any of 0-1193, the
+/// factory 1193 from [`EmulatedArmState::at`]), Goal Current within that
+/// limit.
 pub fn spawn_emulated_bus(
     link: &Path,
     config: &ServoBusConfig,
@@ -502,6 +505,21 @@ pub fn spawn_emulated_bus(
     config
         .validate()
         .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+    let limits = lock(&state).current_limit_units;
+    if let Some(i) = limits
+        .iter()
+        .position(|&u| u > ct::XH430_MAX_CURRENT_LIMIT_UNITS)
+    {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!(
+                "servo {} Current Limit {} units is not in 0-{}",
+                i + 1,
+                limits[i],
+                ct::XH430_MAX_CURRENT_LIMIT_UNITS
+            ),
+        ));
+    }
     let master = posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY)?;
     grantpt(&master)?;
     unlockpt(&master)?;
