@@ -199,6 +199,178 @@ fn the_current_is_clamped_to_the_servos_own_limit_and_reported() {
     assert!((s.torque_caps_nm[0] - 0.276_460).abs() < 1e-6);
 }
 
+/// IDs 11, 12, 13, so a message's servo number and ID differ.
+fn config_11_12_13() -> ServoBusConfig {
+    let mut c = config();
+    for (i, s) in c.servos.iter_mut().enumerate() {
+        s.id = 11 + i as u8;
+    }
+    c
+}
+
+/// Servos powered with torque on and these Current Limits (38).
+fn powered_with_limits(limits: [u16; 3]) -> EmulatedArmState {
+    let mut s = EmulatedArmState::at([0.0; 3]);
+    s.torque_enabled = [true; 3];
+    s.current_limit_units = limits;
+    s
+}
+
+/// The start refused for a Current Limit: its fields, the servos' torque
+/// off, no goal written and the bus not started.
+fn assert_refused_for_the_current_limit(r: &Rig, err: &ServoError) {
+    assert!(
+        matches!(err, ServoError::CurrentLimitTooLow { .. }),
+        "{err:?}"
+    );
+    assert!(!r.arm.is_started());
+    assert!(r.bus.settle(Duration::from_secs(2)));
+    let s = *r.state.lock().unwrap();
+    assert_eq!(s.torque_enabled, [false; 3], "torque left off");
+    let goals: Vec<_> = r
+        .bus
+        .writes()
+        .into_iter()
+        .filter(|w| w.address == ct::GOAL_CURRENT || w.address == ct::GOAL_POSITION)
+        .collect();
+    assert!(goals.is_empty(), "no goal written: {goals:?}");
+    // The clamps stay as they were (the configured ones, before a start).
+    assert_eq!(r.arm.current_limit_units(), [1193; 3]);
+}
+
+#[test]
+fn a_current_limit_of_0_is_a_start_error_naming_the_servo_never_a_clamp_to_0() {
+    let mut r = rig(
+        "limit-0",
+        config_11_12_13(),
+        powered_with_limits([1193, 0, 1193]),
+    );
+    let err = r.arm.start().unwrap_err();
+    match err {
+        ServoError::CurrentLimitTooLow {
+            servo: 1,
+            id: 12,
+            limit_units: 0,
+            limit_ma,
+            need_units: 35,
+            need_ma,
+            cap_nm,
+        } => {
+            assert_eq!(limit_ma, 0.0);
+            assert!((need_ma - 94.15).abs() < 1e-9, "{need_ma}"); // 35 · 2.69 mA
+            assert_eq!(cap_nm, 0.06);
+        }
+        ref other => panic!("{other:?}"),
+    }
+    assert_eq!(
+        err.to_string(),
+        "servo 2 (ID 12): Current Limit 0 mA (0 units) is below the 94 mA (35 units) \
+         the 0.06 N·m start cap needs; raise Current Limit (address 38) or lower the cap"
+    );
+    assert_refused_for_the_current_limit(&r, &err);
+    let report = r.arm.write([0.0; 3], [0.06; 3]);
+    assert!(report.held && report.message.unwrap().contains("not started"));
+}
+
+#[test]
+fn a_current_limit_just_below_the_start_caps_need_is_a_start_error() {
+    // 34 units (91.46 mA) against the 35 units (94.15 mA) of 0.06 N·m, on
+    // the last servo.
+    let mut r = rig(
+        "limit-34",
+        config_11_12_13(),
+        powered_with_limits([1193, 1193, 34]),
+    );
+    let err = r.arm.start().unwrap_err();
+    assert!(
+        matches!(
+            err,
+            ServoError::CurrentLimitTooLow {
+                servo: 2,
+                id: 13,
+                limit_units: 34,
+                need_units: 35,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert_eq!(
+        err.to_string(),
+        "servo 3 (ID 13): Current Limit 91 mA (34 units) is below the 94 mA (35 units) \
+         the 0.06 N·m start cap needs; raise Current Limit (address 38) or lower the cap"
+    );
+    assert_refused_for_the_current_limit(&r, &err);
+
+    // Raised to exactly the need (torque is off, so EEPROM is writable):
+    // the start goes through with today's Goal Current.
+    assert_eq!(
+        r.bus
+            .write_register(13, ct::CURRENT_LIMIT, &35u16.to_le_bytes()),
+        Some(0)
+    );
+    r.arm.start().expect("start at the limit");
+    assert_eq!(r.arm.current_limit_units(), [1193, 1193, 35]);
+    assert!(r.state.lock().unwrap().torque_enabled.iter().all(|&t| t));
+}
+
+#[test]
+fn a_current_limit_at_or_above_the_need_starts_with_todays_goal_currents() {
+    let mut r = rig(
+        "limit-ok",
+        config_11_12_13(),
+        powered_with_limits([35, 36, 1193]),
+    );
+    r.arm.start().expect("start");
+    assert!(r.arm.is_started());
+    assert_eq!(r.arm.current_limit_units(), [35, 36, 1193]);
+    let currents: Vec<(u8, Vec<u8>)> = r
+        .bus
+        .writes()
+        .into_iter()
+        .filter(|w| w.address == ct::GOAL_CURRENT)
+        .map(|w| (w.id, w.data))
+        .collect();
+    let units = 35u16.to_le_bytes().to_vec();
+    assert_eq!(
+        currents,
+        vec![(11, units.clone()), (12, units.clone()), (13, units)]
+    );
+    let s = *r.state.lock().unwrap();
+    assert_eq!(s.torque_enabled, [true; 3]);
+    for cap in s.torque_caps_nm {
+        assert!((cap - 0.058_787).abs() < 1e-6, "{cap}");
+    }
+}
+
+#[test]
+fn the_need_follows_the_configured_start_cap() {
+    // 0.28 N·m needs 89 units (239.41 mA); 60 units (161.4 mA) do not do.
+    let mut c = config_11_12_13();
+    c.start_torque_cap_nm = 0.28;
+    let mut r = rig("limit-cap", c, powered_with_limits([1193, 60, 1193]));
+    let err = r.arm.start().unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "servo 2 (ID 12): Current Limit 161 mA (60 units) is below the 239 mA (89 units) \
+         the 0.28 N·m start cap needs; raise Current Limit (address 38) or lower the cap"
+    );
+    assert_refused_for_the_current_limit(&r, &err);
+}
+
+#[test]
+fn the_emulator_refuses_a_current_limit_above_the_xh430s() {
+    let path = link("limit-1194");
+    let state = Arc::new(Mutex::new(powered_with_limits([1193, 1194, 1193])));
+    let err = spawn_emulated_bus(&path, &config(), state).unwrap_err();
+    assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput);
+    assert!(
+        err.to_string().contains("servo 2 Current Limit 1194 units"),
+        "{err}"
+    );
+    assert!(std::fs::symlink_metadata(&path).is_err());
+}
+
 #[test]
 fn an_angle_outside_the_range_holds_the_arm_or_is_clamped_as_configured() {
     let mut r = started("range");

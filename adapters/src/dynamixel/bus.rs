@@ -9,7 +9,7 @@ use dynamixel2::instructions::{instruction_id, packet_id, SyncWriteData};
 use dynamixel2::{ReadError, TransferError};
 use thiserror::Error;
 
-use super::calibration::{ConfigError, ServoBusConfig, XH430_BAUD_RATES};
+use super::calibration::{ConfigError, ServoBusConfig, AMPS_PER_UNIT, XH430_BAUD_RATES};
 use super::control_table as ct;
 use super::packet::status_error;
 use crate::arm::{ArmReport, ArmSink};
@@ -97,6 +97,32 @@ pub enum ServoError {
         /// What it was asked.
         stage: Stage,
     },
+    /// A servo's Current Limit (38), read at start, is below the Goal
+    /// Current the start torque cap needs (a limit of 0 always is): the cap
+    /// could not be honoured, and Goal Current is never clamped to it
+    /// silently. Start stops with the servos' torque off.
+    #[error(
+        "servo {} (ID {id}): Current Limit {limit_ma:.0} mA ({limit_units} units) is below \
+         the {need_ma:.0} mA ({need_units} units) the {cap_nm} N·m start cap needs; \
+         raise Current Limit (address 38) or lower the cap",
+        servo + 1
+    )]
+    CurrentLimitTooLow {
+        /// Servo index, 0-based (leg order).
+        servo: usize,
+        /// The servo's ID.
+        id: u8,
+        /// Its Current Limit (38), units of 2.69 mA.
+        limit_units: u16,
+        /// Its Current Limit, mA.
+        limit_ma: f64,
+        /// Goal Current the cap needs through the current fit, units.
+        need_units: u32,
+        /// Goal Current the cap needs, mA.
+        need_ma: f64,
+        /// The torque cap, N·m ([`ServoBusConfig::start_torque_cap_nm`]).
+        cap_nm: f64,
+    },
     /// Any other transfer failure (port I/O, a corrupt or foreign reply).
     #[error("servo ID {id}, {stage}: {source}")]
     Transfer {
@@ -158,7 +184,9 @@ impl fmt::Display for Reply {
 /// [`ArmSink::start`] brings them up: PING each, torque off, Operating Mode
 /// 5 (current-based position), read each Current Limit (38), goal = present
 /// position, Goal Current for [`ServoBusConfig::start_torque_cap_nm`],
-/// torque on. Each [`ArmSink::write`] then
+/// torque on. A Current Limit below that Goal Current (or 0) stops the
+/// start with [`ServoError::CurrentLimitTooLow`] before any goal is
+/// written, torque left off. Each [`ArmSink::write`] then
 ///
 /// 1. sync-reads Present Current (126) from all three, the step's
 ///    `servo_torques_nm` through the inverted current fit;
@@ -237,7 +265,8 @@ impl ArmBus {
     }
 
     /// Per servo, the current limit Goal Current is clamped to: the lower of
-    /// the configured clamp and the servo's Current Limit (38) read at start.
+    /// the configured clamp and the servo's Current Limit (38) read at start
+    /// (a start refused for a Current Limit leaves the previous values).
     pub fn current_limit_units(&self) -> [u16; 3] {
         self.current_limit_units
     }
@@ -392,7 +421,13 @@ impl ArmSink for ArmBus {
                 Stage::OperatingMode,
             )?;
         }
+        // Every Current Limit is read and checked before any goal is
+        // written: a servo that cannot carry the start cap stops the start
+        // with all torque off and nothing else changed.
         let fit = self.config.current_fit;
+        let cap_nm = self.config.start_torque_cap_nm;
+        let need_units = fit.units_from_torque(cap_nm);
+        let mut limits = [0u16; 3];
         for (i, &id) in ids.iter().enumerate() {
             let stage = Stage::CurrentLimit;
             let r = self
@@ -400,9 +435,21 @@ impl ArmSink for ArmBus {
                 .read_u16(id, ct::CURRENT_LIMIT)
                 .map_err(|e| ServoError::from_transfer(id, stage, e))?;
             let servo_limit = Self::check_alert(id, stage, r)?;
-            self.current_limit_units[i] =
-                servo_limit.min(self.config.servos[i].current_limit_units);
-
+            if servo_limit == 0 || u32::from(servo_limit) < need_units {
+                return Err(ServoError::CurrentLimitTooLow {
+                    servo: i,
+                    id,
+                    limit_units: servo_limit,
+                    limit_ma: f64::from(servo_limit) * AMPS_PER_UNIT * 1e3,
+                    need_units,
+                    need_ma: f64::from(need_units) * AMPS_PER_UNIT * 1e3,
+                    cap_nm,
+                });
+            }
+            limits[i] = servo_limit.min(self.config.servos[i].current_limit_units);
+        }
+        self.current_limit_units = limits;
+        for (i, &id) in ids.iter().enumerate() {
             // Hold where it is when torque comes on, at the start cap.
             let stage = Stage::PresentPosition;
             let r = self
@@ -416,9 +463,7 @@ impl ArmSink for ArmBus {
                 .write_u32(id, ct::GOAL_POSITION, present)
                 .map_err(|e| ServoError::from_transfer(id, stage, e))?;
             Self::check_alert(id, stage, r)?;
-            let units = fit
-                .units_from_torque(self.config.start_torque_cap_nm)
-                .min(u32::from(self.current_limit_units[i])) as u16;
+            let units = need_units.min(u32::from(self.current_limit_units[i])) as u16;
             let stage = Stage::GoalCurrent;
             let r = self
                 .bus
