@@ -474,6 +474,88 @@ fn bad_arguments_exit_2_with_a_reason() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A servo left with Current Limit (38) 0: `apm fly --servos` refuses to
+/// start (exit 2, one line naming the servo, its limit in mA and the start
+/// cap in N·m) instead of sending Goal Current 0, and sends no setpoint.
+#[test]
+fn a_servo_with_current_limit_0_is_a_start_error_of_fly() {
+    let port = free_udp_port();
+    let dir = temp_dir("current-limit");
+    let servos = dir.join("servos");
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--servos",
+        servos.to_str().unwrap(),
+        "--servo-current-limit",
+        "1193,0,1193",
+        "--duration",
+        "30",
+    ]);
+    let t0 = Instant::now();
+    while !servos.exists() && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(servos.exists(), "no servo bus\n{}", vehicle.stderr());
+    let t0 = Instant::now();
+    let out = Command::new(APM)
+        .args([
+            "fly",
+            "--controller",
+            "paper-compliant",
+            "--mavlink",
+            &format!("udpout:127.0.0.1:{port}"),
+            "--servos",
+            servos.to_str().unwrap(),
+            "--duration",
+            "20",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .expect("run apm");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(10), "refused at start");
+    assert_eq!(err.lines().count(), 1, "one line, got {err}");
+    assert_eq!(
+        err.trim_end(),
+        format!(
+            "apm: --servos {}: servo 2 (ID 2): Current Limit 0 mA (0 units) is below the \
+             94 mA (35 units) the 0.06 N·m start cap needs; raise Current Limit (address 38) \
+             or lower the cap",
+            servos.display()
+        )
+    );
+    assert!(out.stdout.is_empty(), "no setpoint sent");
+    drop(vehicle);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_current_limit_out_of_range_is_refused_by_apm_vehicle() {
+    for (value, reason) in [
+        (
+            "1194",
+            "Current Limit '1194' is not an integer in 0-1193 units",
+        ),
+        ("0,0", "'0,0' is not one Current Limit or three"),
+    ] {
+        let (code, err) = run(&[
+            "vehicle",
+            "--mavlink",
+            "udpin:127.0.0.1:0",
+            "--servos",
+            "/nonexistent/servos",
+            "--servo-current-limit",
+            value,
+        ]);
+        assert_eq!(code, Some(2), "{value}: {err}");
+        assert!(err.contains(reason), "{value}: {err}");
+        assert_eq!(err.lines().count(), 1, "{value}: one line, got {err}");
+    }
+}
+
 #[test]
 fn fly_without_an_autopilot_sends_nothing_and_exits_0_at_duration() {
     // Nobody listens on the port: the companion heartbeats, never streams.

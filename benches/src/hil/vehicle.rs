@@ -15,7 +15,8 @@
 //!   on, the goal angles and current limits written there are the plant's
 //!   servo goals and caps, and they report the plant's present angles and
 //!   motor torques. Without it the arm holds the workspace centre at the
-//!   stiff cap.
+//!   stiff cap. `--servo-current-limit` sets their Current Limit (38) at
+//!   power-up (e.g. 0, to try `apm fly`'s start check).
 //! - Before the first setpoint, and when setpoints stop for longer than
 //!   `--offboard-loss` (PX4's COM_OF_LOSS_T, 1 s by default), the inner loop
 //!   holds the vehicle level at hover thrust: a stand-in for PX4's own
@@ -89,6 +90,11 @@ pub struct VehicleArgs {
     /// The servo bus configuration the emulated servos answer with, TOML.
     #[arg(long)]
     pub servo_config: Option<PathBuf>,
+    /// The emulated servos' Current Limit (38) at power-up, units of
+    /// 2.69 mA, 0-1193: one for all three or one per leg (`1193,0,1193`),
+    /// as a technician might have left them (default: the factory 1193).
+    #[arg(long, value_parser = parse_current_limits, requires = "servos")]
+    pub servo_current_limit: Option<[u16; 3]>,
     /// hover (default) or string-pull (its disturbance on the paper's
     /// timeline).
     #[arg(long, default_value = "hover")]
@@ -116,6 +122,29 @@ pub struct VehicleArgs {
     /// When the estimate fault starts, s of plant time.
     #[arg(long, default_value_t = 5.0)]
     pub estimate_fault_at: f64,
+}
+
+/// `--servo-current-limit`'s parser: `UNITS` or `UNITS,UNITS,UNITS`, each
+/// 0-1193.
+pub fn parse_current_limits(s: &str) -> Result<[u16; 3], String> {
+    let max = apm_adapters::dynamixel::control_table::XH430_MAX_CURRENT_LIMIT_UNITS;
+    let units = s
+        .split(',')
+        .map(|u| {
+            u.trim()
+                .parse::<u16>()
+                .ok()
+                .filter(|&u| u <= max)
+                .ok_or_else(|| format!("Current Limit '{u}' is not an integer in 0-{max} units"))
+        })
+        .collect::<Result<Vec<u16>, String>>()?;
+    match units[..] {
+        [u] => Ok([u; 3]),
+        [a, b, c] => Ok([a, b, c]),
+        _ => Err(format!(
+            "'{s}' is not one Current Limit or three (one per leg)"
+        )),
+    }
 }
 
 /// A fault of the state estimate the vehicle reports (module doc).
@@ -336,7 +365,11 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
         torque_caps_nm: [apm_core::laws::manipulator::STIFF_TORQUE_CAP_NM; 3],
     };
     // With --servos the arm's goals come from the emulated bus.
-    let bus_state = Arc::new(Mutex::new(EmulatedArmState::at(centre.servo_angles_rad)));
+    let mut power_up = EmulatedArmState::at(centre.servo_angles_rad);
+    if let Some(limits) = args.servo_current_limit {
+        power_up.current_limit_units = limits;
+    }
+    let bus_state = Arc::new(Mutex::new(power_up));
     let _bus = match &args.servos {
         Some(s) => {
             let config =
@@ -556,5 +589,21 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                 )?;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn current_limits_are_one_for_all_or_one_per_leg() {
+        assert_eq!(parse_current_limits("0"), Ok([0; 3]));
+        assert_eq!(parse_current_limits("1193, 0,35"), Ok([1193, 0, 35]));
+        assert!(parse_current_limits("1194").unwrap_err().contains("0-1193"));
+        assert!(parse_current_limits("-1").is_err());
+        assert!(parse_current_limits("1,2")
+            .unwrap_err()
+            .contains("one Current Limit or three"));
     }
 }
