@@ -44,7 +44,12 @@ class KinematicsError(ApmError):
 class Controller:
     """A registered controller (``apm.list()["controllers"]``) and its state."""
 
-    def __init__(self, name: str, config: Optional[Config] = None) -> None: ...
+    def __init__(
+        self,
+        name: str,
+        config: Optional[Config] = None,
+        vehicle: Union[str, Dict[str, Any], None] = None,
+    ) -> None: ...
     @property
     def name(self) -> str: ...
     def step(self, frame: Frame) -> Reply:

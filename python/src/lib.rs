@@ -27,6 +27,7 @@ use apm_sim::experiment::{self, ExperimentError, ScenarioRequest};
 use apm_sim::faults::FaultName;
 use apm_sim::kinematics::{self, KinematicsQueryError};
 use apm_sim::protocol::{self, FrameArrays, Rejected};
+use apm_core::vehicle::VehicleDescription;
 use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions, Compliance};
 use apm_sim::run::{csv_row, CSV_COLUMNS};
 use apm_sim::scenarios::moves::Move;
@@ -411,6 +412,24 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
         .map_err(|e| error(py, Kind::Config, &format!("configuration: {e}"), None))
 }
 
+/// `vehicle=`: a preset's name or a file (str), or a description (dict),
+/// checked whole; a bad one is a `ConfigError` naming the field.
+fn vehicle_option(py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<VehicleDescription<f64>> {
+    let refuse = |e: apm_sim::vehicle::VehicleArgError| {
+        error(py, Kind::Config, &e.to_string().replace("--vehicle", "vehicle="), Some("vehicle"))
+    };
+    if let Ok(s) = v.cast::<PyString>() {
+        return apm_sim::vehicle::resolve(&s.to_cow()?).map_err(refuse);
+    }
+    if v.cast::<PyDict>().is_err() {
+        return Err(PyTypeError::new_err(
+            "vehicle must be a preset name or a path (str), or a description (dict)",
+        ));
+    }
+    let text = config_text(py, v)?;
+    apm_sim::vehicle::parse(&text, std::path::Path::new("vehicle=")).map_err(refuse)
+}
+
 /// The header path in effect at 1-based `line` of TOML `text` and that
 /// line's trimmed content.
 fn toml_context(text: &str, line: usize) -> (String, &str) {
@@ -547,14 +566,22 @@ impl Controller {
 impl Controller {
     /// Builds the registered controller `name` (see `apm.list()`), with
     /// `config` (a dict as `config()` returns it, or TOML text as `apm
-    /// config` prints it) in place of its defaults.
+    /// config` prints it) in place of its defaults. `vehicle` (a preset's
+    /// name, a path to a TOML description, or a dict of one) is the
+    /// vehicle the defaults are derived for (default: the paper's).
     #[new]
-    #[pyo3(signature = (name, config = None))]
-    fn new(py: Python<'_>, name: &str, config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+    #[pyo3(signature = (name, config = None, vehicle = None))]
+    fn new(
+        py: Python<'_>,
+        name: &str,
+        config: Option<&Bound<'_, PyAny>>,
+        vehicle: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let entry = registry::find(name).ok_or_else(|| unknown_controller(py, name, "name"))?;
         let given_config = config.map(|c| config_text(py, c)).transpose()?;
         let options = BuildOptions {
             config_toml: given_config.clone(),
+            vehicle: vehicle.map(|v| vehicle_option(py, v)).transpose()?,
             ..BuildOptions::default()
         };
         let built = entry

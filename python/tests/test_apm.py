@@ -470,3 +470,31 @@ def test_ros2_style_example_yields_to_the_push():
     last = node.published[-1]
     assert abs(last["reference_p"][1] - 3.0 / 25.0) < 1e-3
     assert abs(last["force_estimate"][1] - 3.0) < 1e-3
+
+
+def test_vehicle_derives_the_defaults_and_bad_vehicles_are_config_errors():
+    paper = apm.Controller("paper-compliant").config()
+    sih = apm.Controller("paper-compliant", vehicle="px4-sih").config()
+    assert sih["mass_kg"] == 1.0
+    # K_p = m ω_n²: the paper's 25 N/m scaled by 1 kg / 3.53 kg.
+    assert abs(sih["position_pd"]["kp"][0][0] - 25.0 / 3.53) < 1e-12
+    assert paper["position_pd"]["kp"][0][0] == 25.0
+    # The paper vehicle (the default) is the preset bit for bit.
+    assert apm.Controller("paper-compliant", vehicle="paper").config() == paper
+    # A description as a dict, one figure changed.
+    desc = {
+        "mass_kg": 1.2, "inertia_kg_m2": [0.025, 0.025, 0.03], "rotor_count": 4,
+        "arm_length_m": 0.2, "rotor_radius_m": 0.1, "max_thrust_per_rotor_n": 5.0,
+        "max_tilt_rad": 0.6, "outer_loop_hz": 100.0, "attitude_loop_hz": 400.0,
+        "accel_full_scale_mps2": 160.0, "gyro_full_scale_radps": 35.0,
+    }
+    assert apm.Controller("qp-dense", vehicle=desc).config()["paper"]["mass_kg"] == 1.2
+    bad = dict(desc)
+    bad["mass"] = bad.pop("mass_kg")
+    with pytest.raises(apm.ConfigError, match="mass"):
+        apm.Controller("paper-compliant", vehicle=bad)
+    with pytest.raises(apm.ConfigError, match="known: paper, hummingbird, crazyflie, px4-sih"):
+        apm.Controller("paper-compliant", vehicle="no-such-vehicle")
+    # PX4's absolute minimum thrust (3.46 N) is above a Crazyflie's 0.575 N.
+    with pytest.raises(apm.ConfigError, match="min_thrust_n"):
+        apm.Controller("px4-cascade", vehicle="crazyflie")
