@@ -2,8 +2,10 @@
 //! follows the command exactly (ideal inner loop, the thrust vector applied
 //! exactly), optionally against a spring-damper wall; and a rigid body driven
 //! by thrust and body torque, for the geometric controller's own attitude
-//! law. The full plant (rotors, inner loop, servos, contact) is
-//! `apm_plant`, used by the workspace's integration tests.
+//! law. Both take any mass (`with_mass`; `new` is the paper's 3.53 kg), so
+//! a config derived for another vehicle flies its own. The full plant
+//! (rotors, inner loop, servos, contact) is `apm_plant`, used by the
+//! workspace's integration tests.
 
 use apm_core::rng::Rng;
 use apm_core::rotation::from_rpy;
@@ -42,6 +44,7 @@ impl Wall {
 
 /// Point mass, ideal attitude: the commanded thrust vector acts exactly.
 pub struct PointMass {
+    pub mass_kg: f64,
     pub position: Vector3<f64>,
     pub velocity: Vector3<f64>,
     pub rotation: Matrix3<f64>,
@@ -51,12 +54,19 @@ pub struct PointMass {
 }
 
 impl PointMass {
+    /// The paper's 3.53 kg at rest at `position`.
     pub fn new(position: Vector3<f64>) -> Self {
+        Self::with_mass(position, MASS)
+    }
+
+    /// A point mass of `mass_kg` at rest at `position`, hovering.
+    pub fn with_mass(position: Vector3<f64>, mass_kg: f64) -> Self {
         Self {
+            mass_kg,
             position,
             velocity: Vector3::zeros(),
             rotation: Matrix3::identity(),
-            thrust_n: MASS * G,
+            thrust_n: mass_kg * G,
             external_force: Vector3::zeros(),
             wall: None,
         }
@@ -71,7 +81,7 @@ impl PointMass {
     fn force(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
         let wall = self.wall.map_or(Vector3::zeros(), |w| w.force(p, v));
         self.rotation * Vector3::z() * self.thrust_n + self.external_force + wall
-            - Vector3::z() * MASS * G
+            - Vector3::z() * self.mass_kg * G
     }
 
     /// State estimate and accelerometer (eq. 5's specific force) now.
@@ -79,8 +89,8 @@ impl PointMass {
         let mut m = Measurements::at_rest(self.position, G);
         m.state.velocity_world = self.velocity;
         m.state.attitude = *UnitQuaternion::from_matrix(&self.rotation).quaternion();
-        let specific = self.force(&self.position, &self.velocity) + Vector3::z() * MASS * G;
-        m.specific_force_body = self.rotation.transpose() * specific / MASS;
+        let specific = self.force(&self.position, &self.velocity) + Vector3::z() * self.mass_kg * G;
+        m.specific_force_body = self.rotation.transpose() * specific / self.mass_kg;
         m
     }
 
@@ -92,7 +102,7 @@ impl PointMass {
         let n = (dt / 1e-3).round().max(1.0) as usize;
         let h = dt / n as f64;
         for _ in 0..n {
-            let a = self.force(&self.position, &self.velocity) / MASS;
+            let a = self.force(&self.position, &self.velocity) / self.mass_kg;
             self.velocity += a * h;
             self.position += self.velocity * h;
         }
@@ -101,6 +111,7 @@ impl PointMass {
 
 /// Rigid body under thrust along its body z and a body torque.
 pub struct RigidBody {
+    pub mass_kg: f64,
     pub position: Vector3<f64>,
     pub velocity: Vector3<f64>,
     pub rotation: Matrix3<f64>,
@@ -110,14 +121,22 @@ pub struct RigidBody {
 }
 
 impl RigidBody {
+    /// The paper's 3.53 kg with principal inertia `inertia_diag`, at rest.
     pub fn new(position: Vector3<f64>, inertia_diag: [f64; 3]) -> Self {
+        Self::with_mass(position, MASS, inertia_diag)
+    }
+
+    /// A body of `mass_kg` and principal inertia `inertia_diag` (kg·m²),
+    /// at rest and level at `position`.
+    pub fn with_mass(position: Vector3<f64>, mass_kg: f64, inertia_diag: [f64; 3]) -> Self {
         Self {
+            mass_kg,
             position,
             velocity: Vector3::zeros(),
             rotation: Matrix3::identity(),
             omega_body: Vector3::zeros(),
             inertia: Matrix3::from_diagonal(&Vector3::from(inertia_diag)),
-            thrust_n: MASS * G,
+            thrust_n: mass_kg * G,
         }
     }
 
@@ -126,7 +145,7 @@ impl RigidBody {
         m.state.velocity_world = self.velocity;
         m.state.attitude = *UnitQuaternion::from_matrix(&self.rotation).quaternion();
         m.state.angular_velocity_body = self.omega_body;
-        m.specific_force_body = Vector3::z() * self.thrust_n / MASS;
+        m.specific_force_body = Vector3::z() * self.thrust_n / self.mass_kg;
         m
     }
 
@@ -138,7 +157,7 @@ impl RigidBody {
         let h = dt / n as f64;
         let j_inv = self.inertia.try_inverse().unwrap();
         for _ in 0..n {
-            let a = self.rotation * Vector3::z() * thrust_n / MASS - Vector3::z() * G;
+            let a = self.rotation * Vector3::z() * thrust_n / self.mass_kg - Vector3::z() * G;
             self.velocity += a * h;
             self.position += self.velocity * h;
             let w = self.omega_body;
