@@ -26,6 +26,14 @@
 //! match the bandwidth of its eq. 9 PD, so a comparison isolates the
 //! structure of each law rather than its tuning.
 //!
+//! On another airframe, [`design`] derives each config from an
+//! `apm_core::vehicle::VehicleDescription` and the law's design choices
+//! (`Px4CascadeConfig::for_vehicle(&vehicle, &Px4CascadeDesign::paper())`,
+//! and likewise for [`LeeSe3Config`] and [`ForcePiConfig`]): gains from
+//! natural frequencies and damping ratios, thrust and forces as fractions
+//! of the vehicle's. On the paper's vehicle the derivation gives the
+//! defaults above bit for bit.
+//!
 //! Like core, the crate is `no_std` without its default `std` feature, generic
 //! over `T: RealField + Copy`, and no `step` allocates or panics: bad input is
 //! a typed [`apm_core::StepError`] and leaves the controller untouched (each
@@ -33,6 +41,7 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod common;
+pub mod design;
 pub mod force_pi;
 pub mod lee_se3;
 pub mod px4_cascade;
@@ -41,6 +50,7 @@ pub mod px4_cascade;
 mod test_plant;
 
 pub use common::ConfigError;
+pub use design::{ForcePiDesign, LeeSe3Design, Px4CascadeDesign};
 pub use force_pi::{ForcePi, ForcePiConfig};
 pub use lee_se3::{LeeSe3, LeeSe3Config};
 pub use px4_cascade::{Px4Cascade, Px4CascadeConfig};
