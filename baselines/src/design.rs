@@ -62,8 +62,9 @@
 //! # [`ForcePiDesign`] → [`ForcePiConfig`]
 //!
 //! The PD part is eq. 9 as the paper's law derives it. The force loop's
-//! gains are dimensionless already (`k_p` N/N; `k_i` 1/s with the
-//! step and α, its sampled loop does not involve the vehicle). Its forces
+//! gains need no vehicle already: `k_p` is N/N, and `k_i` (1/s) enters the
+//! sampled loop `ForcePi::new` checks, `[[1 − α(1 + k_p), α], [−k_i dt,
+//! 1]]`, with the step and α only. Its forces
 //! (the set force, the contact thresholds and the integral bound) are
 //! fractions of the vehicle's weight `W = m g`: an absolute 3 N is more than
 //! a Crazyflie lifts (0.575 N), while a fixed share of the weight is what
