@@ -23,11 +23,11 @@
 //! line (`apm-benches`, clap, plotting, the serial stack).
 
 use apm_core::kinematics::ArmPose;
+use apm_core::vehicle::VehicleDescription;
 use apm_sim::experiment::{self, ExperimentError, ScenarioRequest};
 use apm_sim::faults::FaultName;
 use apm_sim::kinematics::{self, KinematicsQueryError};
 use apm_sim::protocol::{self, FrameArrays, Rejected};
-use apm_core::vehicle::VehicleDescription;
 use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions, Compliance};
 use apm_sim::run::{csv_row, CSV_COLUMNS};
 use apm_sim::scenarios::moves::Move;
@@ -416,7 +416,12 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
 /// checked whole; a bad one is a `ConfigError` naming the field.
 fn vehicle_option(py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<VehicleDescription<f64>> {
     let refuse = |e: apm_sim::vehicle::VehicleArgError| {
-        error(py, Kind::Config, &e.to_string().replace("--vehicle", "vehicle="), Some("vehicle"))
+        error(
+            py,
+            Kind::Config,
+            &e.to_string().replace("--vehicle", "vehicle="),
+            Some("vehicle"),
+        )
     };
     if let Ok(s) = v.cast::<PyString>() {
         return apm_sim::vehicle::resolve(&s.to_cow()?).map_err(refuse);

@@ -495,6 +495,10 @@ def test_vehicle_derives_the_defaults_and_bad_vehicles_are_config_errors():
         apm.Controller("paper-compliant", vehicle=bad)
     with pytest.raises(apm.ConfigError, match="known: paper, hummingbird, crazyflie, px4-sih"):
         apm.Controller("paper-compliant", vehicle="no-such-vehicle")
-    # PX4's absolute minimum thrust (3.46 N) is above a Crazyflie's 0.575 N.
+    # Derived for the Crazyflie, px4-cascade builds; the paper vehicle's
+    # config (minimum thrust 3.46 N) is above a Crazyflie's 0.575 N.
+    assert apm.Controller("px4-cascade", vehicle="crazyflie").config()["mass_kg"] == 0.03
     with pytest.raises(apm.ConfigError, match="min_thrust_n"):
-        apm.Controller("px4-cascade", vehicle="crazyflie")
+        apm.Controller(
+            "px4-cascade", config=apm.Controller("px4-cascade").config(), vehicle="crazyflie"
+        )

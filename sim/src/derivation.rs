@@ -101,9 +101,52 @@ fn paper_notes(v: &VehicleDescription<f64>, d: &PaperDesign<f64>) -> Vec<Note> {
     ]
 }
 
+/// The baselines' vehicle figures (their formulas: `apm_baselines::design`).
+fn baseline_notes(v: &VehicleDescription<f64>) -> Vec<Note> {
+    let t_max = v.max_total_thrust_n();
+    vec![
+        ("", "mass_kg", "the vehicle's mass_kg".into()),
+        (
+            "",
+            "nominal_dt_s",
+            format!("1 / outer_loop_hz = 1 / {} Hz", v.outer_loop_hz),
+        ),
+        ("", "inertia_kg_m2", "the vehicle's inertia_kg_m2".into()),
+        (
+            "thrust",
+            "max_thrust_n",
+            format!(
+                "a design fraction of T_max = {} × {} N = {t_max} N",
+                v.rotor_count, v.max_thrust_per_rotor_n
+            ),
+        ),
+        (
+            "thrust",
+            "min_thrust_n",
+            format!("a design fraction of T_max = {t_max} N"),
+        ),
+        (
+            "thrust",
+            "max_tilt_rad",
+            "the vehicle's max_tilt_rad".into(),
+        ),
+        (
+            "input_limits",
+            "max_specific_force_mps2",
+            "the vehicle's accel_full_scale_mps2".into(),
+        ),
+        (
+            "input_limits",
+            "max_angular_rate_radps",
+            "the vehicle's gyro_full_scale_radps".into(),
+        ),
+    ]
+}
+
 /// `config_toml` (the entry's derived configuration on `vehicle`) with a
-/// header naming the vehicle and, for the paper and QP families, each
-/// derived number's formula as a trailing comment. The TOML parses back to
+/// header naming the vehicle and each number taken or derived from it with
+/// its formula as a trailing comment (the gains' formulas in full for the
+/// paper and QP families). The TOML parses back to
 /// the same configuration.
 pub fn annotate(entry: &Entry, config_toml: &str, vehicle: &VehicleDescription<f64>) -> String {
     let mut out = String::new();
@@ -119,14 +162,7 @@ pub fn annotate(entry: &Entry, config_toml: &str, vehicle: &VehicleDescription<f
     );
     let notes = match entry.family {
         "paper" | "qp" => paper_notes(vehicle, &PaperDesign::stiff()),
-        _ => {
-            let _ = writeln!(
-                out,
-                "# The thrust range is checked against the vehicle's maximum ({} N).",
-                vehicle.max_total_thrust_n()
-            );
-            Vec::new()
-        }
+        _ => baseline_notes(vehicle),
     };
     let mut table = String::new();
     for line in config_toml.lines() {
@@ -202,13 +238,19 @@ mod tests {
 
     #[test]
     fn a_minimum_thrust_above_the_vehicles_maximum_is_a_start_error() {
-        // px4-cascade's absolute preset asks 3.46 N at least; the Crazyflie's
-        // four rotors give 0.575 N.
+        // px4-cascade's paper config asks 3.46 N at least; the Crazyflie's
+        // four rotors give 0.575 N. Derived for the Crazyflie it builds.
+        let entry = registry::find("px4-cascade").unwrap();
         let options = BuildOptions {
             vehicle: Some(Vehicle::Crazyflie.description()),
             ..BuildOptions::default()
         };
-        let entry = registry::find("px4-cascade").unwrap();
+        let derived = entry.build(&options).unwrap();
+        assert!(derived.config_toml.contains("mass_kg = 0.03"));
+        let options = BuildOptions {
+            config_toml: Some(entry.default_config_toml().unwrap()),
+            ..options
+        };
         let e = entry.build(&options).err().expect("refused");
         let text = e.to_string();
         assert!(
@@ -218,7 +260,10 @@ mod tests {
         // The paper law derived for the Crazyflie flies inside it.
         let paper = registry::find("paper-compliant")
             .unwrap()
-            .build(&options)
+            .build(&BuildOptions {
+                config_toml: None,
+                ..options
+            })
             .unwrap();
         assert!(paper.config_toml.contains("mass_kg = 0.03"));
     }

@@ -308,7 +308,13 @@ fn baseline_options(name: &'static str, o: &BuildOptions) -> Result<Option<bool>
 
 fn px4_cascade(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     let stiff_arm = baseline_options(name, o)?;
-    let mut config = parse_config(o, Px4CascadeConfig::default())?;
+    let mut config = parse_config(
+        o,
+        Px4CascadeConfig::for_vehicle(
+            &o.vehicle(),
+            &apm_baselines::design::Px4CascadeDesign::paper(),
+        ),
+    )?;
     if let Some(stiff) = stiff_arm {
         config = config.with_stiff_arm(stiff);
     }
@@ -321,7 +327,10 @@ fn px4_cascade(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError
 }
 fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     let stiff_arm = baseline_options(name, o)?;
-    let mut config = parse_config(o, LeeSe3Config::default())?;
+    let mut config = parse_config(
+        o,
+        LeeSe3Config::for_vehicle(&o.vehicle(), &apm_baselines::design::LeeSe3Design::paper()),
+    )?;
     if let Some(stiff) = stiff_arm {
         config = config.with_stiff_arm(stiff);
     }
@@ -334,7 +343,10 @@ fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
 }
 fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     let stiff_arm = baseline_options(name, o)?;
-    let mut config = parse_config(o, ForcePiConfig::default())?;
+    let mut config = parse_config(
+        o,
+        ForcePiConfig::for_vehicle(&o.vehicle(), &apm_baselines::design::ForcePiDesign::paper()),
+    )?;
     if let Some(stiff) = stiff_arm {
         config = config.with_stiff_arm(stiff);
     }
