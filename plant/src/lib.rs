@@ -21,6 +21,7 @@
 //! | crashes: rotor discs, tilt, ground, box | [`crash`] |
 //! | faults in the sensors, servos and contact | [`fault`] |
 //! | the lab's imperfections, each with its source | [`realism`] |
+//! | any described vehicle (`apm_core::vehicle`) | [`vehicle`] |
 //!
 //! Every figure the paper does not give is an assumption, documented on the
 //! constructor that sets it; in short (SI units):
@@ -57,6 +58,7 @@ pub mod rigid_body;
 pub mod sensors;
 pub mod servo;
 pub mod system;
+pub mod vehicle;
 
 pub use closed_loop::{ClosedLoop, RunError, RunSummary, StepOutcome, StepRecord};
 pub use crash::{Crash, CrashCause, CrashCheck, CrashLimits};
@@ -65,3 +67,4 @@ pub use realism::{LabEffects, LabParams, Realism};
 pub use system::{
     ArmStops, InnerCommand, Plant, PlantConfig, PlantDiagnostics, PlantError, MAX_PLANES,
 };
+pub use vehicle::PlantVehicleError;

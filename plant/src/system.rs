@@ -56,13 +56,16 @@ use apm_core::kinematics::{ArmPose, Geometry, Preset};
 use apm_core::rng::Rng;
 use apm_core::rotation::quaternion_from_rpy;
 use apm_core::scalar::{lit, Real};
+use apm_core::vehicle::{Vehicle, VehicleDescription};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 /// Most contact planes a plant holds.
 pub const MAX_PLANES: usize = 4;
 
 /// Everything that defines a plant. [`PlantConfig::paper`] gives the paper's
-/// mass with the documented assumptions for everything else.
+/// mass with the documented assumptions for everything else;
+/// [`PlantConfig::for_vehicle`] the plant of any described vehicle
+/// ([`super::vehicle`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlantConfig<T: Real> {
     /// Mass properties (eqs. 5, 6).
@@ -92,6 +95,11 @@ pub struct PlantConfig<T: Real> {
     /// The lab's imperfections ([`super::realism`]); `None`: the ideal
     /// plant.
     pub lab: Option<LabEffects<T>>,
+    /// The vehicle this was built for: the paper's ([`Self::paper`]) or the
+    /// one given to [`Self::for_vehicle`]. [`Self::with_realism`] sizes the
+    /// lab's imperfections to it ([`LabParams::for_vehicle`]); changing
+    /// the other fields does not change it.
+    pub vehicle: VehicleDescription<T>,
 }
 
 impl<T: Real> PlantConfig<T> {
@@ -115,16 +123,22 @@ impl<T: Real> PlantConfig<T> {
             inner_rate_hz: lit(1000.0),
             seed,
             lab: None,
+            vehicle: Vehicle::Paper.description(),
         }
     }
 
     /// This configuration under `realism`: unchanged for
     /// [`Realism::Ideal`]; for [`Realism::Lab`], the imperfections of
-    /// [`LabParams::cited`] drawn from the seed ([`Self::with_lab`]).
+    /// [`LabParams::cited`] sized to [`Self::vehicle`]
+    /// ([`LabParams::for_vehicle`]: the cited figures themselves on the
+    /// paper's vehicle) drawn from the seed ([`Self::with_lab`]).
     pub fn with_realism(self, realism: Realism) -> Self {
         match realism {
             Realism::Ideal => self,
-            Realism::Lab => self.with_lab(LabParams::cited()),
+            Realism::Lab => {
+                let params = LabParams::for_vehicle(&self.vehicle);
+                self.with_lab(params)
+            }
         }
     }
 
@@ -132,7 +146,8 @@ impl<T: Real> PlantConfig<T> {
     /// `params`, drawn from the seed: the true mass off by the drawn error
     /// (the controllers keep their own), the accelerometer's vibration added
     /// in quadrature to its noise, the gyro's noise set, the rest acting in
-    /// [`Plant::step`].
+    /// [`Plant::step`]. `params` are taken as they are (absolute figures);
+    /// [`LabParams::for_vehicle`] gives the cited ones sized to a vehicle.
     pub fn with_lab(mut self, params: LabParams<T>) -> Self {
         let effects = LabEffects::draw(params, self.seed);
         let body = self.body;
@@ -151,9 +166,12 @@ impl<T: Real> PlantConfig<T> {
         self
     }
 
-    /// The same with noise-free, latency-free sensors.
+    /// The same with noise-free, latency-free sensors (the accelerometer
+    /// keeps its range: a range is not noise).
     pub fn ideal_sensors(mut self) -> Self {
+        let full_scale = self.accelerometer.full_scale_mps2;
         self.accelerometer = AccelerometerParams::ideal();
+        self.accelerometer.full_scale_mps2 = full_scale;
         self.gyro_noise_std = T::zero();
         self.mocap = MocapParams::ideal();
         self
