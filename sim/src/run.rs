@@ -5,7 +5,10 @@
 use apm_core::controller::Controller;
 use apm_core::interface::Setpoint;
 use apm_core::rotation::{to_rpy, wrap_pi};
-use apm_plant::{ClosedLoop, Crash, CrashLimits, Plant, PlantConfig, RunError, StepRecord};
+use apm_core::vehicle::VehicleDescription;
+use apm_plant::{
+    ClosedLoop, Crash, CrashLimits, Plant, PlantConfig, PlantVehicleError, RunError, StepRecord,
+};
 use nalgebra::Vector3;
 use std::time::Instant;
 
@@ -65,6 +68,9 @@ pub enum SimError {
     /// The controller could not be built.
     #[error("{0}")]
     Build(String),
+    /// The vehicle's description does not make a plant.
+    #[error("vehicle: {0}")]
+    Vehicle(PlantVehicleError<f64>),
 }
 
 /// Runs `controller` against `plant` for `duration_s` at `outer_rate_hz`,
@@ -127,6 +133,21 @@ pub fn paper_plant(seed: u64) -> PlantConfig<f64> {
     c.crash =
         CrashLimits::assumed().in_arena(Vector3::from(ARENA_MIN_M), Vector3::from(ARENA_MAX_M));
     c
+}
+
+/// The plant of every scenario on the vehicle `vehicle`
+/// ([`PlantConfig::for_vehicle`]) in the same arena as [`paper_plant`],
+/// with that vehicle's crash geometry; on the paper's description it is
+/// [`paper_plant`].
+pub fn vehicle_plant(
+    vehicle: &VehicleDescription<f64>,
+    seed: u64,
+) -> Result<PlantConfig<f64>, PlantVehicleError<f64>> {
+    let mut c = PlantConfig::for_vehicle(vehicle, seed)?;
+    c.crash = c
+        .crash
+        .in_arena(Vector3::from(ARENA_MIN_M), Vector3::from(ARENA_MAX_M));
+    Ok(c)
 }
 
 /// Tilt of a record's true attitude: the angle between body and world z,

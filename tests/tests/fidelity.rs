@@ -60,7 +60,7 @@ fn ideal_pins_the_model_before_issue_14_bit_for_bit() {
     assert_eq!(m(&w, "contact_x_minus_xd_m"), -0.15774924284654337);
     assert_eq!(m(&w, "arm_retraction_m"), 0.026254375556100634);
     // And the ideal plant has no lab state at all.
-    assert!(Plant::new(ideal().plant_config(1))
+    assert!(Plant::new(ideal().plant_config(1).unwrap())
         .unwrap()
         .lab_effects()
         .is_none());
@@ -89,7 +89,7 @@ fn lab_is_the_default_repeatable_and_differs_from_ideal() {
 
 #[test]
 fn lab_plant_draws_its_flight_from_the_seed() {
-    let c = lab().plant_config(4);
+    let c = lab().plant_config(4).unwrap();
     let e = c.lab.expect("lab effects");
     assert_eq!(e, LabEffects::draw(LabParams::cited(), 4));
     assert!((c.body.mass() - (PAPER_MASS_KG + e.mass_error_kg)).abs() < 1e-12);
@@ -101,7 +101,7 @@ fn lab_plant_draws_its_flight_from_the_seed() {
     assert!((c.accelerometer.noise_std - (base * base + v * v).sqrt()).abs() < 1e-12);
     assert_ne!(
         e.mass_error_kg,
-        lab().plant_config(5).lab.unwrap().mass_error_kg
+        lab().plant_config(5).unwrap().lab.unwrap().mass_error_kg
     );
     let plant = Plant::new(c).unwrap();
     assert_eq!(plant.lab_effects(), Some(&e));

@@ -134,7 +134,7 @@ fn lever_torque_z(r: &apm_plant::StepRecord<f64>) -> f64 {
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, &build_options(options))?;
     let (plant, setup) = wall_plant_with(
-        options.plant_config(options.seed),
+        options.plant_config(options.seed)?,
         WALL_YAW_RAD,
         Some(MAGNET_DEFAULT_N),
         Some(Plate::assumed()),

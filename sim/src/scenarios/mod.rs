@@ -25,6 +25,7 @@ pub mod yaw_shaping;
 
 use crate::registry::{BuildError, BuildOptions, Compliance, Entry};
 use crate::run::{Run, SimError};
+use apm_core::vehicle::{Vehicle, VehicleDescription};
 use apm_plant::{Crash, Fault, FaultError, LabParams, Plant, PlantConfig, Realism, StepRecord};
 
 /// Options of one scenario run (the CLI's flags).
@@ -57,6 +58,11 @@ pub struct ScenarioOptions {
     /// The move of the `moves` family to fly (`apm scenario moves --move`);
     /// `None` flies them all.
     pub motion: Option<moves::Move>,
+    /// The vehicle the plant is built for ([`crate::run::vehicle_plant`]);
+    /// `None`: the paper's ([`crate::run::paper_plant`]). The scenarios'
+    /// hover points, walls and targets stay where they are; the controller
+    /// is built as before (its options do not take a vehicle yet).
+    pub vehicle: Option<VehicleDescription<f64>>,
 }
 
 impl ScenarioOptions {
@@ -69,17 +75,26 @@ impl ScenarioOptions {
     }
 
     /// The plant of a simulation with seed `seed` under these options: the
-    /// scenarios' plant ([`crate::run::paper_plant`]) with the realism, the
-    /// lab magnitudes and the yaw-rate integral limit asked for.
-    pub fn plant_config(&self, seed: u64) -> PlantConfig<f64> {
-        let mut c = crate::run::paper_plant(seed);
+    /// scenarios' plant ([`crate::run::paper_plant`], or
+    /// [`crate::run::vehicle_plant`] for [`Self::vehicle`]) with the
+    /// realism, the lab magnitudes (as given, or the cited ones sized to
+    /// the vehicle: [`LabParams::for_vehicle`]) and the yaw-rate integral
+    /// limit asked for. Fails only on a vehicle the plant cannot take.
+    pub fn plant_config(&self, seed: u64) -> Result<PlantConfig<f64>, SimError> {
+        let mut c = match &self.vehicle {
+            None => crate::run::paper_plant(seed),
+            Some(v) => crate::run::vehicle_plant(v, seed).map_err(SimError::Vehicle)?,
+        };
         if self.realism == Realism::Lab {
-            c = c.with_lab(self.lab_params.unwrap_or_else(LabParams::cited));
+            let params = self
+                .lab_params
+                .unwrap_or_else(|| LabParams::for_vehicle(&c.vehicle));
+            c = c.with_lab(params);
         }
         if let Some(l) = self.yaw_rate_integral_limit_radps2 {
             c.attitude.rate_integral_limit.z = l;
         }
-        c
+        Ok(c)
     }
 
     /// The registry options these scenario options ask for.
@@ -118,6 +133,15 @@ impl ScenarioOptions {
         }
         if let Some(m) = self.motion {
             parts.push(format!("move {}", m.as_str()));
+        }
+        if let Some(v) = &self.vehicle {
+            match Vehicle::ALL
+                .into_iter()
+                .find(|p| p.description::<f64>() == *v)
+            {
+                Some(p) => parts.push(format!("vehicle {}", p.name())),
+                None => parts.push(format!("vehicle described ({} kg)", v.mass_kg)),
+            }
         }
         parts.join(", ")
     }
@@ -441,5 +465,84 @@ pub(crate) fn outcome(
         crash,
         rejected_steps,
         nonfinite_commands,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use apm_plant::PlantVehicleError;
+
+    fn with_vehicle(v: Option<Vehicle>, realism: Realism) -> ScenarioOptions {
+        ScenarioOptions {
+            vehicle: v.map(|v| v.description()),
+            realism,
+            ..ScenarioOptions::default()
+        }
+    }
+
+    #[test]
+    fn no_vehicle_and_the_papers_give_todays_plant() {
+        for realism in Realism::ALL {
+            let none = with_vehicle(None, realism);
+            let paper = with_vehicle(Some(Vehicle::Paper), realism);
+            for seed in [1, 9] {
+                let a = none.plant_config(seed).unwrap();
+                let b = paper.plant_config(seed).unwrap();
+                assert_eq!(a, b);
+                assert_eq!(format!("{a:?}"), format!("{b:?}"));
+                let mut today = crate::run::paper_plant(seed);
+                if realism == Realism::Lab {
+                    today = today.with_lab(LabParams::cited());
+                }
+                assert_eq!(a, today);
+            }
+        }
+        assert_eq!(with_vehicle(None, Realism::Lab).variant_label(), "");
+        assert_eq!(
+            with_vehicle(Some(Vehicle::Px4Sih), Realism::Lab).variant_label(),
+            "vehicle px4-sih"
+        );
+    }
+
+    #[test]
+    fn a_vehicle_gets_its_own_plant_in_the_arena() {
+        let o = with_vehicle(Some(Vehicle::Crazyflie), Realism::Lab);
+        let c = o.plant_config(1).unwrap();
+        let d = Vehicle::Crazyflie.description::<f64>();
+        assert_eq!(c.vehicle, d);
+        assert_eq!(c.inner_rate_hz, 500.0);
+        assert_eq!(c.crash.rotor_disc_radius_m, d.rotor_radius_m);
+        assert!(c.crash.hull_radius_m < 0.03);
+        assert_eq!(c.crash.ground_z_m, Some(0.0));
+        let lab = c.lab.unwrap();
+        assert_eq!(lab.params, LabParams::for_vehicle(&d));
+        // The true mass is off by hundredths of a gram, not the paper's
+        // grams (σ = 2.9 g × 0.03 / 3.53 = 0.025 g).
+        let off = (c.body.mass() - d.mass_kg).abs();
+        assert!(off > 0.0 && off < 1e-4, "{off}");
+        assert!(Plant::new(c).is_ok());
+        // Swept magnitudes are taken as given.
+        let swept = ScenarioOptions {
+            lab_params: Some(LabParams::cited()),
+            ..o.clone()
+        };
+        assert_eq!(
+            swept.plant_config(1).unwrap().lab.unwrap().params,
+            LabParams::cited()
+        );
+        let mut hexa = d;
+        hexa.rotor_count = 6;
+        let e = ScenarioOptions {
+            vehicle: Some(hexa),
+            ..o
+        }
+        .plant_config(1)
+        .unwrap_err();
+        assert!(matches!(
+            e,
+            SimError::Vehicle(PlantVehicleError::RotorCount { count: 6 })
+        ));
+        assert!(e.to_string().starts_with("vehicle: rotor_count = 6"));
     }
 }

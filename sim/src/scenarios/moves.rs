@@ -30,7 +30,7 @@ use crate::run::{max_over, mean_over, simulate, tilt_rad, true_rpy, Run};
 use apm_core::interface::Setpoint;
 use apm_core::kinematics::ArmPose;
 use apm_core::rotation::wrap_pi;
-use apm_plant::{CrashLimits, Plant};
+use apm_plant::Plant;
 use nalgebra::Vector3;
 
 /// Scenario name.
@@ -202,9 +202,10 @@ pub fn fly(
 ) -> Result<Run, ScenarioError> {
     let mut controller = build(entry, options)?;
     let (start, goal, v0, yaw_goal) = mv.geometry();
-    let mut config = options.plant_config(options.seed);
-    config.crash =
-        CrashLimits::assumed().in_arena(Vector3::from(ARENA_MIN_M), Vector3::from(ARENA_MAX_M));
+    let mut config = options.plant_config(options.seed)?;
+    config.crash = config
+        .crash
+        .in_arena(Vector3::from(ARENA_MIN_M), Vector3::from(ARENA_MAX_M));
     let mut plant = Plant::new(config).map_err(crate::run::SimError::Plant)?;
     let p0 = Vector3::from(start) + Vector3::from(START_OFFSET_M);
     plant

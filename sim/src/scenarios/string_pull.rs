@@ -61,7 +61,7 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
     let mut controller = build(entry, options)?;
     let p0 = Vector3::from(HOVER);
     let mut plant =
-        Plant::new(options.plant_config(options.seed)).map_err(crate::run::SimError::Plant)?;
+        Plant::new(options.plant_config(options.seed)?).map_err(crate::run::SimError::Plant)?;
     plant
         .reset_hover(p0, 0.0, &ArmPose::workspace_centre())
         .map_err(crate::run::SimError::Plant)?;

@@ -98,7 +98,7 @@ pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, 
         let y0 = 0.6 * draw.uniform() - 0.3;
         let z0 = 0.6 * draw.uniform() - 0.3;
         let start = Vector3::new(START_X_M, y0, HOVER[2] + z0);
-        let mut plant = Plant::new(options.plant_config(seed)).map_err(SimError::Plant)?;
+        let mut plant = Plant::new(options.plant_config(seed)?).map_err(SimError::Plant)?;
         plant
             .reset_hover(start, 0.0, &ArmPose::workspace_centre())
             .map_err(SimError::Plant)?;

@@ -252,7 +252,7 @@ pub fn contact_metrics(run: &Run) -> Vec<(&'static str, f64)> {
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, options)?;
-    let (plant, setup) = wall_plant_with(options.plant_config(options.seed), 0.0, None, None)?;
+    let (plant, setup) = wall_plant_with(options.plant_config(options.seed)?, 0.0, None, None)?;
     let x_final = setup.x_touch + BEHIND_M;
     let plant = super::armed(NAME, plant, options)?;
     let run = simulate(

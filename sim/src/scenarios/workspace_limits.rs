@@ -51,7 +51,7 @@ pub const REPORT: &[&str] = &[
 /// Runs the scenario.
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, options)?;
-    let (plant, setup) = wall_plant_with(options.plant_config(options.seed), 0.0, None, None)?;
+    let (plant, setup) = wall_plant_with(options.plant_config(options.seed)?, 0.0, None, None)?;
     let x_final = setup.x_touch + BEHIND_M;
     let task = ArmPose::new(Z_TASK_M, THETA_TASK_RAD, 0.0);
     let plant = super::armed(NAME, plant, options)?;

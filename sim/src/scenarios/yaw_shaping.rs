@@ -46,7 +46,7 @@ pub const REPORT: &[&str] = &[
 pub fn run(entry: &'static Entry, options: &ScenarioOptions) -> Result<Outcome, ScenarioError> {
     let mut controller = build(entry, options)?;
     let p0 = Vector3::from(HOVER);
-    let mut plant = Plant::new(options.plant_config(options.seed)).map_err(SimError::Plant)?;
+    let mut plant = Plant::new(options.plant_config(options.seed)?).map_err(SimError::Plant)?;
     plant
         .reset_hover(p0, 0.0, &ArmPose::workspace_centre())
         .map_err(SimError::Plant)?;
