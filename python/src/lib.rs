@@ -784,8 +784,8 @@ fn fk<'py>(
 
 /// `apm.scenario`'s keyword options: `apm scenario`'s flags with `_` for
 /// `-` (`--k-psi` is `k_psi`), and `config`.
-const SCENARIO_OPTIONS: [&str; 8] = [
-    "base", "arm", "k_psi", "realism", "fault", "fault_at", "move", "config",
+const SCENARIO_OPTIONS: [&str; 9] = [
+    "base", "arm", "k_psi", "realism", "fault", "fault_at", "move", "config", "vehicle",
 ];
 
 /// The `ScenarioError` of a keyword option, naming it as the field.
@@ -895,6 +895,7 @@ fn scenario_request(
             "fault" => request.fault = Some(named_option(py, &key, &v, FaultName::parse)?),
             "fault_at" => request.fault_at = Some(number_option(py, &key, &v)?),
             "move" => request.motion = Some(named_option(py, &key, &v, Move::parse)?),
+            "vehicle" => request.vehicle = Some(vehicle_option(py, &v)?),
             _ => config = Some(config_text(py, &v)?),
         }
     }

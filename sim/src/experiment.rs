@@ -39,6 +39,9 @@ pub struct ScenarioRequest {
     /// The controller's full configuration as TOML text (as `apm config`
     /// prints it), in place of its defaults.
     pub config_toml: Option<String>,
+    /// The vehicle flown, plant and controller alike (`None`: the
+    /// paper's).
+    pub vehicle: Option<apm_core::vehicle::VehicleDescription<f64>>,
 }
 
 impl ScenarioRequest {
@@ -56,6 +59,7 @@ impl ScenarioRequest {
             fault_at: None,
             motion: None,
             config_toml: None,
+            vehicle: None,
         }
     }
 
@@ -89,6 +93,7 @@ impl ScenarioRequest {
             config_toml: self.config_toml.clone(),
             base: self.base,
             arm: self.arm,
+            vehicle: self.vehicle,
             ..BuildOptions::default()
         }
     }
@@ -128,6 +133,7 @@ impl ScenarioRequest {
             stop_s: None,
             realism: self.realism,
             motion: self.motion,
+            vehicle: self.vehicle,
             ..ScenarioOptions::default()
         };
         Ok(Prepared {

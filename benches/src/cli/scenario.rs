@@ -170,6 +170,7 @@ impl ScenarioArgs {
             fault_at: self.fault_at,
             motion: self.motion,
             config_toml,
+            vehicle: None,
         }
     }
 }
@@ -178,6 +179,13 @@ impl ScenarioArgs {
 /// output). The names are checked before the `--config` file is read.
 pub fn run(args: &ScenarioArgs) -> Result<scenarios::Outcome, ScenarioCliError> {
     let mut request = args.request(None);
+    request.vehicle = args
+        .controller
+        .vehicle
+        .as_deref()
+        .map(apm_sim::vehicle::resolve)
+        .transpose()
+        .map_err(|e| ScenarioCliError::BadInput(e.to_string()))?;
     if args.controller.config.is_some() {
         request.resolve()?;
         request.config_toml = args.controller.resolve()?.1.config_toml;

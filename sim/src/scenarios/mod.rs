@@ -15,6 +15,7 @@
 //! | `moves` | (flight envelope) | large steps: descents, climb, lateral, diagonal, yaw, a stop from 5 m/s |
 
 pub mod angled_wall;
+pub mod manoeuvres;
 pub mod moves;
 pub mod string_pull;
 pub mod tracking;
@@ -105,6 +106,7 @@ impl ScenarioOptions {
             arm: self.arm,
             yaw_shaping: self.yaw_shaping_stiffness.map(|_| true),
             yaw_shaping_stiffness: self.yaw_shaping_stiffness,
+            vehicle: self.vehicle,
             ..BuildOptions::default()
         }
     }
@@ -390,7 +392,22 @@ pub static SCENARIOS: &[Scenario] = &[
         fault_start_s: 1.0,
         run: moves::run,
     },
+    Scenario {
+        name: manoeuvres::NAME,
+        summary: manoeuvres::SUMMARY,
+        figure: "free flight on any vehicle",
+        paper_values: &[],
+        report_metrics: manoeuvres::REPORT,
+        reproduce_variants: not_in_the_report,
+        fault_start_s: 3.0,
+        run: manoeuvres::run,
+    },
 ];
+
+/// No variant: `apm reproduce` leaves the scenario out of its report.
+fn not_in_the_report(_: &'static Entry) -> Vec<ScenarioOptions> {
+    Vec::new()
+}
 
 /// Every scenario.
 pub fn all() -> &'static [Scenario] {
