@@ -921,7 +921,10 @@ fn render(
         options.seed,
         options.realism.as_str(),
         ok,
-        scenarios::all().len(),
+        scenarios::all()
+            .iter()
+            .filter(|sc| jobs.iter().any(|j| j.scenario.name == sc.name))
+            .count(),
         registry::all().len(),
     );
     let checks = checks(jobs, results);
