@@ -12,6 +12,33 @@ use std::fmt::Write as _;
 /// names it without the QP's `paper.` prefix.
 type Note = (&'static str, &'static str, String);
 
+/// The figures every controller takes from the vehicle as they are.
+fn vehicle_notes(v: &VehicleDescription<f64>) -> Vec<Note> {
+    vec![
+        ("", "mass_kg", "the vehicle's mass_kg".into()),
+        (
+            "",
+            "nominal_dt_s",
+            format!("1 / outer_loop_hz = 1 / {} Hz", v.outer_loop_hz),
+        ),
+        (
+            "thrust",
+            "max_tilt_rad",
+            "the vehicle's max_tilt_rad".into(),
+        ),
+        (
+            "input_limits",
+            "max_specific_force_mps2",
+            "the vehicle's accel_full_scale_mps2".into(),
+        ),
+        (
+            "input_limits",
+            "max_angular_rate_radps",
+            "the vehicle's gyro_full_scale_radps".into(),
+        ),
+    ]
+}
+
 fn paper_notes(v: &VehicleDescription<f64>, d: &PaperDesign<f64>) -> Vec<Note> {
     let m = v.mass_kg;
     let w = d.natural_frequency_radps;
@@ -21,12 +48,6 @@ fn paper_notes(v: &VehicleDescription<f64>, d: &PaperDesign<f64>) -> Vec<Note> {
     let y = d.yaw_admittance.params;
     let f3 = |x: [f64; 3]| format!("{:.4}, {:.4}, {:.4}", x[0], x[1], x[2]);
     vec![
-        ("", "mass_kg", "the vehicle's mass_kg".into()),
-        (
-            "",
-            "nominal_dt_s",
-            format!("1 / outer_loop_hz = 1 / {} Hz", v.outer_loop_hz),
-        ),
         (
             "position_pd",
             "kp",
@@ -53,21 +74,6 @@ fn paper_notes(v: &VehicleDescription<f64>, d: &PaperDesign<f64>) -> Vec<Note> {
                 d.min_thrust_fraction_of_max,
                 d.max_thrust_fraction * t_max
             ),
-        ),
-        (
-            "thrust",
-            "max_tilt_rad",
-            "the vehicle's max_tilt_rad".into(),
-        ),
-        (
-            "input_limits",
-            "max_specific_force_mps2",
-            "the vehicle's accel_full_scale_mps2".into(),
-        ),
-        (
-            "input_limits",
-            "max_angular_rate_radps",
-            "the vehicle's gyro_full_scale_radps".into(),
         ),
         (
             "translational_admittance.params",
@@ -105,12 +111,6 @@ fn paper_notes(v: &VehicleDescription<f64>, d: &PaperDesign<f64>) -> Vec<Note> {
 fn baseline_notes(v: &VehicleDescription<f64>) -> Vec<Note> {
     let t_max = v.max_total_thrust_n();
     vec![
-        ("", "mass_kg", "the vehicle's mass_kg".into()),
-        (
-            "",
-            "nominal_dt_s",
-            format!("1 / outer_loop_hz = 1 / {} Hz", v.outer_loop_hz),
-        ),
         ("", "inertia_kg_m2", "the vehicle's inertia_kg_m2".into()),
         (
             "thrust",
@@ -124,21 +124,6 @@ fn baseline_notes(v: &VehicleDescription<f64>) -> Vec<Note> {
             "thrust",
             "min_thrust_n",
             format!("a design fraction of T_max = {t_max} N"),
-        ),
-        (
-            "thrust",
-            "max_tilt_rad",
-            "the vehicle's max_tilt_rad".into(),
-        ),
-        (
-            "input_limits",
-            "max_specific_force_mps2",
-            "the vehicle's accel_full_scale_mps2".into(),
-        ),
-        (
-            "input_limits",
-            "max_angular_rate_radps",
-            "the vehicle's gyro_full_scale_radps".into(),
         ),
     ]
 }
@@ -160,10 +145,11 @@ pub fn annotate(entry: &Entry, config_toml: &str, vehicle: &VehicleDescription<f
         vehicle.max_tilt_rad,
         vehicle.outer_loop_hz
     );
-    let notes = match entry.family {
+    let mut notes = vehicle_notes(vehicle);
+    notes.extend(match entry.family {
         "paper" | "qp" => paper_notes(vehicle, &PaperDesign::stiff()),
         _ => baseline_notes(vehicle),
-    };
+    });
     let mut table = String::new();
     for line in config_toml.lines() {
         let trimmed = line.trim();
