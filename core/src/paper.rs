@@ -43,6 +43,7 @@ use nalgebra::{Matrix3, Vector3};
 
 /// A second-order law that can be switched off.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Switched<C> {
     /// Whether the law runs.
     pub enabled: bool,

@@ -222,6 +222,7 @@ pub enum ConeModel {
 
 /// The program's fixed data: weights and limits.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ProgramSpec {
     /// `W_Λ`, 1/N², symmetric positive definite.
     pub thrust_weight: [[f64; 3]; 3],

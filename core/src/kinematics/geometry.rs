@@ -68,6 +68,7 @@ impl fmt::Display for Preset {
 /// The arm's dimensions and mounting, as configured (unchecked). Build a
 /// [`Geometry`] from it to use it.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GeometryConfig<T: Real> {
     /// Platform (end-effector) radius r: |A_i - E|, m.
     pub r: T,

@@ -53,6 +53,7 @@ use nalgebra::Vector3;
 
 /// Servo angles for one pose.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct IkSolution<T: Real> {
     /// Θ_1..3, rad, each in the servo range.
     pub servo_angles_rad: [T; 3],

@@ -37,6 +37,7 @@ use nalgebra::{Matrix3, Vector3};
 /// End-effector pose in the manipulator frame M: extension `z_e` (m) and the
 /// two rotations θ_e, ψ_e (rad), `R_ME = R_y(θ_e) R_x(ψ_e)`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ArmPose<T: Real> {
     /// Extension along z_M, m.
     pub z_e: T,

@@ -18,6 +18,7 @@ mod lanes;
 
 /// The pose box the controllers keep the arm in.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct WorkspaceBox<T: Real> {
     /// Lowest extension, m.
     pub z_min: T,

@@ -29,6 +29,7 @@ use nalgebra::Vector3;
 
 /// Diagonal `M_v`, `B_v`, `K_v` of the translational admittance.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TranslationalConfig<T> {
     /// Diagonal of `M_v`, kg.
     pub mass: [T; 3],

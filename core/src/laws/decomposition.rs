@@ -90,6 +90,7 @@ use nalgebra::Vector3;
 
 /// Limits of the safe output.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ThrustLimits<T> {
     /// λ_min, N (> 0).
     pub min_thrust_n: T,

@@ -25,6 +25,7 @@ pub const MAX_TORQUE_CAP_NM: f64 = 4.1;
 
 /// Arm geometry, torque caps and the pose held when the task names none.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ManipulatorConfig<T: Real> {
     /// Geometry and mounting.
     pub geometry: GeometryConfig<T>,

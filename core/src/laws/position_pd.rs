@@ -41,6 +41,7 @@ use nalgebra::{Matrix2, Matrix3, SymmetricEigen, Vector3};
 
 /// Gains of eq. 9 (row-major 3×3).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PositionPdConfig<T> {
     /// `K_p`, N/m, symmetric positive definite.
     pub kp: [[T; 3]; 3],

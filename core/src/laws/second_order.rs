@@ -33,6 +33,7 @@ use core::fmt;
 
 /// Parameters `(m, b, k)` of one second-order virtual system.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SecondOrderParams<T> {
     /// Virtual mass `m` (> 0).
     pub mass: T,
