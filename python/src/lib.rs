@@ -411,53 +411,14 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
         .map_err(|e| error(py, Kind::Config, &format!("configuration: {e}"), None))
 }
 
-/// The header path in effect at 1-based `line` of TOML `text` and that
-/// line's trimmed content.
-fn toml_context(text: &str, line: usize) -> (String, &str) {
-    let mut table = String::new();
-    let mut content = "";
-    for (i, l) in text.lines().enumerate().take(line) {
-        let t = l.trim();
-        if let Some(h) = t.strip_prefix('[') {
-            table = h.trim_matches(|c| c == '[' || c == ']').trim().to_string();
-        }
-        if i + 1 == line {
-            content = t;
-        }
-    }
-    (table, content)
-}
-
 /// The configuration key a [`BuildError`] is about, as a dotted path
 /// (`translational_admittance.params.stiffness`), where it can be told:
-/// for a TOML error, the key at the line it points to (or the missing /
-/// unknown key it names); for a refused configuration, the first key of
-/// `text` that its message names.
+/// for a TOML error, the key the error names
+/// ([`apm_sim::config_text::ConfigError::field`]); for a refused
+/// configuration, the first key of `text` that its message names.
 fn config_field(e: &BuildError, text: &str) -> Option<String> {
     match e {
-        BuildError::Config(message) => {
-            let line = message
-                .split("line ")
-                .nth(1)
-                .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
-                .and_then(|n| n.parse::<usize>().ok())?;
-            let (table, content) = toml_context(text, line);
-            let named = ["missing field `", "unknown field `"]
-                .iter()
-                .find_map(|lead| message.split(lead).nth(1))
-                .and_then(|rest| rest.split('`').next());
-            let key = match (named, content.split_once('=')) {
-                (Some(k), _) => Some(k),
-                (None, Some((k, _))) if !content.starts_with('[') => {
-                    Some(k.trim().trim_matches('"'))
-                }
-                _ => None,
-            };
-            match key {
-                Some(k) => Some(child(&table, k)),
-                None => (!table.is_empty()).then_some(table),
-            }
-        }
+        BuildError::Config(e) => e.field(),
         BuildError::Invalid(message) => {
             let keys: Vec<&str> = text
                 .lines()

@@ -39,6 +39,8 @@ pub struct ScenarioRequest {
     /// The controller's full configuration as TOML text (as `apm config`
     /// prints it), in place of its defaults.
     pub config_toml: Option<String>,
+    /// The file `config_toml` was read from, named in its errors.
+    pub config_file: Option<String>,
 }
 
 impl ScenarioRequest {
@@ -56,6 +58,7 @@ impl ScenarioRequest {
             fault_at: None,
             motion: None,
             config_toml: None,
+            config_file: None,
         }
     }
 
@@ -87,6 +90,7 @@ impl ScenarioRequest {
     pub fn controller_options(&self) -> BuildOptions {
         BuildOptions {
             config_toml: self.config_toml.clone(),
+            config_file: self.config_file.clone(),
             base: self.base,
             arm: self.arm,
             ..BuildOptions::default()
@@ -123,6 +127,7 @@ impl ScenarioRequest {
             base: self.base,
             arm: self.arm,
             config_toml: self.config_toml.clone(),
+            config_file: self.config_file.clone(),
             yaw_shaping_stiffness: self.k_psi,
             fault,
             stop_s: None,

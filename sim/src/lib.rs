@@ -6,6 +6,8 @@
 //! directly).
 //!
 //! - [`registry`]: every controller by name, built from its configuration.
+//! - [`config_text`]: configuration TOML as users write it, each refusal
+//!   naming the file, the table and the key (and the nearest known key).
 //! - [`protocol`]: the `apm step` protocol, one JSON frame in and one JSON
 //!   reply out per control step.
 //! - [`scenarios`], [`run`]: the paper's experiments in closed loop around
@@ -27,6 +29,7 @@
 
 #[cfg(feature = "compliance")]
 pub mod compliance;
+pub mod config_text;
 pub mod envelope;
 pub mod experiment;
 pub mod faults;

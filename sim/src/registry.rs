@@ -52,6 +52,8 @@ impl Compliance {
 pub struct BuildOptions {
     /// A full TOML configuration, as `apm config` prints it.
     pub config_toml: Option<String>,
+    /// The file `config_toml` was read from, named in its errors.
+    pub config_file: Option<String>,
     /// Base compliance (paper controllers: admittance off/on).
     pub base: Option<Compliance>,
     /// Arm compliance (torque caps).
@@ -69,9 +71,11 @@ pub struct BuildOptions {
 /// Why a controller could not be built.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum BuildError {
-    /// The TOML does not parse or does not fit the controller's config.
-    #[error("configuration: {0}")]
-    Config(String),
+    /// The TOML does not parse or does not fit the controller's config
+    /// (the key, its table and the file; the nearest known key for an
+    /// unknown one).
+    #[error("{0}")]
+    Config(Box<crate::config_text::ConfigError>),
     /// The configuration parses but is invalid.
     #[error("invalid configuration: {0}")]
     Invalid(String),
@@ -133,20 +137,26 @@ impl Entry {
     }
 }
 
-/// Parses `options.config_toml` or returns `default`.
-pub fn parse_config<C: serde::de::DeserializeOwned>(
+/// Parses `options.config_toml` (through [`crate::config_text::parse`],
+/// errors naming `options.config_file`) or returns `default`.
+pub fn parse_config<C: serde::de::DeserializeOwned + serde::Serialize>(
     options: &BuildOptions,
     default: C,
 ) -> Result<C, BuildError> {
     match &options.config_toml {
-        Some(text) => toml::from_str(text).map_err(|e| BuildError::Config(e.to_string())),
+        Some(text) => crate::config_text::parse(text, options.config_file.as_deref(), &default)
+            .map_err(BuildError::Config),
         None => Ok(default),
     }
 }
 
 /// Serialises a config to TOML.
 pub fn to_toml<C: serde::Serialize>(config: &C) -> Result<String, BuildError> {
-    toml::to_string(config).map_err(|e| BuildError::Config(e.to_string()))
+    toml::to_string(config).map_err(|e| {
+        BuildError::Config(Box::new(crate::config_text::ConfigError::other(
+            e.to_string(),
+        )))
+    })
 }
 
 /// Applies the paper-level options (base, arm, yaw) to a paper config. Used

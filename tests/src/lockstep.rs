@@ -236,9 +236,11 @@ impl Lockstep {
             .filter(|n| !n.is_empty())
             .collect();
         if let Some(unknown) = wanted.iter().find(|n| registry::find(n).is_none()) {
-            return Err(BuildError::Config(format!(
-                "unknown controller '{unknown}' (known: {})",
-                registry::names().join(", ")
+            return Err(BuildError::Config(Box::new(
+                apm_sim::config_text::ConfigError::other(format!(
+                    "unknown controller '{unknown}' (known: {})",
+                    registry::names().join(", ")
+                )),
             )));
         }
         let entries: Vec<&registry::Entry> = registry::all()

@@ -170,6 +170,7 @@ impl ScenarioArgs {
             fault_at: self.fault_at,
             motion: self.motion,
             config_toml,
+            config_file: None,
         }
     }
 }

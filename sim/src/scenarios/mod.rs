@@ -38,6 +38,8 @@ pub struct ScenarioOptions {
     pub arm: Option<Compliance>,
     /// A TOML configuration for the controller.
     pub config_toml: Option<String>,
+    /// The file `config_toml` was read from, named in its errors.
+    pub config_file: Option<String>,
     /// Yaw-shaping stiffness K_ψ override (turns shaping on).
     pub yaw_shaping_stiffness: Option<f64>,
     /// A fault armed in the plant of every run (`apm scenario --fault`).
@@ -86,6 +88,7 @@ impl ScenarioOptions {
     pub fn build_options(&self) -> BuildOptions {
         BuildOptions {
             config_toml: self.config_toml.clone(),
+            config_file: self.config_file.clone(),
             base: self.base,
             arm: self.arm,
             yaw_shaping: self.yaw_shaping_stiffness.map(|_| true),

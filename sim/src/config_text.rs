@@ -1,0 +1,437 @@
+//! Configuration text as users write it: TOML parsed into a configuration
+//! type, every refusal one typed [`ConfigError`] whose message is one line
+//! naming the file (when there is one), the table and the key, and for a
+//! misspelt key or name the nearest known one ("unknown field
+//! `max_tilt_deg` in \[thrust\]; did you mean `max_tilt_rad`?").
+//!
+//! Every front end parses user TOML through [`parse`]: `apm --config FILE`
+//! (through [`crate::registry::parse_config`]), the thrust curve and servo
+//! configuration of `apm fly` and `apm vehicle`, and Python's `config=`
+//! argument. The configuration types refuse unknown keys
+//! (`#[serde(deny_unknown_fields)]` on each of their tables), so a misspelt
+//! key cannot be silently ignored.
+
+use core::fmt;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+/// What is wrong with a configuration text.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Problem {
+    /// A key the table does not have.
+    UnknownField {
+        /// The nearest known keys (by edit distance; several when tied),
+        /// empty when none is near.
+        suggestions: Vec<String>,
+        /// Every key the table takes.
+        expected: Vec<String>,
+    },
+    /// A name (an enum value, e.g. the solver's `kind`) that is none of
+    /// the known ones.
+    UnknownVariant {
+        /// The name given.
+        name: String,
+        /// The nearest known names, empty when none is near.
+        suggestions: Vec<String>,
+        /// Every known name.
+        expected: Vec<String>,
+    },
+    /// A key the table needs is missing.
+    MissingField,
+    /// Anything else (a TOML syntax error, a value of the wrong type): the
+    /// parser's message, on one line.
+    Other(String),
+}
+
+/// Why a configuration text was refused, and where.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ConfigError {
+    /// The file the text was read from (named first in the message).
+    pub file: Option<String>,
+    /// The 1-based line the parser points at, where it tells one.
+    pub line: Option<usize>,
+    /// The keys of the table the error is in, from the top down (an
+    /// element of an array of tables with its index: `servos[1]`); empty
+    /// for the top level.
+    pub table: Vec<String>,
+    /// The key at fault (the unknown, missing or ill-typed key), where
+    /// there is one; for a value inside an array, the array's key.
+    pub key: Option<String>,
+    /// Position inside the key's value, e.g. `[0][2]` (arrays only).
+    pub index: String,
+    /// What is wrong.
+    pub problem: Problem,
+}
+
+impl ConfigError {
+    /// A refusal that is not about one key (e.g. a configuration that
+    /// cannot be written back as TOML).
+    pub fn other(message: impl Into<String>) -> Self {
+        Self {
+            file: None,
+            line: None,
+            table: Vec::new(),
+            key: None,
+            index: String::new(),
+            problem: Problem::Other(message.into()),
+        }
+    }
+
+    /// The dotted path of the key at fault
+    /// (`translational_admittance.params.stiffness`), or of its table when
+    /// no key can be told; `None` when the whole text is to blame.
+    pub fn field(&self) -> Option<String> {
+        let mut parts = self.table.clone();
+        parts.extend(self.key.clone());
+        (!parts.is_empty()).then(|| parts.join("."))
+    }
+
+    /// The first nearest known key or name, if one is near.
+    pub fn suggestion(&self) -> Option<&str> {
+        match &self.problem {
+            Problem::UnknownField { suggestions, .. }
+            | Problem::UnknownVariant { suggestions, .. } => {
+                suggestions.first().map(String::as_str)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// `` `a` ``, `` `a` or `b` ``, `` `a`, `b` or `c` ``.
+struct Quoted<'a>(&'a [String], &'static str);
+
+impl fmt::Display for Quoted<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let n = self.0.len();
+        for (i, s) in self.0.iter().enumerate() {
+            match i {
+                0 => {}
+                _ if i + 1 == n => write!(f, " {} ", self.1)?,
+                _ => f.write_str(", ")?,
+            }
+            write!(f, "`{s}`")?;
+        }
+        Ok(())
+    }
+}
+
+/// `in [a.b]`, ``in `servos[1]` `` (an element of an array of tables)
+/// or `at the top level`, after a space.
+struct Table<'a>(&'a [String]);
+
+impl fmt::Display for Table<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            [] => f.write_str(" at the top level"),
+            t if t.iter().any(|s| s.contains('[')) => write!(f, " in `{}`", t.join(".")),
+            t => write!(f, " in [{}]", t.join(".")),
+        }
+    }
+}
+
+/// `; did you mean ...?`, else `; expected ...`, else `; {none}`.
+fn hint(
+    f: &mut fmt::Formatter<'_>,
+    suggestions: &[String],
+    expected: &[String],
+    none: &str,
+) -> fmt::Result {
+    if !suggestions.is_empty() {
+        write!(f, "; did you mean {}?", Quoted(suggestions, "or"))
+    } else if expected.is_empty() {
+        write!(f, "; {none}")
+    } else {
+        write!(f, "; expected {}", Quoted(expected, "or"))
+    }
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match (&self.file, self.line) {
+            (Some(file), Some(line)) => write!(f, "{file}:{line}: ")?,
+            (Some(file), None) => write!(f, "{file}: ")?,
+            (None, _) => f.write_str("configuration: ")?,
+        }
+        let key = self.key.as_deref().unwrap_or("?");
+        match &self.problem {
+            Problem::UnknownField {
+                suggestions,
+                expected,
+            } => {
+                write!(f, "unknown field `{key}`{}", Table(&self.table))?;
+                hint(f, suggestions, expected, "the table takes no keys")
+            }
+            Problem::UnknownVariant {
+                name,
+                suggestions,
+                expected,
+            } => {
+                write!(f, "unknown value `{name}` of `{key}`{}", Table(&self.table))?;
+                hint(f, suggestions, expected, "no value is known")
+            }
+            Problem::MissingField => write!(f, "missing field `{key}`{}", Table(&self.table)),
+            Problem::Other(message) => {
+                f.write_str(message)?;
+                match self.field() {
+                    Some(path) if self.key.is_some() => write!(f, " at `{path}{}`", self.index),
+                    Some(_) => write!(f, "{}", Table(&self.table)),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// The known names nearest to `given`: those at the smallest
+/// optimal-string-alignment distance if it is at most a third of the
+/// name's length (at least 1: a name of 3 characters or fewer may be one
+/// edit off), else those it is a `_`-separated prefix of
+/// or that are one of it (`mass` for `mass_kg`). Several when tied, in
+/// `known`'s order.
+pub fn nearest(given: &str, known: &[String]) -> Vec<String> {
+    let limit = given.chars().count().max(3) / 3;
+    let best = known
+        .iter()
+        .map(|k| strsim::osa_distance(given, k))
+        .min()
+        .unwrap_or(usize::MAX);
+    if best <= limit {
+        return known
+            .iter()
+            .filter(|k| strsim::osa_distance(given, k) == best)
+            .cloned()
+            .collect();
+    }
+    let lower = given.to_lowercase();
+    known
+        .iter()
+        .filter(|k| {
+            let k = k.to_lowercase();
+            k == lower
+                || k.strip_prefix(lower.as_str())
+                    .is_some_and(|rest| rest.starts_with('_'))
+                || lower
+                    .strip_prefix(k.as_str())
+                    .is_some_and(|rest| rest.starts_with('_'))
+        })
+        .cloned()
+        .collect()
+}
+
+/// The names serde quotes in "`` `x`, expected one of `a`, `b` ``" after
+/// the first (the name given).
+fn quoted_after_first(message: &str) -> (Option<String>, Vec<String>) {
+    let mut parts = message.split('`').skip(1).step_by(2).map(str::to_string);
+    let first = parts.next();
+    (first, parts.collect())
+}
+
+/// The keys of the table at `path` (`servos[1]` an element of an array
+/// of tables) in `reference`, if it has one there.
+fn reference_keys(reference: &toml::Value, path: &[String]) -> Vec<String> {
+    let mut v = reference;
+    for segment in path {
+        let (key, index) = split_index(segment);
+        let Some(next) = v.as_table().and_then(|t| t.get(&key)) else {
+            return Vec::new();
+        };
+        v = next;
+        // Any element of an array of tables has the keys.
+        if let toml::Value::Array(items) = v {
+            let i = index
+                .trim_matches(|c| c == '[' || c == ']')
+                .parse::<usize>()
+                .unwrap_or(0);
+            match items.get(i).or(items.first()) {
+                Some(item) => v = item,
+                None => return Vec::new(),
+            }
+        }
+    }
+    match v {
+        toml::Value::Table(t) => t.keys().cloned().collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// Whether 1-based `line` of `text` is a table header.
+fn is_header(text: &str, line: usize) -> bool {
+    text.lines()
+        .nth(line - 1)
+        .is_some_and(|l| l.trim_start().starts_with('['))
+}
+
+/// The 1-based line of `key = ...` in the table whose header is at 1-based
+/// `header` (before the next header).
+fn key_line(text: &str, header: usize, key: &str) -> Option<usize> {
+    text.lines()
+        .enumerate()
+        .skip(header)
+        .map(|(i, l)| (i + 1, l.trim()))
+        .take_while(|(_, l)| !l.starts_with('['))
+        .find(|(_, l)| {
+            l.strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with('='))
+        })
+        .map(|(i, _)| i)
+}
+
+/// The table header in effect at 1-based `line` of `text` and the key on
+/// that line, if it has one (for errors the parser gives no path for).
+fn line_context(text: &str, line: usize) -> (Vec<String>, Option<String>) {
+    let mut table = Vec::new();
+    let mut key = None;
+    for (i, l) in text.lines().enumerate().take(line) {
+        let t = l.trim();
+        if t.starts_with('[') {
+            let inner = t.trim_start_matches('[');
+            let inner = inner.split(']').next().unwrap_or("");
+            table = inner
+                .split('.')
+                .map(|s| s.trim().trim_matches('"').to_string())
+                .filter(|s| !s.is_empty())
+                .collect();
+        }
+        if i + 1 == line && !t.starts_with('[') {
+            key = t
+                .split_once('=')
+                .map(|(k, _)| k.trim().trim_matches('"').to_string())
+                .filter(|k| !k.is_empty());
+        }
+    }
+    (table, key)
+}
+
+/// Parses the TOML `text` into `C`. `file` names the text in the error;
+/// `reference` (the configuration the text replaces, as `apm config`
+/// prints it) adds the keys it prints to serde's own list of each table's
+/// keys when looking for the nearest one (an internally tagged enum's tag,
+/// the solver's `kind`, is in the printed table but not in serde's list).
+pub fn parse<C: DeserializeOwned + Serialize>(
+    text: &str,
+    file: Option<&str>,
+    reference: &C,
+) -> Result<C, Box<ConfigError>> {
+    let de = toml::Deserializer::new(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        // Keys from the top down, an array's index on its key
+        // (`servos[1]`, `kp[0][2]`).
+        let mut path: Vec<String> = Vec::new();
+        for s in e.path().iter() {
+            match s {
+                serde_path_to_error::Segment::Map { key } => path.push(key.clone()),
+                serde_path_to_error::Segment::Enum { variant } => path.push(variant.clone()),
+                serde_path_to_error::Segment::Seq { index } => match path.last_mut() {
+                    Some(last) => last.push_str(&format!("[{index}]")),
+                    None => path.push(format!("[{index}]")),
+                },
+                serde_path_to_error::Segment::Unknown => path.push("?".into()),
+            }
+        }
+        Box::new(describe(e.inner(), text, file, path, || {
+            toml::Value::try_from(reference).ok()
+        }))
+    })
+}
+
+/// `kp[0][2]` as (`kp`, `[0][2]`).
+fn split_index(segment: &str) -> (String, String) {
+    match segment.find('[') {
+        Some(i) => (segment[..i].to_string(), segment[i..].to_string()),
+        None => (segment.to_string(), String::new()),
+    }
+}
+
+/// The [`ConfigError`] of the TOML error `error` on `text`, at serde's
+/// `path` (the keys from the top down; for an unknown key, ending in it
+/// unless the table was read through a buffer, as an internally tagged
+/// enum's is).
+fn describe(
+    error: &toml::de::Error,
+    text: &str,
+    file: Option<&str>,
+    mut path: Vec<String>,
+    reference: impl FnOnce() -> Option<toml::Value>,
+) -> ConfigError {
+    let message = error.message().trim().to_string();
+    let line = error
+        .span()
+        .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+    let mut out = ConfigError {
+        file: file.map(str::to_string),
+        line,
+        table: Vec::new(),
+        key: None,
+        index: String::new(),
+        problem: Problem::Other(
+            message
+                .lines()
+                .map(str::trim)
+                .collect::<Vec<_>>()
+                .join("; "),
+        ),
+    };
+    if let Some(rest) = message.strip_prefix("unknown field ") {
+        let (key, mut expected) = quoted_after_first(rest);
+        let key = key.unwrap_or_default();
+        if path.last() == Some(&key) {
+            path.pop();
+        }
+        if let Some(r) = reference() {
+            for k in reference_keys(&r, &path) {
+                if !expected.contains(&k) {
+                    expected.push(k);
+                }
+            }
+        }
+        out.problem = Problem::UnknownField {
+            suggestions: nearest(&key, &expected),
+            expected,
+        };
+        // A table read through a buffer (the solver's) points at its
+        // header: the key's own line is below it.
+        if let Some(l) = line.filter(|&l| is_header(text, l)) {
+            out.line = key_line(text, l, &key).or(line);
+        }
+        out.key = Some(key);
+        out.table = path;
+    } else if let Some(rest) = message.strip_prefix("unknown variant ") {
+        let (name, expected) = quoted_after_first(rest);
+        let name = name.unwrap_or_default();
+        out.problem = Problem::UnknownVariant {
+            suggestions: nearest(&name, &expected),
+            name,
+            expected,
+        };
+        out.key = path.pop();
+        out.table = path;
+    } else if let Some(rest) = message.strip_prefix("missing field ") {
+        let (key, _) = quoted_after_first(rest);
+        out.problem = Problem::MissingField;
+        // The parser points at the whole table: for the top level, the
+        // whole text (no line to name).
+        if path.is_empty() {
+            out.line = None;
+        }
+        out.key = key;
+        out.table = path;
+    } else if path.is_empty() {
+        if let Some(l) = line {
+            let (table, key) = line_context(text, l);
+            out.table = table;
+            out.key = key;
+        }
+    } else if let Some(last) = path.pop() {
+        let (key, index) = split_index(&last);
+        out.key = Some(key);
+        out.index = index;
+        out.table = path;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests;
