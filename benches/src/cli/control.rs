@@ -61,6 +61,7 @@ impl ControllerArgs {
             entry,
             BuildOptions {
                 config_toml,
+                config_file: self.config.as_ref().map(|p| p.display().to_string()),
                 base: self.base,
                 arm: self.arm,
                 ..BuildOptions::default()

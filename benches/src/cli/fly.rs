@@ -180,8 +180,9 @@ pub fn load_thrust_curve(path: Option<&Path>) -> Result<ThrustCurve, FlyError> {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .map_err(|e| FlyError::Args(format!("{}: {e}", p.display())))?;
-            toml::from_str(&text)
-                .map_err(|e| FlyError::Args(format!("{}: {}", p.display(), e.message())))?
+            let name = p.display().to_string();
+            apm_sim::config_text::parse(&text, Some(&name), &ThrustCurve::default())
+                .map_err(|e| FlyError::Args(e.to_string()))?
         }
     };
     curve

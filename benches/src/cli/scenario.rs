@@ -181,7 +181,9 @@ pub fn run(args: &ScenarioArgs) -> Result<scenarios::Outcome, ScenarioCliError> 
     let mut request = args.request(None);
     if args.controller.config.is_some() {
         request.resolve()?;
-        request.config_toml = args.controller.resolve()?.1.config_toml;
+        let options = args.controller.resolve()?.1;
+        request.config_toml = options.config_toml;
+        request.config_file = options.config_file;
     }
     Ok(request.run()?)
 }

@@ -21,7 +21,9 @@ impl ServoPort {
             Some(p) => {
                 let text =
                     std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-                toml::from_str(&text).map_err(|e| format!("{}: {}", p.display(), e.message()))?
+                let name = p.display().to_string();
+                apm_sim::config_text::parse(&text, Some(&name), &Default::default())
+                    .map_err(|e| e.to_string())?
             }
         };
         config

@@ -1,0 +1,139 @@
+//! A misspelt key in a `--config` file (or a thrust-curve / servo file) is
+//! refused by `apm` with exit status 2 and one line on stderr naming the
+//! file, the line, the key, its table and the nearest known key; the same
+//! file with the key spelt right runs.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+const APM: &str = env!("CARGO_BIN_EXE_apm");
+
+fn apm(args: &[&str]) -> Output {
+    Command::new(APM).args(args).output().expect("apm runs")
+}
+
+/// A scratch directory of this test, removed when dropped.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("apm-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+
+    fn write(&self, name: &str, text: &str) -> String {
+        let p = self.0.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// `text` with `line` added right after the header `[table]`, and the
+/// 1-based number of the added line.
+fn with_line_in(text: &str, table: &str, line: &str) -> (String, usize) {
+    let header = format!("[{table}]\n");
+    let at = text.find(&header).expect("the table") + header.len();
+    let number = text[..at].lines().count() + 1;
+    (format!("{}{line}\n{}", &text[..at], &text[at..]), number)
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn a_misspelt_key_under_thrust_exits_2_with_one_line_naming_file_key_table_and_suggestion() {
+    let dir = Scratch::new("config-errors");
+    for (controller, table) in [
+        ("paper-compliant", "thrust"),
+        ("qp-clarabel", "paper.thrust"),
+        ("px4-cascade", "thrust"),
+    ] {
+        let config = apm(&["config", "--controller", controller]);
+        assert!(config.status.success(), "{}", stderr(&config));
+        let text = String::from_utf8(config.stdout).unwrap();
+        let (bad, line) = with_line_in(&text, table, "max_tilt_deg = 10.0");
+        let file = dir.write(&format!("{controller}.toml"), &bad);
+        let expected = format!(
+            "apm: {file}:{line}: unknown field `max_tilt_deg` in [{table}]; \
+             did you mean `max_tilt_rad`?\n"
+        );
+        for args in [
+            vec!["scenario", "string-pull"],
+            vec!["config"],
+            vec!["step"],
+        ] {
+            let mut args = args.clone();
+            args.extend(["--controller", controller, "--config", &file]);
+            let out = apm(&args);
+            assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+            assert_eq!(stderr(&out), expected, "{args:?}");
+            assert!(out.stdout.is_empty(), "{args:?}");
+        }
+        // The printed configuration is accepted back unchanged.
+        let good = dir.write(&format!("{controller}-good.toml"), &text);
+        let out = apm(&["config", "--controller", controller, "--config", &good]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert_eq!(String::from_utf8(out.stdout).unwrap(), text);
+    }
+}
+
+#[test]
+fn a_misspelt_key_in_the_thrust_curve_or_servo_file_is_named_too() {
+    let dir = Scratch::new("config-errors-hil");
+    let curve = dir.write(
+        "curve.toml",
+        "hover_thrust = 0.5\nhover_force = 34.6293\nlinear = 1.0\nquadratic = 0.0\n",
+    );
+    let out = apm(&[
+        "fly",
+        "--mavlink",
+        "udpout:127.0.0.1:9",
+        "--thrust-curve",
+        &curve,
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert_eq!(
+        stderr(&out),
+        format!(
+            "apm: {curve}:2: unknown field `hover_force` at the top level; \
+             did you mean `hover_force_n`?\n"
+        )
+    );
+    let servo = |id: u8, offset_key: &str| {
+        format!("[[servos]]\nid = {id}\n{offset_key} = 2048\ndirection = \"positive\"\n")
+    };
+    let servos = dir.write(
+        "servos.toml",
+        &format!(
+            "baud_rate = 57600\n{}{}{}",
+            servo(1, "zero_offset_counts"),
+            servo(2, "zero_ofset_counts"),
+            servo(3, "zero_offset_counts")
+        ),
+    );
+    let out = apm(&[
+        "fly",
+        "--mavlink",
+        "udpout:127.0.0.1:9",
+        "--servos",
+        "/nonexistent/tty",
+        "--servo-config",
+        &servos,
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert_eq!(
+        stderr(&out),
+        format!(
+            "apm: {servos}:8: unknown field `zero_ofset_counts` in `servos[1]`; \
+             did you mean `zero_offset_counts`?\n"
+        )
+    );
+}
