@@ -10,6 +10,7 @@ import json
 import math
 import os
 import random
+import re
 import subprocess
 import sys
 import threading
@@ -302,7 +303,19 @@ def test_bad_config_text_raises_apms_message_and_the_key(tmp_path):
         path.write_text(bad)
         proc = run_apm("config", "--controller", "paper-compliant", "--config", str(path), ok=False)
         assert proc.returncode == 2
-        assert proc.stderr == f"apm: {e.value.message}\n"
+        # A TOML error names the text's origin: `configuration` here, the
+        # file and line on the command line; the rest is the same.
+        body = e.value.message.removeprefix("configuration: ")
+        if body != e.value.message:
+            assert re.fullmatch(rf"apm: {re.escape(str(path))}:\d+: {re.escape(body)}\n", proc.stderr), proc.stderr
+        else:
+            assert proc.stderr == f"apm: {e.value.message}\n"
+    with pytest.raises(apm.ConfigError) as e:
+        apm.Controller("paper-compliant", config=text.replace("max_tilt_rad", "max_tilt_deg"))
+    assert e.value.field == "thrust.max_tilt_deg"
+    assert e.value.message == (
+        "configuration: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
+    )
 
 
 def test_bad_config_dict_raises_with_the_key():
