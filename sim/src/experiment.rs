@@ -42,6 +42,8 @@ pub struct ScenarioRequest {
     /// The vehicle flown, plant and controller alike (`None`: the
     /// paper's).
     pub vehicle: Option<apm_core::vehicle::VehicleDescription<f64>>,
+    /// The file `config_toml` was read from, named in its errors.
+    pub config_file: Option<String>,
 }
 
 impl ScenarioRequest {
@@ -60,6 +62,7 @@ impl ScenarioRequest {
             motion: None,
             config_toml: None,
             vehicle: None,
+            config_file: None,
         }
     }
 
@@ -91,6 +94,7 @@ impl ScenarioRequest {
     pub fn controller_options(&self) -> BuildOptions {
         BuildOptions {
             config_toml: self.config_toml.clone(),
+            config_file: self.config_file.clone(),
             base: self.base,
             arm: self.arm,
             vehicle: self.vehicle,
@@ -128,6 +132,7 @@ impl ScenarioRequest {
             base: self.base,
             arm: self.arm,
             config_toml: self.config_toml.clone(),
+            config_file: self.config_file.clone(),
             yaw_shaping_stiffness: self.k_psi,
             fault,
             stop_s: None,

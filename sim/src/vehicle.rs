@@ -61,10 +61,12 @@ pub fn resolve(arg: &str) -> Result<VehicleDescription<f64>, VehicleArgError> {
 
 /// A description from TOML text (`path` names it in errors), validated.
 pub fn parse(text: &str, path: &Path) -> Result<VehicleDescription<f64>, VehicleArgError> {
-    let d: VehicleDescription<f64> = toml::from_str(text).map_err(|e| VehicleArgError::Parse {
-        path: path.to_path_buf(),
-        message: e.to_string().trim_end().replace('\n', " "),
-    })?;
+    let reference = Vehicle::Paper.description::<f64>();
+    let d: VehicleDescription<f64> =
+        crate::config_text::parse(text, None, &reference).map_err(|e| VehicleArgError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
     d.validate().map_err(|error| VehicleArgError::Invalid {
         path: path.to_path_buf(),
         error,

@@ -171,6 +171,7 @@ impl ScenarioArgs {
             motion: self.motion,
             config_toml,
             vehicle: None,
+            config_file: None,
         }
     }
 }
@@ -188,7 +189,9 @@ pub fn run(args: &ScenarioArgs) -> Result<scenarios::Outcome, ScenarioCliError> 
         .map_err(|e| ScenarioCliError::BadInput(e.to_string()))?;
     if args.controller.config.is_some() {
         request.resolve()?;
-        request.config_toml = args.controller.resolve()?.1.config_toml;
+        let options = args.controller.resolve()?.1;
+        request.config_toml = options.config_toml;
+        request.config_file = options.config_file;
     }
     Ok(request.run()?)
 }
