@@ -304,10 +304,12 @@ def test_bad_config_text_raises_apms_message_and_the_key(tmp_path):
         proc = run_apm("config", "--controller", "paper-compliant", "--config", str(path), ok=False)
         assert proc.returncode == 2
         # A TOML error names the text's origin: `configuration` here, the
-        # file and line on the command line; the rest is the same.
+        # file and line on the command line (no line for a missing key);
+        # the rest is the same.
         body = e.value.message.removeprefix("configuration: ")
         if body != e.value.message:
-            assert re.fullmatch(rf"apm: {re.escape(str(path))}:\d+: {re.escape(body)}\n", proc.stderr), proc.stderr
+            line = "" if body.startswith("missing field") else r":\d+"
+            assert re.fullmatch(rf"apm: {re.escape(str(path))}{line}: {re.escape(body)}\n", proc.stderr), proc.stderr
         else:
             assert proc.stderr == f"apm: {e.value.message}\n"
     with pytest.raises(apm.ConfigError) as e:
