@@ -100,40 +100,15 @@ use crate::common::arm_caps;
 use crate::force_pi::ForcePiConfig;
 use crate::lee_se3::LeeSe3Config;
 use crate::px4_cascade::Px4CascadeConfig;
-use apm_core::design::PaperDesign;
+use apm_core::design::{default_arm, input_limits, position_pd_gains, thrust_limits, PaperDesign};
 use apm_core::envelope::FlightEnvelope;
-use apm_core::kinematics::{ArmPose, GeometryConfig, Preset};
 use apm_core::laws::decomposition::ThrustLimits;
-use apm_core::laws::manipulator::ManipulatorConfig;
 use apm_core::laws::position_pd::PositionPdConfig;
 use apm_core::monitor::MonitorConfig;
-use apm_core::safety::InputLimits;
 use apm_core::scalar::{lit, Real};
 use apm_core::vehicle::{Vehicle, VehicleDescription, GRAVITY_MPS2};
 
-/// The largest step a derived config accepts, s: PX4's position loop's
-/// clamp, fixed (as in `PaperConfig::for_vehicle`), so an outer loop
-/// slower than 25 Hz needs its config's `max_dt_s` raised.
-pub const MAX_DT_S: f64 = 0.04;
-
-/// The input envelope on `vehicle`: [`InputLimits::px4_class`] with the
-/// vehicle's accelerometer and gyro full scales.
-fn input_limits<T: Real>(vehicle: &VehicleDescription<T>) -> InputLimits<T> {
-    InputLimits {
-        max_specific_force_mps2: vehicle.accel_full_scale_mps2,
-        max_angular_rate_radps: vehicle.gyro_full_scale_radps,
-        ..InputLimits::px4_class()
-    }
-}
-
-/// The default arm at the workspace centre with `torque_cap_nm`.
-fn manipulator<T: Real>(torque_cap_nm: [T; 3]) -> ManipulatorConfig<T> {
-    ManipulatorConfig {
-        geometry: GeometryConfig::preset(Preset::Default),
-        torque_cap_nm,
-        default_pose: ArmPose::workspace_centre(),
-    }
-}
+pub use apm_core::design::MAX_DT_S;
 
 /// Eq. 9's PD as a natural frequency and a damping ratio per world axis
 /// (Lee's `k_x`, `k_v`; force-pi's approach and tangential PD).
@@ -163,10 +138,12 @@ impl<T: Real> PositionPdDesign<T> {
     /// The gains on a vehicle of `mass_kg`: `K_p = m ω_n²` (N/m), `K_d =
     /// 2 ζ m ω_n` (N·s/m), diagonal, with the approach limit.
     pub fn gains(&self, mass_kg: T) -> PositionPdConfig<T> {
-        let (m, w, z) = (mass_kg, self.natural_frequency_radps, self.damping_ratio);
-        let kp = core::array::from_fn(|i| m * (w[i] * w[i]));
-        let kd = core::array::from_fn(|i| lit::<T>(2.0) * z[i] * m * w[i]);
-        PositionPdConfig::diagonal(kp, kd).with_approach_limit(self.max_approach_speed_mps)
+        position_pd_gains(
+            mass_kg,
+            self.natural_frequency_radps,
+            self.damping_ratio,
+            self.max_approach_speed_mps,
+        )
     }
 }
 
@@ -195,12 +172,11 @@ impl<T: Real> ThrustDesign<T> {
 
     /// The limits on `vehicle`, with its tilt limit.
     pub fn limits(&self, vehicle: &VehicleDescription<T>) -> ThrustLimits<T> {
-        let max_thrust_n = self.max_thrust_fraction * vehicle.max_total_thrust_n();
-        ThrustLimits {
-            min_thrust_n: self.min_thrust_fraction_of_max * max_thrust_n,
-            max_thrust_n,
-            max_tilt_rad: vehicle.max_tilt_rad,
-        }
+        thrust_limits(
+            vehicle,
+            self.max_thrust_fraction,
+            self.min_thrust_fraction_of_max,
+        )
     }
 }
 
@@ -301,7 +277,7 @@ impl<T: Real> Px4CascadeConfig<T> {
                 max_tilt_rad: vehicle.max_tilt_rad,
             },
             horizontal_margin_n: design.horizontal_margin_fraction * full,
-            manipulator: manipulator(design.torque_cap_nm),
+            manipulator: default_arm(design.torque_cap_nm),
         }
     }
 
@@ -375,7 +351,7 @@ impl<T: Real> LeeSe3Config<T> {
             rate_gain: core::array::from_fn(|i| lit::<T>(2.0) * z[i] * j[i] * w[i]),
             inertia_kg_m2: j,
             thrust: design.thrust.limits(vehicle),
-            manipulator: manipulator(design.torque_cap_nm),
+            manipulator: default_arm(design.torque_cap_nm),
         }
     }
 
@@ -476,7 +452,7 @@ impl<T: Real> ForcePiConfig<T> {
             force_kp: design.force_kp,
             force_ki: design.force_ki,
             force_integral_limit_n: design.force_integral_limit_fraction_of_weight * weight,
-            manipulator: manipulator(design.torque_cap_nm),
+            manipulator: default_arm(design.torque_cap_nm),
         }
     }
 

@@ -159,6 +159,60 @@ impl<T: Real> Default for PaperDesign<T> {
     }
 }
 
+/// The largest step a derived config accepts, s: PX4's position loop's
+/// clamp, fixed, so an outer loop slower than 25 Hz needs its config's
+/// `max_dt_s` raised.
+pub const MAX_DT_S: f64 = 0.04;
+
+/// eq. 9's gains from a natural frequency and a damping ratio per world
+/// axis: `K_p = m ω_n²`, `K_d = 2 ζ m ω_n`, the approach speed limited to
+/// `v_max` (every controller with an eq. 9 PD derives it so).
+pub fn position_pd_gains<T: Real>(
+    mass_kg: T,
+    natural_frequency_radps: [T; 3],
+    damping_ratio: [T; 3],
+    max_approach_speed_mps: T,
+) -> PositionPdConfig<T> {
+    let (m, w, z) = (mass_kg, natural_frequency_radps, damping_ratio);
+    let kp = core::array::from_fn(|i| m * (w[i] * w[i]));
+    let kd = core::array::from_fn(|i| lit::<T>(2.0) * z[i] * m * w[i]);
+    PositionPdConfig::diagonal(kp, kd).with_approach_limit(max_approach_speed_mps)
+}
+
+/// The thrust range `[f_min f_max T_max, f_max T_max]` and the vehicle's
+/// tilt limit.
+pub fn thrust_limits<T: Real>(
+    vehicle: &VehicleDescription<T>,
+    max_thrust_fraction: T,
+    min_thrust_fraction_of_max: T,
+) -> ThrustLimits<T> {
+    let max_thrust_n = max_thrust_fraction * vehicle.max_total_thrust_n();
+    ThrustLimits {
+        min_thrust_n: min_thrust_fraction_of_max * max_thrust_n,
+        max_thrust_n,
+        max_tilt_rad: vehicle.max_tilt_rad,
+    }
+}
+
+/// [`InputLimits::px4_class`] with the vehicle's accelerometer and gyro
+/// full scales.
+pub fn input_limits<T: Real>(vehicle: &VehicleDescription<T>) -> InputLimits<T> {
+    InputLimits {
+        max_specific_force_mps2: vehicle.accel_full_scale_mps2,
+        max_angular_rate_radps: vehicle.gyro_full_scale_radps,
+        ..InputLimits::px4_class()
+    }
+}
+
+/// The default arm geometry at the workspace centre with `torque_cap_nm`.
+pub fn default_arm<T: Real>(torque_cap_nm: [T; 3]) -> ManipulatorConfig<T> {
+    ManipulatorConfig {
+        geometry: GeometryConfig::preset(Preset::Default),
+        torque_cap_nm,
+        default_pose: ArmPose::workspace_centre(),
+    }
+}
+
 impl<T: Real> PaperConfig<T> {
     /// The config `design` gives on `vehicle` ([module docs](crate::design)
     /// for every formula). The arm is the default geometry preset at the
@@ -168,11 +222,6 @@ impl<T: Real> PaperConfig<T> {
     /// [`VehicleDescription::validate`]).
     pub fn for_vehicle(vehicle: &VehicleDescription<T>, design: &PaperDesign<T>) -> Self {
         let m = vehicle.mass_kg;
-        let w = design.natural_frequency_radps;
-        let z = design.damping_ratio;
-        let kp = core::array::from_fn(|i| m * (w[i] * w[i]));
-        let kd = core::array::from_fn(|i| lit::<T>(2.0) * z[i] * m * w[i]);
-        let max_thrust_n = design.max_thrust_fraction * vehicle.max_total_thrust_n();
         let translational = |a: &AdmittanceDesign<T>| {
             let p = a.params(m);
             TranslationalConfig::isotropic(p.mass, p.damping, p.stiffness)
@@ -181,21 +230,21 @@ impl<T: Real> PaperConfig<T> {
             mass_kg: m,
             gravity_mps2: lit(GRAVITY_MPS2),
             nominal_dt_s: vehicle.outer_step_s(),
-            max_dt_s: lit(0.04),
-            input_limits: InputLimits {
-                max_specific_force_mps2: vehicle.accel_full_scale_mps2,
-                max_angular_rate_radps: vehicle.gyro_full_scale_radps,
-                ..InputLimits::px4_class()
-            },
+            max_dt_s: lit(MAX_DT_S),
+            input_limits: input_limits(vehicle),
             monitor: MonitorConfig::default(),
             envelope: FlightEnvelope::default(),
-            position_pd: PositionPdConfig::diagonal(kp, kd)
-                .with_approach_limit(design.max_approach_speed_mps),
-            thrust: ThrustLimits {
-                min_thrust_n: design.min_thrust_fraction_of_max * max_thrust_n,
-                max_thrust_n,
-                max_tilt_rad: vehicle.max_tilt_rad,
-            },
+            position_pd: position_pd_gains(
+                m,
+                design.natural_frequency_radps,
+                design.damping_ratio,
+                design.max_approach_speed_mps,
+            ),
+            thrust: thrust_limits(
+                vehicle,
+                design.max_thrust_fraction,
+                design.min_thrust_fraction_of_max,
+            ),
             force_estimator_alpha: design.force_estimator_alpha,
             translational_admittance: Switched {
                 enabled: design.translational_admittance.enabled,
@@ -209,11 +258,7 @@ impl<T: Real> PaperConfig<T> {
                     .params(vehicle.inertia_kg_m2[2]),
             },
             yaw_shaping: design.yaw_shaping,
-            manipulator: ManipulatorConfig {
-                geometry: GeometryConfig::preset(Preset::Default),
-                torque_cap_nm: design.torque_cap_nm,
-                default_pose: ArmPose::workspace_centre(),
-            },
+            manipulator: default_arm(design.torque_cap_nm),
         }
     }
 
