@@ -137,3 +137,100 @@ fn a_misspelt_key_in_the_thrust_curve_or_servo_file_is_named_too() {
         )
     );
 }
+
+/// `--config` with only some keys and `--set` are laid over the default
+/// (derived for `--vehicle`): `apm config` prints the merged whole, which
+/// differs from the default only where set; a bad `--set` is one line and
+/// exit 2, and so is a merged result that cannot fly.
+#[test]
+fn a_partial_config_and_set_are_laid_over_the_default() {
+    let dir = Scratch::new("config-partial");
+    let default = apm(&["config", "--controller", "paper-compliant"]);
+    let default = String::from_utf8(default.stdout).unwrap();
+    let part = dir.write("part.toml", "[thrust]\nmax_tilt_rad = 0.5\n");
+    let out = apm(&[
+        "config",
+        "--controller",
+        "paper-compliant",
+        "--config",
+        &part,
+        "--set",
+        "position_pd.kp=[30,30,40]",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let merged = String::from_utf8(out.stdout).unwrap();
+    let changed: Vec<(&str, &str)> = default
+        .lines()
+        .zip(merged.lines())
+        .filter(|(a, b)| a != b)
+        .collect();
+    assert_eq!(
+        changed,
+        [
+            (
+                "kp = [[25.0, 0.0, 0.0], [0.0, 25.0, 0.0], [0.0, 0.0, 35.0]]",
+                "kp = [[30.0, 0.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 40.0]]"
+            ),
+            ("max_tilt_rad = 0.6", "max_tilt_rad = 0.5"),
+        ]
+    );
+    assert_eq!(default.lines().count(), merged.lines().count());
+    // A scenario flies the merged configuration: the string pull's
+    // reference compliance is about 1 / K_v (eq. 10's steady state), for
+    // the default K_v = 25 N/m and for K_v = 5 N/m set.
+    for (set, k_v) in [
+        (None, 25.0),
+        (
+            Some("translational_admittance.params.stiffness=[5,5,5]"),
+            5.0,
+        ),
+    ] {
+        let mut args = vec![
+            "scenario",
+            "string-pull",
+            "--controller",
+            "paper-compliant",
+            "--json",
+        ];
+        args.extend(set.iter().flat_map(|s| ["--set", *s]));
+        let out = apm(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let c = v["metrics"]["reference_compliance_m_per_n"]
+            .as_f64()
+            .unwrap();
+        assert!((c * k_v - 1.0).abs() < 0.1, "K_v {k_v}: compliance {c} m/N");
+    }
+    for (set, expected) in [
+        (
+            "position_pd.kpp=[1,1,1]",
+            "apm: --set position_pd.kpp=[1,1,1]: unknown field `kpp` in [position_pd]; \
+             did you mean `kp`?\n",
+        ),
+        (
+            "position_pd.kp",
+            "apm: --set position_pd.kp: expected KEY=VALUE, e.g. position_pd.kp=[30,30,40]\n",
+        ),
+    ] {
+        let out = apm(&["config", "--controller", "paper-compliant", "--set", set]);
+        assert_eq!(out.status.code(), Some(2), "{set}: {}", stderr(&out));
+        assert_eq!(stderr(&out), expected);
+        assert!(out.stdout.is_empty());
+    }
+    let out = apm(&[
+        "config",
+        "--controller",
+        "px4-cascade",
+        "--vehicle",
+        "crazyflie",
+        "--set",
+        "thrust.min_thrust_n=3.46",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let e = stderr(&out);
+    assert!(
+        e.starts_with("apm: invalid configuration: thrust.min_thrust_n = 3.46 N is not below"),
+        "{e}"
+    );
+    assert_eq!(e.lines().count(), 1, "{e}");
+}

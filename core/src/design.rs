@@ -41,6 +41,7 @@ use crate::paper::{PaperConfig, Switched, DEFAULT_APPROACH_SPEED_MPS};
 use crate::safety::InputLimits;
 use crate::scalar::{lit, Real};
 use crate::vehicle::{Vehicle, VehicleDescription, GRAVITY_MPS2};
+use core::fmt;
 
 /// eq. 10's second-order admittance as design ratios: a virtual mass as a
 /// ratio of the vehicle's (mass or yaw inertia), a damping ratio and an
@@ -179,6 +180,114 @@ pub fn position_pd_gains<T: Real>(
     PositionPdConfig::diagonal(kp, kd).with_approach_limit(max_approach_speed_mps)
 }
 
+/// One horizontal axis of a position loop as the second-order system it
+/// makes with an ideal attitude loop: `ë = −ω_n² e − 2 ζ ω_n ė`.
+///
+/// **Whether the attitude loop can follow it.** The horizontal axes act
+/// through the tilt, which follows its setpoint with a lag: take it as
+/// first order at the tilt bandwidth ω_a
+/// ([`VehicleDescription::tilt_bandwidth_radps`]), `θ̇ = ω_a (θ_d − θ)`.
+/// The loop's characteristic polynomial is then
+/// `s³ + ω_a s² + 2 ζ ω_n ω_a s + ω_n² ω_a`, stable (Routh–Hurwitz) if
+/// and only if `ω_n < 2 ζ ω_a`, that is `K_p / K_d < ω_a`: the attitude
+/// loop must be faster than the PD's zero. [`Self::check`] asks for a gain
+/// margin of 2 on the attitude loop's speed, `ω_n <= ζ ω_a` (the loop stays
+/// stable on an attitude loop half as fast). On the paper's vehicle,
+/// eq. 9's `ω_n = 2.66` rad/s at `ζ = 0.85` is well inside
+/// `0.85 · 6.5 = 5.5` rad/s. The paper says nothing of this: its gains are
+/// not given, and PX4 flies its base.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LateralLoop<T> {
+    /// ω_n, rad/s.
+    pub natural_frequency_radps: T,
+    /// ζ.
+    pub damping_ratio: T,
+}
+
+impl<T: Real> LateralLoop<T> {
+    /// eq. 9's PD on one axis, `K_p` N/m and `K_d` N·s/m on `mass_kg`:
+    /// `ω_n = √(K_p / m)`, `ζ = K_d / (2 √(K_p m))`.
+    pub fn of_pd(kp: T, kd: T, mass_kg: T) -> Self {
+        let w = (kp / mass_kg).sqrt();
+        Self {
+            natural_frequency_radps: w,
+            damping_ratio: kd / (lit::<T>(2.0) * mass_kg * w),
+        }
+    }
+
+    /// A P position loop over a P velocity loop (PX4's cascade): position
+    /// P `k_p` 1/s and velocity P `k_v` (m/s²)/(m/s) make
+    /// `ë = −k_v k_p e − k_v ė`, so `ω_n = √(k_p k_v)`, `ζ = k_v / (2 ω_n)`.
+    pub fn of_cascade(position_p: T, velocity_p: T) -> Self {
+        let w = (position_p * velocity_p).sqrt();
+        Self {
+            natural_frequency_radps: w,
+            damping_ratio: velocity_p / (lit::<T>(2.0) * w),
+        }
+    }
+
+    /// The largest ω_n an attitude loop of tilt bandwidth `tilt_bandwidth_radps`
+    /// follows with a gain margin of 2: `ζ ω_a` ([type docs](Self)).
+    pub fn followable_radps(&self, tilt_bandwidth_radps: T) -> T {
+        self.damping_ratio * tilt_bandwidth_radps
+    }
+
+    /// Whether the attitude loop of `vehicle` can follow this loop on
+    /// `axis` (`'x'` or `'y'`): a warning with the numbers when not.
+    pub fn check(
+        &self,
+        axis: char,
+        vehicle: &VehicleDescription<T>,
+    ) -> Result<(), AttitudeCannotFollow<T>> {
+        let tilt_bandwidth_radps = vehicle.tilt_bandwidth_radps();
+        let limit = self.followable_radps(tilt_bandwidth_radps);
+        // NaN gains are refused by the controllers' own checks.
+        if self.natural_frequency_radps > limit {
+            return Err(AttitudeCannotFollow {
+                axis,
+                lateral: *self,
+                tilt_bandwidth_radps,
+                followable_radps: limit,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A horizontal position loop faster than the vehicle's attitude loop can
+/// follow ([`LateralLoop::check`]): a warning, not a refusal (the loop may
+/// still be stable, with little margin).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttitudeCannotFollow<T> {
+    /// The world axis, `'x'` or `'y'`.
+    pub axis: char,
+    /// The loop on that axis.
+    pub lateral: LateralLoop<T>,
+    /// The vehicle's tilt bandwidth ω_a, rad/s.
+    pub tilt_bandwidth_radps: T,
+    /// `ζ ω_a`, rad/s.
+    pub followable_radps: T,
+}
+
+impl<T: Real + fmt::Display> fmt::Display for AttitudeCannotFollow<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let two: T = lit(2.0);
+        write!(
+            f,
+            "the {} position loop's natural frequency {:.3} rad/s (damping ratio {:.3}) is above \
+             the {:.3} rad/s the attitude loop can follow: ζ ω_a with tilt bandwidth ω_a = {:.3} rad/s \
+             (vehicle tilt_bandwidth_radps), half the stability bound 2 ζ ω_a = {:.3} rad/s; \
+             lower the natural frequency or raise the damping",
+            self.axis,
+            self.lateral.natural_frequency_radps,
+            self.lateral.damping_ratio,
+            self.followable_radps,
+            self.tilt_bandwidth_radps,
+            two * self.followable_radps,
+        )
+    }
+}
+
 /// The thrust range `[f_min f_max T_max, f_max T_max]` and the vehicle's
 /// tilt limit.
 pub fn thrust_limits<T: Real>(
@@ -272,6 +381,7 @@ impl<T: Real> PaperConfig<T> {
 mod tests {
     use super::*;
     use crate::paper::PaperController;
+    use crate::vehicle::DEFAULT_TILT_BANDWIDTH_RADPS;
 
     /// Every field, bit for bit (f64 `==` would let 0.0 equal -0.0).
     fn assert_bit_identical(a: &PaperConfig<f64>, b: &PaperConfig<f64>, what: &str) {
@@ -394,5 +504,82 @@ mod tests {
         let bad = text.replace("mass_ratio", "mass_ration");
         let e = toml::from_str::<PaperDesign<f64>>(&bad).unwrap_err();
         assert!(e.to_string().contains("mass_ration"), "{e}");
+    }
+
+    /// eq. 9's x/y loop, and the cascade's, as second-order systems: the
+    /// design's own ω_n and ζ back, and PX4's cascade at the paper's
+    /// bandwidth.
+    #[test]
+    fn lateral_loops_read_back_the_design() {
+        let d = PaperDesign::<f64>::stiff();
+        let l = LateralLoop::of_pd(25.0, 16.0, 3.53);
+        assert!((l.natural_frequency_radps - d.natural_frequency_radps[0]).abs() < 1e-15);
+        assert!((l.damping_ratio - d.damping_ratio[0]).abs() < 1e-15);
+        let c = LateralLoop::of_cascade(1.5, 4.5);
+        assert!((c.natural_frequency_radps - 6.75f64.sqrt()).abs() < 1e-15);
+        assert!((c.damping_ratio - 4.5 / (2.0 * 6.75f64.sqrt())).abs() < 1e-15);
+        assert!((l.followable_radps(6.5) - 0.851_594_072_659_759_2 * 6.5).abs() < 1e-15);
+    }
+
+    /// The stability bound `ω_n < 2 ζ ω_a` is that of the third-order loop
+    /// `ë = g θ`, `θ̇ = ω_a (θ_d − θ)`, `g θ_d = −ω_n² e − 2 ζ ω_n ė`,
+    /// integrated (RK4) 5 % either side of it: decaying inside, growing
+    /// outside; and [`LateralLoop::check`] warns from half of it on.
+    #[test]
+    fn the_warning_is_half_the_third_order_loops_stability_bound() {
+        let peak_late = |w_n: f64, zeta: f64, w_a: f64| {
+            // State (e, ė, a = g θ): ë = a, ȧ = ω_a (−ω_n² e − 2ζω_n ė − a).
+            let f = |x: [f64; 3]| {
+                [
+                    x[1],
+                    x[2],
+                    w_a * (-w_n * w_n * x[0] - 2.0 * zeta * w_n * x[1] - x[2]),
+                ]
+            };
+            let (h, mut x) = (1e-3, [1.0, 0.0, 0.0]);
+            let mut late: f64 = 0.0;
+            for k in 0..200_000 {
+                let add =
+                    |a: [f64; 3], b: [f64; 3], s: f64| core::array::from_fn(|i| a[i] + s * b[i]);
+                let k1 = f(x);
+                let k2 = f(add(x, k1, h / 2.0));
+                let k3 = f(add(x, k2, h / 2.0));
+                let k4 = f(add(x, k3, h));
+                x = core::array::from_fn(|i| {
+                    x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                });
+                if k >= 150_000 {
+                    late = late.max(x[0].abs());
+                }
+            }
+            late
+        };
+        let mut vehicle = VehicleDescription::<f64>::preset(Vehicle::Paper);
+        for (zeta, w_a) in [(0.852, 6.5), (0.5, 2.0), (1.0, 10.0)] {
+            let bound = 2.0 * zeta * w_a;
+            assert!(
+                peak_late(0.95 * bound, zeta, w_a) < 1.0,
+                "ζ {zeta} ω_a {w_a}: inside"
+            );
+            assert!(
+                peak_late(1.05 * bound, zeta, w_a) > 1.0,
+                "ζ {zeta} ω_a {w_a}: outside"
+            );
+            vehicle.tilt_bandwidth_radps = Some(w_a);
+            let at = |w_n: f64| LateralLoop {
+                natural_frequency_radps: w_n,
+                damping_ratio: zeta,
+            };
+            assert!(at(0.99 * bound / 2.0).check('x', &vehicle).is_ok());
+            let e = at(1.01 * bound / 2.0).check('y', &vehicle).unwrap_err();
+            assert_eq!(e.axis, 'y');
+            assert!((e.followable_radps - bound / 2.0).abs() < 1e-12);
+        }
+        // Without a tilt bandwidth: PX4's default 6.5 /s.
+        vehicle.tilt_bandwidth_radps = None;
+        let e = LateralLoop::of_pd(100.0, 20.0, 3.53)
+            .check('x', &vehicle)
+            .unwrap_err();
+        assert_eq!(e.tilt_bandwidth_radps, DEFAULT_TILT_BANDWIDTH_RADPS);
     }
 }

@@ -58,7 +58,20 @@ pub struct VehicleDescription<T: Real> {
     pub accel_full_scale_mps2: T,
     /// The gyro's full scale, rad/s.
     pub gyro_full_scale_radps: T,
+    /// The attitude loop's tilt bandwidth, rad/s: the rate at which the
+    /// tilt follows its setpoint (a PX4-style loop's attitude P gain,
+    /// `MC_ROLL_P` / `MC_PITCH_P`, when its rate loop is faster). Optional;
+    /// missing, PX4's default 6.5 /s, which the simulated plant flies
+    /// ([`Self::tilt_bandwidth_radps`]). Given, the plant's inner loop is
+    /// retimed to it, and the start check of the position loop against it
+    /// ([`crate::design::LateralLoop::check`]) uses it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_bandwidth_radps: Option<T>,
 }
+
+/// PX4's default attitude P gain (`MC_ROLL_P`, `MC_PITCH_P`), 1/s: the
+/// tilt bandwidth of a vehicle whose description gives none.
+pub const DEFAULT_TILT_BANDWIDTH_RADPS: f64 = 6.5;
 
 /// The descriptions this crate ships, each number with its source.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -139,6 +152,7 @@ impl Vehicle {
                 attitude_loop_hz: l(1000.0),
                 accel_full_scale_mps2: l(160.0),
                 gyro_full_scale_radps: l(35.0),
+                tilt_bandwidth_radps: None,
             },
             // RotorPy 3.0.0 (PyPI), rotorpy/vehicles/hummingbird_params.py:
             // mass 0.500 kg; Ixx 3.65e-3, Iyy 3.68e-3, Izz 7.03e-3 kg·m²;
@@ -160,6 +174,7 @@ impl Vehicle {
                 attitude_loop_hz: l(1000.0),
                 accel_full_scale_mps2: l(160.0),
                 gyro_full_scale_radps: l(35.0),
+                tilt_bandwidth_radps: None,
             },
             // RotorPy 3.0.0, rotorpy/vehicles/crazyflie_params.py: mass
             // 0.03 kg; Ixx = Iyy 1.43e-5, Izz 2.89e-5 kg·m²; num_rotors 4;
@@ -183,6 +198,7 @@ impl Vehicle {
                 attitude_loop_hz: l(500.0),
                 accel_full_scale_mps2: l(235.0),
                 gyro_full_scale_radps: l(35.0),
+                tilt_bandwidth_radps: None,
             },
             // PX4 v1.16.2's SIH quadrotor as shipped in the SITL build
             // (parameters.xml): SIH_MASS 1 kg; SIH_IXX = SIH_IYY 0.025,
@@ -204,6 +220,7 @@ impl Vehicle {
                 attitude_loop_hz: l(400.0),
                 accel_full_scale_mps2: l(160.0),
                 gyro_full_scale_radps: l(35.0),
+                tilt_bandwidth_radps: None,
             },
         }
     }
@@ -306,9 +323,17 @@ impl<T: Real> VehicleDescription<T> {
         T::one() / self.outer_loop_hz
     }
 
+    /// The tilt bandwidth given, or PX4's default
+    /// ([`DEFAULT_TILT_BANDWIDTH_RADPS`]), rad/s.
+    pub fn tilt_bandwidth_radps(&self) -> T {
+        self.tilt_bandwidth_radps
+            .unwrap_or_else(|| lit(DEFAULT_TILT_BANDWIDTH_RADPS))
+    }
+
     /// Checks every figure; the error names the field and carries its value.
     pub fn validate(&self) -> Result<(), VehicleError<T>> {
         let positive = [
+            ("tilt_bandwidth_radps", self.tilt_bandwidth_radps()),
             ("mass_kg", self.mass_kg),
             ("inertia_kg_m2[0]", self.inertia_kg_m2[0]),
             ("inertia_kg_m2[1]", self.inertia_kg_m2[1]),

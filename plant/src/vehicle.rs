@@ -22,6 +22,7 @@
 //! | `attitude_loop_hz` | [`PlantConfig::inner_rate_hz`] (inner loop, IMU, integration step) |
 //! | `accel_full_scale_mps2` | [`AccelerometerParams::full_scale_mps2`], as the nearest whole g |
 //! | `gyro_full_scale_radps` | nothing: the plant's gyro does not clip ([`crate::sensors::Gyroscope`]) |
+//! | `tilt_bandwidth_radps` (optional) | roll and pitch [`AttitudeGains::attitude_p`]; their rate P and I scaled up with a tilt loop faster than PX4's 6.5 /s (never down); missing, the paper's gains |
 
 use crate::attitude::AttitudeGains;
 use crate::crash::CrashLimits;
@@ -240,6 +241,18 @@ impl<T: Real> PlantConfig<T> {
         let authority = angular_authority(desc)
             .component_div(&angular_authority(&Vehicle::Paper.description::<T>()));
         attitude.rate_integral_limit = attitude.rate_integral_limit.component_mul(&authority);
+        if let Some(w) = desc.tilt_bandwidth_radps {
+            // The tilt follows at the description's bandwidth; a rate loop
+            // slower than PX4's default is never asked for (it stays at
+            // least as fast, scaled up with a faster tilt loop).
+            let speed_up = (w / paper.attitude.attitude_p.x).max(T::one());
+            attitude.attitude_p.x = w;
+            attitude.attitude_p.y = w;
+            for i in 0..2 {
+                attitude.rate_p[i] *= speed_up;
+                attitude.rate_i[i] *= speed_up * speed_up;
+            }
+        }
 
         let inner_rate_hz = desc.attitude_loop_hz;
         MotionCapture::<T>::new(paper.mocap, T::one() / inner_rate_hz, Rng::stream(seed, 3))

@@ -49,7 +49,12 @@ class Controller:
         name: str,
         config: Optional[Config] = None,
         vehicle: Union[str, Dict[str, Any], None] = None,
-    ) -> None: ...
+    ) -> None:
+        """``config``: a dict or TOML text, whole (as ``config()`` returns
+        it) or partial (``{"position_pd": {"kp": [30, 30, 40]}}``): its
+        keys are laid over the default derived for ``vehicle`` (a preset's
+        name, a TOML file, or a dict of a description) and the result is
+        validated whole. A gain matrix may be given as its diagonal."""
     @property
     def name(self) -> str: ...
     def step(self, frame: Frame) -> Reply:
@@ -99,8 +104,10 @@ def scenario(
     float64 array}}; ``options`` are ``apm scenario``'s flags: ``base`` and
     ``arm`` (``"stiff"`` | ``"compliant"``), ``k_psi`` and ``fault_at``
     (numbers), ``realism`` (``"lab"`` | ``"ideal"``), ``fault``
-    (``"accel-spike"``, ...), ``move`` (``"descend-3m"``, ...), and
-    ``config`` (a dict or TOML text); ``None`` leaves one at its default,
+    (``"accel-spike"``, ...), ``move`` (``"descend-3m"``, ...),
+    ``vehicle`` (as ``Controller``'s: plant and controller alike), and
+    ``config`` (a dict or TOML text, whole or partial, laid over the
+    default as ``Controller``'s); ``None`` leaves one at its default,
     any other keyword is a ``ScenarioError``. Releases the GIL while it
     runs."""
 

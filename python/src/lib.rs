@@ -487,7 +487,20 @@ struct Controller {
     entry: &'static registry::Entry,
     config_toml: String,
     given_config: Option<String>,
+    /// The `vehicle=` it was derived for (`apm.scenario` flies it too).
+    vehicle: Option<VehicleDescription<f64>>,
     inner: Mutex<BoxedController>,
+}
+
+/// `warnings` (a build's start warnings) as Python `UserWarning`s.
+fn warn(py: Python<'_>, warnings: &[String]) -> PyResult<()> {
+    let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+    for w in warnings {
+        let message = std::ffi::CString::new(w.as_str())
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        PyErr::warn(py, category.as_any(), &message, 1)?;
+    }
+    Ok(())
 }
 
 /// The numbers of one argument of `step_arrays`: a float64 numpy array of
@@ -553,10 +566,12 @@ impl Controller {
         let built = entry
             .build(&options)
             .map_err(|e| build_error(py, &e, given_config.as_deref()))?;
+        warn(py, &built.warnings)?;
         Ok(Self {
             entry,
             config_toml: built.config_toml,
             given_config,
+            vehicle: options.vehicle,
             inner: Mutex::new(built.controller),
         })
     }
@@ -894,25 +909,34 @@ fn scenario<'py>(
     seed: u64,
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let (controller_name, config) = match controller.cast::<Controller>() {
-        Ok(c) => (c.get().entry.name.to_string(), c.get().given_config.clone()),
+    let (controller_name, config, vehicle) = match controller.cast::<Controller>() {
+        Ok(c) => (
+            c.get().entry.name.to_string(),
+            c.get().given_config.clone(),
+            c.get().vehicle,
+        ),
         Err(_) => (
             controller.extract::<String>().map_err(|_| {
                 PyTypeError::new_err("controller must be a name or an apm.Controller")
             })?,
             None,
+            None,
         ),
     };
-    let request = scenario_request(py, name, &controller_name, seed, options, config)?;
+    let mut request = scenario_request(py, name, &controller_name, seed, options, config)?;
+    // A Controller's vehicle, unless `vehicle=` names another.
+    if request.vehicle.is_none() {
+        request.vehicle = vehicle;
+    }
     // A controller name or configuration the registry refuses is a
     // ConfigError, as for `apm.Controller`; an option the controller lacks
     // is left to the scenario (a ScenarioError, as `apm scenario` says it).
     let entry = registry::find(&request.controller)
         .ok_or_else(|| unknown_controller(py, &request.controller, "controller"))?;
-    if let Err(e) = entry.build(&request.controller_options()) {
-        if !matches!(e, BuildError::Unsupported { .. }) {
-            return Err(build_error(py, &e, request.config_toml.as_deref()));
-        }
+    match entry.build(&request.controller_options()) {
+        Ok(built) => warn(py, &built.warnings)?,
+        Err(BuildError::Unsupported { .. }) => {}
+        Err(e) => return Err(build_error(py, &e, request.config_toml.as_deref())),
     }
     let outcome = py
         .detach(|| request.run())

@@ -291,7 +291,7 @@ def test_bad_config_text_raises_apms_message_and_the_key(tmp_path):
         (_edit(text, "mass_kg", "mass_kg = -1.0"), "mass_kg"),
         (_edit(text, "stiffness", 'stiffness = ["stiff", 25.0, 25.0]'),
          "translational_admittance.params.stiffness"),
-        (_edit(text, "gravity_mps2", None), "gravity_mps2"),
+        (_edit(text, "gravity_mps2", 'gravity_mps2 = "g"'), "gravity_mps2"),
         ("thrust_gain = 2.0\n" + text, "thrust_gain"),
         (_edit(text, "max_speed_mps", "max_speed_mps = -5.0"), "input_limits"),
     ]
@@ -318,6 +318,68 @@ def test_bad_config_text_raises_apms_message_and_the_key(tmp_path):
     assert e.value.message == (
         "configuration: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
     )
+
+
+def test_a_partial_config_dict_sets_its_keys_over_the_default():
+    base = apm.Controller("paper-compliant").config()
+    c = apm.Controller("paper-compliant",
+                       config={"position_pd": {"kp": [30, 30, 40]}, "thrust": {"max_tilt_rad": 0.5}})
+    expected = copy.deepcopy(base)
+    expected["position_pd"]["kp"] = [[30.0, 0.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 40.0]]
+    expected["thrust"]["max_tilt_rad"] = 0.5
+    assert c.config() == expected != base
+    # Over a vehicle: its derived configuration, the key set.
+    crazyflie = apm.Controller("paper-compliant", vehicle="crazyflie").config()
+    c = apm.Controller("paper-compliant", vehicle="crazyflie", config={"thrust": {"max_tilt_rad": 0.5}})
+    crazyflie["thrust"]["max_tilt_rad"] = 0.5
+    assert c.config() == crazyflie
+    assert c.config()["mass_kg"] == 0.03
+    # A key deleted from a full text keeps the default.
+    text = apm.Controller("paper-compliant").config_toml()
+    assert apm.Controller("paper-compliant", config=_edit(text, "gravity_mps2", None)).config() == base
+    # A misspelt key is refused as in a full one; the merged whole is
+    # validated (a minimum thrust above the Crazyflie's 0.58 N).
+    with pytest.raises(apm.ConfigError) as e:
+        apm.Controller("paper-compliant", config={"thrust": {"max_tilt_deg": 0.4}})
+    assert e.value.field == "thrust.max_tilt_deg"
+    assert e.value.message == (
+        "configuration: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
+    )
+    with pytest.raises(apm.ConfigError) as e:
+        apm.Controller("paper-compliant", vehicle="crazyflie", config={"thrust": {"min_thrust_n": 1.0}})
+    assert "thrust.min_thrust_n = 1 N is not below the vehicle's maximum" in e.value.message
+    # A scenario flies the partial configuration: eq. 10's steady state,
+    # the string pull's reference compliance near 1 / K_v.
+    for k_v in (25.0, 5.0):
+        cfg = {"translational_admittance": {"params": {"stiffness": [k_v] * 3}}}
+        m = apm.scenario("string-pull", controller="paper-compliant", config=cfg)["metrics"]
+        assert abs(m["reference_compliance_m_per_n"] * k_v - 1.0) < 0.1, m
+
+
+def test_a_loop_the_attitude_loop_cannot_follow_warns_with_the_numbers():
+    import warnings
+    fast = {"position_pd": {"kp": [100, 100, 35], "kd": [20, 20, 20]}}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        apm.Controller("paper-compliant", config=fast)
+        apm.Controller("paper-compliant")
+    messages = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+    assert len(messages) == 2, messages  # x and y, from the first only
+    assert messages[0].startswith(
+        "the x position loop's natural frequency 5.322 rad/s (damping ratio 0.532) is above "
+        "the 3.460 rad/s the attitude loop can follow"), messages[0]
+    # The CLI prints the same line.
+    proc = run_apm("config", "--controller", "paper-compliant",
+                   "--set", "position_pd.kp=[100,100,35]", "--set", "position_pd.kd=[20,20,20]")
+    assert proc.stderr.splitlines()[0] == f"apm: warning: {messages[0]}"
+
+
+def test_a_controllers_vehicle_is_the_scenarios():
+    c = apm.Controller("px4-cascade", vehicle="crazyflie")
+    by_controller = apm.scenario("manoeuvres", c, realism="ideal")["metrics"]
+    by_name = apm.scenario("manoeuvres", "px4-cascade", vehicle="crazyflie", realism="ideal")["metrics"]
+    paper = apm.scenario("manoeuvres", "px4-cascade", realism="ideal")["metrics"]
+    assert by_controller == by_name != paper
 
 
 def test_bad_config_dict_raises_with_the_key():
@@ -430,8 +492,8 @@ def test_scenario_bad_input():
     with pytest.raises(apm.ConfigError) as e:
         apm.scenario("wall", "no-such-controller")
     with pytest.raises(apm.ConfigError) as e:
-        apm.scenario("wall", "paper-compliant", config={"mass_kg": 1.0})
-    assert e.value.field is not None
+        apm.scenario("wall", "paper-compliant", config={"mass_kg": -1.0})
+    assert e.value.field == "mass_kg"
 
 
 def test_scenario_releases_the_gil():

@@ -337,6 +337,206 @@ pub fn parse<C: DeserializeOwned + Serialize>(
     })
 }
 
+/// One layer of a partial configuration ([`parse_over`]): a TOML text
+/// that sets some keys, and where it came from (named in its errors).
+#[derive(Clone, Copy, Debug)]
+pub struct Layer<'a> {
+    /// The TOML text.
+    pub text: &'a str,
+    /// A file name, or `--set KEY=VALUE` for one assignment; `None` for a
+    /// text without a name (a Python dict).
+    pub source: Option<&'a str>,
+}
+
+/// The TOML text of one `--set KEY=VALUE` assignment
+/// (`position_pd.kp=[30,30,40]`, `solver.kind=osqp`): `KEY = VALUE`, the
+/// key dotted as TOML's dotted keys, the value any TOML value, or a bare
+/// word (letters, digits, `_`, `-`, `.`) taken as a string.
+pub fn set_text(assignment: &str) -> Result<String, Box<ConfigError>> {
+    let refuse = |why: &str| {
+        let mut e = ConfigError::other(why);
+        e.file = Some(format!("--set {assignment}"));
+        Box::new(e)
+    };
+    let Some((key, value)) = assignment.split_once('=') else {
+        return Err(refuse("expected KEY=VALUE, e.g. position_pd.kp=[30,30,40]"));
+    };
+    let (key, value) = (key.trim(), value.trim());
+    let bare = |s: &str| {
+        !s.is_empty()
+            && s.chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+    };
+    if !key.split('.').all(bare) || key.contains("..") {
+        return Err(refuse(
+            "the key is a dotted path of bare keys, e.g. position_pd.kp",
+        ));
+    }
+    if value.is_empty() {
+        return Err(refuse("no value after `=`"));
+    }
+    let text = format!("{key} = {value}");
+    if toml::from_str::<toml::Table>(&text).is_ok() {
+        return Ok(text);
+    }
+    if bare(value) {
+        // A word TOML does not read as a value: a string (`kind=osqp`).
+        return Ok(format!("{key} = \"{value}\""));
+    }
+    Ok(text)
+}
+
+/// `top` laid over `base`: tables merge key by key, anything else
+/// (numbers, arrays, arrays of tables) replaces. A table whose `kind`
+/// (an internally tagged choice, the QP solver's) differs from the
+/// base's replaces it whole: the other kind's keys do not carry over.
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t))
+                if t.get("kind").is_none_or(|kind| b.get("kind") == Some(kind)) =>
+            {
+                merge(b, t)
+            }
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// Whether the dotted `path` (tables, then the key) is set in `table`.
+fn sets(table: &toml::Table, path: &[String]) -> bool {
+    let mut t = table;
+    for (i, segment) in path.iter().enumerate() {
+        let (key, _) = split_index(segment);
+        match t.get(&key) {
+            None => return false,
+            Some(_) if i + 1 == path.len() => return true,
+            Some(toml::Value::Table(sub)) => t = sub,
+            // Inside a replacing value (an array of tables): set here.
+            Some(_) => return true,
+        }
+    }
+    true
+}
+
+/// The 1-based line of `text` that sets the key `table.key` (or, with no
+/// key, the table's header): `key = ` under the table's header, or a
+/// dotted `rest.of.path = ` under a header that is a prefix of it (the top
+/// level included).
+fn locate(text: &str, table: &[String], key: Option<&str>) -> Option<usize> {
+    if table.iter().any(|s| s.contains('[')) {
+        return None;
+    }
+    let mut full: Vec<&str> = table.iter().map(String::as_str).collect();
+    full.extend(key);
+    let mut header: Vec<String> = Vec::new();
+    for (i, l) in text.lines().enumerate() {
+        let t = l.trim();
+        if t.starts_with('[') {
+            let inner = t.trim_start_matches('[').split(']').next().unwrap_or("");
+            header = inner
+                .split('.')
+                .map(|s| s.trim().trim_matches('"').to_string())
+                .filter(|s| !s.is_empty())
+                .collect();
+            if key.is_none() && header == table {
+                return Some(i + 1);
+            }
+            continue;
+        }
+        if key.is_none()
+            || header.len() > full.len()
+            || header.iter().zip(&full).any(|(h, f)| h != f)
+        {
+            continue;
+        }
+        let Some((k, _)) = t.split_once('=') else {
+            continue;
+        };
+        let dotted: Vec<&str> = k.split('.').map(|s| s.trim().trim_matches('"')).collect();
+        if dotted == full[header.len()..] {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+/// Parses `layers` laid over `base` into `C`: a partial configuration
+/// that sets some keys over a preset or a vehicle's derived one (`apm
+/// --config FILE`, then each `--set`, then Python's dict). Each layer's
+/// tables merge key by key into `base` (as `apm config` prints it), the
+/// rest replaces ([`merge`]); the result is parsed as a whole, so an
+/// unknown key, a wrong type or a solver kind without its keys is refused
+/// as from a full text, naming the layer that set it and its line.
+///
+/// A layer that parses alone as a full configuration is that
+/// configuration, as [`parse`] gives it (the base does not matter). A key
+/// `apm config` does not print (an optional value that is off) can be
+/// set, not unset.
+pub fn parse_over<C: DeserializeOwned + Serialize>(
+    base: &C,
+    layers: &[Layer<'_>],
+) -> Result<C, Box<ConfigError>> {
+    let is_set = |layer: &Layer<'_>| layer.source.is_some_and(|s| s.starts_with("--set"));
+    if let [only] = layers {
+        match parse(only.text, only.source, base) {
+            Err(e) if e.problem == Problem::MissingField => {}
+            // A `--set` is one line of its own making: no line to name.
+            Err(mut e) if is_set(only) => {
+                e.line = None;
+                return Err(e);
+            }
+            done => return done,
+        }
+    }
+    let mut merged = match toml::Value::try_from(base) {
+        Ok(toml::Value::Table(t)) => t,
+        _ => {
+            return Err(Box::new(ConfigError::other(
+                "the base configuration is not a TOML table",
+            )))
+        }
+    };
+    let mut tables = Vec::with_capacity(layers.len());
+    for layer in layers {
+        let table: toml::Table = toml::from_str(layer.text)
+            .map_err(|e| Box::new(describe(&e, layer.text, layer.source, Vec::new(), || None)))?;
+        merge(&mut merged, table.clone());
+        tables.push(table);
+    }
+    let text = toml::to_string(&merged).map_err(|e| Box::new(ConfigError::other(e.to_string())))?;
+    parse(&text, None, base).map_err(|mut e| {
+        // Name the last layer that set the key at fault, and its line.
+        let mut path = e.table.clone();
+        path.extend(e.key.clone());
+        e.line = None;
+        // A key no layer set (one the kind a layer chose needs): the last
+        // layer that set its table, at the table's header.
+        let setter = |path: &[String]| {
+            layers
+                .iter()
+                .zip(&tables)
+                .rev()
+                .find(|(_, t)| sets(t, path))
+                .map(|(layer, _)| layer)
+        };
+        let found = match setter(&path) {
+            Some(layer) => Some((layer, e.key.as_deref())),
+            None if !e.table.is_empty() => setter(&e.table).map(|layer| (layer, None)),
+            None => None,
+        };
+        if let Some((layer, key)) = found {
+            e.file = layer.source.map(str::to_string);
+            e.line = (!is_set(layer))
+                .then(|| locate(layer.text, &e.table, key))
+                .flatten();
+        }
+        e
+    })
+}
+
 /// `kp[0][2]` as (`kp`, `[0][2]`).
 fn split_index(segment: &str) -> (String, String) {
     match segment.find('[') {

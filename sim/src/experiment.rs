@@ -44,6 +44,9 @@ pub struct ScenarioRequest {
     pub vehicle: Option<apm_core::vehicle::VehicleDescription<f64>>,
     /// The file `config_toml` was read from, named in its errors.
     pub config_file: Option<String>,
+    /// `KEY=VALUE` assignments laid over the configuration
+    /// ([`BuildOptions::config_set`]).
+    pub config_set: Vec<String>,
 }
 
 impl ScenarioRequest {
@@ -63,6 +66,7 @@ impl ScenarioRequest {
             config_toml: None,
             vehicle: None,
             config_file: None,
+            config_set: Vec::new(),
         }
     }
 
@@ -95,6 +99,7 @@ impl ScenarioRequest {
         BuildOptions {
             config_toml: self.config_toml.clone(),
             config_file: self.config_file.clone(),
+            config_set: self.config_set.clone(),
             base: self.base,
             arm: self.arm,
             vehicle: self.vehicle,
@@ -133,6 +138,7 @@ impl ScenarioRequest {
             arm: self.arm,
             config_toml: self.config_toml.clone(),
             config_file: self.config_file.clone(),
+            config_set: self.config_set.clone(),
             yaw_shaping_stiffness: self.k_psi,
             fault,
             stop_s: None,

@@ -6,7 +6,8 @@
 //! pick it up from there.
 
 use apm_baselines::{ForcePi, ForcePiConfig, LeeSe3, LeeSe3Config, Px4Cascade, Px4CascadeConfig};
-use apm_core::design::PaperDesign;
+use apm_core::design::{LateralLoop, PaperDesign};
+use apm_core::laws::position_pd::PositionPdConfig;
 use apm_core::paper::{PaperConfig, PaperController};
 use apm_core::vehicle::{Vehicle, VehicleDescription};
 use apm_core::Controller;
@@ -52,10 +53,15 @@ impl Compliance {
 /// [`BuildError::Unsupported`].
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BuildOptions {
-    /// A full TOML configuration, as `apm config` prints it.
+    /// A TOML configuration: full, as `apm config` prints it, or partial,
+    /// setting some keys over the derived default ([`parse_config`]).
     pub config_toml: Option<String>,
     /// The file `config_toml` was read from, named in its errors.
     pub config_file: Option<String>,
+    /// `KEY=VALUE` assignments laid over the default and `config_toml`
+    /// in order (`apm --set position_pd.kp=[30,30,40]`;
+    /// [`crate::config_text::set_text`]).
+    pub config_set: Vec<String>,
     /// Base compliance (paper controllers: admittance off/on).
     pub base: Option<Compliance>,
     /// Arm compliance (torque caps).
@@ -70,9 +76,10 @@ pub struct BuildOptions {
     pub translational_stiffness: Option<f64>,
     /// The vehicle the default configuration is derived for
     /// ([`apm_core::design`]); `None`: the paper's ([`Vehicle::Paper`]),
-    /// whose derived configs are the presets bit for bit. A
-    /// `config_toml` replaces the derived config whole; either way the
-    /// thrust range is checked against the vehicle.
+    /// whose derived configs are the presets bit for bit. A full
+    /// `config_toml` replaces the derived config, a partial one (and
+    /// `config_set`) is laid over it; either way the thrust range is
+    /// checked against the vehicle.
     pub vehicle: Option<VehicleDescription<f64>>,
 }
 
@@ -133,6 +140,32 @@ pub struct Built {
     pub controller: BoxedController,
     /// Its configuration as TOML (`--config` accepts it back unchanged).
     pub config_toml: String,
+    /// What the start checks found worth saying that does not stop it,
+    /// one line each (a position loop faster than the vehicle's attitude
+    /// loop can follow: [`lateral_warnings`]). The CLI prints them on
+    /// stderr (`apm: warning: ...`), Python as `UserWarning`s.
+    pub warnings: Vec<String>,
+}
+
+/// The warnings of a position loop whose horizontal axes are `lateral`
+/// (x, y) on `vehicle`: one per axis the attitude loop cannot follow
+/// ([`LateralLoop::check`]).
+pub fn lateral_warnings(
+    lateral: [LateralLoop<f64>; 2],
+    vehicle: &VehicleDescription<f64>,
+) -> Vec<String> {
+    lateral
+        .iter()
+        .zip(['x', 'y'])
+        .filter_map(|(l, axis)| l.check(axis, vehicle).err())
+        .map(|w| w.to_string())
+        .collect()
+}
+
+/// eq. 9's PD on x and y (the diagonal of `K_p`, `K_d`) as
+/// [`LateralLoop`]s on `mass_kg`.
+pub fn pd_lateral(pd: &PositionPdConfig<f64>, mass_kg: f64) -> [LateralLoop<f64>; 2] {
+    [0, 1].map(|i| LateralLoop::of_pd(pd.kp[i][i], pd.kd[i][i], mass_kg))
 }
 
 /// One registered controller.
@@ -175,17 +208,37 @@ impl Entry {
     }
 }
 
-/// Parses `options.config_toml` (through [`crate::config_text::parse`],
-/// errors naming `options.config_file`) or returns `default`.
+/// `default` with `options.config_toml` (errors naming
+/// `options.config_file`) and then each of `options.config_set` laid over
+/// it ([`crate::config_text::parse_over`]): a full configuration replaces
+/// `default`, a partial one sets its keys over it, and the result is
+/// parsed as a whole.
 pub fn parse_config<C: serde::de::DeserializeOwned + serde::Serialize>(
     options: &BuildOptions,
     default: C,
 ) -> Result<C, BuildError> {
-    match &options.config_toml {
-        Some(text) => crate::config_text::parse(text, options.config_file.as_deref(), &default)
-            .map_err(BuildError::Config),
-        None => Ok(default),
+    use crate::config_text::{parse_over, set_text, Layer};
+    if options.config_toml.is_none() && options.config_set.is_empty() {
+        return Ok(default);
     }
+    let sets = options
+        .config_set
+        .iter()
+        .map(|a| Ok((format!("--set {a}"), set_text(a)?)))
+        .collect::<Result<Vec<_>, Box<_>>>()
+        .map_err(BuildError::Config)?;
+    let mut layers = Vec::with_capacity(1 + sets.len());
+    if let Some(text) = &options.config_toml {
+        layers.push(Layer {
+            text,
+            source: options.config_file.as_deref(),
+        });
+    }
+    layers.extend(sets.iter().map(|(source, text)| Layer {
+        text,
+        source: Some(source),
+    }));
+    parse_over(&default, &layers).map_err(BuildError::Config)
 }
 
 /// Serialises a config to TOML.
@@ -244,6 +297,10 @@ fn paper_with(
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        warnings: lateral_warnings(
+            pd_lateral(&config.position_pd, config.mass_kg),
+            &o.vehicle(),
+        ),
     })
 }
 
@@ -330,9 +387,12 @@ fn px4_cascade(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError
     }
     check_thrust_range(config.thrust.min_thrust_n, &o.vehicle())?;
     let controller = Px4Cascade::new(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    let lateral =
+        [0, 1].map(|i| LateralLoop::of_cascade(config.position_p[i], config.velocity_p[i]));
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        warnings: lateral_warnings(lateral, &o.vehicle()),
     })
 }
 fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
@@ -349,6 +409,10 @@ fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        warnings: lateral_warnings(
+            pd_lateral(&config.position_pd, config.mass_kg),
+            &o.vehicle(),
+        ),
     })
 }
 fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
@@ -365,6 +429,10 @@ fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        warnings: lateral_warnings(
+            pd_lateral(&config.position_pd, config.mass_kg),
+            &o.vehicle(),
+        ),
     })
 }
 
@@ -398,9 +466,11 @@ fn qp_with(
     check_thrust_range(config.paper.thrust.min_thrust_n, &o.vehicle())?;
     let controller = apm_qp_admittance::QpController::new(config)
         .map_err(|e| BuildError::Invalid(e.to_string()))?;
+    let paper = &config.paper;
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        warnings: lateral_warnings(pd_lateral(&paper.position_pd, paper.mass_kg), &o.vehicle()),
     })
 }
 /// The default configuration of the QP controller registered as `name`

@@ -96,6 +96,7 @@ fn scenario_json(name: &str, controller: &str, seed: u64) -> Vec<u8> {
         controller: ControllerArgs {
             controller: controller.into(),
             config: None,
+            set: Vec::new(),
             base: None,
             arm: None,
             vehicle: None,

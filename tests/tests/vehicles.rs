@@ -70,3 +70,80 @@ fn every_controller_hovers_and_steps_on_every_preset_vehicle_and_the_readme_says
         "README.md's vehicle table is not this run's: APM_BLESS=1 cargo test --release -p apm-tests --test vehicles\n{table}"
     );
 }
+
+/// The paper's vehicle with the attitude loop's tilt bandwidth `w` rad/s.
+fn with_tilt_bandwidth(w: f64) -> apm_core::vehicle::VehicleDescription<f64> {
+    apm_core::vehicle::VehicleDescription {
+        tilt_bandwidth_radps: Some(w),
+        ..apm_core::vehicle::Vehicle::Paper.description()
+    }
+}
+
+/// The start warning's rule (apm_core::design::LateralLoop: a first-order
+/// tilt lag at ω_a makes the lateral loop unstable for ω_n > 2 ζ ω_a, and
+/// it warns above ζ ω_a) against the plant, whose inner loop is retimed to
+/// the description's tilt bandwidth. eq. 9's x/y loop is ω_n = 2.661 rad/s
+/// at ζ = 0.852: no warning at PX4's 6.5 /s, and the 1 m step settles
+/// cleanly; warned at 2.5 /s (stable, poorly damped: overshoot); at
+/// 1.4 /s, past the stability bound 2 ζ ω_a = 2.38 rad/s, the step does
+/// not settle (the ideal plant, seed 1).
+#[test]
+fn the_attitude_following_warning_predicts_the_plant() {
+    use apm_sim::experiment::ScenarioRequest;
+    let entry = apm_sim::registry::find("paper-stiff").unwrap();
+    for (w, warned) in [(6.5, false), (2.5, true), (1.4, true)] {
+        let vehicle = with_tilt_bandwidth(w);
+        let built = entry
+            .build(&apm_sim::registry::BuildOptions {
+                vehicle: Some(vehicle),
+                ..Default::default()
+            })
+            .unwrap();
+        assert_eq!(
+            !built.warnings.is_empty(),
+            warned,
+            "ω_a {w}: {:?}",
+            built.warnings
+        );
+        if warned {
+            assert_eq!(built.warnings.len(), 2, "x and y");
+            assert!(built.warnings[0].contains(&format!(
+                "natural frequency 2.661 rad/s (damping ratio 0.852) is above the {:.3} rad/s",
+                0.851_594_072_659_759_2 * w
+            )));
+        }
+        let mut request = ScenarioRequest::new("manoeuvres", "paper-stiff");
+        request.vehicle = Some(vehicle);
+        request.realism = apm_plant::Realism::Ideal;
+        let outcome = request.run().unwrap();
+        let m = |k: &str| outcome.metric(k).unwrap();
+        let (overshoot, settled) = (m("step_overshoot_m"), m("step_final_error_m") < 0.05);
+        match w {
+            6.5 => assert!(overshoot < 0.05 && settled, "ω_a {w}: {overshoot} m"),
+            2.5 => assert!(overshoot > 0.2, "ω_a {w}: {overshoot} m"),
+            _ => assert!(outcome.crash.is_some() || !settled, "ω_a {w}: settled"),
+        }
+    }
+}
+
+/// No derived configuration warns on a preset vehicle: every controller's
+/// lateral loop is inside what PX4's default attitude loop follows.
+#[test]
+fn no_derived_configuration_warns_on_a_preset_vehicle() {
+    for v in apm_core::vehicle::Vehicle::ALL {
+        for entry in apm_sim::registry::all() {
+            let built = entry
+                .build(&apm_sim::registry::BuildOptions {
+                    vehicle: Some(v.description()),
+                    ..Default::default()
+                })
+                .unwrap();
+            assert!(
+                built.warnings.is_empty(),
+                "{} on {v}: {:?}",
+                entry.name,
+                built.warnings
+            );
+        }
+    }
+}

@@ -69,6 +69,7 @@ impl ComplianceCliError {
 /// `apm certify`: the certificate, as text or JSON.
 pub fn certify(args: &CertifyArgs, out: &mut impl Write) -> Result<(), ComplianceCliError> {
     let (entry, options) = args.controller.resolve()?;
+    crate::cli::control::warn_for(entry, &options);
     let config = paper_config_of(entry.name, &options)?;
     let cert = certify_config(
         entry.name,

@@ -36,9 +36,15 @@ pub struct ControllerArgs {
     /// Controller name (see `apm list`).
     #[arg(long, default_value = "paper-compliant")]
     pub controller: String,
-    /// A TOML configuration, as `apm config` prints it.
+    /// A TOML configuration: full, as `apm config` prints it, or partial,
+    /// setting some keys over the default (derived for `--vehicle`).
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
+    /// Sets one key over the default and `--config`, e.g.
+    /// `--set position_pd.kp=[30,30,40]` (repeatable, applied in order;
+    /// the value is TOML, a bare word a string).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
     /// Base compliance, where the controller has one: stiff | compliant.
     #[arg(long, value_parser = Compliance::parse)]
     pub base: Option<Compliance>,
@@ -70,6 +76,7 @@ impl ControllerArgs {
             BuildOptions {
                 config_toml,
                 config_file: self.config.as_ref().map(|p| p.display().to_string()),
+                config_set: self.set.clone(),
                 base: self.base,
                 arm: self.arm,
                 vehicle: self
@@ -83,14 +90,33 @@ impl ControllerArgs {
     }
 }
 
+/// Prints each of `built`'s start warnings on stderr, one line each
+/// (`apm: warning: ...`).
+pub fn print_warnings(built: &registry::Built) {
+    for w in &built.warnings {
+        eprintln!("apm: warning: {w}");
+    }
+}
+
+/// The start warnings of `entry` built with `options`, printed
+/// ([`print_warnings`]), for the commands that build it further down (a
+/// scenario, a certification); a build that fails says nothing here (it
+/// fails again where it is used, with its error).
+pub fn warn_for(entry: &registry::Entry, options: &BuildOptions) {
+    if let Ok(built) = entry.build(options) {
+        print_warnings(&built);
+    }
+}
+
 /// `apm config`: the full effective configuration as TOML; with
 /// `--vehicle`, each number derived from the vehicle carries its formula
 /// as a comment ([`apm_sim::derivation::annotate`]).
 pub fn config(args: &ControllerArgs) -> Result<(), CliError> {
     let (entry, options) = args.resolve()?;
     let built = entry.build(&options)?;
+    print_warnings(&built);
     match (&options.vehicle, &options.config_toml) {
-        (Some(v), None) => print!(
+        (Some(v), None) if options.config_set.is_empty() => print!(
             "{}",
             apm_sim::derivation::annotate(entry, &built.config_toml, v)
         ),
@@ -108,7 +134,9 @@ pub fn step(
     mut out: impl Write,
 ) -> Result<(), CliError> {
     let (entry, options) = args.resolve()?;
-    let mut controller = entry.build(&options)?.controller;
+    let built = entry.build(&options)?;
+    print_warnings(&built);
+    let mut controller = built.controller;
     // Lines as bytes: a line that is not UTF-8 is a bad line like any
     // other (a `rejected` reply), not the end of the stream.
     for line in input.split(b'\n') {

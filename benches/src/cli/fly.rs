@@ -335,10 +335,11 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
     };
     let thrust = load_thrust_curve(args.thrust_curve.as_deref())?;
     let (entry, options) = args.controller.resolve()?;
-    let mut controller = entry
+    let built = entry
         .build(&options)
-        .map_err(crate::cli::control::CliError::from)?
-        .controller;
+        .map_err(crate::cli::control::CliError::from)?;
+    crate::cli::control::print_warnings(&built);
+    let mut controller = built.controller;
     check_flight_envelope(args.rate, &thrust, controller.as_ref())?;
     let config = OffboardConfig {
         thrust,

@@ -172,6 +172,7 @@ impl ScenarioArgs {
             config_toml,
             vehicle: None,
             config_file: None,
+            config_set: Vec::new(),
         }
     }
 }
@@ -187,11 +188,15 @@ pub fn run(args: &ScenarioArgs) -> Result<scenarios::Outcome, ScenarioCliError> 
         .map(apm_sim::vehicle::resolve)
         .transpose()
         .map_err(|e| ScenarioCliError::BadInput(e.to_string()))?;
-    if args.controller.config.is_some() {
+    if args.controller.config.is_some() || !args.controller.set.is_empty() {
         request.resolve()?;
         let options = args.controller.resolve()?.1;
         request.config_toml = options.config_toml;
         request.config_file = options.config_file;
+        request.config_set = options.config_set;
+    }
+    if let Ok((_, entry)) = request.resolve() {
+        crate::cli::control::warn_for(entry, &request.controller_options());
     }
     Ok(request.run()?)
 }

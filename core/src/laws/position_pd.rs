@@ -39,13 +39,18 @@ use crate::scalar::{lit, Real};
 use core::fmt;
 use nalgebra::{Matrix2, Matrix3, SymmetricEigen, Vector3};
 
-/// Gains of eq. 9 (row-major 3×3).
+/// Gains of eq. 9 (row-major 3×3). In TOML each gain is the 3×3 matrix
+/// (as it is written back) or its diagonal, `kp = [30.0, 30.0, 40.0]`
+/// ([`matrix_or_diagonal`]).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
+#[serde(bound(deserialize = "T: Real + serde::Deserialize<'de>"))]
 pub struct PositionPdConfig<T> {
     /// `K_p`, N/m, symmetric positive definite.
+    #[serde(deserialize_with = "matrix_or_diagonal")]
     pub kp: [[T; 3]; 3],
     /// `K_d`, N·s/m, symmetric positive definite.
+    #[serde(deserialize_with = "matrix_or_diagonal")]
     pub kd: [[T; 3]; 3],
     /// The largest approach speed a far setpoint may ask, m/s (module doc:
     /// the position error is limited to `‖K_d⁻¹ K_p e‖ <= v_max` before
@@ -53,6 +58,117 @@ pub struct PositionPdConfig<T> {
     /// eq. 9 unlimited, as the paper prints it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_approach_speed_mps: Option<T>,
+}
+
+/// A gain matrix as three rows of three numbers, or as the three numbers
+/// of its diagonal (the off-diagonal zero): one of either, never a mix.
+/// Reads through `deserialize_any` without allocating (no_std).
+pub fn matrix_or_diagonal<'de, D, T>(d: D) -> Result<[[T; 3]; 3], D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Real,
+{
+    use serde::de::{Error, SeqAccess, Visitor};
+
+    /// One element: a number (a diagonal entry) or a row.
+    enum Element<T> {
+        Number(T),
+        Row([T; 3]),
+    }
+
+    struct ElementVisitor<T>(core::marker::PhantomData<T>);
+
+    impl<'de, T: Real> Visitor<'de> for ElementVisitor<T> {
+        type Value = Element<T>;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("a number or a row of 3 numbers")
+        }
+        fn visit_f64<E: Error>(self, v: f64) -> Result<Self::Value, E> {
+            Ok(Element::Number(lit(v)))
+        }
+        fn visit_i64<E: Error>(self, v: i64) -> Result<Self::Value, E> {
+            Ok(Element::Number(lit(v as f64)))
+        }
+        fn visit_u64<E: Error>(self, v: u64) -> Result<Self::Value, E> {
+            Ok(Element::Number(lit(v as f64)))
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let mut row = [T::zero(); 3];
+            for (i, r) in row.iter_mut().enumerate() {
+                let Element::Number(x) = seq
+                    .next_element_seed(ElementSeed::<T>(core::marker::PhantomData))?
+                    .ok_or_else(|| A::Error::invalid_length(i, &"a row of 3 numbers"))?
+                else {
+                    return Err(A::Error::custom(
+                        "a row of the gain holds numbers, not rows",
+                    ));
+                };
+                *r = x;
+            }
+            if seq
+                .next_element_seed(ElementSeed::<T>(core::marker::PhantomData))?
+                .is_some()
+            {
+                return Err(A::Error::invalid_length(4, &"a row of 3 numbers"));
+            }
+            Ok(Element::Row(row))
+        }
+    }
+
+    struct ElementSeed<T>(core::marker::PhantomData<T>);
+
+    impl<'de, T: Real> serde::de::DeserializeSeed<'de> for ElementSeed<T> {
+        type Value = Element<T>;
+        fn deserialize<D2: serde::Deserializer<'de>>(
+            self,
+            d: D2,
+        ) -> Result<Self::Value, D2::Error> {
+            d.deserialize_any(ElementVisitor(core::marker::PhantomData))
+        }
+    }
+
+    struct GainVisitor<T>(core::marker::PhantomData<T>);
+
+    impl<'de, T: Real> Visitor<'de> for GainVisitor<T> {
+        type Value = [[T; 3]; 3];
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("a 3×3 matrix or its diagonal of 3 numbers")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let z = T::zero();
+            let mut m = [[z; 3]; 3];
+            let mut diagonal = None;
+            for i in 0..3 {
+                let e = seq
+                    .next_element_seed(ElementSeed::<T>(core::marker::PhantomData))?
+                    .ok_or_else(|| A::Error::invalid_length(i, &self))?;
+                match (e, diagonal) {
+                    (Element::Number(x), None | Some(true)) => {
+                        diagonal = Some(true);
+                        m[i][i] = x;
+                    }
+                    (Element::Row(r), None | Some(false)) => {
+                        diagonal = Some(false);
+                        m[i] = r;
+                    }
+                    _ => {
+                        return Err(A::Error::custom(
+                            "a gain is 3 rows or 3 diagonal numbers, not a mix",
+                        ))
+                    }
+                }
+            }
+            if seq
+                .next_element_seed(ElementSeed::<T>(core::marker::PhantomData))?
+                .is_some()
+            {
+                return Err(A::Error::invalid_length(4, &self));
+            }
+            Ok(m)
+        }
+    }
+
+    d.deserialize_seq(GainVisitor(core::marker::PhantomData))
 }
 
 impl<T: Real> PositionPdConfig<T> {
@@ -373,6 +489,53 @@ mod tests {
             9.81,
         )
         .unwrap()
+    }
+
+    /// In TOML a gain is its 3×3 matrix or its diagonal; a mix, a short
+    /// row or a fourth number is refused, and the output is the matrix.
+    #[test]
+    fn a_gain_reads_as_a_matrix_or_its_diagonal() {
+        let read = |kp: &str| {
+            toml::from_str::<PositionPdConfig<f64>>(&format!("kp = {kp}\nkd = [16.0, 16, 20.0]\n"))
+        };
+        let diagonal = read("[30, 30.0, 40]").unwrap();
+        assert_eq!(
+            diagonal,
+            PositionPdConfig::diagonal([30.0, 30.0, 40.0], [16.0, 16.0, 20.0])
+        );
+        let full = read("[[30.0, 1.0, 0.0], [1.0, 30.0, 0.0], [0.0, 0.0, 40.0]]").unwrap();
+        assert_eq!(full.kp[0], [30.0, 1.0, 0.0]);
+        assert_eq!(full.kp[1][0], 1.0);
+        let f32s = toml::from_str::<PositionPdConfig<f32>>("kp = [1, 2, 3]\nkd = [4, 5, 6]\n");
+        assert_eq!(f32s.unwrap().kd[2][2], 6.0f32);
+        for (bad, why) in [
+            ("[30.0, 30.0]", "invalid length 2"),
+            ("[30.0, 30.0, 40.0, 1.0]", "invalid length 4"),
+            ("[30.0, [0.0, 30.0, 0.0], 40.0]", "not a mix"),
+            (
+                "[[30.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 40.0]]",
+                "invalid length 2",
+            ),
+            (
+                "[[30.0, [0.0, 1.0, 2.0], 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 40.0]]",
+                "not rows",
+            ),
+            ("[\"stiff\", 30.0, 40.0]", "a number or a row of 3 numbers"),
+            ("30.0", "a 3×3 matrix or its diagonal"),
+        ] {
+            let e = read(bad).unwrap_err().to_string();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
+        // Written back, a diagonal gain is the matrix, which reads again.
+        let text = toml::to_string(&diagonal).unwrap();
+        assert!(
+            text.contains("kp = [[30.0, 0.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 40.0]]"),
+            "{text}"
+        );
+        assert_eq!(
+            toml::from_str::<PositionPdConfig<f64>>(&text).unwrap(),
+            diagonal
+        );
     }
 
     #[test]

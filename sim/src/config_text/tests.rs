@@ -293,3 +293,194 @@ fn an_unknown_solver_kind_suggests_the_nearest() {
         .to_string()
         .contains("unknown value `clarabl` of `kind` in [solver]; did you mean `clarabel`?"));
 }
+
+fn built(entry: &str, options: BuildOptions) -> Result<toml::Table, BuildError> {
+    let b = registry::find(entry).unwrap().build(&options)?;
+    Ok(toml::from_str(&b.config_toml).unwrap())
+}
+
+fn default_table(entry: &str, vehicle: Option<apm_core::vehicle::Vehicle>) -> toml::Table {
+    built(
+        entry,
+        BuildOptions {
+            vehicle: vehicle.map(|v| v.description()),
+            ..BuildOptions::default()
+        },
+    )
+    .unwrap()
+}
+
+fn partial(text: &str, set: &[&str]) -> BuildOptions {
+    BuildOptions {
+        config_toml: (!text.is_empty()).then(|| text.to_string()),
+        config_file: (!text.is_empty()).then(|| "part.toml".to_string()),
+        config_set: set.iter().map(|s| s.to_string()).collect(),
+        ..BuildOptions::default()
+    }
+}
+
+fn config_error(entry: &str, options: BuildOptions) -> Box<ConfigError> {
+    match built(entry, options) {
+        Err(BuildError::Config(e)) => e,
+        other => panic!("not a configuration error: {other:?}"),
+    }
+}
+
+fn kp(t: &toml::Table, path: &[&str]) -> toml::Value {
+    let mut v = t;
+    for k in path {
+        v = v[*k].as_table().unwrap();
+    }
+    v["kp"].clone()
+}
+
+/// A partial file sets its keys over the default, and every other key is
+/// the default's, bit for bit; over a vehicle, the vehicle's derived
+/// config; `--set` goes after the file, in order.
+#[test]
+fn a_partial_configuration_sets_its_keys_over_the_preset_or_vehicle() {
+    use apm_core::vehicle::Vehicle;
+    for (entry, pd) in [
+        ("paper-compliant", &["position_pd"][..]),
+        ("qp-clarabel", &["paper", "position_pd"][..]),
+    ] {
+        for vehicle in [None, Some(Vehicle::Crazyflie)] {
+            let mut expected = default_table(entry, vehicle);
+            let table = |t: &mut toml::Table| -> toml::Table {
+                let mut t = t;
+                for k in pd {
+                    t = t.get_mut(*k).unwrap().as_table_mut().unwrap();
+                }
+                t.clone()
+            };
+            // K_p 20 % up, given as the diagonal, written back as the matrix.
+            let diag: Vec<f64> = (0..3)
+                .map(|i| 1.2 * table(&mut expected)["kp"][i][i].as_float().unwrap())
+                .collect();
+            let header = format!(
+                "[{}]\nkp = [{:?}, {:?}, {:?}]\n",
+                pd.join("."),
+                diag[0],
+                diag[1],
+                diag[2]
+            );
+            let mut o = partial(&header, &[]);
+            o.vehicle = vehicle.map(|v| v.description());
+            let got = built(entry, o).unwrap();
+            {
+                let mut t = &mut expected;
+                for k in pd {
+                    t = t.get_mut(*k).unwrap().as_table_mut().unwrap();
+                }
+                let z = 0.0;
+                let m = [[diag[0], z, z], [z, diag[1], z], [z, z, diag[2]]];
+                t.insert("kp".into(), toml::Value::try_from(m).unwrap());
+            }
+            assert_ne!(got, default_table(entry, vehicle));
+            assert_eq!(got, expected, "{entry} {vehicle:?}");
+        }
+    }
+    // `--set` over the file, in order; a dotted key in the file.
+    let o = partial(
+        "position_pd.kp = [30.0, 30.0, 40.0]\n",
+        &["position_pd.kp=[31,31,41]", "thrust.max_tilt_rad=0.5"],
+    );
+    let got = built("paper-compliant", o).unwrap();
+    assert_eq!(
+        kp(&got, &["position_pd"]),
+        toml::Value::try_from([[31.0, 0.0, 0.0], [0.0, 31.0, 0.0], [0.0, 0.0, 41.0]]).unwrap()
+    );
+    assert_eq!(got["thrust"]["max_tilt_rad"].as_float(), Some(0.5));
+    // A solver setting of the same kind merges; a bare word is a string.
+    let got = built(
+        "qp-clarabel",
+        partial("", &["solver.kind=clarabel", "solver.max_iter=7"]),
+    )
+    .unwrap();
+    assert_eq!(got["solver"]["max_iter"].as_integer(), Some(7));
+    let full = default_table("qp-clarabel", None);
+    assert_eq!(
+        got["solver"].as_table().unwrap().len(),
+        full["solver"].as_table().unwrap().len()
+    );
+}
+
+/// What a partial layer gets wrong is named as in a full file: the layer
+/// (file and line, or the `--set`), the key, its table and the nearest key;
+/// the merged result is validated whole.
+#[test]
+fn a_partial_configuration_is_refused_naming_the_layer_line_and_key() {
+    // The misspelt key after a table the file sets only in part (the
+    // parse of the file alone stops at a missing key first).
+    let text = "[position_pd]\nkp = [1.0, 1.0, 1.0]\n\n[thrust]\nmax_tilt_deg = 0.4\n";
+    let e = config_error("paper-compliant", partial(text, &[]));
+    assert_eq!(
+        e.to_string(),
+        "part.toml:5: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
+    );
+    let e = config_error(
+        "paper-compliant",
+        partial("position_pd.kq = [1.0, 1.0, 1.0]\n", &[]),
+    );
+    assert!(
+        e.to_string()
+            .starts_with("part.toml:1: unknown field `kq` in [position_pd]; did you mean"),
+        "{e}"
+    );
+    // A wrong type, in the file and in a `--set`.
+    let e = config_error(
+        "paper-compliant",
+        partial("# tuned\n[thrust]\nmax_tilt_rad = \"steep\"\n", &[]),
+    );
+    assert_eq!(e.field().as_deref(), Some("thrust.max_tilt_rad"));
+    assert!(
+        e.to_string().starts_with("part.toml:3: invalid type"),
+        "{e}"
+    );
+    let e = config_error(
+        "paper-compliant",
+        partial(
+            "[thrust]\nmax_tilt_rad = 0.5\n",
+            &["position_pd.kpp=[1,1,1]"],
+        ),
+    );
+    assert_eq!(
+        e.to_string(),
+        "--set position_pd.kpp=[1,1,1]: unknown field `kpp` in [position_pd]; did you mean `kp`?"
+    );
+    // A `--set` that is no assignment.
+    let e = config_error("paper-compliant", partial("", &["position_pd.kp"]));
+    assert_eq!(
+        e.to_string(),
+        "--set position_pd.kp: expected KEY=VALUE, e.g. position_pd.kp=[30,30,40]"
+    );
+    let e = config_error("paper-compliant", partial("", &["position pd.kp=1"]));
+    assert!(
+        e.to_string().starts_with("--set position pd.kp=1: the key"),
+        "{e}"
+    );
+    // Another solver kind replaces the table: its keys are needed.
+    let e = config_error("qp-clarabel", partial("", &["solver.kind=osqp"]));
+    assert_eq!(e.problem, Problem::MissingField, "{e}");
+    assert_eq!(e.table, ["solver"]);
+    assert!(
+        e.to_string()
+            .starts_with("--set solver.kind=osqp: missing field `"),
+        "{e}"
+    );
+    // Validated whole: a minimum thrust the Crazyflie cannot give, a
+    // negative gain.
+    let mut o = partial("", &["thrust.min_thrust_n=1.0"]);
+    o.vehicle = Some(apm_core::vehicle::Vehicle::Crazyflie.description());
+    let Err(BuildError::Invalid(why)) = built("paper-compliant", o) else {
+        panic!("accepted");
+    };
+    assert!(
+        why.starts_with("thrust.min_thrust_n = 1 N is not below"),
+        "{why}"
+    );
+    assert!(matches!(
+        built("paper-compliant", partial("", &["position_pd.kp=[-1,1,1]"])),
+        Err(BuildError::Invalid(_))
+    ));
+}

@@ -114,10 +114,11 @@ pub fn has_yaw_shaping(entry: &'static Entry) -> bool {
 }
 
 /// The options the controller is built with: the stiff arm unless the
-/// options choose the arm or give a whole configuration (module docs).
+/// options choose the arm or give a configuration, whole or partial
+/// (module docs).
 pub fn build_options(options: &ScenarioOptions) -> ScenarioOptions {
     let mut o = options.clone();
-    if o.arm.is_none() && o.config_toml.is_none() {
+    if o.arm.is_none() && o.config_toml.is_none() && o.config_set.is_empty() {
         o.arm = Some(Compliance::Stiff);
     }
     o

@@ -42,6 +42,9 @@ pub struct ScenarioOptions {
     pub config_toml: Option<String>,
     /// The file `config_toml` was read from, named in its errors.
     pub config_file: Option<String>,
+    /// `KEY=VALUE` assignments laid over the configuration
+    /// ([`BuildOptions::config_set`]).
+    pub config_set: Vec<String>,
     /// Yaw-shaping stiffness K_ψ override (turns shaping on).
     pub yaw_shaping_stiffness: Option<f64>,
     /// A fault armed in the plant of every run (`apm scenario --fault`).
@@ -105,6 +108,7 @@ impl ScenarioOptions {
         BuildOptions {
             config_toml: self.config_toml.clone(),
             config_file: self.config_file.clone(),
+            config_set: self.config_set.clone(),
             base: self.base,
             arm: self.arm,
             yaw_shaping: self.yaw_shaping_stiffness.map(|_| true),
