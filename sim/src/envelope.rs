@@ -49,6 +49,16 @@ impl MoveRow {
 /// workers; in registry and move order. A run that fails to build is left
 /// out (and said on stderr).
 pub fn run_all(seed: u64, threads: usize, realism: Realism) -> Vec<MoveRow> {
+    run_all_on(seed, threads, realism, None)
+}
+
+/// [`run_all`] on `vehicle` (`None`: the paper's).
+pub fn run_all_on(
+    seed: u64,
+    threads: usize,
+    realism: Realism,
+    vehicle: Option<apm_core::vehicle::VehicleDescription<f64>>,
+) -> Vec<MoveRow> {
     let work: Vec<(&'static Entry, Move)> = registry::all()
         .iter()
         .flat_map(|e| Move::ALL.into_iter().map(move |m| (e, m)))
@@ -58,6 +68,7 @@ pub fn run_all(seed: u64, threads: usize, realism: Realism) -> Vec<MoveRow> {
             seed,
             realism,
             motion: Some(motion),
+            vehicle,
             ..ScenarioOptions::default()
         };
         match moves::run(entry, &options) {

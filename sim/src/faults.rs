@@ -473,6 +473,7 @@ fn rows_for(
     scenario: &'static str,
     seed: u64,
     realism: Realism,
+    vehicle: Option<apm_core::vehicle::VehicleDescription<f64>>,
 ) -> Vec<Result<FaultRow, FaultRunError>> {
     let Some(sc) = scenarios::find(scenario) else {
         return vec![Err(FaultRunError::NoScenario { scenario })];
@@ -480,6 +481,7 @@ fn rows_for(
     let base = ScenarioOptions {
         seed,
         realism,
+        vehicle,
         ..ScenarioOptions::default()
     };
     let faults = faults_in(scenario);
@@ -567,6 +569,17 @@ pub fn run_all_with(
     jobs: usize,
     realism: Realism,
 ) -> Vec<Result<FaultRow, FaultRunError>> {
+    run_all_on(seed, jobs, realism, None)
+}
+
+/// [`run_all_with`] on `vehicle` (controllers derived for it, the plant
+/// built from it; `None`: the paper's).
+pub fn run_all_on(
+    seed: u64,
+    jobs: usize,
+    realism: Realism,
+    vehicle: Option<apm_core::vehicle::VehicleDescription<f64>>,
+) -> Vec<Result<FaultRow, FaultRunError>> {
     let mut places: Vec<&'static str> = Vec::new();
     for f in FaultName::ALL {
         let s = f.placement().0;
@@ -580,7 +593,7 @@ pub fn run_all_with(
         .collect();
     let mut rows: Vec<Result<FaultRow, FaultRunError>> =
         crate::pool::map(&work, jobs, |(entry, scenario)| {
-            rows_for(entry, scenario, seed, realism)
+            rows_for(entry, scenario, seed, realism, vehicle)
         })
         .into_iter()
         .flatten()
@@ -609,7 +622,7 @@ mod tests {
     #[test]
     fn a_placement_without_its_scenario_is_a_typed_row_error() {
         let entry = registry::find("paper-compliant").unwrap();
-        let rows = rows_for(entry, "no-such-scenario", 1, Realism::Ideal);
+        let rows = rows_for(entry, "no-such-scenario", 1, Realism::Ideal, None);
         assert_eq!(rows.len(), 1);
         match &rows[0] {
             Err(e @ FaultRunError::NoScenario { scenario }) => {

@@ -130,6 +130,12 @@ pub struct ReproduceArgs {
     /// Only these scenarios (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+    /// The vehicle every run flies: a preset (paper, hummingbird,
+    /// crazyflie, px4-sih) or a TOML vehicle description; every
+    /// controller's configuration is derived for it and the plant built
+    /// from it. Default: the paper's (the report the paper is checked by).
+    #[arg(long, value_name = "NAME|FILE")]
+    pub vehicle: Option<String>,
 }
 
 /// Arguments of `apm faults`.
@@ -354,12 +360,21 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<(), ScenarioCliError> {
             "--threads 0: at least one thread is needed",
         )));
     }
+    let vehicle = match args.vehicle.as_deref() {
+        Some(name) => Some((
+            name.to_string(),
+            apm_sim::vehicle::resolve(name)
+                .map_err(|e| ScenarioCliError::BadInput(e.to_string()))?,
+        )),
+        None => None,
+    };
     let options = ReproduceOptions {
         out: args.out.clone(),
         seed: args.seed,
         threads,
         only: args.only.clone(),
         realism: args.realism,
+        vehicle,
     };
     let summary =
         report::reproduce(&options).map_err(|e| ScenarioCliError::Failed(e.to_string()))?;

@@ -46,6 +46,11 @@ pub struct ReproduceOptions {
     pub only: Vec<String>,
     /// The plant model of every run.
     pub realism: apm_plant::Realism,
+    /// The vehicle every run flies (controllers derived for it, the plant
+    /// built from it), by the name the report gives it; `None`: the
+    /// paper's. With one, the fidelity section (the paper's own figures
+    /// against its vehicle) is left out.
+    pub vehicle: Option<(String, apm_core::vehicle::VehicleDescription<f64>)>,
 }
 
 /// What [`reproduce`] did.
@@ -297,6 +302,7 @@ fn jobs(options: &ReproduceOptions) -> Vec<Job> {
             for mut o in (sc.reproduce_variants)(entry) {
                 o.seed = options.seed;
                 o.realism = options.realism;
+                o.vehicle = options.vehicle.as_ref().map(|(_, v)| *v);
                 v.push(Job {
                     scenario: sc,
                     entry,
@@ -451,7 +457,8 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         .count();
     eprintln!("apm: fault table ...");
     let fault_start = Instant::now();
-    let fault_rows = faults::run_all_with(options.seed, options.threads, options.realism);
+    let vehicle = options.vehicle.as_ref().map(|(_, v)| *v);
+    let fault_rows = faults::run_all_on(options.seed, options.threads, options.realism, vehicle);
     let fault_wall_s = fault_start.elapsed().as_secs_f64();
     let path = out.join("faults.jsonl");
     let mut lines = String::new();
@@ -461,7 +468,7 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
     }
     std::fs::write(&path, lines).map_err(io_err(&path))?;
     let mut text = render(&jobs, &results, &plot_files, options);
-    if options.only.is_empty() {
+    if options.only.is_empty() && vehicle.is_none() {
         eprintln!("apm: fidelity section ...");
         text.push_str(&fidelity::section(out, options.seed, options.threads)?);
     }
@@ -487,7 +494,8 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
             other_realism.as_str()
         );
         let t0 = Instant::now();
-        let other = apm_sim::envelope::run_all(options.seed, options.threads, other_realism);
+        let other =
+            apm_sim::envelope::run_all_on(options.seed, options.threads, other_realism, vehicle);
         envelope_wall_s = t0.elapsed().as_secs_f64();
         let (lab, ideal) = match options.realism {
             apm_plant::Realism::Lab => (mine, other),
@@ -910,6 +918,17 @@ fn render(
     let mut s = String::new();
     let ok = results.iter().filter(|d| d.outcome.is_ok()).count();
     let _ = writeln!(s, "# Closed-loop reproduction of the paper's experiments\n");
+    if let Some((name, v)) = &options.vehicle {
+        let _ = writeln!(
+            s,
+            "**Vehicle: `{name}`** ({} kg, {} rotors × {} N), not the paper's 3.53 kg one: every \
+             controller's configuration is derived for it and the plant is built from it \
+             (`apm reproduce --vehicle`). The scenarios' setpoints, walls and arm are the paper's; \
+             the paper's figures quoted below are for its own vehicle, and the fidelity section \
+             (the paper's figures against its vehicle) is left out.\n",
+            v.mass_kg, v.rotor_count, v.max_thrust_per_rotor_n
+        );
+    }
     let _ = writeln!(
         s,
         "`apm reproduce --seed {} --realism {}`: {} runs of {} scenarios × {} registered controllers. \
