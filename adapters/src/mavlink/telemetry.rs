@@ -192,9 +192,22 @@ pub struct Tracker {
     counters: TelemetryCounters,
     /// The armed flag of the autopilot's last heartbeat.
     armed: Option<bool>,
+    /// The `custom_mode` of the autopilot's last heartbeat (PX4: the main
+    /// mode in bits 16-23, OFFBOARD = 6).
+    custom_mode: Option<u32>,
     /// The landed state of its last EXTENDED_SYS_STATE.
     landed_state: Option<MavLandedState>,
 }
+
+/// PX4's main mode of a heartbeat's `custom_mode` (bits 16-23:
+/// `px4_custom_mode.h`, MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5,
+/// OFFBOARD 6, STABILIZED 7).
+pub fn px4_main_mode(custom_mode: u32) -> u8 {
+    ((custom_mode >> 16) & 0xff) as u8
+}
+
+/// PX4's OFFBOARD main mode ([`px4_main_mode`]).
+pub const PX4_MAIN_MODE_OFFBOARD: u8 = 6;
 
 /// A reboot is assumed after this many out-of-order samples in a row.
 const RESYNC_AFTER: u32 = 50;
@@ -231,6 +244,7 @@ impl Tracker {
             specific_force_flu: Vector3::zeros(),
             counters: TelemetryCounters::default(),
             armed: None,
+            custom_mode: None,
             landed_state: None,
         }
     }
@@ -238,6 +252,12 @@ impl Tracker {
     /// Whether the autopilot's last heartbeat said armed (`None`: none yet).
     pub fn armed(&self) -> Option<bool> {
         self.armed
+    }
+
+    /// The `custom_mode` of the autopilot's last heartbeat (`None`: none
+    /// yet). PX4 puts its main mode in bits 16-23 ([`px4_main_mode`]).
+    pub fn custom_mode(&self) -> Option<u32> {
+        self.custom_mode
     }
 
     /// The autopilot's last reported landed state (EXTENDED_SYS_STATE;
@@ -317,11 +337,13 @@ impl Tracker {
                     self.target = Some(id);
                     self.heartbeat_at = Some(now);
                     self.armed = Some(armed);
+                    self.custom_mode = Some(hb.custom_mode);
                     Ingest::Heartbeat { locked: true }
                 }
                 Some(t) if t == id => {
                     self.heartbeat_at = Some(now);
                     self.armed = Some(armed);
+                    self.custom_mode = Some(hb.custom_mode);
                     Ingest::Heartbeat { locked: false }
                 }
                 Some(_) => Ingest::Skipped(Skip::Foreign),

@@ -9,6 +9,7 @@ use apm_benches::cli::control::{self, BenchArgs, ControllerArgs};
 use apm_benches::cli::fly::{self, FlyArgs};
 use apm_benches::cli::kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
 use apm_benches::cli::scenario::{self, FaultsArgs, ReproduceArgs, ScenarioArgs};
+use apm_benches::cli::sitl::{self, SitlArgs};
 use apm_benches::cli::soak::SoakArgs;
 use apm_benches::hil::vehicle::{self, VehicleArgs};
 use apm_sim::soak;
@@ -85,6 +86,10 @@ enum Cmd {
     Fly(FlyArgs),
     /// The plant served as a PX4-like MAVLink vehicle, in real time.
     Vehicle(VehicleArgs),
+    /// Every controller flown by `apm fly` against PX4 SITL (SIH) from the
+    /// ground: hover, a 1 m step, a 2 m descent and a 90° yaw step, with
+    /// the figures against their targets.
+    Sitl(SitlArgs),
     /// Stability certificate of a controller's shared compliance against a
     /// surface: eigenvalues of the sampled loop, the stable k_c range.
     Certify(CertifyArgs),
@@ -163,6 +168,10 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
         }
         Cmd::Fly(args) => fly::fly(&args, &mut out)?,
         Cmd::Vehicle(args) => vehicle::vehicle(&args, &mut out)?,
+        Cmd::Sitl(args) => sitl::sitl(&args, &mut out).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        })?,
         Cmd::Reproduce(args) => scenario::reproduce(&args).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),

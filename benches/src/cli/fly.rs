@@ -533,6 +533,10 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
                 j["setpoint"] = serde_json::json!({"p": [sp.x, sp.y, sp.z], "yaw": setpoint.yaw});
                 j["thrust_normalised"] = serde_json::json!(thrust.value);
                 j["thrust_clamped"] = serde_json::json!(thrust.clamped);
+                let q = m.state.attitude;
+                j["q"] = serde_json::json!([q.w, q.i, q.j, q.k]);
+                j["armed"] = serde_json::json!(link.tracker().armed());
+                j["custom_mode"] = serde_json::json!(link.tracker().custom_mode());
                 writeln!(out, "{j}")?;
             }
             Err(OffboardError::NotStreaming(_)) => {}

@@ -6,4 +6,5 @@ pub mod control;
 pub mod fly;
 pub mod kinematics;
 pub mod scenario;
+pub mod sitl;
 pub mod soak;

@@ -1,0 +1,848 @@
+//! `apm sitl`: every controller (or one) flown by `apm fly` against PX4
+//! SITL with SIH ([`crate::hil::px4`]), from the ground, on the vehicle's
+//! SIH parameters, with the flight's figures against the targets.
+//!
+//! **The flight** ([`plan`]; times from the start of streaming, world ENU,
+//! the heading held at PX4's start, north):
+//!
+//! | phase | from | to | what |
+//! | --- | --- | --- | --- |
+//! | rest | 0 s | 1 s | on the ground; OFFBOARD and arming asked at 1 s |
+//! | climb | 1 s | 4 s | a ramp to 1.5 m |
+//! | hover | 4 s | 28 s | figures over 8-28 s (20 s) |
+//! | step | 28 s | 36 s | 1 m in +x (east) |
+//! | climb | 36 s | 40 s | a ramp to 3.5 m, held to 44 s |
+//! | descent | 44 s | 52 s | a 2 m step down to 1.5 m |
+//! | yaw | 52 s | 60 s | a 90° yaw step (to west) |
+//!
+//! **The figures** (from `apm fly`'s lines: PX4's own position and
+//! attitude estimate, and the setpoints sent): time to OFFBOARD (armed, main
+//! mode 6, from the first setpoint), hover error RMS and maximum and tilt
+//! maximum, the step's overshoot and settling time (within 0.1 m for good),
+//! the descent's rise above its start and settling time, the yaw step's
+//! settling time (within 5° for good), and the first failsafe line of
+//! PX4's log. Each flight starts once PX4 says "Ready for takeoff" (its
+//! arming checks passed; at most 15 s after its start). **The targets** ([`Targets::issue`]): OFFBOARD within 2 s,
+//! hover RMS at most 0.10 m, maximum at most 0.25 m, tilt at most 10°, step
+//! overshoot at most 0.2 m and settled in 5 s, the descent never more than
+//! 0.3 m above its start, no failsafe.
+
+use crate::hil::px4::{self, Instance, Px4Error};
+use apm_sim::registry;
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// `apm sitl` options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SitlArgs {
+    /// A controller's name (see `apm list`), or `all`.
+    #[arg(long, default_value = "all")]
+    pub controller: String,
+    /// The PX4 SITL folder (holding run-sih.sh). Default: $PX4_SITL_DIR,
+    /// else shared/px4-sitl beside a folder above the working directory
+    /// or this program.
+    #[arg(long, value_name = "DIR")]
+    pub px4: Option<PathBuf>,
+    /// The vehicle: a preset or a TOML description; SIH is set to it and
+    /// every controller derived for it.
+    #[arg(long, value_name = "NAME|FILE", default_value = "px4-sih")]
+    pub vehicle: String,
+    /// PX4 instances flying side by side, 1 to 9.
+    #[arg(long, default_value_t = 3)]
+    pub jobs: u8,
+    /// Flights per controller; a controller passes only if every one does.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: u32,
+    /// One JSON object per flight instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Where each flight's files go (PX4's log and ULog, `apm fly`'s lines
+    /// and stderr, the setpoints): DIR/CONTROLLER-RUN/; the table also goes
+    /// to DIR/sitl.md.
+    #[arg(long, default_value = "sitl")]
+    pub out: PathBuf,
+}
+
+/// Why `apm sitl` could not run (exit status 2; a flight short of its
+/// targets is exit status 1).
+#[derive(Debug, thiserror::Error)]
+pub enum SitlError {
+    /// Bad arguments.
+    #[error("{0}")]
+    Args(String),
+    /// PX4 not found or not configurable for the vehicle.
+    #[error("{0}")]
+    Px4(#[from] Px4Error),
+    /// I/O.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// Some flight fell short of its targets.
+    #[error("{0} of {1} flights fell short of their targets")]
+    ShortOfTargets(usize, usize),
+}
+
+impl SitlError {
+    /// 1 when a flight fell short, 2 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            SitlError::ShortOfTargets(..) => 1,
+            SitlError::Io(_) => 1,
+            _ => 2,
+        }
+    }
+}
+
+/// Hover height, m.
+const HOVER_Z_M: f64 = 1.5;
+/// Where the descent starts, m.
+const HIGH_Z_M: f64 = 3.5;
+/// The heading held, world ENU yaw (north: PX4's start).
+const NORTH: f64 = core::f64::consts::FRAC_PI_2;
+/// The flight's end, s from the start of streaming.
+pub const FLIGHT_S: f64 = 60.0;
+
+/// The setpoint of the flight (module docs) at `t` s from the start of
+/// streaming: position (ENU, m) and yaw (rad).
+pub fn setpoint(t: f64) -> ([f64; 3], f64) {
+    let ramp = |t: f64, t0: f64, t1: f64, a: f64, b: f64| {
+        a + (b - a) * ((t - t0) / (t1 - t0)).clamp(0.0, 1.0)
+    };
+    match t {
+        t if t < 1.0 => ([0.0, 0.0, 0.0], NORTH),
+        t if t < 4.0 => ([0.0, 0.0, ramp(t, 1.0, 4.0, 0.0, HOVER_Z_M)], NORTH),
+        t if t < 28.0 => ([0.0, 0.0, HOVER_Z_M], NORTH),
+        t if t < 36.0 => ([1.0, 0.0, HOVER_Z_M], NORTH),
+        t if t < 44.0 => ([1.0, 0.0, ramp(t, 36.0, 40.0, HOVER_Z_M, HIGH_Z_M)], NORTH),
+        t if t < 52.0 => ([1.0, 0.0, HOVER_Z_M], NORTH),
+        _ => ([1.0, 0.0, HOVER_Z_M], NORTH + core::f64::consts::FRAC_PI_2),
+    }
+}
+
+/// The flight as `apm fly --setpoint` lines, every 50 ms.
+pub fn plan() -> String {
+    let mut s = String::new();
+    let mut k = 0u32;
+    loop {
+        let t = f64::from(k) * 0.05;
+        if t > FLIGHT_S {
+            break;
+        }
+        let (p, yaw) = setpoint(t);
+        let _ = writeln!(
+            s,
+            "{}",
+            serde_json::json!({"t": (t * 1000.0).round() / 1000.0, "p": p, "yaw": yaw})
+        );
+        k += 1;
+    }
+    s
+}
+
+/// What a flight must achieve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Targets {
+    /// OFFBOARD and armed within this of the first setpoint, s.
+    pub offboard_s: f64,
+    /// Hover error RMS, m.
+    pub hover_rms_m: f64,
+    /// Hover error maximum, m.
+    pub hover_max_m: f64,
+    /// Hover tilt maximum, degrees.
+    pub hover_tilt_deg: f64,
+    /// Step overshoot, m.
+    pub step_overshoot_m: f64,
+    /// Step settled (within 0.1 m for good) by, s.
+    pub step_settling_s: f64,
+    /// The descent never this far above its start, m.
+    pub descent_rise_m: f64,
+}
+
+impl Targets {
+    /// The real-PX4 issue's targets.
+    pub fn issue() -> Self {
+        Self {
+            offboard_s: 2.0,
+            hover_rms_m: 0.10,
+            hover_max_m: 0.25,
+            hover_tilt_deg: 10.0,
+            step_overshoot_m: 0.2,
+            step_settling_s: 5.0,
+            descent_rise_m: 0.3,
+        }
+    }
+}
+
+/// The figures of one flight.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Flight {
+    /// Controller.
+    pub controller: String,
+    /// Run (0-based).
+    pub run: u32,
+    /// From the start of streaming to PX4's acceptance of both the
+    /// OFFBOARD mode and the arming (their COMMAND_ACKs in `apm fly`'s
+    /// log), s (NaN: never).
+    pub offboard_s: f64,
+    /// From the first setpoint to the first heartbeat saying armed in
+    /// OFFBOARD, s (NaN: never). PX4 sends its heartbeat at 1 Hz on this
+    /// link, so this is up to 1 s later than [`Self::offboard_s`].
+    pub offboard_heartbeat_s: f64,
+    /// Hover error RMS over 8-28 s, m.
+    pub hover_rms_m: f64,
+    /// Hover error maximum, m.
+    pub hover_max_m: f64,
+    /// Hover tilt maximum, degrees.
+    pub hover_tilt_deg: f64,
+    /// The median normalised thrust sent in the hover: on SIH's linear
+    /// rotors, `MPC_THR_HOVER` ([`px4::hover_thrust`]) if the thrust curve
+    /// is right.
+    pub hover_thrust: f64,
+    /// How far past the 1 m step's goal along x, m (0 if never).
+    pub step_overshoot_m: f64,
+    /// From the step until within 0.1 m of the goal for good, s (NaN:
+    /// never).
+    pub step_settling_s: f64,
+    /// The descent's highest point above its start (3.5 m), m.
+    pub descent_rise_m: f64,
+    /// From the descent until within 0.1 m of 1.5 m for good, s.
+    pub descent_settling_s: f64,
+    /// From the yaw step until within 5° for good, s.
+    pub yaw_settling_s: f64,
+    /// The yaw's distance from its setpoint at the flight's end, degrees
+    /// (yaw shaping, eq. 12, moves its reference towards the yaw: it ends
+    /// a few degrees short).
+    pub yaw_final_error_deg: f64,
+    /// The first failsafe line of PX4's log, if any.
+    pub failsafe: Option<String>,
+    /// `apm fly`'s exit status.
+    pub fly_status: Option<i32>,
+    /// The targets missed, one line each (empty: passed).
+    pub missed: Vec<String>,
+}
+
+/// A line of `apm fly`'s stdout, the parts used here.
+struct Sample {
+    t: f64,
+    p: [f64; 3],
+    sp: [f64; 3],
+    sp_yaw: f64,
+    tilt_rad: f64,
+    yaw_rad: f64,
+    thrust: f64,
+    offboard: bool,
+}
+
+fn sample(v: &serde_json::Value) -> Option<Sample> {
+    let f = |x: &serde_json::Value| x.as_f64();
+    let v3 = |x: &serde_json::Value| Some([f(&x[0])?, f(&x[1])?, f(&x[2])?]);
+    let q = &v["q"];
+    let (w, x, y, z) = (f(&q[0])?, f(&q[1])?, f(&q[2])?, f(&q[3])?);
+    let main_mode = v["custom_mode"].as_u64().map(|m| px4_main_mode(m as u32));
+    Some(Sample {
+        t: f(&v["t"])?,
+        p: v3(&v["p"])?,
+        sp: v3(&v["setpoint"]["p"])?,
+        sp_yaw: f(&v["setpoint"]["yaw"])?,
+        tilt_rad: (1.0 - 2.0 * (x * x + y * y)).clamp(-1.0, 1.0).acos(),
+        yaw_rad: (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)),
+        thrust: v["thrust_normalised"].as_f64().unwrap_or(f64::NAN),
+        offboard: v["armed"].as_bool() == Some(true)
+            && main_mode == Some(apm_adapters::mavlink::telemetry::PX4_MAIN_MODE_OFFBOARD),
+    })
+}
+
+fn px4_main_mode(m: u32) -> u8 {
+    apm_adapters::mavlink::telemetry::px4_main_mode(m)
+}
+
+/// From `from` until `error` stays within `within` to the window's end
+/// `to` (times from the start of streaming); NaN if it never does.
+fn settling(
+    samples: &[Sample],
+    t0: f64,
+    from: f64,
+    to: f64,
+    within: f64,
+    error: impl Fn(&Sample) -> f64,
+) -> f64 {
+    let w: Vec<&Sample> = samples
+        .iter()
+        .filter(|s| s.t - t0 >= from && s.t - t0 < to)
+        .collect();
+    match w.iter().rposition(|s| error(s) > within) {
+        None if !w.is_empty() => 0.0,
+        None => f64::NAN,
+        Some(i) if i + 1 < w.len() => w[i + 1].t - t0 - from,
+        Some(_) => f64::NAN,
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    let two_pi = 2.0 * core::f64::consts::PI;
+    (a + core::f64::consts::PI).rem_euclid(two_pi) - core::f64::consts::PI
+}
+
+/// The figures of `apm fly`'s lines `fly_stdout` and PX4's log `px4_log`,
+/// checked against `targets`.
+pub fn figures(
+    controller: &str,
+    run: u32,
+    fly_stdout: &str,
+    fly_stderr: &str,
+    px4_log: &str,
+    targets: &Targets,
+) -> Flight {
+    let samples: Vec<Sample> = fly_stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| sample(&v))
+        .collect();
+    let t0 = samples.first().map_or(0.0, |s| s.t);
+    let window = |a: f64, b: f64| {
+        samples
+            .iter()
+            .filter(move |s| s.t - t0 >= a && s.t - t0 < b)
+    };
+    let dist = |s: &Sample| {
+        ((s.p[0] - s.sp[0]).powi(2) + (s.p[1] - s.sp[1]).powi(2) + (s.p[2] - s.sp[2]).powi(2))
+            .sqrt()
+    };
+    // The samples whose setpoint is the hover point (the first line's
+    // time is not exactly the setpoint file's zero: the window's last
+    // samples may already carry the step).
+    let hover: Vec<&Sample> = window(8.0, 28.0)
+        .filter(|s| s.sp == [0.0, 0.0, HOVER_Z_M])
+        .collect();
+    let n = hover.len().max(1) as f64;
+    let hover_rms_m = if hover.is_empty() {
+        f64::NAN
+    } else {
+        (hover.iter().map(|s| dist(s).powi(2)).sum::<f64>() / n).sqrt()
+    };
+    let max_of = |it: &mut dyn Iterator<Item = f64>| it.fold(f64::NAN, f64::max);
+    let hover_max_m = max_of(&mut hover.iter().map(|s| dist(s)));
+    let hover_tilt_deg = max_of(&mut hover.iter().map(|s| s.tilt_rad.to_degrees()));
+    let mut thrusts: Vec<f64> = hover
+        .iter()
+        .map(|s| s.thrust)
+        .filter(|u| u.is_finite())
+        .collect();
+    thrusts.sort_by(f64::total_cmp);
+    let hover_thrust = thrusts.get(thrusts.len() / 2).copied().unwrap_or(f64::NAN);
+    let step_overshoot_m = max_of(&mut window(28.0, 36.0).map(|s| s.p[0] - 1.0)).max(0.0);
+    let step_settling_s = settling(&samples, t0, 28.0, 36.0, 0.1, dist);
+    let descent_rise_m = max_of(&mut window(44.0, 52.0).map(|s| s.p[2] - HIGH_Z_M));
+    let descent_settling_s = settling(&samples, t0, 44.0, 52.0, 0.1, dist);
+    let yaw_settling_s = settling(&samples, t0, 52.0, FLIGHT_S, 5f64.to_radians(), |s| {
+        wrap(s.yaw_rad - s.sp_yaw).abs()
+    });
+    let yaw_final_error_deg = samples
+        .last()
+        .map_or(f64::NAN, |s| wrap(s.yaw_rad - s.sp_yaw).abs().to_degrees());
+    let offboard_heartbeat_s = samples
+        .iter()
+        .find(|s| s.offboard)
+        .map_or(f64::NAN, |s| s.t - t0);
+    // `apm fly:    1.570 s: ack MAV_CMD_DO_SET_MODE: MAV_RESULT_ACCEPTED`.
+    let at = |needle: &str| {
+        fly_stderr
+            .lines()
+            .find(|l| l.contains(needle))
+            .and_then(|l| {
+                l.strip_prefix("apm fly:")?
+                    .split(" s:")
+                    .next()?
+                    .trim()
+                    .parse::<f64>()
+                    .ok()
+            })
+            .unwrap_or(f64::NAN)
+    };
+    let streaming = at("streaming setpoints");
+    let offboard_s = at("ack MAV_CMD_DO_SET_MODE: MAV_RESULT_ACCEPTED")
+        .max(at("ack MAV_CMD_COMPONENT_ARM_DISARM: MAV_RESULT_ACCEPTED"))
+        - streaming;
+    let failsafe = px4_log
+        .lines()
+        .find(|l| l.to_lowercase().contains("failsafe"))
+        .map(|l| l.trim().to_string());
+    let mut missed = Vec::new();
+    let mut check = |ok: bool, what: String| {
+        if !ok {
+            missed.push(what);
+        }
+    };
+    let reached = samples.last().is_some_and(|s| s.t - t0 >= FLIGHT_S - 1.0);
+    check(reached, "the flight did not reach its end".into());
+    check(
+        offboard_heartbeat_s.is_finite(),
+        "no heartbeat said armed in OFFBOARD".into(),
+    );
+    check(
+        offboard_s <= targets.offboard_s,
+        format!(
+            "OFFBOARD after {offboard_s:.2} s (at most {} s)",
+            targets.offboard_s
+        ),
+    );
+    check(
+        hover_rms_m <= targets.hover_rms_m,
+        format!(
+            "hover RMS {hover_rms_m:.3} m (at most {} m)",
+            targets.hover_rms_m
+        ),
+    );
+    check(
+        hover_max_m <= targets.hover_max_m,
+        format!(
+            "hover max {hover_max_m:.3} m (at most {} m)",
+            targets.hover_max_m
+        ),
+    );
+    check(
+        hover_tilt_deg <= targets.hover_tilt_deg,
+        format!(
+            "hover tilt {hover_tilt_deg:.1}° (at most {}°)",
+            targets.hover_tilt_deg
+        ),
+    );
+    check(
+        step_overshoot_m <= targets.step_overshoot_m,
+        format!(
+            "step overshoot {step_overshoot_m:.3} m (at most {} m)",
+            targets.step_overshoot_m
+        ),
+    );
+    check(
+        step_settling_s <= targets.step_settling_s,
+        format!(
+            "step settling {step_settling_s:.2} s (at most {} s)",
+            targets.step_settling_s
+        ),
+    );
+    check(
+        descent_rise_m <= targets.descent_rise_m,
+        format!(
+            "descent rose {descent_rise_m:.3} m above its start (at most {} m)",
+            targets.descent_rise_m
+        ),
+    );
+    check(
+        failsafe.is_none(),
+        format!("PX4: {}", failsafe.clone().unwrap_or_default()),
+    );
+    Flight {
+        controller: controller.to_string(),
+        run,
+        offboard_s,
+        offboard_heartbeat_s,
+        hover_rms_m,
+        hover_max_m,
+        hover_tilt_deg,
+        hover_thrust,
+        step_overshoot_m,
+        step_settling_s,
+        descent_rise_m,
+        descent_settling_s,
+        yaw_settling_s,
+        yaw_final_error_deg,
+        failsafe,
+        fly_status: None,
+        missed,
+    }
+}
+
+/// One flight: PX4 instance `instance` started with `parameters`, `apm
+/// fly` (this program) flying `controller` against it, both stopped.
+#[allow(clippy::too_many_arguments)]
+fn fly_once(
+    px4_dir: &Path,
+    instance: u8,
+    parameters: &[(String, String)],
+    vehicle_arg: &str,
+    controller: &str,
+    run: u32,
+    dir: &Path,
+    targets: &Targets,
+) -> Result<Flight, SitlError> {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir)?;
+    let plan_path = dir.join("setpoints.jsonl");
+    std::fs::write(&plan_path, plan())?;
+    let curve_path = dir.join("thrust-curve.toml");
+    let vehicle =
+        apm_sim::vehicle::resolve(vehicle_arg).map_err(|e| SitlError::Args(e.to_string()))?;
+    let curve = toml::to_string(&px4::thrust_curve(&vehicle))
+        .map_err(|e| SitlError::Args(e.to_string()))?;
+    std::fs::write(&curve_path, curve)?;
+    let log = dir.join("px4.log");
+    let mut px4 = Instance::start(px4_dir, instance, &dir.join("px4"), &log, parameters, 60)?;
+    // `run-sih.sh --wait` returns at "home set" and the startup script's
+    // end; the estimator may not have converged then (a flight armed 1.6 s
+    // after that, its EKF still reporting a high gyro bias, flew away
+    // when the EKF reset). Wait for PX4's own "Ready for takeoff" (its
+    // arming checks passed), at most 15 s.
+    if !px4.wait_for_log("Ready for takeoff", Duration::from_secs(15)) {
+        eprintln!(
+            "apm sitl: {controller} run {run}: PX4 instance {instance} never said \"Ready for takeoff\"; flying anyway"
+        );
+    }
+    let stdout = std::fs::File::create(dir.join("fly.jsonl"))?;
+    let stderr = std::fs::File::create(dir.join("fly.err"))?;
+    let mut child = Command::new(std::env::current_exe()?)
+        .args([
+            "fly",
+            "--controller",
+            controller,
+            "--vehicle",
+            vehicle_arg,
+            "--offboard-mode",
+        ])
+        .arg("--mavlink")
+        .arg(px4.mavlink_url())
+        .arg("--thrust-curve")
+        .arg(&curve_path)
+        .arg("--setpoint")
+        .arg(&plan_path)
+        .arg("--record")
+        .arg(dir.join("fly.tlog"))
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(stderr)
+        .spawn()?;
+    // The flight plus a margin for PX4's link to come up.
+    let deadline = Instant::now() + Duration::from_secs_f64(FLIGHT_S + 30.0);
+    let status = loop {
+        if let Some(s) = child.try_wait()? {
+            break Some(s);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    px4.stop();
+    let fly_stdout = std::fs::read_to_string(dir.join("fly.jsonl"))?;
+    let fly_stderr = std::fs::read_to_string(dir.join("fly.err"))?;
+    let mut flight = figures(
+        controller,
+        run,
+        &fly_stdout,
+        &fly_stderr,
+        &px4.log_text(),
+        targets,
+    );
+    flight.fly_status = status.and_then(|s| s.code());
+    plot_position(&fly_stdout, controller, &dir.join("position.png"));
+    if flight.fly_status != Some(0) {
+        flight
+            .missed
+            .push(format!("apm fly exited with {:?}", flight.fly_status));
+    }
+    Ok(flight)
+}
+
+/// Position against setpoint over the flight (x, z and their setpoints;
+/// y and its setpoint 0), as `path` (PNG); a plot that cannot be drawn is
+/// said on stderr and skipped (the figures stand without it).
+fn plot_position(fly_stdout: &str, controller: &str, path: &Path) {
+    let samples: Vec<Sample> = fly_stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| sample(&v))
+        .collect();
+    let t0 = samples.first().map_or(0.0, |s| s.t);
+    let series = |f: &dyn Fn(&Sample) -> f64| -> Vec<(f64, f64)> {
+        samples.iter().map(|s| (s.t - t0, f(s))).collect()
+    };
+    let lines = [
+        ("x (east)", series(&|s| s.p[0])),
+        ("x setpoint", series(&|s| s.sp[0])),
+        ("y (north)", series(&|s| s.p[1])),
+        ("z (up)", series(&|s| s.p[2])),
+        ("z setpoint", series(&|s| s.sp[2])),
+    ];
+    let refs: Vec<(&str, &[(f64, f64)])> = lines.iter().map(|(n, d)| (*n, d.as_slice())).collect();
+    let title = format!("{controller} on PX4 SITL (SIH): position (PX4's estimate) and setpoint");
+    if let Err(e) = crate::report::plot::line_chart(path, &title, "t [s]", "m", &refs) {
+        eprintln!("apm sitl: {}: {e}", path.display());
+    }
+}
+
+/// Runs the flights `args` asks for, `args.jobs` side by side, in
+/// registry order (then run order).
+pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
+    if !(1..=9).contains(&args.jobs) {
+        return Err(SitlError::Args(format!(
+            "--jobs {}: 1 to 9 instances",
+            args.jobs
+        )));
+    }
+    if args.repeat == 0 {
+        return Err(SitlError::Args("--repeat 0: at least one flight".into()));
+    }
+    let controllers: Vec<&'static str> = if args.controller == "all" {
+        registry::names()
+    } else {
+        vec![
+            registry::find(&args.controller)
+                .ok_or_else(|| {
+                    SitlError::Args(format!(
+                        "unknown controller '{}' (known: all, {})",
+                        args.controller,
+                        registry::names().join(", ")
+                    ))
+                })?
+                .name,
+        ]
+    };
+    let vehicle =
+        apm_sim::vehicle::resolve(&args.vehicle).map_err(|e| SitlError::Args(e.to_string()))?;
+    let parameters = px4::sih_parameters(&vehicle)?;
+    let px4_dir = px4::locate(args.px4.as_deref())?;
+    let work: VecDeque<(&'static str, u32)> = controllers
+        .iter()
+        .flat_map(|c| (0..args.repeat).map(move |r| (*c, r)))
+        .collect();
+    let total = work.len();
+    let queue = Mutex::new(work);
+    let done: Mutex<Vec<Result<Flight, SitlError>>> = Mutex::new(Vec::new());
+    let targets = Targets::issue();
+    std::thread::scope(|s| {
+        for instance in 1..=args.jobs.min(total as u8) {
+            let (queue, done, parameters, px4_dir, targets) =
+                (&queue, &done, &parameters, &px4_dir, &targets);
+            // The queue's lock is taken and released inside `next`, not
+            // held over a flight.
+            let next = move || queue.lock().ok().and_then(|mut q| q.pop_front());
+            s.spawn(move || {
+                while let Some((controller, run)) = next() {
+                    let dir = args.out.join(format!("{controller}-{run}"));
+                    let r = fly_once(
+                        px4_dir,
+                        instance,
+                        parameters,
+                        &args.vehicle,
+                        controller,
+                        run,
+                        &dir,
+                        targets,
+                    );
+                    if let Ok(f) = &r {
+                        eprintln!(
+                            "apm sitl: {controller} run {run} on instance {instance}: {}",
+                            if f.missed.is_empty() {
+                                "passed".to_string()
+                            } else {
+                                f.missed.join("; ")
+                            }
+                        );
+                    }
+                    if let Ok(mut d) = done.lock() {
+                        d.push(r);
+                    }
+                }
+            });
+        }
+    });
+    let mut out = done
+        .into_inner()
+        .map_err(|_| SitlError::Args("a flight thread panicked".into()))?
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
+    let order = |f: &Flight| (controllers.iter().position(|c| *c == f.controller), f.run);
+    out.sort_by_key(order);
+    Ok(out)
+}
+
+fn num(x: f64, digits: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.digits$}")
+    } else {
+        "—".into()
+    }
+}
+
+/// The flights as a Markdown table, one row per flight.
+pub fn markdown(flights: &[Flight]) -> String {
+    let mut s = String::from(
+        "| controller | run | OFFBOARD accepted (s) | hover RMS (m) | hover max (m) | tilt max (°) | hover thrust | step overshoot (m) | step settling (s) | descent rise (m) | descent settling (s) | yaw settling (s) | failsafe | passed |\n\
+         | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |\n",
+    );
+    for f in flights {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            f.controller,
+            f.run,
+            num(f.offboard_s, 2),
+            num(f.hover_rms_m, 3),
+            num(f.hover_max_m, 3),
+            num(f.hover_tilt_deg, 1),
+            num(f.hover_thrust, 3),
+            num(f.step_overshoot_m, 3),
+            num(f.step_settling_s, 2),
+            num(f.descent_rise_m, 3),
+            num(f.descent_settling_s, 2),
+            num(f.yaw_settling_s, 2),
+            f.failsafe.as_deref().map_or("none", |_| "yes"),
+            if f.missed.is_empty() {
+                "yes".to_string()
+            } else {
+                format!("no: {}", f.missed.join("; "))
+            },
+        );
+    }
+    s
+}
+
+/// `apm sitl`: the flights, their table (or JSON lines) on `out`; exit
+/// status 1 if a flight fell short.
+pub fn sitl(args: &SitlArgs, mut out: impl Write) -> Result<(), SitlError> {
+    let flights = flights(args)?;
+    // The table goes to DIR/sitl.md whatever the output's form.
+    std::fs::create_dir_all(&args.out)?;
+    std::fs::write(args.out.join("sitl.md"), markdown(&flights))?;
+    if args.json {
+        for f in &flights {
+            writeln!(
+                out,
+                "{}",
+                serde_json::to_string(f).map_err(|e| SitlError::Args(e.to_string()))?
+            )?;
+        }
+    } else {
+        write!(out, "{}", markdown(&flights))?;
+    }
+    out.flush()?;
+    let short = flights.iter().filter(|f| !f.missed.is_empty()).count();
+    if short > 0 {
+        return Err(SitlError::ShortOfTargets(short, flights.len()));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plan_is_the_table_of_the_module_docs() {
+        assert_eq!(setpoint(0.5), ([0.0, 0.0, 0.0], NORTH));
+        assert_eq!(setpoint(2.5).0[2], 0.75);
+        assert_eq!(setpoint(10.0), ([0.0, 0.0, 1.5], NORTH));
+        assert_eq!(setpoint(30.0).0, [1.0, 0.0, 1.5]);
+        assert_eq!(setpoint(38.0).0[2], 2.5);
+        assert_eq!(setpoint(43.0).0[2], 3.5);
+        assert_eq!(setpoint(45.0).0[2], 1.5);
+        assert!((setpoint(55.0).1 - core::f64::consts::PI).abs() < 1e-15);
+        let text = plan();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 1201);
+        assert!(
+            lines[0].starts_with("{\"p\":[0.0,0.0,0.0],\"t\":0.0,"),
+            "{}",
+            lines[0]
+        );
+    }
+
+    /// A synthetic flight: the figures are what the samples say.
+    #[test]
+    fn figures_read_the_flights_lines() {
+        let mut text = String::new();
+        for k in 0..=6000 {
+            let t = 100.0 + f64::from(k) * 0.01;
+            let rel = t - 100.0;
+            let (sp, yaw) = setpoint(rel);
+            // 0.05 m east of the setpoint in hover; the step overshoots
+            // 0.15 m for 1 s; the descent rises 0.1 m first; yaw lags 2 s.
+            let mut p = sp;
+            if (8.0..28.0).contains(&rel) {
+                p[0] += 0.05;
+            }
+            if (28.0..29.0).contains(&rel) {
+                p[0] = 1.15;
+            }
+            if (44.0..44.5).contains(&rel) {
+                p[2] = 3.6;
+            }
+            let yaw_now = if (52.0..54.0).contains(&rel) {
+                NORTH
+            } else {
+                yaw
+            };
+            let (h, tilt) = (yaw_now / 2.0, 0.1f64 / 2.0);
+            // Yaw about z then a small roll: q = q_z q_x.
+            let q = [
+                h.cos() * tilt.cos(),
+                h.cos() * tilt.sin(),
+                h.sin() * tilt.sin(),
+                h.sin() * tilt.cos(),
+            ];
+            let mode = if rel >= 1.5 { 6u64 << 16 } else { 0 };
+            let v = serde_json::json!({"t": t, "p": p, "setpoint": {"p": sp, "yaw": yaw}, "q": q, "armed": rel >= 1.5, "custom_mode": mode, "thrust_normalised": 0.49 + 0.001 * f64::from(k % 3)});
+            text.push_str(&v.to_string());
+            text.push('\n');
+        }
+        let err = "apm fly:    0.560 s: streaming setpoints: telemetry fresh\n\
+                   apm fly:    1.570 s: ack MAV_CMD_DO_SET_MODE: MAV_RESULT_ACCEPTED\n\
+                   apm fly:    1.580 s: ack MAV_CMD_COMPONENT_ARM_DISARM: MAV_RESULT_ACCEPTED\n";
+        let f = figures(
+            "x",
+            0,
+            &text,
+            err,
+            "INFO [commander] armed\n",
+            &Targets::issue(),
+        );
+        assert!((f.offboard_s - 1.02).abs() < 1e-9, "{}", f.offboard_s);
+        assert!(
+            (f.offboard_heartbeat_s - 1.5).abs() < 1e-9,
+            "{}",
+            f.offboard_heartbeat_s
+        );
+        assert!((f.hover_rms_m - 0.05).abs() < 1e-9 && (f.hover_max_m - 0.05).abs() < 1e-9);
+        assert!(
+            (f.hover_tilt_deg - 0.1f64.to_degrees()).abs() < 1e-6,
+            "{}",
+            f.hover_tilt_deg
+        );
+        assert!((f.hover_thrust - 0.491).abs() < 1e-12);
+        assert!((f.step_overshoot_m - 0.15).abs() < 1e-9);
+        assert!(
+            (f.step_settling_s - 1.0).abs() < 0.011,
+            "{}",
+            f.step_settling_s
+        );
+        assert!((f.descent_rise_m - 0.1).abs() < 1e-9);
+        assert!(
+            (f.yaw_settling_s - 2.0).abs() < 0.011,
+            "{}",
+            f.yaw_settling_s
+        );
+        assert!(f.missed.is_empty(), "{:?}", f.missed);
+        // A failsafe line and a slow OFFBOARD are missed targets.
+        let late = text.replace("\"armed\":true", "\"armed\":false");
+        let f = figures(
+            "x",
+            0,
+            &late,
+            "",
+            "WARN [failsafe] Failsafe activated\n",
+            &Targets::issue(),
+        );
+        assert_eq!(
+            f.failsafe.as_deref(),
+            Some("WARN [failsafe] Failsafe activated")
+        );
+        assert!(f.offboard_s.is_nan() && f.offboard_heartbeat_s.is_nan());
+        assert_eq!(f.missed.len(), 3, "{:?}", f.missed);
+    }
+}
