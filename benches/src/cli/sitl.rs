@@ -256,6 +256,15 @@ fn sample(v: &serde_json::Value) -> Option<Sample> {
     })
 }
 
+/// The samples of `apm fly`'s lines (a line that is not one is skipped).
+fn samples(fly_stdout: &str) -> Vec<Sample> {
+    fly_stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| sample(&v))
+        .collect()
+}
+
 fn px4_main_mode(m: u32) -> u8 {
     apm_adapters::mavlink::telemetry::px4_main_mode(m)
 }
@@ -297,11 +306,7 @@ pub fn figures(
     px4_log: &str,
     targets: &Targets,
 ) -> Flight {
-    let samples: Vec<Sample> = fly_stdout
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .filter_map(|v| sample(&v))
-        .collect();
+    let samples = samples(fly_stdout);
     let t0 = samples.first().map_or(0.0, |s| s.t);
     let window = |a: f64, b: f64| {
         samples
@@ -553,11 +558,7 @@ fn fly_once(
 /// y and its setpoint 0), as `path` (PNG); a plot that cannot be drawn is
 /// said on stderr and skipped (the figures stand without it).
 fn plot_position(fly_stdout: &str, controller: &str, path: &Path) {
-    let samples: Vec<Sample> = fly_stdout
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .filter_map(|v| sample(&v))
-        .collect();
+    let samples = samples(fly_stdout);
     let t0 = samples.first().map_or(0.0, |s| s.t);
     let series = |f: &dyn Fn(&Sample) -> f64| -> Vec<(f64, f64)> {
         samples.iter().map(|s| (s.t - t0, f(s))).collect()
