@@ -242,7 +242,9 @@ fn sample(v: &serde_json::Value) -> Option<Sample> {
     let v3 = |x: &serde_json::Value| Some([f(&x[0])?, f(&x[1])?, f(&x[2])?]);
     let q = &v["q"];
     let (w, x, y, z) = (f(&q[0])?, f(&q[1])?, f(&q[2])?, f(&q[3])?);
-    let main_mode = v["custom_mode"].as_u64().map(|m| px4_main_mode(m as u32));
+    let main_mode = v["custom_mode"]
+        .as_u64()
+        .map(|m| apm_adapters::mavlink::telemetry::px4_main_mode(m as u32));
     Some(Sample {
         t: f(&v["t"])?,
         p: v3(&v["p"])?,
@@ -263,10 +265,6 @@ fn samples(fly_stdout: &str) -> Vec<Sample> {
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .filter_map(|v| sample(&v))
         .collect()
-}
-
-fn px4_main_mode(m: u32) -> u8 {
-    apm_adapters::mavlink::telemetry::px4_main_mode(m)
 }
 
 /// From `from` until `error` stays within `within` to the window's end
@@ -462,29 +460,44 @@ pub fn figures(
     }
 }
 
-/// One flight: PX4 instance `instance` started with `parameters`, `apm
-/// fly` (this program) flying `controller` against it, both stopped.
-#[allow(clippy::too_many_arguments)]
+/// What every flight of one `apm sitl` run shares, worked out once.
+struct Setup<'a> {
+    /// The SITL folder.
+    px4_dir: PathBuf,
+    /// SIH's parameters for the vehicle.
+    parameters: Vec<(String, String)>,
+    /// `--vehicle` as given (passed on to `apm fly`).
+    vehicle_arg: &'a str,
+    /// The thrust curve, TOML.
+    curve_toml: String,
+    /// The setpoints, `apm fly --setpoint` lines.
+    plan: String,
+    /// The targets.
+    targets: Targets,
+}
+
+/// One flight: PX4 instance `instance` started with the setup's
+/// parameters, `apm fly` (this program) flying `controller` against it,
+/// both stopped.
 fn fly_once(
-    px4_dir: &Path,
+    setup: &Setup<'_>,
     instance: u8,
-    parameters: &[(String, String)],
-    vehicle_arg: &str,
     controller: &str,
     run: u32,
     dir: &Path,
-    targets: &Targets,
 ) -> Result<Flight, SitlError> {
+    let (px4_dir, parameters, vehicle_arg, targets) = (
+        &setup.px4_dir,
+        &setup.parameters,
+        setup.vehicle_arg,
+        &setup.targets,
+    );
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir)?;
     let plan_path = dir.join("setpoints.jsonl");
-    std::fs::write(&plan_path, plan())?;
+    std::fs::write(&plan_path, &setup.plan)?;
     let curve_path = dir.join("thrust-curve.toml");
-    let vehicle =
-        apm_sim::vehicle::resolve(vehicle_arg).map_err(|e| SitlError::Args(e.to_string()))?;
-    let curve = toml::to_string(&px4::thrust_curve(&vehicle))
-        .map_err(|e| SitlError::Args(e.to_string()))?;
-    std::fs::write(&curve_path, curve)?;
+    std::fs::write(&curve_path, &setup.curve_toml)?;
     let log = dir.join("px4.log");
     let mut px4 = Instance::start(px4_dir, instance, &dir.join("px4"), &log, parameters, 60)?;
     // `run-sih.sh --wait` returns at "home set" and the startup script's
@@ -606,8 +619,15 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
     };
     let vehicle =
         apm_sim::vehicle::resolve(&args.vehicle).map_err(|e| SitlError::Args(e.to_string()))?;
-    let parameters = px4::sih_parameters(&vehicle)?;
-    let px4_dir = px4::locate(args.px4.as_deref())?;
+    let setup = Setup {
+        parameters: px4::sih_parameters(&vehicle)?,
+        px4_dir: px4::locate(args.px4.as_deref())?,
+        vehicle_arg: &args.vehicle,
+        curve_toml: toml::to_string(&px4::thrust_curve(&vehicle))
+            .map_err(|e| SitlError::Args(e.to_string()))?,
+        plan: plan(),
+        targets: Targets::issue(),
+    };
     let work: VecDeque<(&'static str, u32)> = controllers
         .iter()
         .flat_map(|c| (0..args.repeat).map(move |r| (*c, r)))
@@ -615,27 +635,16 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
     let total = work.len();
     let queue = Mutex::new(work);
     let done: Mutex<Vec<Result<Flight, SitlError>>> = Mutex::new(Vec::new());
-    let targets = Targets::issue();
     std::thread::scope(|s| {
         for instance in 1..=args.jobs.min(total as u8) {
-            let (queue, done, parameters, px4_dir, targets) =
-                (&queue, &done, &parameters, &px4_dir, &targets);
+            let (queue, done, setup) = (&queue, &done, &setup);
             // The queue's lock is taken and released inside `next`, not
             // held over a flight.
             let next = move || queue.lock().ok().and_then(|mut q| q.pop_front());
             s.spawn(move || {
                 while let Some((controller, run)) = next() {
                     let dir = args.out.join(format!("{controller}-{run}"));
-                    let r = fly_once(
-                        px4_dir,
-                        instance,
-                        parameters,
-                        &args.vehicle,
-                        controller,
-                        run,
-                        &dir,
-                        targets,
-                    );
+                    let r = fly_once(setup, instance, controller, run, &dir);
                     if let Ok(f) = &r {
                         eprintln!(
                             "apm sitl: {controller} run {run} on instance {instance}: {}",
