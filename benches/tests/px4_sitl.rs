@@ -23,10 +23,58 @@
 //! 1.1 m at worst and 32° of tilt (its hover on SIH is not understood yet).
 
 use serde_json::Value;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const APM: &str = env!("CARGO_BIN_EXE_apm");
 
+/// PX4's own record of one flight (`benches/tests/pymavlink/px4_ulog.py`:
+/// its ULog read with pyulog, against `apm fly`'s .tlog decoded by
+/// pymavlink), as JSON.
+fn px4_ulog(flight: &Path) -> Result<Value, String> {
+    let here = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/pymavlink");
+    let python = here.join(".venv/bin/python");
+    let out = Command::new(&python)
+        .arg(here.join("px4_ulog.py"))
+        .arg(flight)
+        .output()
+        .map_err(|e| format!("{}: {e} (scripts/setup makes the venv)", python.display()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "px4_ulog.py {}: {}",
+            flight.display(),
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    serde_json::from_slice(&out.stdout).map_err(|e| format!("px4_ulog.py's output: {e}"))
+}
+
+/// [`px4_ulog`] of every flight in `dirs`, two at a time (the machine's
+/// cores).
+fn px4_ulogs(dirs: &[PathBuf]) -> Vec<Result<Value, String>> {
+    let next = std::sync::Mutex::new(0usize);
+    let out = std::sync::Mutex::new(vec![Err(String::new()); dirs.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| loop {
+                let i = {
+                    let mut n = next.lock().unwrap();
+                    *n += 1;
+                    *n - 1
+                };
+                let Some(d) = dirs.get(i) else { break };
+                let r = px4_ulog(d);
+                out.lock().unwrap()[i] = r;
+            });
+        }
+    });
+    out.into_inner().unwrap()
+}
+
+/// The full flights of every controller, and the failsafe flights (link
+/// loss: `apm fly` killed in hover; envelope: its steps refused, the
+/// vehicle handed to PX4's land mode) of the first of each family; then
+/// PX4's own ULog of each.
 #[test]
 fn every_controller_flies_px4_sih_from_the_ground() {
     // Kept: `.ci/run` copies the plots into the book (docs/src/flying.md).
@@ -36,6 +84,8 @@ fn every_controller_flies_px4_sih_from_the_ground() {
         .args([
             "sitl",
             "--controller",
+            "all",
+            "--flight",
             "all",
             "--jobs",
             "3",
@@ -58,9 +108,11 @@ fn every_controller_flies_px4_sih_from_the_ground() {
         .map(|l| serde_json::from_str(l).expect("a JSON flight"))
         .collect();
     let names = apm_sim::registry::names();
-    assert_eq!(flights.len(), names.len(), "{stderr}");
+    let (full, failsafe): (Vec<&Value>, Vec<&Value>) =
+        flights.iter().partition(|f| f["kind"] == "full");
+    assert_eq!(full.len(), names.len(), "{stderr}");
     let mut failed = Vec::new();
-    for (f, name) in flights.iter().zip(&names) {
+    for (f, name) in full.iter().zip(&names) {
         assert_eq!(f["controller"], *name);
         let plot = out.join(format!("{name}-0/position.png"));
         assert!(
@@ -99,6 +151,91 @@ fn every_controller_flies_px4_sih_from_the_ground() {
                 failed.push(format!("{name}: {what}: {f}"));
             }
         }
+    }
+    // The failsafe flights: one controller of each family, each flight
+    // held to the issue's own bounds (`apm sitl`'s `missed`): PX4's
+    // offboard-loss failsafe within COM_OF_LOSS_T + 0.5 s of the kill and
+    // a landing within 30 s; the envelope's hand-over after the step, apm
+    // fly's exit status 3, PX4 landing, no failsafe of PX4's own.
+    let mut families = Vec::new();
+    for name in &names {
+        let family = apm_sim::registry::find(name).unwrap().family;
+        if !families.contains(&family) {
+            families.push(family);
+        }
+    }
+    assert_eq!(failsafe.len(), 2 * families.len(), "{stderr}");
+    for f in &failsafe {
+        if f["missed"].as_array().is_none_or(|m| !m.is_empty()) {
+            failed.push(format!("{} {}: {f}", f["controller"], f["kind"]));
+        }
+    }
+    // PX4's own ULog of every flight.
+    let dir = |f: &Value| {
+        let kind = f["kind"].as_str().unwrap_or("");
+        let name = format!("{}-0", f["controller"].as_str().unwrap_or(""));
+        if kind == "full" {
+            out.join(name)
+        } else {
+            out.join(kind).join(name)
+        }
+    };
+    let dirs: Vec<PathBuf> = flights.iter().map(dir).collect();
+    for (f, u) in flights.iter().zip(px4_ulogs(&dirs)) {
+        let what = format!("{} {}", f["controller"], f["kind"]);
+        let u = match u {
+            Ok(u) => u,
+            Err(e) => {
+                failed.push(format!("{what}: {e}"));
+                continue;
+            }
+        };
+        let n = |k: &str| u[k].as_f64().unwrap_or(f64::NAN);
+        // Every attitude setpoint PX4 logged in OFFBOARD is one apm fly
+        // sent, in order, to float32 rounding; a killed apm fly may not
+        // have written the last ~1 s of its .tlog.
+        let tail = if f["kind"] == "link-loss" { 40.0 } else { 0.0 };
+        let mut checks = vec![
+            (n("setpoints_px4") >= 100.0, "PX4 logged its setpoints"),
+            (
+                n("setpoints_matched") + n("setpoints_unmatched_tail") == n("setpoints_px4")
+                    && n("setpoints_unmatched_tail") <= tail,
+                "PX4's setpoints are those apm fly sent",
+            ),
+            (
+                n("setpoint_q_max_diff") <= 1e-6 && n("setpoint_thrust_max_diff") <= 1e-6,
+                "to float32 rounding",
+            ),
+            (
+                n("tilt_error_rms_deg") <= 10.0,
+                "PX4's attitude follows the setpoints (tilt error RMS 10°)",
+            ),
+        ];
+        let left = n("left_offboard_s");
+        let landed = n("landed_s") - left <= 30.0 && n("ground_truth_final_z_m").abs() <= 0.1;
+        match f["kind"].as_str() {
+            Some("link-loss") => checks.extend([
+                (u["left_offboard_to"] == 18, "PX4 went to AUTO.LAND"),
+                (u["failsafe"] == true, "as a failsafe"),
+                (
+                    left - n("offboard_last_s") <= 1.5,
+                    "within COM_OF_LOSS_T + 0.5 s of the last setpoint",
+                ),
+                (landed, "SIH's vehicle on the ground within 30 s"),
+            ]),
+            Some("envelope") => checks.extend([
+                (u["left_offboard_to"] == 18, "PX4 went to AUTO.LAND"),
+                (u["failsafe"] == false, "as commanded, not as a failsafe"),
+                (landed, "SIH's vehicle on the ground within 30 s"),
+            ]),
+            _ => checks.push((u["left_offboard_s"].is_null(), "PX4 stayed in OFFBOARD")),
+        }
+        for (ok, check) in checks {
+            if !ok {
+                failed.push(format!("{what}: PX4's ULog: {check}: {u}"));
+            }
+        }
+        println!("{what}: PX4's ULog: {u}");
     }
     // The table, for the README (`-- --nocapture`).
     println!(

@@ -26,6 +26,25 @@
 //! hover RMS at most 0.10 m, maximum at most 0.25 m, tilt at most 10°, step
 //! overshoot at most 0.2 m and settled in 5 s, the descent never more than
 //! 0.3 m above its start, no failsafe.
+//!
+//! **The failsafe flights** ([`FlightKind`]; `--flight all` flies them for
+//! the first controller of each family):
+//! - *link loss*: the plan's climb and hover, `apm fly` killed (SIGKILL) at
+//!   [`KILL_S`]. PX4's offboard-loss failsafe ("Failsafe activated" in its
+//!   log) must come within `COM_OF_LOSS_T` + 0.5 s of the kill, and PX4
+//!   must land ("Landing detected") within [`LAND_WITHIN_S`];
+//! - *envelope*: the climb and hover, then a 3 m step east with the
+//!   controller's measured-speed bound at [`ENVELOPE_SPEED_MPS`]. The step
+//!   is faster, its steps are refused ("measurements outside the
+//!   envelope"), `apm fly` hands the vehicle to PX4's land mode and exits
+//!   with status 3, and PX4 must land, with no failsafe of its own.
+//!
+//! Every flight sets `COM_OF_LOSS_T` 1 s and `COM_OBL_RC_ACT` 4 (land)
+//! ([`failsafe_parameters`]). PX4's log is read every 20 ms for the
+//! failsafe flights' times. `benches/tests/pymavlink/px4_ulog.py FLIGHT_DIR`
+//! reads PX4's own ULog of any flight (pyulog): the setpoints PX4 saw
+//! against those `apm fly` sent, its attitude against them, and its mode
+//! changes.
 
 use crate::hil::px4::{self, Instance, Px4Error};
 use apm_sim::registry;
@@ -55,6 +74,13 @@ pub struct SitlArgs {
     /// PX4 instances flying side by side, 1 to 9.
     #[arg(long, default_value_t = 3)]
     pub jobs: u8,
+    /// Which flights: `full` (the plan of the module docs) for every
+    /// controller chosen, `link-loss` or `envelope` (the failsafe flights)
+    /// for every controller chosen, or `all`: `full` for every one, and
+    /// the two failsafe flights for the first chosen of each family
+    /// (paper, QP, baselines).
+    #[arg(long, value_enum, default_value_t = FlightChoice::All)]
+    pub flight: FlightChoice,
     /// Flights per controller; a controller passes only if every one does.
     #[arg(long, default_value_t = 1)]
     pub repeat: u32,
@@ -97,6 +123,109 @@ impl SitlError {
     }
 }
 
+/// Which flights `apm sitl` flies ([`SitlArgs::flight`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FlightChoice {
+    /// `full` for every controller chosen, the failsafe flights for the
+    /// first of each family.
+    All,
+    /// [`FlightKind::Full`] for every controller chosen.
+    Full,
+    /// [`FlightKind::LinkLoss`] for every controller chosen.
+    LinkLoss,
+    /// [`FlightKind::Envelope`] for every controller chosen.
+    Envelope,
+}
+
+/// One kind of flight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FlightKind {
+    /// The plan of the module docs: hover, step, descent, yaw.
+    Full,
+    /// The plan's climb and hover; `apm fly` killed (SIGKILL) at
+    /// [`KILL_S`]. PX4's offboard-loss failsafe must engage within
+    /// `COM_OF_LOSS_T` plus 0.5 s ([`OFFBOARD_LOSS_S`]) and land the
+    /// vehicle (`COM_OBL_RC_ACT` 4, land: [`failsafe_parameters`]).
+    LinkLoss,
+    /// The plan's climb and hover, then a 3 m step east at
+    /// [`ENVELOPE_STEP_S`] with the controller's measured-speed envelope
+    /// (`input_limits.max_speed_mps`) set to [`ENVELOPE_SPEED_MPS`]: the
+    /// step's speed lies outside it, the steps are refused, and `apm fly`
+    /// hands the vehicle to PX4's land mode (exit status 3) and PX4 lands.
+    Envelope,
+}
+
+impl FlightKind {
+    /// The folder of its flights under `--out` (`full` ones directly).
+    fn folder(self) -> &'static str {
+        match self {
+            FlightKind::Full => "",
+            FlightKind::LinkLoss => "link-loss",
+            FlightKind::Envelope => "envelope",
+        }
+    }
+}
+
+/// When `apm fly` is killed in the link-loss flight, s after it started
+/// (about 0.5 s before its first setpoint): 11.5 s into the hover.
+pub const KILL_S: f64 = 16.0;
+/// `COM_OF_LOSS_T`, s: PX4's default, set explicitly.
+pub const COM_OF_LOSS_T_S: f64 = 1.0;
+/// The real-PX4 issue's bound on the offboard-loss failsafe: within
+/// `COM_OF_LOSS_T` plus 0.5 s of the last setpoint.
+pub const OFFBOARD_LOSS_S: f64 = COM_OF_LOSS_T_S + 0.5;
+/// When the envelope flight's 3 m step comes, s from the first setpoint.
+pub const ENVELOPE_STEP_S: f64 = 14.0;
+/// The envelope flight's measured-speed bound, m/s: above the climb's
+/// 0.5 m/s and the hover's wander, below the 3 m step's speed.
+pub const ENVELOPE_SPEED_MPS: f64 = 0.8;
+/// How long after the kill or hand-over the vehicle must have landed
+/// (PX4's "Landing detected"), s.
+pub const LAND_WITHIN_S: f64 = 30.0;
+
+/// The PX4 parameters of the failsafe flights, set for every flight:
+/// `COM_OF_LOSS_T` 1 s (PX4's default, made explicit) and
+/// `COM_OBL_RC_ACT` 4, land on offboard loss (PX4's default 0, position
+/// mode, needs a position controller's pilot input, which SIH without RC
+/// has not: the issue asks for a landing).
+pub fn failsafe_parameters() -> Vec<(String, String)> {
+    vec![
+        ("COM_OF_LOSS_T".into(), format!("{COM_OF_LOSS_T_S}")),
+        ("COM_OBL_RC_ACT".into(), "4".into()),
+    ]
+}
+
+/// The envelope flight's setpoint at `t`: the plan's climb and hover,
+/// then 3 m east from [`ENVELOPE_STEP_S`].
+pub fn envelope_setpoint(t: f64) -> ([f64; 3], f64) {
+    if t < ENVELOPE_STEP_S {
+        setpoint(t)
+    } else {
+        ([3.0, 0.0, HOVER_Z_M], NORTH)
+    }
+}
+
+/// The table and key of `max_speed_mps` in a controller's configuration
+/// (`input_limits.max_speed_mps`, or under `paper.` for the QP variants),
+/// for `--set`.
+pub fn speed_limit_key(config_toml: &str) -> Option<String> {
+    let mut table = String::new();
+    for line in config_toml.lines() {
+        let l = line.trim();
+        if let Some(t) = l.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            table = t.trim().to_string();
+        } else if l.split('=').next().map(str::trim) == Some("max_speed_mps") {
+            return Some(if table.is_empty() {
+                "max_speed_mps".into()
+            } else {
+                format!("{table}.max_speed_mps")
+            });
+        }
+    }
+    None
+}
+
 /// Hover height, m.
 const HOVER_Z_M: f64 = 1.5;
 /// Where the descent starts, m.
@@ -125,6 +254,11 @@ pub fn setpoint(t: f64) -> ([f64; 3], f64) {
 
 /// The flight as `apm fly --setpoint` lines, every 50 ms.
 pub fn plan() -> String {
+    plan_of(setpoint)
+}
+
+/// `setpoint` as `apm fly --setpoint` lines, every 50 ms to [`FLIGHT_S`].
+fn plan_of(setpoint: fn(f64) -> ([f64; 3], f64)) -> String {
     let mut s = String::new();
     let mut k = 0u32;
     loop {
@@ -182,6 +316,8 @@ impl Targets {
 pub struct Flight {
     /// Controller.
     pub controller: String,
+    /// Which flight.
+    pub kind: FlightKind,
     /// Run (0-based).
     pub run: u32,
     /// From the start of streaming to PX4's acceptance of both the
@@ -219,6 +355,19 @@ pub struct Flight {
     pub yaw_final_error_deg: f64,
     /// The first failsafe line of PX4's log, if any.
     pub failsafe: Option<String>,
+    /// The failsafe flights' event: `apm fly` killed (link loss) or its
+    /// hand-over to PX4's land mode (envelope), s after `apm fly` started
+    /// (NaN: none, or a full flight).
+    pub event_s: f64,
+    /// From the event to PX4's "Failsafe activated", s (its log, polled
+    /// every 20 ms; NaN: never).
+    pub failsafe_after_s: f64,
+    /// From the event to PX4's "Landing detected", s (NaN: never).
+    pub landed_after_s: f64,
+    /// From the event to PX4's "Disarmed by landing", s (NaN: never).
+    pub disarmed_after_s: f64,
+    /// `apm fly`'s hand-over line (envelope flight), if any.
+    pub handover: Option<String>,
     /// `apm fly`'s exit status.
     pub fly_status: Option<i32>,
     /// The targets missed, one line each (empty: passed).
@@ -441,6 +590,7 @@ pub fn figures(
     );
     Flight {
         controller: controller.to_string(),
+        kind: FlightKind::Full,
         run,
         offboard_s,
         offboard_heartbeat_s,
@@ -455,9 +605,157 @@ pub fn figures(
         yaw_settling_s,
         yaw_final_error_deg,
         failsafe,
+        event_s: f64::NAN,
+        failsafe_after_s: f64::NAN,
+        landed_after_s: f64::NAN,
+        disarmed_after_s: f64::NAN,
+        handover: None,
         fly_status: None,
         missed,
     }
+}
+
+/// PX4's log lines a failsafe flight is timed by ([`PxEvents`]).
+const FAILSAFE_LINE: &str = "Failsafe activated";
+const LANDED_LINE: &str = "Landing detected";
+const DISARMED_LINE: &str = "Disarmed by landing";
+
+/// When PX4's log first said each of its failsafe lines, s after `apm fly`
+/// started (polled every 20 ms, so up to 20 ms late).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PxEvents {
+    /// "Failsafe activated".
+    pub failsafe_s: Option<f64>,
+    /// "Landing detected".
+    pub landed_s: Option<f64>,
+    /// "Disarmed by landing".
+    pub disarmed_s: Option<f64>,
+    /// `apm fly` killed (link-loss flight).
+    pub killed_s: Option<f64>,
+}
+
+impl PxEvents {
+    /// Notes the lines `log` holds that were not seen before, at `now_s`.
+    fn update(&mut self, log: &str, now_s: f64) {
+        for (line, seen) in [
+            (FAILSAFE_LINE, &mut self.failsafe_s),
+            (LANDED_LINE, &mut self.landed_s),
+            (DISARMED_LINE, &mut self.disarmed_s),
+        ] {
+            if seen.is_none() && log.contains(line) {
+                *seen = Some(now_s);
+            }
+        }
+    }
+}
+
+/// The figures of a failsafe flight ([`FlightKind::LinkLoss`] or
+/// [`FlightKind::Envelope`]): OFFBOARD as in [`figures`], then the event
+/// (the kill, or `apm fly`'s hand-over line) and PX4's failsafe, landing
+/// and disarming after it, against the real-PX4 issue's bounds.
+#[allow(clippy::too_many_arguments)]
+pub fn failsafe_figures(
+    kind: FlightKind,
+    controller: &str,
+    run: u32,
+    fly_stdout: &str,
+    fly_stderr: &str,
+    px4_log: &str,
+    events: &PxEvents,
+    fly_status: Option<i32>,
+    targets: &Targets,
+) -> Flight {
+    let mut f = figures(controller, run, fly_stdout, fly_stderr, px4_log, targets);
+    f.kind = kind;
+    f.fly_status = fly_status;
+    // Of the full flight's figures only OFFBOARD's apply; the hover's are
+    // kept for information, over what there was of it.
+    f.missed
+        .retain(|m| m.starts_with("OFFBOARD") || m.starts_with("no heartbeat"));
+    for x in [
+        &mut f.step_overshoot_m,
+        &mut f.step_settling_s,
+        &mut f.descent_rise_m,
+        &mut f.descent_settling_s,
+        &mut f.yaw_settling_s,
+        &mut f.yaw_final_error_deg,
+    ] {
+        *x = f64::NAN;
+    }
+    let stamp = |l: &str| -> Option<f64> {
+        l.strip_prefix("apm fly:")?
+            .split(" s:")
+            .next()?
+            .trim()
+            .parse()
+            .ok()
+    };
+    let handover = fly_stderr
+        .lines()
+        .find(|l| l.contains("handing over to the autopilot"));
+    f.handover = handover.map(|l| l.trim().to_string());
+    let streaming = fly_stderr
+        .lines()
+        .find(|l| l.contains("streaming setpoints"))
+        .and_then(stamp)
+        .unwrap_or(f64::NAN);
+    let event = match kind {
+        FlightKind::LinkLoss => events.killed_s,
+        _ => handover.and_then(stamp),
+    };
+    f.event_s = event.unwrap_or(f64::NAN);
+    let after = |t: Option<f64>| match (t, event) {
+        (Some(t), Some(e)) if t >= e => t - e,
+        _ => f64::NAN,
+    };
+    f.failsafe_after_s = after(events.failsafe_s);
+    f.landed_after_s = after(events.landed_s);
+    f.disarmed_after_s = after(events.disarmed_s);
+    let mut check = |ok: bool, what: String| {
+        if !ok {
+            f.missed.push(what);
+        }
+    };
+    match kind {
+        FlightKind::LinkLoss => {
+            check(
+                event.is_some(),
+                "apm fly was not killed (it ended first)".into(),
+            );
+            check(
+                f.failsafe_after_s <= OFFBOARD_LOSS_S,
+                format!(
+                    "PX4's failsafe {} s after the kill (at most COM_OF_LOSS_T + 0.5 = {OFFBOARD_LOSS_S} s)",
+                    num(f.failsafe_after_s, 2)
+                ),
+            );
+        }
+        _ => {
+            check(
+                event.is_some_and(|t| t - streaming >= ENVELOPE_STEP_S),
+                format!(
+                    "no hand-over after the step at {ENVELOPE_STEP_S} s (hand-over at {} s of streaming)",
+                    num(f.event_s - streaming, 2)
+                ),
+            );
+            check(
+                fly_status == Some(3),
+                format!("apm fly exited with {fly_status:?}, not 3 (handed over)"),
+            );
+            check(
+                f.failsafe.is_none(),
+                format!("PX4: {}", f.failsafe.clone().unwrap_or_default()),
+            );
+        }
+    }
+    check(
+        f.landed_after_s <= LAND_WITHIN_S,
+        format!(
+            "PX4 detected no landing within {LAND_WITHIN_S} s ({} s)",
+            num(f.landed_after_s, 1)
+        ),
+    );
+    f
 }
 
 /// What every flight of one `apm sitl` run shares, worked out once.
@@ -470,36 +768,46 @@ struct Setup<'a> {
     vehicle_arg: &'a str,
     /// The thrust curve, TOML.
     curve_toml: String,
+    /// The vehicle.
+    vehicle: apm_core::vehicle::VehicleDescription<f64>,
     /// The setpoints, `apm fly --setpoint` lines.
     plan: String,
+    /// The envelope flight's setpoints.
+    envelope_plan: String,
     /// The targets.
     targets: Targets,
 }
 
-/// One flight: PX4 instance `instance` started with the setup's
+/// One flight of `kind`: PX4 instance `instance` started with the setup's
 /// parameters, `apm fly` (this program) flying `controller` against it,
 /// both stopped.
 fn fly_once(
     setup: &Setup<'_>,
     instance: u8,
-    controller: &str,
-    run: u32,
+    (controller, kind, run): (&str, FlightKind, u32),
     dir: &Path,
 ) -> Result<Flight, SitlError> {
-    let (px4_dir, parameters, vehicle_arg, targets) = (
-        &setup.px4_dir,
-        &setup.parameters,
-        setup.vehicle_arg,
-        &setup.targets,
-    );
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir)?;
     let plan_path = dir.join("setpoints.jsonl");
-    std::fs::write(&plan_path, &setup.plan)?;
+    std::fs::write(
+        &plan_path,
+        match kind {
+            FlightKind::Envelope => &setup.envelope_plan,
+            _ => &setup.plan,
+        },
+    )?;
     let curve_path = dir.join("thrust-curve.toml");
     std::fs::write(&curve_path, &setup.curve_toml)?;
     let log = dir.join("px4.log");
-    let mut px4 = Instance::start(px4_dir, instance, &dir.join("px4"), &log, parameters, 60)?;
+    let mut px4 = Instance::start(
+        &setup.px4_dir,
+        instance,
+        &dir.join("px4"),
+        &log,
+        &setup.parameters,
+        60,
+    )?;
     // `run-sih.sh --wait` returns at "home set" and the startup script's
     // end; the estimator may not have converged then (a flight armed 1.6 s
     // after that, its EKF still reporting a high gyro bias, flew away
@@ -510,61 +818,129 @@ fn fly_once(
             "apm sitl: {controller} run {run}: PX4 instance {instance} never said \"Ready for takeoff\"; flying anyway"
         );
     }
+    let mut fly = Command::new(std::env::current_exe()?);
+    fly.args([
+        "fly",
+        "--controller",
+        controller,
+        "--vehicle",
+        setup.vehicle_arg,
+        "--offboard-mode",
+    ])
+    .arg("--mavlink")
+    .arg(px4.mavlink_url())
+    .arg("--thrust-curve")
+    .arg(&curve_path)
+    .arg("--setpoint")
+    .arg(&plan_path)
+    .arg("--record")
+    .arg(dir.join("fly.tlog"));
+    if kind == FlightKind::Envelope {
+        let key = envelope_key(setup, controller)?;
+        fly.args(["--set", &format!("{key}={ENVELOPE_SPEED_MPS}")])
+            .args(["--land-timeout", &format!("{LAND_WITHIN_S}")]);
+    }
     let stdout = std::fs::File::create(dir.join("fly.jsonl"))?;
     let stderr = std::fs::File::create(dir.join("fly.err"))?;
-    let mut child = Command::new(std::env::current_exe()?)
-        .args([
-            "fly",
-            "--controller",
-            controller,
-            "--vehicle",
-            vehicle_arg,
-            "--offboard-mode",
-        ])
-        .arg("--mavlink")
-        .arg(px4.mavlink_url())
-        .arg("--thrust-curve")
-        .arg(&curve_path)
-        .arg("--setpoint")
-        .arg(&plan_path)
-        .arg("--record")
-        .arg(dir.join("fly.tlog"))
+    let spawned = Instant::now();
+    let mut child = fly
         .stdin(Stdio::null())
         .stdout(stdout)
         .stderr(stderr)
         .spawn()?;
     // The flight plus a margin for PX4's link to come up.
-    let deadline = Instant::now() + Duration::from_secs_f64(FLIGHT_S + 30.0);
-    let status = loop {
-        if let Some(s) = child.try_wait()? {
-            break Some(s);
+    let limit_s = match kind {
+        FlightKind::LinkLoss => KILL_S + LAND_WITHIN_S + 10.0,
+        _ => FLIGHT_S + 30.0,
+    };
+    let mut events = PxEvents::default();
+    let mut status = None;
+    let mut exited_s = None;
+    loop {
+        let now_s = spawned.elapsed().as_secs_f64();
+        events.update(&px4.log_text(), now_s);
+        if exited_s.is_none() {
+            if let Some(s) = child.try_wait()? {
+                status = s.code();
+                exited_s = Some(now_s);
+            }
         }
-        if Instant::now() > deadline {
+        if kind == FlightKind::LinkLoss && exited_s.is_none() && now_s >= KILL_S {
+            // The link lost: no setpoint, no heartbeat from here on.
             let _ = child.kill();
             let _ = child.wait();
-            break None;
+            events.killed_s = Some(spawned.elapsed().as_secs_f64());
+            exited_s = events.killed_s;
         }
-        std::thread::sleep(Duration::from_millis(100));
-    };
+        let done = match (kind, exited_s) {
+            (_, None) => false,
+            (FlightKind::Full, Some(_)) => true,
+            // After the kill or the hand-over, until PX4 disarms (or gives
+            // up waiting).
+            (_, Some(e)) => events.disarmed_s.is_some() || now_s > e + LAND_WITHIN_S,
+        };
+        if done {
+            break;
+        }
+        if now_s > limit_s {
+            let _ = child.kill();
+            let _ = child.wait();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
     px4.stop();
     let fly_stdout = std::fs::read_to_string(dir.join("fly.jsonl"))?;
     let fly_stderr = std::fs::read_to_string(dir.join("fly.err"))?;
-    let mut flight = figures(
-        controller,
-        run,
-        &fly_stdout,
-        &fly_stderr,
-        &px4.log_text(),
-        targets,
-    );
-    flight.fly_status = status.and_then(|s| s.code());
+    let flight = match kind {
+        FlightKind::Full => {
+            let mut f = figures(
+                controller,
+                run,
+                &fly_stdout,
+                &fly_stderr,
+                &px4.log_text(),
+                &setup.targets,
+            );
+            f.fly_status = status;
+            if status != Some(0) {
+                f.missed.push(format!("apm fly exited with {status:?}"));
+            }
+            f
+        }
+        _ => failsafe_figures(
+            kind,
+            controller,
+            run,
+            &fly_stdout,
+            &fly_stderr,
+            &px4.log_text(),
+            &events,
+            status,
+            &setup.targets,
+        ),
+    };
     plot_position(&fly_stdout, controller, &dir.join("position.png"));
-    if flight.fly_status != Some(0) {
-        flight
-            .missed
-            .push(format!("apm fly exited with {:?}", flight.fly_status));
-    }
     Ok(flight)
+}
+
+/// The `--set` key of `controller`'s measured-speed bound on the setup's
+/// vehicle ([`speed_limit_key`]).
+fn envelope_key(setup: &Setup<'_>, controller: &str) -> Result<String, SitlError> {
+    let entry = registry::find(controller)
+        .ok_or_else(|| SitlError::Args(format!("unknown controller '{controller}'")))?;
+    let options = registry::BuildOptions {
+        vehicle: Some(setup.vehicle),
+        ..Default::default()
+    };
+    let built = entry
+        .build(&options)
+        .map_err(|e| SitlError::Args(format!("{controller}: {e}")))?;
+    speed_limit_key(&built.config_toml).ok_or_else(|| {
+        SitlError::Args(format!(
+            "{controller}: no max_speed_mps in its configuration"
+        ))
+    })
 }
 
 /// Position against setpoint over the flight (x, z and their setpoints;
@@ -590,8 +966,38 @@ fn plot_position(fly_stdout: &str, controller: &str, path: &Path) {
     }
 }
 
+/// The flights of `choice` for `controllers` (registry order): see
+/// [`SitlArgs::flight`].
+pub fn work_list(
+    controllers: &[&'static str],
+    choice: FlightChoice,
+) -> Vec<(&'static str, FlightKind)> {
+    let each = |k: FlightKind| controllers.iter().map(move |c| (*c, k));
+    match choice {
+        FlightChoice::Full => each(FlightKind::Full).collect(),
+        FlightChoice::LinkLoss => each(FlightKind::LinkLoss).collect(),
+        FlightChoice::Envelope => each(FlightKind::Envelope).collect(),
+        FlightChoice::All => {
+            let mut families = Vec::new();
+            let mut firsts = Vec::new();
+            for c in controllers {
+                let family = registry::find(c).map_or("", |e| e.family);
+                if !families.contains(&family) {
+                    families.push(family);
+                    firsts.push(*c);
+                }
+            }
+            let mut w: Vec<_> = each(FlightKind::Full).collect();
+            for k in [FlightKind::LinkLoss, FlightKind::Envelope] {
+                w.extend(firsts.iter().map(|c| (*c, k)));
+            }
+            w
+        }
+    }
+}
+
 /// Runs the flights `args` asks for, `args.jobs` side by side, in
-/// registry order (then run order).
+/// registry order (then run order), the full flights first.
 pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
     if !(1..=9).contains(&args.jobs) {
         return Err(SitlError::Args(format!(
@@ -619,18 +1025,22 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
     };
     let vehicle =
         apm_sim::vehicle::resolve(&args.vehicle).map_err(|e| SitlError::Args(e.to_string()))?;
+    let mut parameters = px4::sih_parameters(&vehicle)?;
+    parameters.extend(failsafe_parameters());
     let setup = Setup {
-        parameters: px4::sih_parameters(&vehicle)?,
+        parameters,
         px4_dir: px4::locate(args.px4.as_deref())?,
         vehicle_arg: &args.vehicle,
         curve_toml: toml::to_string(&px4::thrust_curve(&vehicle))
             .map_err(|e| SitlError::Args(e.to_string()))?,
+        vehicle,
         plan: plan(),
+        envelope_plan: plan_of(envelope_setpoint),
         targets: Targets::issue(),
     };
-    let work: VecDeque<(&'static str, u32)> = controllers
-        .iter()
-        .flat_map(|c| (0..args.repeat).map(move |r| (*c, r)))
+    let work: VecDeque<(&'static str, FlightKind, u32)> = work_list(&controllers, args.flight)
+        .into_iter()
+        .flat_map(|(c, k)| (0..args.repeat).map(move |r| (c, k, r)))
         .collect();
     let total = work.len();
     let queue = Mutex::new(work);
@@ -642,12 +1052,15 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
             // held over a flight.
             let next = move || queue.lock().ok().and_then(|mut q| q.pop_front());
             s.spawn(move || {
-                while let Some((controller, run)) = next() {
-                    let dir = args.out.join(format!("{controller}-{run}"));
-                    let r = fly_once(setup, instance, controller, run, &dir);
+                while let Some((controller, kind, run)) = next() {
+                    let dir = args
+                        .out
+                        .join(kind.folder())
+                        .join(format!("{controller}-{run}"));
+                    let r = fly_once(setup, instance, (controller, kind, run), &dir);
                     if let Ok(f) = &r {
                         eprintln!(
-                            "apm sitl: {controller} run {run} on instance {instance}: {}",
+                            "apm sitl: {controller} {kind:?} run {run} on instance {instance}: {}",
                             if f.missed.is_empty() {
                                 "passed".to_string()
                             } else {
@@ -667,7 +1080,13 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
         .map_err(|_| SitlError::Args("a flight thread panicked".into()))?
         .into_iter()
         .collect::<Result<Vec<_>, _>>()?;
-    let order = |f: &Flight| (controllers.iter().position(|c| *c == f.controller), f.run);
+    let order = |f: &Flight| {
+        (
+            f.kind as u8,
+            controllers.iter().position(|c| *c == f.controller),
+            f.run,
+        )
+    };
     out.sort_by_key(order);
     Ok(out)
 }
@@ -686,7 +1105,14 @@ pub fn markdown(flights: &[Flight]) -> String {
         "| controller | run | OFFBOARD accepted (s) | hover RMS (m) | hover max (m) | tilt max (°) | hover thrust | step overshoot (m) | step settling (s) | descent rise (m) | descent settling (s) | yaw settling (s) | failsafe | passed |\n\
          | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |\n",
     );
-    for f in flights {
+    let passed = |f: &Flight| {
+        if f.missed.is_empty() {
+            "yes".to_string()
+        } else {
+            format!("no: {}", f.missed.join("; "))
+        }
+    };
+    for f in flights.iter().filter(|f| f.kind == FlightKind::Full) {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -703,12 +1129,34 @@ pub fn markdown(flights: &[Flight]) -> String {
             num(f.descent_settling_s, 2),
             num(f.yaw_settling_s, 2),
             f.failsafe.as_deref().map_or("none", |_| "yes"),
-            if f.missed.is_empty() {
-                "yes".to_string()
-            } else {
-                format!("no: {}", f.missed.join("; "))
-            },
+            passed(f),
         );
+    }
+    let failsafe: Vec<&Flight> = flights
+        .iter()
+        .filter(|f| f.kind != FlightKind::Full)
+        .collect();
+    if !failsafe.is_empty() {
+        s.push_str(
+            "\n| controller | flight | run | OFFBOARD accepted (s) | event at (s) | PX4 failsafe after (s) | landed after (s) | disarmed after (s) | apm fly status | passed |\n\
+             | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n",
+        );
+        for f in failsafe {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                f.controller,
+                f.kind.folder(),
+                f.run,
+                num(f.offboard_s, 2),
+                num(f.event_s, 2),
+                num(f.failsafe_after_s, 2),
+                num(f.landed_after_s, 1),
+                num(f.disarmed_after_s, 1),
+                f.fly_status.map_or("killed".into(), |c| c.to_string()),
+                passed(f),
+            );
+        }
     }
     s
 }
@@ -761,6 +1209,167 @@ mod tests {
             "{}",
             lines[0]
         );
+    }
+
+    /// Every controller's measured-speed bound can be set by the key
+    /// found, and setting it changes the bound.
+    #[test]
+    fn every_controller_has_a_speed_limit_key() {
+        let vehicle = apm_sim::vehicle::resolve("px4-sih").unwrap();
+        for entry in registry::all() {
+            let options = registry::BuildOptions {
+                vehicle: Some(vehicle),
+                ..Default::default()
+            };
+            let built = entry.build(&options).unwrap();
+            let key = speed_limit_key(&built.config_toml).unwrap();
+            let set = registry::BuildOptions {
+                config_set: vec![format!("{key}={ENVELOPE_SPEED_MPS}")],
+                ..options
+            };
+            let text = entry.build(&set).unwrap().config_toml;
+            let speeds: Vec<&str> = text
+                .lines()
+                .filter(|l| l.trim_start().starts_with("max_speed_mps"))
+                .collect();
+            assert_eq!(speeds.len(), 1, "{}: {speeds:?}", entry.name);
+            assert!(
+                speeds[0].contains("= 0.8"),
+                "{}: {key}: {}",
+                entry.name,
+                speeds[0]
+            );
+        }
+        assert_eq!(speed_limit_key("[a]\nx = 1\n"), None);
+    }
+
+    #[test]
+    fn all_flies_the_failsafe_flights_for_the_first_of_each_family() {
+        let names = registry::names();
+        let w = work_list(&names, FlightChoice::All);
+        let of = |k: FlightKind| -> Vec<&str> {
+            w.iter()
+                .filter(|(_, kk)| *kk == k)
+                .map(|(c, _)| *c)
+                .collect()
+        };
+        assert_eq!(of(FlightKind::Full), names);
+        let firsts = ["paper-stiff", "qp-clarabel", "px4-cascade"];
+        assert_eq!(of(FlightKind::LinkLoss), firsts);
+        assert_eq!(of(FlightKind::Envelope), firsts);
+        assert_eq!(w.len(), names.len() + 6);
+        // Full flights first: the long ones, so the short ones fill the
+        // tail.
+        assert!(w[..names.len()].iter().all(|(_, k)| *k == FlightKind::Full));
+        assert_eq!(
+            work_list(&["lee-se3"], FlightChoice::LinkLoss),
+            [("lee-se3", FlightKind::LinkLoss)]
+        );
+    }
+
+    /// The failsafe figures are the events' times from the kill or the
+    /// hand-over, against COM_OF_LOSS_T + 0.5 s and a landing in 30 s.
+    #[test]
+    fn failsafe_figures_time_px4_from_the_event() {
+        let err = "apm fly:    0.750 s: streaming setpoints: telemetry fresh\n\
+                   apm fly:    1.760 s: ack MAV_CMD_DO_SET_MODE: MAV_RESULT_ACCEPTED\n\
+                   apm fly:    1.760 s: ack MAV_CMD_COMPONENT_ARM_DISARM: MAV_RESULT_ACCEPTED\n";
+        let t = Targets::issue();
+        // One line: armed in OFFBOARD (its heartbeat).
+        let line = serde_json::json!({"t": 2.0, "p": [0.0, 0.0, 0.0], "setpoint": {"p": [0.0, 0.0, 0.0], "yaw": NORTH}, "q": [1.0, 0.0, 0.0, 0.0], "armed": true, "custom_mode": 6u64 << 16, "thrust_normalised": 0.49}).to_string();
+        let events = PxEvents {
+            failsafe_s: Some(17.05),
+            landed_s: Some(24.5),
+            disarmed_s: Some(26.5),
+            killed_s: Some(16.0),
+        };
+        let f = failsafe_figures(
+            FlightKind::LinkLoss,
+            "x",
+            0,
+            &line,
+            err,
+            "",
+            &events,
+            None,
+            &t,
+        );
+        assert!((f.offboard_s - 1.01).abs() < 1e-9, "{}", f.offboard_s);
+        assert!((f.failsafe_after_s - 1.05).abs() < 1e-9);
+        assert!((f.landed_after_s - 8.5).abs() < 1e-9);
+        assert!((f.disarmed_after_s - 10.5).abs() < 1e-9);
+        assert!(f.missed.is_empty(), "{:?}", f.missed);
+        // Late, or never landed.
+        let late = PxEvents {
+            failsafe_s: Some(17.6),
+            landed_s: None,
+            ..events
+        };
+        let f = failsafe_figures(
+            FlightKind::LinkLoss,
+            "x",
+            0,
+            &line,
+            err,
+            "",
+            &late,
+            None,
+            &t,
+        );
+        assert_eq!(f.missed.len(), 2, "{:?}", f.missed);
+        // The envelope: the hand-over line is the event.
+        let handed = format!(
+            "{err}apm fly:   15.300 s: handing over to the autopilot: 20 steps in a row refused\n"
+        );
+        let px4 = PxEvents {
+            failsafe_s: None,
+            killed_s: None,
+            ..events
+        };
+        let f = failsafe_figures(
+            FlightKind::Envelope,
+            "x",
+            0,
+            &line,
+            &handed,
+            "",
+            &px4,
+            Some(3),
+            &t,
+        );
+        assert!((f.event_s - 15.3).abs() < 1e-9 && (f.landed_after_s - 9.2).abs() < 1e-9);
+        assert!(f.missed.is_empty(), "{:?}", f.missed);
+        assert!(f
+            .handover
+            .as_deref()
+            .is_some_and(|h| h.contains("20 steps")));
+        // No hand-over (exit 0), or one in the hover, or PX4's own
+        // failsafe, are missed.
+        let f = failsafe_figures(
+            FlightKind::Envelope,
+            "x",
+            0,
+            &line,
+            err,
+            "",
+            &px4,
+            Some(0),
+            &t,
+        );
+        assert_eq!(f.missed.len(), 3, "{:?}", f.missed);
+        let early = handed.replace("15.300", "12.000");
+        let f = failsafe_figures(
+            FlightKind::Envelope,
+            "x",
+            0,
+            &line,
+            &early,
+            "WARN  [failsafe] Failsafe activated\n",
+            &px4,
+            Some(3),
+            &t,
+        );
+        assert_eq!(f.missed.len(), 2, "{:?}", f.missed);
     }
 
     /// A synthetic flight: the figures are what the samples say.
