@@ -751,3 +751,207 @@ fn refused_measurements_hand_the_vehicle_over_to_its_land_mode() {
     let t_land = f(landing[0], &["t"]);
     assert!((4.0..5.0).contains(&t_land), "land mode at {t_land} s");
 }
+
+/// As PX4 with COM_OBL_RC_ACT 4: when the setpoints stop (here `apm fly`
+/// ends at its `--duration`), `apm vehicle`'s offboard-loss failsafe
+/// engages after COM_OF_LOSS_T (1 s) and lands the vehicle, where it used
+/// to hold itself level in the air.
+#[test]
+fn the_offboard_loss_failsafe_lands_the_vehicle_as_px4_does() {
+    let port = free_udp_port();
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--duration",
+        "30",
+    ]);
+    let out = Command::new(APM)
+        .args(["fly", "--mavlink", &format!("udpout:127.0.0.1:{port}")])
+        .args(["--duration", "4.0", "--offboard-mode"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("run apm fly");
+    let stopped = Instant::now();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut lines = Vec::new();
+    let landing =
+        vehicle.collect_until(&mut lines, Duration::from_secs(5), |v| v["mode"] == "land");
+    let after = stopped.elapsed().as_secs_f64();
+    assert!(
+        landing,
+        "no land mode after the stream stopped\n{}",
+        vehicle.stderr()
+    );
+    // COM_OF_LOSS_T after the last setpoint, within the 0.5 s.
+    assert!(
+        (0.9..1.5).contains(&after),
+        "failsafe {after} s after the stream stopped\n{}",
+        vehicle.stderr()
+    );
+    let from = f(lines.last().unwrap(), &["p", "2"]);
+    let landed = vehicle.collect_until(&mut lines, Duration::from_secs(15), |v| {
+        v["mode"] == "landed"
+    });
+    assert!(landed, "never landed\n{}", vehicle.stderr());
+    let last = lines.last().unwrap();
+    assert_eq!(last["armed"], false, "{last}");
+    let err = vehicle.stderr();
+    assert!(
+        err.contains("failsafe: no setpoint for 1 s: land mode"),
+        "{err}"
+    );
+    // Down at the land speed, 0.7 m/s, never up.
+    let zs: Vec<f64> = lines
+        .iter()
+        .filter(|v| v["mode"] == "land")
+        .map(|v| f(v, &["p", "2"]))
+        .collect();
+    let climb = zs.windows(2).map(|w| w[1] - w[0]).fold(f64::MIN, f64::max);
+    assert!(climb < 0.01, "climbed {climb} m in one tick from {from} m");
+}
+
+/// A ground station's HEARTBEAT.
+fn setpoint_free_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(apm_adapters::mavlink::messages::HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        ..Default::default()
+    })
+}
+
+/// As PX4 v1.16's commander (measured on its SITL): OFFBOARD is accepted
+/// without setpoints, arming in it is refused (TEMPORARILY_REJECTED) until
+/// the setpoint stream is alive, then accepted; the heartbeat reports the
+/// change at its next 1 Hz beat, not at once.
+#[test]
+fn arming_in_offboard_is_refused_without_a_setpoint_stream() {
+    use apm_adapters::mavlink::codec::encode;
+    use apm_adapters::mavlink::messages::{MavCmd, MavResult};
+    use apm_adapters::mavlink::MavHeader;
+    let port = free_udp_port();
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--duration",
+        "20",
+    ]);
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(20)))
+        .unwrap();
+    let mut seq = 0u8;
+    let mut send = |m: &MavMessage| {
+        let h = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: seq,
+        };
+        seq = seq.wrapping_add(1);
+        sock.send_to(&encode(h, m), ("127.0.0.1", port)).unwrap();
+    };
+    let set_offboard =
+        MavMessage::COMMAND_LONG(apm_adapters::mavlink::messages::COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            param1: 1.0,
+            param2: 6.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+    let setpoint = MavMessage::SET_ATTITUDE_TARGET(
+        apm_adapters::mavlink::messages::SET_ATTITUDE_TARGET_DATA {
+            q: [1.0, 0.0, 0.0, 0.0],
+            thrust: 0.5,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        },
+    );
+    let mut scanner = FrameScanner::new();
+    let mut buf = [0u8; 2048];
+    // Reads for `for_s`: the first COMMAND_ACK's result, and the heartbeats'
+    // custom modes with the time they came.
+    let mut listen = |for_s: f64, streaming: bool, send: &mut dyn FnMut(&MavMessage)| {
+        let t0 = Instant::now();
+        let (mut ack, mut beats) = (None, Vec::new());
+        while t0.elapsed().as_secs_f64() < for_s {
+            if streaming {
+                send(&setpoint);
+            }
+            if let Ok(n) = sock.recv(&mut buf) {
+                let mut frames = Vec::new();
+                let _ = scanner.push_datagram(&buf[..n], &mut frames);
+                for fr in frames {
+                    match fr.message {
+                        MavMessage::COMMAND_ACK(a) if ack.is_none() => ack = Some(a.result),
+                        MavMessage::HEARTBEAT(h) => {
+                            beats.push((t0.elapsed().as_secs_f64(), h.custom_mode))
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        (ack, beats)
+    };
+    let arm = |on: f32| {
+        MavMessage::COMMAND_LONG(apm_adapters::mavlink::messages::COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: on,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    // Until the vehicle answers (its port bound): the first frame it hears
+    // is answered with a heartbeat.
+    let t0 = Instant::now();
+    loop {
+        send(&setpoint_free_heartbeat());
+        let (_, beats) = listen(0.1, false, &mut send);
+        if !beats.is_empty() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "no vehicle\n{}",
+            vehicle.stderr()
+        );
+    }
+    // The emulated vehicle starts armed, in the air: disarm it first.
+    for (m, want) in [
+        (&set_offboard, MavResult::MAV_RESULT_ACCEPTED),
+        (&arm(0.0), MavResult::MAV_RESULT_ACCEPTED),
+        (&arm(1.0), MavResult::MAV_RESULT_TEMPORARILY_REJECTED),
+    ] {
+        send(m);
+        let (ack, _) = listen(0.3, false, &mut send);
+        assert_eq!(ack, Some(want), "{m:?}\n{}", vehicle.stderr());
+    }
+    // Stream for 1 s, then arm again while streaming.
+    let _ = listen(1.0, true, &mut send);
+    send(&arm(1.0));
+    let (ack, beats) = listen(2.5, true, &mut send);
+    assert_eq!(
+        ack,
+        Some(MavResult::MAV_RESULT_ACCEPTED),
+        "{}",
+        vehicle.stderr()
+    );
+    assert!(vehicle
+        .stderr()
+        .contains("arming denied: no setpoint stream in OFFBOARD"));
+    let offboard: Vec<&(f64, u32)> = beats.iter().filter(|(_, m)| *m == 6 << 16).collect();
+    assert!(!offboard.is_empty(), "no heartbeat in OFFBOARD: {beats:?}");
+    // 1 Hz, none sent at once on the change.
+    let gaps: Vec<f64> = beats.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    assert!(
+        gaps.iter().all(|g| *g > 0.8),
+        "heartbeats not 1 Hz: {beats:?}"
+    );
+}

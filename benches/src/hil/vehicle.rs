@@ -17,16 +17,21 @@
 //!   motor torques. Without it the arm holds the workspace centre at the
 //!   stiff cap. `--servo-current-limit` sets their Current Limit (38) at
 //!   power-up (e.g. 0, to try `apm fly`'s start check).
-//! - Before the first setpoint, and when setpoints stop for longer than
-//!   `--offboard-loss` (PX4's COM_OF_LOSS_T, 1 s by default), the inner loop
-//!   holds the vehicle level at hover thrust: a stand-in for PX4's own
-//!   failsafe.
+//! - Before the first setpoint the inner loop holds the vehicle level at
+//!   hover thrust. When setpoints stop for longer than `--offboard-loss`
+//!   (PX4's COM_OF_LOSS_T, 1 s by default), its offboard-loss failsafe
+//!   engages as PX4's does with COM_OBL_RC_ACT 4 (what `apm sitl` sets):
+//!   the land mode below ("failsafe: ..." on stderr; `--offboard-loss-action
+//!   hold` holds level instead).
 //! - The emulated vehicle takes setpoints in any mode (as if a pilot had
-//!   switched it to offboard); it acknowledges MAV_CMD_DO_SET_MODE and
-//!   MAV_CMD_COMPONENT_ARM_DISARM and reports them in its heartbeat: one
-//!   sent straight after the COMMAND_ACK when the mode or the arming state
-//!   changed (besides the 1 Hz ones), so a client sees the new state
-//!   without waiting up to a second for it.
+//!   switched it to offboard: PX4 does not; it follows them in OFFBOARD
+//!   only). It acknowledges MAV_CMD_DO_SET_MODE and
+//!   MAV_CMD_COMPONENT_ARM_DISARM at once. As PX4 v1.16 does (measured on
+//!   its SITL), it accepts OFFBOARD without setpoints but refuses to arm in
+//!   it (MAV_RESULT_TEMPORARILY_REJECTED) unless a setpoint came within
+//!   `--offboard-loss`, and it reports the new state in its next 1 Hz
+//!   heartbeat only (PX4's onboard link: up to 1 s after the COMMAND_ACK),
+//!   EXTENDED_SYS_STATE on each change.
 //!
 //! - MAV_CMD_NAV_LAND switches it to a land mode, as PX4's AUTO.LAND: it
 //!   stops following setpoints, holds the horizontal position where the
@@ -105,10 +110,15 @@ pub struct VehicleArgs {
     /// Telemetry rate, Hz; must divide the plant's 1 kHz.
     #[arg(long, default_value_t = 100.0)]
     pub telemetry_rate: f64,
-    /// Seconds without a setpoint before the vehicle holds itself level
-    /// (PX4's COM_OF_LOSS_T).
+    /// Seconds without a setpoint after which the vehicle's offboard-loss
+    /// failsafe engages (PX4's COM_OF_LOSS_T).
     #[arg(long, default_value_t = 1.0)]
     pub offboard_loss: f64,
+    /// What the offboard-loss failsafe does: `land` (PX4 with
+    /// COM_OBL_RC_ACT 4, as `apm sitl` sets it: its land mode) or `hold`
+    /// (level at hover thrust, where it is).
+    #[arg(long, value_enum, default_value_t = LossAction::Land)]
+    pub offboard_loss_action: LossAction,
     /// The thrust curve, TOML (as for `apm fly`).
     #[arg(long)]
     pub thrust_curve: Option<PathBuf>,
@@ -122,6 +132,15 @@ pub struct VehicleArgs {
     /// When the estimate fault starts, s of plant time.
     #[arg(long, default_value_t = 5.0)]
     pub estimate_fault_at: f64,
+}
+
+/// The offboard-loss failsafe's action ([`VehicleArgs::offboard_loss_action`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LossAction {
+    /// The land mode, as MAV_CMD_NAV_LAND's (PX4: COM_OBL_RC_ACT 4).
+    Land,
+    /// Level at hover thrust.
+    Hold,
 }
 
 /// `--servo-current-limit`'s parser: `UNITS` or `UNITS,UNITS,UNITS`, each
@@ -475,6 +494,22 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                             offboard = c.param2 as u8 == PX4_MAIN_MODE_OFFBOARD;
                             MavResult::MAV_RESULT_ACCEPTED
                         }
+                        // PX4 v1.16 (measured on its SITL): OFFBOARD is
+                        // accepted without setpoints, but arming in it is
+                        // refused, TEMPORARILY_REJECTED ("Arming denied:
+                        // Resolve system health failures first"), unless a
+                        // setpoint came within COM_OF_LOSS_T.
+                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                            if c.param1 == 1.0
+                                && !armed
+                                && offboard
+                                && last_setpoint.is_none_or(|t| {
+                                    (now - t).as_secs_f64() > args.offboard_loss
+                                }) =>
+                        {
+                            eprintln!("apm vehicle: arming denied: no setpoint stream in OFFBOARD");
+                            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+                        }
                         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                             armed = c.param1 == 1.0;
                             MavResult::MAV_RESULT_ACCEPTED
@@ -483,8 +518,11 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                     };
                     eprintln!("apm vehicle: command {:?}: {result:?}", c.command);
                     send(&mut link, &command_ack(c.command, result))?;
+                    // PX4 answers at once, but its heartbeat keeps its
+                    // 1 Hz on the onboard link: the new mode is seen up to
+                    // 1 s later. Its EXTENDED_SYS_STATE streams at 5 Hz,
+                    // sent here on each change.
                     if (armed, offboard, mode) != before {
-                        send(&mut link, &heartbeat_now(armed, offboard, mode))?;
                         send(&mut link, &extended_sys_state(landed_state(mode)))?;
                     }
                 }
@@ -516,7 +554,6 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                         "apm vehicle: {:8.3} s: on the ground; disarmed",
                         plant.time_s()
                     );
-                    send(&mut link, &heartbeat_now(armed, offboard, mode))?;
                     send(&mut link, &extended_sys_state(landed_state(mode)))?;
                 } else {
                     command = land_command(&plant, xy, yaw, &arm);
@@ -524,13 +561,32 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
             } else if lost && mode == Mode::Offboard {
                 if following {
                     following = false;
-                    eprintln!(
-                        "apm vehicle: {:8.3} s: no setpoint for {} s: holding level at hover thrust",
-                        plant.time_s(),
-                        args.offboard_loss
-                    );
+                    if args.offboard_loss_action == LossAction::Land && armed {
+                        // PX4: "Failsafe activated", then AUTO.LAND.
+                        let s = plant.state();
+                        mode = Mode::Land {
+                            xy: [s.position_world.x, s.position_world.y],
+                            yaw: yaw_of(&s.attitude),
+                        };
+                        offboard = false;
+                        eprintln!(
+                            "apm vehicle: {:8.3} s: failsafe: no setpoint for {} s: land mode: descending at {LAND_SPEED_MPS} m/s from {:.2} m",
+                            plant.time_s(),
+                            args.offboard_loss,
+                            s.position_world.z
+                        );
+                        send(&mut link, &extended_sys_state(landed_state(mode)))?;
+                    } else {
+                        eprintln!(
+                            "apm vehicle: {:8.3} s: no setpoint for {} s: holding level at hover thrust",
+                            plant.time_s(),
+                            args.offboard_loss
+                        );
+                    }
                 }
-                command = hold(&plant, &arm);
+                if mode == Mode::Offboard {
+                    command = hold(&plant, &arm);
+                }
             }
             command.servo_angles_rad = arm.servo_angles_rad;
             command.torque_caps_nm = arm.torque_caps_nm;
