@@ -368,6 +368,10 @@ pub struct Flight {
     pub disarmed_after_s: f64,
     /// `apm fly`'s hand-over line (envelope flight), if any.
     pub handover: Option<String>,
+    /// How far `apm fly`'s control ticks ran behind its clock, ms: median,
+    /// p99 and maximum (its summary line; NaN if it printed none, as when
+    /// killed).
+    pub tick_late_ms: [f64; 3],
     /// `apm fly`'s exit status.
     pub fly_status: Option<i32>,
     /// The targets missed, one line each (empty: passed).
@@ -610,9 +614,30 @@ pub fn figures(
         landed_after_s: f64::NAN,
         disarmed_after_s: f64::NAN,
         handover: None,
+        tick_late_ms: tick_lateness(fly_stderr),
         fly_status: None,
         missed,
     }
+}
+
+/// `apm fly`'s "ticks behind the clock: median A ms, p99 B ms, max C ms".
+fn tick_lateness(fly_stderr: &str) -> [f64; 3] {
+    let mut out = [f64::NAN; 3];
+    if let Some(rest) = fly_stderr
+        .lines()
+        .rev()
+        .find_map(|l| l.split("ticks behind the clock: ").nth(1))
+    {
+        for (slot, key) in out.iter_mut().zip(["median ", "p99 ", "max "]) {
+            *slot = rest
+                .split(key)
+                .nth(1)
+                .and_then(|v| v.split(" ms").next())
+                .and_then(|v| v.trim().parse().ok())
+                .unwrap_or(f64::NAN);
+        }
+    }
+    out
 }
 
 /// PX4's log lines a failsafe flight is timed by ([`PxEvents`]).
@@ -1102,8 +1127,8 @@ fn num(x: f64, digits: usize) -> String {
 /// The flights as a Markdown table, one row per flight.
 pub fn markdown(flights: &[Flight]) -> String {
     let mut s = String::from(
-        "| controller | run | OFFBOARD accepted (s) | hover RMS (m) | hover max (m) | tilt max (°) | hover thrust | step overshoot (m) | step settling (s) | descent rise (m) | descent settling (s) | yaw settling (s) | failsafe | passed |\n\
-         | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |\n",
+        "| controller | run | OFFBOARD accepted (s) | hover RMS (m) | hover max (m) | tilt max (°) | hover thrust | step overshoot (m) | step settling (s) | descent rise (m) | descent settling (s) | yaw settling (s) | loop late median / p99 / max (ms) | failsafe | passed |\n\
+         | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |\n",
     );
     let passed = |f: &Flight| {
         if f.missed.is_empty() {
@@ -1115,7 +1140,7 @@ pub fn markdown(flights: &[Flight]) -> String {
     for f in flights.iter().filter(|f| f.kind == FlightKind::Full) {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} | {} |",
             f.controller,
             f.run,
             num(f.offboard_s, 2),
@@ -1128,6 +1153,9 @@ pub fn markdown(flights: &[Flight]) -> String {
             num(f.descent_rise_m, 3),
             num(f.descent_settling_s, 2),
             num(f.yaw_settling_s, 2),
+            num(f.tick_late_ms[0], 2),
+            num(f.tick_late_ms[1], 2),
+            num(f.tick_late_ms[2], 1),
             f.failsafe.as_deref().map_or("none", |_| "yes"),
             passed(f),
         );
@@ -1412,7 +1440,8 @@ mod tests {
         }
         let err = "apm fly:    0.560 s: streaming setpoints: telemetry fresh\n\
                    apm fly:    1.570 s: ack MAV_CMD_DO_SET_MODE: MAV_RESULT_ACCEPTED\n\
-                   apm fly:    1.580 s: ack MAV_CMD_COMPONENT_ARM_DISARM: MAV_RESULT_ACCEPTED\n";
+                   apm fly:    1.580 s: ack MAV_CMD_COMPONENT_ARM_DISARM: MAV_RESULT_ACCEPTED\n\
+                   apm fly: done after 60.860 s: 6001 setpoints sent (0 thrust-clamped), 0 steps refused, 0 ticks skipped, ticks behind the clock: median 0.20 ms, p99 1.50 ms, max 16.57 ms; frames 24365 ok\n";
         let f = figures(
             "x",
             0,
@@ -1422,6 +1451,7 @@ mod tests {
             &Targets::issue(),
         );
         assert!((f.offboard_s - 1.02).abs() < 1e-9, "{}", f.offboard_s);
+        assert_eq!(f.tick_late_ms, [0.20, 1.50, 16.57]);
         assert!(
             (f.offboard_heartbeat_s - 1.5).abs() < 1e-9,
             "{}",
