@@ -20,6 +20,7 @@
 //! | [`config`] | the validated configuration (weights, every limit, solver settings) |
 //! | [`controller`] | [`QpController`]: plan → program → verify → finish, with the fallback; [`AnyBackend`], the back end the config names |
 //! | [`dense`] | the `no_std` dense solver of the two parts (exact thrust projection, Goldfarb-Idnani), f32 and f64 |
+//! | [`embedded`] | [`embedded::EmbeddedQp`]: `qp-dense`'s step in any float type, `no_std` (what the firmware runs in f32) |
 //! | `dense_backend` | [`solver::DenseBackend`]: the program mapped onto [`dense`] |
 //!
 //! Registered in `apm` as `qp-clarabel`, `qp-osqp` and `qp-dense`.
@@ -41,6 +42,7 @@ pub mod controller;
 pub mod dense;
 #[cfg(feature = "std")]
 mod dense_backend;
+pub mod embedded;
 #[cfg(feature = "std")]
 pub mod linearise;
 #[cfg(feature = "std")]
