@@ -1,10 +1,13 @@
 //! # apm-firmware
 //!
-//! The paper's controller (`paper-compliant`) and PX4's cascade
-//! (`px4-cascade`) in `f32` on a Cortex-M4F (`thumbv7em-none-eabihf`),
-//! replaying the fixed frame sequence of [`apm_replay::frames`] and
-//! printing every command over semihosting ([`apm_replay::record`]), with
-//! the instructions and stack each step took, and the program's stack peak. Run under QEMU's
+//! The paper's controller (`paper-compliant`), PX4's cascade
+//! (`px4-cascade`) and the constrained controller with the dense solver
+//! (`qp-dense`, [`apm_qp_admittance::embedded`]) in `f32` on a Cortex-M4F
+//! (`thumbv7em-none-eabihf`), replaying the fixed frame sequence of
+//! [`apm_replay::frames`] and printing every command over semihosting
+//! ([`apm_replay::record`]), with the instructions and stack each step
+//! took (and, for `qp-dense`, its solver's iterations and active sets),
+//! and the program's stack peak. Run under QEMU's
 //! `mps2-an386` by `scripts/firmware-check`, which compares the commands
 //! with the host's `f64` run.
 //!
@@ -20,9 +23,14 @@ mod output;
 mod stack;
 
 use apm_core::{Command, Controller, StepError};
-use apm_replay::controllers::{self, PAPER, PX4};
+use apm_qp_admittance::embedded::EmbeddedConfigError;
+#[cfg(feature = "qp-dense")]
+use apm_qp_admittance::embedded::EmbeddedQp;
+use apm_replay::controllers::{self, PAPER, PX4, QP_DENSE};
 use apm_replay::frames::{fingerprint, frames, Frame, FRAME_COUNT};
 use apm_replay::record::Metrics;
+#[cfg(feature = "qp-dense")]
+use apm_replay::record::SolveRecord;
 use core::fmt::{self, Write};
 use core::hint::black_box;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
@@ -50,6 +58,9 @@ enum Failure {
     Paper(apm_core::paper::PaperConfigError<f32>),
     /// PX4's configuration was refused.
     Px4(apm_baselines::ConfigError<f32>),
+    /// qp-dense's configuration was refused.
+    #[cfg_attr(not(feature = "qp-dense"), allow(dead_code))]
+    QpDense(EmbeddedConfigError<f32>),
     /// Semihosting output failed.
     Output(OutputError),
 }
@@ -66,6 +77,7 @@ impl fmt::Display for Failure {
             Failure::Peripherals => f.write_str("core peripherals already taken"),
             Failure::Paper(e) => write!(f, "{PAPER} configuration: {e}"),
             Failure::Px4(e) => write!(f, "{PX4} configuration: {e}"),
+            Failure::QpDense(e) => write!(f, "{QP_DENSE} configuration: {e}"),
             Failure::Output(e) => write!(f, "output: {e}"),
         }
     }
@@ -83,11 +95,18 @@ fn run() -> Result<(), Failure> {
     let painted = stack::paint(sp);
     let paper = controllers::paper::<f32>().map_err(Failure::Paper);
     let px4 = controllers::px4::<f32>().map_err(Failure::Px4);
+    #[cfg(feature = "qp-dense")]
+    let qp = controllers::qp_dense::<f32>().map_err(Failure::QpDense);
     let mut peak = stack::depth_of(sp) + painted.used_bytes();
     let (mut paper, mut px4) = (paper?, px4?);
 
-    peak = peak.max(replay(&mut out, &counter, PAPER, &mut paper)?);
-    peak = peak.max(replay(&mut out, &counter, PX4, &mut px4)?);
+    peak = peak.max(replay(&mut out, &counter, PAPER, &mut paper, nothing)?);
+    peak = peak.max(replay(&mut out, &counter, PX4, &mut px4, nothing)?);
+    #[cfg(feature = "qp-dense")]
+    {
+        let mut qp = qp?;
+        peak = peak.max(replay(&mut out, &counter, QP_DENSE, &mut qp, solve_line)?);
+    }
 
     out.line(format_args!("stack {peak}"))?;
     out.line(format_args!("done"))?;
@@ -95,13 +114,15 @@ fn run() -> Result<(), Failure> {
 }
 
 /// Steps `controller` through every frame, printing each outcome with the
-/// instructions and stack the step took; returns the deepest the stack
-/// went, from its top, over the steps and their output.
+/// instructions and stack the step took, then whatever `after` prints of
+/// the controller; returns the deepest the stack went, from its top, over
+/// the steps and their output.
 fn replay<C: Controller<f32>>(
     out: &mut Output,
     counter: &InstructionCounter,
     name: &str,
     controller: &mut C,
+    mut after: impl FnMut(&mut Output, &C, usize) -> Result<(), OutputError>,
 ) -> Result<u32, OutputError> {
     out.line(format_args!(
         "controller {name} {}",
@@ -118,9 +139,30 @@ fn replay<C: Controller<f32>>(
             stack_bytes: Some(painted.used_bytes()),
         };
         out.step(name, index, metrics, &outcome)?;
+        if outcome.is_ok() {
+            after(out, controller, index)?;
+        }
         peak = peak.max(stack::depth_of(sp) + painted.used_bytes());
     }
     Ok(peak)
+}
+
+/// Prints nothing after a step.
+fn nothing<C>(_: &mut Output, _: &C, _: usize) -> Result<(), OutputError> {
+    Ok(())
+}
+
+/// The `solve` line of an accepted qp-dense step.
+#[cfg(feature = "qp-dense")]
+fn solve_line(out: &mut Output, qp: &EmbeddedQp<f32>, frame: usize) -> Result<(), OutputError> {
+    let t = qp.last_trace();
+    out.solve(&SolveRecord {
+        controller: QP_DENSE,
+        frame,
+        iterations: t.iterations,
+        active: t.active,
+        arm_rows: t.arm_active_mask(),
+    })
 }
 
 /// One control step, kept out of line so that the count and the stack

@@ -2,7 +2,7 @@
 //! buffer and written with one semihosting call.
 
 use apm_core::{Command, StepError};
-use apm_replay::record::{write_step, Metrics};
+use apm_replay::record::{write_solve, write_step, Metrics, SolveRecord};
 use core::fmt::{self, Write};
 use cortex_m_semihosting::hio::{self, HostStream};
 
@@ -66,6 +66,14 @@ impl Output {
         self.line.clear();
         write_step(&mut self.line, controller, frame, metrics, outcome)
             .map_err(|fmt::Error| OutputError::LineTooLong)?;
+        self.flush()
+    }
+
+    /// Writes a `solve` record.
+    #[cfg_attr(not(feature = "qp-dense"), allow(dead_code))]
+    pub fn solve(&mut self, record: &SolveRecord<'_>) -> Result<(), OutputError> {
+        self.line.clear();
+        write_solve(&mut self.line, record).map_err(|fmt::Error| OutputError::LineTooLong)?;
         self.flush()
     }
 

@@ -9,6 +9,7 @@
 //! controller <name> <size in bytes>
 //! step <controller> <frame> <instructions|-> <stack bytes|-> <status> <20 numbers, FIELDS>
 //! step <controller> <frame> <instructions|-> <stack bytes|-> rejected <kind> <value|-> <field>
+//! solve <controller> <frame> <iterations> <active set, hex> <arm rows, hex>
 //! stack <peak bytes>
 //! done
 //! ```
@@ -20,6 +21,11 @@
 //! and none of the `counter`, `controller` and `stack` lines (the
 //! firmware's own measurements: its counter check, the RAM each controller
 //! object takes on the target, and the deepest its whole stack went).
+//!
+//! A `solve` line follows each accepted `qp-dense` step: the dense solver's
+//! iterations, the command's [`ActiveSet`](apm_core::interface::ActiveSet) bits and
+//! the arm part's active rows as a mask over their ids (0 when the arm
+//! part was not solved); see [`SolveRecord`].
 
 use apm_core::{Command, Real, StepError};
 use core::fmt;
@@ -147,6 +153,30 @@ fn write_metric<W: fmt::Write>(w: &mut W, m: Option<u32>) -> fmt::Result {
     }
 }
 
+/// What the dense solver did in one step (`qp-dense`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SolveRecord<'a> {
+    /// The controller's registry name.
+    pub controller: &'a str,
+    /// Frame index.
+    pub frame: usize,
+    /// Active-set iterations.
+    pub iterations: u32,
+    /// The command's active constraints ([`apm_core::interface::ActiveSet`] bits).
+    pub active: u16,
+    /// The arm part's active rows, as a mask over their ids.
+    pub arm_rows: u64,
+}
+
+/// Writes the `solve` line (with its newline) of one step.
+pub fn write_solve<W: fmt::Write>(w: &mut W, s: &SolveRecord<'_>) -> fmt::Result {
+    writeln!(
+        w,
+        "solve {} {} {} {:x} {:x}",
+        s.controller, s.frame, s.iterations, s.active, s.arm_rows
+    )
+}
+
 /// One parsed line.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Line<'a> {
@@ -175,6 +205,8 @@ pub enum Line<'a> {
     },
     /// One controller step.
     Step(StepRecord<'a>),
+    /// What the dense solver did in the step before.
+    Solve(SolveRecord<'a>),
     /// The deepest the firmware's stack went, from its top, bytes.
     Stack {
         /// Bytes.
@@ -253,7 +285,7 @@ impl<'a> StepRecord<'a> {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ParseError<'a> {
     /// The first word is none of `frames`, `counter`, `controller`,
-    /// `step`, `stack`, `done`.
+    /// `step`, `solve`, `stack`, `done`.
     UnknownLine(&'a str),
     /// The line ended before `what`.
     Missing {
@@ -337,6 +369,25 @@ pub fn parse_line(line: &str) -> Result<Line<'_>, ParseError<'_>> {
                 outcome,
             })
         }
+        "solve" => Line::Solve(SolveRecord {
+            controller: t.next("controller")?,
+            frame: t.parse("frame index")?,
+            iterations: t.parse("iterations")?,
+            active: {
+                let tok = t.next("active set")?;
+                u16::from_str_radix(tok, 16).map_err(|_| ParseError::Bad {
+                    what: "active set (hex)",
+                    token: tok,
+                })?
+            },
+            arm_rows: {
+                let tok = t.next("arm rows")?;
+                u64::from_str_radix(tok, 16).map_err(|_| ParseError::Bad {
+                    what: "arm rows (hex)",
+                    token: tok,
+                })?
+            },
+        }),
         "controller" => Line::Controller {
             name: t.next("controller name")?,
             size_bytes: t.parse("controller size")?,
