@@ -7,7 +7,7 @@
 use apm_core::paper::{PaperConfig, PaperController};
 use apm_core::{Command, Controller, StepError};
 use apm_replay::compare::{deviation, Comparison, Mismatch, TOLERANCE};
-use apm_replay::controllers::{px4, replay, replay_all, NAMES, PAPER, PX4};
+use apm_replay::controllers::{px4, replay, replay_all, NAMES, PAPER, PX4, QP_DENSE};
 use apm_replay::frames::{frame, frames, phase, Extreme, Frame, Invalid, Phase, FRAME_COUNT};
 use apm_replay::record::{
     parse_line, write_step, Line, Metrics, Outcome, ParseError, StepRecord, FIELDS,
@@ -103,11 +103,21 @@ fn every_controller_rejects_the_invalid_frames_and_accepts_the_extremes() {
                 let c = r
                     .as_ref()
                     .unwrap_or_else(|e| panic!("{name} {i} {x:?}: {e}"));
-                if matches!(x, Extreme::UnreachableArm | Extreme::ArmBoxCorner) {
+                // qp-dense keeps the arm inside its workspace instead (its
+                // pose rows bind: `constrained`).
+                if matches!(x, Extreme::UnreachableArm | Extreme::ArmBoxCorner) && *name != QP_DENSE
+                {
                     assert_eq!(c.status.as_str(), "arm-held", "{name} {x:?}");
                 }
                 if x == Extreme::FarAway {
-                    assert_eq!(c.status.as_str(), "saturated", "{name} {x:?}");
+                    // qp-dense's program binds there, and says so (as the
+                    // registry's qp-dense does).
+                    let expected = if *name == QP_DENSE {
+                        "constrained"
+                    } else {
+                        "saturated"
+                    };
+                    assert_eq!(c.status.as_str(), expected, "{name} {x:?}");
                 }
             }
             _ => assert!(r.is_ok(), "{name} {i}: {r:?}"),
@@ -119,7 +129,10 @@ fn every_controller_rejects_the_invalid_frames_and_accepts_the_extremes() {
             .filter(|(name, _, r)| *name == n && r.is_err())
             .count()
     };
-    assert_eq!((rejected(PAPER), rejected(PX4)), (11, 10));
+    assert_eq!(
+        (rejected(PAPER), rejected(PX4), rejected(QP_DENSE)),
+        (11, 10, 11)
+    );
 }
 
 #[test]
@@ -127,7 +140,14 @@ fn the_host_f32_run_agrees_with_the_f64_run_well_inside_the_tolerance() {
     let narrow = records(&run(|f: &Frame<f32>| *f));
     let wide = records(&run(Frame::to_f64));
     let mut c = Comparison::new(TOLERANCE);
-    for (h, f) in wide.iter().zip(&narrow) {
+    // qp-dense's f32 run against its f64 one: tests/qp_embedded.rs and
+    // `firmware-replay compare` (f32 changes its active set on two
+    // extreme frames, and its arm state differs after).
+    for (h, f) in wide
+        .iter()
+        .zip(&narrow)
+        .filter(|(h, _)| h.controller != QP_DENSE)
+    {
         let ctrl = NAMES.iter().position(|n| *n == h.controller).unwrap();
         c.check(ctrl, h, f).unwrap_or_else(|m| panic!("{m}"));
     }

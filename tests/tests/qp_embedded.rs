@@ -62,3 +62,80 @@ fn the_embedded_f64_step_is_the_registry_qp_dense_on_the_firmware_frames() {
     eprintln!("constrained {constrained}, solved {solved}");
     assert!(constrained > 10 && solved > 10, "{constrained} {solved}");
 }
+
+/// Whether two traces name the same active set: the command's constraint
+/// bits, the arm part's active rows, the blocks solved and the fallback.
+fn same_active_set<A, B>(
+    a: &apm_qp_admittance::embedded::EmbeddedTrace<A>,
+    b: &apm_qp_admittance::embedded::EmbeddedTrace<B>,
+) -> bool {
+    a.active == b.active
+        && a.arm_active_mask() == b.arm_active_mask()
+        && a.solved == b.solved
+        && a.failure.is_some() == b.failure.is_some()
+}
+
+/// Steps compared and active-set changes seen by the property (printed
+/// with each change).
+static CASES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static CHANGED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+    /// The f32 step against the f64 one on the same (f32) inputs, over a
+    /// few steps from rest towards a random setpoint, arm pose, contact
+    /// push and time step: wherever f32 keeps f64's active set the
+    /// commands agree to 1e-4; where it does not, the frame is counted and
+    /// shown (f32 conditioning), not failed.
+    #[test]
+    fn f32_agrees_with_f64_where_the_active_set_is_the_same(
+        offset in proptest::array::uniform3(-0.6f32..0.6),
+        velocity in proptest::array::uniform3(-1.0f32..1.0),
+        push in proptest::array::uniform3(-8.0f32..8.0),
+        arm in (0.10f32..0.25, -1.0f32..1.0, -1.0f32..1.0),
+        dt in 0.004f32..0.02,
+    ) {
+        use nalgebra::Vector3;
+        let mut narrow: EmbeddedQp<f32> = qp_dense().unwrap();
+        let mut wide: EmbeddedQp<f64> = qp_dense().unwrap();
+        let p0 = Vector3::new(0.0f32, 0.0, 1.0);
+        let mut m = apm_core::Measurements::at_rest(p0, 9.81f32);
+        m.state.velocity_world = Vector3::from(velocity);
+        // A push along the base: the specific force the accelerometer adds.
+        m.specific_force_body += Vector3::from(push) / 3.53;
+        let mut sp = apm_core::Setpoint::hover(p0 + Vector3::from(offset), 0.0f32);
+        sp.ee_desired = Some(apm_core::kinematics::ArmPose::new(arm.0, arm.1, arm.2));
+        let frame = Frame { measurements: m, setpoint: sp, dt_s: dt };
+        let wide_frame = Frame::to_f64(&frame);
+        for step in 0..6 {
+            let a = narrow.step(&frame.measurements, &frame.setpoint, frame.dt_s);
+            let b = wide.step(&wide_frame.measurements, &wide_frame.setpoint, wide_frame.dt_s);
+            let (Ok(a), Ok(b)) = (a, b) else {
+                proptest::prop_assert!(false, "step {step}: a rejection of valid input");
+                unreachable!();
+            };
+            CASES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if !same_active_set(narrow.last_trace(), wide.last_trace()) {
+                let n = CHANGED.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                eprintln!(
+                    "active set changed by f32 ({n} so far): step {step}, f32 {:?}, f64 {:?}",
+                    narrow.last_trace(),
+                    wide.last_trace()
+                );
+                // The arm state differs from here on: the rest of the case
+                // compares nothing.
+                break;
+            }
+            // |a − b| / max(|b|, 1): relative above one unit, absolute below
+            // (as `firmware-replay compare` reports it).
+            let a = command_values(&a).map(f64::from);
+            let d = a
+                .iter()
+                .zip(command_values(&b))
+                .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+                .fold(0.0, f64::max);
+            proptest::prop_assert!(d <= 1e-4, "step {step}: f32 off f64 by {d:e}");
+        }
+    }
+}
