@@ -250,6 +250,21 @@ enum Mode {
     Landed,
 }
 
+/// The land mode from where the plant is now (its horizontal position and
+/// yaw held), said on stderr after `why`.
+fn land_here(plant: &Plant<f64>, why: &str) -> Mode {
+    let s = plant.state();
+    eprintln!(
+        "apm vehicle: {:8.3} s: {why}land mode: descending at {LAND_SPEED_MPS} m/s from {:.2} m",
+        plant.time_s(),
+        s.position_world.z
+    );
+    Mode::Land {
+        xy: [s.position_world.x, s.position_world.y],
+        yaw: yaw_of(&s.attitude),
+    }
+}
+
 /// The land mode's command: hold `xy` (P on position 1 /s, limited to
 /// 1 m/s, P on velocity 2 /s), descend at [`LAND_SPEED_MPS`] (P on the
 /// vertical velocity 3 /s), through the one thrust saturation of the
@@ -472,17 +487,8 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                     let before = (armed, offboard, mode);
                     let result = match c.command {
                         MavCmd::MAV_CMD_NAV_LAND if mode == Mode::Offboard && armed => {
-                            let s = plant.state();
-                            mode = Mode::Land {
-                                xy: [s.position_world.x, s.position_world.y],
-                                yaw: yaw_of(&s.attitude),
-                            };
+                            mode = land_here(&plant, "");
                             offboard = false;
-                            eprintln!(
-                                "apm vehicle: {:8.3} s: land mode: descending at {LAND_SPEED_MPS} m/s from {:.2} m",
-                                plant.time_s(),
-                                s.position_world.z
-                            );
                             MavResult::MAV_RESULT_ACCEPTED
                         }
                         // Landing or landed already: accepted again, nothing changes.
@@ -563,18 +569,9 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                     following = false;
                     if args.offboard_loss_action == LossAction::Land && armed {
                         // PX4: "Failsafe activated", then AUTO.LAND.
-                        let s = plant.state();
-                        mode = Mode::Land {
-                            xy: [s.position_world.x, s.position_world.y],
-                            yaw: yaw_of(&s.attitude),
-                        };
+                        let why = format!("failsafe: no setpoint for {} s: ", args.offboard_loss);
+                        mode = land_here(&plant, &why);
                         offboard = false;
-                        eprintln!(
-                            "apm vehicle: {:8.3} s: failsafe: no setpoint for {} s: land mode: descending at {LAND_SPEED_MPS} m/s from {:.2} m",
-                            plant.time_s(),
-                            args.offboard_loss,
-                            s.position_world.z
-                        );
                         send(&mut link, &extended_sys_state(landed_state(mode)))?;
                     } else {
                         eprintln!(
