@@ -33,7 +33,7 @@
 //!   [`KILL_S`]. PX4's offboard-loss failsafe ("Failsafe activated" in its
 //!   log) must come within `COM_OF_LOSS_T` + 0.5 s of the kill, and PX4
 //!   must land ("Landing detected") within [`LAND_WITHIN_S`];
-//! - *envelope*: the climb and hover, then a 3 m step east with the
+//! - *envelope*: the climb and hover, then a 10 m step east with the
 //!   controller's measured-speed bound at [`ENVELOPE_SPEED_MPS`]. The step
 //!   is faster, its steps are refused ("measurements outside the
 //!   envelope"), `apm fly` hands the vehicle to PX4's land mode and exits
@@ -148,7 +148,7 @@ pub enum FlightKind {
     /// `COM_OF_LOSS_T` plus 0.5 s ([`OFFBOARD_LOSS_S`]) and land the
     /// vehicle (`COM_OBL_RC_ACT` 4, land: [`failsafe_parameters`]).
     LinkLoss,
-    /// The plan's climb and hover, then a 3 m step east at
+    /// The plan's climb and hover, then a 10 m step east at
     /// [`ENVELOPE_STEP_S`] with the controller's measured-speed envelope
     /// (`input_limits.max_speed_mps`) set to [`ENVELOPE_SPEED_MPS`]: the
     /// step's speed lies outside it, the steps are refused, and `apm fly`
@@ -175,11 +175,15 @@ pub const COM_OF_LOSS_T_S: f64 = 1.0;
 /// The real-PX4 issue's bound on the offboard-loss failsafe: within
 /// `COM_OF_LOSS_T` plus 0.5 s of the last setpoint.
 pub const OFFBOARD_LOSS_S: f64 = COM_OF_LOSS_T_S + 0.5;
-/// When the envelope flight's 3 m step comes, s from the first setpoint.
+/// When the envelope flight's 10 m step comes, s from the first setpoint.
 pub const ENVELOPE_STEP_S: f64 = 14.0;
-/// The envelope flight's measured-speed bound, m/s: above the climb's
-/// 0.5 m/s and the hover's wander, below the 3 m step's speed.
-pub const ENVELOPE_SPEED_MPS: f64 = 0.8;
+/// The envelope flight's measured-speed bound, m/s (per axis). Above the
+/// takeoff's transient (paper-stiff measured 1.25 m/s vertically half a
+/// second after arming, in a CI run where 0.8 m/s was the bound) and
+/// px4-cascade's 1.5 m/s climb limit; below the 2 m/s every controller
+/// approaches a far horizontal goal at (eq. 9's `max_approach_speed_mps`,
+/// PX4's `max_velocity_horizontal_mps`), which the 10 m step reaches.
+pub const ENVELOPE_SPEED_MPS: f64 = 1.6;
 /// How long after the kill or hand-over the vehicle must have landed
 /// (PX4's "Landing detected"), s.
 pub const LAND_WITHIN_S: f64 = 30.0;
@@ -197,12 +201,12 @@ pub fn failsafe_parameters() -> Vec<(String, String)> {
 }
 
 /// The envelope flight's setpoint at `t`: the plan's climb and hover,
-/// then 3 m east from [`ENVELOPE_STEP_S`].
+/// then 10 m east from [`ENVELOPE_STEP_S`].
 pub fn envelope_setpoint(t: f64) -> ([f64; 3], f64) {
     if t < ENVELOPE_STEP_S {
         setpoint(t)
     } else {
-        ([3.0, 0.0, HOVER_Z_M], NORTH)
+        ([10.0, 0.0, HOVER_Z_M], NORTH)
     }
 }
 
@@ -1262,7 +1266,7 @@ mod tests {
                 .collect();
             assert_eq!(speeds.len(), 1, "{}: {speeds:?}", entry.name);
             assert!(
-                speeds[0].contains("= 0.8"),
+                speeds[0].contains(&format!("= {ENVELOPE_SPEED_MPS}")),
                 "{}: {key}: {}",
                 entry.name,
                 speeds[0]
