@@ -345,27 +345,10 @@ impl<B: Backend> QpController<B> {
     /// The saturated analytic command (module doc, "Fallback").
     fn fallback(&self, plan: &Plan<f64>, dt: f64) -> (Vector3<f64>, Vector3<f64>, ActiveSet) {
         let (lam, mut active) = self.limits.saturate(&plan.thrust_vector_nominal);
-        let w = &self.config.program.workspace;
-        let lo = [w.z_min, -w.tilt_max, -w.tilt_max];
-        let hi = [w.z_max, w.tilt_max, w.tilt_max];
-        let qp = plan.arm_pose_previous.to_vector();
-        let qd = plan.arm_pose_desired.to_vector();
-        let mut q = Vector3::zeros();
-        for i in 0..3 {
-            let step = self.config.program.max_rate[i] * dt.min(self.config.paper.nominal_dt_s);
-            let (mut l, mut h) = ((qp[i] - step).max(lo[i]), (qp[i] + step).min(hi[i]));
-            if l > h {
-                (l, h) = (lo[i], hi[i]);
-            }
-            q[i] = qd[i].clamp(l, h);
-            if q[i] != qd[i] {
-                active.insert(if qd[i] < lo[i] || qd[i] > hi[i] {
-                    ActiveSet::WORKSPACE
-                } else {
-                    ActiveSet::ARM_RATE
-                });
-            }
-        }
+        let p = &self.config.program;
+        let step_dt = dt.min(self.config.paper.nominal_dt_s);
+        let q =
+            crate::embedded::fallback_pose(plan, &p.workspace, &p.max_rate, step_dt, &mut active);
         (lam, q, active)
     }
 }

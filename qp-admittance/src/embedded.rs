@@ -933,29 +933,46 @@ impl<T: Real> EmbeddedQp<T> {
     fn fallback(&self, plan: &Plan<T>, dt: T) -> (Vector3<T>, Vector3<T>, ActiveSet) {
         let c = &self.config;
         let (lam, mut active) = c.thrust.saturate(&plan.thrust_vector_nominal);
-        let w = &c.workspace;
-        let lo = [w.z_min, -w.tilt_max, -w.tilt_max];
-        let hi = [w.z_max, w.tilt_max, w.tilt_max];
-        let qp = plan.arm_pose_previous.to_vector();
-        let qd = plan.arm_pose_desired.to_vector();
-        let mut q = Vector3::zeros();
-        for i in 0..3 {
-            let step = c.max_rate[i] * dt.min(c.paper.nominal_dt_s);
-            let (mut l, mut h) = ((qp[i] - step).max(lo[i]), (qp[i] + step).min(hi[i]));
-            if l > h {
-                (l, h) = (lo[i], hi[i]);
-            }
-            q[i] = qd[i].clamp(l, h);
-            if q[i] != qd[i] {
-                active.insert(if qd[i] < lo[i] || qd[i] > hi[i] {
-                    ActiveSet::WORKSPACE
-                } else {
-                    ActiveSet::ARM_RATE
-                });
-            }
-        }
+        let step_dt = dt.min(c.paper.nominal_dt_s);
+        let q = fallback_pose(plan, &c.workspace, &c.max_rate, step_dt, &mut active);
         (lam, q, active)
     }
+}
+
+/// The fallback's arm pose, shared with [`crate::QpController`]: the
+/// desired pose clamped into the workspace box and to `max_rate · step_dt`
+/// of the previous pose (the box alone where the two are disjoint), each
+/// clamped coordinate marking `active` as WORKSPACE (the desired pose lies
+/// outside the box) or ARM_RATE.
+pub fn fallback_pose<T: Real>(
+    plan: &Plan<T>,
+    workspace: &WorkspaceBox<T>,
+    max_rate: &[T; 3],
+    step_dt: T,
+    active: &mut ActiveSet,
+) -> Vector3<T> {
+    let w = workspace;
+    let lo = [w.z_min, -w.tilt_max, -w.tilt_max];
+    let hi = [w.z_max, w.tilt_max, w.tilt_max];
+    let qp = plan.arm_pose_previous.to_vector();
+    let qd = plan.arm_pose_desired.to_vector();
+    let mut q = Vector3::zeros();
+    for i in 0..3 {
+        let step = max_rate[i] * step_dt;
+        let (mut l, mut h) = ((qp[i] - step).max(lo[i]), (qp[i] + step).min(hi[i]));
+        if l > h {
+            (l, h) = (lo[i], hi[i]);
+        }
+        q[i] = qd[i].clamp(l, h);
+        if q[i] != qd[i] {
+            active.insert(if qd[i] < lo[i] || qd[i] > hi[i] {
+                ActiveSet::WORKSPACE
+            } else {
+                ActiveSet::ARM_RATE
+            });
+        }
+    }
+    q
 }
 
 impl<T: Real> Controller<T> for EmbeddedQp<T> {
