@@ -15,8 +15,9 @@
 //! What it leaves out:
 //!
 //! - the polyhedral cone model (Clarabel and OSQP only);
-//! - a thrust weight other than the default `W_Λ = w I` (the dense set-up
-//!   refuses one too): the thrust part's minimiser does not depend on `w`;
+//! - a thrust weight other than `W_Λ = diag(w_h, w_h, w_z)` (the dense
+//!   set-up refuses one too; the default is `I`): the thrust part's
+//!   minimiser does not depend on `w_h` or `w_z`;
 //! - [`crate::QpConfig::validate`]'s geometric checks (workspace
 //!   singularity and conditioning, linearisation error bounds against the
 //!   margins), which sweep the workspace: they hold for a configuration
@@ -144,8 +145,8 @@ impl<T: Real> EmbeddedConfig<T> {
 impl EmbeddedConfig<f64> {
     /// A [`crate::QpConfig`] with the dense solver, as the embedded step
     /// takes it (validate it first: module doc); refused for another
-    /// solver (`field` "solver") or a thrust weight other than `w I`
-    /// (`field` "thrust_weight").
+    /// solver (`field` "solver") or a thrust weight other than
+    /// `diag(w_h, w_h, w_z)` (`field` "thrust_weight").
     pub fn from_program(config: &crate::QpConfig) -> Result<Self, EmbeddedConfigError<f64>> {
         let crate::SolverConfig::Dense(dense) = config.solver else {
             return Err(EmbeddedConfigError::Value {
@@ -155,10 +156,10 @@ impl EmbeddedConfig<f64> {
         };
         let p = &config.program;
         let w = &p.thrust_weight;
-        let isotropic = (0..3).all(|i| (0..3).all(|j| i == j || w[i][j] == 0.0))
-            && w[0][0] == w[1][1]
-            && w[1][1] == w[2][2];
-        if !isotropic {
+        // diag(w_h, w_h, w_z), the dense back end's rule.
+        let axisymmetric =
+            (0..3).all(|i| (0..3).all(|j| i == j || w[i][j] == 0.0)) && w[0][0] == w[1][1];
+        if !axisymmetric {
             return Err(EmbeddedConfigError::Value {
                 field: "thrust_weight",
                 value: w[2][2],

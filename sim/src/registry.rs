@@ -493,12 +493,38 @@ fn qp_clarabel(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError
         apm_qp_admittance::QpConfig::clarabel(o.paper_config(&PaperDesign::compliant())),
     )
 }
+/// `qp-dense` runs the firmware's step, [`apm_qp_admittance::embedded::EmbeddedQp`]
+/// in `f64`: the program of [`apm_qp_admittance::QpController`] with the
+/// dense back end, written on fixed arrays (its commands agree to 1e-9,
+/// `tests/tests/qp_embedded.rs`), in two thirds of the instructions. The
+/// configuration is the same `QpConfig`, validated whole first (the
+/// workspace sweeps the embedded step leaves to the host).
 fn qp_dense(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
-    qp_with(
-        name,
-        o,
-        apm_qp_admittance::QpConfig::dense(o.paper_config(&PaperDesign::compliant())),
-    )
+    let default = apm_qp_admittance::QpConfig::dense(o.paper_config(&PaperDesign::compliant()));
+    let config = qp_config_applied(name, o, default)?;
+    check_thrust_range(config.paper.thrust.min_thrust_n, &o.vehicle())?;
+    let controller = qp_dense_controller(&config)?;
+    let paper = &config.paper;
+    Ok(Built {
+        controller: Box::new(controller),
+        config_toml: to_toml(&config)?,
+        warnings: lateral_warnings(pd_lateral(&paper.position_pd, paper.mass_kg), &o.vehicle()),
+    })
+}
+
+/// The `qp-dense` controller of a dense `config`: set up as
+/// [`apm_qp_admittance::QpController`] first (its validation and the dense
+/// back end's checks, with their errors), then converted for
+/// [`apm_qp_admittance::embedded::EmbeddedQp`].
+pub fn qp_dense_controller(
+    config: &apm_qp_admittance::QpConfig,
+) -> Result<apm_qp_admittance::embedded::EmbeddedQp<f64>, BuildError> {
+    use apm_qp_admittance::embedded::{EmbeddedConfig, EmbeddedQp};
+    apm_qp_admittance::QpController::new(*config)
+        .map_err(|e| BuildError::Invalid(e.to_string()))?;
+    let embedded =
+        EmbeddedConfig::from_program(config).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    EmbeddedQp::new(embedded).map_err(|e| BuildError::Invalid(e.to_string()))
 }
 fn qp_osqp(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     qp_with(

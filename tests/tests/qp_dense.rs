@@ -560,10 +560,14 @@ fn iteration_caps_are_the_proven_bound() {
     assert_eq!(b.iteration_cap(ArmGroups::ALL), 969_800);
 }
 
-/// A point the solver cannot verify is never sent: with a KKT tolerance no
-/// point can meet, every constrained step falls back to the documented
-/// saturated command (status `fallback`, counted as a verification
-/// failure), and the next verifiable step is solved again.
+/// A point the solver cannot verify is never sent: with a KKT tolerance
+/// that only an exact point meets, every step whose point is not exact
+/// falls back to the documented saturated command (status `fallback`,
+/// counted as a verification failure), and the next verifiable step is
+/// solved again. The exact points are the box-first ones (an arm part
+/// whose minimiser over its one-variable bounds satisfies every row, no
+/// iteration: its stationarity residual is exactly zero in w); every point
+/// that took an iteration falls back.
 #[test]
 fn an_unverifiable_point_ends_in_the_fallback() {
     let paper = PaperConfig::compliant();
@@ -573,10 +577,14 @@ fn an_unverifiable_point_ends_in_the_fallback() {
     });
     let mut c = QpController::new(strict).unwrap();
     let inputs = varied_inputs();
-    let mut fell_back = 0;
+    let (mut fell_back, mut exact) = (0, 0);
     for (m, sp) in inputs.iter().take(200) {
         let cmd = c.step(m, sp, 0.01).unwrap();
         let trace = c.last_trace().unwrap();
+        if cmd.status != Status::Fallback {
+            assert_eq!(trace.iterations, 0, "an iterated point passed 1e-300");
+            exact += 1;
+        }
         if cmd.status == Status::Fallback {
             fell_back += 1;
             assert_eq!(
@@ -595,7 +603,11 @@ fn an_unverifiable_point_ends_in_the_fallback() {
             }
         }
     }
-    assert!(fell_back >= 150, "{fell_back} fallbacks of 200");
+    eprintln!("{fell_back} fallbacks, {exact} exact points of 200");
+    assert!(
+        fell_back >= 50 && exact >= 50,
+        "{fell_back} fallbacks, {exact} exact"
+    );
     assert_eq!(c.stats().fallbacks, fell_back);
     assert_eq!(
         c.stats().failures[apm_qp_admittance::SolveFailure::Verification.index()],

@@ -63,6 +63,49 @@ fn the_embedded_f64_step_is_the_registry_qp_dense_on_the_firmware_frames() {
     assert!(constrained > 10 && solved > 10, "{constrained} {solved}");
 }
 
+/// The registry's `qp-dense` is the embedded step in f64, built from the
+/// registry's configuration, and on `apm bench-step`'s inputs (4,096 steps,
+/// every one constrained, the arm pose rate-limited at each) it sends what
+/// `QpController` with the dense back end sends, to 1e-9: the commands
+/// `tests/tests/qp_dense.rs` holds to Clarabel's per program.
+#[test]
+fn the_registry_s_qp_dense_is_the_embedded_step_on_the_bench_step_inputs() {
+    let mut registry = apm_sim::registry::find("qp-dense")
+        .unwrap()
+        .build(&apm_sim::registry::BuildOptions::default())
+        .unwrap()
+        .controller;
+    let config = apm_sim::registry::qp_config("qp-dense").unwrap();
+    let mut back_end = QpController::new(config).unwrap();
+    let mut embedded = apm_sim::registry::qp_dense_controller(&config).unwrap();
+    let inputs = apm_benches::cli::control::varied_inputs();
+    let (mut constrained, mut box_first) = (0, 0);
+    for i in 0..4096 {
+        let (m, sp) = &inputs[i % inputs.len()];
+        let a = back_end.step(m, sp, 0.01).unwrap();
+        let b = registry.step(m, sp, 0.01).unwrap();
+        let c = embedded.step(m, sp, 0.01).unwrap();
+        assert_eq!(
+            command_values(&b),
+            command_values(&c),
+            "step {i}: the registry's qp-dense is not the embedded step"
+        );
+        assert_eq!((a.status, a.active), (b.status, b.active), "step {i}");
+        if let Some((k, x, y)) = close(&b, &a, 1e-9, 1e-9) {
+            panic!("step {i} field {k}: registry {x}, dense back end {y}");
+        }
+        let (ta, tb) = (back_end.last_trace().unwrap(), embedded.last_trace());
+        assert_eq!(ta.iterations, tb.iterations, "step {i}");
+        constrained += usize::from(b.status == apm_core::Status::Constrained);
+        box_first += usize::from(tb.solved.1 && tb.iterations == 0);
+    }
+    eprintln!("constrained {constrained}, box-first arm parts {box_first}");
+    assert!(
+        constrained > 4000 && box_first > 1000,
+        "{constrained} {box_first}"
+    );
+}
+
 /// Whether two traces name the same active set: the command's constraint
 /// bits, the arm part's active rows, the blocks solved and the fallback.
 fn same_active_set<A, B>(

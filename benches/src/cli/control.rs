@@ -272,6 +272,8 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// iterations are read after each step), the others boxed.
 enum Timed {
     Qp(Box<apm_qp_admittance::QpController>),
+    /// `qp-dense` (the registry runs it on the embedded step).
+    Dense(Box<apm_qp_admittance::embedded::EmbeddedQp<f64>>),
     Other(registry::BoxedController),
 }
 
@@ -279,6 +281,7 @@ impl Timed {
     fn controller(&mut self) -> &mut dyn Controller<f64> {
         match self {
             Timed::Qp(c) => c.as_mut(),
+            Timed::Dense(c) => c.as_mut(),
             Timed::Other(c) => c.as_mut(),
         }
     }
@@ -287,6 +290,7 @@ impl Timed {
     fn iterations(&self) -> Option<u32> {
         match self {
             Timed::Qp(c) => Some(c.last_trace().map_or(0, |t| t.iterations)),
+            Timed::Dense(c) => Some(c.last_trace().iterations),
             Timed::Other(_) => None,
         }
     }
@@ -373,6 +377,10 @@ pub fn bench_step(
         // configuration) so that their iterations can be read after a step.
         let build = || -> Result<Timed, CliError> {
             Ok(match registry::qp_config(entry.name) {
+                Some(cfg) if entry.name == "qp-dense" => Timed::Dense(Box::new(
+                    registry::qp_dense_controller(&cfg)
+                        .map_err(|e| CliError::Other(e.to_string()))?,
+                )),
                 Some(cfg) => Timed::Qp(Box::new(
                     apm_qp_admittance::QpController::new(cfg)
                         .map_err(|e| CliError::Other(e.to_string()))?,

@@ -13,6 +13,9 @@ pub const MAX_ROWS: usize = 24;
 
 type Vector<T> = [T; MAX_VARS];
 
+/// [`ActiveSetQp`]'s mark of a row with more than one nonzero entry.
+const NOT_A_BOUND: u8 = u8::MAX;
+
 /// The QP `min ½ xᵀ P x + cᵀ x  s.t.  n_iᵀ x <= b_i` and its workspace.
 /// Build once, then per step [`ActiveSetQp::set_linear`],
 /// [`ActiveSetQp::clear_rows`] and [`ActiveSetQp::push_row`] and
@@ -27,10 +30,17 @@ pub struct ActiveSetQp<T> {
     /// factor, so that each step's `L⁻¹ v` and `L⁻ᵀ v` are products (no
     /// divisions, no dependent substitution chain).
     chol_inv: [Vector<T>; MAX_VARS],
+    /// Whether P is diagonal (then so is `L⁻¹`, and its products are
+    /// entry by entry: the same numbers as the full products, whose other
+    /// terms are exact zeros).
+    diagonal: bool,
     linear: Vector<T>,
     normals: [Vector<T>; MAX_ROWS],
     bounds: [T; MAX_ROWS],
     ids: [u16; MAX_ROWS],
+    /// The variable a row bounds, if its normal has one nonzero entry
+    /// ([`NOT_A_BOUND`] otherwise).
+    bound_of: [u8; MAX_ROWS],
     /// `d_i = L⁻¹ n_i` and `‖d_i‖²`.
     d: [Vector<T>; MAX_ROWS],
     d_norm2: [T; MAX_ROWS],
@@ -69,7 +79,15 @@ struct Active<T> {
     k: usize,
 }
 
-impl<T: Copy> Active<T> {
+impl<T: RealField + Copy> Active<T> {
+    fn empty() -> Self {
+        Self {
+            rows: [0; MAX_VARS],
+            u: [T::zero(); MAX_VARS],
+            k: 0,
+        }
+    }
+
     fn contains(&self, row: usize) -> bool {
         self.rows[..self.k].contains(&row)
     }
@@ -106,10 +124,12 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             m: 0,
             hessian: [[z; MAX_VARS]; MAX_VARS],
             chol_inv: [[z; MAX_VARS]; MAX_VARS],
+            diagonal: true,
             linear: [z; MAX_VARS],
             normals: [[z; MAX_VARS]; MAX_ROWS],
             bounds: [z; MAX_ROWS],
             ids: [0; MAX_ROWS],
+            bound_of: [NOT_A_BOUND; MAX_ROWS],
             d: [[z; MAX_VARS]; MAX_ROWS],
             d_norm2: [z; MAX_ROWS],
             cap: u32::MAX,
@@ -174,6 +194,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         self.m = 0;
         self.hessian = *p;
         self.chol_inv = inv;
+        self.diagonal = (0..n).all(|i| (0..n).all(|j| i == j || p[i][j] == z));
         Ok(())
     }
 
@@ -234,15 +255,22 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             return Err(DenseFailure::NonFinite { value: bound });
         }
         let r = self.m;
+        let mut bound_of = NOT_A_BOUND;
+        let mut nonzero = 0;
         for i in 0..MAX_VARS {
             let v = if i < self.n { normal[i] } else { T::zero() };
             if !v.is_finite() {
                 return Err(DenseFailure::NonFinite { value: v });
             }
+            if v != T::zero() {
+                nonzero += 1;
+                bound_of = i as u8;
+            }
             self.normals[r][i] = v;
         }
         self.bounds[r] = bound;
         self.ids[r] = id;
+        self.bound_of[r] = if nonzero == 1 { bound_of } else { NOT_A_BOUND };
         self.m += 1;
         Ok(())
     }
@@ -250,6 +278,12 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
     /// `L⁻¹ v`.
     fn forward(&self, v: &Vector<T>) -> Vector<T> {
         let mut y = [T::zero(); MAX_VARS];
+        if self.diagonal {
+            for i in 0..self.n {
+                y[i] = self.chol_inv[i][i] * v[i];
+            }
+            return y;
+        }
         for i in 0..self.n {
             let mut s = T::zero();
             for k in 0..=i {
@@ -263,6 +297,12 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
     /// `L⁻ᵀ v`.
     fn backward(&self, v: &Vector<T>) -> Vector<T> {
         let mut y = [T::zero(); MAX_VARS];
+        if self.diagonal {
+            for i in 0..self.n {
+                y[i] = self.chol_inv[i][i] * v[i];
+            }
+            return y;
+        }
         for i in 0..self.n {
             let mut s = T::zero();
             for k in i..self.n {
@@ -379,51 +419,26 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         for v in w0.iter_mut() {
             *v = -*v;
         }
-        // Warm start: the named rows that are present and independent,
-        // then drop the most negative multiplier until none is negative.
-        let mut a = Active {
-            rows: [0; MAX_VARS],
-            u: [z; MAX_VARS],
-            k: 0,
-        };
-        for &id in warm {
-            if a.k == n {
-                break;
-            }
-            if let Some(r) = (0..m).find(|&r| self.ids[r] == id) {
-                if !a.contains(r) && self.d_norm2[r] > z {
-                    a.rows[a.k] = r;
-                    a.k += 1;
+        // Box first: with P diagonal the minimiser subject to the rows that
+        // bound one variable each is w₀ clamped into their box. Where that
+        // point satisfies every other row too, it is the QP's minimiser (a
+        // relaxation's minimiser that is feasible) and the solve takes no
+        // iteration; otherwise the method starts as below.
+        let mut start = None;
+        if self.diagonal {
+            if let Some((w, a, feasible)) = self.box_point(&w0, tol) {
+                if feasible {
+                    if let Ok(solution) = self.finish(&w, &a, 0, tol) {
+                        return Ok(solution);
+                    }
+                } else {
+                    start = Some((w, a));
                 }
             }
         }
-        let mut w = loop {
-            let Some(w) = self.equality(&mut a, &w0, tol) else {
-                // Dependent rows (the data moved): keep an independent
-                // subset, in the order given, and solve again.
-                let all = a;
-                a.k = 0;
-                for j in 0..all.k {
-                    a.rows[a.k] = all.rows[j];
-                    a.k += 1;
-                    if self.gram_solve(&a, &[z; MAX_VARS], tol).is_none() {
-                        a.k -= 1;
-                    }
-                }
-                continue;
-            };
-            let mut worst = None;
-            let mut value = z;
-            for j in 0..a.k {
-                if a.u[j] < value {
-                    value = a.u[j];
-                    worst = Some(j);
-                }
-            }
-            match worst {
-                Some(j) => a.remove(j),
-                None => break w,
-            }
+        let (mut w, mut a) = match start {
+            Some((_, a)) => self.warm_start(a, warm, true, &w0, tol),
+            None => self.warm_start(Active::empty(), warm, false, &w0, tol),
         };
         let mut iterations = 0u32;
         loop {
@@ -542,6 +557,132 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         self.finish(&w, &a, iterations, tol)
     }
 
+    /// The start from the rows named in `warm` (module doc, "Warm
+    /// start"): those present and independent, then the most negative
+    /// multiplier dropped until none is negative.
+    fn warm_start(
+        &mut self,
+        mut a: Active<T>,
+        warm: &[u16],
+        general_only: bool,
+        w0: &Vector<T>,
+        tol: &Tolerances<T>,
+    ) -> (Vector<T>, Active<T>) {
+        let (n, m) = (self.n, self.m);
+        let z = T::zero();
+        for &id in warm {
+            if a.k == n {
+                break;
+            }
+            if let Some(r) = (0..m).find(|&r| self.ids[r] == id) {
+                let kept = !general_only || self.bound_of[r] == NOT_A_BOUND;
+                if kept && !a.contains(r) && self.d_norm2[r] > z {
+                    a.rows[a.k] = r;
+                    a.k += 1;
+                }
+            }
+        }
+        let w = loop {
+            let Some(w) = self.equality(&mut a, w0, tol) else {
+                // Dependent rows (the data moved): keep an independent
+                // subset, in the order given, and solve again.
+                let all = a;
+                a.k = 0;
+                for j in 0..all.k {
+                    a.rows[a.k] = all.rows[j];
+                    a.k += 1;
+                    if self.gram_solve(&a, &[z; MAX_VARS], tol).is_none() {
+                        a.k -= 1;
+                    }
+                }
+                continue;
+            };
+            let mut worst = None;
+            let mut value = z;
+            for j in 0..a.k {
+                if a.u[j] < value {
+                    value = a.u[j];
+                    worst = Some(j);
+                }
+            }
+            match worst {
+                Some(j) => a.remove(j),
+                None => break w,
+            }
+        };
+        (w, a)
+    }
+
+    /// The minimiser in w subject to the rows that bound one variable
+    /// each (w₀ clamped into the tightest bounds), with its active rows and
+    /// their multipliers, if it satisfies every row (to the feasibility
+    /// tolerance of the method's own test); `None` otherwise, or if a
+    /// variable's bounds cross.
+    ///
+    /// In w the objective is `½ ‖w − w₀‖²`, so stationarity along a
+    /// clamped variable `j` is `w_j − w₀_j + u d_rj = 0`: the multiplier
+    /// `u = (w₀_j − w_j) / d_rj` of its binding row `r`, positive by the
+    /// side it clamps.
+    fn box_point(
+        &self,
+        w0: &Vector<T>,
+        tol: &Tolerances<T>,
+    ) -> Option<(Vector<T>, Active<T>, bool)> {
+        let (n, m) = (self.n, self.m);
+        let z = T::zero();
+        let mut lower: [Option<(T, usize)>; MAX_VARS] = [None; MAX_VARS];
+        let mut upper: [Option<(T, usize)>; MAX_VARS] = [None; MAX_VARS];
+        for r in 0..m {
+            let j = usize::from(self.bound_of[r]);
+            if j >= n {
+                continue;
+            }
+            let dj = self.d[r][j];
+            let b = self.bounds[r] / dj;
+            if dj > z {
+                if upper[j].is_none_or(|(v, _)| b < v) {
+                    upper[j] = Some((b, r));
+                }
+            } else if dj < z && lower[j].is_none_or(|(v, _)| b > v) {
+                lower[j] = Some((b, r));
+            }
+        }
+        let mut w = *w0;
+        let mut a = Active {
+            rows: [0; MAX_VARS],
+            u: [z; MAX_VARS],
+            k: 0,
+        };
+        for j in 0..n {
+            if let (Some((l, _)), Some((h, _))) = (lower[j], upper[j]) {
+                if !(l <= h) {
+                    return None;
+                }
+            }
+            let clamp = match (lower[j], upper[j]) {
+                (Some((l, r)), _) if w0[j] < l => Some((l, r)),
+                (_, Some((h, r))) if w0[j] > h => Some((h, r)),
+                _ => None,
+            };
+            if let Some((bound, r)) = clamp {
+                w[j] = bound;
+                a.rows[a.k] = r;
+                a.u[a.k] = (w0[j] - bound) / self.d[r][j];
+                a.k += 1;
+            }
+        }
+        for r in 0..m {
+            if a.contains(r) {
+                continue;
+            }
+            let v = dot(&self.d[r], &w, n) - self.bounds[r];
+            if v > tol.feasibility * self.d_norm2[r].sqrt() {
+                return Some((w, a, false));
+            }
+        }
+        Some((w, a, true))
+    }
+
     /// x from w, and the verification (module doc, "Verification").
     fn finish(
         &self,
@@ -628,6 +769,8 @@ mod tests {
         let tol = Tolerances::default();
         let s = q.solve(&[], &tol).unwrap();
         assert_eq!((s.x[0], s.x[1]), (1.0, -1.0));
+        // The box point, in closed form: no iteration, an exact residual.
+        assert_eq!((s.iterations, s.kkt_residual), (0, 0.0));
         assert_eq!(s.n_active, 2);
         let mut got = [
             (s.active[0], s.multipliers[0]),
@@ -639,6 +782,78 @@ mod tests {
         let again = q.solve(&[0, 3], &tol).unwrap();
         assert_eq!(again.iterations, 0);
         assert_eq!(again.x, s.x);
+    }
+
+    /// The box-first start against the method alone (the diagonal mark
+    /// cleared, so the same QP goes through the warm start and the
+    /// iterations): on random diagonal QPs with bounds on some variables
+    /// and coupled rows, the same minimiser (to 1e-12) and active rows, and
+    /// no iteration wherever the box point is feasible.
+    #[test]
+    fn box_first_is_the_method_s_answer() {
+        let mut rng = apm_core::rng::Rng::new(0x9e37_79b9_7f4a_7c15);
+        let mut next = || 2.0 * rng.uniform() - 1.0;
+        let tol = Tolerances::default();
+        let (mut box_solved, mut iterated) = (0, 0);
+        for case in 0..2000 {
+            let n = 2 + case % 5;
+            let mut h = [[0.0; MAX_VARS]; MAX_VARS];
+            for (i, row) in h.iter_mut().enumerate().take(n) {
+                row[i] = 1.0 + 4.0 * (0.5 + 0.5 * next());
+            }
+            let c: Vec<f64> = (0..n).map(|_| 3.0 * next()).collect();
+            let mut q = ActiveSetQp::new();
+            q.set_hessian(&h, n).unwrap();
+            q.set_linear(&c).unwrap();
+            let mut id = 0;
+            for j in 0..n {
+                // A box side on most variables, both sides on some.
+                let mut e = [0.0; MAX_VARS];
+                if next() > -0.6 {
+                    e[j] = 1.0 + next().abs();
+                    q.push_row(&e, 0.5 + next().abs(), id).unwrap();
+                    id += 1;
+                }
+                if next() > 0.0 {
+                    e[j] = -(1.0 + next().abs());
+                    q.push_row(&e, 0.5 + next().abs(), id).unwrap();
+                    id += 1;
+                }
+            }
+            for _ in 0..case % 3 {
+                let normal: Vec<f64> = (0..n).map(|_| next()).collect();
+                q.push_row(&normal, 0.3 + next().abs(), id).unwrap();
+                id += 1;
+            }
+            let fast = q.solve(&[], &tol).unwrap();
+            let mut slow_qp = q.clone();
+            slow_qp.diagonal = false;
+            let slow = slow_qp.solve(&[], &tol).unwrap();
+            for i in 0..n {
+                assert!(
+                    (fast.x[i] - slow.x[i]).abs() <= 1e-12,
+                    "case {case}: x[{i}] {} vs {}",
+                    fast.x[i],
+                    slow.x[i]
+                );
+            }
+            let sorted = |s: &ArmSolution<f64>| {
+                let mut ids = s.active[..s.n_active].to_vec();
+                ids.sort_unstable();
+                ids
+            };
+            assert_eq!(sorted(&fast), sorted(&slow), "case {case}");
+            if fast.iterations == 0 {
+                box_solved += 1;
+            } else {
+                iterated += 1;
+                assert!(fast.iterations <= slow.iterations + n as u32, "case {case}");
+            }
+        }
+        assert!(
+            box_solved > 500 && iterated > 200,
+            "{box_solved} {iterated}"
+        );
     }
 
     #[test]
@@ -725,9 +940,11 @@ mod tests {
 
     #[test]
     fn cap_ends_the_solve() {
+        // Two coupled rows (no box point), both violated at (2, −3).
         let mut q = qp([[1.0, 0.0], [0.0, 1.0]], [-2.0, 3.0]);
-        q.push_row(&[1.0, 0.0], 1.0, 0).unwrap();
-        q.push_row(&[0.0, -1.0], 1.0, 1).unwrap();
+        q.push_row(&[1.0, 0.5], 0.0, 0).unwrap();
+        q.push_row(&[0.5, -1.0], 0.0, 1).unwrap();
+        assert!(q.solve(&[], &Tolerances::default()).unwrap().iterations >= 2);
         q.set_iteration_cap(1);
         assert_eq!(
             q.solve(&[], &Tolerances::default()),

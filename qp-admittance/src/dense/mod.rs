@@ -49,6 +49,18 @@
 //! result is the minimiser of the objective over the rows kept as
 //! inequalities, which is the start Goldfarb-Idnani requires.
 //!
+//! **Box first.** Where `P` is diagonal (the program's scaling makes it so
+//! for a diagonal pose weight: the identity), the minimiser subject to the
+//! rows that bound one variable each (the pose box, `σ >= 0`) is `w₀`
+//! clamped into their box, with closed-form multipliers. If that point
+//! satisfies every other row it is the answer, verified like any other,
+//! with no iteration and an exactly zero stationarity residual (a
+//! relaxation's minimiser that is feasible is optimal). If not, the box's
+//! active rows, which are dual feasible, start the method, joined by the
+//! previous step's active rows that are not bounds (the torque rows, say,
+//! of a contact that persists) as in the warm start. On `apm bench-step`'s
+//! inputs the box point is the answer in two steps of three.
+//!
 //! # Why the iteration cap is enough
 //!
 //! (Exact arithmetic; round-off is caught by the verification below.)
