@@ -8,7 +8,16 @@
 //! the message's CRC_EXTRA (<https://mavlink.io/en/guide/serialization.html>).
 //! A failed CRC resynchronises one byte further; an unknown message id (its
 //! CRC_EXTRA is unknown, so its CRC cannot be checked) is skipped whole.
+//!
+//! After the CRC, and before the payload is decoded, a frame passes the
+//! scanner's [`RxPolicy`]: the source filter (only the configured system
+//! and component) and then the signature check
+//! ([`super::signing::Verifier`]). The cheap checks come first, so that a
+//! flood of foreign frames costs no hash and no decoding. Frames dropped
+//! there are counted and reported as [`FrameError::Foreign`] and
+//! [`FrameError::Signing`].
 
+use super::signing::{Reject, SigningCounters, Verifier};
 use ::mavlink::dialects::common::MavMessage;
 use ::mavlink::{calculate_crc, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
 
@@ -69,6 +78,25 @@ pub enum FrameError {
         /// Bytes missing.
         missing: usize,
     },
+    /// From a system or component other than the one configured
+    /// ([`RxPolicy::source`]).
+    #[error("frame from system {system}, component {component}: not the configured source")]
+    Foreign {
+        /// Its system id.
+        system: u8,
+        /// Its component id.
+        component: u8,
+    },
+    /// Dropped by the signature check.
+    #[error("frame from system {system}, component {component} dropped: {reason}")]
+    Signing {
+        /// Its system id.
+        system: u8,
+        /// Its component id.
+        component: u8,
+        /// Why.
+        reason: Reject,
+    },
 }
 
 /// Running counts of what the scanner saw.
@@ -82,15 +110,42 @@ pub struct LinkCounters {
     pub unknown_messages: u64,
     /// Frames whose payload did not decode, or cut short.
     pub malformed: u64,
-    /// Bytes between frames that started none.
+    /// Bytes between frames that started none (junk).
     pub bytes_skipped: u64,
+    /// Frames from a source other than the configured one.
+    pub foreign: u64,
+    /// Good frames dropped because a receive call already held its
+    /// maximum ([`MAX_FRAMES_PER_CALL`]).
+    pub overflow: u64,
+    /// What the signature check accepted and dropped (all zero without a
+    /// key).
+    pub signing: SigningCounters,
 }
 
 impl LinkCounters {
     /// Frames refused for any reason.
     pub fn rejected(&self) -> u64 {
-        self.crc_errors + self.unknown_messages + self.malformed
+        self.crc_errors
+            + self.unknown_messages
+            + self.malformed
+            + self.foreign
+            + self.overflow
+            + self.signing.dropped()
     }
+}
+
+/// Most frames one receive call delivers; further good frames of the same
+/// call are dropped and counted ([`LinkCounters::overflow`]). A flood then
+/// costs at most this many [`Frame`]s of memory, whatever its rate.
+pub const MAX_FRAMES_PER_CALL: usize = 256;
+
+/// What the scanner lets through after the CRC.
+#[derive(Clone, Debug, Default)]
+pub struct RxPolicy {
+    /// Only frames from this (system id, component id); `None`: any.
+    pub source: Option<(u8, u8)>,
+    /// The signature check; `None`: no signing.
+    pub verifier: Option<Verifier>,
 }
 
 /// Finds frames in a byte stream (serial) or in datagrams (UDP).
@@ -99,6 +154,7 @@ pub struct FrameScanner {
     buffer: Vec<u8>,
     start: usize,
     counters: LinkCounters,
+    policy: RxPolicy,
 }
 
 impl FrameScanner {
@@ -107,18 +163,88 @@ impl FrameScanner {
         Self::default()
     }
 
+    /// A scanner that applies `policy` to every frame.
+    pub fn with_policy(policy: RxPolicy) -> Self {
+        Self {
+            policy,
+            ..Self::default()
+        }
+    }
+
+    /// Replaces the policy (the replay table starts afresh with a new
+    /// verifier).
+    pub fn set_policy(&mut self, policy: RxPolicy) {
+        self.policy = policy;
+    }
+
+    /// The policy, to change in place.
+    pub fn policy_mut(&mut self) -> &mut RxPolicy {
+        &mut self.policy
+    }
+
     /// What it has seen so far.
     pub fn counters(&self) -> LinkCounters {
-        self.counters
+        let mut c = self.counters;
+        if let Some(v) = &self.policy.verifier {
+            c.signing = v.counters();
+        }
+        c
     }
 
     /// Appends bytes of a stream (a frame may continue in the next call).
+    /// What was consumed is dropped first, so the buffer holds at most one
+    /// partial frame (280 bytes) besides `bytes`.
     pub fn push(&mut self, bytes: &[u8]) {
-        if self.start > 0 && self.start == self.buffer.len() {
-            self.buffer.clear();
+        if self.start > 0 {
+            self.buffer.drain(..self.start);
             self.start = 0;
         }
         self.buffer.extend_from_slice(bytes);
+    }
+
+    /// [`Self::push_datagram`] into caller-owned vectors: frames go to
+    /// `frames` until it holds [`MAX_FRAMES_PER_CALL`] (the rest are
+    /// counted as overflow), errors to `errors` until it holds
+    /// `max_errors` (the rest are counted only).
+    pub fn scan_datagram(
+        &mut self,
+        datagram: &[u8],
+        frames: &mut Vec<Frame>,
+        errors: &mut Vec<FrameError>,
+        max_errors: usize,
+    ) {
+        self.buffer.clear();
+        self.start = 0;
+        self.buffer.extend_from_slice(datagram);
+        self.scan_into(frames, errors, max_errors);
+        if let Some(missing) = self.pending_missing() {
+            self.counters.malformed += 1;
+            if errors.len() < max_errors {
+                errors.push(FrameError::Truncated { missing });
+            }
+        }
+        self.buffer.clear();
+        self.start = 0;
+    }
+
+    /// Every frame and error in the buffer, within the caps.
+    pub fn scan_into(
+        &mut self,
+        frames: &mut Vec<Frame>,
+        errors: &mut Vec<FrameError>,
+        max_errors: usize,
+    ) {
+        while let Some(r) = self.next_frame() {
+            match r {
+                Ok(f) if frames.len() < MAX_FRAMES_PER_CALL => frames.push(f),
+                Ok(_) => {
+                    self.counters.frames -= 1;
+                    self.counters.overflow += 1;
+                }
+                Err(e) if errors.len() < max_errors => errors.push(e),
+                Err(_) => {}
+            }
+        }
     }
 
     /// Decodes every frame of one datagram (which holds whole frames only)
@@ -188,6 +314,24 @@ impl FrameScanner {
             }));
         }
         self.start += need;
+        if let Some(src) = self.policy.source {
+            if (header.system_id, header.component_id) != src {
+                self.counters.foreign += 1;
+                return Some(Err(FrameError::Foreign {
+                    system: header.system_id,
+                    component: header.component_id,
+                }));
+            }
+        }
+        if let Some(v) = &mut self.policy.verifier {
+            if let Err(reason) = v.verify(frame) {
+                return Some(Err(FrameError::Signing {
+                    system: header.system_id,
+                    component: header.component_id,
+                    reason,
+                }));
+            }
+        }
         Some(match MavMessage::parse(version, msgid, payload) {
             Ok(message) => {
                 self.counters.frames += 1;
@@ -379,5 +523,75 @@ mod tests {
             (1, 1, 1, 1)
         );
         assert_eq!(c.rejected(), 3);
+    }
+
+    #[test]
+    fn a_stream_keeps_at_most_one_partial_frame_buffered() {
+        let good = encode(header(1), &attitude(10));
+        let mut s = FrameScanner::new();
+        let mut n = 0;
+        // Each push ends inside a frame: the consumed bytes before it go.
+        for _ in 0..1000 {
+            s.push(&good[..good.len() - 5]);
+            s.push(&[]);
+            while s.next_frame().is_some() {}
+            s.push(&good[good.len() - 5..]);
+            while let Some(r) = s.next_frame() {
+                r.unwrap();
+                n += 1;
+            }
+            assert!(s.buffer.len() <= good.len(), "{}", s.buffer.len());
+        }
+        assert_eq!(n, 1000);
+    }
+
+    #[test]
+    fn the_policy_drops_foreign_and_unsigned_frames_before_decoding() {
+        use crate::mavlink::signing::{SigningKey, Verifier};
+        let mut s = FrameScanner::with_policy(RxPolicy {
+            source: Some((1, 1)),
+            verifier: Some(Verifier::new(SigningKey::new([3; 32]), false)),
+        });
+        let foreign = encode(
+            MavHeader {
+                system_id: 2,
+                ..header(0)
+            },
+            &attitude(1),
+        );
+        let ours_unsigned = encode(header(1), &attitude(2));
+        let mut dg = foreign.clone();
+        dg.extend(&ours_unsigned);
+        let (mut out, mut errs) = (Vec::new(), Vec::new());
+        s.scan_datagram(&dg, &mut out, &mut errs, 1);
+        assert!(out.is_empty());
+        // One error kept (the cap), both counted.
+        assert_eq!(
+            errs,
+            vec![FrameError::Foreign {
+                system: 2,
+                component: 1
+            }]
+        );
+        let c = s.counters();
+        assert_eq!((c.foreign, c.signing.unsigned, c.frames), (1, 1, 0));
+        assert_eq!(c.rejected(), 2);
+    }
+
+    #[test]
+    fn frames_past_the_per_call_cap_are_counted_as_overflow() {
+        let good = encode(header(1), &attitude(10));
+        let dg: Vec<u8> = good
+            .iter()
+            .copied()
+            .cycle()
+            .take((MAX_FRAMES_PER_CALL + 10) * good.len())
+            .collect();
+        let mut s = FrameScanner::new();
+        let (mut out, mut errs) = (Vec::new(), Vec::new());
+        s.scan_datagram(&dg, &mut out, &mut errs, 8);
+        assert_eq!(out.len(), MAX_FRAMES_PER_CALL);
+        let c = s.counters();
+        assert_eq!((c.frames, c.overflow), (MAX_FRAMES_PER_CALL as u64, 10));
     }
 }

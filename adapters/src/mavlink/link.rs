@@ -3,11 +3,29 @@
 //!
 //! | string | does |
 //! | --- | --- |
-//! | `udpin:HOST:PORT` | binds `HOST:PORT`, answers whoever sent last (a vehicle's or simulator's side) |
+//! | `udpin:HOST:PORT` | binds `HOST:PORT`, answers whoever sent the last frame it accepted (a vehicle's or simulator's side; junk, foreign or badly signed datagrams do not redirect it) |
+//! | `udpin:PORT` | binds `127.0.0.1:PORT`: loopback only unless an address is given (`udpin:0.0.0.0:14540` listens on every interface) |
 //! | `udpout:HOST:PORT` | sends to `HOST:PORT` from an ephemeral port (a companion's side, e.g. PX4 SITL's 14540) |
+//! | `udpout:PORT` | sends to `127.0.0.1:PORT` |
 //! | `serial:PATH:BAUD` | a serial port (e.g. `/dev/ttyAMA0:921600` to the flight controller's TELEM2) |
+//!
+//! The receive path is bounded: one receive call reads at most
+//! [`MAX_DATAGRAMS_PER_CALL`] datagrams (the rest wait in the kernel's
+//! socket buffer, whose size the kernel bounds and which drops what does
+//! not fit), delivers at most [`super::codec::MAX_FRAMES_PER_CALL`] frames
+//! and keeps at most [`MAX_ERRORS_PER_CALL`] errors; everything beyond is
+//! counted. A flood therefore neither grows memory nor holds the caller
+//! past its deadline by more than one call's worth of work.
+//!
+//! With [`Link::set_signing`] every frame sent is signed
+//! ([`super::signing::Signer`]) and every frame received is checked
+//! ([`super::signing::Verifier`]); [`Link::set_source_filter`] keeps only
+//! one system and component.
 
 use super::codec::{Frame, FrameError, FrameScanner};
+use super::signing::{Signer, SigningConfig, Verifier};
+use ::mavlink::dialects::common::MavMessage;
+use ::mavlink::{MAVLinkV2MessageRaw, MavHeader};
 use std::io::{self, Read, Write};
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::{Duration, Instant};
@@ -44,11 +62,21 @@ pub enum EndpointError {
     Baud(String),
 }
 
+/// The host a `udpin:PORT` or `udpout:PORT` without one means: loopback.
+pub const DEFAULT_HOST: &str = "127.0.0.1";
+
 impl std::str::FromStr for Endpoint {
     type Err = EndpointError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let addr = |a: &str| {
+            // `PORT` or `:PORT` alone: loopback.
+            let port = a.strip_prefix(':').unwrap_or(a);
+            if !port.is_empty() && port.bytes().all(|c| c.is_ascii_digit()) {
+                if let Ok(p) = port.parse::<u16>() {
+                    return Ok(SocketAddr::from(([127, 0, 0, 1], p)));
+                }
+            }
             a.to_socket_addrs()
                 .ok()
                 .and_then(|mut it| it.next())
@@ -84,6 +112,12 @@ impl std::str::FromStr for Endpoint {
 /// may wait before it is read.
 const POLL_SLICE: Duration = Duration::from_micros(500);
 
+/// Most datagrams one receive call reads (module doc).
+pub const MAX_DATAGRAMS_PER_CALL: usize = 64;
+
+/// Most errors one receive call reports; the rest are counted only.
+pub const MAX_ERRORS_PER_CALL: usize = 64;
+
 enum Port {
     Udp {
         socket: UdpSocket,
@@ -99,6 +133,9 @@ pub struct Link {
     port: Port,
     scanner: FrameScanner,
     buf: Vec<u8>,
+    signer: Option<Signer>,
+    /// The frame being sent, serialised (and signed) in place.
+    tx: MAVLinkV2MessageRaw,
 }
 
 impl std::fmt::Debug for Link {
@@ -146,7 +183,50 @@ impl Link {
             port,
             scanner: FrameScanner::new(),
             buf: vec![0; 4096],
+            signer: None,
+            tx: MAVLinkV2MessageRaw::new(),
         })
+    }
+
+    /// Signs every frame sent with [`Self::send_message`] and checks every
+    /// frame received (module [`super::signing`]).
+    pub fn set_signing(&mut self, config: &SigningConfig) {
+        self.signer = Some(Signer::new(config.key.clone(), config.link_id));
+        self.scanner.policy_mut().verifier =
+            Some(Verifier::new(config.key.clone(), config.allow_unsigned));
+    }
+
+    /// Keeps only frames from `source` (system id, component id); `None`:
+    /// any. Frames dropped are counted as foreign.
+    pub fn set_source_filter(&mut self, source: Option<(u8, u8)>) {
+        self.scanner.policy_mut().source = source;
+    }
+
+    /// Whether frames sent are signed.
+    pub fn signing(&self) -> bool {
+        self.signer.is_some()
+    }
+
+    /// Serialises `message` as one MAVLink 2 frame (signed with a key),
+    /// without allocating, and sends it as [`Self::send`] does; the bytes
+    /// are [`Self::last_sent`] afterwards.
+    pub fn send_message(&mut self, header: MavHeader, message: &MavMessage) -> io::Result<bool> {
+        match &mut self.signer {
+            Some(signer) => {
+                self.tx.serialize_message_for_signing(header, message);
+                signer.sign(&mut self.tx);
+            }
+            None => self.tx.serialize_message(header, message),
+        }
+        let mut tx = std::mem::take(&mut self.tx);
+        let r = self.send(tx.raw_bytes());
+        std::mem::swap(&mut tx, &mut self.tx);
+        r
+    }
+
+    /// The bytes of the last frame [`Self::send_message`] serialised.
+    pub fn last_sent(&self) -> &[u8] {
+        self.tx.raw_bytes()
     }
 
     /// The local address of a UDP link.
@@ -206,10 +286,16 @@ impl Link {
                     // rounded to the kernel's tick (4-10 ms), a sleep is not.
                     match socket.recv_from(&mut self.buf) {
                         Ok((n, from)) => {
-                            if *follow {
+                            let before = frames.len();
+                            self.scanner.scan_datagram(
+                                &self.buf[..n],
+                                frames,
+                                errors,
+                                MAX_ERRORS_PER_CALL,
+                            );
+                            if *follow && frames.len() > before {
                                 *peer = Some(from);
                             }
-                            errors.extend(self.scanner.push_datagram(&self.buf[..n], frames));
                             return self.drain(frames, errors);
                         }
                         Err(e) if is_timeout(&e) => std::thread::sleep(wait.min(POLL_SLICE)),
@@ -224,12 +310,7 @@ impl Link {
                     match s.read(&mut self.buf) {
                         Ok(n) => {
                             self.scanner.push(&self.buf[..n]);
-                            while let Some(r) = self.scanner.next_frame() {
-                                match r {
-                                    Ok(f) => frames.push(f),
-                                    Err(e) => errors.push(e),
-                                }
-                            }
+                            self.scanner.scan_into(frames, errors, MAX_ERRORS_PER_CALL);
                             if n > 0 {
                                 return Ok(());
                             }
@@ -242,7 +323,8 @@ impl Link {
         }
     }
 
-    /// Whatever is already waiting, without blocking.
+    /// Whatever is already waiting, without blocking, up to
+    /// [`MAX_DATAGRAMS_PER_CALL`] datagrams in all.
     fn drain(&mut self, frames: &mut Vec<Frame>, errors: &mut Vec<FrameError>) -> io::Result<()> {
         if let Port::Udp {
             socket,
@@ -250,19 +332,27 @@ impl Link {
             follow,
         } = &mut self.port
         {
-            loop {
+            // One datagram was read by the caller.
+            for _ in 1..MAX_DATAGRAMS_PER_CALL {
                 match socket.recv_from(&mut self.buf) {
                     Ok((n, from)) => {
-                        if *follow {
+                        let before = frames.len();
+                        self.scanner.scan_datagram(
+                            &self.buf[..n],
+                            frames,
+                            errors,
+                            MAX_ERRORS_PER_CALL,
+                        );
+                        if *follow && frames.len() > before {
                             *peer = Some(from);
                         }
-                        errors.extend(self.scanner.push_datagram(&self.buf[..n], frames));
                     }
                     Err(e) if is_timeout(&e) => return Ok(()),
                     Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => return Ok(()),
                     Err(e) => return Err(e),
                 }
             }
+            Ok(())
         } else {
             Ok(())
         }
@@ -309,5 +399,86 @@ mod tests {
             "udpin:nohost".parse::<Endpoint>(),
             Err(EndpointError::Address(_))
         ));
+    }
+
+    #[test]
+    fn a_udp_endpoint_without_an_address_is_loopback_only() {
+        let lo = |p: u16| SocketAddr::from(([127, 0, 0, 1], p));
+        assert_eq!("udpin:14540".parse(), Ok(Endpoint::UdpIn(lo(14540))));
+        assert_eq!("udpin::14540".parse(), Ok(Endpoint::UdpIn(lo(14540))));
+        assert_eq!("udpout:14580".parse(), Ok(Endpoint::UdpOut(lo(14580))));
+        // Every interface only when asked for.
+        assert_eq!(
+            "udpin:0.0.0.0:14540".parse(),
+            Ok(Endpoint::UdpIn("0.0.0.0:14540".parse().unwrap()))
+        );
+        assert!(matches!(
+            "udpin:70000".parse::<Endpoint>(),
+            Err(EndpointError::Address(_))
+        ));
+        let link = Link::open(&"udpin:0".parse().unwrap()).unwrap();
+        assert!(link.local_addr().unwrap().ip().is_loopback());
+    }
+
+    /// A flood of foreign frames and junk through a real socket: each
+    /// receive call stays within its caps, every frame is counted, and the
+    /// configured source's frames still come through.
+    #[test]
+    fn a_flood_is_read_in_bounded_calls_and_counted() {
+        use crate::mavlink::codec::{encode, MAX_FRAMES_PER_CALL};
+        use ::mavlink::dialects::common::HEARTBEAT_DATA;
+        let mut link = Link::open(&"udpin:0".parse().unwrap()).unwrap();
+        link.set_source_filter(Some((1, 1)));
+        let to = link.local_addr().unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+        let from = |system_id| MavHeader {
+            system_id,
+            component_id: 1,
+            sequence: 0,
+        };
+        let foreign = encode(from(42), &hb);
+        let ours = encode(from(1), &hb);
+        // 40 foreign frames in one datagram, then junk, then one of ours.
+        let burst: Vec<u8> = foreign
+            .iter()
+            .copied()
+            .cycle()
+            .take(40 * foreign.len())
+            .collect();
+        let junk = [0x55u8; 300];
+        let (mut sent_foreign, mut sent_junk) = (0u64, 0u64);
+        for _ in 0..50 {
+            tx.send_to(&burst, to).unwrap();
+            tx.send_to(&junk, to).unwrap();
+            sent_foreign += 40;
+            sent_junk += junk.len() as u64;
+        }
+        tx.send_to(&ours, to).unwrap();
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        let mut calls = 0;
+        let mut got = 0;
+        let end = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < end && got == 0 {
+            frames.clear();
+            errors.clear();
+            link.recv_until(
+                Instant::now() + Duration::from_millis(5),
+                &mut frames,
+                &mut errors,
+            )
+            .unwrap();
+            assert!(frames.len() <= MAX_FRAMES_PER_CALL);
+            assert!(errors.len() <= MAX_ERRORS_PER_CALL);
+            got += frames.len();
+            calls += 1;
+        }
+        assert_eq!(got, 1, "our frame came through");
+        // 101 datagrams at most 64 a call.
+        assert!(calls >= 2, "{calls} calls");
+        let c = link.counters();
+        assert_eq!(c.foreign, sent_foreign);
+        assert_eq!(c.bytes_skipped, sent_junk);
+        assert_eq!(c.frames, 1);
     }
 }

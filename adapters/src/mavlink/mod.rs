@@ -9,6 +9,7 @@
 //! | [`telemetry`] | HEARTBEAT, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU, ODOMETRY into [`apm_core::interface::Measurements`]; the freshness gate |
 //! | [`thrust`] | newtons to PX4's normalised thrust and back |
 //! | [`setpoint`] | SET_ATTITUDE_TARGET both ways |
+//! | [`signing`] | MAVLink 2 message signing: key file, signer, verifier and replay table |
 //! | [`offboard`] | the companion's loop: heartbeat, gate, setpoints, offboard mode |
 //! | [`vehicle`] | the autopilot's telemetry, for an emulated vehicle |
 //! | [`tlog`] | the `.tlog` telemetry log |
@@ -58,6 +59,7 @@ pub mod codec;
 pub mod link;
 pub mod offboard;
 pub mod setpoint;
+pub mod signing;
 pub mod telemetry;
 pub mod thrust;
 pub mod tlog;

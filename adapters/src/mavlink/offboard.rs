@@ -18,7 +18,7 @@
 //!   that refuses its input must not leave the vehicle to a setpoint
 //!   timeout alone).
 
-use super::codec::{encode, Frame, FrameError, LinkCounters};
+use super::codec::{Frame, FrameError, LinkCounters};
 use super::link::{Endpoint, EndpointError, Link};
 use super::setpoint::encode_attitude_target;
 use super::telemetry::{Freshness, Gate, GateEvent, Ingest, Skip, TelemetryCounters, Tracker};
@@ -40,6 +40,9 @@ pub const PX4_MAIN_MODE_OFFBOARD: u8 = 6;
 /// MAVLink component id of an onboard computer (MAV_COMP_ID_ONBOARD_COMPUTER).
 pub const COMPONENT_ONBOARD_COMPUTER: u8 = 191;
 
+/// MAVLink component id of an autopilot (MAV_COMP_ID_AUTOPILOT1).
+pub const COMPONENT_AUTOPILOT: u8 = 1;
+
 /// Streamed setpoints needed before asking for offboard mode, s.
 pub const OFFBOARD_AFTER_S: f64 = 1.0;
 
@@ -56,6 +59,12 @@ pub struct OffboardConfig {
     pub system_id: u8,
     /// Our component id.
     pub component_id: u8,
+    /// The autopilot's (system id, component id): frames from anyone else
+    /// are dropped and counted ([`LinkCounters::foreign`]); `None` takes
+    /// any sender (the first vehicle heartbeat still picks the target).
+    /// Default PX4's (1, 1): MAV_SYS_ID 1 (a SITL instance `i` uses
+    /// `i + 1`), MAV_COMP_ID_AUTOPILOT1.
+    pub autopilot: Option<(u8, u8)>,
 }
 
 impl Default for OffboardConfig {
@@ -66,6 +75,7 @@ impl Default for OffboardConfig {
             offboard_mode: false,
             system_id: 1,
             component_id: COMPONENT_ONBOARD_COMPUTER,
+            autopilot: Some((1, COMPONENT_AUTOPILOT)),
         }
     }
 }
@@ -152,9 +162,11 @@ impl Offboard {
         Self::new(Link::open(&endpoint)?, config)
     }
 
-    /// Drives an open link; checks the thrust curve.
-    pub fn new(link: Link, config: OffboardConfig) -> Result<Self, OffboardError> {
+    /// Drives an open link; checks the thrust curve; filters the link to
+    /// [`OffboardConfig::autopilot`].
+    pub fn new(mut link: Link, config: OffboardConfig) -> Result<Self, OffboardError> {
         config.thrust.validate()?;
+        link.set_source_filter(config.autopilot);
         let now = Instant::now();
         Ok(Self {
             link,
@@ -216,6 +228,12 @@ impl Offboard {
         Ok(())
     }
 
+    /// Signs what it sends and checks what it receives (see
+    /// [`super::signing`]).
+    pub fn set_signing(&mut self, config: &super::signing::SigningConfig) {
+        self.link.set_signing(config);
+    }
+
     /// Records every frame received and sent to a `.tlog` at `path`.
     pub fn record(&mut self, path: &Path) -> io::Result<()> {
         self.tlog = Some(TlogWriter::create(path)?);
@@ -274,7 +292,9 @@ impl Offboard {
             for e in self.errors.drain(..) {
                 events.push(Event::Frame(e));
             }
-            for f in std::mem::take(&mut self.frames) {
+            // The vector is kept: no allocation per poll.
+            let mut frames = std::mem::take(&mut self.frames);
+            for f in frames.drain(..) {
                 if let Some(w) = &mut self.tlog {
                     w.write(t_us, &f.bytes)?;
                 }
@@ -298,6 +318,7 @@ impl Offboard {
                     });
                 }
             }
+            self.frames = frames;
             if self.handed_over.is_some()
                 && !self.land_accepted
                 && self.land_requests < LAND_REQUESTS_MAX
@@ -401,10 +422,9 @@ impl Offboard {
             sequence: self.sequence,
         };
         self.sequence = self.sequence.wrapping_add(1);
-        let bytes = encode(header, message);
-        if self.link.send(&bytes)? {
+        if self.link.send_message(header, message)? {
             if let Some(w) = &mut self.tlog {
-                w.write(unix_time_us(), &bytes)?;
+                w.write(unix_time_us(), self.link.last_sent())?;
             }
         }
         Ok(())
