@@ -19,12 +19,24 @@
 //! state ON_GROUND, or disarmed) or the link is gone (no heartbeat for 3 s),
 //! then exits with status 3; after `--land-timeout` seconds it gives up
 //! waiting, status 3 too.
+//!
+//! **The link** (docs/src/security.md). Only frames from
+//! `--autopilot-system` / `--autopilot-component` (PX4's 1 / 1 by default)
+//! are acted on; the rest are dropped and counted. With `--signing-key`
+//! every frame sent is signed (MAVLink 2 signing, link id
+//! `--signing-link-id`) and every frame received must carry a good
+//! signature with a fresh timestamp, or it is dropped and counted
+//! (unsigned ones are accepted, still counted, with `--allow-unsigned`).
+//! The counters are in the summary line at the end.
 
 use crate::cli::control::ControllerArgs;
 use crate::hil::servo_port::ServoPort;
 use apm_adapters::arm::ArmSink;
 use apm_adapters::dynamixel::ArmBus;
+use apm_adapters::mavlink::codec::LinkCounters;
+use apm_adapters::mavlink::link::{Endpoint, Link};
 use apm_adapters::mavlink::offboard::{Event, Offboard, OffboardConfig, OffboardError};
+use apm_adapters::mavlink::signing::{KeyError, SigningConfig, SigningKey};
 use apm_adapters::mavlink::telemetry::GateEvent;
 use apm_adapters::mavlink::thrust::ThrustCurve;
 use apm_core::interface::Setpoint;
@@ -86,6 +98,91 @@ pub struct FlyArgs {
     /// has landed.
     #[arg(long, default_value_t = 60.0)]
     pub land_timeout: f64,
+    /// MAVLink 2 signing.
+    #[command(flatten)]
+    pub signing: SigningArgs,
+    /// The autopilot's system id: frames from any other system are
+    /// dropped and counted (PX4's MAV_SYS_ID, 1; SITL instance i: i + 1).
+    #[arg(long, default_value_t = 1)]
+    pub autopilot_system: u8,
+    /// The autopilot's component id: frames from any other component are
+    /// dropped and counted (MAV_COMP_ID_AUTOPILOT1).
+    #[arg(long, default_value_t = 1)]
+    pub autopilot_component: u8,
+}
+
+/// MAVLink 2 signing options of `apm fly` and `apm vehicle`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SigningArgs {
+    /// Sign every frame sent and accept only signed frames: the shared
+    /// key, 32 bytes as 64 hex digits (whitespace around them trimmed) or
+    /// raw, in a file of mode 0600 or stricter.
+    #[arg(long)]
+    pub signing_key: Option<PathBuf>,
+    /// With --signing-key: accept unsigned frames too (counted). Signed
+    /// frames are still checked.
+    #[arg(long, requires = "signing_key")]
+    pub allow_unsigned: bool,
+    /// The link id of the frames we sign (MAVLink's per-link stream id).
+    #[arg(long, default_value_t = 0, requires = "signing_key")]
+    pub signing_link_id: u8,
+}
+
+impl SigningArgs {
+    /// The signing configuration, the key read and checked; `None`
+    /// without --signing-key.
+    pub fn load(&self) -> Result<Option<SigningConfig>, KeyError> {
+        let Some(path) = &self.signing_key else {
+            return Ok(None);
+        };
+        Ok(Some(SigningConfig {
+            key: SigningKey::from_file(path)?,
+            link_id: self.signing_link_id,
+            allow_unsigned: self.allow_unsigned,
+        }))
+    }
+}
+
+/// The receive path's counters as one summary fragment: junk, CRC,
+/// foreign and overflow, then signing.
+pub fn link_summary(l: &LinkCounters) -> String {
+    let s = &l.signing;
+    format!(
+        "link: {} junk bytes, {} foreign frames, {} overflow; signing: {} signed ok, \
+         {} unsigned dropped, {} unsigned let through, {} bad signature, {} replayed, {} table full",
+        l.bytes_skipped,
+        l.foreign,
+        l.overflow,
+        s.signed,
+        s.unsigned,
+        s.unsigned_accepted,
+        s.bad_signature,
+        s.replayed,
+        s.table_full,
+    )
+}
+
+/// Logs refused frames at most once a second, with the count of those
+/// not logged since: a flood must not become a flood of log lines.
+#[derive(Debug, Default)]
+pub struct RefusalLog {
+    last: Option<Instant>,
+    unlogged: u64,
+}
+
+impl RefusalLog {
+    /// Whether to log a refusal now, and how many went unlogged before it.
+    pub fn admit(&mut self, now: Instant) -> Option<u64> {
+        if self
+            .last
+            .is_some_and(|t| now.saturating_duration_since(t) < Duration::from_secs(1))
+        {
+            self.unlogged += 1;
+            return None;
+        }
+        self.last = Some(now);
+        Some(std::mem::take(&mut self.unlogged))
+    }
 }
 
 /// Seconds without an autopilot heartbeat after which the link counts as
@@ -104,6 +201,9 @@ pub enum FlyError {
     /// The link (exit status 1 for I/O, 2 otherwise).
     #[error("{0}")]
     Offboard(#[from] OffboardError),
+    /// The signing key file (exit status 2).
+    #[error("--signing-key: {0}")]
+    Key(#[from] KeyError),
     /// I/O on stdout, the link or a log (exit status 1).
     #[error("{0}")]
     Io(#[from] std::io::Error),
@@ -264,10 +364,16 @@ impl SetpointTrack {
     }
 }
 
-/// Writes one event line to stderr, stamped with seconds since `start`.
-pub fn log_event(start: Instant, e: &Event) {
+/// Writes one event line to stderr, stamped with seconds since `start`;
+/// refused frames through `refusals`.
+pub fn log_event(start: Instant, e: &Event, refusals: &mut RefusalLog) {
     let t = start.elapsed().as_secs_f64();
     let text = match e {
+        Event::Frame(f) => match refusals.admit(Instant::now()) {
+            None => return,
+            Some(0) => format!("frame refused: {f}"),
+            Some(n) => format!("frame refused: {f} ({n} more refused since the last such line)"),
+        },
         Event::Target { system, component } => {
             format!("autopilot: system {system}, component {component}")
         }
@@ -276,7 +382,6 @@ pub fn log_event(start: Instant, e: &Event) {
             format!("stopped streaming setpoints ({why}); the autopilot's failsafe takes over")
         }
         Event::Skipped(s) => format!("telemetry skipped: {s:?}"),
-        Event::Frame(f) => format!("frame refused: {f}"),
         Event::OffboardRequested => "requested OFFBOARD mode and arming".into(),
         Event::CommandAck { command, result } => format!("ack {command:?}: {result:?}"),
     };
@@ -285,6 +390,8 @@ pub fn log_event(start: Instant, e: &Event) {
 
 /// `apm fly`.
 pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
+    // The key first: a command that cannot trust its link does not start.
+    let signing = args.signing.load()?;
     // 25-500 Hz: the controllers accept steps of 2-40 ms (PX4's position
     // loop's bounds, apm_core::safety).
     if !(args.rate.is_finite() && args.rate >= 25.0 && args.rate <= 500.0) {
@@ -344,12 +451,19 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
     let config = OffboardConfig {
         thrust,
         offboard_mode: args.offboard_mode,
+        autopilot: Some((args.autopilot_system, args.autopilot_component)),
         ..OffboardConfig::default()
     };
-    let mut link = Offboard::connect(&args.mavlink, config).map_err(|e| match e {
-        OffboardError::Io(io) => FlyError::Args(format!("--mavlink {}: {io}", args.mavlink)),
-        e => FlyError::Offboard(e),
-    })?;
+    let endpoint: Endpoint = args
+        .mavlink
+        .parse()
+        .map_err(|e| FlyError::Args(format!("--mavlink: {e}")))?;
+    let link = Link::open(&endpoint)
+        .map_err(|e| FlyError::Args(format!("--mavlink {}: {e}", args.mavlink)))?;
+    let mut link = Offboard::new(link, config)?;
+    if let Some(s) = &signing {
+        link.set_signing(s);
+    }
     if let Some(p) = &args.record {
         link.record(p)
             .map_err(|e| FlyError::Args(format!("--record {}: {e}", p.display())))?;
@@ -374,6 +488,7 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
     let mut servo_torques: Option<[f64; 3]> = None;
     let mut lateness = Lateness::default();
     let mut arm_message: Option<String> = None;
+    let mut refusals = RefusalLog::default();
     loop {
         next += period;
         let now = Instant::now();
@@ -384,7 +499,7 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         }
         link.poll_until(next, &mut events)?;
         for e in events.drain(..) {
-            log_event(start, &e);
+            log_event(start, &e, &mut refusals);
             match e {
                 Event::Gate(GateEvent::Started) => {
                     // A new stream: the controller starts from scratch.
@@ -558,7 +673,7 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         "apm fly: done after {:.3} s: {sent} setpoints sent ({clamped} thrust-clamped), \
          {refused_steps} steps refused, {late_ticks} ticks skipped, ticks behind the clock: {}; frames {} ok, {} CRC errors, \
          {} unknown, {} malformed; telemetry {} accepted, {} skipped \
-         (non-finite {}, out of order {}, stale {}, foreign {}, before heartbeat {})",
+         (non-finite {}, out of order {}, stale {}, foreign {}, before heartbeat {}); {}",
         start.elapsed().as_secs_f64(),
         lateness.summary(),
         l.frames,
@@ -572,6 +687,7 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         c.stale,
         c.foreign,
         c.no_autopilot,
+        link_summary(&l),
     );
     Ok(())
 }
@@ -579,6 +695,19 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn refused_frames_are_logged_at_most_once_a_second_with_the_rest_counted() {
+        let t0 = Instant::now();
+        let mut log = RefusalLog::default();
+        assert_eq!(log.admit(t0), Some(0));
+        for ms in [1, 500, 999] {
+            assert_eq!(log.admit(t0 + Duration::from_millis(ms)), None, "{ms}");
+        }
+        assert_eq!(log.admit(t0 + Duration::from_millis(1000)), Some(3));
+        assert_eq!(log.admit(t0 + Duration::from_millis(1500)), None);
+        assert_eq!(log.admit(t0 + Duration::from_millis(2100)), Some(1));
+    }
 
     #[test]
     fn setpoint_track_holds_each_point_until_the_next() {

@@ -858,6 +858,8 @@ fn fly_once(
     ])
     .arg("--mavlink")
     .arg(px4.mavlink_url())
+    .arg("--autopilot-system")
+    .arg(px4.system_id().to_string())
     .arg("--thrust-curve")
     .arg(&curve_path)
     .arg("--setpoint")

@@ -210,6 +210,13 @@ impl Instance {
         format!("udpin:127.0.0.1:{}", 14540 + u16::from(self.instance))
     }
 
+    /// The instance's MAVLink system id, which `apm fly --autopilot-system`
+    /// must be given: PX4's posix `rcS` sets `MAV_SYS_ID` to the instance
+    /// number plus one.
+    pub fn system_id(&self) -> u8 {
+        self.instance + 1
+    }
+
     /// PX4's PID.
     pub fn pid(&self) -> Option<u32> {
         self.pid

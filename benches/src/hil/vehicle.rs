@@ -48,16 +48,21 @@
 //!   off, both outside every controller's input envelope
 //!   (`apm_core::safety`), so `apm fly`'s controller refuses every step.
 //!
+//! - `--signing-key FILE` (as `apm fly`'s): every frame sent is signed,
+//!   every frame received must be signed with the key and fresh, or it is
+//!   dropped and counted (`--allow-unsigned` lets unsigned ones through);
+//!   the counters are in the summary at the end.
+//!
 //! The plant steps at its inner rate (1 kHz) against the wall clock. One
 //! JSON line per telemetry tick goes to stdout: plant time `t`, true
 //! position `p`, velocity `v`, roll-pitch-yaw `rpy`, the inner loop's
 //! `thrust_n`, and whether it is following setpoints (`offboard`).
 
-use crate::cli::fly::{load_thrust_curve, FlyError};
+use crate::cli::fly::{link_summary, load_thrust_curve, FlyError, RefusalLog, SigningArgs};
 use crate::hil::servo_port::ServoPort;
 use apm_adapters::arm::EmulatedArmState;
 use apm_adapters::dynamixel::spawn_emulated_bus;
-use apm_adapters::mavlink::codec::{encode, Frame, FrameError};
+use apm_adapters::mavlink::codec::{Frame, FrameError};
 use apm_adapters::mavlink::link::{Endpoint, Link};
 use apm_adapters::mavlink::messages::MavLandedState;
 use apm_adapters::mavlink::messages::{MavCmd, MavMessage, MavResult};
@@ -132,6 +137,9 @@ pub struct VehicleArgs {
     /// When the estimate fault starts, s of plant time.
     #[arg(long, default_value_t = 5.0)]
     pub estimate_fault_at: f64,
+    /// MAVLink 2 signing.
+    #[command(flatten)]
+    pub signing: SigningArgs,
 }
 
 /// The offboard-loss failsafe's action ([`VehicleArgs::offboard_loss_action`]).
@@ -347,6 +355,7 @@ fn hold(plant: &Plant<f64>, arm: &InnerCommand<f64>) -> InnerCommand<f64> {
 
 /// `apm vehicle`.
 pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> {
+    let signing = args.signing.load()?;
     let inner_hz = 1000.0;
     let ratio = inner_hz / args.telemetry_rate;
     if !(args.telemetry_rate.is_finite()
@@ -384,6 +393,9 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
         .map_err(|e| FlyError::Args(format!("--mavlink: {e}")))?;
     let mut link = Link::open(&endpoint)
         .map_err(|e| FlyError::Args(format!("--mavlink {}: {e}", args.mavlink)))?;
+    if let Some(s) = &signing {
+        link.set_signing(s);
+    }
 
     let per_tick = ratio.round() as u64;
     let dt = plant.dt();
@@ -424,9 +436,9 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
     };
     let mut seq = 0u8;
     let mut send = |link: &mut Link, m: &MavMessage| -> std::io::Result<()> {
-        let bytes = encode(header(seq), m);
+        let h = header(seq);
         seq = seq.wrapping_add(1);
-        link.send(&bytes).map(|_| ())
+        link.send_message(h, m).map(|_| ())
     };
     let (mut armed, mut offboard) = (true, false);
     let mut mode = Mode::Offboard;
@@ -449,6 +461,7 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
     let mut lateness = Lateness::default();
     let mut frames: Vec<Frame> = Vec::new();
     let mut errors: Vec<FrameError> = Vec::new();
+    let mut refusals = RefusalLog::default();
     let start = Instant::now();
     let mut step = 0u64;
     loop {
@@ -458,7 +471,13 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
         link.recv_until(due, &mut frames, &mut errors)?;
         let now = Instant::now();
         for e in &errors {
-            eprintln!("apm vehicle: frame refused: {e}");
+            match refusals.admit(now) {
+                None => {}
+                Some(0) => eprintln!("apm vehicle: frame refused: {e}"),
+                Some(n) => eprintln!(
+                    "apm vehicle: frame refused: {e} ({n} more refused since the last such line)"
+                ),
+            }
         }
         for f in &frames {
             if !heard {
@@ -540,14 +559,17 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
             lateness.record(now - (start + Duration::from_secs_f64(step as f64 * dt)));
             if end_step.is_some_and(|e| step >= e) {
                 out.flush()?;
+                let l = link.counters();
                 eprintln!(
                     "apm vehicle: done at {:.3} s: {refused} setpoints refused; plant steps behind \
-                     the clock: {}; frames {} ok, {} CRC errors, {} malformed",
+                     the clock: {}; frames {} ok, {} CRC errors, {} unknown, {} malformed; {}",
                     plant.time_s(),
                     lateness.summary(),
-                    link.counters().frames,
-                    link.counters().crc_errors,
-                    link.counters().malformed
+                    l.frames,
+                    l.crc_errors,
+                    l.unknown_messages,
+                    l.malformed,
+                    link_summary(&l),
                 );
                 return Ok(());
             }
