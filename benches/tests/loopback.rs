@@ -955,3 +955,358 @@ fn arming_in_offboard_is_refused_without_a_setpoint_stream() {
         "heartbeats not 1 Hz: {beats:?}"
     );
 }
+
+/// A signing key file of mode 0600 in `dir`.
+#[cfg(unix)]
+fn signing_key_file(dir: &std::path::Path) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let p = dir.join("signing.key");
+    std::fs::write(
+        &p,
+        "a1b2c3d4e5f60718293a4b5c6d7e8f90a1b2c3d4e5f60718293a4b5c6d7e8f90\n",
+    )
+    .unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
+    p
+}
+
+/// The kernel's count of datagrams dropped on the UDP socket bound to
+/// 127.0.0.1:`port` (its receive buffer full), from /proc/net/udp.
+fn udp_drops(port: u16) -> u64 {
+    let table = std::fs::read_to_string("/proc/net/udp").unwrap_or_default();
+    let local = format!("0100007F:{port:04X}");
+    table
+        .lines()
+        .filter(|l| l.split_whitespace().nth(1) == Some(local.as_str()))
+        .filter_map(|l| l.split_whitespace().last()?.parse::<u64>().ok())
+        .sum()
+}
+
+/// VmHWM (peak resident set) of process `pid`, KiB.
+fn peak_rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+/// The number before `label` in `text`.
+fn count_before(text: &str, label: &str) -> u64 {
+    let at = text
+        .rfind(label)
+        .unwrap_or_else(|| panic!("no '{label}' in {text}"));
+    text[..at]
+        .split_whitespace()
+        .last()
+        .and_then(|w| w.trim_end_matches(',').parse().ok())
+        .unwrap_or_else(|| panic!("no count before '{label}' in {text}"))
+}
+
+/// The flood of [`flood_flight`]: valid frames from system 42, junk
+/// datagrams without a start byte, and frames "from the autopilot" with a
+/// broken CRC, interleaved; FLOOD_FRAMES datagrams in all, one frame (or
+/// run of junk) each.
+const FLOOD_FRAMES: usize = 100_000;
+const FLOOD_FOREIGN: usize = 40_000;
+const FLOOD_JUNK: usize = 30_000;
+const FLOOD_BAD_CRC: usize = 30_000;
+const _: () = assert!(FLOOD_FOREIGN + FLOOD_JUNK + FLOOD_BAD_CRC == FLOOD_FRAMES);
+
+/// What one flight of [`flood_flight`] measured.
+struct FloodFlight {
+    /// RMS distance of the vehicle's true position from the held point
+    /// over the 10 s window, m.
+    hover_rms_m: f64,
+    /// `apm fly`'s peak resident set, KiB.
+    peak_rss_kib: u64,
+    /// `apm fly`'s summary line.
+    summary: String,
+    /// Datagrams the kernel dropped on `apm fly`'s socket.
+    kernel_drops: u64,
+    /// Junk bytes sent.
+    junk_bytes: u64,
+}
+
+/// `apm fly` (udpin) flies `apm vehicle` (udpout to it), both signing with
+/// the same key, for 18 s; with `flood`, from 3 s after the vehicle
+/// follows setpoints, another socket sends [`FLOOD_FRAMES`] datagrams to
+/// `apm fly`'s port over about 8 s. The hover error is measured over
+/// 3-13 s after the vehicle follows (the flood's whole span inside it).
+fn flood_flight(flood: bool, key: &std::path::Path) -> FloodFlight {
+    use apm_adapters::mavlink::codec::encode;
+    use apm_adapters::mavlink::messages::ATTITUDE_QUATERNION_DATA;
+    use apm_adapters::mavlink::MavHeader;
+    let port = free_udp_port();
+    let key = key.to_str().unwrap();
+    let fly = Proc::spawn(&[
+        "fly",
+        "--controller",
+        "paper-compliant",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--duration",
+        "18",
+        "--signing-key",
+        key,
+    ]);
+    let pid = fly.child.id();
+    // Peak RSS, read until apm fly exits (VmHWM only grows).
+    let peak = Arc::new(Mutex::new(0u64));
+    let keep = peak.clone();
+    let watcher = std::thread::spawn(move || {
+        while let Some(kib) = peak_rss_kib(pid) {
+            *keep.lock().unwrap() = kib;
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    });
+    let t0 = Instant::now();
+    while UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+        assert!(t0.elapsed() < Duration::from_secs(5), "apm fly never bound");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--duration",
+        "30",
+        "--signing-key",
+        key,
+    ]);
+    let mut truth = Vec::new();
+    let started = vehicle.collect_until(&mut truth, Duration::from_secs(10), |v| {
+        v["offboard"].as_bool() == Some(true)
+    });
+    assert!(
+        started,
+        "vehicle never followed setpoints\nvehicle: {}\nfly: {}",
+        vehicle.stderr(),
+        fly.stderr()
+    );
+    let t_follow = f(truth.last().unwrap(), &["t"]);
+    let ok = vehicle.collect_until(&mut truth, Duration::from_secs(5), |v| {
+        f(v, &["t"]) >= t_follow + 3.0
+    });
+    assert!(ok, "vehicle stalled\n{}", vehicle.stderr());
+    let mut junk_bytes = 0u64;
+    let flooder = flood.then(|| {
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // Built before the flood starts: the sender only sends.
+        let mut datagrams: Vec<Vec<u8>> = Vec::with_capacity(FLOOD_FRAMES);
+        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng
+        };
+        for i in 0..FLOOD_FRAMES {
+            let att = |sys: u8, seq: u8| {
+                encode(
+                    MavHeader {
+                        system_id: sys,
+                        component_id: 1,
+                        sequence: seq,
+                    },
+                    &MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                        time_boot_ms: i as u32,
+                        q1: 0.0,
+                        q2: 1.0,
+                        ..Default::default()
+                    }),
+                )
+            };
+            datagrams.push(match i % 10 {
+                // 4 in 10: valid, from system 42.
+                0..=3 => att(42, i as u8),
+                // 3 in 10: junk, 8-280 bytes, never a start byte.
+                4..=6 => {
+                    let n = 8 + (next() % 273) as usize;
+                    (0..n)
+                        .map(|_| match (next() & 0xFF) as u8 {
+                            0xFD | 0xFE => 0x00,
+                            b => b,
+                        })
+                        .collect()
+                }
+                // 3 in 10: the autopilot's ids, the CRC broken.
+                _ => {
+                    let mut b = att(1, i as u8);
+                    let n = b.len();
+                    b[n - 1] ^= 0xA5;
+                    b
+                }
+            });
+        }
+        junk_bytes = datagrams
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| (4..=6).contains(&(i % 10)))
+            .map(|(_, d)| d.len() as u64)
+            .sum();
+        std::thread::spawn(move || {
+            // 125 datagrams every 10 ms: 12,500 a second, 8 s in all.
+            let start = Instant::now();
+            for (k, chunk) in datagrams.chunks(125).enumerate() {
+                for d in chunk {
+                    let _ = sock.send_to(d, ("127.0.0.1", port));
+                }
+                let due = start + Duration::from_millis(10 * (k as u64 + 1));
+                if let Some(w) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(w);
+                }
+            }
+            start.elapsed()
+        })
+    });
+    let ok = vehicle.collect_until(&mut truth, Duration::from_secs(15), |v| {
+        f(v, &["t"]) >= t_follow + 13.0
+    });
+    assert!(ok, "vehicle stalled\n{}", vehicle.stderr());
+    if let Some(h) = flooder {
+        let took = h.join().unwrap();
+        assert!(
+            took < Duration::from_secs(10),
+            "the flood took {took:?}: not inside the window"
+        );
+    }
+    let first = fly
+        .lines
+        .recv_timeout(Duration::from_secs(1))
+        .expect("fly prints its setpoints");
+    let hold = vec3(&first["setpoint"]["p"]);
+    let window: Vec<&Value> = truth
+        .iter()
+        .filter(|v| (t_follow + 3.0..t_follow + 13.0).contains(&f(v, &["t"])))
+        .collect();
+    assert!(window.len() >= 990, "{} ticks in 10 s", window.len());
+    let mut sum = 0.0;
+    for v in &window {
+        assert_eq!(v["offboard"].as_bool(), Some(true), "stream broke: {v}");
+        let p = vec3(&v["p"]);
+        sum += (0..3).map(|i| (p[i] - hold[i]).powi(2)).sum::<f64>();
+    }
+    let hover_rms_m = (sum / window.len() as f64).sqrt();
+    let kernel_drops = udp_drops(port);
+    // apm fly ends at its --duration and prints its summary.
+    let mut fly = fly;
+    let t0 = Instant::now();
+    while fly.child.try_wait().unwrap().is_none() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "apm fly did not end\n{}",
+            fly.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    watcher.join().unwrap();
+    // Its stderr reader may lag the exit by a moment.
+    std::thread::sleep(Duration::from_millis(200));
+    let err = fly.stderr();
+    let summary = err
+        .lines()
+        .find(|l| l.contains("apm fly: done"))
+        .unwrap_or_else(|| panic!("no summary\n{err}"))
+        .to_string();
+    let peak_rss_kib = *peak.lock().unwrap();
+    FloodFlight {
+        hover_rms_m,
+        peak_rss_kib,
+        summary,
+        kernel_drops,
+        junk_bytes,
+    }
+}
+
+/// The issue's flood: while `apm fly` flies `apm vehicle` on loopback
+/// (signed both ways), 1e5 datagrams of junk, valid frames from another
+/// system and CRC-broken frames arrive at `apm fly`'s port over 8 s. The
+/// flight is unaffected: the hover error is within 10 % of a quiet run's
+/// (flown first, same seed), `apm fly`'s peak resident set within 2 MiB
+/// of the quiet run's, and every foreign frame is counted. Kept, the
+/// flood's 1e5 frames would take over 30 MB as decoded frames
+/// (`size_of::<Frame>()` is over 300 bytes); 2 MiB is what allocator
+/// noise and stderr buffering can explain and a queue of even 7 % of
+/// the flood cannot hide in.
+#[cfg(unix)]
+#[test]
+fn a_flood_of_junk_and_foreign_frames_leaves_the_flight_and_memory_unchanged() {
+    // The bound's premise: a decoded frame is over 300 bytes.
+    assert!(std::mem::size_of::<apm_adapters::mavlink::codec::Frame>() > 300);
+    let dir = temp_dir("flood");
+    let key = signing_key_file(&dir);
+    let quiet = flood_flight(false, &key);
+    let loud = flood_flight(true, &key);
+    eprintln!(
+        "flood: hover RMS quiet {:.5} m, flooded {:.5} m ({:+.1} %); peak RSS quiet {} KiB, \
+         flooded {} KiB ({:+} KiB); kernel drops quiet {}, flooded {}\nquiet: {}\nflooded: {}",
+        quiet.hover_rms_m,
+        loud.hover_rms_m,
+        100.0 * (loud.hover_rms_m / quiet.hover_rms_m - 1.0),
+        quiet.peak_rss_kib,
+        loud.peak_rss_kib,
+        loud.peak_rss_kib as i64 - quiet.peak_rss_kib as i64,
+        quiet.kernel_drops,
+        loud.kernel_drops,
+        quiet.summary,
+        loud.summary
+    );
+    assert!(
+        quiet.hover_rms_m > 0.0 && quiet.hover_rms_m < 0.05,
+        "{}",
+        quiet.hover_rms_m
+    );
+    // Worse by at most 10 % (a flooded run that happens to hover better
+    // is no failure of the property).
+    assert!(
+        loud.hover_rms_m <= 1.1 * quiet.hover_rms_m,
+        "hover RMS {} m flooded vs {} m quiet",
+        loud.hover_rms_m,
+        quiet.hover_rms_m
+    );
+    assert!(quiet.peak_rss_kib > 0 && loud.peak_rss_kib > 0);
+    assert!(
+        loud.peak_rss_kib <= quiet.peak_rss_kib + 2048,
+        "peak RSS {} KiB flooded vs {} KiB quiet",
+        loud.peak_rss_kib,
+        quiet.peak_rss_kib
+    );
+    // Every datagram the kernel delivered was counted: all the foreign
+    // frames but those it dropped (its buffer full), and the junk bytes.
+    let s = &loud.summary;
+    let foreign = count_before(s, "foreign frames");
+    let lost = loud.kernel_drops;
+    assert!(
+        foreign <= FLOOD_FOREIGN as u64 && foreign + lost >= FLOOD_FOREIGN as u64,
+        "{foreign} foreign counted, {lost} dropped by the kernel: {s}"
+    );
+    let junk = count_before(s, "junk bytes");
+    assert!(
+        junk >= loud.junk_bytes * 9 / 10 && lost < 2_000,
+        "{junk} junk bytes of {}, {lost} datagrams lost: {s}",
+        loud.junk_bytes
+    );
+    assert!(
+        count_before(s, "CRC errors") + lost >= FLOOD_BAD_CRC as u64,
+        "{s}"
+    );
+    assert_eq!(count_before(s, "overflow"), 0, "{s}");
+    // The quiet flight, signed both ways: nothing dropped, nothing foreign.
+    let q = &quiet.summary;
+    assert_eq!(count_before(q, "foreign frames"), 0, "{q}");
+    for label in [
+        "unsigned dropped",
+        "bad signature",
+        "replayed",
+        "table full",
+    ] {
+        assert_eq!(count_before(q, label), 0, "{label}: {q}");
+        assert_eq!(count_before(s, label), 0, "{label}: {s}");
+    }
+    assert!(count_before(q, "signed ok") > 3000, "{q}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,190 @@
+//! `--signing-key` at the command line: the key file's mode and forms,
+//! refused with exit status 2 and one line saying why, and a signed
+//! vehicle that an unsigned companion cannot fly.
+
+#![cfg(unix)]
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+const APM: &str = env!("CARGO_BIN_EXE_apm");
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("apm-signing-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn key_file(dir: &Path, name: &str, content: &[u8], mode: u32) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, content).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+    p
+}
+
+/// Runs `apm ARGS`, returning its exit status and stderr.
+fn run(args: &[&str]) -> (Option<i32>, String) {
+    let out = Command::new(APM)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .output()
+        .expect("run apm");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+const HEX: &[u8] = b"  00112233445566778899aabbccddeeff00112233445566778899AABBCCDDEEFF\n";
+
+#[test]
+fn a_key_file_others_can_read_is_refused_with_its_path_and_mode() {
+    let dir = temp_dir("mode");
+    let key = key_file(&dir, "open.key", HEX, 0o644);
+    let k = key.to_str().unwrap();
+    for cmd in [
+        &["fly", "--mavlink", "udpout:127.0.0.1:9", "--signing-key", k][..],
+        &[
+            "vehicle",
+            "--mavlink",
+            "udpin:127.0.0.1:0",
+            "--signing-key",
+            k,
+        ][..],
+    ] {
+        let (code, err) = run(cmd);
+        assert_eq!(code, Some(2), "{cmd:?}: {err}");
+        assert!(
+            err.contains(k) && err.contains("mode 0644") && err.contains("0600 or stricter"),
+            "{cmd:?}: {err}"
+        );
+        assert_eq!(err.lines().count(), 1, "one line: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_key_of_the_wrong_length_or_not_hex_is_refused() {
+    let dir = temp_dir("length");
+    let cases: [(&[u8], &str); 3] = [
+        (&[7u8; 31], "31 bytes (31 after trimming whitespace)"),
+        (&HEX[..40], "40 bytes (38 after trimming whitespace)"),
+        (
+            b"zz112233445566778899aabbccddeeff00112233445566778899aabbccddeeff",
+            "character 0 ('z')",
+        ),
+    ];
+    for (i, (content, why)) in cases.iter().enumerate() {
+        let key = key_file(&dir, &format!("k{i}"), content, 0o600);
+        let (code, err) = run(&[
+            "fly",
+            "--mavlink",
+            "udpout:127.0.0.1:9",
+            "--signing-key",
+            key.to_str().unwrap(),
+        ]);
+        assert_eq!(code, Some(2), "{why}: {err}");
+        assert!(err.contains(why), "{why}: {err}");
+    }
+    let (code, err) = run(&[
+        "fly",
+        "--mavlink",
+        "udpout:127.0.0.1:9",
+        "--signing-key",
+        dir.join("missing").to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("missing") && err.contains("No such file"),
+        "{err}"
+    );
+    // --allow-unsigned means nothing without a key.
+    let (code, err) = run(&["fly", "--mavlink", "udpout:127.0.0.1:9", "--allow-unsigned"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--signing-key"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn hex_and_raw_keys_of_mode_0600_or_0400_are_taken() {
+    let dir = temp_dir("forms");
+    let raw: Vec<u8> = (0..32u8).map(|i| i.wrapping_mul(97)).collect();
+    for (name, content, mode) in [
+        ("hex", HEX, 0o600),
+        ("raw", &raw[..], 0o600),
+        ("ro", HEX, 0o400),
+    ] {
+        let key = key_file(&dir, name, content, mode);
+        let (code, err) = run(&[
+            "fly",
+            "--mavlink",
+            "udpout:127.0.0.1:9",
+            "--duration",
+            "0.3",
+            "--signing-key",
+            key.to_str().unwrap(),
+        ]);
+        assert_eq!(code, Some(0), "{name}: {err}");
+        assert!(err.contains("signing: 0 signed ok"), "{name}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A vehicle with a key, a companion without: the vehicle drops the
+/// companion's unsigned heartbeats (and says how many), so it never takes
+/// it for its peer, sends it no telemetry, and no setpoint is ever flown.
+#[test]
+fn an_unsigned_companion_cannot_fly_a_signed_vehicle() {
+    let dir = temp_dir("unsigned");
+    let key = key_file(&dir, "key", HEX, 0o600);
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let vehicle = Command::new(APM)
+        .args(["vehicle", "--mavlink", &format!("udpin:127.0.0.1:{port}")])
+        .args(["--duration", "3", "--signing-key"])
+        .arg(&key)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+        assert!(t0.elapsed().as_secs() < 5, "apm vehicle never bound");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    // Sent blind: a udpin vehicle answers only a sender it accepted.
+    let (code, fly_err) = run(&[
+        "fly",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--duration",
+        "2",
+    ]);
+    assert_eq!(code, Some(0), "{fly_err}");
+    let out = vehicle.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(!err.contains("following setpoints"), "{err}");
+    let summary = err
+        .lines()
+        .find(|l| l.contains("apm vehicle: done"))
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(summary.contains("0 signed ok"), "{summary}");
+    // apm fly heartbeats at 1 Hz from the start: two or three in 2 s, and
+    // no setpoint, since the vehicle never answered it.
+    let dropped: u64 = summary
+        .split("signed ok, ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{summary}"));
+    assert!((2..=3).contains(&dropped), "{summary}");
+    assert!(fly_err.contains("0 setpoints sent"), "{fly_err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
