@@ -188,3 +188,59 @@ fn an_unsigned_companion_cannot_fly_a_signed_vehicle() {
     assert!(fly_err.contains("0 setpoints sent"), "{fly_err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--allow-unsigned`: a signing companion flies an unsigned vehicle. It
+/// takes the vehicle's unsigned telemetry (counted as let through, none
+/// dropped) and streams signed setpoints, which the vehicle, checking
+/// nothing, follows.
+#[test]
+fn allow_unsigned_lets_a_signing_companion_fly_an_unsigned_vehicle() {
+    let dir = temp_dir("allow");
+    let key = key_file(&dir, "key", HEX, 0o600);
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let vehicle = Command::new(APM)
+        .args(["vehicle", "--mavlink", &format!("udpin:127.0.0.1:{port}")])
+        .args(["--duration", "4"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+        assert!(t0.elapsed().as_secs() < 5, "apm vehicle never bound");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let (code, err) = run(&[
+        "fly",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--duration",
+        "2.5",
+        "--signing-key",
+        key.to_str().unwrap(),
+        "--allow-unsigned",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let summary = err.lines().find(|l| l.contains("apm fly: done")).unwrap();
+    let n = |label: &str| -> u64 {
+        let at = summary.find(label).unwrap_or_else(|| panic!("{summary}"));
+        summary[..at]
+            .split_whitespace()
+            .last()
+            .and_then(|w| w.parse().ok())
+            .unwrap_or_else(|| panic!("{label}: {summary}"))
+    };
+    assert!(n("unsigned let through") > 300, "{summary}");
+    assert_eq!(n("unsigned dropped"), 0, "{summary}");
+    assert_eq!(n("signed ok"), 0, "{summary}");
+    assert!(n("setpoints sent") > 100, "{summary}");
+    let out = vehicle.wait_with_output().unwrap();
+    let verr = String::from_utf8_lossy(&out.stderr);
+    assert!(verr.contains("following setpoints"), "{verr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -494,9 +494,9 @@ mod tests {
         )
     }
 
-    /// The MAVLink specification's test vector is not published; this one
-    /// is pymavlink's (`benches/tests/pymavlink.rs` checks the two against
-    /// each other on live frames), here the layout is checked by hand.
+    /// The signature block's layout and its hash, checked by hand here
+    /// (SHA-256 from sha2 directly); `benches/tests/pymavlink.rs` checks
+    /// the same against pymavlink on live frames both ways.
     #[test]
     fn a_signed_frame_carries_link_id_timestamp_and_the_keys_hash() {
         let mut s = Signer::new(key(7), 3);
