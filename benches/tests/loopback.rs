@@ -1,7 +1,7 @@
 //! `apm vehicle` and `apm fly` as two processes on 127.0.0.1: the plant
 //! served as a MAVLink vehicle, a controller flying it offboard.
 //!
-//! Each test runs in real time (≈ 13 s and ≈ 23 s, in parallel), picks free
+//! Each test runs in real time (≈ 13 s to ≈ 37 s, in parallel), picks free
 //! ports, and bounds every wait; the processes are killed when a test ends,
 //! passed or not.
 
@@ -1229,9 +1229,11 @@ fn flood_flight(flood: bool, key: &std::path::Path) -> FloodFlight {
 /// (flown first, same seed), `apm fly`'s peak resident set within 2 MiB
 /// of the quiet run's, and every foreign frame is counted. Kept, the
 /// flood's 1e5 frames would take over 30 MB as decoded frames
-/// (`size_of::<Frame>()` is over 300 bytes); 2 MiB is what allocator
-/// noise and stderr buffering can explain and a queue of even 7 % of
-/// the flood cannot hide in.
+/// (`size_of::<Frame>()` is over 300 bytes). Quiet runs' peaks differ by
+/// up to 0.3 MiB from run to run; 2 MiB leaves room for that and for
+/// stderr buffering, and no queue of the flood hides in it: keeping just
+/// the raw bytes of the 40,000 foreign frames (a mutation tried once)
+/// raised the peak by 2292 KiB and failed this test.
 #[cfg(unix)]
 #[test]
 fn a_flood_of_junk_and_foreign_frames_leaves_the_flight_and_memory_unchanged() {
