@@ -115,6 +115,8 @@ fn bench_step_passes_repeat_the_run_step_for_step() {
         steps: 3000,
         controllers: vec!["paper-compliant".into(), "qp-dense".into()],
         passes: 3,
+        markdown: false,
+        firmware: None,
     };
     let rows = bench_step(&args, &|| 0).unwrap();
     assert_eq!(rows.len(), 2);

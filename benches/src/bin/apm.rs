@@ -162,9 +162,17 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
             control::step(&args, std::io::stdin().lock(), &mut out).map_err(Failure::from)?
         }
         Cmd::BenchStep(args) => {
+            // The firmware's output is read first: a bad file fails before
+            // the minutes of timing.
+            let firmware = args
+                .firmware
+                .as_deref()
+                .map(apm_benches::cli::bench_table::read_firmware)
+                .transpose()
+                .map_err(Failure::from)?;
             let rows = control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed))
                 .map_err(Failure::from)?;
-            control::print_bench(&rows, args.json);
+            control::print_bench(&rows, &args, firmware.as_ref());
         }
         Cmd::Fly(args) => fly::fly(&args, &mut out)?,
         Cmd::Vehicle(args) => vehicle::vehicle(&args, &mut out)?,

@@ -177,6 +177,15 @@ pub struct BenchArgs {
     /// in it, so its maximum is the step's own worst case.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
     pub passes: u32,
+    /// Print the README's Markdown table instead (the host's figures are
+    /// the per-step minimum over `--passes` when there are several).
+    #[arg(long, conflicts_with = "json")]
+    pub markdown: bool,
+    /// The firmware's output, as `scripts/firmware-check FILE` keeps it:
+    /// `--markdown` adds the Cortex-M4F's instructions and stack per step
+    /// of the controllers it runs.
+    #[arg(long, value_name = "FILE", requires = "markdown")]
+    pub firmware: Option<std::path::PathBuf>,
 }
 
 /// One controller's timing.
@@ -471,8 +480,16 @@ pub fn bench_step(
 }
 
 /// Prints bench rows as a table with the ratio to `paper-compliant`.
-pub fn print_bench(rows: &[BenchRow], json: bool) {
-    if json {
+pub fn print_bench(
+    rows: &[BenchRow],
+    args: &BenchArgs,
+    firmware: Option<&std::collections::BTreeMap<String, super::bench_table::FirmwareCounts>>,
+) {
+    if args.markdown {
+        print!("{}", super::bench_table::markdown(rows, firmware));
+        return;
+    }
+    if args.json {
         println!("{}", serde_json::to_string_pretty(rows).unwrap_or_default());
         return;
     }

@@ -423,23 +423,15 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         // bound one variable each is w₀ clamped into their box. Where that
         // point satisfies every other row too, it is the QP's minimiser (a
         // relaxation's minimiser that is feasible) and the solve takes no
-        // iteration; otherwise the method starts as below.
-        let mut start = None;
+        // iteration; otherwise the method starts from the warm start.
         if self.diagonal {
-            if let Some((w, a, feasible)) = self.box_point(&w0, tol) {
-                if feasible {
-                    if let Ok(solution) = self.finish(&w, &a, 0, tol) {
-                        return Ok(solution);
-                    }
-                } else {
-                    start = Some((w, a));
+            if let Some((w, a)) = self.box_point(&w0, tol) {
+                if let Ok(solution) = self.finish(&w, &a, 0, tol) {
+                    return Ok(solution);
                 }
             }
         }
-        let (mut w, mut a) = match start {
-            Some((_, a)) => self.warm_start(a, warm, true, &w0, tol),
-            None => self.warm_start(Active::empty(), warm, false, &w0, tol),
-        };
+        let (mut w, mut a) = self.warm_start(warm, &w0, tol);
         let mut iterations = 0u32;
         loop {
             // The most violated row (per unit norm in w).
@@ -562,21 +554,19 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
     /// multiplier dropped until none is negative.
     fn warm_start(
         &mut self,
-        mut a: Active<T>,
         warm: &[u16],
-        general_only: bool,
         w0: &Vector<T>,
         tol: &Tolerances<T>,
     ) -> (Vector<T>, Active<T>) {
         let (n, m) = (self.n, self.m);
         let z = T::zero();
+        let mut a = Active::empty();
         for &id in warm {
             if a.k == n {
                 break;
             }
             if let Some(r) = (0..m).find(|&r| self.ids[r] == id) {
-                let kept = !general_only || self.bound_of[r] == NOT_A_BOUND;
-                if kept && !a.contains(r) && self.d_norm2[r] > z {
+                if !a.contains(r) && self.d_norm2[r] > z {
                     a.rows[a.k] = r;
                     a.k += 1;
                 }
@@ -623,11 +613,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
     /// clamped variable `j` is `w_j − w₀_j + u d_rj = 0`: the multiplier
     /// `u = (w₀_j − w_j) / d_rj` of its binding row `r`, positive by the
     /// side it clamps.
-    fn box_point(
-        &self,
-        w0: &Vector<T>,
-        tol: &Tolerances<T>,
-    ) -> Option<(Vector<T>, Active<T>, bool)> {
+    fn box_point(&self, w0: &Vector<T>, tol: &Tolerances<T>) -> Option<(Vector<T>, Active<T>)> {
         let (n, m) = (self.n, self.m);
         let z = T::zero();
         let mut lower: [Option<(T, usize)>; MAX_VARS] = [None; MAX_VARS];
@@ -671,16 +657,21 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 a.k += 1;
             }
         }
-        for r in 0..m {
-            if a.contains(r) {
+        // Last rows first: callers push the box rows first, so a row that
+        // the box point violates tends to come late, and the first one
+        // found ends the check.
+        for r in (0..m).rev() {
+            // Every bound row holds at the clamped point (the finish
+            // verifies it with the rest).
+            if self.bound_of[r] != NOT_A_BOUND {
                 continue;
             }
             let v = dot(&self.d[r], &w, n) - self.bounds[r];
-            if v > tol.feasibility * self.d_norm2[r].sqrt() {
-                return Some((w, a, false));
+            if v > z && v > tol.feasibility * self.d_norm2[r].sqrt() {
+                return None;
             }
         }
-        Some((w, a, true))
+        Some((w, a))
     }
 
     /// x from w, and the verification (module doc, "Verification").

@@ -55,11 +55,14 @@
 //! clamped into their box, with closed-form multipliers. If that point
 //! satisfies every other row it is the answer, verified like any other,
 //! with no iteration and an exactly zero stationarity residual (a
-//! relaxation's minimiser that is feasible is optimal). If not, the box's
-//! active rows, which are dual feasible, start the method, joined by the
-//! previous step's active rows that are not bounds (the torque rows, say,
-//! of a contact that persists) as in the warm start. On `apm bench-step`'s
-//! inputs the box point is the answer in two steps of three.
+//! relaxation's minimiser that is feasible is optimal); if not, the solve
+//! starts from the warm start above, as it would without the box. On
+//! `apm bench-step`'s inputs the box point is the answer in two steps of
+//! three. Starting the method from the box's active rows instead (with the
+//! last step's rows that are not bounds) took 3 % fewer iterations there,
+//! but on the firmware's closed-loop frames, where contact keeps torque
+//! rows active from step to step, it raised the p99 from 42,946 to 58,465
+//! instructions: the last step's whole active set is the better start.
 //!
 //! # Why the iteration cap is enough
 //!
