@@ -96,6 +96,34 @@ impl Proc {
     }
 }
 
+impl Proc {
+    /// The vehicle's truth (this process's lines) until it has followed
+    /// setpoints for `follow_s` more seconds, within `within` of its first
+    /// followed line, and that line's time; fails with both processes'
+    /// stderr if it never follows (within 10 s) or stalls.
+    fn truth_while_following(
+        &self,
+        fly: &Proc,
+        follow_s: f64,
+        within: Duration,
+    ) -> (Vec<Value>, f64) {
+        let mut truth = Vec::new();
+        let started = self.collect_until(&mut truth, Duration::from_secs(10), |v| {
+            v["offboard"].as_bool() == Some(true)
+        });
+        assert!(
+            started,
+            "vehicle never followed setpoints\nvehicle: {}\nfly: {}",
+            self.stderr(),
+            fly.stderr()
+        );
+        let t_follow = f(truth.last().unwrap(), &["t"]);
+        let ok = self.collect_until(&mut truth, within, |v| f(v, &["t"]) >= t_follow + follow_s);
+        assert!(ok, "vehicle stalled\n{}", self.stderr());
+        (truth, t_follow)
+    }
+}
+
 impl Drop for Proc {
     fn drop(&mut self) {
         let _ = self.child.kill();
@@ -168,21 +196,7 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
         servos.to_str().unwrap(),
     ]);
     // The vehicle's truth until it has followed setpoints for 10 s.
-    let mut truth = Vec::new();
-    let started = vehicle.collect_until(&mut truth, Duration::from_secs(10), |v| {
-        v["offboard"].as_bool() == Some(true)
-    });
-    assert!(
-        started,
-        "vehicle never followed setpoints\nvehicle: {}\nfly: {}",
-        vehicle.stderr(),
-        fly.stderr()
-    );
-    let t_follow = f(truth.last().unwrap(), &["t"]);
-    let ok = vehicle.collect_until(&mut truth, Duration::from_secs(25), |v| {
-        f(v, &["t"]) >= t_follow + 10.0
-    });
-    assert!(ok, "vehicle stalled\n{}", vehicle.stderr());
+    let (truth, t_follow) = vehicle.truth_while_following(&fly, 10.0, Duration::from_secs(25));
     let first = fly
         .lines
         .recv_timeout(Duration::from_secs(1))
@@ -1077,21 +1091,7 @@ fn flood_flight(flood: bool, key: &std::path::Path) -> FloodFlight {
         "--signing-key",
         key,
     ]);
-    let mut truth = Vec::new();
-    let started = vehicle.collect_until(&mut truth, Duration::from_secs(10), |v| {
-        v["offboard"].as_bool() == Some(true)
-    });
-    assert!(
-        started,
-        "vehicle never followed setpoints\nvehicle: {}\nfly: {}",
-        vehicle.stderr(),
-        fly.stderr()
-    );
-    let t_follow = f(truth.last().unwrap(), &["t"]);
-    let ok = vehicle.collect_until(&mut truth, Duration::from_secs(5), |v| {
-        f(v, &["t"]) >= t_follow + 3.0
-    });
-    assert!(ok, "vehicle stalled\n{}", vehicle.stderr());
+    let (mut truth, t_follow) = vehicle.truth_while_following(&fly, 3.0, Duration::from_secs(5));
     let mut junk_bytes = 0u64;
     let flooder = flood.then(|| {
         let sock = UdpSocket::bind("127.0.0.1:0").unwrap();

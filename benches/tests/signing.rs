@@ -37,6 +37,31 @@ fn run(args: &[&str]) -> (Option<i32>, String) {
     )
 }
 
+/// `apm vehicle` on a free loopback port for `duration_s`, with `extra`
+/// arguments (stderr piped), and the port, once the vehicle has bound it.
+fn spawn_vehicle(duration_s: &str, extra: &[&std::ffi::OsStr]) -> (std::process::Child, u16) {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let vehicle = Command::new(APM)
+        .args(["vehicle", "--mavlink", &format!("udpin:127.0.0.1:{port}")])
+        .args(["--duration", duration_s])
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+        assert!(t0.elapsed().as_secs() < 5, "apm vehicle never bound");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    (vehicle, port)
+}
+
 const HEX: &[u8] = b"  00112233445566778899aabbccddeeff00112233445566778899AABBCCDDEEFF\n";
 
 #[test]
@@ -139,25 +164,7 @@ fn hex_and_raw_keys_of_mode_0600_or_0400_are_taken() {
 fn an_unsigned_companion_cannot_fly_a_signed_vehicle() {
     let dir = temp_dir("unsigned");
     let key = key_file(&dir, "key", HEX, 0o600);
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let vehicle = Command::new(APM)
-        .args(["vehicle", "--mavlink", &format!("udpin:127.0.0.1:{port}")])
-        .args(["--duration", "3", "--signing-key"])
-        .arg(&key)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let t0 = std::time::Instant::now();
-    while std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
-        assert!(t0.elapsed().as_secs() < 5, "apm vehicle never bound");
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let (vehicle, port) = spawn_vehicle("3", &["--signing-key".as_ref(), key.as_os_str()]);
     // Sent blind: a udpin vehicle answers only a sender it accepted.
     let (code, fly_err) = run(&[
         "fly",
@@ -197,24 +204,7 @@ fn an_unsigned_companion_cannot_fly_a_signed_vehicle() {
 fn allow_unsigned_lets_a_signing_companion_fly_an_unsigned_vehicle() {
     let dir = temp_dir("allow");
     let key = key_file(&dir, "key", HEX, 0o600);
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let vehicle = Command::new(APM)
-        .args(["vehicle", "--mavlink", &format!("udpin:127.0.0.1:{port}")])
-        .args(["--duration", "4"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let t0 = std::time::Instant::now();
-    while std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
-        assert!(t0.elapsed().as_secs() < 5, "apm vehicle never bound");
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let (vehicle, port) = spawn_vehicle("4", &[]);
     let (code, err) = run(&[
         "fly",
         "--mavlink",

@@ -286,16 +286,16 @@ impl Link {
                     // rounded to the kernel's tick (4-10 ms), a sleep is not.
                     match socket.recv_from(&mut self.buf) {
                         Ok((n, from)) => {
-                            let before = frames.len();
-                            self.scanner.scan_datagram(
-                                &self.buf[..n],
+                            let datagram = &self.buf[..n];
+                            take_datagram(
+                                &mut self.scanner,
+                                datagram,
+                                from,
+                                peer,
+                                *follow,
                                 frames,
                                 errors,
-                                MAX_ERRORS_PER_CALL,
                             );
-                            if *follow && frames.len() > before {
-                                *peer = Some(from);
-                            }
                             return self.drain(frames, errors);
                         }
                         Err(e) if is_timeout(&e) => std::thread::sleep(wait.min(POLL_SLICE)),
@@ -336,16 +336,16 @@ impl Link {
             for _ in 1..MAX_DATAGRAMS_PER_CALL {
                 match socket.recv_from(&mut self.buf) {
                     Ok((n, from)) => {
-                        let before = frames.len();
-                        self.scanner.scan_datagram(
-                            &self.buf[..n],
+                        let datagram = &self.buf[..n];
+                        take_datagram(
+                            &mut self.scanner,
+                            datagram,
+                            from,
+                            peer,
+                            *follow,
                             frames,
                             errors,
-                            MAX_ERRORS_PER_CALL,
                         );
-                        if *follow && frames.len() > before {
-                            *peer = Some(from);
-                        }
                     }
                     Err(e) if is_timeout(&e) => return Ok(()),
                     Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => return Ok(()),
@@ -356,6 +356,25 @@ impl Link {
         } else {
             Ok(())
         }
+    }
+}
+
+/// Scans one datagram received from `from`; a link that follows its peer
+/// (`udpin`) answers `from` from then on if the datagram held a frame it
+/// accepted.
+fn take_datagram(
+    scanner: &mut FrameScanner,
+    datagram: &[u8],
+    from: std::net::SocketAddr,
+    peer: &mut Option<std::net::SocketAddr>,
+    follow: bool,
+    frames: &mut Vec<Frame>,
+    errors: &mut Vec<FrameError>,
+) {
+    let before = frames.len();
+    scanner.scan_datagram(datagram, frames, errors, MAX_ERRORS_PER_CALL);
+    if follow && frames.len() > before {
+        *peer = Some(from);
     }
 }
 

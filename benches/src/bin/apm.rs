@@ -172,7 +172,14 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
                 .map_err(Failure::from)?;
             let rows = control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed))
                 .map_err(Failure::from)?;
-            control::print_bench(&rows, &args, firmware.as_ref());
+            if args.markdown {
+                print!(
+                    "{}",
+                    apm_benches::cli::bench_table::markdown(&rows, firmware.as_ref())
+                );
+            } else {
+                control::print_bench(&rows, args.json);
+            }
         }
         Cmd::Fly(args) => fly::fly(&args, &mut out)?,
         Cmd::Vehicle(args) => vehicle::vehicle(&args, &mut out)?,

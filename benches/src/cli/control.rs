@@ -480,16 +480,8 @@ pub fn bench_step(
 }
 
 /// Prints bench rows as a table with the ratio to `paper-compliant`.
-pub fn print_bench(
-    rows: &[BenchRow],
-    args: &BenchArgs,
-    firmware: Option<&std::collections::BTreeMap<String, super::bench_table::FirmwareCounts>>,
-) {
-    if args.markdown {
-        print!("{}", super::bench_table::markdown(rows, firmware));
-        return;
-    }
-    if args.json {
+pub fn print_bench(rows: &[BenchRow], json: bool) {
+    if json {
         println!("{}", serde_json::to_string_pretty(rows).unwrap_or_default());
         return;
     }
