@@ -614,7 +614,10 @@ fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
     ]);
     let out = Command::new(APM)
         .args(["fly", "--mavlink", &format!("udpout:127.0.0.1:{port}")])
-        .args(["--duration", "3.0", "--offboard-mode", "--record"])
+        // 4 s: the request comes 1-1.25 s after the first setpoint, and the
+        // vehicle's 1 Hz heartbeat must follow it (3 s left one beat of
+        // margin, which a loaded CI run missed).
+        .args(["--duration", "4.0", "--offboard-mode", "--record"])
         .arg(&tlog)
         .stdin(Stdio::null())
         .output()
