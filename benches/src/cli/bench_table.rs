@@ -8,7 +8,7 @@
 //! step, for the controllers the firmware runs.
 
 use super::control::{BenchRow, CliError};
-use apm_replay::record::{parse_line, Line, Outcome};
+use apm_replay::record::{nearest_rank, parse_line, Line, Outcome};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -28,16 +28,6 @@ pub struct FirmwareCounts {
     pub max: u32,
     /// Deepest stack of a step, bytes.
     pub stack_bytes: u32,
-}
-
-/// Nearest-rank percentile `p` (0, 100] of `sorted` (the firmware
-/// replay's rule, so the two reports agree).
-fn nearest_rank(sorted: &[u32], p: usize) -> u32 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    let rank = (p * sorted.len()).div_ceil(100).max(1);
-    sorted[rank - 1]
 }
 
 /// The per-controller counts of the firmware's output `text` (its record

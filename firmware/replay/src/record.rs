@@ -105,6 +105,17 @@ pub fn rejection<T: Copy>(e: &StepError<T>) -> (&'static str, Option<T>, &'stati
     }
 }
 
+/// Nearest-rank percentile `p` (0, 100] of `sorted` (0 if empty): how the
+/// firmware's per-step counts are summarised, by `firmware-replay` and by
+/// `apm bench-step --firmware` alike.
+pub fn nearest_rank(sorted: &[u32], p: usize) -> u32 {
+    if sorted.is_empty() {
+        return 0;
+    }
+    let rank = (p * sorted.len()).div_ceil(100).max(1);
+    sorted[rank.min(sorted.len()) - 1]
+}
+
 /// What the firmware measured around one step; `None` on the host.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Metrics {

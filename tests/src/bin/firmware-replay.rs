@@ -25,7 +25,7 @@ use apm_replay::compare::{Comparison, TOLERANCE};
 use apm_replay::controllers::{replay_all, replay_qp_dense, NAMES, QP_DENSE};
 use apm_replay::frames::{fingerprint, Frame, FRAME_COUNT};
 use apm_replay::record::{
-    parse_line, write_step, Line, Metrics, Outcome, SolveRecord, StepRecord, FIELDS,
+    nearest_rank, parse_line, write_step, Line, Metrics, Outcome, SolveRecord, StepRecord, FIELDS,
 };
 use std::fmt::{Display, Write as _};
 use std::io::Read as _;
@@ -424,7 +424,7 @@ fn qp_dense_checks(
         "{QP_DENSE}: {} of {total} steps and solve lines equal the host's f32 run bit for bit; \
          iterations per step median {}, max {} ({} accepted steps, {} with a solve)",
         total - differ,
-        percentile(&iterations, 50),
+        nearest_rank(&iterations, 50),
         iterations.last().copied().unwrap_or(0),
         solves.len(),
         narrow.iter().filter(|(_, t)| t.solved.0 || t.solved.1).count(),
@@ -570,15 +570,6 @@ fn read(path: &str) -> Result<String, CheckError> {
     Ok(text)
 }
 
-/// Nearest-rank percentile `p` (0-100] of sorted `xs`.
-fn percentile(sorted: &[u32], p: usize) -> u32 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    let rank = (p * sorted.len()).div_ceil(100).max(1);
-    sorted[rank - 1]
-}
-
 /// Instructions per step (accepted steps; rejected ones apart) and stack
 /// per step, of one controller.
 fn metrics_summary(name: &str, steps: &[StepRecord<'_>]) -> Result<String, CheckError> {
@@ -604,8 +595,8 @@ fn metrics_summary(name: &str, steps: &[StepRecord<'_>]) -> Result<String, Check
         "{name}: {} commands, instructions per step median {}, p99 {}, max {}; \
          {} rejected steps, max {}; stack per step max {stack} bytes",
         accepted.len(),
-        percentile(&accepted, 50),
-        percentile(&accepted, 99),
+        nearest_rank(&accepted, 50),
+        nearest_rank(&accepted, 99),
         accepted.last().copied().unwrap_or(0),
         rejected.len(),
         rejected.last().copied().unwrap_or(0),
