@@ -1,8 +1,9 @@
 //! # apm-firmware
 //!
-//! The paper's controller (`paper-compliant`), PX4's cascade
-//! (`px4-cascade`) and the constrained controller with the dense solver
-//! (`qp-dense`, [`apm_qp_admittance::embedded`]) in `f32` on a Cortex-M4F
+//! Every `no_std` controller of the `apm` registry
+//! ([`apm_replay::controllers::NAMES`]: the paper's seven modes, the
+//! constrained controller with the dense solver, `qp-dense`
+//! ([`apm_qp_admittance::embedded`]), and the three baselines) in `f32` on a Cortex-M4F
 //! (`thumbv7em-none-eabihf`), replaying the fixed frame sequence of
 //! [`apm_replay::frames`] and printing every command over semihosting
 //! ([`apm_replay::record`]), with the instructions and stack each step
@@ -26,7 +27,7 @@ use apm_core::{Command, Controller, StepError};
 use apm_qp_admittance::embedded::EmbeddedConfigError;
 #[cfg(feature = "qp-dense")]
 use apm_qp_admittance::embedded::EmbeddedQp;
-use apm_replay::controllers::{self, PAPER, PX4, QP_DENSE};
+use apm_replay::controllers::{self, PaperMode, FORCE_PI, LEE_SE3, PX4, QP_DENSE};
 use apm_replay::frames::{fingerprint, frames, Frame, FRAME_COUNT};
 use apm_replay::record::Metrics;
 #[cfg(feature = "qp-dense")]
@@ -54,10 +55,10 @@ fn main() -> ! {
 enum Failure {
     /// The core peripherals were already taken.
     Peripherals,
-    /// The paper controller's configuration was refused.
-    Paper(apm_core::paper::PaperConfigError<f32>),
-    /// PX4's configuration was refused.
-    Px4(apm_baselines::ConfigError<f32>),
+    /// A paper mode's configuration was refused.
+    Paper(&'static str, apm_core::paper::PaperConfigError<f32>),
+    /// A baseline's configuration was refused.
+    Baseline(&'static str, apm_baselines::ConfigError<f32>),
     /// qp-dense's configuration was refused.
     #[cfg_attr(not(feature = "qp-dense"), allow(dead_code))]
     QpDense(EmbeddedConfigError<f32>),
@@ -75,8 +76,8 @@ impl fmt::Display for Failure {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Failure::Peripherals => f.write_str("core peripherals already taken"),
-            Failure::Paper(e) => write!(f, "{PAPER} configuration: {e}"),
-            Failure::Px4(e) => write!(f, "{PX4} configuration: {e}"),
+            Failure::Paper(name, e) => write!(f, "{name} configuration: {e}"),
+            Failure::Baseline(name, e) => write!(f, "{name} configuration: {e}"),
             Failure::QpDense(e) => write!(f, "{QP_DENSE} configuration: {e}"),
             Failure::Output(e) => write!(f, "output: {e}"),
         }
@@ -91,22 +92,29 @@ fn run() -> Result<(), Failure> {
     let (nops, ()) = counter.count(nop_block);
     out.line(format_args!("counter {nops} {NOP_BLOCK_LEN}"))?;
 
-    let sp = cortex_m::register::msp::read();
-    let painted = stack::paint(sp);
-    let paper = controllers::paper::<f32>().map_err(Failure::Paper);
-    let px4 = controllers::px4::<f32>().map_err(Failure::Px4);
-    #[cfg(feature = "qp-dense")]
-    let qp = controllers::qp_dense::<f32>().map_err(Failure::QpDense);
-    let mut peak = stack::depth_of(sp) + painted.used_bytes();
-    let (mut paper, mut px4) = (paper?, px4?);
-
-    peak = peak.max(replay(&mut out, &counter, PAPER, &mut paper, nothing)?);
-    peak = peak.max(replay(&mut out, &counter, PX4, &mut px4, nothing)?);
+    // The controllers one after the other, as the registry lists them;
+    // the stack peak covers each build and each step.
+    let mut peak = 0;
+    for mode in PaperMode::ALL {
+        let name = mode.name();
+        let mut paper =
+            built(&mut peak, || mode.controller::<f32>()).map_err(|e| Failure::Paper(name, e))?;
+        peak = peak.max(replay(&mut out, &counter, name, &mut paper, nothing)?);
+    }
     #[cfg(feature = "qp-dense")]
     {
-        let mut qp = qp?;
+        let mut qp = built(&mut peak, controllers::qp_dense::<f32>).map_err(Failure::QpDense)?;
         peak = peak.max(replay(&mut out, &counter, QP_DENSE, &mut qp, solve_line)?);
     }
+    let mut px4 =
+        built(&mut peak, controllers::px4::<f32>).map_err(|e| Failure::Baseline(PX4, e))?;
+    peak = peak.max(replay(&mut out, &counter, PX4, &mut px4, nothing)?);
+    let mut lee =
+        built(&mut peak, controllers::lee_se3::<f32>).map_err(|e| Failure::Baseline(LEE_SE3, e))?;
+    peak = peak.max(replay(&mut out, &counter, LEE_SE3, &mut lee, nothing)?);
+    let mut force = built(&mut peak, controllers::force_pi::<f32>)
+        .map_err(|e| Failure::Baseline(FORCE_PI, e))?;
+    peak = peak.max(replay(&mut out, &counter, FORCE_PI, &mut force, nothing)?);
 
     out.line(format_args!("stack {peak}"))?;
     out.line(format_args!("done"))?;
@@ -145,6 +153,16 @@ fn replay<C: Controller<f32>>(
         peak = peak.max(stack::depth_of(sp) + painted.used_bytes());
     }
     Ok(peak)
+}
+
+/// The result of `build`, raising `peak` to the deepest the stack went,
+/// from its top, while it ran.
+fn built<R>(peak: &mut u32, build: impl FnOnce() -> R) -> R {
+    let sp = cortex_m::register::msp::read();
+    let painted = stack::paint(sp);
+    let result = black_box(build());
+    *peak = (*peak).max(stack::depth_of(sp) + painted.used_bytes());
+    result
 }
 
 /// Prints nothing after a step.

@@ -4,10 +4,12 @@
 //! `f32` tolerance passes an honest `f32` run (the host's own) while it
 //! catches a modelling error of a ten-thousandth.
 
-use apm_core::paper::{PaperConfig, PaperController};
+use apm_core::paper::PaperController;
 use apm_core::{Command, Controller, StepError};
 use apm_replay::compare::{deviation, Comparison, Mismatch, TOLERANCE};
-use apm_replay::controllers::{px4, replay, replay_all, NAMES, PAPER, PX4, QP_DENSE};
+use apm_replay::controllers::{
+    self, replay, replay_all, PaperMode, FORCE_PI, LEE_SE3, NAMES, PAPER, PX4, QP_DENSE,
+};
 use apm_replay::frames::{frame, frames, phase, Extreme, Frame, Invalid, Phase, FRAME_COUNT};
 use apm_replay::record::{
     parse_line, write_step, Line, Metrics, Outcome, ParseError, StepRecord, FIELDS,
@@ -129,10 +131,13 @@ fn every_controller_rejects_the_invalid_frames_and_accepts_the_extremes() {
             .filter(|(name, _, r)| *name == n && r.is_err())
             .count()
     };
-    assert_eq!(
-        (rejected(PAPER), rejected(PX4), rejected(QP_DENSE)),
-        (11, 10, 11)
-    );
+    // Every invalid frame, but PX4's velocity setpoint.
+    let counts: Vec<usize> = NAMES.iter().map(|n| rejected(n)).collect();
+    let expected: Vec<usize> = NAMES
+        .iter()
+        .map(|n| if *n == PX4 { 10 } else { 11 })
+        .collect();
+    assert_eq!(counts, expected, "{NAMES:?}");
 }
 
 #[test]
@@ -151,7 +156,10 @@ fn the_host_f32_run_agrees_with_the_f64_run_well_inside_the_tolerance() {
         let ctrl = NAMES.iter().position(|n| *n == h.controller).unwrap();
         c.check(ctrl, h, f).unwrap_or_else(|m| panic!("{m}"));
     }
-    assert_eq!((c.steps, c.rejected), (2 * FRAME_COUNT, 21));
+    assert_eq!(
+        (c.steps, c.rejected),
+        ((NAMES.len() - 1) * FRAME_COUNT, 11 * (NAMES.len() - 1) - 1)
+    );
     // An honest f32 run uses a small part of the allowance: a tolerance
     // this run came close to would be a guess, not a bound.
     assert!(c.worst_share() < 0.25, "worst share {}", c.worst_share());
@@ -160,8 +168,11 @@ fn the_host_f32_run_agrees_with_the_f64_run_well_inside_the_tolerance() {
 
 #[test]
 fn a_mass_error_of_a_ten_thousandth_is_caught() {
-    let reference = records(&run(Frame::to_f64));
-    let mut config = PaperConfig::<f64>::compliant();
+    let reference: Vec<StepRecord<'static>> = records(&run(Frame::to_f64))
+        .into_iter()
+        .filter(|r| r.controller == PAPER)
+        .collect();
+    let mut config = PaperMode::Compliant.config::<f64>();
     config.mass_kg *= 1.0001;
     let mut paper = PaperController::new(config).unwrap();
     let mut wrong = Vec::new();
@@ -417,14 +428,62 @@ fn yaw_is_compared_across_the_wrap() {
 }
 
 #[test]
-fn px4_builds_in_f32_as_on_the_firmware() {
+fn every_controller_builds_in_f32_as_on_the_firmware() {
     // The firmware's configurations validate in f32 too (their f32
     // rounding does not cross a validation bound).
-    assert!(px4::<f32>().is_ok());
-    assert!(apm_replay::controllers::paper::<f32>().is_ok());
-    let mut p = apm_replay::controllers::paper::<f32>().unwrap();
+    for mode in PaperMode::ALL {
+        assert!(mode.controller::<f32>().is_ok(), "{}", mode.name());
+    }
+    assert!(controllers::px4::<f32>().is_ok());
+    assert!(controllers::lee_se3::<f32>().is_ok());
+    assert!(controllers::force_pi::<f32>().is_ok());
+    assert!(controllers::qp_dense::<f32>().is_ok());
+    let mut p = controllers::paper::<f32>().unwrap();
     let f = frame(0).unwrap();
     let c = p.step(&f.measurements, &f.setpoint, f.dt_s).unwrap();
     // Hover thrust m g = 3.53 · 9.81 = 34.63 N, within the frame's noise.
     assert!((c.thrust_n - 34.63).abs() < 0.5, "{}", c.thrust_n);
+}
+
+/// The firmware flies the registry's controllers: each configuration the
+/// firmware builds is, value for value, the one `apm config NAME` prints
+/// (`qp-dense`'s is held to the registry's by tests/qp_embedded.rs).
+#[test]
+fn the_firmware_configurations_are_the_registry_s() {
+    use apm_sim::registry::{find, to_toml, BuildOptions};
+    let registry = |name: &str| {
+        find(name)
+            .unwrap_or_else(|| panic!("{name} is registered"))
+            .build(&BuildOptions::default())
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .config_toml
+    };
+    let mut checked = 0;
+    for mode in PaperMode::ALL {
+        assert_eq!(
+            to_toml(&mode.config::<f64>()).unwrap(),
+            registry(mode.name()),
+            "{}",
+            mode.name()
+        );
+        checked += 1;
+    }
+    for (name, toml) in [
+        (PX4, to_toml(&controllers::px4_config::<f64>())),
+        (LEE_SE3, to_toml(&controllers::lee_se3_config::<f64>())),
+        (FORCE_PI, to_toml(&controllers::force_pi_config::<f64>())),
+    ] {
+        assert_eq!(toml.unwrap(), registry(name), "{name}");
+        checked += 1;
+    }
+    // Every name but qp-dense's, and every registry entry that is not
+    // std-only.
+    assert_eq!(checked, NAMES.len() - 1);
+    for entry in apm_sim::registry::all() {
+        assert!(
+            NAMES.contains(&entry.name) || ["qp-clarabel", "qp-osqp"].contains(&entry.name),
+            "{} is neither in the firmware nor std-only",
+            entry.name
+        );
+    }
 }

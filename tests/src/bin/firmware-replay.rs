@@ -22,7 +22,7 @@
 use apm_core::Real;
 use apm_qp_admittance::embedded::EmbeddedTrace;
 use apm_replay::compare::{Comparison, TOLERANCE};
-use apm_replay::controllers::{replay_all, replay_qp_dense, NAMES, QP_DENSE};
+use apm_replay::controllers::{index_of, replay_all, replay_qp_dense, NAMES, QP_DENSE};
 use apm_replay::frames::{fingerprint, Frame, FRAME_COUNT};
 use apm_replay::record::{
     nearest_rank, parse_line, write_step, Line, Metrics, Outcome, SolveRecord, StepRecord, FIELDS,
@@ -249,7 +249,7 @@ fn compare(path: &str) -> Result<(), CheckError> {
     for (h, f) in host.iter().zip(&steps) {
         if h.controller == QP_DENSE {
             // Disagreements were counted above; this is qp-dense's own worst.
-            let _ = qp_comparison.check(2, h, f);
+            let _ = qp_comparison.check(index_of(QP_DENSE).unwrap_or(0), h, f);
         }
     }
     say!(
