@@ -92,33 +92,85 @@ fn run() -> Result<(), Failure> {
     let (nops, ()) = counter.count(nop_block);
     out.line(format_args!("counter {nops} {NOP_BLOCK_LEN}"))?;
 
-    // The controllers one after the other, as the registry lists them;
-    // the stack peak covers each build and each step.
+    // The controllers one after the other, as the registry lists them,
+    // each built and flown in a call of its own ([`fly`]); the stack peak
+    // covers each build and each step.
     let mut peak = 0;
     for mode in PaperMode::ALL {
         let name = mode.name();
-        let mut paper =
-            built(&mut peak, || mode.controller::<f32>()).map_err(|e| Failure::Paper(name, e))?;
-        peak = peak.max(replay(&mut out, &counter, name, &mut paper, nothing)?);
+        let flown = fly(
+            &mut out,
+            &counter,
+            name,
+            || mode.controller::<f32>(),
+            |e| Failure::Paper(name, e),
+            nothing,
+        )?;
+        peak = peak.max(flown);
     }
     #[cfg(feature = "qp-dense")]
     {
-        let mut qp = built(&mut peak, controllers::qp_dense::<f32>).map_err(Failure::QpDense)?;
-        peak = peak.max(replay(&mut out, &counter, QP_DENSE, &mut qp, solve_line)?);
+        let flown = fly(
+            &mut out,
+            &counter,
+            QP_DENSE,
+            controllers::qp_dense::<f32>,
+            Failure::QpDense,
+            solve_line,
+        )?;
+        peak = peak.max(flown);
     }
-    let mut px4 =
-        built(&mut peak, controllers::px4::<f32>).map_err(|e| Failure::Baseline(PX4, e))?;
-    peak = peak.max(replay(&mut out, &counter, PX4, &mut px4, nothing)?);
-    let mut lee =
-        built(&mut peak, controllers::lee_se3::<f32>).map_err(|e| Failure::Baseline(LEE_SE3, e))?;
-    peak = peak.max(replay(&mut out, &counter, LEE_SE3, &mut lee, nothing)?);
-    let mut force = built(&mut peak, controllers::force_pi::<f32>)
-        .map_err(|e| Failure::Baseline(FORCE_PI, e))?;
-    peak = peak.max(replay(&mut out, &counter, FORCE_PI, &mut force, nothing)?);
+    let baselines = [
+        fly(
+            &mut out,
+            &counter,
+            PX4,
+            controllers::px4::<f32>,
+            |e| Failure::Baseline(PX4, e),
+            nothing,
+        )?,
+        fly(
+            &mut out,
+            &counter,
+            LEE_SE3,
+            controllers::lee_se3::<f32>,
+            |e| Failure::Baseline(LEE_SE3, e),
+            nothing,
+        )?,
+        fly(
+            &mut out,
+            &counter,
+            FORCE_PI,
+            controllers::force_pi::<f32>,
+            |e| Failure::Baseline(FORCE_PI, e),
+            nothing,
+        )?,
+    ];
+    peak = baselines.into_iter().fold(peak, u32::max);
 
     out.line(format_args!("stack {peak}"))?;
     out.line(format_args!("done"))?;
     Ok(())
+}
+
+/// Builds a controller and steps it through every frame ([`replay`]);
+/// returns the deepest the stack went, from its top. Kept out of line so
+/// that the controller, and the step's locals inlined with it, live in
+/// this call's frame only: the program's stack peak is then that of its
+/// deepest controller, as in a flight stack that runs one, not the sum of
+/// all of them in `run`'s frame.
+#[inline(never)]
+fn fly<C: Controller<f32>, E>(
+    out: &mut Output,
+    counter: &InstructionCounter,
+    name: &'static str,
+    build: impl FnOnce() -> Result<C, E>,
+    refused: impl FnOnce(E) -> Failure,
+    after: impl FnMut(&mut Output, &C, usize) -> Result<(), OutputError>,
+) -> Result<u32, Failure> {
+    let mut peak = 0;
+    let mut controller = built(&mut peak, build).map_err(refused)?;
+    Ok(peak.max(replay(out, counter, name, &mut controller, after)?))
 }
 
 /// Steps `controller` through every frame, printing each outcome with the
