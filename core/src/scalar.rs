@@ -41,6 +41,34 @@ pub fn is_nan<T: Real>(x: T) -> bool {
     x.partial_cmp(&x).is_none()
 }
 
+/// The larger of `x` and `y`, as IEEE 754-2008 `maxNum` (and `f32::max`,
+/// C's `fmax`): the other one if one is NaN, NaN if both are. The same
+/// formula as the `libm` crate's `fmax`, written out so that it inlines:
+/// on a target without a float maximum instruction (a Cortex-M4F's FPU has
+/// none, ARMv7E-M), `RealField::max` is a call to `fmaxf`, some 10 to 20
+/// instructions with its NaN handling, where this is a compare and a
+/// select. The QP's step takes dozens of them (its ratio tests and KKT
+/// residuals).
+#[inline(always)]
+pub fn max_num<T: Real>(x: T, y: T) -> T {
+    if is_nan(x) || x < y {
+        y
+    } else {
+        x
+    }
+}
+
+/// The smaller of `x` and `y`, as IEEE 754-2008 `minNum` (and `f32::min`,
+/// C's `fmin`), written out to inline as [`max_num`] is.
+#[inline(always)]
+pub fn min_num<T: Real>(x: T, y: T) -> T {
+    if is_nan(y) || x < y {
+        x
+    } else {
+        y
+    }
+}
+
 /// `+∞` in the working float type.
 #[inline]
 pub fn infinity<T: Real>() -> T {
@@ -59,6 +87,37 @@ pub fn limit_tolerance<T: Real>() -> T {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn max_num_and_min_num_are_the_float_type_s_own() {
+        let values = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            2.5e-300,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for x in values {
+            for y in values {
+                for (ours, std) in [(max_num(x, y), x.max(y)), (min_num(x, y), x.min(y))] {
+                    // Equal as values, NaN where std gives NaN (the sign of
+                    // a zero between ±0 is either, as maxNum allows).
+                    assert!(
+                        ours == std || (ours.is_nan() && std.is_nan()),
+                        "{x} {y}: {ours} against {std}"
+                    );
+                }
+            }
+        }
+        assert_eq!(max_num(3.0f32, f32::NAN), 3.0);
+        assert_eq!(min_num(f32::NAN, -3.0f32), -3.0);
+        assert_eq!((max_num(-1.0f32, 2.0), min_num(-1.0f32, 2.0)), (2.0, -1.0));
+    }
 
     #[test]
     fn the_probe_is_zero_exactly_when_every_entry_is_finite() {

@@ -33,7 +33,7 @@ use apm_core::interface::{ActiveSet, Command, Measurements, Setpoint, Status, St
 use apm_core::kinematics::{ArmPose, Geometry, KinematicsError, Leg, WorkspaceBox};
 use apm_core::laws::decomposition::ThrustLimits;
 use apm_core::paper::{PaperConfig, PaperConfigError, PaperController, Plan};
-use apm_core::scalar::{infinity, is_nan, lit, Real};
+use apm_core::scalar::{infinity, is_nan, lit, max_num, min_num, Real};
 use core::fmt;
 use nalgebra::{Matrix3, Vector3};
 
@@ -128,7 +128,7 @@ impl<T: Real> EmbeddedConfig<T> {
         let limit = self.demand_limit_ratio * self.thrust.max_thrust_n;
         let mut out = *demand_n;
         out.z = out.z.clamp(-limit, limit);
-        let a = out.x.abs().max(out.y.abs());
+        let a = max_num(out.x.abs(), out.y.abs());
         if a > T::zero() {
             let (ux, uy) = (out.x / a, out.y / a);
             let un = (ux * ux + uy * uy).sqrt();
@@ -557,7 +557,7 @@ impl<T: Real> EmbeddedQp<T> {
         let c = self.config;
         let demand = c.limit_demand(&plan.thrust_vector_nominal);
         let q_des = plan.arm_pose_desired.to_vector();
-        let step_dt = dt.min(c.paper.nominal_dt_s);
+        let step_dt = min_num(dt, c.paper.nominal_dt_s);
         let max_step = Vector3::from(c.max_rate) * step_dt;
         let q_p = qp_pose.to_vector();
         let all_finite = demand.iter().all(|v| v.is_finite())
@@ -642,12 +642,12 @@ impl<T: Real> EmbeddedQp<T> {
             let servo = &mut rows[SERVO_ROWS + i];
             servo.tag_lower = ActiveSet::SERVO_RANGE;
             servo.tag_upper = ActiveSet::SERVO_RANGE;
-            servo.lower = (t_min + c.servo_margin_rad).min(th) - th + jq[i];
-            servo.upper = (t_max - c.servo_margin_rad).max(th) - th + jq[i];
+            servo.lower = min_num(t_min + c.servo_margin_rad, th) - th + jq[i];
+            servo.upper = max_num(t_max - c.servo_margin_rad, th) - th + jq[i];
             let kp = lin.closure[i];
             let closure = &mut rows[CLOSURE_ROWS + i];
             closure.tag_lower = ActiveSet::SERVO_RANGE;
-            closure.lower = c.closure_margin.min(kp) - kp + kq[i];
+            closure.lower = min_num(c.closure_margin, kp) - kp + kq[i];
             closure.upper = inf;
             let off = (tp[i] - tq[i]) / cap;
             let plus = &mut rows[TORQUE_PLUS_ROWS + i];
@@ -757,8 +757,8 @@ impl<T: Real> EmbeddedQp<T> {
                 let (mut min, mut max) = (T::zero(), T::zero());
                 for k in 0..3 {
                     let (a, b) = (row.pose[k] * lo[k], row.pose[k] * hi[k]);
-                    min += a.min(b);
-                    max += a.max(b);
+                    min += min_num(a, b);
+                    max += max_num(a, b);
                 }
                 !((row.lower.is_finite() && !((min - row.lower) / row.scale > m))
                     || (row.upper.is_finite() && !((row.upper - max) / row.scale > m)))
@@ -934,7 +934,7 @@ impl<T: Real> EmbeddedQp<T> {
     fn fallback(&self, plan: &Plan<T>, dt: T) -> (Vector3<T>, Vector3<T>, ActiveSet) {
         let c = &self.config;
         let (lam, mut active) = c.thrust.saturate(&plan.thrust_vector_nominal);
-        let step_dt = dt.min(c.paper.nominal_dt_s);
+        let step_dt = min_num(dt, c.paper.nominal_dt_s);
         let q = fallback_pose(plan, &c.workspace, &c.max_rate, step_dt, &mut active);
         (lam, q, active)
     }
@@ -960,7 +960,7 @@ pub fn fallback_pose<T: Real>(
     let mut q = Vector3::zeros();
     for i in 0..3 {
         let step = max_rate[i] * step_dt;
-        let (mut l, mut h) = ((qp[i] - step).max(lo[i]), (qp[i] + step).min(hi[i]));
+        let (mut l, mut h) = (max_num(qp[i] - step, lo[i]), min_num(qp[i] + step, hi[i]));
         if l > h {
             (l, h) = (lo[i], hi[i]);
         }

@@ -3,6 +3,7 @@
 //! active-set method (module doc of [`crate::dense`], "Arm part").
 
 use super::{DenseFailure, Tolerances};
+use apm_core::scalar::max_num;
 use nalgebra::RealField;
 
 /// Variables the arm part holds at most (q and the torque slacks σ).
@@ -489,7 +490,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 let vp = dot(&dp, &w, n) - self.bounds[p];
                 let dpp = self.d_norm2[p];
                 let t_full = if zz > tol.dependence * dpp {
-                    Some(vp.max(z) / zz)
+                    Some(max_num(vp, z) / zz)
                 } else {
                     None
                 };
@@ -518,7 +519,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                         }
                     }
                 };
-                let t = t.max(z);
+                let t = max_num(t, z);
                 for i in 0..n {
                     w[i] += t * step[i];
                 }
@@ -695,14 +696,14 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             for j in 0..a.k {
                 g += a.u[j] * self.normals[a.rows[j]][i];
             }
-            stat = stat.max(g.abs());
+            stat = max_num(stat, g.abs());
         }
         let mut primal = z;
         for r in 0..m {
             let v = dot(&self.normals[r], &x, n) - self.bounds[r];
             if v > primal {
                 let norm = dot(&self.normals[r], &self.normals[r], n).sqrt();
-                primal = primal.max(if norm > z { v / norm } else { v });
+                primal = max_num(primal, if norm > z { v / norm } else { v });
             }
         }
         let mut dual = z;
@@ -717,13 +718,13 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         };
         for j in 0..a.k {
             let r = a.rows[j];
-            dual = dual.max(-a.u[j]);
+            dual = max_num(dual, -a.u[j]);
             let slack = dot(&self.normals[r], &x, n) - self.bounds[r];
-            comp = comp.max((a.u[j] * slack).abs());
+            comp = max_num(comp, (a.u[j] * slack).abs());
             out.active[j] = self.ids[r];
             out.multipliers[j] = a.u[j];
         }
-        let residual = stat.max(primal).max(dual).max(comp);
+        let residual = max_num(max_num(max_num(stat, primal), dual), comp);
         out.kkt_residual = residual;
         if !(residual <= tol.kkt) {
             return Err(DenseFailure::Kkt { residual });

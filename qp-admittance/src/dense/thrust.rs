@@ -6,6 +6,7 @@
 use super::{DenseFailure, Tolerances};
 use apm_core::interface::ActiveSet;
 use apm_core::laws::decomposition::ThrustLimits;
+use apm_core::scalar::{max_num, min_num};
 use nalgebra::{RealField, Vector3};
 
 /// Bits of [`ThrustSolution::active`].
@@ -143,8 +144,8 @@ impl<T: RealField + Copy> ThrustProblem<T> {
         }
         // ρ_a (the nominal's horizontal norm, scaled first: it may overflow)
         // and ρ, for the multipliers and the verification.
-        let radius = (t * z).min((r * r - z * z).max(zero).sqrt());
-        let a = nominal[0].abs().max(nominal[1].abs());
+        let radius = min_num(t * z, max_num(r * r - z * z, zero).sqrt());
+        let a = max_num(nominal[0].abs(), nominal[1].abs());
         let rho_a = if a > zero {
             let (ux, uy) = (nominal[0] / a, nominal[1] / a);
             a * (ux * ux + uy * uy).sqrt()
@@ -168,13 +169,16 @@ impl<T: RealField + Copy> ThrustProblem<T> {
         // Verification: feasibility of the point, and that level 2 is the
         // nearest point of its disc (ρ = min(ρ_a, radius)), to round-off.
         let norm = (rho * rho + z * z).sqrt();
-        let primal = (l - z).max(z - r).max(rho - t * z).max(norm - r).max(zero) / (one + r);
+        let primal = max_num(
+            max_num(max_num(max_num(l - z, z - r), rho - t * z), norm - r),
+            zero,
+        ) / (one + r);
         let stationarity = if rho_a.is_finite() {
-            (rho - rho_a.min(radius)).abs() / (one + r)
+            (rho - min_num(rho_a, radius)).abs() / (one + r)
         } else {
             (rho - radius).abs() / (one + r)
         };
-        let kkt_residual = primal.max(stationarity);
+        let kkt_residual = max_num(primal, stationarity);
         if !(kkt_residual <= tol.kkt) {
             return Err(DenseFailure::Kkt {
                 residual: kkt_residual,
