@@ -28,6 +28,10 @@ use std::process::Command;
 
 const APM: &str = env!("CARGO_BIN_EXE_apm");
 
+/// One test at a time flies PX4: SITL runs on the wall clock, and the
+/// machine's two cores are all the flights have.
+static PX4: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// PX4's own record of one flight (`benches/tests/pymavlink/px4_ulog.py`:
 /// its ULog read with pyulog, against `apm fly`'s .tlog decoded by
 /// pymavlink), as JSON.
@@ -77,6 +81,7 @@ fn px4_ulogs(dirs: &[PathBuf]) -> Vec<Result<Value, String>> {
 /// PX4's own ULog of each.
 #[test]
 fn every_controller_flies_px4_sih_from_the_ground() {
+    let _px4 = PX4.lock().unwrap_or_else(|e| e.into_inner());
     // Kept: `.ci/run` copies the plots into the book (docs/src/flying.md).
     let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/sitl-report");
     let _ = std::fs::remove_dir_all(&out);
@@ -243,4 +248,92 @@ fn every_controller_flies_px4_sih_from_the_ground() {
         std::fs::read_to_string(out.join("sitl.md")).unwrap_or_default()
     );
     assert!(failed.is_empty(), "{}\n{stderr}", failed.join("\n"));
+}
+
+/// `apm fly` with MAVLink 2 signing against PX4 v1.16.2, which has no
+/// signing: no `MAV_SIGN_*` parameter in its `parameters.xml`, no signing
+/// code in its binary (docs/src/security.md). It sends unsigned frames and
+/// parses signed ones without checking them, as the MAVLink C library does
+/// with no signing set up. So `paper-stiff` flies with a key and
+/// `--allow-unsigned`: PX4 must fly the signed setpoints (OFFBOARD within
+/// 2 s, the hover held, PX4's own log holds the setpoints `apm fly` sent),
+/// and `apm fly`'s counters must say that every frame it took from PX4 was
+/// unsigned and let through, none signed, none with a bad signature.
+#[test]
+fn signed_setpoints_fly_px4_v1_16_which_neither_signs_nor_checks() {
+    let _px4 = PX4.lock().unwrap_or_else(|e| e.into_inner());
+    let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/sitl-signing");
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    let key = out.join("apm.key");
+    std::fs::write(&key, "5a".repeat(32)).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    let run = Command::new(APM)
+        .args([
+            "sitl",
+            "--controller",
+            "paper-stiff",
+            "--flight",
+            "full",
+            "--jobs",
+            "1",
+            "--json",
+            "--allow-unsigned",
+            "--signing-key",
+        ])
+        .arg(&key)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("apm runs");
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        matches!(run.status.code(), Some(0) | Some(1)),
+        "apm sitl: {:?}\n{stderr}",
+        run.status
+    );
+    let flight: Value = serde_json::from_slice(&run.stdout).expect("one JSON flight");
+    let x = |k: &str| flight[k].as_f64().unwrap_or(f64::NAN);
+    assert_eq!(flight["fly_status"], 0, "{flight}\n{stderr}");
+    assert!(flight["failsafe"].is_null(), "{flight}");
+    assert!(x("offboard_s") <= 2.0, "{flight}");
+    assert!(
+        x("hover_rms_m") <= 0.6 && x("hover_max_m") <= 2.0,
+        "{flight}"
+    );
+    // apm fly's own account of the link, its summary line.
+    let dir = out.join("paper-stiff-0");
+    let fly_err = std::fs::read_to_string(dir.join("fly.err")).unwrap();
+    let count = |what: &str| -> u64 {
+        let summary = fly_err
+            .lines()
+            .find(|l| l.contains("signing: "))
+            .unwrap_or_else(|| panic!("no summary line in fly.err:\n{fly_err}"));
+        let (before, _) = summary
+            .split_once(what)
+            .unwrap_or_else(|| panic!("no '{what}' in {summary}"));
+        before
+            .rsplit(' ')
+            .next()
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no count before '{what}' in {summary}"))
+    };
+    let let_through = count(" unsigned let through");
+    assert_eq!(count(" signed ok"), 0, "{fly_err}");
+    assert_eq!(count(" unsigned dropped"), 0, "{fly_err}");
+    assert_eq!(count(" bad signature"), 0, "{fly_err}");
+    // A 60 s flight's telemetry: PX4 streams its attitude, position and
+    // heartbeat at tens of frames a second.
+    assert!(let_through > 1000, "{let_through}: {fly_err}");
+    // PX4 acted on the signed setpoints: its ULog's are apm fly's.
+    let u = px4_ulog(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let n = |k: &str| u[k].as_f64().unwrap_or(f64::NAN);
+    assert!(n("setpoints_px4") >= 100.0, "{u}");
+    assert_eq!(n("setpoints_matched"), n("setpoints_px4"), "{u}");
+    assert!(u["left_offboard_s"].is_null(), "{u}");
+    println!("signed flight: {flight}\nPX4's ULog: {u}\n{let_through} unsigned frames let through");
 }

@@ -46,6 +46,7 @@
 //! against those `apm fly` sent, its attitude against them, and its mode
 //! changes.
 
+use crate::cli::fly::SigningArgs;
 use crate::hil::px4::{self, Instance, Px4Error};
 use apm_sim::registry;
 use std::collections::VecDeque;
@@ -92,6 +93,12 @@ pub struct SitlArgs {
     /// to DIR/sitl.md.
     #[arg(long, default_value = "sitl")]
     pub out: PathBuf,
+    /// MAVLink 2 signing, passed on to every `apm fly` (the key is read
+    /// and checked once, before PX4 starts). PX4 v1.16 neither signs nor
+    /// checks signatures (docs/src/security.md): against it, give
+    /// `--allow-unsigned` too.
+    #[command(flatten)]
+    pub signing: SigningArgs,
 }
 
 /// Why `apm sitl` could not run (exit status 2; a flight short of its
@@ -805,6 +812,8 @@ struct Setup<'a> {
     envelope_plan: String,
     /// The targets.
     targets: Targets,
+    /// `apm fly`'s signing options.
+    signing: &'a SigningArgs,
 }
 
 /// One flight of `kind`: PX4 instance `instance` started with the setup's
@@ -866,6 +875,15 @@ fn fly_once(
     .arg(&plan_path)
     .arg("--record")
     .arg(dir.join("fly.tlog"));
+    if let Some(key) = &setup.signing.signing_key {
+        fly.arg("--signing-key")
+            .arg(key)
+            .arg("--signing-link-id")
+            .arg(setup.signing.signing_link_id.to_string());
+        if setup.signing.allow_unsigned {
+            fly.arg("--allow-unsigned");
+        }
+    }
     if kind == FlightKind::Envelope {
         let key = envelope_key(setup, controller)?;
         fly.args(["--set", &format!("{key}={ENVELOPE_SPEED_MPS}")])
@@ -1039,6 +1057,11 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
     if args.repeat == 0 {
         return Err(SitlError::Args("--repeat 0: at least one flight".into()));
     }
+    // A key `apm fly` would refuse (missing, short, readable by others)
+    // stops the run before any PX4 starts.
+    args.signing
+        .load()
+        .map_err(|e| SitlError::Args(e.to_string()))?;
     let controllers: Vec<&'static str> = if args.controller == "all" {
         registry::names()
     } else {
@@ -1068,6 +1091,7 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
         plan: plan(),
         envelope_plan: plan_of(envelope_setpoint),
         targets: Targets::issue(),
+        signing: &args.signing,
     };
     let work: VecDeque<(&'static str, FlightKind, u32)> = work_list(&controllers, args.flight)
         .into_iter()
