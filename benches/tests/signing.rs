@@ -234,3 +234,60 @@ fn allow_unsigned_lets_a_signing_companion_fly_an_unsigned_vehicle() {
     assert!(verr.contains("following setpoints"), "{verr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A signed `apm fly` facing a vehicle that does not sign, without
+/// `--allow-unsigned` (PX4 v1.16's case): it drops every frame, hears no
+/// heartbeat, and gives up after `--connect-timeout` with exit status 3,
+/// saying how many unsigned frames it dropped.
+#[test]
+fn a_signed_companion_that_hears_no_signed_heartbeat_gives_up_with_status_3() {
+    let dir = temp_dir("timeout");
+    let key = key_file(&dir, "key", HEX, 0o600);
+    let (vehicle, port) = spawn_vehicle("4", &[]);
+    let t0 = std::time::Instant::now();
+    let (code, err) = run(&[
+        "fly",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--signing-key",
+        key.to_str().unwrap(),
+        "--connect-timeout",
+        "1.5",
+    ]);
+    let took = t0.elapsed().as_secs_f64();
+    assert_eq!(code, Some(3), "{err}");
+    assert!((1.5..3.5).contains(&took), "{took} s: {err}");
+    let last = err.lines().last().unwrap_or("");
+    assert!(
+        last.contains("no heartbeat from the autopilot (system 1, component 1)")
+            && last.contains("--connect-timeout 1.5 s"),
+        "{err}"
+    );
+    // The vehicle streams telemetry at tens of frames a second, each one
+    // dropped as unsigned.
+    let dropped: u64 = last
+        .split(" unsigned dropped")
+        .next()
+        .and_then(|s| s.split_whitespace().last())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{last}"));
+    assert!(dropped > 20, "{last}");
+    assert!(last.contains("0 signed ok"), "{last}");
+    let _ = vehicle.wait_with_output();
+    // With nothing on the port at all, the same, with nothing dropped.
+    let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = silent.local_addr().unwrap().port();
+    let (code, err) = run(&[
+        "fly",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--connect-timeout",
+        "0.5",
+    ]);
+    assert_eq!(code, Some(3), "{err}");
+    assert!(err.contains("no heartbeat from the autopilot"), "{err}");
+    let (code, err) = run(&["fly", "--connect-timeout", "0", "--mavlink", "udpin:"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--connect-timeout 0"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -27,7 +27,11 @@
 //! `--signing-link-id`) and every frame received must carry a good
 //! signature with a fresh timestamp, or it is dropped and counted
 //! (unsigned ones are accepted, still counted, with `--allow-unsigned`).
-//! The counters are in the summary line at the end.
+//! The counters are in the summary line at the end. With no heartbeat
+//! from the autopilot within `--connect-timeout` (30 s), `apm fly` gives
+//! up with exit status 3 and says what the link dropped: a signed `apm
+//! fly` facing an autopilot that does not sign (PX4 v1.16) ends here
+//! unless `--allow-unsigned` is given.
 
 use crate::cli::control::ControllerArgs;
 use crate::hil::servo_port::ServoPort;
@@ -98,6 +102,12 @@ pub struct FlyArgs {
     /// has landed.
     #[arg(long, default_value_t = 60.0)]
     pub land_timeout: f64,
+    /// Seconds to wait at the start for the autopilot's first heartbeat
+    /// (from --autopilot-system / --autopilot-component, and signed if
+    /// signing is on); without one by then, exit status 3, with what the
+    /// link dropped.
+    #[arg(long, default_value_t = 30.0)]
+    pub connect_timeout: f64,
     /// MAVLink 2 signing.
     #[command(flatten)]
     pub signing: SigningArgs,
@@ -211,6 +221,11 @@ pub enum FlyError {
     /// ended (exit status 3: the vehicle or the link failed).
     #[error("{0}")]
     Failsafe(String),
+    /// No heartbeat from the autopilot within --connect-timeout (exit
+    /// status 3): nothing listens, or every frame was dropped (a foreign
+    /// system, an unsigned or badly signed link), as the counts say.
+    #[error("{0}")]
+    NoAutopilot(String),
 }
 
 impl FlyError {
@@ -220,7 +235,7 @@ impl FlyError {
         match self {
             FlyError::Io(_) | FlyError::Offboard(OffboardError::Io(_)) => 1,
             FlyError::Control(crate::cli::control::CliError::Io(_)) => 1,
-            FlyError::Failsafe(_) => 3,
+            FlyError::Failsafe(_) | FlyError::NoAutopilot(_) => 3,
             _ => 2,
         }
     }
@@ -405,6 +420,12 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
             return Err(FlyError::Args(format!("--duration {d} is not positive")));
         }
     }
+    if !(args.connect_timeout.is_finite() && args.connect_timeout > 0.0) {
+        return Err(FlyError::Args(format!(
+            "--connect-timeout {}: a positive number of seconds",
+            args.connect_timeout
+        )));
+    }
     if !(args.land_timeout.is_finite() && args.land_timeout > 0.0) {
         return Err(FlyError::Args(format!(
             "--land-timeout {} is not positive",
@@ -513,6 +534,20 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         }
         let now = Instant::now();
         lateness.record(now.saturating_duration_since(next));
+        if link.tracker().heartbeat_age_s(now).is_none()
+            && now.duration_since(start).as_secs_f64() >= args.connect_timeout
+        {
+            out.flush()?;
+            link.flush()?;
+            return Err(FlyError::NoAutopilot(format!(
+                "no heartbeat from the autopilot (system {}, component {}) within \
+                 --connect-timeout {} s; {}",
+                args.autopilot_system,
+                args.autopilot_component,
+                args.connect_timeout,
+                link_summary(&link.link_counters())
+            )));
+        }
         was_armed |= link.tracker().armed() == Some(true);
         if let Some(t0) = handed_over_at {
             // Handed over: no more steps; wait for the landing or the end of
