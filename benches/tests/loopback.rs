@@ -7,7 +7,7 @@
 
 use apm_adapters::mavlink::codec::FrameScanner;
 use apm_adapters::mavlink::messages::{MavMessage, MavType};
-use apm_adapters::mavlink::tlog::{read_tlog, unix_time_us};
+use apm_adapters::mavlink::tlog::{read_tlog, read_tlog_until_cut, unix_time_us};
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read};
 use std::net::UdpSocket;
@@ -294,7 +294,8 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
     let mut fly = fly;
     fly.child.kill().unwrap();
     fly.child.wait().unwrap();
-    let entries = read_tlog(&std::fs::read(&tlog).unwrap());
+    // Killed: the log may end inside an entry; every whole one counts.
+    let (entries, _cut) = read_tlog_until_cut(&std::fs::read(&tlog).unwrap());
     let last_rx = entries
         .iter()
         .filter(|(_, fr)| fr.header.component_id == 1)
@@ -624,7 +625,7 @@ fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
         .expect("run apm fly");
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
-    let entries = read_tlog(&std::fs::read(&tlog).unwrap());
+    let entries = read_tlog(&std::fs::read(&tlog).unwrap()).expect("a whole log");
     let first_setpoint = entries
         .iter()
         .find(|(_, fr)| matches!(fr.message, MavMessage::SET_ATTITUDE_TARGET(_)))

@@ -60,7 +60,7 @@ fn pymavlink_decodes_the_recorded_tlog_entry_by_entry() {
         String::from_utf8_lossy(&fly.stderr)
     );
 
-    let ours = read_tlog(&std::fs::read(&tlog).unwrap());
+    let ours = read_tlog(&std::fs::read(&tlog).unwrap()).expect("a whole log");
     let out = Command::new(&python)
         .arg(here().join("decode_tlog.py"))
         .arg(&tlog)

@@ -259,6 +259,93 @@ impl Decoder {
     }
 }
 
+/// A status packet's content (e-manual, "Status Packet"): the replying
+/// servo, its error byte and the data after it, for an instruction that
+/// the servo executed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Status {
+    /// The servo that answered.
+    pub id: u8,
+    /// The error byte: 0, or only [`status_error::ALERT`] (the servo has a
+    /// hardware error, yet executed the instruction).
+    pub error: u8,
+    /// The data (e.g. the registers a READ asked for).
+    pub data: Vec<u8>,
+}
+
+impl Status {
+    /// Whether the hardware-error alert bit is set.
+    pub fn alert(&self) -> bool {
+        self.error & status_error::ALERT != 0
+    }
+}
+
+/// Why a packet is not a usable status packet.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
+pub enum StatusError {
+    /// The frame itself was bad (CRC, length field).
+    #[error(transparent)]
+    Packet(#[from] PacketError),
+    /// A packet whose instruction is not [`instruction::STATUS`] (an echo
+    /// of an instruction on a half-duplex bus, another master).
+    #[error("packet for ID {id}: instruction {instruction:#04x}, not a status")]
+    NotStatus {
+        /// The packet's ID.
+        id: u8,
+        /// Its instruction.
+        instruction: u8,
+    },
+    /// A status packet without its error byte.
+    #[error("status from ID {id} has no error byte")]
+    NoErrorByte {
+        /// The servo.
+        id: u8,
+    },
+    /// The servo answered with an error number (bits 0-6 of the error
+    /// byte): the instruction was not executed and the data means nothing.
+    #[error("status from ID {id}: error {error:#04x} ({})", status_error::name(*error))]
+    Servo {
+        /// The servo.
+        id: u8,
+        /// The error byte, alert bit included.
+        error: u8,
+    },
+}
+
+impl TryFrom<Packet> for Status {
+    type Error = StatusError;
+
+    fn try_from(p: Packet) -> Result<Self, StatusError> {
+        if p.instruction != instruction::STATUS {
+            return Err(StatusError::NotStatus {
+                id: p.id,
+                instruction: p.instruction,
+            });
+        }
+        let Some((&error, _)) = p.parameters.split_first() else {
+            return Err(StatusError::NoErrorByte { id: p.id });
+        };
+        if error & !status_error::ALERT != 0 {
+            return Err(StatusError::Servo { id: p.id, error });
+        }
+        let mut data = p.parameters;
+        data.remove(0);
+        Ok(Self {
+            id: p.id,
+            error,
+            data,
+        })
+    }
+}
+
+impl Decoder {
+    /// [`Self::next_packet`] read as a status packet.
+    pub fn next_status(&mut self) -> Option<Result<Status, StatusError>> {
+        self.next_packet()
+            .map(|r| r.map_err(StatusError::from).and_then(Status::try_from))
+    }
+}
+
 /// Index of the first byte that may start a header: a full header, or a
 /// prefix of one at the end of the buffer (everything before it is garbage).
 fn find_header(buffer: &[u8]) -> usize {
@@ -426,5 +513,51 @@ mod tests {
             Some(Err(PacketError::Length { id: 1, length: 2 }))
         );
         assert_eq!(status_error::name(0x86), "data limit error");
+    }
+
+    #[test]
+    fn status_packets_split_into_error_byte_and_data_or_a_typed_error() {
+        let mut d = Decoder::new();
+        // The manual's READ status (position 166), then one with the alert
+        // bit only: both executed.
+        d.push(&hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"));
+        d.push(&encode_status(2, status_error::ALERT, &[7]));
+        assert_eq!(
+            d.next_status(),
+            Some(Ok(Status {
+                id: 1,
+                error: 0,
+                data: vec![0xA6, 0, 0, 0]
+            }))
+        );
+        let alert = d.next_status().unwrap().unwrap();
+        assert!(alert.alert() && alert.data == [7]);
+        // An error number, an instruction, no error byte, a bad CRC.
+        d.push(&encode_status(
+            3,
+            status_error::ACCESS | status_error::ALERT,
+            &[],
+        ));
+        d.push(&encode(1, instruction::PING, &[]));
+        d.push(&encode(4, instruction::STATUS, &[]));
+        let mut bad = encode_status(5, 0, &[1, 2]);
+        bad[8] ^= 0x10;
+        d.push(&bad);
+        let got: Vec<_> = std::iter::from_fn(|| d.next_status()).collect();
+        assert!(
+            matches!(
+                got[..],
+                [
+                    Err(StatusError::Servo { id: 3, error: 0x87 }),
+                    Err(StatusError::NotStatus {
+                        id: 1,
+                        instruction: instruction::PING
+                    }),
+                    Err(StatusError::NoErrorByte { id: 4 }),
+                    Err(StatusError::Packet(PacketError::Crc { id: 5, .. })),
+                ]
+            ),
+            "{got:?}"
+        );
     }
 }

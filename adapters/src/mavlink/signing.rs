@@ -25,7 +25,8 @@
 //!    ([`REPLAY_STREAMS`]; only frames with a good signature take a
 //!    place, so only a key holder can fill it).
 
-use ::mavlink::MAVLinkV2MessageRaw;
+use ::mavlink::dialects::common::MavMessage;
+use ::mavlink::{MAVLinkV2MessageRaw, MavHeader};
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -235,6 +236,15 @@ impl Signer {
         raw.calculate_signature(&self.key.0, &mut sig);
         raw.signature_value_mut().copy_from_slice(&sig);
     }
+}
+
+/// Serialises `message` as one MAVLink 2 frame signed by `signer` (now),
+/// as [`super::link::Link::send_message`] sends it.
+pub fn encode_signed(signer: &mut Signer, header: MavHeader, message: &MavMessage) -> Vec<u8> {
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.serialize_message_for_signing(header, message);
+    signer.sign(&mut raw);
+    raw.raw_bytes().to_vec()
 }
 
 /// Why the verifier dropped a frame.
