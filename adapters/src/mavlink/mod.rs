@@ -52,6 +52,8 @@
 pub use ::mavlink::dialects::common as messages;
 /// A frame's sender and sequence.
 pub use ::mavlink::MavHeader;
+/// MAVLink 1 or 2 (a frame's version, what `Message::parse` reads).
+pub use ::mavlink::MavlinkVersion;
 /// What every message of a dialect offers (id, name, serialisation).
 pub use ::mavlink::Message;
 

@@ -241,9 +241,20 @@ impl Signer {
 /// Serialises `message` as one MAVLink 2 frame signed by `signer` (now),
 /// as [`super::link::Link::send_message`] sends it.
 pub fn encode_signed(signer: &mut Signer, header: MavHeader, message: &MavMessage) -> Vec<u8> {
+    encode_signed_at(signer, header, message, timestamp_now())
+}
+
+/// [`encode_signed`] with the clock read as `now` (10 µs units since
+/// 2015-01-01).
+pub fn encode_signed_at(
+    signer: &mut Signer,
+    header: MavHeader,
+    message: &MavMessage,
+    now: u64,
+) -> Vec<u8> {
     let mut raw = MAVLinkV2MessageRaw::new();
     raw.serialize_message_for_signing(header, message);
-    signer.sign(&mut raw);
+    signer.sign_at(&mut raw, now);
     raw.raw_bytes().to_vec()
 }
 
