@@ -394,7 +394,10 @@ impl Tracker {
                 }
             }
         }
-        if boot_us + stop_us < self.newest_boot_us {
+        // Saturating: a sample stamped near u64::MAX (HIGHRES_IMU's and
+        // ODOMETRY's `time_usec` come straight off the wire) overflowed
+        // here, found by the `mavlink_rx` fuzz target.
+        if boot_us.saturating_add(stop_us) < self.newest_boot_us {
             return Err(Skip::Stale);
         }
         for &s in streams {
@@ -675,6 +678,29 @@ mod tests {
         tr.ingest(&AP, &pos(ms, -1.5), t0);
         tr.ingest(&AP, &imu(ms as u64 * 1000), t0);
         tr
+    }
+
+    /// The `mavlink_rx` fuzz target's crash (`fuzz/seeds/mavlink_rx/
+    /// crash_stamp_overflow`): an IMU time stamp near u64::MAX overflowed
+    /// the staleness sum (a panic with overflow checks, a wrong verdict
+    /// without). It is a sample like any other, and older ones after it are
+    /// out of order.
+    #[test]
+    fn a_time_stamp_near_u64_max_does_not_overflow() {
+        let t0 = Instant::now();
+        let mut tr = fed(t0, 100);
+        assert!(matches!(
+            tr.ingest(&AP, &imu(u64::MAX - 1), t0),
+            Ingest::Accepted(_)
+        ));
+        assert_eq!(
+            tr.ingest(&AP, &imu(200_000), t0),
+            Ingest::Skipped(Skip::OutOfOrder)
+        );
+        assert!(matches!(
+            tr.ingest(&AP, &imu(u64::MAX), t0),
+            Ingest::Accepted(_)
+        ));
     }
 
     #[test]
