@@ -244,8 +244,8 @@ pub struct RxCounts {
 /// the setup (source, signed); an intact built datagram gives exactly the
 /// frames the setup passes, in order, with their headers and messages; with
 /// a verifier that refuses unsigned frames, an accepted frame of a built
-/// datagram is always byte for byte one that was built (a flipped bit
-/// forges nothing); a
+/// datagram is always byte for byte in the datagram before its bit was
+/// flipped (a flipped bit forges nothing); a
 /// flipped bit in a built frame's header or payload is a CRC error without
 /// signing; the tracker's measurements, whenever it has them, pass
 /// [`apm_core::interface::Measurements::validate`].
@@ -260,6 +260,7 @@ pub fn check_mavlink_rx(data: &[u8]) -> Result<RxCounts, Violation> {
     let t0 = Instant::now();
     let mut counts = RxCounts::default();
     let mut built_count = 0u64;
+    let mut original = Vec::new();
     let (mut frames, mut errors): (Vec<Frame>, Vec<FrameError>) = (Vec::new(), Vec::new());
     // At most this many datagrams an input (the fuzzer's inputs are short
     // anyway).
@@ -279,6 +280,8 @@ pub fn check_mavlink_rx(data: &[u8]) -> Result<RxCounts, Violation> {
                 dg.extend_from_slice(&f.bytes);
                 built.push(f);
             }
+            original.clear();
+            original.extend_from_slice(&dg);
             let m = b.u8();
             if m & 1 != 0 {
                 let at = usize::from(b.u16());
@@ -308,9 +311,12 @@ pub fn check_mavlink_rx(data: &[u8]) -> Result<RxCounts, Violation> {
                     "{setup:?} accepted a frame from {source:?}, signed {signed}"
                 ));
             }
-            // Built inputs hold every frame signed with the key: any other
-            // accepted one was forged by the mutation.
-            let forged = built_mode && !built.iter().any(|x| x.bytes == f.bytes);
+            // A built datagram before its flip holds every frame signed
+            // with the key (a payload may carry a whole signed frame the
+            // fuzzer learnt, which the scanner finds when the frame around
+            // it fails its CRC): any other accepted one was forged by the
+            // flip.
+            let forged = built_mode && !original.windows(f.bytes.len()).any(|w| w == &f.bytes[..]);
             if setup.signing && !setup.allow_unsigned && forged {
                 return fail(format!(
                     "the verifier accepted a frame nobody signed: {:02x?}",
