@@ -27,7 +27,7 @@ use apm_core::kinematics::{ArmPose, Geometry};
 use apm_core::paper::PaperConfig;
 use apm_core::{Controller, Setpoint, Status};
 use apm_qp_admittance::QpController;
-use faer::prelude::*;
+use faer::linalg::solvers::SolveLstsq;
 use faer::Mat;
 use nalgebra::{DVector, Matrix3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
