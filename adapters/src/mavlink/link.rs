@@ -26,7 +26,7 @@ use super::codec::{Frame, FrameError, FrameScanner};
 use super::signing::{Signer, SigningConfig, Verifier};
 use ::mavlink::dialects::common::MavMessage;
 use ::mavlink::{MAVLinkV2MessageRaw, MavHeader};
-use std::io::{self, Read, Write};
+use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::{Duration, Instant};
 
@@ -125,7 +125,7 @@ enum Port {
         /// `udpin`: the peer follows the last sender.
         follow: bool,
     },
-    Serial(Box<dyn serialport::SerialPort>),
+    Serial(serial2::SerialPort),
 }
 
 /// An open link: bytes out, frames in.
@@ -172,12 +172,13 @@ impl Link {
                     follow: false,
                 }
             }
-            Endpoint::Serial { path, baud } => Port::Serial(
-                serialport::new(path, *baud)
-                    .timeout(Duration::from_millis(1))
-                    .open()
-                    .map_err(io::Error::other)?,
-            ),
+            Endpoint::Serial { path, baud } => {
+                // Raw, 8 data bits, no parity, one stop bit, no flow control.
+                let mut s = serial2::SerialPort::open(path, *baud)?;
+                s.set_read_timeout(Duration::from_millis(1))?;
+                s.set_write_timeout(Duration::from_millis(1))?;
+                Port::Serial(s)
+            }
         };
         Ok(Self {
             port,
@@ -305,8 +306,7 @@ impl Link {
                     }
                 }
                 Port::Serial(s) => {
-                    s.set_timeout(wait.min(Duration::from_millis(5)))
-                        .map_err(io::Error::other)?;
+                    s.set_read_timeout(wait.min(Duration::from_millis(5)))?;
                     match s.read(&mut self.buf) {
                         Ok(n) => {
                             self.scanner.push(&self.buf[..n]);
@@ -499,5 +499,53 @@ mod tests {
         assert_eq!(c.foreign, sent_foreign);
         assert_eq!(c.bytes_skipped, sent_junk);
         assert_eq!(c.frames, 1);
+    }
+
+    /// A serial link over a pseudo-terminal: a frame sent comes out of the
+    /// other end byte for byte, and a frame written into it is received.
+    #[test]
+    fn a_serial_link_carries_frames_both_ways() {
+        use crate::mavlink::codec::encode;
+        use ::mavlink::dialects::common::HEARTBEAT_DATA;
+        use nix::fcntl::OFlag;
+        use nix::pty::{grantpt, posix_openpt, ptsname_r, unlockpt};
+        use std::io::{Read, Write};
+        let master = posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY).unwrap();
+        grantpt(&master).unwrap();
+        unlockpt(&master).unwrap();
+        let path = ptsname_r(&master).unwrap();
+        let mut link = Link::open(&Endpoint::Serial {
+            path,
+            baud: 921_600,
+        })
+        .unwrap();
+        assert_eq!(link.local_addr(), None);
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 7,
+        };
+        assert!(link.send_message(header, &hb).unwrap());
+        let sent = link.last_sent().to_vec();
+        let mut master = std::fs::File::from(std::os::fd::OwnedFd::from(master));
+        let mut out = vec![0u8; sent.len()];
+        master.read_exact(&mut out).unwrap();
+        assert_eq!(out, sent);
+        master.write_all(&encode(header, &hb)).unwrap();
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        let end = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < end && frames.is_empty() {
+            link.recv_until(
+                Instant::now() + Duration::from_millis(20),
+                &mut frames,
+                &mut errors,
+            )
+            .unwrap();
+        }
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(frames.len(), 1);
+        assert_eq!(frames[0].header.sequence, 7);
+        assert_eq!(frames[0].message, hb);
     }
 }
