@@ -17,8 +17,9 @@ use apm_core::kinematics::ArmPose;
 use apm_core::{Measurements, Setpoint};
 use apm_sim::registry::{self, BuildOptions};
 use apm_sim::seeded::Rng;
-use criterion::{black_box, criterion_main, Criterion};
+use criterion::{criterion_main, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
+use std::hint::black_box;
 
 /// Near-hover states and setpoints with reachable arm poses.
 fn inputs(seed: u64, n: usize) -> Vec<(Measurements<f64>, Setpoint<f64>)> {

@@ -12,8 +12,9 @@
 use apm_core::kinematics::workspace::{self, Grid};
 use apm_core::kinematics::{ArmPose, Geometry, Preset, WorkspaceBox};
 use apm_sim::seeded::Rng;
-use criterion::{black_box, criterion_main, Criterion};
+use criterion::{criterion_main, Criterion};
 use nalgebra::Vector3;
+use std::hint::black_box;
 use std::time::Duration;
 
 /// 1024 reachable poses of the paper's box, with their servo angles.

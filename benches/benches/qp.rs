@@ -20,8 +20,9 @@ use apm_core::{Measurements, Setpoint};
 use apm_qp_admittance::{QpConfig, QpController};
 use apm_sim::registry::{self, BoxedController, BuildOptions};
 use apm_sim::seeded::Rng;
-use criterion::{black_box, BatchSize, Criterion};
+use criterion::{BatchSize, Criterion};
 use nalgebra::{UnitQuaternion, Vector3};
+use std::hint::black_box;
 use std::time::Instant;
 
 type Input = (Measurements<f64>, Setpoint<f64>);
