@@ -403,7 +403,7 @@ impl<T: Real, const N: usize> MotionCapture<T, N> {
 
     /// The noisy sample of `truth` when one is due at `step`.
     fn capture(&mut self, step: u64, truth: &RigidBodyState<T>) -> Option<MocapSample<T>> {
-        if step % self.period_steps != 0 {
+        if !step.is_multiple_of(self.period_steps) {
             return None;
         }
         let f = |v: T| nalgebra::try_convert::<T, f64>(v).unwrap_or(0.0);

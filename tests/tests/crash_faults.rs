@@ -263,7 +263,7 @@ impl Controller<f64> for Flaky {
         dt: f64,
     ) -> Result<Command<f64>, StepError<f64>> {
         self.n += 1;
-        if self.n % 5 == 0 {
+        if self.n.is_multiple_of(5) {
             return Err(StepError::NonFinite {
                 field: "state.position_world",
                 value: f64::NAN,

@@ -413,7 +413,11 @@ fn agrees_with_clarabel_with_one_two_and_three_active_rows_per_part() {
         // rate step, so 0 to 3 pose rows bind.
         let qd = qp
             + Vector3::from_fn(|k, _| {
-                let factor = if rng.next_u64() % 2 == 0 { 0.5 } else { 2.0 };
+                let factor = if rng.next_u64().is_multiple_of(2) {
+                    0.5
+                } else {
+                    2.0
+                };
                 rng.range(-1.0, 1.0) * factor * max_step[k]
             });
         let d = StepData {

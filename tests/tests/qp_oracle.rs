@@ -72,7 +72,11 @@ fn cases() -> Vec<StepData> {
             continue;
         };
         let lh = s.thrust_scale_n;
-        let spread = if rng.next_u64() % 2 == 0 { 0.2 } else { 1.5 };
+        let spread = if rng.next_u64().is_multiple_of(2) {
+            0.2
+        } else {
+            1.5
+        };
         let lam = Vector3::new(
             rng.range(-spread, spread),
             rng.range(-spread, spread),

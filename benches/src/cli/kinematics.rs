@@ -332,7 +332,7 @@ pub fn run_workspace(
     let mut samples: Vec<Sample<f64>> = Vec::with_capacity(total);
     workspace::sweep(g, &grid, |s| {
         samples.push(*s);
-        if samples.len() % 65536 == 0 {
+        if samples.len().is_multiple_of(65536) {
             progress.tick(samples.len(), total);
         }
     });

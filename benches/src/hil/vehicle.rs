@@ -615,7 +615,7 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                 plant.step(&command);
             }
             step += 1;
-            if step % per_tick == 0 {
+            if step.is_multiple_of(per_tick) {
                 if args.servos.is_some() {
                     let mut st = bus_state.lock().unwrap_or_else(|p| p.into_inner());
                     if st.torque_enabled.iter().all(|on| *on) {
@@ -635,7 +635,7 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                 for msg in telemetry(time_us, &m) {
                     send(&mut link, &msg)?;
                 }
-                if step % 1000 == 0 {
+                if step.is_multiple_of(1000) {
                     send(&mut link, &heartbeat_now(armed, offboard, mode))?;
                     send(&mut link, &extended_sys_state(landed_state(mode)))?;
                 }
