@@ -28,6 +28,20 @@ use std::process::Command;
 
 const APM: &str = env!("CARGO_BIN_EXE_apm");
 
+/// Runs `apm sitl`, its output and stderr: exit status 0 (every target
+/// met) or 1 (some missed, for the caller to check); 2 (PX4 missing or the
+/// run refused) fails.
+fn finished(sitl: &mut Command) -> (std::process::Output, String) {
+    let run = sitl.output().expect("apm runs");
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert!(
+        matches!(run.status.code(), Some(0) | Some(1)),
+        "apm sitl: {:?}\n{stderr}",
+        run.status
+    );
+    (run, stderr)
+}
+
 /// One test at a time flies PX4: SITL runs on the wall clock, and the
 /// machine's two cores are all the flights have.
 static PX4: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -85,29 +99,20 @@ fn every_controller_flies_px4_sih_from_the_ground() {
     // Kept: `.ci/run` copies the plots into the book (docs/src/flying.md).
     let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/sitl-report");
     let _ = std::fs::remove_dir_all(&out);
-    let run = Command::new(APM)
-        .args([
-            "sitl",
-            "--controller",
-            "all",
-            "--flight",
-            "all",
-            "--jobs",
-            "3",
-            "--json",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .expect("apm runs");
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    // 0: every target met; 1: some missed (checked below); 2: PX4 missing
-    // or the run refused.
-    assert!(
-        matches!(run.status.code(), Some(0) | Some(1)),
-        "apm sitl: {:?}\n{stderr}",
-        run.status
-    );
+    let mut run = Command::new(APM);
+    run.args([
+        "sitl",
+        "--controller",
+        "all",
+        "--flight",
+        "all",
+        "--jobs",
+        "3",
+        "--json",
+        "--out",
+    ])
+    .arg(&out);
+    let (run, stderr) = finished(&mut run);
     let flights: Vec<Value> = String::from_utf8_lossy(&run.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).expect("a JSON flight"))
@@ -272,30 +277,23 @@ fn signed_setpoints_fly_px4_v1_16_which_neither_signs_nor_checks() {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
     }
-    let run = Command::new(APM)
-        .args([
-            "sitl",
-            "--controller",
-            "paper-stiff",
-            "--flight",
-            "full",
-            "--jobs",
-            "1",
-            "--json",
-            "--allow-unsigned",
-            "--signing-key",
-        ])
-        .arg(&key)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("apm runs");
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(
-        matches!(run.status.code(), Some(0) | Some(1)),
-        "apm sitl: {:?}\n{stderr}",
-        run.status
-    );
+    let mut run = Command::new(APM);
+    run.args([
+        "sitl",
+        "--controller",
+        "paper-stiff",
+        "--flight",
+        "full",
+        "--jobs",
+        "1",
+        "--json",
+        "--allow-unsigned",
+        "--signing-key",
+    ])
+    .arg(&key)
+    .arg("--out")
+    .arg(&out);
+    let (run, stderr) = finished(&mut run);
     let flight: Value = serde_json::from_slice(&run.stdout).expect("one JSON flight");
     let x = |k: &str| flight[k].as_f64().unwrap_or(f64::NAN);
     assert_eq!(flight["fly_status"], 0, "{flight}\n{stderr}");
