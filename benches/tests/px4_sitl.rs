@@ -21,6 +21,16 @@
 //! thrust curve), not for quality: over four runs of all 13 controllers
 //! the hover RMS was 0.10-0.28 m, but one force-pi flight held 0.33 m RMS,
 //! 1.1 m at worst and 32° of tilt (its hover on SIH is not understood yet).
+//!
+//! PX4 itself can be starved on these shared 2-core machines: on some
+//! flights its own `cpuload` rises from 0.22-0.70 to 1.0-1.3 for seconds,
+//! it loses IMU samples, its attitude stops following the setpoints and
+//! the vehicle swings to 50° of tilt (six paper-stiff flights here on
+//! 2026-12-24: three starved, hover RMS 0.20-0.46 m and 54-56° of tilt;
+//! three not, 0.11-0.15 m and 4-6°; a CI run's starved flight, 1.0 m; the
+//! loaded runs of docs/src/flying.md, other controllers too). A flight that misses
+//! on which PX4's ULog says so ([`px4_overloaded`]) is flown again alone,
+//! at most [`REFLIGHTS`] times; one that misses while PX4 kept up fails.
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -89,10 +99,151 @@ fn px4_ulogs(dirs: &[PathBuf]) -> Vec<Result<Value, String>> {
     out.into_inner().unwrap()
 }
 
+/// How often a flight is flown again when PX4 says it could not keep up
+/// (`cpu_overload_s` of its ULog, [`px4_overloaded`]).
+const REFLIGHTS: usize = 2;
+
+/// Whether PX4's own log says it was starved on this flight: its
+/// `cpuload` at 0.9 or more for 1 s or longer in OFFBOARD
+/// (`px4_ulog.py`). On an unloaded machine flights stay at 0.22-0.70; on
+/// some flights on these shared 2-core machines PX4 rises to 1.0-1.3 for
+/// seconds, loses IMU samples and stops following its attitude setpoints
+/// (tilt error up to 69°, motors saturated), whatever the controller:
+/// such a flight measures the machine, not the controller, and is flown
+/// again. A flight that misses with PX4 keeping up fails at once.
+fn px4_overloaded(u: &Value) -> bool {
+    u["cpu_overload_s"].as_f64().is_none_or(|s| s >= 1.0)
+}
+
+/// The flight's folder under `out` (`apm sitl --out`): `NAME-0` for the
+/// full flight, `KIND/NAME-0` for a failsafe flight.
+fn flight_dir(out: &Path, f: &Value) -> PathBuf {
+    let kind = f["kind"].as_str().unwrap_or("");
+    let name = format!("{}-0", f["controller"].as_str().unwrap_or(""));
+    if kind == "full" {
+        out.join(name)
+    } else {
+        out.join(kind).join(name)
+    }
+}
+
+/// What one line of `apm sitl --json` misses of this test's bounds: the
+/// full flight's below (looser than the issue's, module docs), a failsafe
+/// flight's the issue's own (`apm sitl`'s `missed`): PX4's offboard-loss
+/// failsafe within COM_OF_LOSS_T + 0.5 s of the kill and a landing within
+/// 30 s; the envelope's hand-over after the step, apm fly's exit status 3,
+/// PX4 landing, no failsafe of PX4's own.
+fn flight_misses(f: &Value) -> Vec<String> {
+    if f["kind"] != "full" {
+        return match f["missed"].as_array() {
+            Some(m) if m.is_empty() => Vec::new(),
+            _ => vec![format!("missed: {}", f["missed"])],
+        };
+    }
+    let x = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);
+    let checks = [
+        (f["fly_status"] == 0, "apm fly's exit status"),
+        (f["failsafe"].is_null(), "no failsafe in PX4's log"),
+        (x("offboard_s") <= 2.0, "OFFBOARD and armed within 2 s"),
+        (
+            x("offboard_heartbeat_s") <= 3.0,
+            "a heartbeat says so within 3 s",
+        ),
+        (x("hover_rms_m") <= 0.6, "hover RMS at most 0.6 m"),
+        (x("hover_max_m") <= 2.0, "hover max at most 2 m"),
+        (x("hover_tilt_deg") <= 45.0, "hover tilt at most 45°"),
+        (
+            (x("hover_thrust") - 0.49).abs() <= 0.05,
+            "hover thrust at MPC_THR_HOVER ± 0.05",
+        ),
+        (x("step_overshoot_m") <= 1.0, "step overshoot at most 1 m"),
+        (
+            x("descent_rise_m") <= 0.3,
+            "descent at most 0.3 m above its start",
+        ),
+        (
+            x("yaw_final_error_deg") <= 10.0,
+            "the 90° yaw step within 10° at the end",
+        ),
+    ];
+    checks
+        .iter()
+        .filter(|(ok, _)| !ok)
+        .map(|(_, what)| what.to_string())
+        .collect()
+}
+
+/// What PX4's own ULog of one flight misses: every attitude setpoint PX4
+/// logged in OFFBOARD is one apm fly sent, in order, to float32 rounding
+/// (a killed apm fly may not have written the last ~1 s of its .tlog), its
+/// attitude follows them, and each failsafe flight ends as it should.
+fn ulog_misses(f: &Value, u: &Value) -> Vec<String> {
+    let n = |k: &str| u[k].as_f64().unwrap_or(f64::NAN);
+    let tail = if f["kind"] == "link-loss" { 40.0 } else { 0.0 };
+    let mut checks = vec![
+        (n("setpoints_px4") >= 100.0, "PX4 logged its setpoints"),
+        (
+            n("setpoints_matched") + n("setpoints_unmatched_tail") == n("setpoints_px4")
+                && n("setpoints_unmatched_tail") <= tail,
+            "PX4's setpoints are those apm fly sent",
+        ),
+        (
+            n("setpoint_q_max_diff") <= 1e-6 && n("setpoint_thrust_max_diff") <= 1e-6,
+            "to float32 rounding",
+        ),
+        (
+            n("tilt_error_rms_deg") <= 10.0,
+            "PX4's attitude follows the setpoints (tilt error RMS 10°)",
+        ),
+    ];
+    let left = n("left_offboard_s");
+    let landed = n("landed_s") - left <= 30.0 && n("ground_truth_final_z_m").abs() <= 0.1;
+    match f["kind"].as_str() {
+        Some("link-loss") => checks.extend([
+            (u["left_offboard_to"] == 18, "PX4 went to AUTO.LAND"),
+            (u["failsafe"] == true, "as a failsafe"),
+            (
+                left - n("offboard_last_s") <= 1.5,
+                "within COM_OF_LOSS_T + 0.5 s of the last setpoint",
+            ),
+            (landed, "SIH's vehicle on the ground within 30 s"),
+        ]),
+        Some("envelope") => checks.extend([
+            (u["left_offboard_to"] == 18, "PX4 went to AUTO.LAND"),
+            (u["failsafe"] == false, "as commanded, not as a failsafe"),
+            (landed, "SIH's vehicle on the ground within 30 s"),
+        ]),
+        _ => checks.push((u["left_offboard_s"].is_null(), "PX4 stayed in OFFBOARD")),
+    }
+    checks
+        .iter()
+        .filter(|(ok, _)| !ok)
+        .map(|(_, what)| format!("PX4's ULog: {what}"))
+        .collect()
+}
+
+/// One flight judged: what it and PX4's ULog of it miss, and that ULog
+/// (null when it could not be read, which is itself a miss).
+fn judged(f: &Value, ulog: Result<Value, String>) -> (Vec<String>, Value) {
+    let mut misses = flight_misses(f);
+    match ulog {
+        Ok(u) => {
+            misses.extend(ulog_misses(f, &u));
+            (misses, u)
+        }
+        Err(e) => {
+            misses.push(e);
+            (misses, Value::Null)
+        }
+    }
+}
+
 /// The full flights of every controller, and the failsafe flights (link
 /// loss: `apm fly` killed in hover; envelope: its steps refused, the
 /// vehicle handed to PX4's land mode) of the first of each family; then
-/// PX4's own ULog of each.
+/// PX4's own ULog of each. A flight that misses on which PX4 itself says
+/// it was starved ([`px4_overloaded`]) is flown again alone, at most
+/// [`REFLIGHTS`] times, and the last flight decides.
 #[test]
 fn every_controller_flies_px4_sih_from_the_ground() {
     let _px4 = PX4.lock().unwrap_or_else(|e| e.into_inner());
@@ -118,10 +269,8 @@ fn every_controller_flies_px4_sih_from_the_ground() {
         .map(|l| serde_json::from_str(l).expect("a JSON flight"))
         .collect();
     let names = apm_sim::registry::names();
-    let (full, failsafe): (Vec<&Value>, Vec<&Value>) =
-        flights.iter().partition(|f| f["kind"] == "full");
+    let full: Vec<&Value> = flights.iter().filter(|f| f["kind"] == "full").collect();
     assert_eq!(full.len(), names.len(), "{stderr}");
-    let mut failed = Vec::new();
     for (f, name) in full.iter().zip(&names) {
         assert_eq!(f["controller"], *name);
         let plot = out.join(format!("{name}-0/position.png"));
@@ -130,43 +279,7 @@ fn every_controller_flies_px4_sih_from_the_ground() {
             "{}",
             plot.display()
         );
-        let x = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);
-        let checks = [
-            (f["fly_status"] == 0, "apm fly's exit status"),
-            (f["failsafe"].is_null(), "no failsafe in PX4's log"),
-            (x("offboard_s") <= 2.0, "OFFBOARD and armed within 2 s"),
-            (
-                x("offboard_heartbeat_s") <= 3.0,
-                "a heartbeat says so within 3 s",
-            ),
-            (x("hover_rms_m") <= 0.6, "hover RMS at most 0.6 m"),
-            (x("hover_max_m") <= 2.0, "hover max at most 2 m"),
-            (x("hover_tilt_deg") <= 45.0, "hover tilt at most 45°"),
-            (
-                (x("hover_thrust") - 0.49).abs() <= 0.05,
-                "hover thrust at MPC_THR_HOVER ± 0.05",
-            ),
-            (x("step_overshoot_m") <= 1.0, "step overshoot at most 1 m"),
-            (
-                x("descent_rise_m") <= 0.3,
-                "descent at most 0.3 m above its start",
-            ),
-            (
-                x("yaw_final_error_deg") <= 10.0,
-                "the 90° yaw step within 10° at the end",
-            ),
-        ];
-        for (ok, what) in checks {
-            if !ok {
-                failed.push(format!("{name}: {what}: {f}"));
-            }
-        }
     }
-    // The failsafe flights: one controller of each family, each flight
-    // held to the issue's own bounds (`apm sitl`'s `missed`): PX4's
-    // offboard-loss failsafe within COM_OF_LOSS_T + 0.5 s of the kill and
-    // a landing within 30 s; the envelope's hand-over after the step, apm
-    // fly's exit status 3, PX4 landing, no failsafe of PX4's own.
     let mut families = Vec::new();
     for name in &names {
         let family = apm_sim::registry::find(name).unwrap().family;
@@ -174,79 +287,53 @@ fn every_controller_flies_px4_sih_from_the_ground() {
             families.push(family);
         }
     }
-    assert_eq!(failsafe.len(), 2 * families.len(), "{stderr}");
-    for f in &failsafe {
-        if f["missed"].as_array().is_none_or(|m| !m.is_empty()) {
-            failed.push(format!("{} {}: {f}", f["controller"], f["kind"]));
-        }
-    }
-    // PX4's own ULog of every flight.
-    let dir = |f: &Value| {
-        let kind = f["kind"].as_str().unwrap_or("");
-        let name = format!("{}-0", f["controller"].as_str().unwrap_or(""));
-        if kind == "full" {
-            out.join(name)
-        } else {
-            out.join(kind).join(name)
-        }
-    };
-    let dirs: Vec<PathBuf> = flights.iter().map(dir).collect();
-    for (f, u) in flights.iter().zip(px4_ulogs(&dirs)) {
+    assert_eq!(
+        flights.len() - full.len(),
+        2 * families.len(),
+        "the failsafe flights: {stderr}"
+    );
+    let dirs: Vec<PathBuf> = flights.iter().map(|f| flight_dir(&out, f)).collect();
+    let mut failed = Vec::new();
+    let mut reflown = 0;
+    for (f, ulog) in flights.iter().zip(px4_ulogs(&dirs)) {
         let what = format!("{} {}", f["controller"], f["kind"]);
-        let u = match u {
-            Ok(u) => u,
-            Err(e) => {
-                failed.push(format!("{what}: {e}"));
-                continue;
+        let (mut misses, mut u) = judged(f, ulog);
+        let mut last = f.clone();
+        for attempt in 1..=REFLIGHTS {
+            if misses.is_empty() || !px4_overloaded(&u) {
+                break;
             }
-        };
-        let n = |k: &str| u[k].as_f64().unwrap_or(f64::NAN);
-        // Every attitude setpoint PX4 logged in OFFBOARD is one apm fly
-        // sent, in order, to float32 rounding; a killed apm fly may not
-        // have written the last ~1 s of its .tlog.
-        let tail = if f["kind"] == "link-loss" { 40.0 } else { 0.0 };
-        let mut checks = vec![
-            (n("setpoints_px4") >= 100.0, "PX4 logged its setpoints"),
-            (
-                n("setpoints_matched") + n("setpoints_unmatched_tail") == n("setpoints_px4")
-                    && n("setpoints_unmatched_tail") <= tail,
-                "PX4's setpoints are those apm fly sent",
-            ),
-            (
-                n("setpoint_q_max_diff") <= 1e-6 && n("setpoint_thrust_max_diff") <= 1e-6,
-                "to float32 rounding",
-            ),
-            (
-                n("tilt_error_rms_deg") <= 10.0,
-                "PX4's attitude follows the setpoints (tilt error RMS 10°)",
-            ),
-        ];
-        let left = n("left_offboard_s");
-        let landed = n("landed_s") - left <= 30.0 && n("ground_truth_final_z_m").abs() <= 0.1;
-        match f["kind"].as_str() {
-            Some("link-loss") => checks.extend([
-                (u["left_offboard_to"] == 18, "PX4 went to AUTO.LAND"),
-                (u["failsafe"] == true, "as a failsafe"),
-                (
-                    left - n("offboard_last_s") <= 1.5,
-                    "within COM_OF_LOSS_T + 0.5 s of the last setpoint",
-                ),
-                (landed, "SIH's vehicle on the ground within 30 s"),
-            ]),
-            Some("envelope") => checks.extend([
-                (u["left_offboard_to"] == 18, "PX4 went to AUTO.LAND"),
-                (u["failsafe"] == false, "as commanded, not as a failsafe"),
-                (landed, "SIH's vehicle on the ground within 30 s"),
-            ]),
-            _ => checks.push((u["left_offboard_s"].is_null(), "PX4 stayed in OFFBOARD")),
+            println!(
+                "{what}: PX4 overloaded ({} s at cpuload ≥ 0.9, at most {}): flown again ({attempt} of {REFLIGHTS}) after {misses:?}",
+                u["cpu_overload_s"], u["cpu_load_max"]
+            );
+            reflown += 1;
+            let again = out.join(format!("reflown-{attempt}"));
+            let mut sitl = Command::new(APM);
+            sitl.args(["sitl", "--controller"])
+                .arg(f["controller"].as_str().unwrap())
+                .arg("--flight")
+                .arg(f["kind"].as_str().unwrap())
+                .args(["--jobs", "1", "--json", "--out"])
+                .arg(&again);
+            let (run, stderr) = finished(&mut sitl);
+            last = serde_json::from_slice(&run.stdout)
+                .unwrap_or_else(|e| panic!("{what}: one JSON flight: {e}\n{stderr}"));
+            (misses, u) = judged(&last, px4_ulog(&flight_dir(&again, &last)));
         }
-        for (ok, check) in checks {
-            if !ok {
-                failed.push(format!("{what}: PX4's ULog: {check}: {u}"));
-            }
+        if !misses.is_empty() {
+            let starved = if px4_overloaded(&u) {
+                " (PX4 overloaded on every attempt)"
+            } else {
+                ""
+            };
+            failed.push(format!(
+                "{what}{starved}: {misses:?}: {last}\nPX4's ULog: {u}"
+            ));
         }
         println!("{what}: PX4's ULog: {u}");
     }
+    println!("flights flown again for PX4's overload: {reflown}");
     // The table, for the README (`-- --nocapture`).
     println!(
         "{}",
@@ -277,34 +364,52 @@ fn signed_setpoints_fly_px4_v1_16_which_neither_signs_nor_checks() {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
     }
-    let mut run = Command::new(APM);
-    run.args([
-        "sitl",
-        "--controller",
-        "paper-stiff",
-        "--flight",
-        "full",
-        "--jobs",
-        "1",
-        "--json",
-        "--allow-unsigned",
-        "--signing-key",
-    ])
-    .arg(&key)
-    .arg("--out")
-    .arg(&out);
-    let (run, stderr) = finished(&mut run);
-    let flight: Value = serde_json::from_slice(&run.stdout).expect("one JSON flight");
-    let x = |k: &str| flight[k].as_f64().unwrap_or(f64::NAN);
-    assert_eq!(flight["fly_status"], 0, "{flight}\n{stderr}");
-    assert!(flight["failsafe"].is_null(), "{flight}");
-    assert!(x("offboard_s") <= 2.0, "{flight}");
-    assert!(
-        x("hover_rms_m") <= 0.6 && x("hover_max_m") <= 2.0,
-        "{flight}"
-    );
+    // Flown again (at most REFLIGHTS times) only while it misses and PX4
+    // says it was starved ([`px4_overloaded`]).
+    let mut attempt = 0;
+    let (flight, stderr, dir, u) = loop {
+        let at = out.join(format!("attempt-{attempt}"));
+        let mut run = Command::new(APM);
+        run.args([
+            "sitl",
+            "--controller",
+            "paper-stiff",
+            "--flight",
+            "full",
+            "--jobs",
+            "1",
+            "--json",
+            "--allow-unsigned",
+            "--signing-key",
+        ])
+        .arg(&key)
+        .arg("--out")
+        .arg(&at);
+        let (run, stderr) = finished(&mut run);
+        let flight: Value = serde_json::from_slice(&run.stdout).expect("one JSON flight");
+        let x = |k: &str| flight[k].as_f64().unwrap_or(f64::NAN);
+        let flew = flight["fly_status"] == 0
+            && flight["failsafe"].is_null()
+            && x("offboard_s") <= 2.0
+            && x("hover_rms_m") <= 0.6
+            && x("hover_max_m") <= 2.0;
+        let dir = at.join("paper-stiff-0");
+        let u = px4_ulog(&dir).unwrap_or_else(|e| panic!("{e}"));
+        if flew || attempt == REFLIGHTS || !px4_overloaded(&u) {
+            assert!(
+                flew,
+                "{flight}\nPX4's ULog: {u}\n{stderr}\n(flown {} times)",
+                attempt + 1
+            );
+            break (flight, stderr, dir, u);
+        }
+        println!(
+            "PX4 overloaded ({} s at cpuload ≥ 0.9, at most {}): flown again: {flight}",
+            u["cpu_overload_s"], u["cpu_load_max"]
+        );
+        attempt += 1;
+    };
     // apm fly's own account of the link, its summary line.
-    let dir = out.join("paper-stiff-0");
     let fly_err = std::fs::read_to_string(dir.join("fly.err")).unwrap();
     let count = |what: &str| -> u64 {
         let summary = fly_err
@@ -328,10 +433,11 @@ fn signed_setpoints_fly_px4_v1_16_which_neither_signs_nor_checks() {
     // heartbeat at tens of frames a second.
     assert!(let_through > 1000, "{let_through}: {fly_err}");
     // PX4 acted on the signed setpoints: its ULog's are apm fly's.
-    let u = px4_ulog(&dir).unwrap_or_else(|e| panic!("{e}"));
     let n = |k: &str| u[k].as_f64().unwrap_or(f64::NAN);
     assert!(n("setpoints_px4") >= 100.0, "{u}");
     assert_eq!(n("setpoints_matched"), n("setpoints_px4"), "{u}");
     assert!(u["left_offboard_s"].is_null(), "{u}");
-    println!("signed flight: {flight}\nPX4's ULog: {u}\n{let_through} unsigned frames let through");
+    println!(
+        "signed flight (attempt {attempt}): {flight}\nPX4's ULog: {u}\n{let_through} unsigned frames let through\n{stderr}"
+    );
 }

@@ -36,6 +36,16 @@ FLIGHT_DIR is one flight's folder of `apm sitl --out DIR` (it holds
 - `tilt_error_rms_deg`, `tilt_error_max_deg`: the same as the attitude
   error, for the body z axes alone (the thrust direction; a yaw step does
   not count).
+- `cpu_load_max`, `cpu_overload_s`: PX4's own account of its CPU over
+  OFFBOARD (`cpuload.load`, logged at 2 Hz: on POSIX the process's CPU
+  time over the wall time, so above 1 on two cores), the largest and the
+  time at 0.9 or more (each sample counts until the next). Flights on an
+  unloaded machine stay at 0.22-0.70, three instances side by side
+  included; on some flights on these shared 2-core machines PX4's load
+  rises to 1.0-1.3 for seconds at a time, it loses IMU samples, its
+  attitude stops following the setpoints (tilt error up to 69°) and its
+  motors saturate, whatever the controller. `cpu_overload_s` of 1 s or
+  more marks a flight on which PX4 could not keep up.
 """
 
 import glob
@@ -50,6 +60,7 @@ from pyulog import ULog  # noqa: E402
 
 NAV_OFFBOARD = 14
 TOLERANCE = 1e-6
+OVERLOAD = 0.9
 
 
 def sent_setpoints(tlog):
@@ -169,6 +180,14 @@ def main(flight_dir):
     # ground, whatever the frame's origin (SIH's ground-truth origin is not
     # where the vehicle stood at the log's start: up to 0.2 m off).
     final_z = float(max(truth["z"])) - float(truth["z"][-1]) if truth is not None else None
+    load = series(ulog, "cpuload")
+    loads = []  # (load, how long it held), over OFFBOARD
+    if load is not None:
+        ts = [int(t) for t in load["timestamp"]]
+        for i, t in enumerate(ts):
+            if in_offboard(t):
+                held = (ts[i + 1] - t) / 1e6 if i + 1 < len(ts) else 0.5
+                loads.append((float(load["load"][i]), held))
     rms = lambda v: math.sqrt(sum(e * e for e in v) / len(v)) if v else None  # noqa: E731
     print(json.dumps({
         "ulog": ulogs[-1],
@@ -189,6 +208,8 @@ def main(flight_dir):
         "failsafe": failsafe,
         "landed_s": landed,
         "ground_truth_final_z_m": final_z,
+        "cpu_load_max": max(x for x, _ in loads) if loads else None,
+        "cpu_overload_s": sum(h for x, h in loads if x >= OVERLOAD),
     }))
 
 
