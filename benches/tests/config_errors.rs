@@ -62,7 +62,7 @@ fn a_misspelt_key_under_thrust_exits_2_with_one_line_naming_file_key_table_and_s
         let (bad, line) = with_line_in(&text, table, "max_tilt_deg = 10.0");
         let file = dir.write(&format!("{controller}.toml"), &bad);
         let expected = format!(
-            "apm: {file}:{line}: unknown field `max_tilt_deg` in [{table}]; \
+            "apm: error: {file}:{line}: unknown field `max_tilt_deg` in [{table}]; \
              did you mean `max_tilt_rad`?\n"
         );
         for args in [
@@ -103,7 +103,7 @@ fn a_misspelt_key_in_the_thrust_curve_or_servo_file_is_named_too() {
     assert_eq!(
         stderr(&out),
         format!(
-            "apm: {curve}:2: unknown field `hover_force` at the top level; \
+            "apm: error: {curve}:2: unknown field `hover_force` at the top level; \
              did you mean `hover_force_n`?\n"
         )
     );
@@ -132,7 +132,7 @@ fn a_misspelt_key_in_the_thrust_curve_or_servo_file_is_named_too() {
     assert_eq!(
         stderr(&out),
         format!(
-            "apm: {servos}:8: unknown field `zero_ofset_counts` in `servos[1]`; \
+            "apm: error: {servos}:8: unknown field `zero_ofset_counts` in `servos[1]`; \
              did you mean `zero_offset_counts`?\n"
         )
     );
@@ -204,12 +204,12 @@ fn a_partial_config_and_set_are_laid_over_the_default() {
     for (set, expected) in [
         (
             "position_pd.kpp=[1,1,1]",
-            "apm: --set position_pd.kpp=[1,1,1]: unknown field `kpp` in [position_pd]; \
+            "apm: error: --set position_pd.kpp=[1,1,1]: unknown field `kpp` in [position_pd]; \
              did you mean `kp`?\n",
         ),
         (
             "position_pd.kp",
-            "apm: --set position_pd.kp: expected KEY=VALUE, e.g. position_pd.kp=[30,30,40]\n",
+            "apm: error: --set position_pd.kp: expected KEY=VALUE, e.g. position_pd.kp=[30,30,40]\n",
         ),
     ] {
         let out = apm(&["config", "--controller", "paper-compliant", "--set", set]);
@@ -229,7 +229,9 @@ fn a_partial_config_and_set_are_laid_over_the_default() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     let e = stderr(&out);
     assert!(
-        e.starts_with("apm: invalid configuration: thrust.min_thrust_n = 3.46 N is not below"),
+        e.starts_with(
+            "apm: error: invalid configuration: thrust.min_thrust_n = 3.46 N is not below"
+        ),
         "{e}"
     );
     assert_eq!(e.lines().count(), 1, "{e}");

@@ -483,8 +483,18 @@ fn bad_arguments_exit_2_with_a_reason() {
     for (args, reason) in cases {
         let (code, err) = run(args);
         assert_eq!(code, Some(2), "{args:?}: {err}");
-        assert!(err.contains(reason), "{args:?}: {err}");
-        assert_eq!(err.lines().count(), 1, "{args:?}: one line, got {err}");
+        // One line that stands alone; a usage error (a missing argument)
+        // keeps clap's usage line below it.
+        let mut lines = err.lines();
+        let first = lines.next().unwrap_or("");
+        assert!(
+            first.starts_with("apm: error: ") && first.contains(reason),
+            "{args:?}: {err}"
+        );
+        assert!(
+            lines.all(|l| l.starts_with("Usage: apm ")),
+            "{args:?}: one line and at most clap's usage, got {err}"
+        );
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -536,7 +546,7 @@ fn a_servo_with_current_limit_0_is_a_start_error_of_fly() {
     assert_eq!(
         err.trim_end(),
         format!(
-            "apm: --servos {}: servo 2 (ID 2): Current Limit 0 mA (0 units) is below the \
+            "apm: error: --servos {}: servo 2 (ID 2): Current Limit 0 mA (0 units) is below the \
              94 mA (35 units) the 0.06 N·m start cap needs; raise Current Limit (address 38) \
              or lower the cap",
             servos.display()

@@ -99,7 +99,7 @@ fn an_unknown_vehicle_is_refused_before_anything_runs() {
     assert_eq!(run.status.code(), Some(2));
     let e = String::from_utf8_lossy(&run.stderr);
     assert!(
-        e.starts_with("apm: --vehicle nope: no preset of that name"),
+        e.starts_with("apm: error: --vehicle nope: no preset of that name"),
         "{e}"
     );
     assert_eq!(e.lines().count(), 1, "{e}");

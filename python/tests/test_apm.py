@@ -309,9 +309,9 @@ def test_bad_config_text_raises_apms_message_and_the_key(tmp_path):
         body = e.value.message.removeprefix("configuration: ")
         if body != e.value.message:
             line = "" if body.startswith("missing field") else r":\d+"
-            assert re.fullmatch(rf"apm: {re.escape(str(path))}{line}: {re.escape(body)}\n", proc.stderr), proc.stderr
+            assert re.fullmatch(rf"apm: error: {re.escape(str(path))}{line}: {re.escape(body)}\n", proc.stderr), proc.stderr
         else:
-            assert proc.stderr == f"apm: {e.value.message}\n"
+            assert proc.stderr == f"apm: error: {e.value.message}\n"
     with pytest.raises(apm.ConfigError) as e:
         apm.Controller("paper-compliant", config=text.replace("max_tilt_rad", "max_tilt_deg"))
     assert e.value.field == "thrust.max_tilt_deg"
@@ -423,7 +423,7 @@ def test_kinematics_errors():
     with pytest.raises(apm.KinematicsError) as e:
         apm.ik(0.4, 0.0, 0.0)
     proc = run_apm("ik", "--z-e", "0.4", "--theta-e", "0", "--psi-e", "0", ok=False)
-    assert proc.stderr.strip() == f"apm: {e.value.message}"
+    assert proc.stderr.strip() == f"apm: error: {e.value.message}"
     with pytest.raises(apm.KinematicsError) as e:
         apm.ik(0.175, 0.0, 0.0, preset="nope")
     assert e.value.field == "preset"

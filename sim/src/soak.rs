@@ -177,7 +177,8 @@ pub enum SoakError {
         /// Why.
         error: RunError<f64>,
     },
-    /// A check failed (exit status 3); the summary is printed first.
+    /// A check failed (exit status 1, as every check that falls short); the
+    /// summary is printed first.
     #[error("soak check failed: {0}")]
     Failed(String),
     /// Writing the summary.
@@ -190,7 +191,7 @@ impl SoakError {
     pub fn exit_code(&self) -> u8 {
         match self {
             SoakError::Hours(_) | SoakError::UnknownController(_) | SoakError::Build { .. } => 2,
-            SoakError::Failed(_) => 3,
+            SoakError::Failed(_) => 1,
             SoakError::Io(_) | SoakError::Plant { .. } | SoakError::Run { .. } => 1,
         }
     }

@@ -217,7 +217,7 @@ fn hours_become_whole_cycles_and_bad_hours_are_bad_input() {
 }
 
 #[test]
-fn a_failed_check_is_reported_with_exit_status_3() {
+fn a_failed_check_is_reported_with_exit_status_1() {
     let _serial = one_at_a_time();
     let mut r = soak_cycles("paper-compliant", 1, 1);
     // One cycle: no memory sample after the warm-up, so no memory check.
@@ -232,7 +232,7 @@ fn a_failed_check_is_reported_with_exit_status_3() {
     assert!(f[0].contains("worst 2.500 mm"), "{}", f[0]);
     assert!(f[1].contains("grew by 2000 KiB"), "{}", f[1]);
     assert_eq!(r.to_json()["passed"], false);
-    assert_eq!(SoakError::Failed(f.join("; ")).exit_code(), 3);
+    assert_eq!(SoakError::Failed(f.join("; ")).exit_code(), 1);
 }
 
 /// `apm soak` as the command line gives it.

@@ -1,8 +1,14 @@
 //! `apm`: the command-line front end. Each subcommand is one variant of
 //! [`Cmd`] dispatching to a function of an `apm_benches` module; adding one
 //! is a variant, its `clap::Args` struct in the library, and one match arm in
-//! [`run`]. Numbers go to stdout, progress to stderr; exit status 0 on
-//! success, 2 on bad input (one-line reason on stderr), 1 on I/O failure.
+//! [`run`]. Numbers go to stdout, progress to stderr; the exit statuses
+//! are [`EXIT_STATUSES`] (`apm --help` prints them).
+//!
+//! A reader that closes stdout early (`apm list | head -1`) ends the
+//! program as it ends coreutils: by SIGPIPE, quietly (status 141 in a
+//! shell), not with a message. Not `apm fly`, `apm vehicle` or `apm sitl`:
+//! a closed log reader must not kill a flight mid-air, so they keep Rust's
+//! default (SIGPIPE ignored, the write fails, the command says so).
 
 use apm_benches::cli::compliance::{self, AllocateArgs, CertifyArgs};
 use apm_benches::cli::control::{self, BenchArgs, ControllerArgs};
@@ -13,8 +19,9 @@ use apm_benches::cli::sitl::{self, SitlArgs};
 use apm_benches::cli::soak::SoakArgs;
 use apm_benches::hil::vehicle::{self, VehicleArgs};
 use apm_sim::soak;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::ffi::OsString;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -45,10 +52,19 @@ unsafe impl GlobalAlloc for CountingAllocator {
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
+/// The exit statuses of every command, as `apm --help` prints them.
+const EXIT_STATUSES: &str = "\
+Exit status:
+  0  success
+  1  the run failed, or a check fell short (I/O, a failed scenario, a missed target)
+  2  usage or input error (arguments, configuration, vehicle or frame files)
+  3  the vehicle or the link failed (fly, vehicle, sitl)
+  141 (in a shell) stdout closed by its reader: SIGPIPE, no message";
+
 /// Controllers, kinematics and experiments of the aerial parallel
 /// manipulator with shared compliance.
 #[derive(Parser, Debug)]
-#[command(name = "apm", version)]
+#[command(name = "apm", version, after_help = EXIT_STATUSES)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -157,7 +173,7 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
             code: e.exit_code(),
             message: e.to_string(),
         })?,
-        Cmd::Config(args) => control::config(&args).map_err(Failure::from)?,
+        Cmd::Config(args) => control::config(&args, &mut out).map_err(Failure::from)?,
         Cmd::Step(args) => {
             control::step(&args, std::io::stdin().lock(), &mut out).map_err(Failure::from)?
         }
@@ -173,12 +189,15 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
             let rows = control::bench_step(&args, &|| ALLOCATIONS.load(Ordering::Relaxed))
                 .map_err(Failure::from)?;
             if args.markdown {
-                print!(
+                use std::io::Write as _;
+                write!(
+                    out,
                     "{}",
                     apm_benches::cli::bench_table::markdown(&rows, firmware.as_ref())
-                );
+                )?;
+                out.flush()?;
             } else {
-                control::print_bench(&rows, args.json);
+                control::print_bench(&rows, args.json, &mut out)?;
             }
         }
         Cmd::Fly(args) => fly::fly(&args, &mut out)?,
@@ -218,8 +237,107 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
     Ok(())
 }
 
+/// SIGPIPE's action: the default (end the process) or ignored (Rust's
+/// start-up setting: writes to a closed pipe fail with `BrokenPipe`).
+#[cfg(unix)]
+fn sigpipe(default: bool) {
+    let action = if default {
+        libc::SIG_DFL
+    } else {
+        libc::SIG_IGN
+    };
+    // SAFETY: `signal` with SIG_DFL or SIG_IGN installs no handler code;
+    // it is called before any thread is started (and again right after
+    // parsing, still on the only thread).
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, action);
+    }
+}
+
+#[cfg(not(unix))]
+fn sigpipe(_default: bool) {}
+
+/// Whether `token` is a negative number: `-1`, `-0.5`, `-1e-3`, `-inf`.
+fn is_negative_number(token: &str) -> bool {
+    token.starts_with('-') && token.len() > 1 && token.parse::<f64>().is_ok()
+}
+
+/// `argv` with each negative number that follows a long option taking a
+/// value joined to it (`--theta-e -1e-3` → `--theta-e=-1e-3`), so that it
+/// is read as the value, not as flags: clap's own `allow_negative_numbers`
+/// takes `-0.5` but not `-1e-3`. A value that cannot be negative is then
+/// refused by its parser, naming the flag (`invalid value '-1' for '--seed
+/// <SEED>'`). Only the options of the subcommand named are looked up.
+fn join_negative_values(cmd: &clap::Command, argv: Vec<OsString>) -> Vec<OsString> {
+    let sub = argv
+        .iter()
+        .skip(1)
+        .find_map(|a| a.to_str().and_then(|a| cmd.find_subcommand(a)));
+    let Some(sub) = sub else { return argv };
+    let takes_value = |long: &str| {
+        sub.get_arguments()
+            .any(|a| a.get_long() == Some(long) && a.get_action().takes_values())
+    };
+    let mut out = Vec::with_capacity(argv.len());
+    let mut tokens = argv.into_iter().peekable();
+    while let Some(token) = tokens.next() {
+        let option = token
+            .to_str()
+            .and_then(|t| t.strip_prefix("--"))
+            .filter(|long| !long.contains('=') && takes_value(long))
+            .map(str::to_owned);
+        let negative = tokens
+            .peek()
+            .and_then(|v| v.to_str())
+            .is_some_and(is_negative_number);
+        match option {
+            Some(long) if negative => {
+                let value = tokens.next().unwrap_or_default();
+                let mut joined = OsString::from(format!("--{long}="));
+                joined.push(value);
+                out.push(joined);
+            }
+            _ => out.push(token),
+        }
+    }
+    out
+}
+
+/// clap's error as the CLI prints it: the first line `apm: error: …`
+/// standing alone (a first line ending in ':', "required arguments were
+/// not provided:", joined with the next, which names them), then clap's
+/// own hints ("tip: …", "did you mean …") and usage line as it renders
+/// them.
+fn usage_error(e: &clap::Error) -> String {
+    let text = e.render().to_string();
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+    let first = lines.next().map(str::trim).unwrap_or("bad arguments");
+    let first = first.trim_start_matches("error: ");
+    let mut out = if first.ends_with(':') {
+        match lines.next() {
+            Some(next) => format!("apm: error: {first} {}", next.trim()),
+            None => format!("apm: error: {first}"),
+        }
+    } else {
+        format!("apm: error: {first}")
+    };
+    out.push('\n');
+    for l in lines.filter(|l| !l.trim_start().starts_with("For more information")) {
+        out.push_str(l);
+        out.push('\n');
+    }
+    out
+}
+
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    sigpipe(true);
+    let cmd = Cli::command();
+    let argv = join_negative_values(&cmd, std::env::args_os().collect());
+    let parsed = cmd
+        .try_get_matches_from(argv)
+        .and_then(|m| Cli::from_arg_matches(&m));
+    let cli = match parsed {
         Ok(cli) => cli,
         Err(e) => {
             use clap::error::ErrorKind;
@@ -231,24 +349,17 @@ fn main() -> ExitCode {
                 eprint!("{e}");
                 return ExitCode::from(2);
             }
-            // clap's message spans several lines (usage, tip): keep the first.
-            // A first line ending in ':' ("required arguments were not
-            // provided:") is joined with the next, which names them.
-            let text = e.render().to_string();
-            let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
-            let first = lines.next().unwrap_or("bad arguments");
-            let line = match (first.ends_with(':'), lines.next()) {
-                (true, Some(next)) => format!("{first} {next}"),
-                _ => first.to_string(),
-            };
-            eprintln!("apm: {}", line.trim_start_matches("error: "));
+            eprint!("{}", usage_error(&e));
             return ExitCode::from(2);
         }
     };
+    if matches!(cli.cmd, Cmd::Fly(_) | Cmd::Vehicle(_) | Cmd::Sitl(_)) {
+        sigpipe(false);
+    }
     match run(cli.cmd) {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
-            eprintln!("apm: {}", f.message);
+            eprintln!("apm: error: {}", f.message);
             ExitCode::from(f.code)
         }
     }

@@ -111,17 +111,19 @@ pub fn warn_for(entry: &registry::Entry, options: &BuildOptions) {
 /// `apm config`: the full effective configuration as TOML; with
 /// `--vehicle`, each number derived from the vehicle carries its formula
 /// as a comment ([`apm_sim::derivation::annotate`]).
-pub fn config(args: &ControllerArgs) -> Result<(), CliError> {
+pub fn config(args: &ControllerArgs, out: &mut impl Write) -> Result<(), CliError> {
     let (entry, options) = args.resolve()?;
     let built = entry.build(&options)?;
     print_warnings(&built);
     match (&options.vehicle, &options.config_toml) {
-        (Some(v), None) if options.config_set.is_empty() => print!(
+        (Some(v), None) if options.config_set.is_empty() => write!(
+            out,
             "{}",
             apm_sim::derivation::annotate(entry, &built.config_toml, v)
-        ),
-        _ => print!("{}", built.config_toml),
+        )?,
+        _ => write!(out, "{}", built.config_toml)?,
     }
+    out.flush()?;
     Ok(())
 }
 
@@ -479,17 +481,22 @@ pub fn bench_step(
     Ok(rows)
 }
 
-/// Prints bench rows as a table with the ratio to `paper-compliant`.
-pub fn print_bench(rows: &[BenchRow], json: bool) {
+/// Writes bench rows as a table with the ratio to `paper-compliant`.
+pub fn print_bench(rows: &[BenchRow], json: bool, out: &mut impl Write) -> std::io::Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(rows).unwrap_or_default());
-        return;
+        writeln!(
+            out,
+            "{}",
+            serde_json::to_string_pretty(rows).unwrap_or_default()
+        )?;
+        return out.flush();
     }
     let base = rows
         .iter()
         .find(|r| r.controller == "paper-compliant")
         .map(|r| r.median_ns);
-    println!(
+    writeln!(
+        out,
         "{:<20} {:>10} {:>10} {:>10} {:>8} {:>12} {:>12} {:>16} {:>10} {:>9} {:>9}",
         "controller",
         "median_ns",
@@ -502,14 +509,15 @@ pub fn print_bench(rows: &[BenchRow], json: bool) {
         "fallbacks",
         "med_iter",
         "max_iter"
-    );
+    )?;
     let repeated = rows
         .iter()
         .find_map(|r| r.repeat.as_ref().map(|p| p.passes));
     for r in rows {
         let ratio = base.map(|b| r.median_ns / b).unwrap_or(f64::NAN);
         let iter = |v: Option<String>| v.unwrap_or_else(|| "-".to_string());
-        println!(
+        writeln!(
+            out,
             "{:<20} {:>10.0} {:>10.0} {:>10.0} {:>8.2} {:>12.3} {:>11.1}% {:>16.0} {:>10} {:>9} {:>9}",
             r.controller,
             r.median_ns,
@@ -522,23 +530,27 @@ pub fn print_bench(rows: &[BenchRow], json: bool) {
             r.fallback_steps,
             iter(r.median_iterations.map(|v| format!("{v}"))),
             iter(r.max_iterations.map(|v| v.to_string()))
-        );
+        )?;
     }
     if let Some(k) = repeated {
-        println!(
+        writeln!(
+            out,
             "\nper-step minimum over {k} identical passes (the host's interference taken out):"
-        );
-        println!(
+        )?;
+        writeln!(
+            out,
             "{:<20} {:>10} {:>10} {:>10} {:>10}",
             "controller", "median_ns", "p99_ns", "max_ns", "identical"
-        );
+        )?;
         for r in rows {
             if let Some(p) = &r.repeat {
-                println!(
+                writeln!(
+                    out,
                     "{:<20} {:>10.0} {:>10.0} {:>10.0} {:>10}",
                     r.controller, p.median_ns, p.p99_ns, p.max_ns, p.identical
-                );
+                )?;
             }
         }
     }
+    out.flush()
 }
