@@ -5,8 +5,8 @@
 
 use apm_core::interface::{BaseState, Command, Measurements, Setpoint};
 use apm_core::kinematics::ArmPose;
-use nalgebra::{Quaternion, Vector3};
-use serde::Deserialize;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use serde::{Deserialize, Deserializer};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -15,6 +15,26 @@ struct FrameState {
     v: [f64; 3],
     q: [f64; 4],
     omega: [f64; 3],
+}
+
+/// `reference.yaw`: an angle, rad; absent, 0 (as before there was a
+/// hold); `null`, hold the present yaw ([`frame_inputs`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum FrameYaw {
+    Angle(f64),
+    Hold,
+}
+
+impl Default for FrameYaw {
+    fn default() -> Self {
+        FrameYaw::Angle(0.0)
+    }
+}
+
+impl<'de> Deserialize<'de> for FrameYaw {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.map_or(FrameYaw::Hold, FrameYaw::Angle))
+    }
 }
 
 #[derive(Deserialize)]
@@ -26,7 +46,7 @@ struct FrameReference {
     #[serde(default)]
     a: [f64; 3],
     #[serde(default)]
-    yaw: f64,
+    yaw: FrameYaw,
 }
 
 #[derive(Deserialize)]
@@ -65,7 +85,10 @@ impl Frame {
                 ref_p: r.p,
                 ref_v: r.v,
                 ref_a: r.a,
-                ref_yaw: r.yaw,
+                ref_yaw: match r.yaw {
+                    FrameYaw::Angle(yaw) => yaw,
+                    FrameYaw::Hold => f64::NAN,
+                },
                 ee_desired: self
                     .ee_desired
                     .as_ref()
@@ -97,7 +120,8 @@ pub struct FrameArrays {
     pub ref_v: [f64; 3],
     /// `reference.a`: feed-forward acceleration, world, m/s².
     pub ref_a: [f64; 3],
-    /// `reference.yaw`: desired yaw, rad.
+    /// `reference.yaw`: desired yaw, rad; NaN (a `null` in the JSON
+    /// frame) holds the present yaw ([`frame_inputs`]).
     pub ref_yaw: f64,
     /// `ee_desired`: desired arm pose `[z_e (m), θ_e (rad), ψ_e (rad)]`.
     pub ee_desired: Option<[f64; 3]>,
@@ -105,6 +129,14 @@ pub struct FrameArrays {
 
 /// The controller's inputs for one frame: what `apm step` builds from a
 /// JSON line and `apm.Controller.step_arrays` from its arrays.
+///
+/// A NaN `ref_yaw` (`"yaw": null` in a frame) means "hold the present
+/// yaw", as a NaN yaw does in PX4's `trajectory_setpoint`: the setpoint's
+/// yaw is the yaw ψ (Z-Y-X) of this frame's attitude `q`, normalised, so
+/// that the controller corrects no heading error on this step. It is read
+/// again on every such frame: the heading is the vehicle's, not latched
+/// (a yaw admittance's reference still moves under its torque). A `q` the
+/// controller refuses (zero, not unit) is refused as before, by it.
 pub fn frame_inputs(
     f: &FrameArrays,
     servo_torques_nm: Option<[f64; 3]>,
@@ -123,7 +155,11 @@ pub fn frame_inputs(
         position_world: Vector3::from(f.ref_p),
         velocity_world: Vector3::from(f.ref_v),
         acceleration_world: Vector3::from(f.ref_a),
-        yaw: f.ref_yaw,
+        yaw: if f.ref_yaw.is_nan() {
+            present_yaw(&m.state.attitude)
+        } else {
+            f.ref_yaw
+        },
         ee_desired: f.ee_desired.map(|[z_e, theta_e, psi_e]| ArmPose {
             z_e,
             theta_e,
@@ -131,6 +167,19 @@ pub fn frame_inputs(
         }),
     };
     (m, sp)
+}
+
+/// ψ of `q`, normalised; 0 for a zero or non-finite `q` (which the
+/// controller refuses by its own check, naming `state.q`).
+fn present_yaw(q: &Quaternion<f64>) -> f64 {
+    let norm = q.norm();
+    if !(norm.is_finite() && norm > 0.0) {
+        // Any finite yaw: the controller's own check of `q` then refuses
+        // the frame, naming `state.q` (a NaN here would be named first,
+        // as `reference.yaw`).
+        return 0.0;
+    }
+    apm_core::rotation::yaw_of(&UnitQuaternion::new_unchecked(q / norm))
 }
 
 /// Why one `apm step` frame got no command: the `error` its `rejected`
@@ -146,6 +195,10 @@ pub struct Rejected {
     /// not safe. `None` where nothing narrower than the line is to blame
     /// (not UTF-8, not JSON).
     pub field: Option<String>,
+    /// For a line that is not a frame (bad JSON, cut short, a wrong type):
+    /// the 1-based byte column serde_json stopped at, as in the message's
+    /// `at line 1 column N` (`"column"` in the `rejected` line).
+    pub column: Option<usize>,
 }
 
 impl Rejected {
@@ -155,6 +208,9 @@ impl Rejected {
         let mut v = serde_json::json!({"status": "rejected", "error": self.message});
         if let Some(field) = &self.field {
             v["field"] = serde_json::Value::String(field.clone());
+        }
+        if let Some(column) = self.column {
+            v["column"] = column.into();
         }
         v
     }
@@ -173,6 +229,7 @@ impl Rejected {
         Self {
             message: e.to_string(),
             field: (!field.is_empty()).then(|| field.to_string()),
+            column: None,
         }
     }
 }
@@ -202,9 +259,10 @@ pub fn frame_field(input: &str) -> &str {
 /// controller's inputs and `dt` (s). A line that is not a frame is
 /// [`Rejected`] with `bad frame: ...` and the path of the offending key.
 pub fn parse_frame(line: &str) -> Result<(Measurements<f64>, Setpoint<f64>, f64), Rejected> {
-    let bad = |message: String, field: Option<String>| Rejected {
+    let bad = |message: String, field: Option<String>, column: usize| Rejected {
         message: format!("bad frame: {message}"),
         field,
+        column: (column > 0).then_some(column),
     };
     let frame: Frame = match serde_json::from_str(line) {
         Ok(frame) => frame,
@@ -216,7 +274,7 @@ pub fn parse_frame(line: &str) -> Result<(Measurements<f64>, Setpoint<f64>, f64)
                 Err(e) => bad_frame_field(&e.path().to_string(), &plain.to_string()),
                 Ok(_) => None,
             };
-            return Err(bad(plain.to_string(), field));
+            return Err(bad(plain.to_string(), field, plain.column()));
         }
     };
     let (m, sp) = frame.split();
@@ -261,6 +319,7 @@ fn checked(
         Some(field) => Err(Rejected {
             message: format!("computed {field} is not finite"),
             field: Some(field.to_string()),
+            column: None,
         }),
     }
 }
@@ -317,4 +376,101 @@ pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
         "active": active,
         "faults": faults,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use apm_core::paper::{PaperConfig, PaperController};
+
+    fn frame(q: [f64; 4], yaw: &str) -> String {
+        format!(
+            r#"{{"dt":0.01,"state":{{"p":[0,0,1],"v":[0.1,0,0],"q":[{},{},{},{}],"omega":[0,0,0]}},"accel_body":[0,0,9.81],"reference":{{"p":[0.2,0,1]{yaw}}}}}"#,
+            q[0], q[1], q[2], q[3]
+        )
+    }
+
+    fn replies(lines: &[String]) -> Vec<serde_json::Value> {
+        let mut c = PaperController::new(PaperConfig::<f64>::stiff()).unwrap();
+        lines.iter().map(|l| step_line(&mut c, l)).collect()
+    }
+
+    /// A yaw of 1.2 rad with some roll and pitch, `[w, x, y, z]`.
+    fn tilted_heading() -> [f64; 4] {
+        let q = UnitQuaternion::from_euler_angles(0.05, -0.03, 1.2);
+        [q.w, q.i, q.j, q.k]
+    }
+
+    #[test]
+    fn a_null_yaw_holds_the_present_yaw() {
+        let q = tilted_heading();
+        let psi = apm_core::rotation::yaw_of(&UnitQuaternion::from_quaternion(Quaternion::new(
+            q[0], q[1], q[2], q[3],
+        )));
+        assert!((psi - 1.2).abs() < 1e-6, "{psi}");
+        let held = replies(&[frame(q, r#","yaw":null"#), frame(q, r#","yaw":null"#)]);
+        let explicit = replies(&[
+            frame(q, &format!(r#","yaw":{psi:?}"#)),
+            frame(q, &format!(r#","yaw":{psi:?}"#)),
+        ]);
+        assert_eq!(held, explicit);
+        assert_eq!(held[0]["status"], "nominal", "{}", held[0]);
+        assert_eq!(held[0]["reference_yaw"].as_f64(), Some(psi));
+        // Not the absent yaw's 0, which turns the vehicle.
+        let absent = replies(&[frame(q, "")]);
+        assert_eq!(absent[0]["reference_yaw"].as_f64(), Some(0.0));
+        assert_ne!(absent[0]["attitude_rpy"], held[0]["attitude_rpy"]);
+    }
+
+    #[test]
+    fn a_nan_yaw_in_the_arrays_holds_the_present_yaw_too() {
+        let q = tilted_heading();
+        let arrays = |ref_yaw| FrameArrays {
+            p: [0.0, 0.0, 1.0],
+            v: [0.0; 3],
+            q,
+            omega: [0.0; 3],
+            accel_body: [0.0, 0.0, 9.81],
+            ref_p: [0.0, 0.0, 1.0],
+            ref_v: [0.0; 3],
+            ref_a: [0.0; 3],
+            ref_yaw,
+            ee_desired: None,
+        };
+        let (_, held) = frame_inputs(&arrays(f64::NAN), None);
+        assert!((held.yaw - 1.2).abs() < 1e-6, "{}", held.yaw);
+        let (_, given) = frame_inputs(&arrays(0.4), None);
+        assert_eq!(given.yaw, 0.4);
+    }
+
+    #[test]
+    fn a_null_yaw_with_a_bad_attitude_is_refused_for_the_attitude() {
+        let r = replies(&[frame([0.0; 4], r#","yaw":null"#)]);
+        assert_eq!(r[0]["status"], "rejected", "{}", r[0]);
+        assert_eq!(r[0]["field"], "state.q", "{}", r[0]);
+    }
+
+    #[test]
+    fn a_line_cut_short_is_refused_with_its_byte_column() {
+        let line = frame(tilted_heading(), "");
+        for cut in [1, 10, 25, line.len() - 1] {
+            let r = replies(&[line[..cut].to_string()]);
+            assert_eq!(r[0]["status"], "rejected");
+            assert_eq!(r[0]["column"].as_u64(), Some(cut as u64), "{cut}: {}", r[0]);
+            let message = r[0]["error"].as_str().unwrap();
+            assert!(
+                message.ends_with(&format!("line 1 column {cut}")),
+                "{message}"
+            );
+        }
+        // A wrong byte in the middle: its own column.
+        let bad = line.replacen("[0,0,1]", "[0,x,1]", 1);
+        let r = replies(&[bad.clone()]);
+        let column = bad.find('x').unwrap() + 1;
+        assert_eq!(r[0]["column"].as_u64(), Some(column as u64), "{}", r[0]);
+        assert_eq!(r[0]["field"], "state.p[1]", "{}", r[0]);
+        // Multi-byte text before the end: bytes, not characters (`é` is 2).
+        let r = replies(&["{\"é".to_string()]);
+        assert_eq!(r[0]["column"].as_u64(), Some(4), "{}", r[0]);
+    }
 }
