@@ -12,6 +12,7 @@
 //! - [`report`]: `report.md`, its CSV series and its plots (plotters with
 //!   an embedded font).
 //! - [`hil`]: `apm vehicle` and the serial ports of `apm fly`.
+//! - [`progress`]: the progress bar of the long commands.
 //! - [`parser_checks`]: what the parser fuzz targets (`fuzz/`) and their
 //!   proptest twin check: MAVLink receive, Dynamixel status packets, the
 //!   vehicle TOML loader, the `.tlog` reader.
@@ -19,6 +20,7 @@
 pub mod cli;
 pub mod hil;
 pub mod parser_checks;
+pub mod progress;
 pub mod report;
 
 /// The Rust examples of the README and of the book (`docs/src/`),

@@ -221,3 +221,92 @@ fn the_exit_statuses_are_those_apm_help_prints() {
         assert!(stderr(&out).starts_with("apm: error: "), "{}", stderr(&out));
     }
 }
+
+/// `--json`: an error is one JSON object on stderr, usage errors too.
+#[test]
+fn with_json_errors_are_json_objects_on_stderr() {
+    let out = apm(&[
+        "ik",
+        "--z-e",
+        "0.5",
+        "--theta-e",
+        "0",
+        "--psi-e",
+        "0",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let e: serde_json::Value = serde_json::from_str(stderr(&out).trim()).expect("one object");
+    assert_eq!(e["exit_status"], 2);
+    assert!(
+        e["error"]
+            .as_str()
+            .is_some_and(|m| m.contains("unreachable")),
+        "{e}"
+    );
+    assert_eq!(stderr(&out).lines().count(), 1);
+    let out = apm(&["scenario", "string-pull", "--seed", "-1", "--json"]);
+    assert_eq!(out.status.code(), Some(2));
+    let e: serde_json::Value = serde_json::from_str(stderr(&out).trim()).expect("one object");
+    assert_eq!(
+        e["error"],
+        "invalid value '-1' for '--seed <SEED>': invalid digit found in string"
+    );
+}
+
+/// `apm completions SHELL` and `apm man`: scripts each shell reads, naming
+/// every subcommand, and a roff page.
+#[test]
+fn completions_and_the_man_page_name_every_subcommand() {
+    let names = [
+        "ik",
+        "fk",
+        "workspace",
+        "list",
+        "scenario",
+        "reproduce",
+        "faults",
+        "config",
+        "step",
+        "bench-step",
+        "soak",
+        "fly",
+        "vehicle",
+        "sitl",
+        "certify",
+        "allocate",
+    ];
+    for (shell, marker) in [
+        ("bash", "complete -F _apm"),
+        ("zsh", "#compdef apm"),
+        ("fish", "complete -c apm"),
+    ] {
+        let out = apm(&["completions", shell]);
+        assert_eq!(out.status.code(), Some(0), "{shell}: {}", stderr(&out));
+        let script = String::from_utf8(out.stdout).unwrap();
+        assert!(script.contains(marker), "{shell}: no {marker}");
+        for n in names {
+            assert!(script.contains(n), "{shell}: no {n}");
+        }
+    }
+    // bash parses it.
+    let dir = std::env::temp_dir().join(format!("apm-completions-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("apm.bash");
+    std::fs::write(&file, apm(&["completions", "bash"]).stdout).unwrap();
+    let check = Command::new("bash").arg("-n").arg(&file).output().unwrap();
+    assert!(check.status.success(), "{}", stderr(&check));
+    std::fs::remove_dir_all(&dir).unwrap();
+    let out = apm(&["man"]);
+    assert_eq!(out.status.code(), Some(0));
+    // roff writes a hyphen as `\-`.
+    let page = String::from_utf8(out.stdout).unwrap().replace("\\-", "-");
+    assert!(page.contains(".TH apm"), "{page}");
+    for n in names {
+        assert!(page.contains(n), "man: no {n}");
+    }
+    // A shell it does not know: usage error, the known ones listed.
+    let out = apm(&["completions", "tcsh"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("bash"), "{}", stderr(&out));
+}

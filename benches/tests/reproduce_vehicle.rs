@@ -43,7 +43,13 @@ fn cell(report: &str, column: &str, controller: &str) -> f64 {
 }
 
 fn reproduce(dir: &Path, vehicle: Option<&str>, threads: &str) -> String {
-    let mut args = vec!["reproduce", "--only", "string-pull", "--threads", threads];
+    let mut args = vec![
+        "reproduce",
+        "--only",
+        "string-pull,faults",
+        "--threads",
+        threads,
+    ];
     let out = dir.display().to_string();
     args.extend(["--out", &out]);
     args.extend(vehicle.iter().flat_map(|v| ["--vehicle", *v]));

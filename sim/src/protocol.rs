@@ -465,7 +465,7 @@ mod tests {
         }
         // A wrong byte in the middle: its own column.
         let bad = line.replacen("[0,0,1]", "[0,x,1]", 1);
-        let r = replies(&[bad.clone()]);
+        let r = replies(std::slice::from_ref(&bad));
         let column = bad.find('x').unwrap() + 1;
         assert_eq!(r[0]["column"].as_u64(), Some(column as u64), "{}", r[0]);
         assert_eq!(r[0]["field"], "state.p[1]", "{}", r[0]);

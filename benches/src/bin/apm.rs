@@ -59,13 +59,18 @@ Exit status:
   1  the run failed, or a check fell short (I/O, a failed scenario, a missed target)
   2  usage or input error (arguments, configuration, vehicle or frame files)
   3  the vehicle or the link failed (fly, vehicle, sitl)
-  141 (in a shell) stdout closed by its reader: SIGPIPE, no message";
+  141 (in a shell) stdout closed by its reader: SIGPIPE, no message
+With --json, an error is one JSON object on stderr: {\"error\": \"...\", \"exit_status\": N}";
 
 /// Controllers, kinematics and experiments of the aerial parallel
 /// manipulator with shared compliance.
 #[derive(Parser, Debug)]
 #[command(name = "apm", version, after_help = EXIT_STATUSES)]
 struct Cli {
+    /// No progress bar (it is drawn only when stderr is a terminal and
+    /// `CI` is unset).
+    #[arg(long, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -112,6 +117,19 @@ enum Cmd {
     /// K_v and the servo caps for a tool-tip stiffness (closed form), with
     /// the certificate of the result.
     Allocate(AllocateArgs),
+    /// Shell completions on stdout (`apm completions bash >
+    /// /etc/bash_completion.d/apm`).
+    Completions(CompletionsArgs),
+    /// The manual page, roff, on stdout (`apm man > apm.1; man ./apm.1`).
+    Man,
+}
+
+/// `apm completions`.
+#[derive(clap::Args, Debug)]
+struct CompletionsArgs {
+    /// The shell.
+    #[arg(value_enum)]
+    shell: clap_complete::Shell,
 }
 
 /// A failed command: exit status and a one-line reason.
@@ -225,6 +243,19 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
             code: e.exit_code(),
             message: e.to_string(),
         })?,
+        Cmd::Completions(args) => {
+            use std::io::Write as _;
+            // Into memory first: clap_complete panics on a failed write.
+            let mut script = Vec::new();
+            clap_complete::generate(args.shell, &mut Cli::command(), "apm", &mut script);
+            out.write_all(&script)?;
+            out.flush()?;
+        }
+        Cmd::Man => {
+            use std::io::Write as _;
+            clap_mangen::Man::new(Cli::command()).render(&mut out)?;
+            out.flush()?;
+        }
         Cmd::Allocate(args) => compliance::allocate_cmd(&args, &mut out).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
@@ -330,10 +361,26 @@ fn usage_error(e: &clap::Error) -> String {
     out
 }
 
+/// clap's first line, as [`usage_error`] prints it without `apm: error: `.
+fn first_line(e: &clap::Error) -> String {
+    let text = usage_error(e);
+    let first = text.lines().next().unwrap_or("");
+    first.trim_start_matches("apm: error: ").to_string()
+}
+
+/// An error as `--json` prints it on stderr: one object, one line:
+/// `{"error": message, "exit_status": code}`.
+fn json_error(message: &str, code: u8) -> String {
+    serde_json::json!({"error": message, "exit_status": code}).to_string()
+}
+
 fn main() -> ExitCode {
     sigpipe(true);
     let cmd = Cli::command();
     let argv = join_negative_values(&cmd, std::env::args_os().collect());
+    // `--json` anywhere: errors are JSON too (checked on the raw words, so
+    // that a usage error, which has no parsed command, is one as well).
+    let json = argv.iter().any(|a| a == "--json");
     let parsed = cmd
         .try_get_matches_from(argv)
         .and_then(|m| Cli::from_arg_matches(&m));
@@ -349,17 +396,26 @@ fn main() -> ExitCode {
                 eprint!("{e}");
                 return ExitCode::from(2);
             }
-            eprint!("{}", usage_error(&e));
+            if json {
+                eprintln!("{}", json_error(&first_line(&e), 2));
+            } else {
+                eprint!("{}", usage_error(&e));
+            }
             return ExitCode::from(2);
         }
     };
+    apm_benches::progress::set_quiet(cli.quiet);
     if matches!(cli.cmd, Cmd::Fly(_) | Cmd::Vehicle(_) | Cmd::Sitl(_)) {
         sigpipe(false);
     }
     match run(cli.cmd) {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
-            eprintln!("apm: error: {}", f.message);
+            if json {
+                eprintln!("{}", json_error(&f.message, f.code));
+            } else {
+                eprintln!("apm: error: {}", f.message);
+            }
             ExitCode::from(f.code)
         }
     }

@@ -209,49 +209,32 @@ pub fn fk(args: &FkArgs, out: &mut impl Write) -> Result<(), KinCliError> {
     Ok(())
 }
 
-/// Progress on stderr for steps that may take over a second: percentages
-/// every half second (rewritten in place on a terminal, one line each every
-/// two seconds otherwise), then the elapsed time.
+/// A step that may take over a second: [`crate::progress::Bar`] while it
+/// runs, then one line with the elapsed time.
 struct Progress {
     label: String,
     start: Instant,
-    last: Instant,
-    shown: bool,
-    tty: bool,
+    bar: crate::progress::Bar,
 }
 
 impl Progress {
-    fn new(label: impl Into<String>) -> Self {
-        use std::io::IsTerminal;
-        let now = Instant::now();
+    fn new(label: impl Into<String>, total: usize) -> Self {
+        let label = label.into();
         Self {
-            label: label.into(),
-            start: now,
-            last: now,
-            shown: false,
-            tty: std::io::stderr().is_terminal(),
+            bar: crate::progress::Bar::new(total, &label),
+            label,
+            start: Instant::now(),
         }
     }
 
-    fn tick(&mut self, done: usize, total: usize) {
-        let now = Instant::now();
-        let every = if self.tty { 0.5 } else { 2.0 };
-        if now.duration_since(self.last).as_secs_f64() >= every {
-            self.last = now;
-            let pct = 100.0 * done as f64 / total.max(1) as f64;
-            if self.tty {
-                self.shown = true;
-                eprint!("\r{}: {pct:3.0} %", self.label);
-            } else {
-                eprintln!("{}: {pct:3.0} %", self.label);
-            }
-        }
+    fn tick(&mut self, done: usize) {
+        self.bar.set(done);
     }
 
     fn finish(self, detail: &str) {
+        self.bar.finish();
         let dt = self.start.elapsed().as_secs_f64();
-        let lead = if self.shown { "\r" } else { "" };
-        eprintln!("{lead}{}: {dt:.2} s {detail}", self.label);
+        eprintln!("{}: {dt:.2} s {detail}", self.label);
     }
 }
 
@@ -328,12 +311,12 @@ pub fn run_workspace(
     let grid = Grid::cube(n, WorkspaceBox::paper());
     let total = grid.points();
 
-    let mut progress = Progress::new(format!("workspace {name}: sweep of {total} poses"));
+    let mut progress = Progress::new(format!("workspace {name}: sweep of {total} poses"), total);
     let mut samples: Vec<Sample<f64>> = Vec::with_capacity(total);
     workspace::sweep(g, &grid, |s| {
         samples.push(*s);
         if samples.len().is_multiple_of(65536) {
-            progress.tick(samples.len(), total);
+            progress.tick(samples.len());
         }
     });
     // The sweep visits θ_e, ψ_e, z_e (outer to inner); sort to z-major.
@@ -342,7 +325,7 @@ pub fn run_workspace(
     let summary = workspace::analyse(g, &grid);
 
     let csv_path = dir.join("workspace.csv");
-    let mut progress = Progress::new(format!("workspace {name}: {}", csv_path.display()));
+    let mut progress = Progress::new(format!("workspace {name}: {}", csv_path.display()), total);
     {
         let file = std::fs::File::create(&csv_path).map_err(|e| io_err(&csv_path, e))?;
         let mut w = std::io::BufWriter::new(file);
@@ -350,7 +333,7 @@ pub fn run_workspace(
         for (k, s) in samples.iter().enumerate() {
             writeln!(w, "{}", csv_row(s)).map_err(|e| io_err(&csv_path, e))?;
             if k % 65536 == 0 {
-                progress.tick(k, total);
+                progress.tick(k);
             }
         }
         w.flush().map_err(|e| io_err(&csv_path, e))?;
@@ -367,9 +350,9 @@ pub fn run_workspace(
     std::fs::write(&summary_path, format!("{summary_json:#}\n"))
         .map_err(|e| io_err(&summary_path, e))?;
 
-    let mut progress = Progress::new(format!("workspace {name}: plots"));
+    let mut progress = Progress::new(format!("workspace {name}: plots"), 2);
     plot_slices(name, g, &grid, &samples, dir)?;
-    progress.tick(1, 2);
+    progress.tick(1);
     let fractions: Vec<(f64, f64)> = (0..grid.nz)
         .map(|k| {
             let slice = &samples[k * grid.ntheta * grid.npsi..(k + 1) * grid.ntheta * grid.npsi];

@@ -127,9 +127,14 @@ pub struct ReproduceArgs {
     /// available cores); the output does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Only these scenarios (comma-separated names).
+    /// Only these scenarios and sections (comma-separated names: a
+    /// scenario of `apm list`, or faults, fidelity, compliance); the
+    /// flight-envelope matrix comes with the `moves` scenario.
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+    /// All but these scenarios and sections (the names of --only).
+    #[arg(long, value_delimiter = ',')]
+    pub skip: Vec<String>,
     /// The vehicle every run flies: a preset (paper, hummingbird,
     /// crazyflie, px4-sih) or a TOML vehicle description; every
     /// controller's configuration is derived for it and the plant built
@@ -345,13 +350,11 @@ fn variant(v: &str) -> String {
 
 /// `apm reproduce`: every scenario × controller × variant, then the report.
 pub fn reproduce(args: &ReproduceArgs) -> Result<(), ScenarioCliError> {
-    for name in &args.only {
-        if scenarios::find(name).is_none() {
-            return Err(ScenarioCliError::BadInput(format!(
-                "unknown scenario '{name}'"
-            )));
-        }
-    }
+    let selection = report::Selection {
+        only: args.only.clone(),
+        skip: args.skip.clone(),
+    };
+    selection.check().map_err(ScenarioCliError::BadInput)?;
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -372,7 +375,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<(), ScenarioCliError> {
         out: args.out.clone(),
         seed: args.seed,
         threads,
-        only: args.only.clone(),
+        selection,
         realism: args.realism,
         vehicle,
     };

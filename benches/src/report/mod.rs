@@ -28,9 +28,7 @@ use apm_sim::registry::{self, Entry};
 use apm_sim::run::{csv_row, true_rpy, CSV_COLUMNS};
 use apm_sim::scenarios::{self, Outcome, Scenario, ScenarioOptions, Trace};
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// Options of [`reproduce`].
@@ -42,8 +40,8 @@ pub struct ReproduceOptions {
     pub seed: u64,
     /// Worker threads (the output does not depend on it).
     pub threads: usize,
-    /// Only these scenarios (all when empty).
-    pub only: Vec<String>,
+    /// Which scenarios and sections run ([`Selection`]).
+    pub selection: Selection,
     /// The plant model of every run.
     pub realism: apm_plant::Realism,
     /// The vehicle every run flies (controllers derived for it, the plant
@@ -51,6 +49,54 @@ pub struct ReproduceOptions {
     /// paper's. With one, the fidelity section (the paper's own figures
     /// against its vehicle) is left out.
     pub vehicle: Option<(String, apm_core::vehicle::VehicleDescription<f64>)>,
+}
+
+/// The report's sections beside the scenarios, by the names `--only` and
+/// `--skip` take: the fault table, the fidelity section (the paper's
+/// vehicle only) and the compliance region. The flight-envelope matrix is
+/// the `moves` scenario's.
+pub const SECTIONS: [&str; 3] = ["faults", "fidelity", "compliance"];
+
+/// Which scenarios and sections of `apm reproduce` run: all (the default),
+/// only those named (`--only`), or all but those named (`--skip`).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Selection {
+    /// `--only`: the scenario and section names to run; empty, all.
+    pub only: Vec<String>,
+    /// `--skip`: names not to run.
+    pub skip: Vec<String>,
+}
+
+impl Selection {
+    /// Every name given, checked against the scenarios and [`SECTIONS`]:
+    /// the first that is neither, with the known names.
+    pub fn check(&self) -> Result<(), String> {
+        for name in self.only.iter().chain(&self.skip) {
+            if scenarios::find(name).is_none() && !SECTIONS.contains(&name.as_str()) {
+                let known: Vec<&str> = scenarios::all()
+                    .iter()
+                    .map(|s| s.name)
+                    .chain(SECTIONS)
+                    .collect();
+                return Err(format!(
+                    "unknown scenario or section '{name}' (known: {})",
+                    known.join(", ")
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the scenario or section `name` runs.
+    pub fn runs(&self, name: &str) -> bool {
+        (self.only.is_empty() || self.only.iter().any(|n| n == name))
+            && !self.skip.iter().any(|n| n == name)
+    }
+
+    /// Whether everything runs.
+    pub fn is_all(&self) -> bool {
+        self.only.is_empty() && self.skip.is_empty()
+    }
 }
 
 /// What [`reproduce`] did.
@@ -295,7 +341,7 @@ struct Done {
 fn jobs(options: &ReproduceOptions) -> Vec<Job> {
     let mut v = Vec::new();
     for sc in scenarios::all() {
-        if !options.only.is_empty() && !options.only.iter().any(|n| n == sc.name) {
+        if !options.selection.runs(sc.name) {
             continue;
         }
         for entry in registry::all() {
@@ -314,27 +360,6 @@ fn jobs(options: &ReproduceOptions) -> Vec<Job> {
     // Longest first (tracking runs 16 trials), so two workers finish together.
     v.sort_by_key(|j| std::cmp::Reverse(usize::from(j.scenario.name == scenarios::tracking::NAME)));
     v
-}
-
-/// A progress bar on stderr, drawn only when stderr is a terminal (logs and
-/// test output stay clean).
-fn progress(done: usize, total: usize, label: &str) {
-    use std::io::IsTerminal as _;
-    if !std::io::stderr().is_terminal() {
-        return;
-    }
-    let width = 30;
-    let filled = (done * width)
-        .checked_div(total)
-        .unwrap_or(width)
-        .min(width);
-    let bar: String = "#".repeat(filled) + &"-".repeat(width - filled);
-    let mut e = std::io::stderr().lock();
-    let _ = write!(e, "\r[{bar}] {done:>3}/{total} {label:<48.48}");
-    if done == total {
-        let _ = writeln!(e);
-    }
-    let _ = e.flush();
 }
 
 fn run_job(job: &Job, csv_dir: &Path) -> Done {
@@ -395,18 +420,13 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
     std::fs::create_dir_all(&csv_dir).map_err(io_err(&csv_dir))?;
     let jobs = jobs(options);
     let total = jobs.len();
-    let finished = AtomicUsize::new(0);
-    progress(0, total, "");
+    let bar = crate::progress::Bar::new(total, "reproduce");
     let results: Vec<Done> = apm_sim::pool::map(&jobs, options.threads, |job| {
         let done = run_job(job, &csv_dir);
-        let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
-        progress(
-            n,
-            total,
-            &format!("{} / {}", job.scenario.name, job.entry.name),
-        );
+        bar.inc(&format!("{} / {}", job.scenario.name, job.entry.name));
         done
     });
+    bar.finish();
     let wall_s = start.elapsed().as_secs_f64();
     // Plots: per scenario signal, the paper's controllers on one chart and
     // the others (QP variants, baselines) on a second, every run a line.
@@ -455,27 +475,33 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
         .iter()
         .filter(|d| d.outcome.as_ref().is_ok_and(Outcome::crashed))
         .count();
-    eprintln!("apm: fault table ...");
     let fault_start = Instant::now();
     let vehicle = options.vehicle.as_ref().map(|(_, v)| *v);
-    let fault_rows = faults::run_all_on(options.seed, options.threads, options.realism, vehicle);
+    let selection = &options.selection;
+    let fault_rows = if selection.runs("faults") {
+        eprintln!("apm: fault table ...");
+        let rows = faults::run_all_on(options.seed, options.threads, options.realism, vehicle);
+        let path = out.join("faults.jsonl");
+        let mut lines = String::new();
+        for r in rows.iter().flatten() {
+            lines.push_str(&r.to_json().to_string());
+            lines.push('\n');
+        }
+        std::fs::write(&path, lines).map_err(io_err(&path))?;
+        rows
+    } else {
+        Vec::new()
+    };
     let fault_wall_s = fault_start.elapsed().as_secs_f64();
-    let path = out.join("faults.jsonl");
-    let mut lines = String::new();
-    for r in fault_rows.iter().flatten() {
-        lines.push_str(&r.to_json().to_string());
-        lines.push('\n');
-    }
-    std::fs::write(&path, lines).map_err(io_err(&path))?;
     let mut text = render(&jobs, &results, &plot_files, options);
-    if options.only.is_empty() && vehicle.is_none() {
+    if selection.runs("fidelity") && vehicle.is_none() {
         eprintln!("apm: fidelity section ...");
         text.push_str(&fidelity::section(out, options.seed, options.threads)?);
     }
     // The flight-envelope matrix: this run's `moves` jobs for its own
     // plant, the other plant run here.
     let mut envelope_wall_s = 0.0;
-    if options.only.is_empty() || options.only.iter().any(|n| n == scenarios::moves::NAME) {
+    if selection.runs(scenarios::moves::NAME) {
         let mine: Vec<apm_sim::envelope::MoveRow> = jobs
             .iter()
             .zip(&results)
@@ -505,8 +531,12 @@ pub fn reproduce(options: &ReproduceOptions) -> Result<Summary, ReportError> {
     }
     // No time in report.md (it is byte-identical): the fault table's goes
     // to TIMINGS_FILE.
-    text.push_str(&render_faults(&fault_rows, None));
-    text.push_str(&render_compliance_region(out)?);
+    if selection.runs("faults") {
+        text.push_str(&render_faults(&fault_rows, None));
+    }
+    if selection.runs("compliance") {
+        text.push_str(&render_compliance_region(out)?);
+    }
     let faults_not_survived = fault_rows
         .iter()
         .filter(|r| r.as_ref().map_or(true, |r| !r.survived))
