@@ -43,7 +43,13 @@ fn cell(report: &str, column: &str, controller: &str) -> f64 {
 }
 
 fn reproduce(dir: &Path, vehicle: Option<&str>, threads: &str) -> String {
-    let mut args = vec!["reproduce", "--only", "string-pull", "--threads", threads];
+    let mut args = vec![
+        "reproduce",
+        "--only",
+        "string-pull,faults",
+        "--threads",
+        threads,
+    ];
     let out = dir.display().to_string();
     args.extend(["--out", &out]);
     args.extend(vehicle.iter().flat_map(|v| ["--vehicle", *v]));
@@ -99,7 +105,7 @@ fn an_unknown_vehicle_is_refused_before_anything_runs() {
     assert_eq!(run.status.code(), Some(2));
     let e = String::from_utf8_lossy(&run.stderr);
     assert!(
-        e.starts_with("apm: --vehicle nope: no preset of that name"),
+        e.starts_with("apm: error: --vehicle nope: no preset of that name"),
         "{e}"
     );
     assert_eq!(e.lines().count(), 1, "{e}");
