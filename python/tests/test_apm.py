@@ -175,7 +175,17 @@ def test_bad_frame_raises_with_its_field(path, value, field):
     with pytest.raises(apm.StepError) as e:
         c.step(bad)
     assert e.value.field == field
-    line = json.loads(run_apm("step", stdin=apm.frame_line(bad) + "\n").stdout)
+    text = apm.frame_line(bad)
+    line = json.loads(run_apm("step", stdin=text + "\n").stdout)
+    # A line the parser refuses (a missing or unknown key, a wrong type)
+    # carries the byte column it stopped at, the one its message names; a
+    # frame refused by the controller carries none.
+    column = line.pop("column", None)
+    if column is not None:
+        assert 1 <= column <= len(text.encode()), (column, text)
+        assert e.value.message.endswith(f"at line 1 column {column}"), e.value.message
+    else:
+        assert not e.value.message.startswith("bad frame:"), e.value.message
     assert line == {"status": "rejected", "error": e.value.message, "field": field}
 
 
