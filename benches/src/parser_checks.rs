@@ -734,7 +734,19 @@ pub fn check_vehicle_text(text: &str, counts: &mut VehicleCounts) -> Result<(), 
         }
         Err(e) => {
             let message = e.to_string();
-            if !message.starts_with(&format!("{VEHICLE_PATH}: ")) {
+            // `FILE: ` or `FILE:LINE:COLUMN: `.
+            let after = message.strip_prefix(VEHICLE_PATH).unwrap_or("");
+            let located = after.starts_with(": ")
+                || after
+                    .strip_prefix(':')
+                    .and_then(|r| r.split_once(": "))
+                    .is_some_and(|(at, _)| {
+                        at.split(':').count() == 2
+                            && at
+                                .split(':')
+                                .all(|n| n.parse::<usize>().is_ok_and(|n| n > 0))
+                    });
+            if !located {
                 return fail(format!("the error names no file: {message}"));
             }
             match e {

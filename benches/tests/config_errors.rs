@@ -62,7 +62,7 @@ fn a_misspelt_key_under_thrust_exits_2_with_one_line_naming_file_key_table_and_s
         let (bad, line) = with_line_in(&text, table, "max_tilt_deg = 10.0");
         let file = dir.write(&format!("{controller}.toml"), &bad);
         let expected = format!(
-            "apm: error: {file}:{line}: unknown field `max_tilt_deg` in [{table}]; \
+            "apm: error: {file}:{line}:1: unknown field `max_tilt_deg` in [{table}]; \
              did you mean `max_tilt_rad`?\n"
         );
         for args in [
@@ -103,7 +103,7 @@ fn a_misspelt_key_in_the_thrust_curve_or_servo_file_is_named_too() {
     assert_eq!(
         stderr(&out),
         format!(
-            "apm: error: {curve}:2: unknown field `hover_force` at the top level; \
+            "apm: error: {curve}:2:1: unknown field `hover_force` at the top level; \
              did you mean `hover_force_n`?\n"
         )
     );
@@ -132,7 +132,7 @@ fn a_misspelt_key_in_the_thrust_curve_or_servo_file_is_named_too() {
     assert_eq!(
         stderr(&out),
         format!(
-            "apm: error: {servos}:8: unknown field `zero_ofset_counts` in `servos[1]`; \
+            "apm: error: {servos}:8:1: unknown field `zero_ofset_counts` in `servos[1]`; \
              did you mean `zero_offset_counts`?\n"
         )
     );
@@ -235,4 +235,65 @@ fn a_partial_config_and_set_are_laid_over_the_default() {
         "{e}"
     );
     assert_eq!(e.lines().count(), 1, "{e}");
+}
+
+/// A `--vehicle FILE` is refused as a `--config` file is: exit 2 and one
+/// line `apm: error: FILE:LINE:COLUMN: ...`, the column the offending
+/// value's for a wrong type and the key's for a figure the vehicle cannot
+/// fly.
+#[test]
+fn a_bad_vehicle_file_is_named_with_its_line_and_column() {
+    let dir = Scratch::new("config-vehicle");
+    let good = "mass_kg = 1.0\ninertia_kg_m2 = [0.005, 0.005, 0.009]\nrotor_count = 4\n\
+                arm_length_m = 0.17\nrotor_radius_m = 0.06\nmax_thrust_per_rotor_n = 5.0\n\
+                max_tilt_rad = 0.6\nouter_loop_hz = 100.0\nattitude_loop_hz = 250.0\n\
+                accel_full_scale_mps2 = 156.9\ngyro_full_scale_radps = 34.9\n\
+                tilt_bandwidth_radps = 12.0\n";
+    let run = |name: &str, text: &str| {
+        let file = dir.write(name, text);
+        let out = apm(&[
+            "config",
+            "--controller",
+            "paper-compliant",
+            "--vehicle",
+            &file,
+        ]);
+        (file, out)
+    };
+    let (_, out) = run("good.toml", good);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for (name, text, at, words) in [
+        (
+            "type.toml",
+            good.replace("rotor_count = 4", "rotor_count = \"four\""),
+            "3:15",
+            "invalid type: string \"four\"",
+        ),
+        (
+            "key.toml",
+            good.replace("max_tilt_rad", "  max_tilt_deg"),
+            "7:3",
+            "unknown field `max_tilt_deg` at the top level; did you mean `max_tilt_rad`?",
+        ),
+        (
+            "weak.toml",
+            good.replace(
+                "max_thrust_per_rotor_n = 5.0",
+                "max_thrust_per_rotor_n = 2.0",
+            ),
+            "6:1",
+            "cannot hover",
+        ),
+    ] {
+        let (file, out) = run(name, &text);
+        assert_eq!(out.status.code(), Some(2), "{name}: {}", stderr(&out));
+        let e = stderr(&out);
+        assert!(
+            e.starts_with(&format!("apm: error: {file}:{at}: ")),
+            "{name}: {e}"
+        );
+        assert!(e.contains(words), "{name}: {e}");
+        assert_eq!(e.lines().count(), 1, "{name}: {e}");
+        assert!(out.stdout.is_empty(), "{name}");
+    }
 }

@@ -386,7 +386,11 @@ fn vehicle_presets_load_and_bad_figures_are_typed_errors() {
             .join("\n");
         let e = parse_vehicle(&neg, path).unwrap_err();
         assert!(matches!(e, VehicleArgError::Invalid { .. }), "{e}");
-        assert!(e.to_string().starts_with("v.toml: "), "{e}");
+        let line = neg.lines().position(|l| l.starts_with("mass_kg")).unwrap() + 1;
+        assert!(
+            e.to_string().starts_with(&format!("v.toml:{line}:1: ")),
+            "{e}"
+        );
         let e = parse_vehicle(&text.replace("mass_kg", "mass_kgs"), path).unwrap_err();
         assert!(matches!(e, VehicleArgError::Parse { .. }), "{e}");
     }

@@ -110,9 +110,11 @@ const REFLIGHTS: usize = 2;
 /// seconds, loses IMU samples and stops following its attitude setpoints
 /// (tilt error up to 69°, motors saturated), whatever the controller:
 /// such a flight measures the machine, not the controller, and is flown
-/// again. A flight that misses with PX4 keeping up fails at once.
+/// again. A flight that misses with PX4 keeping up fails at once, and so
+/// does one whose ULog gives no load figure: nothing shows the machine was
+/// to blame.
 fn px4_overloaded(u: &Value) -> bool {
-    u["cpu_overload_s"].as_f64().is_none_or(|s| s >= 1.0)
+    u["cpu_overload_s"].as_f64().is_some_and(|s| s >= 1.0)
 }
 
 /// The flight's folder under `out` (`apm sitl --out`): `NAME-0` for the

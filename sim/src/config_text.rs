@@ -50,6 +50,11 @@ pub struct ConfigError {
     pub file: Option<String>,
     /// The 1-based line the parser points at, where it tells one.
     pub line: Option<usize>,
+    /// The 1-based byte column on [`line`](Self::line): where the parser
+    /// points (a value of the wrong type, a syntax error), or the first
+    /// character of the key's line when the key was found by name. `None`
+    /// when there is no line.
+    pub column: Option<usize>,
     /// The keys of the table the error is in, from the top down (an
     /// element of an array of tables with its index: `servos[1]`); empty
     /// for the top level.
@@ -70,6 +75,7 @@ impl ConfigError {
         Self {
             file: None,
             line: None,
+            column: None,
             table: Vec::new(),
             key: None,
             index: String::new(),
@@ -148,10 +154,11 @@ fn hint(
 
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match (&self.file, self.line) {
-            (Some(file), Some(line)) => write!(f, "{file}:{line}: ")?,
-            (Some(file), None) => write!(f, "{file}: ")?,
-            (None, _) => f.write_str("configuration: ")?,
+        match (&self.file, self.line, self.column) {
+            (Some(file), Some(line), Some(column)) => write!(f, "{file}:{line}:{column}: ")?,
+            (Some(file), Some(line), None) => write!(f, "{file}:{line}: ")?,
+            (Some(file), None, _) => write!(f, "{file}: ")?,
+            (None, _, _) => f.write_str("configuration: ")?,
         }
         let key = self.key.as_deref().unwrap_or("?");
         match &self.problem {
@@ -255,6 +262,23 @@ fn reference_keys(reference: &toml::Value, path: &[String]) -> Vec<String> {
         toml::Value::Table(t) => t.keys().cloned().collect(),
         _ => Vec::new(),
     }
+}
+
+/// The largest index at most `i` (and at most `text.len()`) that is a
+/// character boundary of `text`.
+fn floor_char_boundary(text: &str, i: usize) -> usize {
+    let mut i = i.min(text.len());
+    while !text.is_char_boundary(i) {
+        i -= 1;
+    }
+    i
+}
+
+/// The 1-based byte column of the first character that is not white
+/// space on 1-based `line` of `text` (1 for a blank line).
+fn indent_column(text: &str, line: usize) -> Option<usize> {
+    let l = text.lines().nth(line.checked_sub(1)?)?;
+    Some(l.len() - l.trim_start().len() + 1)
 }
 
 /// Whether 1-based `line` of `text` is a table header.
@@ -463,6 +487,13 @@ fn locate(text: &str, table: &[String], key: Option<&str>) -> Option<usize> {
     None
 }
 
+/// The 1-based line and column of the key `table.key` in `text` (the
+/// first character of its line), where a line of its own sets it.
+pub fn key_position(text: &str, table: &[String], key: &str) -> Option<(usize, usize)> {
+    let line = locate(text, table, Some(key))?;
+    Some((line, indent_column(text, line)?))
+}
+
 /// Parses `layers` laid over `base` into `C`: a partial configuration
 /// that sets some keys over a preset or a vehicle's derived one (`apm
 /// --config FILE`, then each `--set`, then Python's dict). Each layer's
@@ -486,6 +517,7 @@ pub fn parse_over<C: DeserializeOwned + Serialize>(
             // A `--set` is one line of its own making: no line to name.
             Err(mut e) if is_set(only) => {
                 e.line = None;
+                e.column = None;
                 return Err(e);
             }
             done => return done,
@@ -512,6 +544,7 @@ pub fn parse_over<C: DeserializeOwned + Serialize>(
         let mut path = e.table.clone();
         path.extend(e.key.clone());
         e.line = None;
+        e.column = None;
         // A key no layer set (one the kind a layer chose needs): the last
         // layer that set its table, at the table's header.
         let setter = |path: &[String]| {
@@ -532,6 +565,7 @@ pub fn parse_over<C: DeserializeOwned + Serialize>(
             e.line = (!is_set(layer))
                 .then(|| locate(layer.text, &e.table, key))
                 .flatten();
+            e.column = e.line.and_then(|l| indent_column(layer.text, l));
         }
         e
     })
@@ -557,12 +591,20 @@ fn describe(
     reference: impl FnOnce() -> Option<toml::Value>,
 ) -> ConfigError {
     let message = error.message().trim().to_string();
-    let line = error
-        .span()
-        .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+    // Where the parser points: 1-based line and byte column.
+    let at = error.span().map(|s| {
+        let before = &text[..floor_char_boundary(text, s.start)];
+        let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+        (
+            before.matches('\n').count() + 1,
+            before.len() - line_start + 1,
+        )
+    });
+    let line = at.map(|(l, _)| l);
     let mut out = ConfigError {
         file: file.map(str::to_string),
         line,
+        column: None,
         table: Vec::new(),
         key: None,
         index: String::new(),
@@ -630,6 +672,11 @@ fn describe(
         out.index = index;
         out.table = path;
     }
+    out.column = match (out.line, at) {
+        (Some(l), Some((at_line, column))) if l == at_line => Some(column),
+        (Some(l), _) => indent_column(text, l),
+        (None, _) => None,
+    };
     out
 }
 

@@ -22,21 +22,48 @@ pub enum VehicleArgError {
         source: std::io::Error,
     },
     /// The file is not a vehicle description.
-    #[error("{}: {message}", path.display())]
+    #[error("{error}")]
     Parse {
         /// The file.
         path: PathBuf,
-        /// The TOML error (it names the key and line).
-        message: String,
+        /// The TOML error: it names the file, the line and column, and the
+        /// key.
+        error: Box<crate::config_text::ConfigError>,
     },
-    /// The description parses but a figure is wrong.
-    #[error("{}: {error}", path.display())]
+    /// The description parses but a figure is wrong: `FILE:LINE:COLUMN:`
+    /// of the key that sets it, where the file sets it on a line of its own.
+    #[error("{}{}: {error}", path.display(), Position(*at))]
     Invalid {
         /// The file.
         path: PathBuf,
+        /// The 1-based line and column of the key at fault.
+        at: Option<(usize, usize)>,
         /// The field and its value.
         error: VehicleError<f64>,
     },
+}
+
+/// `:LINE:COLUMN`, or nothing.
+struct Position(Option<(usize, usize)>);
+
+impl std::fmt::Display for Position {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some((line, column)) => write!(f, ":{line}:{column}"),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The key of the description that sets the figure `error` is about.
+fn key_of(error: &VehicleError<f64>) -> &'static str {
+    match error {
+        VehicleError::NotPositive { field, .. } => field,
+        VehicleError::RotorCount { .. } => "rotor_count",
+        VehicleError::CannotHover { .. } => "max_thrust_per_rotor_n",
+        VehicleError::Tilt { .. } => "max_tilt_rad",
+        VehicleError::LoopRates { .. } => "attitude_loop_hz",
+    }
 }
 
 /// The presets' names, comma-separated.
@@ -62,13 +89,15 @@ pub fn resolve(arg: &str) -> Result<VehicleDescription<f64>, VehicleArgError> {
 /// A description from TOML text (`path` names it in errors), validated.
 pub fn parse(text: &str, path: &Path) -> Result<VehicleDescription<f64>, VehicleArgError> {
     let reference = Vehicle::Paper.description::<f64>();
-    let d: VehicleDescription<f64> =
-        crate::config_text::parse(text, None, &reference).map_err(|e| VehicleArgError::Parse {
+    let file = path.display().to_string();
+    let d: VehicleDescription<f64> = crate::config_text::parse(text, Some(&file), &reference)
+        .map_err(|error| VehicleArgError::Parse {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            error,
         })?;
     d.validate().map_err(|error| VehicleArgError::Invalid {
         path: path.to_path_buf(),
+        at: crate::config_text::key_position(text, &[], key_of(&error)),
         error,
     })?;
     Ok(d)
@@ -92,13 +121,43 @@ mod tests {
         let text = toml::to_string(&d).unwrap().replace("mass_kg", "mass");
         std::fs::write(&file, &text).unwrap();
         let e = resolve(file.to_str().unwrap()).unwrap_err().to_string();
+        let line = text.lines().position(|l| l.starts_with("mass =")).unwrap() + 1;
         assert!(
-            e.starts_with(&format!("{}: ", file.display())) && e.contains("`mass`"),
+            e.starts_with(&format!(
+                "{}:{line}:1: unknown field `mass` at the top level; did you mean `mass_kg`?",
+                file.display()
+            )),
             "{e}"
         );
-        d.max_thrust_per_rotor_n = 2.0;
-        std::fs::write(&file, toml::to_string(&d).unwrap()).unwrap();
+        // A wrong type: the column is the value's.
+        let text = toml::to_string(&d)
+            .unwrap()
+            .replace("mass_kg = 1.2", "mass_kg = \"heavy\"");
+        std::fs::write(&file, &text).unwrap();
         let e = resolve(file.to_str().unwrap()).unwrap_err().to_string();
+        let line = text.lines().position(|l| l.starts_with("mass_kg")).unwrap() + 1;
+        assert!(
+            e.starts_with(&format!("{}:{line}:11: invalid type", file.display())),
+            "{e}"
+        );
+        // A figure the vehicle cannot fly: the line of its key, indented
+        // under a comment here.
+        d.max_thrust_per_rotor_n = 2.0;
+        let text = toml::to_string(&d).unwrap().replace(
+            "max_thrust_per_rotor_n",
+            "# too weak\n  max_thrust_per_rotor_n",
+        );
+        std::fs::write(&file, &text).unwrap();
+        let e = resolve(file.to_str().unwrap()).unwrap_err().to_string();
+        let line = text
+            .lines()
+            .position(|l| l.trim_start().starts_with("max_thrust_per_rotor_n"))
+            .unwrap()
+            + 1;
+        assert!(
+            e.starts_with(&format!("{}:{line}:3: ", file.display())),
+            "{e}"
+        );
         assert!(e.contains("cannot hover") && e.contains("8 N"), "{e}");
         let e = resolve("no-such-vehicle").unwrap_err().to_string();
         assert!(

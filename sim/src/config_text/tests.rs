@@ -127,7 +127,13 @@ fn every_table_of_every_configuration_refuses_a_misspelt_key_and_suggests_it() {
                         || shown == format!("[{}]", header.join(".")),
                     "{at}: line {line} is {shown:?}"
                 );
-                assert!(message.starts_with(&format!("cfg.toml:{line}: ")), "{at}");
+                // The column is the misspelt name's, in its line or header.
+                let column = shown.rfind(bad.as_str()).unwrap() + 1;
+                assert_eq!(e.column, Some(column), "{at}");
+                assert!(
+                    message.starts_with(&format!("cfg.toml:{line}:{column}: ")),
+                    "{at}"
+                );
                 keys_checked += 1;
             }
         }
@@ -193,7 +199,7 @@ fn a_misspelt_key_is_named_with_its_table_line_file_and_nearest_key() {
     assert_eq!(
         e.to_string(),
         format!(
-            "vehicle.toml:{line}: unknown field `max_tilt_deg` in [thrust]; \
+            "vehicle.toml:{line}:1: unknown field `max_tilt_deg` in [thrust]; \
              did you mean `max_tilt_rad`?"
         )
     );
@@ -216,7 +222,7 @@ fn a_misspelt_key_is_named_with_its_table_line_file_and_nearest_key() {
     let e = paper(&top, Some("f.toml"));
     assert_eq!(e.field().as_deref(), Some("thrust_gain"));
     assert!(e.to_string().starts_with(
-        "f.toml:1: unknown field `thrust_gain` at the top level; did you mean `thrust`?"
+        "f.toml:1:1: unknown field `thrust_gain` at the top level; did you mean `thrust`?"
     ));
     let far = paper_text().replace("[thrust]\n", "[thrust]\nzzz = 1\n");
     assert!(paper(&far, None).to_string().ends_with(
@@ -256,11 +262,18 @@ fn the_other_errors_are_one_line_naming_the_key() {
     );
     assert_eq!(e.index, "[0]");
     let m = e.to_string();
+    // The column is the offending element's, not the key's.
+    let line = line_of(&text, "stiffness = [\"stiff\"");
+    let column = text
+        .lines()
+        .nth(line - 1)
+        .unwrap()
+        .find("\"stiff\"")
+        .unwrap()
+        + 1;
+    assert_eq!((e.line, e.column), (Some(line), Some(column)), "{m}");
     assert!(
-        m.starts_with(&format!(
-            "c.toml:{}: invalid type",
-            line_of(&text, "stiffness = [\"stiff\"")
-        )),
+        m.starts_with(&format!("c.toml:{line}:{column}: invalid type")),
         "{m}"
     );
     assert!(
@@ -271,9 +284,14 @@ fn the_other_errors_are_one_line_naming_the_key() {
     let text = paper_text().replace("max_tilt_rad = 0.6", "max_tilt_rad = 0.6 0.7");
     let e = paper(&text, Some("c.toml"));
     assert_eq!(e.field().as_deref(), Some("thrust.max_tilt_rad"), "{e}");
-    assert!(e
-        .to_string()
-        .starts_with(&format!("c.toml:{}: ", line_of(&text, "max_tilt_rad"))));
+    // The column is where the parser stopped: the second number.
+    let line = line_of(&text, "max_tilt_rad");
+    let column = text.lines().nth(line - 1).unwrap().find("0.7").unwrap() + 1;
+    assert!(
+        e.to_string()
+            .starts_with(&format!("c.toml:{line}:{column}: ")),
+        "{e}"
+    );
     assert!(!e.to_string().contains('\n'), "{e}");
 }
 
@@ -416,7 +434,7 @@ fn a_partial_configuration_is_refused_naming_the_layer_line_and_key() {
     let e = config_error("paper-compliant", partial(text, &[]));
     assert_eq!(
         e.to_string(),
-        "part.toml:5: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
+        "part.toml:5:1: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
     );
     let e = config_error(
         "paper-compliant",
@@ -424,7 +442,7 @@ fn a_partial_configuration_is_refused_naming_the_layer_line_and_key() {
     );
     assert!(
         e.to_string()
-            .starts_with("part.toml:1: unknown field `kq` in [position_pd]; did you mean"),
+            .starts_with("part.toml:1:13: unknown field `kq` in [position_pd]; did you mean"),
         "{e}"
     );
     // A wrong type, in the file and in a `--set`.
@@ -434,7 +452,7 @@ fn a_partial_configuration_is_refused_naming_the_layer_line_and_key() {
     );
     assert_eq!(e.field().as_deref(), Some("thrust.max_tilt_rad"));
     assert!(
-        e.to_string().starts_with("part.toml:3: invalid type"),
+        e.to_string().starts_with("part.toml:3:16: invalid type"),
         "{e}"
     );
     let e = config_error(
