@@ -154,6 +154,66 @@ impl RxSetup {
     }
 }
 
+/// The last signature timestamp accepted on each (system, component,
+/// link id) stream, kept by the check from the frames the scanner
+/// delivered: MAVLink signing drops a signed frame whose timestamp is not
+/// newer than its stream's last. A built frame, signed now, can meet a
+/// newer one: a signed frame that an earlier input of the same process
+/// signed ahead of the wall clock (the signer adds 10 µs a frame, so 1,024
+/// frames in a millisecond run 10 ms ahead) and that the fuzzer learnt and
+/// put in a payload, which the scanner finds when the frame around it
+/// fails its CRC. The verifier is right to drop the later, older-stamped
+/// frame as replayed, so the check expects it.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReplayModel(std::collections::BTreeMap<(u8, u8, u8), u64>);
+
+impl ReplayModel {
+    /// The stream and signature timestamp of a signed MAVLink 2 frame
+    /// (`bytes`: start byte to the end of its signature).
+    pub fn stamp(bytes: &[u8]) -> Option<((u8, u8, u8), u64)> {
+        let signed = bytes.len() >= 10 + 2 + 13 && bytes[0] == 0xFD && bytes[2] & 1 != 0;
+        if !signed {
+            return None;
+        }
+        let sig = &bytes[bytes.len() - 13..];
+        let mut ts = [0u8; 8];
+        ts[..6].copy_from_slice(&sig[1..7]);
+        Some(((bytes[5], bytes[6], sig[0]), u64::from_le_bytes(ts)))
+    }
+
+    /// Whether the signed frame `bytes` is newer than its stream's last
+    /// (true for an unsigned frame).
+    pub fn fresh(&self, bytes: &[u8]) -> bool {
+        Self::stamp(bytes).is_none_or(|(stream, ts)| self.0.get(&stream).is_none_or(|&l| ts > l))
+    }
+
+    /// Records the signed frame `bytes` as accepted.
+    pub fn record(&mut self, bytes: &[u8]) {
+        if let Some((stream, ts)) = Self::stamp(bytes) {
+            let last = self.0.entry(stream).or_insert(ts);
+            *last = (*last).max(ts);
+        }
+    }
+
+    /// Which of the intact `built` frames, in order, `setup` passes: its
+    /// source and signing rules, and with a verifier, a signed frame only
+    /// if newer than its stream's last (the frames before it included).
+    pub fn expect(&self, setup: &RxSetup, built: &[BuiltFrame]) -> Vec<bool> {
+        let mut model = self.clone();
+        built
+            .iter()
+            .map(|f| {
+                let pass = setup.passes(f.signed, (f.header.system_id, f.header.component_id))
+                    && (!setup.signing || model.fresh(&f.bytes));
+                if pass && setup.signing {
+                    model.record(&f.bytes);
+                }
+                pass
+            })
+            .collect()
+    }
+}
+
 /// A frame built by the project's encoder.
 #[derive(Clone, Debug)]
 pub struct BuiltFrame {
@@ -259,6 +319,7 @@ pub fn check_mavlink_rx(data: &[u8]) -> Result<RxCounts, Violation> {
     let mut signer = Signer::new(SigningKey::new(KEY), 0);
     let t0 = Instant::now();
     let mut counts = RxCounts::default();
+    let mut replay = ReplayModel::default();
     let mut built_count = 0u64;
     let mut original = Vec::new();
     let (mut frames, mut errors): (Vec<Frame>, Vec<FrameError>) = (Vec::new(), Vec::new());
@@ -332,7 +393,15 @@ pub fn check_mavlink_rx(data: &[u8]) -> Result<RxCounts, Violation> {
             }
         }
         if built_mode {
-            check_built_datagram(&setup, &built, flipped, &datagram, &frames, &errors)?;
+            let expected = replay.expect(&setup, &built);
+            check_built_datagram(
+                &setup, &built, &expected, flipped, &datagram, &frames, &errors,
+            )?;
+        }
+        if setup.signing {
+            for f in &frames {
+                replay.record(&f.bytes);
+            }
         }
         counts.accepted += frames.len() as u64;
         counts.errors += errors.len() as u64;
@@ -364,6 +433,7 @@ pub fn check_mavlink_rx(data: &[u8]) -> Result<RxCounts, Violation> {
 fn check_built_datagram(
     setup: &RxSetup,
     built: &[BuiltFrame],
+    expected: &[bool],
     flipped: Option<usize>,
     datagram: &[u8],
     frames: &[Frame],
@@ -373,7 +443,8 @@ fn check_built_datagram(
         None => {
             let want: Vec<&BuiltFrame> = built
                 .iter()
-                .filter(|f| setup.passes(f.signed, (f.header.system_id, f.header.component_id)))
+                .zip(expected)
+                .filter_map(|(f, &pass)| pass.then_some(f))
                 .collect();
             let same = want.len() == frames.len()
                 && want.iter().zip(frames).all(|(w, f)| {

@@ -18,12 +18,15 @@
 use apm_adapters::dynamixel::packet::{self, Decoder, PacketError, Status, StatusError};
 use apm_adapters::mavlink::codec::{encode, FrameError, FrameScanner, RxPolicy};
 use apm_adapters::mavlink::link::MAX_ERRORS_PER_CALL;
-use apm_adapters::mavlink::signing::{encode_signed, Reject, Signer, SigningKey, Verifier};
+use apm_adapters::mavlink::signing::{
+    encode_signed, encode_signed_at, timestamp_now, Reject, Signer, SigningKey, Verifier,
+};
 use apm_adapters::mavlink::tlog::{read_tlog, read_tlog_until_cut, TlogError, TlogWriter};
 use apm_adapters::mavlink::MavHeader;
 use apm_benches::parser_checks::{
     check_dynamixel_status, check_mavlink_rx, check_tlog, check_vehicle_toml, hover_telemetry,
-    preset_toml, seeds, RxCounts, StatusCounts, TlogCounts, VehicleCounts, KEY,
+    preset_toml, seeds, BuiltFrame, ReplayModel, RxCounts, RxSetup, StatusCounts, TlogCounts,
+    VehicleCounts, KEY,
 };
 use apm_core::vehicle::Vehicle;
 use apm_sim::vehicle::{parse as parse_vehicle, VehicleArgError};
@@ -394,4 +397,66 @@ fn vehicle_presets_load_and_bad_figures_are_typed_errors() {
         let e = parse_vehicle(&text.replace("mass_kg", "mass_kgs"), path).unwrap_err();
         assert!(matches!(e, VehicleArgError::Parse { .. }), "{e}");
     }
+}
+
+/// A signed frame stamped ahead of the clock, once accepted, makes the
+/// verifier drop its stream's older-stamped frames as replayed, as MAVLink
+/// signing asks; other streams are not affected. The check's replay model
+/// expects exactly that. Without it the check expected every intact frame
+/// to pass, which is the open finding of `mavlink_rx`'s second long run
+/// (docs/src/reliability.md): a false alarm, not a verifier bug.
+#[test]
+fn a_frame_stamped_ahead_makes_older_frames_of_its_stream_replays() {
+    let setup = RxSetup {
+        signing: true,
+        allow_unsigned: true,
+        source_filter: false,
+    };
+    let mut scanner = FrameScanner::with_policy(setup.policy());
+    let hover = hover_telemetry(0);
+    let header = |system_id| MavHeader {
+        system_id,
+        component_id: 1,
+        sequence: 0,
+    };
+    // Signed 1 s ahead of now (10 µs units).
+    let mut ahead = Signer::new(SigningKey::new(KEY), 0);
+    let early = encode_signed_at(&mut ahead, header(1), &hover[0], timestamp_now() + 100_000);
+    let (mut frames, mut errors) = (Vec::new(), Vec::new());
+    scanner.scan_datagram(&early, &mut frames, &mut errors, MAX_ERRORS_PER_CALL);
+    assert_eq!((frames.len(), errors.len()), (1, 0), "{errors:?}");
+    let mut model = ReplayModel::default();
+    model.record(&frames[0].bytes);
+    // Now: two frames of that stream, one of another, signed by the clock.
+    let mut signer = Signer::new(SigningKey::new(KEY), 0);
+    let built: Vec<BuiltFrame> = [(1, 1), (2, 2), (1, 3)]
+        .into_iter()
+        .map(|(system, i)| BuiltFrame {
+            bytes: encode_signed(&mut signer, header(system), &hover[i]),
+            header: header(system),
+            message: hover[i].clone(),
+            signed: true,
+        })
+        .collect();
+    assert_eq!(model.expect(&setup, &built), [false, true, false]);
+    assert_eq!(
+        ReplayModel::default().expect(&setup, &built),
+        [true, true, true],
+        "without the early frame"
+    );
+    let datagram: Vec<u8> = built.iter().flat_map(|f| f.bytes.clone()).collect();
+    frames.clear();
+    errors.clear();
+    scanner.scan_datagram(&datagram, &mut frames, &mut errors, MAX_ERRORS_PER_CALL);
+    assert_eq!(frames.len(), 1, "{errors:?}");
+    assert_eq!(frames[0].bytes, built[1].bytes);
+    assert_eq!(errors.len(), 2, "{errors:?}");
+    assert!(errors.iter().all(|e| matches!(
+        e,
+        FrameError::Signing {
+            system: 1,
+            reason: Reject::Replayed,
+            ..
+        }
+    )));
 }
