@@ -11,6 +11,8 @@ pub const MAX_VARS: usize = 6;
 /// One-sided rows the arm part holds at most (the program's 18 arm rows
 /// give 24 sides).
 pub const MAX_ROWS: usize = 24;
+// The solve keeps row sets as bit masks of a `u32`.
+const _: () = assert!(MAX_ROWS <= 32);
 
 type Vector<T> = [T; MAX_VARS];
 
@@ -103,9 +105,10 @@ impl<T: RealField + Copy> Active<T> {
 }
 
 fn dot<T: RealField + Copy>(a: &Vector<T>, b: &Vector<T>, n: usize) -> T {
+    let n = n.min(MAX_VARS);
     let mut s = T::zero();
-    for i in 0..n {
-        s += a[i] * b[i];
+    for (x, y) in a[..n].iter().zip(&b[..n]) {
+        s += *x * *y;
     }
     s
 }
@@ -438,8 +441,13 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             // The most violated row (per unit norm in w).
             let mut p = None;
             let mut worst = tol.feasibility;
+            // The active rows as a mask (rows < MAX_ROWS <= 32).
+            let mut active = 0u32;
+            for &r in &a.rows[..a.k] {
+                active |= 1 << r;
+            }
             for r in 0..m {
-                if a.contains(r) {
+                if active & (1 << r) != 0 {
                     continue;
                 }
                 let v = dot(&self.d[r], &w, n) - self.bounds[r];
