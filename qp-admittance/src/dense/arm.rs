@@ -281,14 +281,15 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
 
     /// `L⁻¹ v`.
     fn forward(&self, v: &Vector<T>) -> Vector<T> {
+        let n = self.n.min(MAX_VARS);
         let mut y = [T::zero(); MAX_VARS];
         if self.diagonal {
-            for i in 0..self.n {
+            for i in 0..n {
                 y[i] = self.chol_inv[i][i] * v[i];
             }
             return y;
         }
-        for i in 0..self.n {
+        for i in 0..n {
             let mut s = T::zero();
             for k in 0..=i {
                 s += self.chol_inv[i][k] * v[k];
@@ -300,16 +301,17 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
 
     /// `L⁻ᵀ v`.
     fn backward(&self, v: &Vector<T>) -> Vector<T> {
+        let n = self.n.min(MAX_VARS);
         let mut y = [T::zero(); MAX_VARS];
         if self.diagonal {
-            for i in 0..self.n {
+            for i in 0..n {
                 y[i] = self.chol_inv[i][i] * v[i];
             }
             return y;
         }
-        for i in 0..self.n {
+        for i in 0..n {
             let mut s = T::zero();
-            for k in i..self.n {
+            for k in i..n {
                 s += self.chol_inv[k][i] * v[k];
             }
             y[i] = s;
@@ -332,7 +334,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         rhs: &Vector<T>,
         tol: &Tolerances<T>,
     ) -> Option<Vector<T>> {
-        let (k, n) = (a.k, self.n);
+        let (k, n) = (a.k.min(MAX_VARS), self.n.min(MAX_VARS));
         let z = T::zero();
         let mut first = 0;
         while first < k.min(self.gram_k) && self.gram_rows[first] == a.rows[first] {
@@ -387,15 +389,15 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         w0: &Vector<T>,
         tol: &Tolerances<T>,
     ) -> Option<Vector<T>> {
-        let n = self.n;
+        let n = self.n.min(MAX_VARS);
         let mut rhs = [T::zero(); MAX_VARS];
-        for j in 0..a.k {
+        for j in 0..a.k.min(MAX_VARS) {
             let r = a.rows[j];
             rhs[j] = dot(&self.d[r], w0, n) - self.bounds[r];
         }
         let u = self.gram_solve(a, &rhs, tol)?;
         let mut w = *w0;
-        for j in 0..a.k {
+        for j in 0..a.k.min(MAX_VARS) {
             a.u[j] = u[j];
             let dj = &self.d[a.rows[j]];
             for i in 0..n {
@@ -412,7 +414,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         warm: &[u16],
         tol: &Tolerances<T>,
     ) -> Result<ArmSolution<T>, DenseFailure<T>> {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         self.gram_k = 0;
         for r in 0..m {
@@ -477,7 +479,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 }
                 // r = −S⁻¹ D_A d_p, z = −(d_p + D_Aᵀ r).
                 let mut rhs = [z; MAX_VARS];
-                for j in 0..a.k {
+                for j in 0..a.k.min(MAX_VARS) {
                     rhs[j] = dot(&self.d[a.rows[j]], &dp, n);
                 }
                 let y = if a.k == 0 {
@@ -489,7 +491,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 let mut step = [z; MAX_VARS];
                 for i in 0..n {
                     let mut s = -dp[i];
-                    for j in 0..a.k {
+                    for j in 0..a.k.min(MAX_VARS) {
                         s += y[j] * self.d[a.rows[j]][i];
                     }
                     step[i] = s;
@@ -505,7 +507,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 // Partial step: the first multiplier to reach zero (r = −y).
                 let mut t_part = None;
                 let mut drop = 0;
-                for j in 0..a.k {
+                for j in 0..a.k.min(MAX_VARS) {
                     let rj = -y[j];
                     if rj < z {
                         let t = -a.u[j] / rj;
@@ -531,7 +533,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 for i in 0..n {
                     w[i] += t * step[i];
                 }
-                for j in 0..a.k {
+                for j in 0..a.k.min(MAX_VARS) {
                     a.u[j] -= t * y[j];
                 }
                 tp += t;
@@ -567,7 +569,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         w0: &Vector<T>,
         tol: &Tolerances<T>,
     ) -> (Vector<T>, Active<T>) {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         let mut a = Active::empty();
         for &id in warm {
@@ -598,7 +600,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             };
             let mut worst = None;
             let mut value = z;
-            for j in 0..a.k {
+            for j in 0..a.k.min(MAX_VARS) {
                 if a.u[j] < value {
                     value = a.u[j];
                     worst = Some(j);
@@ -623,7 +625,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
     /// `u = (w₀_j − w_j) / d_rj` of its binding row `r`, positive by the
     /// side it clamps.
     fn box_point(&self, w0: &Vector<T>, tol: &Tolerances<T>) -> Option<(Vector<T>, Active<T>)> {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         let mut lower: [Option<(T, usize)>; MAX_VARS] = [None; MAX_VARS];
         let mut upper: [Option<(T, usize)>; MAX_VARS] = [None; MAX_VARS];
@@ -691,7 +693,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         iterations: u32,
         tol: &Tolerances<T>,
     ) -> Result<ArmSolution<T>, DenseFailure<T>> {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         let x = self.backward(w);
         // Stationarity P x + c + Σ u_j n_j.
@@ -701,7 +703,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             for k in 0..n {
                 g += self.hessian[i][k] * x[k];
             }
-            for j in 0..a.k {
+            for j in 0..a.k.min(MAX_VARS) {
                 g += a.u[j] * self.normals[a.rows[j]][i];
             }
             stat = max_num(stat, g.abs());
@@ -724,7 +726,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             iterations,
             kkt_residual: z,
         };
-        for j in 0..a.k {
+        for j in 0..a.k.min(MAX_VARS) {
             let r = a.rows[j];
             dual = max_num(dual, -a.u[j]);
             let slack = dot(&self.normals[r], &x, n) - self.bounds[r];
