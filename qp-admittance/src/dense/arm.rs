@@ -258,11 +258,12 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         if !bound.is_finite() {
             return Err(DenseFailure::NonFinite { value: bound });
         }
-        let r = self.m;
+        let r = self.m.min(MAX_ROWS - 1);
+        let n = self.n.min(MAX_VARS);
         let mut bound_of = NOT_A_BOUND;
         let mut nonzero = 0;
-        for i in 0..MAX_VARS {
-            let v = if i < self.n { normal[i] } else { T::zero() };
+        let mut row = [T::zero(); MAX_VARS];
+        for (i, (entry, &v)) in row.iter_mut().zip(&normal[..n]).enumerate() {
             if !v.is_finite() {
                 return Err(DenseFailure::NonFinite { value: v });
             }
@@ -270,8 +271,9 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 nonzero += 1;
                 bound_of = i as u8;
             }
-            self.normals[r][i] = v;
+            *entry = v;
         }
+        self.normals[r] = row;
         self.bounds[r] = bound;
         self.ids[r] = id;
         self.bound_of[r] = if nonzero == 1 { bound_of } else { NOT_A_BOUND };
