@@ -11,6 +11,8 @@ pub const MAX_VARS: usize = 6;
 /// One-sided rows the arm part holds at most (the program's 18 arm rows
 /// give 24 sides).
 pub const MAX_ROWS: usize = 24;
+// The solve keeps row sets as bit masks of a `u32`.
+const _: () = assert!(MAX_ROWS <= 32);
 
 type Vector<T> = [T; MAX_VARS];
 
@@ -103,9 +105,10 @@ impl<T: RealField + Copy> Active<T> {
 }
 
 fn dot<T: RealField + Copy>(a: &Vector<T>, b: &Vector<T>, n: usize) -> T {
+    let n = n.min(MAX_VARS);
     let mut s = T::zero();
-    for i in 0..n {
-        s += a[i] * b[i];
+    for (x, y) in a[..n].iter().zip(&b[..n]) {
+        s += *x * *y;
     }
     s
 }
@@ -255,11 +258,12 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         if !bound.is_finite() {
             return Err(DenseFailure::NonFinite { value: bound });
         }
-        let r = self.m;
+        let r = self.m.min(MAX_ROWS - 1);
+        let n = self.n.min(MAX_VARS);
         let mut bound_of = NOT_A_BOUND;
         let mut nonzero = 0;
-        for i in 0..MAX_VARS {
-            let v = if i < self.n { normal[i] } else { T::zero() };
+        let mut row = [T::zero(); MAX_VARS];
+        for (i, (entry, &v)) in row.iter_mut().zip(&normal[..n]).enumerate() {
             if !v.is_finite() {
                 return Err(DenseFailure::NonFinite { value: v });
             }
@@ -267,8 +271,9 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 nonzero += 1;
                 bound_of = i as u8;
             }
-            self.normals[r][i] = v;
+            *entry = v;
         }
+        self.normals[r] = row;
         self.bounds[r] = bound;
         self.ids[r] = id;
         self.bound_of[r] = if nonzero == 1 { bound_of } else { NOT_A_BOUND };
@@ -278,14 +283,15 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
 
     /// `L⁻¹ v`.
     fn forward(&self, v: &Vector<T>) -> Vector<T> {
+        let n = self.n.min(MAX_VARS);
         let mut y = [T::zero(); MAX_VARS];
         if self.diagonal {
-            for i in 0..self.n {
+            for i in 0..n {
                 y[i] = self.chol_inv[i][i] * v[i];
             }
             return y;
         }
-        for i in 0..self.n {
+        for i in 0..n {
             let mut s = T::zero();
             for k in 0..=i {
                 s += self.chol_inv[i][k] * v[k];
@@ -297,16 +303,17 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
 
     /// `L⁻ᵀ v`.
     fn backward(&self, v: &Vector<T>) -> Vector<T> {
+        let n = self.n.min(MAX_VARS);
         let mut y = [T::zero(); MAX_VARS];
         if self.diagonal {
-            for i in 0..self.n {
+            for i in 0..n {
                 y[i] = self.chol_inv[i][i] * v[i];
             }
             return y;
         }
-        for i in 0..self.n {
+        for i in 0..n {
             let mut s = T::zero();
-            for k in i..self.n {
+            for k in i..n {
                 s += self.chol_inv[k][i] * v[k];
             }
             y[i] = s;
@@ -329,7 +336,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         rhs: &Vector<T>,
         tol: &Tolerances<T>,
     ) -> Option<Vector<T>> {
-        let (k, n) = (a.k, self.n);
+        let (k, n) = (a.k.min(MAX_VARS), self.n.min(MAX_VARS));
         let z = T::zero();
         let mut first = 0;
         while first < k.min(self.gram_k) && self.gram_rows[first] == a.rows[first] {
@@ -384,15 +391,15 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         w0: &Vector<T>,
         tol: &Tolerances<T>,
     ) -> Option<Vector<T>> {
-        let n = self.n;
+        let n = self.n.min(MAX_VARS);
         let mut rhs = [T::zero(); MAX_VARS];
-        for j in 0..a.k {
+        for j in 0..a.k.min(MAX_VARS) {
             let r = a.rows[j];
             rhs[j] = dot(&self.d[r], w0, n) - self.bounds[r];
         }
         let u = self.gram_solve(a, &rhs, tol)?;
         let mut w = *w0;
-        for j in 0..a.k {
+        for j in 0..a.k.min(MAX_VARS) {
             a.u[j] = u[j];
             let dj = &self.d[a.rows[j]];
             for i in 0..n {
@@ -409,7 +416,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         warm: &[u16],
         tol: &Tolerances<T>,
     ) -> Result<ArmSolution<T>, DenseFailure<T>> {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         self.gram_k = 0;
         for r in 0..m {
@@ -438,8 +445,13 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             // The most violated row (per unit norm in w).
             let mut p = None;
             let mut worst = tol.feasibility;
+            // The active rows as a mask (rows < MAX_ROWS <= 32).
+            let mut active = 0u32;
+            for &r in &a.rows[..a.k] {
+                active |= 1 << r;
+            }
             for r in 0..m {
-                if a.contains(r) {
+                if active & (1 << r) != 0 {
                     continue;
                 }
                 let v = dot(&self.d[r], &w, n) - self.bounds[r];
@@ -469,7 +481,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 }
                 // r = −S⁻¹ D_A d_p, z = −(d_p + D_Aᵀ r).
                 let mut rhs = [z; MAX_VARS];
-                for j in 0..a.k {
+                for j in 0..a.k.min(MAX_VARS) {
                     rhs[j] = dot(&self.d[a.rows[j]], &dp, n);
                 }
                 let y = if a.k == 0 {
@@ -481,7 +493,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 let mut step = [z; MAX_VARS];
                 for i in 0..n {
                     let mut s = -dp[i];
-                    for j in 0..a.k {
+                    for j in 0..a.k.min(MAX_VARS) {
                         s += y[j] * self.d[a.rows[j]][i];
                     }
                     step[i] = s;
@@ -497,7 +509,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 // Partial step: the first multiplier to reach zero (r = −y).
                 let mut t_part = None;
                 let mut drop = 0;
-                for j in 0..a.k {
+                for j in 0..a.k.min(MAX_VARS) {
                     let rj = -y[j];
                     if rj < z {
                         let t = -a.u[j] / rj;
@@ -523,7 +535,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 for i in 0..n {
                     w[i] += t * step[i];
                 }
-                for j in 0..a.k {
+                for j in 0..a.k.min(MAX_VARS) {
                     a.u[j] -= t * y[j];
                 }
                 tp += t;
@@ -559,7 +571,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         w0: &Vector<T>,
         tol: &Tolerances<T>,
     ) -> (Vector<T>, Active<T>) {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         let mut a = Active::empty();
         for &id in warm {
@@ -590,7 +602,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             };
             let mut worst = None;
             let mut value = z;
-            for j in 0..a.k {
+            for j in 0..a.k.min(MAX_VARS) {
                 if a.u[j] < value {
                     value = a.u[j];
                     worst = Some(j);
@@ -615,7 +627,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
     /// `u = (w₀_j − w_j) / d_rj` of its binding row `r`, positive by the
     /// side it clamps.
     fn box_point(&self, w0: &Vector<T>, tol: &Tolerances<T>) -> Option<(Vector<T>, Active<T>)> {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         let mut lower: [Option<(T, usize)>; MAX_VARS] = [None; MAX_VARS];
         let mut upper: [Option<(T, usize)>; MAX_VARS] = [None; MAX_VARS];
@@ -683,7 +695,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         iterations: u32,
         tol: &Tolerances<T>,
     ) -> Result<ArmSolution<T>, DenseFailure<T>> {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (self.n.min(MAX_VARS), self.m.min(MAX_ROWS));
         let z = T::zero();
         let x = self.backward(w);
         // Stationarity P x + c + Σ u_j n_j.
@@ -693,7 +705,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             for k in 0..n {
                 g += self.hessian[i][k] * x[k];
             }
-            for j in 0..a.k {
+            for j in 0..a.k.min(MAX_VARS) {
                 g += a.u[j] * self.normals[a.rows[j]][i];
             }
             stat = max_num(stat, g.abs());
@@ -716,7 +728,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             iterations,
             kkt_residual: z,
         };
-        for j in 0..a.k {
+        for j in 0..a.k.min(MAX_VARS) {
             let r = a.rows[j];
             dual = max_num(dual, -a.u[j]);
             let slack = dot(&self.normals[r], &x, n) - self.bounds[r];
