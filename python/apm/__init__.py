@@ -4,20 +4,46 @@ native speed. The same library functions as the ``apm`` command line stand
 behind every call, so a ``Controller.step`` reply is an ``apm step`` reply
 and ``scenario`` gives ``apm scenario --json``'s numbers."""
 
-from ._apm import Controller, __version__, fk, frame_line, ik, list, scenario
-from ._errors import ApmError, ConfigError, KinematicsError, ScenarioError, StepError
+from ._apm import (
+    Controller,
+    __version__,
+    controllers,
+    faults,
+    fk,
+    frame_line,
+    ik,
+    presets,
+    scenario,
+    scenarios,
+)
+from ._errors import (
+    ApmError,
+    ConfigError,
+    KinematicsError,
+    ScenarioError,
+    StepError,
+    StepRejected,
+)
+from ._types import Config, Frame, Reply
 
 __all__ = [
     "ApmError",
+    "Config",
     "ConfigError",
     "Controller",
+    "Frame",
     "KinematicsError",
+    "Reply",
     "ScenarioError",
     "StepError",
+    "StepRejected",
     "__version__",
+    "controllers",
+    "faults",
     "fk",
     "frame_line",
     "ik",
-    "list",
+    "presets",
     "scenario",
+    "scenarios",
 ]

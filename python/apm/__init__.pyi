@@ -1,6 +1,7 @@
 """Type stubs of ``apm`` (the extension ``apm._apm`` and ``apm._errors``)."""
 
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
+from dataclasses import dataclass
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -8,19 +9,62 @@ import numpy.typing as npt
 __version__: str
 
 _Vec = Union[npt.NDArray[np.float64], Sequence[float]]
-#: One ``apm step`` frame: ``{"dt", "state": {"p", "v", "q", "omega"},
+#: A frame as a dict: ``{"dt", "state": {"p", "v", "q", "omega"},
 #: "accel_body", "reference": {"p", "v"?, "a"?, "yaw"?}, "ee_desired"?:
 #: {"z_e", "theta_e", "psi_e"}, "servo_torques_nm"?}`` (README, "apm step
-#: frame format").
-Frame = Mapping[str, Any]
-#: One ``apm step`` reply: ``status``, ``thrust_n``, ``attitude_rpy``,
-#: ``thrust_vector``, ``reference_p``, ``reference_yaw``, ``force_estimate``,
-#: ``torque_estimate``, ``arm_pose``, ``servo_angles_rad``,
-#: ``torque_caps_nm``, ``active``, ``faults``.
-Reply = Dict[str, Any]
-#: A configuration: a dict as ``Controller.config()`` returns it, or TOML
-#: text as ``apm config`` prints it.
-Config = Union[Mapping[str, Any], str]
+#: frame format"), or a ``Frame``.
+_FrameLike = Union[Mapping[str, Any], "Frame"]
+#: A configuration: a dict (whole or partial), a ``Config``, or TOML text.
+_ConfigLike = Union[Mapping[str, Any], "Config", str]
+
+@dataclass
+class Frame:
+    """One ``apm step`` frame, flat (``step_arrays``'s arguments)."""
+
+    p: List[float]
+    v: List[float]
+    q: List[float]
+    omega: List[float]
+    accel_body: List[float]
+    ref_p: List[float]
+    ref_v: List[float] = ...
+    ref_a: List[float] = ...
+    yaw: Optional[float] = 0.0
+    ee: Optional[List[float]] = None
+    dt: float = 0.01
+    servo_torques_nm: Optional[List[float]] = None
+    def to_dict(self) -> Dict[str, Any]: ...
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Frame: ...
+
+@dataclass
+class Reply:
+    """One ``apm step`` reply: ``Reply.from_dict(c.step(frame))``."""
+
+    status: str
+    thrust_n: float
+    attitude_rpy: List[float]
+    thrust_vector: List[float]
+    reference_p: List[float]
+    reference_yaw: float
+    force_estimate: List[float]
+    torque_estimate: List[float]
+    arm_pose: List[float]
+    servo_angles_rad: List[float]
+    torque_caps_nm: List[float]
+    active: List[str]
+    faults: List[str]
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Reply: ...
+    def to_dict(self) -> Dict[str, Any]: ...
+
+@dataclass
+class Config:
+    """A configuration dict, whole or partial."""
+
+    values: Dict[str, Any] = ...
+    @classmethod
+    def of(cls, controller: Controller) -> Config: ...
 
 class ApmError(ValueError):
     """The message ``apm`` prints and the dotted path of the field."""
@@ -29,11 +73,18 @@ class ApmError(ValueError):
     field: Optional[str]
     def __init__(self, message: str, field: Optional[str] = None) -> None: ...
 
-class StepError(ApmError):
+class StepRejected(ApmError):
     """A frame ``apm step`` answers ``rejected``; the state is unchanged."""
 
+StepError = StepRejected
+
 class ConfigError(ApmError):
-    """An unknown controller or a configuration ``apm config`` refuses."""
+    """An unknown controller, or a configuration or vehicle refused;
+    ``key`` (also ``field``) the dotted path, ``value`` the value given."""
+
+    key: Optional[str]
+    value: object
+    def __init__(self, message: str, key: Optional[str] = None, value: object = None) -> None: ...
 
 class ScenarioError(ApmError):
     """An unknown scenario, a refused option or a failed simulation."""
@@ -41,15 +92,16 @@ class ScenarioError(ApmError):
 class KinematicsError(ApmError):
     """An unreachable pose, angles without a pose, or an unknown preset."""
 
+@final
 class Controller:
-    """A registered controller (``apm.list()["controllers"]``) and its state."""
+    """A registered controller (``apm.controllers()``) and its state."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         name: str,
-        config: Optional[Config] = None,
+        config: Optional[_ConfigLike] = None,
         vehicle: Union[str, Dict[str, Any], None] = None,
-    ) -> None:
+    ) -> Controller:
         """``config``: a dict or TOML text, whole (as ``config()`` returns
         it) or partial (``{"position_pd": {"kp": [30, 30, 40]}}``): its
         keys are laid over the default derived for ``vehicle`` (a preset's
@@ -57,8 +109,8 @@ class Controller:
         validated whole. A gain matrix may be given as its diagonal."""
     @property
     def name(self) -> str: ...
-    def step(self, frame: Frame) -> Reply:
-        """One ``apm step`` line in, its reply out; ``StepError`` where
+    def step(self, frame: _FrameLike) -> Dict[str, Any]:
+        """One ``apm step`` line in, its reply out; ``StepRejected`` where
         ``apm step`` answers ``rejected``."""
     def step_arrays(
         self,
@@ -74,18 +126,26 @@ class Controller:
         ee: Optional[_Vec] = None,
         dt: float = 0.01,
         servo_torques_nm: Optional[_Vec] = None,
-    ) -> Reply:
+    ) -> Dict[str, Any]:
         """``step`` from numbers (SI, world / body frames as in the frame);
         every vector of the reply a float64 numpy array."""
     def reset(self) -> None: ...
     def config(self) -> Dict[str, Any]: ...
     def config_toml(self) -> str: ...
 
-def list() -> Dict[str, Dict[str, str]]:
-    """``apm list``: {"presets" | "scenarios" | "controllers" | "faults":
-    {name: description}}."""
+def controllers() -> Dict[str, str]:
+    """``apm list``'s controllers: {registry name: description}."""
 
-def frame_line(frame: Frame) -> str:
+def scenarios() -> Dict[str, str]:
+    """``apm list``'s scenarios: {name: description}."""
+
+def faults() -> Dict[str, str]:
+    """``apm list``'s faults: {name: description}."""
+
+def presets() -> Dict[str, str]:
+    """``apm list``'s link presets: {name: description}."""
+
+def frame_line(frame: Mapping[str, Any]) -> str:
     """The ``apm step`` line of a frame (compact JSON)."""
 
 def ik(z_e: float, theta_e: float, psi_e: float, preset: str = "default") -> Dict[str, Any]:
@@ -113,15 +173,22 @@ def scenario(
 
 __all__ = [
     "ApmError",
+    "Config",
     "ConfigError",
     "Controller",
+    "Frame",
     "KinematicsError",
+    "Reply",
     "ScenarioError",
     "StepError",
+    "StepRejected",
     "__version__",
+    "controllers",
+    "faults",
     "fk",
     "frame_line",
     "ik",
-    "list",
+    "presets",
     "scenario",
+    "scenarios",
 ]

@@ -1,5 +1,6 @@
-"""The exceptions of ``apm``: each carries the message the ``apm`` command
-line prints for the same input and the field it is about."""
+"""The exceptions of ``apm``: all are ``ValueError``s under ``ApmError``,
+with messages in Python terms (``config["position_pd"]["kp"]``,
+``controller=``, ``k_psi=``)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ from __future__ import annotations
 
 
 class ApmError(ValueError):
-    """Base of the package's errors: ``message`` as ``apm`` prints it,
-    ``field`` the dotted path of the offending entry (``None`` where
+    """Base of the package's errors: ``message`` (also ``str(e)``) and
+    ``field``, the dotted path of the offending entry (``None`` where
     nothing narrower than the whole input is to blame)."""
 
     def __init__(self, message: str, field: str | None = None) -> None:
@@ -22,22 +23,36 @@ class ApmError(ValueError):
         return (type(self), (self.message, self.field))
 
 
-class StepError(ApmError):
-    """A frame ``apm step`` answers ``rejected``; the controller's state is
-    unchanged. ``field`` is the frame key (``dt``, ``state.q``,
-    ``reference.v``, ``reference.p[2]``) or, for a computed value that is
-    not safe, the command field."""
+class StepRejected(ApmError):
+    """A frame ``apm step`` answers ``rejected`` (its ``error`` is the
+    message); the controller's state is unchanged. ``field`` is the frame
+    key (``dt``, ``state.q``, ``reference.v``, ``reference.p[2]``) or, for
+    a computed value that is not safe, the command field."""
+
+
+#: The name of ``StepRejected`` before 0.2 (the same class).
+StepError = StepRejected
 
 
 class ConfigError(ApmError):
-    """A controller name or configuration ``apm config`` refuses; ``field``
-    is the configuration key (``mass_kg``,
-    ``translational_admittance.params.stiffness``) where it can be told."""
+    """A controller name, configuration or vehicle that is refused.
+    ``key`` is the dotted path of the entry at fault (``mass_kg``,
+    ``translational_admittance.params.stiffness``, ``name``, ``vehicle``;
+    also ``field``), ``value`` the value given there (``None`` where there
+    is none, e.g. a missing key)."""
+
+    def __init__(self, message: str, key: str | None = None, value: object = None) -> None:
+        super().__init__(message, key)
+        self.key = key
+        self.value = value
+
+    def __reduce__(self):
+        return (type(self), (self.message, self.key, self.value))
 
 
 class ScenarioError(ApmError):
-    """An unknown scenario, a refused option or a failed simulation
-    (``apm scenario``'s message)."""
+    """An unknown scenario, a refused option or a failed simulation;
+    ``field`` the keyword argument (``k_psi``, ``fault_at``, ``move``)."""
 
 
 class KinematicsError(ApmError):

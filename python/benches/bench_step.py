@@ -123,7 +123,7 @@ def main() -> int:
     ap.add_argument("--apm", default=str(ROOT / "target" / "release" / "apm"))
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    names = sorted(apm.list()["controllers"]) if args.all else args.controllers.split(",")
+    names = sorted(apm.controllers()) if args.all else args.controllers.split(",")
     overhead = timer_overhead_ns()
     rust = rust_step(args.apm, names, args.calls)
     result = []

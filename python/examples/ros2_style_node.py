@@ -119,7 +119,7 @@ class ControllerNode:
                 self.setpoint_p, self.zeros, self.zeros, 0.0,
                 ee=self.arm_pose, dt=self.period_s,
             )
-        except apm.StepError as e:  # the state is unchanged: hold the last command
+        except apm.StepRejected as e:  # the state is unchanged: hold the last command
             self.rejected += 1
             print(f"rejected ({e.field}): {e.message}")
             return None

@@ -8,20 +8,21 @@
 //!
 //! | Python | `apm` | library function |
 //! | --- | --- | --- |
-//! | `apm.list()` | `apm list` | [`experiment::list_sections`] |
+//! | `apm.controllers()`, `scenarios()`, `faults()`, `presets()` | `apm list` | [`experiment::list_sections`] |
 //! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] |
-//! | `Controller.step(frame)` | one `apm step` line | [`protocol::parse_frame`], [`protocol::step_inputs`], [`protocol::command_json`] |
-//! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], [`protocol::command_json`] |
+//! | `Controller.step(frame)` | one `apm step` line | [`protocol::frame_inputs`] (a frame `apm step` would refuse: [`protocol::parse_frame`] of its line), [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
+//! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik`], [`kinematics::fk`], [`kinematics::IkReport::to_json`], [`kinematics::FkReport::to_json`] |
 //! | `apm.scenario(name, controller, seed, **options)` | `apm scenario --json` | [`experiment::ScenarioRequest::run`] (the keyword options are its fields), [`Outcome::to_json`](apm_sim::scenarios::Outcome::to_json) |
 //!
-//! The exceptions (`apm.StepError`, `apm.ConfigError`, `apm.ScenarioError`,
+//! The exceptions (`apm.StepRejected`, `apm.ConfigError`, `apm.ScenarioError`,
 //! `apm.KinematicsError`) are defined in Python (`apm/_errors.py`); each
 //! carries the message `apm` prints and the field it names.
 //!
 //! The crate links `apm-sim`'s typed API and `apm-core`, not the command
 //! line (`apm-benches`, clap, plotting, the serial stack).
 
+use apm_core::interface::{ActiveSet, Command, Faults};
 use apm_core::kinematics::ArmPose;
 use apm_core::vehicle::VehicleDescription;
 use apm_sim::experiment::{self, ExperimentError, ScenarioRequest};
@@ -31,8 +32,9 @@ use apm_sim::protocol::{self, FrameArrays, Rejected};
 use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions, Compliance};
 use apm_sim::run::{csv_row, CSV_COLUMNS};
 use apm_sim::scenarios::moves::Move;
-use numpy::{PyArray1, PyReadonlyArray1, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError};
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
@@ -61,29 +63,83 @@ enum Kind {
     Kinematics,
 }
 
-/// The exception `kind(message, field)`; a `RuntimeError` if
-/// `apm._errors` cannot be imported (a broken installation).
-fn error(py: Python<'_>, kind: Kind, message: &str, field: Option<&str>) -> PyErr {
+/// `message` in Python terms: a command-line flag (`--k-psi 0.5`,
+/// `--fault-at`) as the keyword argument it is here (`k_psi=0.5`,
+/// `fault_at=`).
+fn python_terms(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(at) = rest.find("--") {
+        let (before, flag) = rest.split_at(at);
+        out.push_str(before);
+        let name_len = flag[2..]
+            .find(|c: char| !(c.is_ascii_lowercase() || c == '-'))
+            .unwrap_or(flag.len() - 2);
+        let name = &flag[2..2 + name_len];
+        if name.is_empty() || !(before.is_empty() || before.ends_with([' ', '(', '\'', '`'])) {
+            out.push_str("--");
+            rest = &flag[2..];
+            continue;
+        }
+        out.push_str(&name.replace('-', "_"));
+        out.push('=');
+        rest = &flag[2 + name_len..];
+        // `--k-psi 0.5`: the value joins the keyword.
+        if let Some(value) = rest.strip_prefix(' ') {
+            if value.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '.') {
+                rest = value;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// The exception class of `kind`; a `RuntimeError` if `apm._errors`
+/// cannot be imported (a broken installation).
+fn class(py: Python<'_>, kind: Kind) -> PyResult<&Bound<'_, PyAny>> {
     let classes = ERRORS.get_or_try_init(py, || -> PyResult<ErrorClasses> {
         let m = py.import("apm._errors")?;
         Ok(ErrorClasses {
-            step: m.getattr("StepError")?.unbind(),
+            step: m.getattr("StepRejected")?.unbind(),
             config: m.getattr("ConfigError")?.unbind(),
             scenario: m.getattr("ScenarioError")?.unbind(),
             kinematics: m.getattr("KinematicsError")?.unbind(),
         })
+    })?;
+    Ok(match kind {
+        Kind::Step => classes.step.bind(py),
+        Kind::Config => classes.config.bind(py),
+        Kind::Scenario => classes.scenario.bind(py),
+        Kind::Kinematics => classes.kinematics.bind(py),
+    })
+}
+
+/// The exception `kind(message, field)`, its message in Python terms
+/// ([`python_terms`]).
+fn error(py: Python<'_>, kind: Kind, message: &str, field: Option<&str>) -> PyErr {
+    match class(py, kind).and_then(|c| c.call1((python_terms(message), field))) {
+        Ok(instance) => PyErr::from_value(instance),
+        Err(e) => e,
+    }
+}
+
+/// `apm.ConfigError(message, key, value)`: `key` the dotted path of the
+/// entry at fault, `value` the value given there (where one was).
+fn config_error(
+    py: Python<'_>,
+    message: &str,
+    key: Option<&str>,
+    value: Option<Bound<'_, PyAny>>,
+) -> PyErr {
+    let made = class(py, Kind::Config).and_then(|c| {
+        c.call1((
+            python_terms(message),
+            key,
+            value.unwrap_or(py.None().into_bound(py)),
+        ))
     });
-    let classes = match classes {
-        Ok(c) => c,
-        Err(e) => return e,
-    };
-    let class = match kind {
-        Kind::Step => &classes.step,
-        Kind::Config => &classes.config,
-        Kind::Scenario => &classes.scenario,
-        Kind::Kinematics => &classes.kinematics,
-    };
-    match class.bind(py).call1((message, field)) {
+    match made {
         Ok(instance) => PyErr::from_value(instance),
         Err(e) => e,
     }
@@ -192,14 +248,6 @@ impl Failure {
             reason: self.reason,
         }
     }
-}
-
-/// A Python object (dicts with str keys, lists, tuples, numpy arrays and
-/// scalars, floats, ints, bools, str, None) as a JSON value. A non-finite
-/// float has no JSON form: it is refused with its path, as `apm step`
-/// cannot be sent one either.
-fn py_to_json(obj: &Bound<'_, PyAny>) -> Result<Value, Unrepresentable> {
-    py_to_json_at(obj).map_err(Failure::finish)
 }
 
 fn py_to_json_at(obj: &Bound<'_, PyAny>) -> Result<Value, Failure> {
@@ -330,35 +378,6 @@ fn write_json(obj: &Bound<'_, PyAny>, out: &mut Vec<u8>) -> Result<(), Failure> 
     write_scalar(&value, out)
 }
 
-/// A JSON value as TOML (a configuration given as a dict).
-fn json_to_toml(v: &Value, path: &str) -> Result<toml::Value, Unrepresentable> {
-    let fail = |reason: &str| Unrepresentable {
-        path: path.to_string(),
-        reason: reason.to_string(),
-    };
-    Ok(match v {
-        Value::Null => return Err(fail("None has no TOML form")),
-        Value::Bool(b) => toml::Value::Boolean(*b),
-        Value::Number(n) => match n.as_i64() {
-            Some(i) if !n.is_f64() => toml::Value::Integer(i),
-            _ => toml::Value::Float(n.as_f64().ok_or_else(|| fail("not a TOML number"))?),
-        },
-        Value::String(s) => toml::Value::String(s.clone()),
-        Value::Array(items) => toml::Value::Array(
-            items
-                .iter()
-                .enumerate()
-                .map(|(i, x)| json_to_toml(x, &format!("{path}[{i}]")))
-                .collect::<Result<_, _>>()?,
-        ),
-        Value::Object(map) => toml::Value::Table(
-            map.iter()
-                .map(|(k, x)| Ok((k.clone(), json_to_toml(x, &child(path, k))?)))
-                .collect::<Result<_, _>>()?,
-        ),
-    })
-}
-
 /// A TOML value as Python objects (a controller's configuration).
 fn toml_to_py<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAny>> {
     Ok(match v {
@@ -385,6 +404,287 @@ fn toml_to_py<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAn
 }
 
 // ---------------------------------------------------------------------------
+// Frames and replies, natively
+
+/// A number of a frame as `apm step`'s parser reads it: a finite float
+/// (or a subclass: `numpy.float64`), or an int (not a bool) in the 64-bit
+/// range. `None` for anything else (the text path then says why).
+#[inline]
+fn frame_number(obj: &Bound<'_, PyAny>) -> Option<f64> {
+    if let Ok(f) = obj.cast::<PyFloat>() {
+        let x = f.value();
+        return x.is_finite().then_some(x);
+    }
+    if obj.cast_exact::<PyInt>().is_ok() {
+        // serde_json reads an integer as i64 / u64, then `as f64`.
+        if let Ok(i) = obj.extract::<i64>() {
+            return Some(i as f64);
+        }
+        return obj.extract::<u64>().ok().map(|u| u as f64);
+    }
+    None
+}
+
+/// `N` numbers of a frame: a list or tuple of `N` [`frame_number`]s, or a
+/// 1-D float64 numpy array of `N` finite numbers.
+#[inline]
+fn frame_vector<const N: usize>(obj: &Bound<'_, PyAny>) -> Option<[f64; N]> {
+    let mut out = [0.0; N];
+    if let Ok(list) = obj.cast_exact::<PyList>() {
+        if list.len() != N {
+            return None;
+        }
+        for (o, item) in out.iter_mut().zip(list.iter()) {
+            *o = frame_number(&item)?;
+        }
+        return Some(out);
+    }
+    if let Ok(t) = obj.cast_exact::<PyTuple>() {
+        if t.len() != N {
+            return None;
+        }
+        for (o, item) in out.iter_mut().zip(t.iter()) {
+            *o = frame_number(&item)?;
+        }
+        return Some(out);
+    }
+    let out = array_numbers::<N>(obj.cast::<PyArray1<f64>>().ok()?)?;
+    out.iter().all(|x| x.is_finite()).then_some(out)
+}
+
+/// The `N` numbers of a float64 array, copied out (contiguous or not);
+/// `None` if it has another length.
+#[inline]
+fn array_numbers<const N: usize>(a: &Bound<'_, PyArray1<f64>>) -> Option<[f64; N]> {
+    if a.len() != N {
+        return None;
+    }
+    let xs = match a.to_vec() {
+        Ok(xs) => xs,
+        Err(_) => a.to_owned_array().to_vec(),
+    };
+    xs.try_into().ok()
+}
+
+/// The entries `keys` of `d` (`None` for an absent one), or `None` if `d`
+/// has a key that is not among them.
+#[inline]
+fn entries<'py, const N: usize>(
+    d: &Bound<'py, PyDict>,
+    keys: [&Bound<'py, PyString>; N],
+) -> Option<[Option<Bound<'py, PyAny>>; N]> {
+    let mut found = 0;
+    let out = keys.map(|k| {
+        let v = d.get_item(k).ok().flatten();
+        found += usize::from(v.is_some());
+        v
+    });
+    (found == d.len()).then_some(out)
+}
+
+/// A frame dict read straight into the controller's inputs: the same
+/// numbers `apm step` reads from the frame's line (the same defaults: an
+/// absent `reference.v` / `a` is zero, an absent yaw 0, a `None` yaw holds
+/// the present one), or `None` if the frame is not one `apm step` takes
+/// as it is (then the line is parsed, for `apm step`'s own refusal).
+fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f64; 3]>)> {
+    let py = frame.py();
+    let d = frame.cast_exact::<PyDict>().ok()?;
+    let [dt, state, accel, reference, ee, torques] = entries(
+        d,
+        [
+            intern!(py, "dt"),
+            intern!(py, "state"),
+            intern!(py, "accel_body"),
+            intern!(py, "reference"),
+            intern!(py, "ee_desired"),
+            intern!(py, "servo_torques_nm"),
+        ],
+    )?;
+    let dt = frame_number(&dt?)?;
+    let state = state?;
+    let state = state.cast_exact::<PyDict>().ok()?;
+    let [p, v, q, omega] = entries(
+        state,
+        [
+            intern!(py, "p"),
+            intern!(py, "v"),
+            intern!(py, "q"),
+            intern!(py, "omega"),
+        ],
+    )?;
+    let reference = reference?;
+    let reference = reference.cast_exact::<PyDict>().ok()?;
+    let [ref_p, ref_v, ref_a, yaw] = entries(
+        reference,
+        [
+            intern!(py, "p"),
+            intern!(py, "v"),
+            intern!(py, "a"),
+            intern!(py, "yaw"),
+        ],
+    )?;
+    let ref_yaw = match yaw {
+        None => 0.0,
+        Some(y) if y.is_none() => f64::NAN,
+        Some(y) => frame_number(&y)?,
+    };
+    let ee_desired = match ee {
+        None => None,
+        Some(e) if e.is_none() => None,
+        Some(e) => {
+            let e = e.cast_exact::<PyDict>().ok()?;
+            let [z_e, theta_e, psi_e] = entries(
+                e,
+                [
+                    intern!(py, "z_e"),
+                    intern!(py, "theta_e"),
+                    intern!(py, "psi_e"),
+                ],
+            )?;
+            Some([
+                frame_number(&z_e?)?,
+                frame_number(&theta_e?)?,
+                frame_number(&psi_e?)?,
+            ])
+        }
+    };
+    let torques = match torques {
+        None => None,
+        Some(t) if t.is_none() => None,
+        Some(t) => Some(frame_vector::<3>(&t)?),
+    };
+    let zero = |v: Option<Bound<'_, PyAny>>| match v {
+        None => Some([0.0; 3]),
+        Some(v) => frame_vector::<3>(&v),
+    };
+    Some((
+        FrameArrays {
+            p: frame_vector(&p?)?,
+            v: frame_vector(&v?)?,
+            q: frame_vector(&q?)?,
+            omega: frame_vector(&omega?)?,
+            accel_body: frame_vector(&accel?)?,
+            ref_p: frame_vector(&ref_p?)?,
+            ref_v: zero(ref_v)?,
+            ref_a: zero(ref_a)?,
+            ref_yaw,
+            ee_desired,
+        },
+        dt,
+        torques,
+    ))
+}
+
+/// Numbers as a list of floats, or with `arrays` a float64 numpy array.
+#[inline]
+fn numbers<'py>(py: Python<'py>, xs: &[f64], arrays: bool) -> PyResult<Bound<'py, PyAny>> {
+    if arrays {
+        Ok(PyArray1::from_slice(py, xs).into_any())
+    } else {
+        Ok(PyList::new(py, xs)?.into_any())
+    }
+}
+
+/// The names of the bits of `set` among `names`, as a list of str.
+fn bit_names<'py>(py: Python<'py>, names: &[&str], bits: u32) -> PyResult<Bound<'py, PyAny>> {
+    let list = PyList::empty(py);
+    for (i, n) in names.iter().enumerate() {
+        if bits & (1 << i) != 0 {
+            list.append(PyString::intern(py, n))?;
+        }
+    }
+    Ok(list.into_any())
+}
+
+/// The keys of a reply, sorted: the order `apm step` prints them in
+/// ([`protocol::command_json`]'s object).
+const REPLY_KEYS: [&str; 13] = [
+    "active",
+    "arm_pose",
+    "attitude_rpy",
+    "faults",
+    "force_estimate",
+    "reference_p",
+    "reference_yaw",
+    "servo_angles_rad",
+    "status",
+    "thrust_n",
+    "thrust_vector",
+    "torque_caps_nm",
+    "torque_estimate",
+];
+
+/// The reply dict of one command: [`protocol::command_json`]'s object,
+/// key for key and in its order (sorted, as `apm step` prints it), built
+/// without the JSON value; with `arrays`, every vector a numpy array.
+fn command_dict<'py>(
+    py: Python<'py>,
+    cmd: &Command<f64>,
+    arrays: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    fn v3(x: impl Into<[f64; 3]>) -> [f64; 3] {
+        x.into()
+    }
+    // A copy of a dict with the keys already in place: no resizing as the
+    // items are set.
+    static TEMPLATE: PyOnceLock<Py<PyDict>> = PyOnceLock::new();
+    let template = TEMPLATE.get_or_try_init(py, || -> PyResult<Py<PyDict>> {
+        let t = PyDict::new(py);
+        for key in REPLY_KEYS {
+            t.set_item(PyString::intern(py, key), py.None())?;
+        }
+        Ok(t.unbind())
+    })?;
+    let d = template.bind(py).copy()?;
+    d.set_item(
+        intern!(py, "active"),
+        bit_names(py, &ActiveSet::NAMES, cmd.active.0.into())?,
+    )?;
+    let arm = [cmd.arm_pose.z_e, cmd.arm_pose.theta_e, cmd.arm_pose.psi_e];
+    d.set_item(intern!(py, "arm_pose"), numbers(py, &arm, arrays)?)?;
+    d.set_item(
+        intern!(py, "attitude_rpy"),
+        numbers(py, &cmd.attitude_rpy, arrays)?,
+    )?;
+    d.set_item(
+        intern!(py, "faults"),
+        bit_names(py, &Faults::NAMES, cmd.faults.0.into())?,
+    )?;
+    d.set_item(
+        intern!(py, "force_estimate"),
+        numbers(py, &v3(cmd.force_estimate_world), arrays)?,
+    )?;
+    d.set_item(
+        intern!(py, "reference_p"),
+        numbers(py, &v3(cmd.reference_position_world), arrays)?,
+    )?;
+    d.set_item(intern!(py, "reference_yaw"), cmd.reference_yaw)?;
+    d.set_item(
+        intern!(py, "servo_angles_rad"),
+        numbers(py, &cmd.servo_angles_rad, arrays)?,
+    )?;
+    d.set_item(
+        intern!(py, "status"),
+        PyString::intern(py, cmd.status.as_str()),
+    )?;
+    d.set_item(intern!(py, "thrust_n"), cmd.thrust_n)?;
+    d.set_item(
+        intern!(py, "thrust_vector"),
+        numbers(py, &v3(cmd.thrust_vector_world), arrays)?,
+    )?;
+    d.set_item(
+        intern!(py, "torque_caps_nm"),
+        numbers(py, &cmd.torque_caps_nm, arrays)?,
+    )?;
+    d.set_item(
+        intern!(py, "torque_estimate"),
+        numbers(py, &v3(cmd.torque_estimate_world), arrays)?,
+    )?;
+    Ok(d.into_any())
+}
+
+// ---------------------------------------------------------------------------
 // Configurations
 
 /// The TOML text of a `config=` argument: the text itself, or a dict
@@ -393,34 +693,129 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
     if let Ok(s) = config.cast::<PyString>() {
         return Ok(s.to_cow()?.into_owned());
     }
+    // An `apm.Config`: its values.
+    let owned;
+    let config = if config.cast::<PyDict>().is_err() && config.hasattr(intern!(py, "values"))? {
+        owned = config.getattr(intern!(py, "values"))?;
+        &owned
+    } else {
+        config
+    };
     if config.cast::<PyDict>().is_err() {
         return Err(PyTypeError::new_err(
-            "config must be a dict or TOML text (str)",
+            "config must be a dict, an apm.Config or TOML text (str)",
         ));
     }
-    let bad = |u: Unrepresentable| {
-        error(
+    let table = py_to_toml(config).map_err(|f| {
+        let u = f.finish();
+        config_error(
             py,
-            Kind::Config,
-            &format!("configuration: {}: {}", u.path, u.reason),
+            &format!("{}: {}", subscripts(u.path.split('.')), u.reason),
             Some(&u.path),
+            given_at(config, &u.path),
         )
-    };
-    let value = py_to_json(config).map_err(bad)?;
-    let table = json_to_toml(&value, "").map_err(bad)?;
-    toml::to_string(&table)
-        .map_err(|e| error(py, Kind::Config, &format!("configuration: {e}"), None))
+    })?;
+    // The registry takes the layers of a configuration as text (the
+    // command line's `--config` and `--set` alike).
+    toml::to_string(&table).map_err(|e| config_error(py, &format!("config: {e}"), None, None))
+}
+
+/// The entry of a (nested) dict at the dotted `path` (`a.b[1]`).
+fn given_at<'py>(obj: &Bound<'py, PyAny>, path: &str) -> Option<Bound<'py, PyAny>> {
+    let mut v = obj.clone();
+    for segment in path.split('.') {
+        let (name, index) = match segment.find('[') {
+            Some(i) => segment.split_at(i),
+            None => (segment, ""),
+        };
+        if !name.is_empty() {
+            v = v.get_item(name).ok()?;
+        }
+        for i in index.split(['[', ']']).filter(|s| !s.is_empty()) {
+            v = v.get_item(i.parse::<usize>().ok()?).ok()?;
+        }
+    }
+    Some(v)
+}
+
+/// A configuration dict as a TOML value, straight from the Python objects:
+/// dicts with str keys, lists, tuples, numpy arrays and scalars, finite
+/// floats, ints, bools and str; `None` and non-finite numbers are refused
+/// with the path of the entry.
+fn py_to_toml(obj: &Bound<'_, PyAny>) -> Result<toml::Value, Failure> {
+    if let Ok(b) = obj.cast::<PyBool>() {
+        return Ok(toml::Value::Boolean(b.is_true()));
+    }
+    if let Ok(f) = obj.cast::<PyFloat>() {
+        let x = f.value();
+        if !x.is_finite() {
+            return Err(Failure::new(format!("{x} is not a finite number")));
+        }
+        return Ok(toml::Value::Float(x));
+    }
+    if obj.cast::<PyInt>().is_ok() {
+        return obj
+            .extract::<i64>()
+            .map(toml::Value::Integer)
+            .map_err(|_| Failure::new("integer out of the 64-bit range".into()));
+    }
+    if let Ok(s) = obj.cast::<PyString>() {
+        let text = s.to_cow().map_err(|e| Failure::new(e.to_string()))?;
+        return Ok(toml::Value::String(text.into_owned()));
+    }
+    if let Ok(d) = obj.cast::<PyDict>() {
+        let mut table = toml::Table::new();
+        for (k, item) in d.iter() {
+            let key: String = k
+                .extract()
+                .map_err(|_| Failure::new(format!("a key that is not a str: {k}")))?;
+            match py_to_toml(&item) {
+                Ok(value) => {
+                    table.insert(key, value);
+                }
+                Err(f) => return Err(f.within(Segment::Key(key))),
+            }
+        }
+        return Ok(toml::Value::Table(table));
+    }
+    if obj.is_none() {
+        return Err(Failure::new(
+            "None is not a value (leave the key out for its default)".into(),
+        ));
+    }
+    if obj.cast::<PyList>().is_ok() || obj.cast::<PyTuple>().is_ok() {
+        let mut items = Vec::new();
+        let iter = obj.try_iter().map_err(|e| Failure::new(e.to_string()))?;
+        for (i, item) in iter.enumerate() {
+            let item = item.map_err(|e| Failure::new(e.to_string()))?;
+            items.push(py_to_toml(&item).map_err(|f| f.within(Segment::Index(i)))?);
+        }
+        return Ok(toml::Value::Array(items));
+    }
+    // numpy arrays and scalars: their plain Python form.
+    if obj.hasattr("tolist").unwrap_or(false) {
+        let plain = obj
+            .call_method0("tolist")
+            .map_err(|e| Failure::new(e.to_string()))?;
+        if !plain.is(obj) {
+            return py_to_toml(&plain);
+        }
+    }
+    Err(Failure::new(format!(
+        "a {} is not a value a configuration takes",
+        type_name(obj)
+    )))
 }
 
 /// `vehicle=`: a preset's name or a file (str), or a description (dict),
 /// checked whole; a bad one is a `ConfigError` naming the field.
 fn vehicle_option(py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<VehicleDescription<f64>> {
     let refuse = |e: apm_sim::vehicle::VehicleArgError| {
-        error(
+        config_error(
             py,
-            Kind::Config,
             &e.to_string().replace("--vehicle", "vehicle="),
             Some("vehicle"),
+            Some(v.clone()),
         )
     };
     if let Ok(s) = v.cast::<PyString>() {
@@ -444,6 +839,19 @@ fn config_field(e: &BuildError, text: &str) -> Option<String> {
     match e {
         BuildError::Config(e) => e.field(),
         BuildError::Invalid(message) => {
+            // A dotted key the message names (`thrust.min_thrust_n = 1 N
+            // is not below ...`) that the text sets.
+            let mut dotted = Vec::new();
+            if let Ok(table) = toml::from_str::<toml::Table>(text) {
+                flatten("", &table, &mut dotted);
+            }
+            let named = message
+                .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.'))
+                .map(|w| w.trim_matches('.'))
+                .find(|w| w.contains('.') && dotted.iter().any(|k| k == w));
+            if let Some(key) = named {
+                return Some(key.to_string());
+            }
             let keys: Vec<&str> = text
                 .lines()
                 .filter_map(|l| {
@@ -463,19 +871,155 @@ fn config_field(e: &BuildError, text: &str) -> Option<String> {
     }
 }
 
-fn build_error(py: Python<'_>, e: &BuildError, text: Option<&str>) -> PyErr {
-    let field = text.and_then(|t| config_field(e, t));
-    error(py, Kind::Config, &e.to_string(), field.as_deref())
+/// The dotted paths of every key of `table` (tables and their keys).
+fn flatten(prefix: &str, table: &toml::Table, out: &mut Vec<String>) {
+    for (k, v) in table {
+        let path = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        if let toml::Value::Table(t) = v {
+            flatten(&path, t, out);
+        }
+        out.push(path);
+    }
 }
 
-/// The `ConfigError` of a controller name the registry does not know, as
-/// `apm` words it; `field` is the argument that named it.
-fn unknown_controller(py: Python<'_>, name: &str, field: &str) -> PyErr {
-    let e = ExperimentError::UnknownController {
-        name: name.to_string(),
-        known: registry::names().join(", "),
+/// A dotted key (`translational_admittance.params.stiffness`,
+/// `servos[1].id`) as Python subscripts of `config`:
+/// `config["translational_admittance"]["params"]["stiffness"]`,
+/// `config["servos"][1]["id"]`.
+fn subscripts<'a>(segments: impl IntoIterator<Item = &'a str>) -> String {
+    let mut out = String::from("config");
+    for segment in segments {
+        let (name, index) = match segment.find('[') {
+            Some(i) => segment.split_at(i),
+            None => (segment, ""),
+        };
+        if !name.is_empty() {
+            out.push_str(&format!("[{name:?}]"));
+        }
+        out.push_str(index);
+    }
+    out
+}
+
+/// `"a"`, `"a" or "b"`, `"a", "b" or "c"`.
+fn quoted(names: &[String]) -> String {
+    let mut out = String::new();
+    for (i, n) in names.iter().enumerate() {
+        if i > 0 {
+            out.push_str(if i + 1 == names.len() { " or " } else { ", " });
+        }
+        out.push_str(&format!("{n:?}"));
+    }
+    out
+}
+
+/// A refused configuration text, said in Python terms: the entry as
+/// `config[...]` subscripts, the nearest known key for a misspelt one
+/// ([`apm_sim::config_text::nearest`], as the command line finds it).
+fn config_message(e: &apm_sim::config_text::ConfigError) -> String {
+    use apm_sim::config_text::Problem;
+    let table = subscripts(e.table.iter().map(String::as_str));
+    let key = e.key.as_deref().unwrap_or("?");
+    let hint = |suggestions: &[String], expected: &[String]| {
+        if !suggestions.is_empty() {
+            format!("; did you mean {}?", quoted(suggestions))
+        } else if !expected.is_empty() {
+            format!("; expected {}", quoted(expected))
+        } else {
+            String::new()
+        }
     };
-    error(py, Kind::Config, &e.to_string(), Some(field))
+    match &e.problem {
+        Problem::UnknownField {
+            suggestions,
+            expected,
+        } => format!("{table} has no key {key:?}{}", hint(suggestions, expected)),
+        Problem::UnknownVariant {
+            name,
+            suggestions,
+            expected,
+        } => format!(
+            "{table}[{key:?}] = {name:?} is not a known value{}",
+            hint(suggestions, expected)
+        ),
+        Problem::MissingField => format!("{table} is missing key {key:?}"),
+        Problem::Other(message) => {
+            let at = match &e.key {
+                Some(k) => format!(
+                    "{}{}",
+                    subscripts(e.table.iter().map(String::as_str).chain([k.as_str()])),
+                    e.index
+                ),
+                None if e.table.is_empty() => "config".to_string(),
+                None => table,
+            };
+            match e.line {
+                Some(line) if e.key.is_none() => format!("{at}: {message} (line {line})"),
+                _ => format!("{at}: {message}"),
+            }
+        }
+    }
+}
+
+/// The value at the dotted `key` of the TOML `text`, as Python objects.
+fn given_value<'py>(py: Python<'py>, text: &str, key: &str) -> Option<Bound<'py, PyAny>> {
+    let table: toml::Table = toml::from_str(text).ok()?;
+    let mut v = &toml::Value::Table(table);
+    for segment in key.split('.') {
+        let (name, index) = match segment.find('[') {
+            Some(i) => segment.split_at(i),
+            None => (segment, ""),
+        };
+        v = v.as_table()?.get(name)?;
+        for i in index.split(['[', ']']).filter(|s| !s.is_empty()) {
+            v = v.as_array()?.get(i.parse::<usize>().ok()?)?;
+        }
+    }
+    toml_to_py(py, v).ok()
+}
+
+fn build_error(py: Python<'_>, e: &BuildError, text: Option<&str>) -> PyErr {
+    let key = text.and_then(|t| config_field(e, t));
+    let message = match (e, &key) {
+        (BuildError::Config(c), _) => config_message(c),
+        (BuildError::Invalid(m), Some(k)) => {
+            format!("invalid {}: {m}", subscripts(k.split('.')))
+        }
+        (BuildError::Invalid(m), None) => format!("invalid config: {m}"),
+        (BuildError::Unsupported { .. }, _) => e.to_string(),
+    };
+    let value = match (&key, text) {
+        (Some(k), Some(t)) => given_value(py, t, k),
+        _ => None,
+    };
+    config_error(py, &message, key.as_deref(), value)
+}
+
+/// The `ConfigError` of a controller name the registry does not know:
+/// `field` is the argument that named it (`name`, `controller`), with the
+/// nearest known name.
+fn unknown_controller(py: Python<'_>, name: &str, field: &str) -> PyErr {
+    let known: Vec<String> = registry::names().iter().map(|n| n.to_string()).collect();
+    let near = apm_sim::config_text::nearest(name, &known);
+    let hint = if near.is_empty() {
+        String::new()
+    } else {
+        format!("; did you mean {}?", quoted(&near))
+    };
+    let message = format!(
+        "unknown controller {field}={name:?}{hint} (known: {})",
+        known.join(", ")
+    );
+    config_error(
+        py,
+        &message,
+        Some(field),
+        Some(PyString::new(py, name).into_any()),
+    )
 }
 
 // ---------------------------------------------------------------------------
@@ -506,14 +1050,10 @@ fn warn(py: Python<'_>, warnings: &[String]) -> PyResult<()> {
 /// The numbers of one argument of `step_arrays`: a float64 numpy array of
 /// length `N`, or any sequence of `N` floats.
 fn fixed<const N: usize>(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; N]> {
-    if let Ok(a) = obj.extract::<PyReadonlyArray1<'_, f64>>() {
-        // Any stride (a column of a matrix, a[::2]): read through the view.
-        let view = a.as_array();
-        if view.len() == N {
-            let mut out = [0.0; N];
-            for (o, x) in out.iter_mut().zip(view.iter()) {
-                *o = *x;
-            }
+    if let Ok(a) = obj.cast::<PyArray1<f64>>() {
+        // Copied out at once (no borrow of the array to track); any
+        // stride (a column of a matrix, a[::2]) through an owned copy.
+        if let Some(out) = array_numbers(a) {
             return Ok(out);
         }
         return Err(error(
@@ -543,7 +1083,7 @@ impl Controller {
 
 #[pymethods]
 impl Controller {
-    /// Builds the registered controller `name` (see `apm.list()`), with
+    /// Builds the registered controller `name` (see `apm.controllers()`), with
     /// `config` (a dict as `config()` returns it, or TOML text as `apm
     /// config` prints it) in place of its defaults. `vehicle` (a preset's
     /// name, a path to a TOML description, or a dict of one) is the
@@ -587,15 +1127,34 @@ impl Controller {
     /// `rejected` raises `apm.StepError` with the same message and its
     /// field, and leaves the controller as it was.
     fn step<'py>(&self, py: Python<'py>, frame: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        // The line `apm step` would read: the same parser and messages.
-        let line = frame_line(py, frame)?;
-        let (m, sp, dt) = protocol::parse_frame(&line).map_err(|r| step_error(py, &r))?;
+        // An `apm.Frame` (or anything with `to_dict`): its frame dict.
+        let owned;
+        let frame = if frame.cast::<PyDict>().is_err() && frame.hasattr(intern!(py, "to_dict"))? {
+            owned = frame.call_method0(intern!(py, "to_dict"))?;
+            &owned
+        } else {
+            frame
+        };
+        // A well-formed frame is read straight from the dict; anything
+        // else (a missing or unknown key, a wrong type, a non-finite
+        // number) takes the line `apm step` would read, through its own
+        // parser, for its message and field.
+        let (m, sp, dt) = match native_frame(frame) {
+            Some((arrays, dt, torques)) => {
+                let (m, sp) = protocol::frame_inputs(&arrays, torques);
+                (m, sp, dt)
+            }
+            None => {
+                let line = frame_line(py, frame)?;
+                protocol::parse_frame(&line).map_err(|r| step_error(py, &r))?
+            }
+        };
         let cmd = {
             let mut c = self.lock()?;
             protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        json_to_py(py, &protocol::command_json(&cmd), false)
+        command_dict(py, &cmd, false)
     }
 
     /// One control step from numbers: positions m, velocities m/s, `q` the
@@ -643,7 +1202,7 @@ impl Controller {
             protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        json_to_py(py, &protocol::command_json(&cmd), true)
+        command_dict(py, &cmd, true)
     }
 
     /// Back to the state of a freshly built controller.
@@ -699,20 +1258,44 @@ fn frame_line(py: Python<'_>, frame: &Bound<'_, PyAny>) -> PyResult<String> {
     String::from_utf8(line).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
-/// `apm list` as a dict: section (`presets`, `scenarios`, `controllers`,
-/// `faults`) → {name: one-line description}.
-#[pyfunction]
-#[pyo3(name = "list")]
-fn list_sections(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
-    let out = PyDict::new(py);
-    for section in experiment::list_sections() {
-        let items = PyDict::new(py);
-        for (name, description) in &section.items {
+/// One section of `apm list` (`presets`, `scenarios`, `controllers`,
+/// `faults`) as a dict: {name: one-line description}, in the registry's
+/// order.
+fn section<'py>(py: Python<'py>, title: &str) -> PyResult<Bound<'py, PyDict>> {
+    let items = PyDict::new(py);
+    for s in experiment::list_sections()
+        .iter()
+        .filter(|s| s.title == title)
+    {
+        for (name, description) in &s.items {
             items.set_item(name, description)?;
         }
-        out.set_item(&section.title, items)?;
     }
-    Ok(out)
+    Ok(items)
+}
+
+/// `apm list`'s controllers: {registry name: description}.
+#[pyfunction]
+fn controllers(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    section(py, "controllers")
+}
+
+/// `apm list`'s scenarios: {name: description}.
+#[pyfunction]
+fn scenarios(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    section(py, "scenarios")
+}
+
+/// `apm list`'s faults: {name: description}.
+#[pyfunction]
+fn faults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    section(py, "faults")
+}
+
+/// `apm list`'s link presets of the arm: {name: description}.
+#[pyfunction]
+fn presets(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    section(py, "presets")
 }
 
 fn kinematics_error(py: Python<'_>, e: &KinematicsQueryError) -> PyErr {
@@ -964,7 +1547,10 @@ fn scenario<'py>(
 fn _apm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<Controller>()?;
-    m.add_function(wrap_pyfunction!(list_sections, m)?)?;
+    m.add_function(wrap_pyfunction!(controllers, m)?)?;
+    m.add_function(wrap_pyfunction!(scenarios, m)?)?;
+    m.add_function(wrap_pyfunction!(faults, m)?)?;
+    m.add_function(wrap_pyfunction!(presets, m)?)?;
     m.add_function(wrap_pyfunction!(frame_line, m)?)?;
     m.add_function(wrap_pyfunction!(ik, m)?)?;
     m.add_function(wrap_pyfunction!(fk, m)?)?;

@@ -24,7 +24,7 @@ import apm
 
 ROOT = Path(__file__).resolve().parents[2]
 APM_BIN = os.environ.get("APM_BIN", str(ROOT / "target" / "release" / "apm"))
-CONTROLLERS = sorted(apm.list()["controllers"])
+CONTROLLERS = sorted(apm.controllers())
 
 
 def run_apm(*args: str, stdin: str | None = None, ok: bool = True) -> subprocess.CompletedProcess:
@@ -121,7 +121,7 @@ BAD_FRAMES = [
 def test_step_equals_apm_step_line_by_line(name):
     """Every controller: a stream of good frames with bad ones among them,
     through `apm step` and through Controller.step. Each good reply is the
-    same JSON (every float to the bit); each rejected line is a StepError
+    same JSON (every float to the bit); each rejected line is a StepRejected
     with its message and field; and since a rejected frame changes
     nothing, the good replies after it still agree."""
     frames = varied_frames(120, seed=len(name))
@@ -141,7 +141,7 @@ def test_step_equals_apm_step_line_by_line(name):
     for f, line in zip(stream, lines):
         reply = json.loads(line)
         if reply["status"] == "rejected":
-            with pytest.raises(apm.StepError) as e:
+            with pytest.raises(apm.StepRejected) as e:
                 c.step(f)
             assert e.value.message == reply["error"]
             assert str(e.value) == reply["error"]
@@ -172,7 +172,7 @@ def test_a_setpoint_outside_the_envelope_is_clamped_not_refused():
 def test_bad_frame_raises_with_its_field(path, value, field):
     c = apm.Controller("paper-compliant")
     bad = with_change(hover_frame(), path, value)
-    with pytest.raises(apm.StepError) as e:
+    with pytest.raises(apm.StepRejected) as e:
         c.step(bad)
     assert e.value.field == field
     text = apm.frame_line(bad)
@@ -193,7 +193,7 @@ def test_non_finite_number_in_a_frame_is_refused_with_its_path():
     # JSON has no NaN, so apm step is never sent one; the dict is refused
     # before it is written as a line.
     c = apm.Controller("paper-compliant")
-    with pytest.raises(apm.StepError) as e:
+    with pytest.raises(apm.StepRejected) as e:
         c.step(with_change(hover_frame(), "state.p[1]", float("nan")))
     assert e.value.field == "state.p[1]"
     assert e.value.message == "bad frame: state.p[1]: NaN is not a JSON number"
@@ -205,7 +205,7 @@ def test_rejected_frames_leave_the_state_as_it_was():
     for k, f in enumerate(frames):
         if k % 4 == 1:
             path, value, _ = BAD_FRAMES[k % len(BAD_FRAMES)]
-            with pytest.raises(apm.StepError):
+            with pytest.raises(apm.StepRejected):
                 a.step(with_change(f, path, value))
         assert canonical(a.step(f)) == canonical(b.step(f))
 
@@ -251,14 +251,14 @@ def test_step_arrays_takes_strided_arrays_other_dtypes_and_sequences():
 def test_step_arrays_refuses_a_wrong_length_with_the_field():
     c = apm.Controller("paper-compliant")
     z = np.zeros(3)
-    with pytest.raises(apm.StepError) as e:
+    with pytest.raises(apm.StepRejected) as e:
         c.step_arrays(np.zeros(2), z, np.array([1.0, 0, 0, 0]), z, z, z, z, z, 0.0)
     assert e.value.field == "state.p"
     assert e.value.message == "bad frame: state.p has 2 numbers, not 3"
-    with pytest.raises(apm.StepError) as e:
+    with pytest.raises(apm.StepRejected) as e:
         c.step_arrays(z, z, [1.0, 0.0, 0.0], z, z, z, z, z, 0.0)
     assert e.value.field == "state.q"
-    with pytest.raises(apm.StepError) as e:
+    with pytest.raises(apm.StepRejected) as e:
         c.step_arrays(z, z, [1.0, 0, 0, 0], z, [0, 0, 9.81], z, z, z, 0.0, dt=0.0)
     assert e.value.field == "dt"
 
@@ -295,38 +295,39 @@ def _edit(text: str, key: str, new_line: str | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def test_bad_config_text_raises_apms_message_and_the_key(tmp_path):
+def test_bad_config_text_raises_with_the_key_in_python_terms(tmp_path):
     text = apm.Controller("paper-compliant").config_toml()
     cases = [
-        (_edit(text, "mass_kg", "mass_kg = -1.0"), "mass_kg"),
+        (_edit(text, "mass_kg", "mass_kg = -1.0"), "mass_kg", -1.0,
+         'invalid config["mass_kg"]: '),
         (_edit(text, "stiffness", 'stiffness = ["stiff", 25.0, 25.0]'),
-         "translational_admittance.params.stiffness"),
-        (_edit(text, "gravity_mps2", 'gravity_mps2 = "g"'), "gravity_mps2"),
-        ("thrust_gain = 2.0\n" + text, "thrust_gain"),
-        (_edit(text, "max_speed_mps", "max_speed_mps = -5.0"), "input_limits"),
+         "translational_admittance.params.stiffness", ["stiff", 25.0, 25.0],
+         'config["translational_admittance"]["params"]["stiffness"][0]: '),
+        (_edit(text, "gravity_mps2", 'gravity_mps2 = "g"'), "gravity_mps2", "g",
+         'config["gravity_mps2"]: '),
+        ("thrust_gain = 2.0\n" + text, "thrust_gain", 2.0, 'config has no key "thrust_gain"'),
+        (_edit(text, "max_speed_mps", "max_speed_mps = -5.0"), "input_limits.max_speed_mps", -5.0,
+         'invalid config["input_limits"]["max_speed_mps"]: input_limits.max_speed_mps = -5 must be'),
     ]
-    for bad, field in cases:
+    for bad, key, value, lead in cases:
         with pytest.raises(apm.ConfigError) as e:
             apm.Controller("paper-compliant", config=bad)
-        assert e.value.field == field, e.value.message
+        assert e.value.key == e.value.field == key, e.value.message
+        if value is not None:
+            assert e.value.value == value
+        assert e.value.message.startswith(lead), e.value.message
+        assert "--" not in e.value.message and "configuration:" not in e.value.message
+        # The command line refuses the same text, naming the same key.
         path = tmp_path / "bad.toml"
         path.write_text(bad)
         proc = run_apm("config", "--controller", "paper-compliant", "--config", str(path), ok=False)
         assert proc.returncode == 2
-        # A TOML error names the text's origin: `configuration` here, the
-        # file and line on the command line (no line for a missing key);
-        # the rest is the same.
-        body = e.value.message.removeprefix("configuration: ")
-        if body != e.value.message:
-            line = "" if body.startswith("missing field") else r":\d+"
-            assert re.fullmatch(rf"apm: error: {re.escape(str(path))}{line}: {re.escape(body)}\n", proc.stderr), proc.stderr
-        else:
-            assert proc.stderr == f"apm: error: {e.value.message}\n"
+        assert key.split(".")[-1] in proc.stderr, proc.stderr
     with pytest.raises(apm.ConfigError) as e:
         apm.Controller("paper-compliant", config=text.replace("max_tilt_rad", "max_tilt_deg"))
     assert e.value.field == "thrust.max_tilt_deg"
     assert e.value.message == (
-        "configuration: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
+        'config["thrust"] has no key "max_tilt_deg"; did you mean "max_tilt_rad"?'
     )
 
 
@@ -353,7 +354,7 @@ def test_a_partial_config_dict_sets_its_keys_over_the_default():
         apm.Controller("paper-compliant", config={"thrust": {"max_tilt_deg": 0.4}})
     assert e.value.field == "thrust.max_tilt_deg"
     assert e.value.message == (
-        "configuration: unknown field `max_tilt_deg` in [thrust]; did you mean `max_tilt_rad`?"
+        'config["thrust"] has no key "max_tilt_deg"; did you mean "max_tilt_rad"?'
     )
     with pytest.raises(apm.ConfigError) as e:
         apm.Controller("paper-compliant", vehicle="crazyflie", config={"thrust": {"min_thrust_n": 1.0}})
@@ -408,7 +409,7 @@ def test_bad_config_dict_raises_with_the_key():
     with pytest.raises(apm.ConfigError) as e:
         apm.Controller("no-such-controller")
     assert e.value.field == "name"
-    assert e.value.message.startswith("unknown controller 'no-such-controller' (known: paper-stiff")
+    assert e.value.message.startswith('unknown controller name="no-such-controller" (known: paper-stiff')
     with pytest.raises(TypeError):
         apm.Controller("paper-compliant", config=3)
 
@@ -531,14 +532,20 @@ def test_scenario_releases_the_gil():
     assert len(inside) > 10, (len(stamps), span)
 
 
-def test_list_iterates_the_registry():
-    sections = apm.list()
-    assert set(sections) == {"presets", "scenarios", "controllers", "faults"}
+def test_the_listings_iterate_the_registry():
     cli = run_apm("list").stdout
-    for section, items in sections.items():
-        for name in items:
+    listings = {"presets": apm.presets(), "scenarios": apm.scenarios(),
+                "controllers": apm.controllers(), "faults": apm.faults()}
+    for section, items in listings.items():
+        assert items, section
+        assert f"{section}:" in cli.lower() or section in cli.lower(), section
+        for name, description in items.items():
             assert f"  {name}  " in cli or f"  {name} " in cli, (section, name)
-    assert "paper-compliant" in sections["controllers"]
+            assert description and description in cli, (section, name)
+    assert "paper-compliant" in listings["controllers"]
+    assert "wall" in listings["scenarios"]
+    # `list` (which shadowed the builtin) is gone.
+    assert not hasattr(apm, "list")
 
 
 def test_ros2_style_example_yields_to_the_push():
