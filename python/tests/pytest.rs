@@ -1,9 +1,10 @@
 //! The Python package's tests (`python/tests/test_*.py`), run by pytest in
-//! the venv that `scripts/setup` made and installed `apm` into
-//! (`python/.venv`). They compare the package with `target/release/apm`.
-//! This test fails if the venv is missing, if the installed extension is
-//! older than the sources it is built from (run `scripts/setup` again), if
-//! pytest fails, or if it ran no test.
+//! the fresh venv that `scripts/setup` installed the abi3 wheel into
+//! (`python/.venv`), from a directory outside the source tree, so that they
+//! test the installed package, not `python/apm`. They compare the package
+//! with `target/release/apm`. This test fails if the venv is missing, if
+//! the installed build is older than the sources it is built from (run
+//! `scripts/setup` again), if pytest fails, or if it ran no test.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -54,8 +55,11 @@ fn pytest_suite_passes() {
         String::from_utf8_lossy(&out.stderr)
     );
     let module = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
-    let built = std::fs::metadata(&module)
-        .and_then(|m| m.modified())
+    let mtime = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    // The later of the extension's install and scripts/setup's stamp (it
+    // touches it when the wheel it built is the one installed).
+    let built = mtime(&module)
+        .max(mtime(&here.join(".venv/apm-wheel.sha256")))
         .expect("the extension's mtime");
     // The crates the extension is built from (python/Cargo.toml's path
     // dependencies and theirs).
@@ -74,7 +78,7 @@ fn pytest_suite_passes() {
     .expect("the package's sources");
     assert!(
         built >= sources,
-        "{} is older than its sources: run scripts/setup (pip install ./python)",
+        "{} is older than its sources: run scripts/setup (it builds the wheel and installs it)",
         module.display()
     );
     // The `apm` binary the tests compare with: target/release/apm, beside
@@ -88,14 +92,29 @@ fn pytest_suite_passes() {
         "{} missing: build it (cargo build --release -p apm-benches)",
         apm.display()
     );
-    // Run from tests/ so that python/apm (the sources) does not shadow the
-    // installed package.
+    // Run from a directory of its own, the tests imported by path
+    // (importlib mode adds nothing to sys.path): python/apm, the sources,
+    // cannot shadow the installed package (test_api.py checks it is the
+    // venv's).
+    let cwd = std::env::temp_dir().join(format!("apm-pytest-{}", std::process::id()));
+    std::fs::create_dir_all(&cwd).expect("a directory to run pytest in");
     let out = Command::new(&python)
-        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "."])
+        .args([
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "--import-mode=importlib",
+        ])
+        .arg("--rootdir")
+        .arg(&cwd)
+        .arg(here.join("tests"))
         .env("APM_BIN", &apm)
-        .current_dir(here.join("tests"))
+        .current_dir(&cwd)
         .output()
         .expect("running pytest");
+    let _ = std::fs::remove_dir_all(&cwd);
     let stdout = String::from_utf8_lossy(&out.stdout);
     println!("{stdout}");
     eprintln!("{}", String::from_utf8_lossy(&out.stderr));
