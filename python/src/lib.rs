@@ -22,7 +22,7 @@
 //! The crate links `apm-sim`'s typed API and `apm-core`, not the command
 //! line (`apm-benches`, clap, plotting, the serial stack).
 
-use apm_core::interface::{ActiveSet, Command, Faults};
+use apm_core::interface::{ActiveSet, Command, Faults, Status};
 use apm_core::kinematics::ArmPose;
 use apm_core::vehicle::VehicleDescription;
 use apm_sim::experiment::{self, ExperimentError, ScenarioRequest};
@@ -459,11 +459,11 @@ fn array_numbers<const N: usize>(a: &Bound<'_, PyArray1<f64>>) -> Option<[f64; N
     if a.len() != N {
         return None;
     }
-    let xs = match a.to_vec() {
-        Ok(xs) => xs,
-        Err(_) => a.to_owned_array().to_vec(),
-    };
-    xs.try_into().ok()
+    let mut out = [0.0; N];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = a.get_owned(i)?;
+    }
+    Some(out)
 }
 
 /// The entries `keys` of `d` (`None` for an absent one), or `None` if `d`
@@ -586,6 +586,20 @@ fn numbers<'py>(py: Python<'py>, xs: &[f64], arrays: bool) -> PyResult<Bound<'py
     }
 }
 
+/// [`Status::as_str`] as a str made once (a status added later: made on
+/// each call).
+fn status_name(py: Python<'_>, status: Status) -> Bound<'_, PyString> {
+    let made = match status {
+        Status::Nominal => intern!(py, "nominal"),
+        Status::Saturated => intern!(py, "saturated"),
+        Status::ArmHeld => intern!(py, "arm-held"),
+        Status::Constrained => intern!(py, "constrained"),
+        Status::Fallback => intern!(py, "fallback"),
+        other => return PyString::intern(py, other.as_str()),
+    };
+    made.clone()
+}
+
 /// The names of the bits of `set` among `names`, as a list of str.
 fn bit_names<'py>(py: Python<'py>, names: &[&str], bits: u32) -> PyResult<Bound<'py, PyAny>> {
     let list = PyList::empty(py);
@@ -664,10 +678,7 @@ fn command_dict<'py>(
         intern!(py, "servo_angles_rad"),
         numbers(py, &cmd.servo_angles_rad, arrays)?,
     )?;
-    d.set_item(
-        intern!(py, "status"),
-        PyString::intern(py, cmd.status.as_str()),
-    )?;
+    d.set_item(intern!(py, "status"), status_name(py, cmd.status))?;
     d.set_item(intern!(py, "thrust_n"), cmd.thrust_n)?;
     d.set_item(
         intern!(py, "thrust_vector"),
