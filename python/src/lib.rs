@@ -1,7 +1,8 @@
 //! # apm-python
 //!
 //! `import apm`: the controllers, kinematics and scenarios of the workspace
-//! as a CPython extension module, built by maturin (`pip install ./python`).
+//! as a CPython extension module (stable ABI, CPython 3.9 and later), built
+//! by maturin (`maturin build --release`, as `scripts/setup` does).
 //!
 //! Every call goes through the same library functions as the `apm` command
 //! line, so that both stay one interface:
