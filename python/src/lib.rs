@@ -435,8 +435,9 @@ fn frame_vector<const N: usize>(obj: &Bound<'_, PyAny>) -> Option<[f64; N]> {
         if list.len() != N {
             return None;
         }
-        for (o, item) in out.iter_mut().zip(list.iter()) {
-            *o = frame_number(&item)?;
+        // By index: the list's iterator asks its length at every item.
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = frame_number(&list.get_item(i).ok()?)?;
         }
         return Some(out);
     }
@@ -444,8 +445,8 @@ fn frame_vector<const N: usize>(obj: &Bound<'_, PyAny>) -> Option<[f64; N]> {
         if t.len() != N {
             return None;
         }
-        for (o, item) in out.iter_mut().zip(t.iter()) {
-            *o = frame_number(&item)?;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = frame_number(&t.get_item(i).ok()?)?;
         }
         return Some(out);
     }
