@@ -24,7 +24,18 @@ from ._errors import (
     StepError,
     StepRejected,
 )
-from ._types import Config, Frame, Reply
+
+
+def __getattr__(name: str):
+    # Frame, Reply and Config on first use: their module imports
+    # dataclasses (and inspect), some 25-40 ms that `import apm` need not
+    # pay.
+    if name in ("Config", "Frame", "Reply"):
+        from . import _types
+
+        return getattr(_types, name)
+    raise AttributeError(f"module 'apm' has no attribute {name!r}")
+
 
 __all__ = [
     "ApmError",

@@ -244,3 +244,15 @@ def test_the_installed_wheel_is_what_is_tested():
     assert ".abi3." in extension.name, extension.name
     from importlib.metadata import distribution
     assert distribution("apm-shared-compliance").version == apm.__version__
+
+
+def test_import_apm_leaves_the_typed_records_until_used():
+    """`import apm` does not import dataclasses (some 25-40 ms); `apm.Frame`
+    does, on first use."""
+    code = ("import sys, apm; a = 'apm._types' in sys.modules; "
+            "from apm import Frame; print(a, 'apm._types' in sys.modules, Frame.__module__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(sysconfig.get_paths()["purelib"]).parent).stdout.split()
+    assert out == ["False", "True", "apm._types"]
+    with pytest.raises(AttributeError):
+        apm.no_such_name  # noqa: B018
