@@ -4,20 +4,57 @@ native speed. The same library functions as the ``apm`` command line stand
 behind every call, so a ``Controller.step`` reply is an ``apm step`` reply
 and ``scenario`` gives ``apm scenario --json``'s numbers."""
 
-from ._apm import Controller, __version__, fk, frame_line, ik, list, scenario
-from ._errors import ApmError, ConfigError, KinematicsError, ScenarioError, StepError
+from ._apm import (
+    Controller,
+    __version__,
+    controllers,
+    faults,
+    fk,
+    frame_line,
+    ik,
+    presets,
+    scenario,
+    scenarios,
+)
+from ._errors import (
+    ApmError,
+    ConfigError,
+    KinematicsError,
+    ScenarioError,
+    StepError,
+    StepRejected,
+)
+
+
+def __getattr__(name: str):
+    # Frame, Reply and Config on first use: their module imports
+    # dataclasses (and inspect), some 25-40 ms that `import apm` need not
+    # pay.
+    if name in ("Config", "Frame", "Reply"):
+        from . import _types
+
+        return getattr(_types, name)
+    raise AttributeError(f"module 'apm' has no attribute {name!r}")
+
 
 __all__ = [
     "ApmError",
+    "Config",
     "ConfigError",
     "Controller",
+    "Frame",
     "KinematicsError",
+    "Reply",
     "ScenarioError",
     "StepError",
+    "StepRejected",
     "__version__",
+    "controllers",
+    "faults",
     "fk",
     "frame_line",
     "ik",
-    "list",
+    "presets",
     "scenario",
+    "scenarios",
 ]
