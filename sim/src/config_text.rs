@@ -339,7 +339,12 @@ pub fn parse<C: DeserializeOwned + Serialize>(
     file: Option<&str>,
     reference: &C,
 ) -> Result<C, Box<ConfigError>> {
-    let de = toml::Deserializer::new(text);
+    // A syntax error is found before any value is read: no path yet.
+    let de = toml::Deserializer::parse(text).map_err(|e| {
+        Box::new(describe(&e, text, file, Vec::new(), || {
+            toml::Value::try_from(reference).ok()
+        }))
+    })?;
     serde_path_to_error::deserialize(de).map_err(|e| {
         // Keys from the top down, an array's index on its key
         // (`servos[1]`, `kp[0][2]`).

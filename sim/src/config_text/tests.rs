@@ -284,9 +284,10 @@ fn the_other_errors_are_one_line_naming_the_key() {
     let text = paper_text().replace("max_tilt_rad = 0.6", "max_tilt_rad = 0.6 0.7");
     let e = paper(&text, Some("c.toml"));
     assert_eq!(e.field().as_deref(), Some("thrust.max_tilt_rad"), "{e}");
-    // The column is where the parser stopped: the second number.
+    // The column is the value's (toml 1 reads `0.6 0.7` as one bare
+    // word, an unquoted string).
     let line = line_of(&text, "max_tilt_rad");
-    let column = text.lines().nth(line - 1).unwrap().find("0.7").unwrap() + 1;
+    let column = text.lines().nth(line - 1).unwrap().find("0.6 0.7").unwrap() + 1;
     assert!(
         e.to_string()
             .starts_with(&format!("c.toml:{line}:{column}: ")),
