@@ -31,7 +31,7 @@ use apm_adapters::mavlink::codec::{
 use apm_adapters::mavlink::link::MAX_ERRORS_PER_CALL;
 use apm_adapters::mavlink::messages::MavMessage;
 use apm_adapters::mavlink::signing::{
-    encode_signed, encode_signed_at, Reject, Signer, SigningKey, Verifier,
+    encode_signed, encode_signed_at, signature_stamp, Reject, Signer, SigningKey, Verifier,
 };
 use apm_adapters::mavlink::telemetry::{Freshness, Tracker};
 use apm_adapters::mavlink::tlog::{read_tlog, read_tlog_until_cut, TlogError, TlogWriter};
@@ -168,28 +168,16 @@ impl RxSetup {
 pub struct ReplayModel(std::collections::BTreeMap<(u8, u8, u8), u64>);
 
 impl ReplayModel {
-    /// The stream and signature timestamp of a signed MAVLink 2 frame
-    /// (`bytes`: start byte to the end of its signature).
-    pub fn stamp(bytes: &[u8]) -> Option<((u8, u8, u8), u64)> {
-        let signed = bytes.len() >= 10 + 2 + 13 && bytes[0] == 0xFD && bytes[2] & 1 != 0;
-        if !signed {
-            return None;
-        }
-        let sig = &bytes[bytes.len() - 13..];
-        let mut ts = [0u8; 8];
-        ts[..6].copy_from_slice(&sig[1..7]);
-        Some(((bytes[5], bytes[6], sig[0]), u64::from_le_bytes(ts)))
-    }
-
     /// Whether the signed frame `bytes` is newer than its stream's last
     /// (true for an unsigned frame).
     pub fn fresh(&self, bytes: &[u8]) -> bool {
-        Self::stamp(bytes).is_none_or(|(stream, ts)| self.0.get(&stream).is_none_or(|&l| ts > l))
+        signature_stamp(bytes)
+            .is_none_or(|(stream, ts)| self.0.get(&stream).is_none_or(|&l| ts > l))
     }
 
     /// Records the signed frame `bytes` as accepted.
     pub fn record(&mut self, bytes: &[u8]) {
-        if let Some((stream, ts)) = Self::stamp(bytes) {
+        if let Some((stream, ts)) = signature_stamp(bytes) {
             let last = self.0.entry(stream).or_insert(ts);
             *last = (*last).max(ts);
         }

@@ -276,6 +276,12 @@ fn a_bad_vehicle_file_is_named_with_its_line_and_column() {
             "unknown field `max_tilt_deg` at the top level; did you mean `max_tilt_rad`?",
         ),
         (
+            "inertia.toml",
+            good.replace("0.005, 0.009]", "0.005, -0.009]"),
+            "2:1",
+            "inertia_kg_m2[2] = -0.009: must be positive",
+        ),
+        (
             "weak.toml",
             good.replace(
                 "max_thrust_per_rotor_n = 5.0",

@@ -269,6 +269,21 @@ pub enum VehicleError<T> {
     },
 }
 
+impl<T> VehicleError<T> {
+    /// The key of the description that sets the figure at fault (for
+    /// [`CannotHover`](Self::CannotHover), the per-rotor thrust; for
+    /// [`LoopRates`](Self::LoopRates), the attitude loop's rate).
+    pub fn field(&self) -> &'static str {
+        match self {
+            VehicleError::NotPositive { field, .. } => field,
+            VehicleError::RotorCount { .. } => "rotor_count",
+            VehicleError::CannotHover { .. } => "max_thrust_per_rotor_n",
+            VehicleError::Tilt { .. } => "max_tilt_rad",
+            VehicleError::LoopRates { .. } => "attitude_loop_hz",
+        }
+    }
+}
+
 impl<T: fmt::Display> fmt::Display for VehicleError<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -435,6 +450,20 @@ mod tests {
             e.to_string(),
             "attitude_loop_hz = 50 is not above outer_loop_hz = 100"
         );
+        // Each refusal names the key that sets the figure at fault.
+        let field = |change: fn(&mut VehicleDescription<f64>)| {
+            let mut d = good;
+            change(&mut d);
+            d.validate().unwrap_err().field()
+        };
+        assert_eq!(field(|d| d.inertia_kg_m2[2] = -0.1), "inertia_kg_m2[2]");
+        assert_eq!(
+            field(|d| d.max_thrust_per_rotor_n = 2.0),
+            "max_thrust_per_rotor_n"
+        );
+        assert_eq!(field(|d| d.rotor_count = 2), "rotor_count");
+        assert_eq!(field(|d| d.max_tilt_rad = 2.0), "max_tilt_rad");
+        assert_eq!(field(|d| d.attitude_loop_hz = 50.0), "attitude_loop_hz");
         let mut d = good;
         d.mass_kg = f64::NAN;
         assert!(matches!(

@@ -55,17 +55,6 @@ impl std::fmt::Display for Position {
     }
 }
 
-/// The key of the description that sets the figure `error` is about.
-fn key_of(error: &VehicleError<f64>) -> &'static str {
-    match error {
-        VehicleError::NotPositive { field, .. } => field,
-        VehicleError::RotorCount { .. } => "rotor_count",
-        VehicleError::CannotHover { .. } => "max_thrust_per_rotor_n",
-        VehicleError::Tilt { .. } => "max_tilt_rad",
-        VehicleError::LoopRates { .. } => "attitude_loop_hz",
-    }
-}
-
 /// The presets' names, comma-separated.
 pub fn preset_names() -> String {
     Vehicle::ALL.map(Vehicle::name).join(", ")
@@ -97,7 +86,12 @@ pub fn parse(text: &str, path: &Path) -> Result<VehicleDescription<f64>, Vehicle
         })?;
     d.validate().map_err(|error| VehicleArgError::Invalid {
         path: path.to_path_buf(),
-        at: crate::config_text::key_position(text, &[], key_of(&error)),
+        at: crate::config_text::key_position(
+            text,
+            &[],
+            // `inertia_kg_m2[2]`: the array's key.
+            error.field().split('[').next().unwrap_or_default(),
+        ),
         error,
     })?;
     Ok(d)

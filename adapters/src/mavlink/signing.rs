@@ -399,6 +399,22 @@ impl SigningCounters {
     }
 }
 
+/// The stream (system, component, link id) and the signature timestamp of
+/// a signed MAVLink 2 frame (`frame`: start byte to the end of its
+/// signature, as long as its length byte says); `None` for an unsigned
+/// frame or one of another length. Nothing is verified.
+pub fn signature_stamp(frame: &[u8]) -> Option<((u8, u8, u8), u64)> {
+    // 1 + 9 header bytes, the payload, 2 CRC bytes, 13 signature bytes.
+    let signed = frame.len() >= 10 && frame[0] == 0xFD && frame[2] & IFLAG_SIGNED != 0;
+    if !signed || frame.len() != 1 + 9 + usize::from(frame[1]) + 2 + SIGNATURE_LEN {
+        return None;
+    }
+    let sig = &frame[frame.len() - SIGNATURE_LEN..];
+    let mut ts = [0u8; 8];
+    ts[..6].copy_from_slice(&sig[1..7]);
+    Some(((frame[5], frame[6], sig[0]), u64::from_le_bytes(ts)))
+}
+
 /// Checks incoming frames' signatures and timestamps.
 #[derive(Clone, Debug)]
 pub struct Verifier {
@@ -460,16 +476,14 @@ impl Verifier {
                 Err(Reject::Unsigned)
             };
         }
-        let len = 1 + 9 + frame[1] as usize + 2 + SIGNATURE_LEN;
-        if frame.len() != len || len > ::mavlink::consts::MAX_FRAME_SIZE {
+        let len = frame.len();
+        let Some((stream, ts)) = signature_stamp(frame) else {
+            return Err(Reject::BadSignature);
+        };
+        if len > ::mavlink::consts::MAX_FRAME_SIZE {
             return Err(Reject::BadSignature);
         }
         let sig = &frame[len - SIGNATURE_LEN..];
-        let link = sig[0];
-        let mut ts8 = [0u8; 8];
-        ts8[..6].copy_from_slice(&sig[1..7]);
-        let ts = u64::from_le_bytes(ts8);
-        let stream = (frame[5], frame[6], link);
         // The replay check first: it is cheap, and a replayed frame's
         // signature is good by construction.
         self.table.check(stream, ts, now)?;
