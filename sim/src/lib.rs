@@ -21,6 +21,9 @@
 //! - [`experiment`]: one named scenario for one named controller from a
 //!   typed request (`apm scenario`, `apm.scenario`), and `apm list`'s
 //!   sections.
+//! - [`sweep`]: one scenario over controllers × a grid of configuration
+//!   values × seeds, planned and checked before it runs (`apm sweep`,
+//!   `apm.sweep`).
 //! - [`kinematics`]: the arm's inverse and forward kinematics queries
 //!   (`apm ik`, `apm fk`, `apm.ik`, `apm.fk`) and their JSON.
 //! - [`format`], [`stats`], [`lateness`], [`seeded`], [`pool`]: number
@@ -47,4 +50,5 @@ pub mod scenarios;
 pub mod seeded;
 pub mod soak;
 pub mod stats;
+pub mod sweep;
 pub mod vehicle;
