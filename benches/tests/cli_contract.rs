@@ -266,6 +266,7 @@ fn completions_and_the_man_page_name_every_subcommand() {
         "scenario",
         "reproduce",
         "faults",
+        "sweep",
         "config",
         "step",
         "bench-step",

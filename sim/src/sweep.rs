@@ -246,12 +246,12 @@ pub struct GridFileError {
     /// 1-based line and column of the key at fault, where one is found.
     pub at: Option<(usize, usize)>,
     /// The refusal.
-    pub error: SweepError,
+    pub error: Box<SweepError>,
 }
 
 impl fmt::Display for GridFileError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match (&self.error, self.at) {
+        match (self.error.as_ref(), self.at) {
             // A parse error names its own file and position.
             (SweepError::File(e), _) => write!(f, "{e}"),
             (e, Some((line, column))) => write!(f, "{}:{line}:{column}: {e}", self.file),
@@ -305,9 +305,16 @@ impl Level {
 }
 
 impl Grid {
-    /// The grid file's text (`file` names it in errors): every refusal
-    /// names the file, and the line and column of the key at fault.
+    /// The grid file's text (`file` names it in errors), checked as
+    /// [`Grid::plan_toml`] checks it.
     pub fn from_toml(text: &str, file: &str) -> Result<Grid, GridFileError> {
+        Self::plan_toml(text, file).map(|(grid, _)| grid)
+    }
+
+    /// The grid file's text (`file` names it in errors) and its plan
+    /// ([`Grid::plan`]): every refusal names the file, and the line and
+    /// column of the key at fault.
+    pub fn plan_toml(text: &str, file: &str) -> Result<(Grid, Plan), GridFileError> {
         let at_key = |table: &[&str], key: &str| {
             let table: Vec<String> = table.iter().map(|s| s.to_string()).collect();
             config_text::key_position(text, &table, key)
@@ -315,7 +322,7 @@ impl Grid {
         let fail = |at, error| GridFileError {
             file: file.to_string(),
             at,
-            error,
+            error: Box::new(error),
         };
         let reference = GridFile {
             scenario: String::new(),
@@ -362,8 +369,8 @@ impl Grid {
             seeds,
             realism,
         };
-        // Checked here too, to place a refusal at its key.
-        grid.plan().map_err(|error| {
+        // Planned here, to place a refusal at its key.
+        let plan = grid.plan().map_err(|error| {
             let at = match &error {
                 SweepError::UnknownScenario { .. } => at_key(&[], "scenario"),
                 SweepError::UnknownController { .. }
@@ -380,7 +387,7 @@ impl Grid {
             };
             fail(at, error)
         })?;
-        Ok(grid)
+        Ok((grid, plan))
     }
 
     /// Every check, then every run: the names, no empty or repeated

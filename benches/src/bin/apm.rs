@@ -17,6 +17,7 @@ use apm_benches::cli::kinematics::{self, FkArgs, IkArgs, WorkspaceArgs};
 use apm_benches::cli::scenario::{self, FaultsArgs, ReproduceArgs, ScenarioArgs};
 use apm_benches::cli::sitl::{self, SitlArgs};
 use apm_benches::cli::soak::SoakArgs;
+use apm_benches::cli::sweep::{self, SweepArgs};
 use apm_benches::hil::vehicle::{self, VehicleArgs};
 use apm_sim::soak;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
@@ -93,6 +94,9 @@ enum Cmd {
     Reproduce(ReproduceArgs),
     /// Every fault of the plant's catalogue for every controller: the fault table.
     Faults(FaultsArgs),
+    /// One scenario over controllers × a grid of configuration values ×
+    /// seeds, checked before it runs: one Parquet row per run.
+    Sweep(SweepArgs),
     /// The full effective configuration of a controller, as TOML.
     Config(ControllerArgs),
     /// JSON-lines frames on stdin to JSON-lines commands on stdout.
@@ -221,6 +225,10 @@ fn run(cmd: Cmd) -> Result<(), Failure> {
         Cmd::Fly(args) => fly::fly(&args, &mut out)?,
         Cmd::Vehicle(args) => vehicle::vehicle(&args, &mut out)?,
         Cmd::Sitl(args) => sitl::sitl(&args, &mut out).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        })?,
+        Cmd::Sweep(args) => sweep::sweep(&args, &mut out).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
         })?,

@@ -9,3 +9,4 @@ pub mod kinematics;
 pub mod scenario;
 pub mod sitl;
 pub mod soak;
+pub mod sweep;
