@@ -148,8 +148,8 @@ impl RxSetup {
     }
 
     /// Whether an intact frame so signed and from `source` passes.
-    pub fn passes(&self, signed: bool, source: (u8, u8)) -> bool {
-        (!self.source_filter || source == AUTOPILOT)
+    pub fn passes(&self, signed: bool, source: (u32, u8)) -> bool {
+        (!self.source_filter || source == (u32::from(AUTOPILOT.0), AUTOPILOT.1))
             && (!self.signing || signed || self.allow_unsigned)
     }
 }
@@ -229,9 +229,9 @@ pub fn build_frame(b: &mut Bytes, signer: &mut Signer, time_boot_us: u64) -> Bui
     // passes.
     let header = MavHeader {
         system_id: if flags & 1 != 0 {
-            [AUTOPILOT.0, 2, 42, 255][usize::from(b.u8() % 4)]
+            u32::from([AUTOPILOT.0, 2, 42, 255][usize::from(b.u8() % 4)])
         } else {
-            AUTOPILOT.0
+            u32::from(AUTOPILOT.0)
         },
         component_id: if flags & 2 != 0 {
             [AUTOPILOT.1, 0, 190, 191][usize::from(b.u8() % 4)]
@@ -1047,7 +1047,7 @@ pub const SEED_SIGNING_TIME: u64 = 378_000_000 * 100_000;
 /// The seeds of the four parser targets.
 pub fn seeds() -> Vec<Seed> {
     let autopilot = MavHeader {
-        system_id: AUTOPILOT.0,
+        system_id: u32::from(AUTOPILOT.0),
         component_id: AUTOPILOT.1,
         sequence: 0,
     };

@@ -1122,7 +1122,7 @@ fn flood_flight(flood: bool, key: &std::path::Path) -> FloodFlight {
             let att = |sys: u8, seq: u8| {
                 encode(
                     MavHeader {
-                        system_id: sys,
+                        system_id: u32::from(sys),
                         component_id: 1,
                         sequence: seq,
                     },

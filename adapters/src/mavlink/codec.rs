@@ -296,6 +296,12 @@ impl FrameScanner {
         }
         let frame = &b[..need];
         let (version, header, msgid, payload, body_end) = split(frame);
+        // The header's bytes: the crate's `MavHeader` holds a u32 system
+        // id (its 32-bit extension), a frame of this codec one byte.
+        let (system, component) = (
+            frame[if version == MavlinkVersion::V2 { 5 } else { 3 }],
+            header.component_id,
+        );
         let Some(extra) = crc_extra(msgid) else {
             self.counters.unknown_messages += 1;
             self.start += need;
@@ -315,19 +321,16 @@ impl FrameScanner {
         }
         self.start += need;
         if let Some(src) = self.policy.source {
-            if (header.system_id, header.component_id) != src {
+            if (system, component) != src {
                 self.counters.foreign += 1;
-                return Some(Err(FrameError::Foreign {
-                    system: header.system_id,
-                    component: header.component_id,
-                }));
+                return Some(Err(FrameError::Foreign { system, component }));
             }
         }
         if let Some(v) = &mut self.policy.verifier {
             if let Err(reason) = v.verify(frame) {
                 return Some(Err(FrameError::Signing {
-                    system: header.system_id,
-                    component: header.component_id,
+                    system,
+                    component,
                     reason,
                 }));
             }
@@ -382,7 +385,7 @@ fn split(frame: &[u8]) -> (MavlinkVersion, MavHeader, u32, &[u8], usize) {
     if frame[0] == STX_V2 {
         let header = MavHeader {
             sequence: frame[4],
-            system_id: frame[5],
+            system_id: u32::from(frame[5]),
             component_id: frame[6],
         };
         let msgid = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
@@ -397,7 +400,7 @@ fn split(frame: &[u8]) -> (MavlinkVersion, MavHeader, u32, &[u8], usize) {
     } else {
         let header = MavHeader {
             sequence: frame[2],
-            system_id: frame[3],
+            system_id: u32::from(frame[3]),
             component_id: frame[4],
         };
         let msgid = frame[5] as u32;

@@ -300,8 +300,9 @@ impl Offboard {
                 }
                 match self.tracker.ingest(&f.header, &f.message, now) {
                     Ingest::Heartbeat { locked: true } => {
-                        let (system, component) = (f.header.system_id, f.header.component_id);
-                        events.push(Event::Target { system, component });
+                        if let Some((system, component)) = self.tracker.target() {
+                            events.push(Event::Target { system, component });
+                        }
                     }
                     Ingest::Skipped(s) => events.push(Event::Skipped(s)),
                     _ => {}
@@ -417,7 +418,7 @@ impl Offboard {
 
     fn send(&mut self, message: &MavMessage) -> Result<(), OffboardError> {
         let header = MavHeader {
-            system_id: self.config.system_id,
+            system_id: u32::from(self.config.system_id),
             component_id: self.config.component_id,
             sequence: self.sequence,
         };

@@ -513,7 +513,7 @@ mod tests {
     fn signed(signer: &mut Signer, sys: u8, seq: u8, now: u64) -> Vec<u8> {
         let mut raw = MAVLinkV2MessageRaw::new();
         let h = MavHeader {
-            system_id: sys,
+            system_id: u32::from(sys),
             component_id: 1,
             sequence: seq,
         };

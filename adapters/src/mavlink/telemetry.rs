@@ -328,7 +328,12 @@ impl Tracker {
             if !vehicle {
                 return Ingest::Ignored;
             }
-            let id = (header.system_id, header.component_id);
+            // A system id past one byte (the mavlink crate's 32-bit
+            // extension) is no PX4's.
+            let Ok(system) = u8::try_from(header.system_id) else {
+                return Ingest::Skipped(Skip::Foreign);
+            };
+            let id = (system, header.component_id);
             let armed = hb
                 .base_mode
                 .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
@@ -350,7 +355,10 @@ impl Tracker {
             };
         }
         if let MavMessage::EXTENDED_SYS_STATE(e) = message {
-            if self.target == Some((header.system_id, header.component_id)) {
+            if self
+                .target
+                .is_some_and(|(s, c)| (u32::from(s), c) == (header.system_id, header.component_id))
+            {
                 self.landed_state = Some(e.landed_state);
             }
             return Ingest::Ignored;
@@ -367,7 +375,9 @@ impl Tracker {
         }
         match self.target {
             None => return Ingest::Skipped(Skip::NoAutopilot),
-            Some((sys, _)) if sys != header.system_id => return Ingest::Skipped(Skip::Foreign),
+            Some((sys, _)) if u32::from(sys) != header.system_id => {
+                return Ingest::Skipped(Skip::Foreign)
+            }
             Some(_) => {}
         }
         match self.take(message, now) {
@@ -750,6 +760,16 @@ mod tests {
             tr.ingest(&other, &pos(104, -1.0), t0),
             Ingest::Skipped(Skip::Foreign)
         );
+        // mavlink 0.21's 32-bit system id: one whose low byte is the
+        // autopilot's is still another system (no truncation).
+        let wide = MavHeader {
+            system_id: AP.system_id + 256,
+            ..AP
+        };
+        assert_eq!(
+            tr.ingest(&wide, &pos(105, -1.0), t0),
+            Ingest::Skipped(Skip::Foreign)
+        );
         // The position stream moves on to 2000 ms; an IMU sample of 1000 ms
         // is then more than 0.5 s behind the autopilot's newest time.
         assert!(matches!(
@@ -769,9 +789,9 @@ mod tests {
                 c.foreign,
                 c.stale
             ),
-            (2, 2, 1, 1, 1)
+            (2, 2, 1, 2, 1)
         );
-        assert_eq!(c.skipped(), 7);
+        assert_eq!(c.skipped(), 8);
         // None of it reached the measurements: z is still the 2000 ms one.
         let m = tr.measurements(t0).unwrap();
         assert_eq!(m.state.position_world.z, 1.0);
