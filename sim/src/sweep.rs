@@ -307,6 +307,9 @@ impl Level {
 impl Grid {
     /// The grid file's text (`file` names it in errors): every refusal
     /// names the file, and the line and column of the key at fault.
+    // A refusal is made once per run of `apm sweep`, not on a hot path:
+    // its size costs nothing worth boxing it for.
+    #[allow(clippy::result_large_err)]
     pub fn from_toml(text: &str, file: &str) -> Result<Grid, GridFileError> {
         let at_key = |table: &[&str], key: &str| {
             let table: Vec<String> = table.iter().map(|s| s.to_string()).collect();
