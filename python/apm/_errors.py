@@ -58,3 +58,21 @@ class ScenarioError(ApmError):
 class KinematicsError(ApmError):
     """An unreachable pose, servo angles without a pose, or an unknown
     preset (``apm ik`` / ``apm fk``'s message)."""
+
+
+class SweepError(ApmError):
+    """A sweep that cannot be planned; nothing has run and nothing has been
+    submitted to a cluster. ``field`` is the argument of ``apm.sweep`` at
+    fault (``scenario``, ``controllers``, ``grid``, ``seeds``,
+    ``realism``), ``key`` the grid key where the error is about one
+    (``force_estimator_alpha``), ``value`` the level given there."""
+
+    def __init__(
+        self, message: str, field: str | None = None, key: str | None = None, value: object = None
+    ) -> None:
+        super().__init__(message, field)
+        self.key = key
+        self.value = value
+
+    def __reduce__(self):
+        return (type(self), (self.message, self.field, self.key, self.value))

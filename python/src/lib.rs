@@ -26,6 +26,7 @@
 use apm_core::interface::{ActiveSet, Command, Faults, Status};
 use apm_core::kinematics::ArmPose;
 use apm_core::vehicle::VehicleDescription;
+use apm_plant::Realism;
 use apm_sim::experiment::{self, ExperimentError, ScenarioRequest};
 use apm_sim::faults::FaultName;
 use apm_sim::kinematics::{self, KinematicsQueryError};
@@ -33,6 +34,7 @@ use apm_sim::protocol::{self, FrameArrays, Rejected};
 use apm_sim::registry::{self, BoxedController, BuildError, BuildOptions, Compliance};
 use apm_sim::run::{csv_row, CSV_COLUMNS};
 use apm_sim::scenarios::moves::Move;
+use apm_sim::sweep::{Grid, Level, LevelKind, Param, Row, Run, SweepError};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError};
 use pyo3::intern;
@@ -51,6 +53,7 @@ struct ErrorClasses {
     config: Py<PyAny>,
     scenario: Py<PyAny>,
     kinematics: Py<PyAny>,
+    sweep: Py<PyAny>,
 }
 
 static ERRORS: PyOnceLock<ErrorClasses> = PyOnceLock::new();
@@ -62,6 +65,7 @@ enum Kind {
     Config,
     Scenario,
     Kinematics,
+    Sweep,
 }
 
 /// `message` in Python terms: a command-line flag (`--k-psi 0.5`,
@@ -106,6 +110,7 @@ fn class(py: Python<'_>, kind: Kind) -> PyResult<&Bound<'_, PyAny>> {
             config: m.getattr("ConfigError")?.unbind(),
             scenario: m.getattr("ScenarioError")?.unbind(),
             kinematics: m.getattr("KinematicsError")?.unbind(),
+            sweep: m.getattr("SweepError")?.unbind(),
         })
     })?;
     Ok(match kind {
@@ -113,6 +118,7 @@ fn class(py: Python<'_>, kind: Kind) -> PyResult<&Bound<'_, PyAny>> {
         Kind::Config => classes.config.bind(py),
         Kind::Scenario => classes.scenario.bind(py),
         Kind::Kinematics => classes.kinematics.bind(py),
+        Kind::Sweep => classes.sweep.bind(py),
     })
 }
 
@@ -1555,6 +1561,245 @@ fn scenario<'py>(
     Ok(result)
 }
 
+// ---------------------------------------------------------------------------
+// Sweeps (`apm.sweep`, python/apm/_sweep.py)
+
+/// `apm.SweepError(message, field, key, value)`: `field` the argument of
+/// `apm.sweep` at fault, `key` the grid key (where the error is about
+/// one), `value` the level given there.
+fn sweep_error(
+    py: Python<'_>,
+    message: &str,
+    field: &str,
+    key: Option<&str>,
+    value: Option<Bound<'_, PyAny>>,
+) -> PyErr {
+    let made = class(py, Kind::Sweep).and_then(|c| {
+        c.call1((
+            python_terms(message),
+            field,
+            key,
+            value.unwrap_or(py.None().into_bound(py)),
+        ))
+    });
+    match made {
+        Ok(instance) => PyErr::from_value(instance),
+        Err(e) => e,
+    }
+}
+
+/// A [`SweepError`] of `grid` in Python terms: the argument of `apm.sweep`
+/// it is about, the grid key and the level given there.
+fn plan_error(py: Python<'_>, e: &SweepError, grid: &Grid) -> PyErr {
+    let field = match e {
+        SweepError::UnknownScenario { .. } => "scenario",
+        SweepError::UnknownController { .. }
+        | SweepError::Empty("controllers")
+        | SweepError::Repeated {
+            what: "controller", ..
+        } => "controllers",
+        SweepError::Empty(_) | SweepError::Repeated { what: "seed", .. } => "seeds",
+        SweepError::Realism(_) => "realism",
+        _ => "grid",
+    };
+    let message = match e {
+        SweepError::Level {
+            key,
+            level,
+            controller,
+            error: BuildError::Config(c),
+        } => format!(
+            "grid[{key:?}] = {level} for {controller}: {}",
+            config_message(c)
+        ),
+        SweepError::Level {
+            key,
+            level,
+            controller,
+            error,
+        } => format!("grid[{key:?}] = {level} for {controller}: {error}"),
+        other => other.to_string(),
+    };
+    // The level at fault, as it was given.
+    let level = match e {
+        SweepError::Level { key, level, .. } => Some((key, level)),
+        SweepError::MixedLevels { key, level, .. } => Some((key, level)),
+        _ => None,
+    };
+    let value = level.and_then(|(key, text)| {
+        let p = grid.params.iter().find(|p| &p.key == key)?;
+        let v = p.levels.iter().find(|v| &v.to_string() == text)?;
+        toml_to_py(py, v).ok()
+    });
+    sweep_error(py, &message, field, e.key(), value)
+}
+
+/// A grid level as a column holds it: int, float, bool or str.
+fn level_to_py<'py>(py: Python<'py>, level: &Level) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match level {
+        Level::Int(i) => i.into_pyobject(py)?.into_any(),
+        Level::Float(x) => PyFloat::new(py, *x).into_any(),
+        Level::Bool(b) => PyBool::new(py, *b).to_owned().into_any(),
+        Level::Text(s) => PyString::new(py, s).into_any(),
+    })
+}
+
+fn kind_name(kind: LevelKind) -> &'static str {
+    match kind {
+        LevelKind::Int => "int",
+        LevelKind::Float => "float",
+        LevelKind::Bool => "bool",
+        LevelKind::Text => "str",
+    }
+}
+
+/// The realism of a sweep by name (`lab`, `ideal`).
+fn sweep_realism(py: Python<'_>, realism: &str) -> PyResult<Realism> {
+    experiment::parse_realism(realism).map_err(|e| {
+        sweep_error(
+            py,
+            &e.to_string(),
+            "realism",
+            None,
+            Some(PyString::new(py, realism).into_any()),
+        )
+    })
+}
+
+/// One run as plain data: `(index, controller, set, levels, seed)`.
+type RunTuple = (usize, String, Vec<String>, Vec<usize>, u64);
+
+/// The plan of `apm.sweep` ([`Grid::plan`]): every name and every level
+/// checked against every controller, nothing run. `grid` is a list of
+/// `(key, [level, ...])` pairs, in order (the first key varies slowest).
+/// Returns `(scenario, columns, runs)`: the columns `(key, kind, levels)`
+/// with `kind` one of `int`, `float`, `bool`, `str` and the levels as such
+/// Python values, and the runs as [`RunTuple`]s, plain data that pickles
+/// (for [`sweep_rows`] in another process). A refusal is an
+/// `apm.SweepError`.
+#[pyfunction]
+#[pyo3(signature = (scenario, controllers, grid, seeds, realism = "lab"))]
+fn sweep_plan<'py>(
+    py: Python<'py>,
+    scenario: &str,
+    controllers: Vec<String>,
+    grid: &Bound<'py, PyAny>,
+    seeds: Vec<u64>,
+    realism: &str,
+) -> PyResult<Bound<'py, PyTuple>> {
+    let realism = sweep_realism(py, realism)?;
+    let mut params = Vec::new();
+    for pair in grid.try_iter()? {
+        let (key, levels): (String, Bound<'py, PyAny>) = pair?.extract()?;
+        let mut values = Vec::new();
+        for (i, level) in levels.try_iter()?.enumerate() {
+            let level = level?;
+            let value = py_to_toml(&level).map_err(|f| {
+                let u = f.finish();
+                let at = if u.path.is_empty() {
+                    String::new()
+                } else {
+                    format!(" at {}", u.path)
+                };
+                sweep_error(
+                    py,
+                    &format!("grid[{key:?}] level {i}{at}: {}", u.reason),
+                    "grid",
+                    Some(&key),
+                    Some(level.clone()),
+                )
+            })?;
+            values.push(value);
+        }
+        params.push(Param {
+            key,
+            levels: values,
+        });
+    }
+    let grid = Grid {
+        scenario: scenario.to_string(),
+        controllers,
+        params,
+        seeds,
+        realism,
+    };
+    let plan = py
+        .detach(|| grid.plan())
+        .map_err(|e| plan_error(py, &e, &grid))?;
+    let columns = PyList::empty(py);
+    for (key, kind, levels) in &plan.columns {
+        let values = PyList::empty(py);
+        for level in levels {
+            values.append(level_to_py(py, level)?)?;
+        }
+        columns.append((key, kind_name(*kind), values))?;
+    }
+    let runs = PyList::empty(py);
+    for r in &plan.runs {
+        runs.append((r.index, &r.controller, &r.set, &r.levels, r.seed))?;
+    }
+    PyTuple::new(
+        py,
+        [
+            PyString::new(py, plan.scenario).into_any(),
+            columns.into_any(),
+            runs.into_any(),
+        ],
+    )
+}
+
+/// A row as plain data: `(index, {metric: value}, crashed, rejected_steps,
+/// nonfinite_commands, sim_s, error)`.
+fn row_to_py<'py>(py: Python<'py>, row: &Row) -> PyResult<Bound<'py, PyTuple>> {
+    let metrics = PyDict::new(py);
+    for (name, value) in &row.metrics {
+        metrics.set_item(*name, *value)?;
+    }
+    (
+        row.index,
+        metrics,
+        row.crashed,
+        row.rejected_steps,
+        row.nonfinite_commands,
+        row.sim_s,
+        row.error.as_deref(),
+    )
+        .into_pyobject(py)
+}
+
+/// Runs of a [`sweep_plan`] ([`Run::execute`] each) on up to `threads`
+/// threads, with the GIL released; the rows in the runs' order. A row
+/// depends on its run alone, so it is bit-identical in any process.
+#[pyfunction]
+#[pyo3(signature = (scenario, realism, runs, threads = 1))]
+fn sweep_rows<'py>(
+    py: Python<'py>,
+    scenario: &str,
+    realism: &str,
+    runs: Vec<RunTuple>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyList>> {
+    let realism = sweep_realism(py, realism)?;
+    let runs: Vec<Run> = runs
+        .into_iter()
+        .map(|(index, controller, set, levels, seed)| Run {
+            index,
+            scenario: scenario.to_string(),
+            controller,
+            set,
+            levels,
+            seed,
+            realism,
+        })
+        .collect();
+    let rows = py.detach(|| apm_sim::pool::map(&runs, threads, Run::execute));
+    let out = PyList::empty(py);
+    for row in &rows {
+        out.append(row_to_py(py, row)?)?;
+    }
+    Ok(out)
+}
+
 /// The extension module `apm._apm` (re-exported by `apm/__init__.py`).
 #[pymodule]
 fn _apm(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -1568,5 +1813,7 @@ fn _apm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(ik, m)?)?;
     m.add_function(wrap_pyfunction!(fk, m)?)?;
     m.add_function(wrap_pyfunction!(scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
     Ok(())
 }
