@@ -2,7 +2,9 @@
 of the aerial parallel manipulator with shared compliance, in-process and at
 native speed. The same library functions as the ``apm`` command line stand
 behind every call, so a ``Controller.step`` reply is an ``apm step`` reply
-and ``scenario`` gives ``apm scenario --json``'s numbers."""
+and ``scenario`` gives ``apm scenario --json``'s numbers; ``sweep`` runs a
+scenario over controllers x a grid of configuration values x seeds, here
+or on a Dask cluster (the ``sweep`` extra)."""
 
 from ._apm import (
     Controller,
@@ -23,7 +25,10 @@ from ._errors import (
     ScenarioError,
     StepError,
     StepRejected,
+    SweepError,
 )
+# Light: pandas and dask are imported by the first call of sweep.
+from ._sweep import sweep
 
 
 def __getattr__(name: str):
@@ -48,6 +53,7 @@ __all__ = [
     "ScenarioError",
     "StepError",
     "StepRejected",
+    "SweepError",
     "__version__",
     "controllers",
     "faults",
@@ -57,4 +63,5 @@ __all__ = [
     "presets",
     "scenario",
     "scenarios",
+    "sweep",
 ]

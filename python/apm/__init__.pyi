@@ -1,7 +1,7 @@
 """Type stubs of ``apm`` (the extension ``apm._apm`` and ``apm._errors``)."""
 
 from dataclasses import dataclass
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Union, final
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -92,6 +92,21 @@ class ScenarioError(ApmError):
 class KinematicsError(ApmError):
     """An unreachable pose, angles without a pose, or an unknown preset."""
 
+class SweepError(ApmError):
+    """A sweep that cannot be planned (nothing ran or was submitted);
+    ``field`` the argument at fault, ``key`` the grid key, ``value`` the
+    level given there."""
+
+    key: Optional[str]
+    value: object
+    def __init__(
+        self,
+        message: str,
+        field: Optional[str] = None,
+        key: Optional[str] = None,
+        value: object = None,
+    ) -> None: ...
+
 @final
 class Controller:
     """A registered controller (``apm.controllers()``) and its state."""
@@ -171,6 +186,28 @@ def scenario(
     any other keyword is a ``ScenarioError``. Releases the GIL while it
     runs."""
 
+def sweep(
+    scenario: str,
+    controllers: Union[str, Sequence[str]],
+    grid: Mapping[str, Any],
+    seeds: Iterable[int],
+    client: Any = None,
+    *,
+    realism: str = "lab",
+    chunk_size: Optional[int] = None,
+    threads: Optional[int] = None,
+) -> Any:
+    """Every run of ``scenario`` for each controller x each combination of
+    the grid's levels ({key: levels}) x each seed, as a pandas DataFrame
+    (one row per run: ``run``, ``scenario``, ``controller``, ``seed``, the
+    grid keys, the metrics, ``crashed``, ``rejected_steps``,
+    ``nonfinite_commands``, ``sim_s``, ``error``), in this process on
+    ``threads`` threads or, with a ``dask.distributed.Client``, on its
+    cluster in chunks of ``chunk_size`` runs; the same rows bit for bit.
+    ``SweepError`` before anything runs; ``ImportError`` without the
+    ``sweep`` extra (pandas). Returns a ``pandas.DataFrame`` (``Any`` here:
+    pandas is not a dependency of the stubs)."""
+
 __all__ = [
     "ApmError",
     "Config",
@@ -182,6 +219,7 @@ __all__ = [
     "ScenarioError",
     "StepError",
     "StepRejected",
+    "SweepError",
     "__version__",
     "controllers",
     "faults",
@@ -191,4 +229,5 @@ __all__ = [
     "presets",
     "scenario",
     "scenarios",
+    "sweep",
 ]
