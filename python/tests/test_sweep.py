@@ -196,6 +196,45 @@ def test_without_pandas_sweep_is_an_import_error_naming_the_extra():
     assert "pip install 'apm-shared-compliance[sweep]'" in out, out
 
 
+def test_the_wheel_declares_the_sweep_extra():
+    from importlib.metadata import metadata
+    meta = metadata("apm-shared-compliance")
+    assert "sweep" in meta.get_all("Provides-Extra")
+    requires = [r.replace('"', "'") for r in meta.get_all("Requires-Dist")]
+    for name in ("pandas", "pyarrow", "dask[distributed]"):
+        assert any(r.startswith(name) and "extra == 'sweep'" in r for r in requires), (name, requires)
+    # Not core dependencies.
+    assert not any(r.startswith(("pandas", "pyarrow", "dask")) and "extra ==" not in r for r in requires)
+
+
+APM_BIN = os.environ.get("APM_BIN", str(Path(__file__).resolve().parents[2] / "target" / "release" / "apm"))
+
+
+def test_the_rows_are_apm_sweeps_parquet_rows(tmp_path):
+    """apm.sweep against the command line's `apm sweep --grid --out` (the
+    CLI half of the issue) for the same grid file: the same columns, the
+    same rows, every float to the bit (crashed runs' NaNs included)."""
+    (tmp_path / "grid.toml").write_text(
+        'scenario = "string-pull"\ncontrollers = ["paper-compliant", "paper-soft"]\nseeds = [3, 1]\n'
+        '[grid]\nforce_estimator_alpha = [0.1, 1]\n'
+        '"translational_admittance.params.stiffness" = [[5, 5, 5], [25, 25, 25]]\n')
+    proc = subprocess.run([APM_BIN, "sweep", "--grid", str(tmp_path / "grid.toml"), "--out",
+                           str(tmp_path / "cli.parquet"), "--quiet"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, f"{APM_BIN} sweep (the command line's half of issue #25 part 3): {proc.stderr}"
+    cli = pd.read_parquet(tmp_path / "cli.parquet")
+    # A TOML table's keys come sorted: the dict in that order.
+    mine = apm.sweep("string-pull", ["paper-compliant", "paper-soft"],
+                     {"force_estimator_alpha": [0.1, 1], STIFFNESS: [[5, 5, 5], [25, 25, 25]]}, [3, 1], threads=2)
+    assert list(cli.columns) == list(mine.columns)
+    assert mine["crashed"].any() and not mine["crashed"].all()
+    assert bits(cli) == bits(mine)
+    # (Parquet gives a text column with nulls back as str and NaN.)
+    assert cli["error"].isna().tolist() == mine["error"].isna().tolist()
+    rest = [c for c in mine.columns if c != "error" and mine[c].dtype != np.float64]
+    for c in rest:
+        assert cli[c].tolist() == mine[c].tolist(), c
+
+
 # --- on a Dask cluster ----------------------------------------------------
 
 def scheduler_state(dask_scheduler) -> tuple:
