@@ -286,13 +286,20 @@ def test_a_worker_killed_mid_sweep_loses_no_row(local200):
             return sum(ts.state == "memory" and str(ts.key).startswith("_run_chunk")
                        for ts in dask_scheduler.tasks.values())
 
+        def held_by(address, dask_scheduler) -> int:
+            """Chunks the worker is running or holds the rows of: lost with
+            it, so run again."""
+            ws = dask_scheduler.workers[address]
+            return len(ws.processing) + len(ws.has_what)
+
         t = threading.Thread(target=run)
         t.start()
         deadline = time.monotonic() + 120
         while c.run_on_scheduler(finished) < 2:
             assert t.is_alive() and time.monotonic() < deadline, out
             time.sleep(0.01)
-        victim = sorted(before.values())[0]
+        address, victim = sorted(before.items())[0]
+        held = c.run_on_scheduler(held_by, address)
         os.kill(victim, signal.SIGKILL)
         done_at_kill = c.run_on_scheduler(finished)
         alive_at_kill = t.is_alive()
@@ -303,6 +310,8 @@ def test_a_worker_killed_mid_sweep_loses_no_row(local200):
         # The kill came mid-sweep: results had arrived, not all of the 40
         # chunks' (and the sweep was still waiting for them).
         assert alive_at_kill and 2 <= done_at_kill < 40, done_at_kill
+        # The victim took work with it, which Dask ran again.
+        assert held >= 1, held
         df = out["df"]
         assert len(df) == 200 and df["run"].tolist() == list(range(200))
         assert_frame_equal(df, local200, check_exact=True)
