@@ -64,9 +64,11 @@ def _run_chunk(chunk: tuple) -> tuple:
     return _apm.__version__, _apm.sweep_rows(scenario, realism, runs, 1)
 
 
-def _workers(client) -> int:
+def _threads(client) -> int:
+    """The cluster's worker threads (``Client.nthreads``: every worker,
+    where ``scheduler_info`` lists only the first few)."""
     try:
-        return max(1, len(client.scheduler_info()["workers"]))
+        return max(1, sum(client.nthreads().values()))
     except Exception:
         return 1
 
@@ -87,7 +89,7 @@ def sweep(scenario, controllers, grid, seeds, client=None, *, realism="lab", chu
     Without ``client`` the runs go on ``threads`` threads of this process
     (default ``os.cpu_count()``); with a ``dask.distributed.Client``, on
     its cluster, as one task per chunk of ``chunk_size`` runs (default:
-    about four chunks per worker). A row depends on its run alone, so the
+    about four chunks per worker thread). A row depends on its run alone, so the
     two give the same DataFrame, bit for bit.
 
     Columns: ``run``, ``scenario``, ``controller``, ``seed``, the grid keys
@@ -127,7 +129,7 @@ def sweep(scenario, controllers, grid, seeds, client=None, *, realism="lab", chu
         n = threads if threads is not None else (os.cpu_count() or 1)
         rows = _apm.sweep_rows(name, realism, runs, max(1, int(n)))
     else:
-        size = chunk_size or max(1, -(-len(runs) // (4 * _workers(client))))
+        size = chunk_size or max(1, -(-len(runs) // (4 * _threads(client))))
         chunks = [(name, realism, runs[i:i + size]) for i in range(0, len(runs), size)]
         futures = client.map(_run_chunk, chunks, pure=False)
         rows = []

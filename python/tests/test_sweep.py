@@ -179,6 +179,39 @@ def test_a_bad_grid_key_is_refused_before_the_client_is_used():
     assert c.calls == []
 
 
+class InlineClient:
+    """A stand-in for a dask Client of `n` one-thread workers that runs
+    each mapped task here, in order, and records the chunk counts."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.mapped: list[int] = []
+
+    def nthreads(self) -> dict:
+        return {f"tcp://127.0.0.1:{9000 + i}": 1 for i in range(self.n)}
+
+    def map(self, f, items, pure=True):
+        assert pure is False and f is apm._sweep._run_chunk
+        self.mapped.append(len(items))
+        return [f(x) for x in reversed(items)][::-1]
+
+    def gather(self, futures):
+        return futures
+
+
+def test_the_default_chunks_are_about_four_per_worker_thread():
+    grid = {"force_estimator_alpha": [0.1, 0.2], "mass_kg": [3.5, 3.6]}
+    local = apm.sweep("string-pull", ["paper-compliant", "paper-soft"], grid, [3, 1], threads=2)
+    for n, chunks in ((1, 4), (2, 8), (64, 16)):
+        c = InlineClient(n)
+        df = apm.sweep("string-pull", ["paper-compliant", "paper-soft"], grid, [3, 1], client=c)
+        assert c.mapped == [chunks], (n, c.mapped)
+        assert_frame_equal(df, local, check_exact=True)
+    c = InlineClient(2)
+    apm.sweep("string-pull", ["paper-compliant", "paper-soft"], grid, [3, 1], client=c, chunk_size=5)
+    assert c.mapped == [4]
+
+
 def test_import_apm_imports_neither_pandas_nor_dask():
     code = ("import sys, apm; print(sorted(m for m in ('pandas', 'dask', 'distributed', 'pyarrow') "
             "if m in sys.modules))")
