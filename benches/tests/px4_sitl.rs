@@ -7,20 +7,23 @@
 //! Without PX4 this test fails, saying where it looked: it never passes by
 //! skipping.
 //!
-//! What it holds every controller to is looser than the real-PX4 issue's
-//! targets (hover RMS 0.10 m, maximum 0.25 m), which `apm sitl` checks and
-//! reports but every controller misses today (hover RMS 0.10-0.28 m
-//! over runs here, more when the machine is busier: PX4 SITL runs on the
-//! wall clock; the table in docs/src/flying.md): the bounds below say that
-//! each controller takes off, enters OFFBOARD, holds its hover, steps,
-//! descends without climbing away and turns, with no failsafe, on PX4's
-//! own estimator, attitude loop and mixer, and that the hover thrust it
-//! sends is PX4's hover estimate. Before the vehicle descriptions, the
-//! same flights held hover at 0.3-46 m mean error, or not at all. The
-//! bounds are for breakage (a fly-away, a flip, a lost OFFBOARD, a wrong
-//! thrust curve), not for quality: over four runs of all 13 controllers
-//! the hover RMS was 0.10-0.28 m, but one force-pi flight held 0.33 m RMS,
-//! 1.1 m at worst and 32° of tilt (its hover on SIH is not understood yet).
+//! PX4's estimator takes its position from the paper's kind of motion
+//! capture (`apm sitl`'s default `--position-source mocap`: SIH's ground
+//! truth sent back as a 100 Hz pose, fused as external vision). What the
+//! test holds every controller to is looser than the real-PX4 issue's
+//! targets (hover RMS 0.10 m, maximum 0.25 m, tilt 10°), which `apm sitl`
+//! checks and reports: hover RMS at most 0.25 m, maximum 0.75 m, tilt 30°.
+//! On mocap every controller held 0.052-0.071 m RMS, 0.106-0.194 m at
+//! worst and 3.3-12.9° of tilt over two runs of all 13 on 2026-12-25 (the
+//! table in docs/src/flying.md), so the bounds leave a margin of 3.5 or
+//! more for a machine busier than that; on SIH's GPS the same flights held
+//! 0.10-0.28 m RMS (one force-pi flight 0.33 m, 1.1 m at worst and 32°),
+//! and the bounds were 0.6 m, 2 m and 45°. They say that each controller
+//! takes off, enters OFFBOARD, holds its hover, steps, descends without
+//! climbing away and turns, with no failsafe, on PX4's own estimator,
+//! attitude loop and mixer, and that the hover thrust it sends is PX4's
+//! hover estimate: breakage (a fly-away, a flip, a lost OFFBOARD, a wrong
+//! thrust curve, a dead motion-capture feed), with room for the load.
 //!
 //! PX4 itself can be starved on these shared 2-core machines: on some
 //! flights its own `cpuload` rises from 0.22-0.70 to 1.0-1.3 for seconds,
@@ -145,15 +148,22 @@ fn flight_misses(f: &Value) -> Vec<String> {
     let x = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);
     let checks = [
         (f["fly_status"] == 0, "apm fly's exit status"),
+        (
+            !f["missed"].as_array().is_some_and(|m| {
+                m.iter()
+                    .any(|l| l.as_str().is_some_and(|l| l.starts_with("motion capture")))
+            }),
+            "the motion-capture feed sent PX4 its poses",
+        ),
         (f["failsafe"].is_null(), "no failsafe in PX4's log"),
         (x("offboard_s") <= 2.0, "OFFBOARD and armed within 2 s"),
         (
             x("offboard_heartbeat_s") <= 3.0,
             "a heartbeat says so within 3 s",
         ),
-        (x("hover_rms_m") <= 0.6, "hover RMS at most 0.6 m"),
-        (x("hover_max_m") <= 2.0, "hover max at most 2 m"),
-        (x("hover_tilt_deg") <= 45.0, "hover tilt at most 45°"),
+        (x("hover_rms_m") <= 0.25, "hover RMS at most 0.25 m"),
+        (x("hover_max_m") <= 0.75, "hover max at most 0.75 m"),
+        (x("hover_tilt_deg") <= 30.0, "hover tilt at most 30°"),
         (
             (x("hover_thrust") - 0.49).abs() <= 0.05,
             "hover thrust at MPC_THR_HOVER ± 0.05",
@@ -393,8 +403,8 @@ fn signed_setpoints_fly_px4_v1_16_which_neither_signs_nor_checks() {
         let flew = flight["fly_status"] == 0
             && flight["failsafe"].is_null()
             && x("offboard_s") <= 2.0
-            && x("hover_rms_m") <= 0.6
-            && x("hover_max_m") <= 2.0;
+            && x("hover_rms_m") <= 0.25
+            && x("hover_max_m") <= 0.75;
         let dir = at.join("paper-stiff-0");
         let u = px4_ulog(&dir).unwrap_or_else(|e| panic!("{e}"));
         if flew || attempt == REFLIGHTS || !px4_overloaded(&u) {

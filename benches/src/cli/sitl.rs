@@ -85,6 +85,12 @@ pub struct SitlArgs {
     /// Flights per controller; a controller passes only if every one does.
     #[arg(long, default_value_t = 1)]
     pub repeat: u32,
+    /// Where PX4's estimator takes its position from: `mocap`, SIH's
+    /// ground truth sent back as a 100 Hz motion-capture pose (the paper's
+    /// Vicon; [`crate::hil::mocap`]), or `gps`, SIH's simulated GPS and
+    /// barometer (PX4's own default, whose estimate wanders 0.1-0.2 m).
+    #[arg(long, value_enum, default_value_t = PositionSource::Mocap)]
+    pub position_source: PositionSource,
     /// One JSON object per flight instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -128,6 +134,17 @@ impl SitlError {
             _ => 2,
         }
     }
+}
+
+/// Where PX4's estimator takes its position from
+/// ([`SitlArgs::position_source`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PositionSource {
+    /// SIH's ground truth as a 100 Hz motion-capture pose, fused as
+    /// external vision (the paper's Vicon).
+    Mocap,
+    /// SIH's simulated GPS and barometer.
+    Gps,
 }
 
 /// Which flights `apm sitl` flies ([`SitlArgs::flight`]).
@@ -798,8 +815,12 @@ pub fn failsafe_figures(
 struct Setup<'a> {
     /// The SITL folder.
     px4_dir: PathBuf,
-    /// SIH's parameters for the vehicle.
+    /// SIH's parameters for the vehicle (and EKF2's for the
+    /// motion-capture feed).
     parameters: Vec<(String, String)>,
+    /// Whether each flight has a motion-capture feed
+    /// ([`crate::hil::mocap::Feed`]).
+    mocap: bool,
     /// `--vehicle` as given (passed on to `apm fly`).
     vehicle_arg: &'a str,
     /// The thrust curve, TOML.
@@ -838,6 +859,12 @@ fn fly_once(
     let curve_path = dir.join("thrust-curve.toml");
     std::fs::write(&curve_path, &setup.curve_toml)?;
     let log = dir.join("px4.log");
+    // Listening before PX4 starts: EKF2 has poses from its first second.
+    let feed = if setup.mocap {
+        Some(crate::hil::mocap::Feed::start(instance, instance + 1)?)
+    } else {
+        None
+    };
     let mut px4 = Instance::start(
         &setup.px4_dir,
         instance,
@@ -939,6 +966,7 @@ fn fly_once(
         std::thread::sleep(Duration::from_millis(20));
     }
     px4.stop();
+    let fed = feed.map(crate::hil::mocap::Feed::stop).transpose()?;
     let fly_stdout = std::fs::read_to_string(dir.join("fly.jsonl"))?;
     let fly_stderr = std::fs::read_to_string(dir.join("fly.err"))?;
     let flight = match kind {
@@ -969,6 +997,17 @@ fn fly_once(
             &setup.targets,
         ),
     };
+    let mut flight = flight;
+    // A flight on the feed with no pose sent flew on nothing PX4 could
+    // fuse: it is not the flight asked for, whatever its figures.
+    if let Some(c) = fed {
+        if c.sent == 0 {
+            flight.missed.push(format!(
+                "motion capture: no pose sent to PX4 ({} ground-truth samples received)",
+                c.truth
+            ));
+        }
+    }
     plot_position(&fly_stdout, controller, &dir.join("position.png"));
     Ok(flight)
 }
@@ -1081,8 +1120,13 @@ pub fn flights(args: &SitlArgs) -> Result<Vec<Flight>, SitlError> {
         apm_sim::vehicle::resolve(&args.vehicle).map_err(|e| SitlError::Args(e.to_string()))?;
     let mut parameters = px4::sih_parameters(&vehicle)?;
     parameters.extend(failsafe_parameters());
+    let mocap = args.position_source == PositionSource::Mocap;
+    if mocap {
+        parameters.extend(crate::hil::mocap::parameters());
+    }
     let setup = Setup {
         parameters,
+        mocap,
         px4_dir: px4::locate(args.px4.as_deref())?,
         vehicle_arg: &args.vehicle,
         curve_toml: toml::to_string(&px4::thrust_curve(&vehicle))
