@@ -120,6 +120,19 @@ fn px4_overloaded(u: &Value) -> bool {
     u["cpu_overload_s"].as_f64().is_some_and(|s| s >= 1.0)
 }
 
+/// Whether PX4's log (`DIR/px4.log`) says its own simulator stopped: its
+/// IMU timed out ("angular velocity no longer valid (timeout)", then "No
+/// valid data from Gyro 0 / Accel 0 / Baro 0 / Compass 0"). SIH publishes
+/// its sensors whatever the actuators do; one CI run of 2026-12-25 lost
+/// them 0.5 s into a lee-se3 flight still on the ground (OFFBOARD at
+/// 2.9 s, its ULog with no load figure, the vehicle level at rest), and
+/// PX4 failed safe. Such a flight, like a starved one, measures PX4 on the
+/// machine, not the controller, and is flown again.
+fn px4_lost_its_sensors(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("px4.log"))
+        .is_ok_and(|log| log.contains("angular velocity no longer valid (timeout)"))
+}
+
 /// The flight's folder under `out` (`apm sitl --out`): `NAME-0` for the
 /// full flight, `KIND/NAME-0` for a failsafe flight.
 fn flight_dir(out: &Path, f: &Value) -> PathBuf {
@@ -307,16 +320,19 @@ fn every_controller_flies_px4_sih_from_the_ground() {
     let dirs: Vec<PathBuf> = flights.iter().map(|f| flight_dir(&out, f)).collect();
     let mut failed = Vec::new();
     let mut reflown = 0;
-    for (f, ulog) in flights.iter().zip(px4_ulogs(&dirs)) {
+    for ((f, ulog), first_dir) in flights.iter().zip(px4_ulogs(&dirs)).zip(&dirs) {
         let what = format!("{} {}", f["controller"], f["kind"]);
         let (mut misses, mut u) = judged(f, ulog);
         let mut last = f.clone();
+        let mut last_dir = first_dir.clone();
         for attempt in 1..=REFLIGHTS {
-            if misses.is_empty() || !px4_overloaded(&u) {
+            let lost = px4_lost_its_sensors(&last_dir);
+            if misses.is_empty() || !(px4_overloaded(&u) || lost) {
                 break;
             }
             println!(
-                "{what}: PX4 overloaded ({} s at cpuload ≥ 0.9, at most {}): flown again ({attempt} of {REFLIGHTS}) after {misses:?}",
+                "{what}: PX4 {} ({} s at cpuload ≥ 0.9, at most {}): flown again ({attempt} of {REFLIGHTS}) after {misses:?}",
+                if lost { "lost its simulator's sensors" } else { "overloaded" },
                 u["cpu_overload_s"], u["cpu_load_max"]
             );
             reflown += 1;
@@ -331,11 +347,12 @@ fn every_controller_flies_px4_sih_from_the_ground() {
             let (run, stderr) = finished(&mut sitl);
             last = serde_json::from_slice(&run.stdout)
                 .unwrap_or_else(|e| panic!("{what}: one JSON flight: {e}\n{stderr}"));
-            (misses, u) = judged(&last, px4_ulog(&flight_dir(&again, &last)));
+            last_dir = flight_dir(&again, &last);
+            (misses, u) = judged(&last, px4_ulog(&last_dir));
         }
         if !misses.is_empty() {
-            let starved = if px4_overloaded(&u) {
-                " (PX4 overloaded on every attempt)"
+            let starved = if px4_overloaded(&u) || px4_lost_its_sensors(&last_dir) {
+                " (PX4 overloaded or without its sensors on every attempt)"
             } else {
                 ""
             };
@@ -345,7 +362,7 @@ fn every_controller_flies_px4_sih_from_the_ground() {
         }
         println!("{what}: PX4's ULog: {u}");
     }
-    println!("flights flown again for PX4's overload: {reflown}");
+    println!("flights flown again for PX4's overload or lost sensors: {reflown}");
     // The table, for the README (`-- --nocapture`).
     println!(
         "{}",
