@@ -381,8 +381,14 @@ impl Grid {
                 SweepError::Empty("seeds") | SweepError::Repeated { what: "seed", .. } => {
                     at_key(&[], "seeds")
                 }
+                // A dotted key (`"a.b.c" = [...]`, quoted or not) is
+                // found as the last part under the table of the others,
+                // as the config loader finds one.
                 e => e.key().and_then(|k| {
-                    at_key(&["grid"], k).or_else(|| at_key(&["grid"], &format!("\"{k}\"")))
+                    let mut path: Vec<&str> = vec!["grid"];
+                    path.extend(k.split('.'));
+                    let last = path.pop()?;
+                    at_key(&path, last)
                 }),
             };
             fail(at, error)
@@ -775,6 +781,12 @@ mod tests {
                 .starts_with("g.toml:6:1: grid key `force_alpha` = 0.05"),
             "{e}"
         );
+        let dotted = text.replace(
+            "force_estimator_alpha = [0.05, 0.2]",
+            "\"translational_admittance.params.stifness\" = [[5.0, 5.0, 5.0]]",
+        );
+        let e = Grid::from_toml(&dotted, "g.toml").unwrap_err();
+        assert_eq!(e.at, Some((6, 1)), "{e}");
         let bad = text.replace("paper-compliant", "paper");
         let e = Grid::from_toml(&bad, "g.toml").unwrap_err();
         assert!(
