@@ -6,7 +6,7 @@
 //! passed or not.
 
 use apm_adapters::mavlink::codec::FrameScanner;
-use apm_adapters::mavlink::messages::{MavMessage, MavType};
+use apm_adapters::mavlink::messages::{MavCmd, MavMessage, MavType};
 use apm_adapters::mavlink::tlog::{read_tlog, read_tlog_until_cut, unix_time_us};
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read};
@@ -312,13 +312,61 @@ fn hover_is_held_and_the_stream_stops_when_telemetry_dies() {
         .map(|(t, _)| *t)
         .collect();
     let last_tx = *setpoints.last().unwrap();
-    // Without --offboard-mode the vehicle is never armed nor switched.
-    assert!(
-        !ours
-            .iter()
-            .any(|(_, fr)| matches!(fr.message, MavMessage::COMMAND_LONG(_))),
-        "a command was sent without --offboard-mode"
+    // Without --offboard-mode the vehicle is never armed nor switched:
+    // the only commands are the three stream-rate requests, attitude and
+    // position at the 100 Hz loop, the accelerometer at twice it, each
+    // answered at once (so sent once).
+    let commands: Vec<(MavCmd, f32, f32)> = ours
+        .iter()
+        .filter_map(|(_, fr)| match &fr.message {
+            MavMessage::COMMAND_LONG(c) => Some((c.command, c.param1, c.param2)),
+            _ => None,
+        })
+        .collect();
+    let interval = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL;
+    assert_eq!(
+        commands,
+        [
+            (interval, 31.0, 10_000.0),
+            (interval, 32.0, 10_000.0),
+            (interval, 105.0, 5_000.0)
+        ],
+        "commands sent without --offboard-mode"
     );
+    assert_eq!(
+        log.matches("ack MAV_CMD_SET_MESSAGE_INTERVAL: MAV_RESULT_ACCEPTED")
+            .count(),
+        3,
+        "{log}"
+    );
+    // And the vehicle streams as asked: by the telemetry's own stamps,
+    // 100, 100 and 200 Hz over the flight's middle (PX4 does the same,
+    // benches/tests/px4_sitl.rs).
+    let stamps = |id: u32| -> Vec<u64> {
+        entries
+            .iter()
+            .filter(|(_, fr)| fr.header.component_id == 1)
+            .filter_map(|(_, fr)| match &fr.message {
+                MavMessage::ATTITUDE_QUATERNION(m) if id == 31 => {
+                    Some(u64::from(m.time_boot_ms) * 1000)
+                }
+                MavMessage::LOCAL_POSITION_NED(m) if id == 32 => {
+                    Some(u64::from(m.time_boot_ms) * 1000)
+                }
+                MavMessage::HIGHRES_IMU(m) if id == 105 => Some(m.time_usec),
+                _ => None,
+            })
+            .collect()
+    };
+    for (id, hz) in [(31, 100.0), (32, 100.0), (105, 200.0)] {
+        let t = stamps(id);
+        let mid = &t[t.len() / 4..3 * t.len() / 4];
+        let rate = (mid.len() - 1) as f64 / ((mid[mid.len() - 1] - mid[0]) as f64 * 1e-6);
+        assert!(
+            (rate - hz).abs() < 0.02 * hz,
+            "message {id}: {rate} Hz, not {hz}"
+        );
+    }
     assert!(last_rx <= killed_us);
     let gap_s = (last_tx as f64 - last_rx as f64) * 1e-6;
     assert!(
@@ -641,12 +689,14 @@ fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
         .find(|(_, fr)| matches!(fr.message, MavMessage::SET_ATTITUDE_TARGET(_)))
         .map(|(t, _)| *t)
         .expect("setpoints were streamed");
+    // The three stream-rate requests (hover_is_held_and_...) aside.
     let commands: Vec<(u64, MavCmd, f32, f32)> = entries
         .iter()
         .filter_map(|(t, fr)| match &fr.message {
             MavMessage::COMMAND_LONG(c) => Some((*t, c.command, c.param1, c.param2)),
             _ => None,
         })
+        .filter(|c| c.1 != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
         .collect();
     // Set mode (custom, PX4 main mode 6 = OFFBOARD), then arm; once.
     assert_eq!(commands.len(), 2, "{commands:?}");
@@ -670,7 +720,8 @@ fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
         .iter()
         .filter(|(_, fr)| {
             matches!(&fr.message, MavMessage::COMMAND_ACK(a)
-            if a.result == apm_adapters::mavlink::messages::MavResult::MAV_RESULT_ACCEPTED)
+            if a.result == apm_adapters::mavlink::messages::MavResult::MAV_RESULT_ACCEPTED
+                && a.command != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
         })
         .count();
     assert_eq!(acks, 2, "{err}");

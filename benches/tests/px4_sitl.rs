@@ -221,6 +221,24 @@ fn ulog_misses(f: &Value, u: &Value) -> Vec<String> {
             "PX4's attitude follows the setpoints (tilt error RMS 10°)",
         ),
     ];
+    // PX4 streams what apm fly asked for (MAV_CMD_SET_MESSAGE_INTERVAL:
+    // 100, 100, 200 Hz; its onboard defaults are 50, 30 and 50), as
+    // pymavlink reads apm fly's .tlog. PX4's estimate comes at 89 Hz.
+    let hz = |k: &str| u["telemetry_hz"][k].as_f64().unwrap_or(f64::NAN);
+    checks.extend([
+        (
+            hz("ATTITUDE_QUATERNION") >= 90.0,
+            "PX4 streamed its attitude at 100 Hz as asked",
+        ),
+        (
+            hz("LOCAL_POSITION_NED") >= 75.0,
+            "PX4 streamed its position at 100 Hz as asked (89 Hz measured)",
+        ),
+        (
+            hz("HIGHRES_IMU") >= 150.0,
+            "PX4 streamed its accelerometer at 200 Hz as asked",
+        ),
+    ]);
     let left = n("left_offboard_s");
     let landed = n("landed_s") - left <= 30.0 && n("ground_truth_final_z_m").abs() <= 0.1;
     match f["kind"].as_str() {

@@ -17,6 +17,14 @@
 //!   second until acknowledged (the flight-envelope issue: a controller
 //!   that refuses its input must not leave the vehicle to a setpoint
 //!   timeout alone).
+//! - [`OffboardConfig::stream_rates`]: once the autopilot's heartbeat
+//!   came, MAV_CMD_SET_MESSAGE_INTERVAL asks for ATTITUDE_QUATERNION,
+//!   LOCAL_POSITION_NED and HIGHRES_IMU at the control loop's rates
+//!   ([`StreamRates::for_loop`]), repeated each second until each is
+//!   answered, at most [`RATE_REQUESTS_MAX`] times. PX4 v1.16 streams 50,
+//!   30 and 50 Hz on its onboard link by default (measured on its SITL):
+//!   a 100 Hz loop saw every position twice or thrice, and one
+//!   accelerometer sample in four.
 
 use super::codec::{Frame, FrameError, LinkCounters};
 use super::link::{Endpoint, EndpointError, Link};
@@ -28,7 +36,10 @@ use ::mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, COMMAND_LONG_DATA,
     HEARTBEAT_DATA,
 };
-use ::mavlink::MavHeader;
+use ::mavlink::dialects::common::{
+    ATTITUDE_QUATERNION_DATA, HIGHRES_IMU_DATA, LOCAL_POSITION_NED_DATA,
+};
+use ::mavlink::{MavHeader, MessageData};
 use apm_core::interface::{Command, Measurements};
 use std::io;
 use std::path::Path;
@@ -65,7 +76,64 @@ pub struct OffboardConfig {
     /// Default PX4's (1, 1): MAV_SYS_ID 1 (a SITL instance `i` uses
     /// `i + 1`), MAV_COMP_ID_AUTOPILOT1.
     pub autopilot: Option<(u8, u8)>,
+    /// The telemetry rates to ask the autopilot for (module doc); `None`
+    /// leaves its own.
+    pub stream_rates: Option<StreamRates>,
 }
+
+/// Telemetry rates asked of the autopilot, Hz.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StreamRates {
+    /// ATTITUDE_QUATERNION.
+    pub attitude_hz: f64,
+    /// LOCAL_POSITION_NED.
+    pub position_hz: f64,
+    /// HIGHRES_IMU.
+    pub imu_hz: f64,
+}
+
+impl StreamRates {
+    /// For a control loop at `loop_hz`: attitude and position at the
+    /// loop's rate, the accelerometer at twice it (each step averages at
+    /// least two samples: [`super::telemetry`]'s module doc). PX4 sends
+    /// HIGHRES_IMU at most at its IMU integration rate (IMU_INTEG_RATE,
+    /// 200 Hz by default) whatever is asked.
+    pub fn for_loop(loop_hz: f64) -> Self {
+        Self {
+            attitude_hz: loop_hz,
+            position_hz: loop_hz,
+            imu_hz: 2.0 * loop_hz,
+        }
+    }
+
+    /// (message id, interval in µs) of each request, in the order sent.
+    pub fn intervals_us(&self) -> [(u32, f32); 3] {
+        let us = |hz: f64| (1e6 / hz) as f32;
+        [
+            (ATTITUDE_QUATERNION_DATA::ID, us(self.attitude_hz)),
+            (LOCAL_POSITION_NED_DATA::ID, us(self.position_hz)),
+            (HIGHRES_IMU_DATA::ID, us(self.imu_hz)),
+        ]
+    }
+
+    /// Every rate finite and in (0, 1000] Hz.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, hz) in [
+            ("attitude", self.attitude_hz),
+            ("position", self.position_hz),
+            ("imu", self.imu_hz),
+        ] {
+            if !(hz > 0.0 && hz <= 1000.0) {
+                return Err(format!("{name} stream rate {hz} Hz is not in (0, 1000]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The stream-rate requests are sent again each second until each is
+/// answered, at most this many times.
+pub const RATE_REQUESTS_MAX: u32 = 5;
 
 impl Default for OffboardConfig {
     fn default() -> Self {
@@ -76,6 +144,7 @@ impl Default for OffboardConfig {
             system_id: 1,
             component_id: COMPONENT_ONBOARD_COMPUTER,
             autopilot: Some((1, COMPONENT_AUTOPILOT)),
+            stream_rates: None,
         }
     }
 }
@@ -92,6 +161,9 @@ pub enum OffboardError {
     /// The thrust curve, or a thrust it refuses.
     #[error("{0}")]
     Thrust(#[from] ThrustError),
+    /// A stream rate out of range.
+    #[error("{0}")]
+    StreamRates(String),
     /// No setpoint may be sent now, for this reason.
     #[error("not streaming: {0}")]
     NotStreaming(String),
@@ -115,6 +187,8 @@ pub enum Event {
     Frame(FrameError),
     /// Offboard mode and arming were requested.
     OffboardRequested,
+    /// The stream rates were asked for (this many times so far).
+    StreamRatesRequested(u32),
     /// The autopilot answered a command.
     CommandAck {
         /// Which command.
@@ -148,6 +222,11 @@ pub struct Offboard {
     next_land_request: Option<Instant>,
     land_requests: u32,
     land_accepted: bool,
+    /// When to ask for the stream rates again (until each is answered).
+    next_rate_request: Option<Instant>,
+    rate_requests: u32,
+    /// The answer to each of [`StreamRates::intervals_us`], by position.
+    rate_results: [Option<MavResult>; 3],
 }
 
 /// MAV_CMD_NAV_LAND is sent again each second until acknowledged, at most
@@ -166,6 +245,9 @@ impl Offboard {
     /// [`OffboardConfig::autopilot`].
     pub fn new(mut link: Link, config: OffboardConfig) -> Result<Self, OffboardError> {
         config.thrust.validate()?;
+        if let Some(r) = &config.stream_rates {
+            r.validate().map_err(OffboardError::StreamRates)?;
+        }
         link.set_source_filter(config.autopilot);
         let now = Instant::now();
         Ok(Self {
@@ -187,7 +269,36 @@ impl Offboard {
             next_land_request: None,
             land_requests: 0,
             land_accepted: false,
+            next_rate_request: None,
+            rate_requests: 0,
+            rate_results: [None; 3],
         })
+    }
+
+    /// The autopilot's answer to each stream-rate request (attitude,
+    /// position, IMU; `None`: unanswered or not asked).
+    pub fn stream_rate_results(&self) -> [Option<MavResult>; 3] {
+        self.rate_results
+    }
+
+    fn request_rates(&mut self, events: &mut Vec<Event>) -> Result<(), OffboardError> {
+        let (Some(rates), Some(target)) = (self.config.stream_rates, self.tracker.target()) else {
+            return Ok(());
+        };
+        for (i, (id, us)) in rates.intervals_us().into_iter().enumerate() {
+            if self.rate_results[i].is_none() {
+                self.send(&command_long(
+                    target,
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    [id as f32, us, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    self.rate_requests.min(255) as u8,
+                ))?;
+            }
+        }
+        self.rate_requests += 1;
+        self.next_rate_request = Some(Instant::now() + Duration::from_secs(1));
+        events.push(Event::StreamRatesRequested(self.rate_requests));
+        Ok(())
     }
 
     /// Ends offboard control for good and asks the autopilot to land
@@ -313,6 +424,15 @@ impl Offboard {
                     {
                         self.land_accepted = true;
                     }
+                    // The answers come in the order asked (an ACK names
+                    // the command, not the message): the first unanswered.
+                    if a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                        && a.result != MavResult::MAV_RESULT_IN_PROGRESS
+                    {
+                        if let Some(slot) = self.rate_results.iter_mut().find(|r| r.is_none()) {
+                            *slot = Some(a.result);
+                        }
+                    }
                     events.push(Event::CommandAck {
                         command: a.command,
                         result: a.result,
@@ -320,6 +440,14 @@ impl Offboard {
                 }
             }
             self.frames = frames;
+            if self.config.stream_rates.is_some()
+                && self.tracker.target().is_some()
+                && self.rate_results.iter().any(Option::is_none)
+                && self.rate_requests < RATE_REQUESTS_MAX
+                && self.next_rate_request.is_none_or(|t| now >= t)
+            {
+                self.request_rates(events)?;
+            }
             if self.handed_over.is_some()
                 && !self.land_accepted
                 && self.land_requests < LAND_REQUESTS_MAX
@@ -360,10 +488,12 @@ impl Offboard {
         }
     }
 
-    /// The controller's input, while streaming (fresh telemetry).
-    pub fn measurements(&self, now: Instant) -> Option<Measurements<f64>> {
+    /// The controller's input, while streaming (fresh telemetry), taken
+    /// for one control step: the IMU mean starts again
+    /// ([`Tracker::take_measurements`]).
+    pub fn measurements(&mut self, now: Instant) -> Option<Measurements<f64>> {
         if self.gate.streaming() {
-            self.tracker.measurements(now)
+            self.tracker.take_measurements(now)
         } else {
             None
         }
@@ -502,4 +632,27 @@ fn command_long(
         target_component,
         confirmation,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stream_rates_ask_for_the_loop_rate_and_twice_it_for_the_imu() {
+        let r = StreamRates::for_loop(100.0);
+        assert_eq!(
+            r.intervals_us(),
+            [(31, 10_000.0), (32, 10_000.0), (105, 5_000.0)]
+        );
+        assert_eq!(r.validate(), Ok(()));
+        for bad in [0.0, -5.0, 1000.5, f64::NAN, f64::INFINITY] {
+            let r = StreamRates {
+                imu_hz: bad,
+                ..StreamRates::for_loop(100.0)
+            };
+            let e = r.validate().unwrap_err();
+            assert!(e.starts_with(&format!("imu stream rate {bad} Hz")), "{e}");
+        }
+    }
 }

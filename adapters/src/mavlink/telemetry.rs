@@ -9,6 +9,19 @@
 //! | position | LOCAL_POSITION_NED (or ODOMETRY) | `W p_B`, `W v_B` |
 //! | IMU | HIGHRES_IMU | specific force (FRD accelerometer) |
 //!
+//! The specific force a step receives is the mean of the HIGHRES_IMU
+//! samples accepted since the previous step took its measurements
+//! ([`Tracker::take_measurements`]), or the previous step's value when none
+//! came: a decimated accelerometer aliases its noise into the force
+//! estimate (paper section IV-A-2), a mean over the control period is the
+//! velocity change the thrust of that period gave. PX4 v1.16's SIH adds
+//! 0.5, 1.7 and 1.4 m/s² of noise (x, y, z) to each accelerometer sample
+//! while its rotors turn (`sih.cpp`, `reconstruct_sensors_signals`); at
+//! PX4's default 50 Hz on the onboard link one sample in four reached the
+//! estimate, and the admittance's reference acceleration, `f / M_v` with
+//! `M_v` 0.28 of the vehicle's mass, turned it into 10-12° of tilt in a
+//! still hover (docs/src/flying.md).
+//!
 //! The autopilot is the first system whose HEARTBEAT names an autopilot
 //! (not MAV_AUTOPILOT_INVALID) and a vehicle type (not a GCS nor an onboard
 //! controller); its system and component become the setpoints' target, and
@@ -189,6 +202,12 @@ pub struct Tracker {
     position_enu: Vector3<f64>,
     velocity_enu: Vector3<f64>,
     specific_force_flu: Vector3<f64>,
+    /// Sum and count of the IMU samples since the last
+    /// [`Tracker::take_measurements`].
+    imu_sum_flu: Vector3<f64>,
+    imu_pending: u32,
+    /// The specific force the last step took.
+    imu_taken_flu: Option<Vector3<f64>>,
     counters: TelemetryCounters,
     /// The armed flag of the autopilot's last heartbeat.
     armed: Option<bool>,
@@ -211,6 +230,12 @@ pub const PX4_MAIN_MODE_OFFBOARD: u8 = 6;
 
 /// A reboot is assumed after this many out-of-order samples in a row.
 const RESYNC_AFTER: u32 = 50;
+
+/// At most this many IMU samples are averaged into one step's specific
+/// force; past it the mean starts again from the newest sample (a step
+/// that came this late is refused by the freshness gate anyway, and the
+/// sum stays bounded).
+pub const IMU_MEAN_MAX_SAMPLES: u32 = 64;
 
 fn finite(v: &[f32]) -> bool {
     v.iter().all(|x| x.is_finite())
@@ -242,6 +267,9 @@ impl Tracker {
             position_enu: Vector3::zeros(),
             velocity_enu: Vector3::zeros(),
             specific_force_flu: Vector3::zeros(),
+            imu_sum_flu: Vector3::zeros(),
+            imu_pending: 0,
+            imu_taken_flu: None,
             counters: TelemetryCounters::default(),
             armed: None,
             custom_mode: None,
@@ -398,6 +426,9 @@ impl Tracker {
                     }
                     // A reboot: restart every stream from here.
                     self.slots = [None; 3];
+                    self.imu_sum_flu = Vector3::zeros();
+                    self.imu_pending = 0;
+                    self.imu_taken_flu = None;
                     self.newest_boot_us = 0;
                     self.counters.resyncs += 1;
                     break;
@@ -455,7 +486,14 @@ impl Tracker {
                     return Err(Skip::NonFinite);
                 }
                 self.stamp(&[Stream::Imu], m.time_usec, now)?;
-                self.specific_force_flu = flu_from_frd(&v3(m.xacc, m.yacc, m.zacc));
+                let f = flu_from_frd(&v3(m.xacc, m.yacc, m.zacc));
+                self.specific_force_flu = f;
+                if self.imu_pending >= IMU_MEAN_MAX_SAMPLES {
+                    self.imu_sum_flu = Vector3::zeros();
+                    self.imu_pending = 0;
+                }
+                self.imu_sum_flu += f;
+                self.imu_pending += 1;
                 Ok(&[Stream::Imu])
             }
             MavMessage::ODOMETRY(o) => {
@@ -492,8 +530,42 @@ impl Tracker {
         }
     }
 
-    /// The controller's input from the newest samples, when every stream has
-    /// one no older than the stop age at `now`.
+    /// The newest accepted specific force (FLU body), m/s², one sample.
+    pub fn specific_force_flu(&self) -> Option<Vector3<f64>> {
+        self.slots[Stream::Imu.index()].map(|_| self.specific_force_flu)
+    }
+
+    /// IMU samples accepted since the last [`Tracker::take_measurements`].
+    pub fn imu_samples_pending(&self) -> u32 {
+        self.imu_pending
+    }
+
+    /// The specific force a step taking its input now would get: the mean
+    /// of the samples since the last [`Tracker::take_measurements`] (module
+    /// doc), or, when none came, what the last step took.
+    fn specific_force_mean_flu(&self) -> Vector3<f64> {
+        if self.imu_pending > 0 {
+            self.imu_sum_flu / f64::from(self.imu_pending)
+        } else {
+            // Nothing taken yet: the newest sample.
+            self.imu_taken_flu.unwrap_or(self.specific_force_flu)
+        }
+    }
+
+    /// [`Tracker::measurements`], and the IMU mean starts again: what one
+    /// control step calls.
+    pub fn take_measurements(&mut self, now: Instant) -> Option<Measurements<f64>> {
+        let m = self.measurements(now)?;
+        self.imu_taken_flu = Some(m.specific_force_body);
+        self.imu_sum_flu = Vector3::zeros();
+        self.imu_pending = 0;
+        Some(m)
+    }
+
+    /// The controller's input from the newest samples (the specific force
+    /// as the mean of the module doc), when every stream has one no older
+    /// than the stop age at `now`. Takes nothing: see
+    /// [`Tracker::take_measurements`].
     pub fn measurements(&self, now: Instant) -> Option<Measurements<f64>> {
         let stop = self.freshness.stop_age_s;
         if !self
@@ -510,7 +582,7 @@ impl Tracker {
                 attitude: self.attitude.into_inner(),
                 angular_velocity_body: self.rates_flu,
             },
-            specific_force_body: self.specific_force_flu,
+            specific_force_body: self.specific_force_mean_flu(),
             servo_torques_nm: None,
         })
     }
@@ -711,6 +783,67 @@ mod tests {
             tr.ingest(&AP, &imu(u64::MAX), t0),
             Ingest::Accepted(_)
         ));
+    }
+
+    fn imu_x(us: u64, xacc: f32) -> MavMessage {
+        MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+            time_usec: us,
+            xacc,
+            zacc: -9.81,
+            ..Default::default()
+        })
+    }
+
+    /// Each step takes the mean of the accelerometer samples since the
+    /// previous step (FRD x is FLU x); a step with none new takes the
+    /// previous step's value again, not the newest sample alone.
+    #[test]
+    fn a_step_takes_the_mean_of_the_imu_samples_since_the_last() {
+        let t0 = Instant::now();
+        let mut tr = fed(t0, 100);
+        // The first step: the one sample there is.
+        let m = tr.take_measurements(t0).unwrap();
+        assert_eq!(m.specific_force_body.x, 0.0);
+        assert_eq!(tr.imu_samples_pending(), 0);
+        for (k, x) in [1.0f32, 2.0, 6.0].into_iter().enumerate() {
+            tr.ingest(&AP, &imu_x(101_000 + 1000 * k as u64, x), t0);
+        }
+        assert_eq!(tr.imu_samples_pending(), 3);
+        // Looking does not take.
+        assert_eq!(tr.measurements(t0).unwrap().specific_force_body.x, 3.0);
+        assert_eq!(tr.imu_samples_pending(), 3);
+        assert_eq!(tr.take_measurements(t0).unwrap().specific_force_body.x, 3.0);
+        // Nothing new: the last step's mean, though the newest sample is 6.
+        assert_eq!(tr.specific_force_flu().unwrap().x, 6.0);
+        assert_eq!(tr.take_measurements(t0).unwrap().specific_force_body.x, 3.0);
+        // A refused sample is not averaged in.
+        tr.ingest(&AP, &imu_x(104_000, -8.0), t0);
+        assert_eq!(
+            tr.ingest(&AP, &imu_x(104_000, 100.0), t0),
+            Ingest::Skipped(Skip::OutOfOrder)
+        );
+        assert_eq!(
+            tr.take_measurements(t0).unwrap().specific_force_body.x,
+            -8.0
+        );
+    }
+
+    /// Past [`IMU_MEAN_MAX_SAMPLES`] untaken samples the mean starts again
+    /// from the newest: the sum stays bounded however long no step comes.
+    #[test]
+    fn the_imu_mean_is_over_at_most_its_cap_of_samples() {
+        let t0 = Instant::now();
+        let mut tr = fed(t0, 100);
+        tr.take_measurements(t0).unwrap();
+        let n = IMU_MEAN_MAX_SAMPLES as u64;
+        for k in 0..n {
+            tr.ingest(&AP, &imu_x(101_000 + k, 1.0), t0);
+        }
+        assert_eq!(tr.imu_samples_pending(), IMU_MEAN_MAX_SAMPLES);
+        tr.ingest(&AP, &imu_x(101_000 + n, 5.0), t0);
+        tr.ingest(&AP, &imu_x(101_001 + n, 7.0), t0);
+        assert_eq!(tr.imu_samples_pending(), 2);
+        assert_eq!(tr.take_measurements(t0).unwrap().specific_force_body.x, 6.0);
     }
 
     #[test]

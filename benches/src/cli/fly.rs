@@ -119,6 +119,13 @@ pub struct FlyArgs {
     /// dropped and counted (MAV_COMP_ID_AUTOPILOT1).
     #[arg(long, default_value_t = 1)]
     pub autopilot_component: u8,
+    /// Leave the autopilot's telemetry rates as they are. By default
+    /// MAV_CMD_SET_MESSAGE_INTERVAL asks for the attitude and position at
+    /// --rate and the accelerometer at twice it (PX4 v1.16 streams 50, 30
+    /// and 50 Hz on its onboard link), each step taking the mean of the
+    /// accelerometer samples since the last.
+    #[arg(long)]
+    pub keep_stream_rates: bool,
 }
 
 /// MAVLink 2 signing options of `apm fly` and `apm vehicle`.
@@ -398,6 +405,9 @@ pub fn log_event(start: Instant, e: &Event, refusals: &mut RefusalLog) {
         }
         Event::Skipped(s) => format!("telemetry skipped: {s:?}"),
         Event::OffboardRequested => "requested OFFBOARD mode and arming".into(),
+        Event::StreamRatesRequested(n) => {
+            format!("asked for the telemetry rates (MAV_CMD_SET_MESSAGE_INTERVAL, request {n})")
+        }
         Event::CommandAck { command, result } => format!("ack {command:?}: {result:?}"),
     };
     eprintln!("apm fly: {t:8.3} s: {text}");
@@ -473,6 +483,8 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         thrust,
         offboard_mode: args.offboard_mode,
         autopilot: Some((args.autopilot_system, args.autopilot_component)),
+        stream_rates: (!args.keep_stream_rates)
+            .then(|| apm_adapters::mavlink::offboard::StreamRates::for_loop(args.rate)),
         ..OffboardConfig::default()
     };
     let endpoint: Endpoint = args

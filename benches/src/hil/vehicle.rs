@@ -70,7 +70,7 @@ use apm_adapters::mavlink::offboard::PX4_MAIN_MODE_OFFBOARD;
 use apm_adapters::mavlink::setpoint::decode_attitude_target;
 use apm_adapters::mavlink::thrust::ThrustCurve;
 use apm_adapters::mavlink::vehicle::{
-    command_ack, extended_sys_state, heartbeat, heartbeat_landing, telemetry,
+    command_ack, extended_sys_state, heartbeat, heartbeat_landing, telemetry, TELEMETRY_IDS,
 };
 use apm_adapters::mavlink::MavHeader;
 use apm_core::kinematics::ArmPose;
@@ -399,6 +399,9 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
 
     let per_tick = ratio.round() as u64;
     let dt = plant.dt();
+    // Plant steps between two of each of `telemetry`'s messages (0: off),
+    // `--telemetry-rate` until MAV_CMD_SET_MESSAGE_INTERVAL says otherwise.
+    let mut stream_steps = [per_tick; 3];
     let centre = plant
         .config()
         .geometry
@@ -539,6 +542,31 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                             armed = c.param1 == 1.0;
                             MavResult::MAV_RESULT_ACCEPTED
                         }
+                        // PX4: each stream of the link at the interval
+                        // asked (µs; -1 off, 0 its default), here in
+                        // plant steps.
+                        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                            match TELEMETRY_IDS.iter().position(|id| c.param1 == *id as f32) {
+                                Some(i) => {
+                                    let steps = match c.param2 {
+                                        -1.0 => Some(0),
+                                        0.0 => Some(per_tick),
+                                        x if x.is_finite() && x > 0.0 => {
+                                            Some(((f64::from(x) * 1e-6 / dt).round() as u64).max(1))
+                                        }
+                                        _ => None,
+                                    };
+                                    match steps {
+                                        Some(n) => {
+                                            stream_steps[i] = n;
+                                            MavResult::MAV_RESULT_ACCEPTED
+                                        }
+                                        None => MavResult::MAV_RESULT_DENIED,
+                                    }
+                                }
+                                None => MavResult::MAV_RESULT_DENIED,
+                            }
+                        }
                         _ => MavResult::MAV_RESULT_UNSUPPORTED,
                     };
                     eprintln!("apm vehicle: command {:?}: {result:?}", c.command);
@@ -615,16 +643,18 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                 plant.step(&command);
             }
             step += 1;
-            if step.is_multiple_of(per_tick) {
-                if args.servos.is_some() {
-                    let mut st = bus_state.lock().unwrap_or_else(|p| p.into_inner());
-                    if st.torque_enabled.iter().all(|on| *on) {
-                        arm.servo_angles_rad = st.goal_angles_rad;
-                        arm.torque_caps_nm = st.torque_caps_nm;
-                    }
-                    st.present_torques_nm = plant.servo_motor_torques_nm();
-                    st.present_angles_rad = plant.servo_angles_rad();
+            let tick = step.is_multiple_of(per_tick);
+            if tick && args.servos.is_some() {
+                let mut st = bus_state.lock().unwrap_or_else(|p| p.into_inner());
+                if st.torque_enabled.iter().all(|on| *on) {
+                    arm.servo_angles_rad = st.goal_angles_rad;
+                    arm.torque_caps_nm = st.torque_caps_nm;
                 }
+                st.present_torques_nm = plant.servo_motor_torques_nm();
+                st.present_angles_rad = plant.servo_angles_rad();
+            }
+            let due = stream_steps.map(|n| n > 0 && step.is_multiple_of(n));
+            if due.contains(&true) {
                 let mut m = plant.measurements();
                 if let Some(fault) = args.estimate_fault {
                     if plant.time_s() >= args.estimate_fault_at {
@@ -632,9 +662,13 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                     }
                 }
                 let time_us = (step as f64 * dt * 1e6).round() as u64;
-                for msg in telemetry(time_us, &m) {
-                    send(&mut link, &msg)?;
+                for (msg, due) in telemetry(time_us, &m).iter().zip(due) {
+                    if due {
+                        send(&mut link, msg)?;
+                    }
                 }
+            }
+            if tick {
                 if step.is_multiple_of(1000) {
                     send(&mut link, &heartbeat_now(armed, offboard, mode))?;
                     send(&mut link, &extended_sys_state(landed_state(mode)))?;

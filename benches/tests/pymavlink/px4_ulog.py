@@ -36,6 +36,10 @@ FLIGHT_DIR is one flight's folder of `apm sitl --out DIR` (it holds
 - `tilt_error_rms_deg`, `tilt_error_max_deg`: the same as the attitude
   error, for the body z axes alone (the thrust direction; a yaw step does
   not count).
+- `telemetry_hz`: the rate of ATTITUDE_QUATERNION, LOCAL_POSITION_NED and
+  HIGHRES_IMU from PX4 in `apm fly`'s .tlog, by their own time stamps,
+  over the middle half of the flight (`apm fly` asks for 100, 100 and
+  200 Hz; PX4 v1.16's onboard defaults are 50, 30 and 50).
 - `cpu_load_max`, `cpu_overload_s`: PX4's own account of its CPU over
   OFFBOARD (`cpuload.load`, logged at 2 Hz: on POSIX the process's CPU
   time over the wall time, so above 1 on two cores), the largest and the
@@ -72,6 +76,32 @@ def sent_setpoints(tlog):
         if msg is None:
             return out
         out.append((list(msg.q), msg.thrust))
+
+
+STREAMS = {
+    "ATTITUDE_QUATERNION": lambda m: m.time_boot_ms * 1000,
+    "LOCAL_POSITION_NED": lambda m: m.time_boot_ms * 1000,
+    "HIGHRES_IMU": lambda m: m.time_usec,
+}
+
+
+def telemetry_hz(tlog):
+    """PX4's rate of each telemetry stream `apm fly` received (its .tlog,
+    by the messages' own time stamps, over the middle half of the flight)."""
+    log = mavutil.mavlink_connection(tlog, dialect="common")
+    stamps = {name: [] for name in STREAMS}
+    while True:
+        msg = log.recv_match(type=list(STREAMS))
+        if msg is None:
+            break
+        if msg.get_srcComponent() == 1:
+            stamps[msg.get_type()].append(STREAMS[msg.get_type()](msg))
+    rates = {}
+    for name, t in stamps.items():
+        mid = t[len(t) // 4:3 * len(t) // 4]
+        span = (mid[-1] - mid[0]) * 1e-6 if len(mid) > 1 else 0.0
+        rates[name] = (len(mid) - 1) / span if span > 0 else None
+    return rates
 
 
 def series(ulog, name):
@@ -210,6 +240,7 @@ def main(flight_dir):
         "ground_truth_final_z_m": final_z,
         "cpu_load_max": max(x for x, _ in loads) if loads else None,
         "cpu_overload_s": sum(h for x, h in loads if x >= OVERLOAD),
+        "telemetry_hz": telemetry_hz(os.path.join(flight_dir, "fly.tlog")),
     }))
 
 
