@@ -176,7 +176,10 @@ fn flight_misses(f: &Value) -> Vec<String> {
         ),
         (x("hover_rms_m") <= 0.25, "hover RMS at most 0.25 m"),
         (x("hover_max_m") <= 0.75, "hover max at most 0.75 m"),
-        (x("hover_tilt_deg") <= 30.0, "hover tilt at most 30°"),
+        // 4.5-8.2° in 65 flights of 2026-12-25 with the telemetry at the
+        // loop's rates; 10.3-12.9° for four controllers at PX4's default
+        // 50 Hz accelerometer (docs/src/flying.md).
+        (x("hover_tilt_deg") <= 12.0, "hover tilt at most 12°"),
         (
             (x("hover_thrust") - 0.49).abs() <= 0.05,
             "hover thrust at MPC_THR_HOVER ± 0.05",

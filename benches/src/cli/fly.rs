@@ -720,7 +720,8 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         "apm fly: done after {:.3} s: {sent} setpoints sent ({clamped} thrust-clamped), \
          {refused_steps} steps refused, {late_ticks} ticks skipped, ticks behind the clock: {}; frames {} ok, {} CRC errors, \
          {} unknown, {} malformed; telemetry {} accepted, {} skipped \
-         (non-finite {}, out of order {}, stale {}, foreign {}, before heartbeat {}); {}",
+         (non-finite {}, non-unit quaternion {}, out of order {}, stale {}, foreign {}, \
+         before heartbeat {}, unsupported frame {}); {}",
         start.elapsed().as_secs_f64(),
         lateness.summary(),
         l.frames,
@@ -730,10 +731,12 @@ pub fn fly(args: &FlyArgs, mut out: impl Write) -> Result<(), FlyError> {
         c.accepted,
         c.skipped(),
         c.non_finite,
+        c.non_unit_quaternion,
         c.out_of_order,
         c.stale,
         c.foreign,
         c.no_autopilot,
+        c.unsupported_frame,
         link_summary(&l),
     );
     Ok(())
