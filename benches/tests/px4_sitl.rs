@@ -9,16 +9,18 @@
 //!
 //! PX4's estimator takes its position from the paper's kind of motion
 //! capture (`apm sitl`'s default `--position-source mocap`: SIH's ground
-//! truth sent back as a 100 Hz pose, fused as external vision). What the
-//! test holds every controller to is looser than the real-PX4 issue's
-//! targets (hover RMS 0.10 m, maximum 0.25 m, tilt 10°), which `apm sitl`
-//! checks and reports: hover RMS at most 0.25 m, maximum 0.75 m, tilt 30°.
-//! On mocap every controller held 0.052-0.071 m RMS, 0.106-0.194 m at
-//! worst and 3.3-12.9° of tilt over two runs of all 13 on 2026-12-25 (the
-//! table in docs/src/flying.md), so the bounds leave a margin of 3.5 or
-//! more for a machine busier than that; on SIH's GPS the same flights held
-//! 0.10-0.28 m RMS (one force-pi flight 0.33 m, 1.1 m at worst and 32°),
-//! and the bounds were 0.6 m, 2 m and 45°. They say that each controller
+//! truth sent back as a 100 Hz pose, fused as external vision), and
+//! `apm fly` asks PX4 for its telemetry at the loop's rates. The test
+//! holds every controller to the real-PX4 issue's hover targets (RMS
+//! 0.10 m, maximum 0.25 m), and its tilt to 12° (the target is 10°): in
+//! 65 flights of 2026-12-25 (five of each controller, docs/src/flying.md)
+//! every one held 0.047-0.070 m RMS, 0.094-0.190 m at worst and at most
+//! 8.2° of tilt. The descent is held to its target (at most 0.3 m above
+//! its start), the step to a looser bound than its (overshoot 1 m, its
+//! settling unchecked), which `apm sitl` checks and reports: 4 of those
+//! 65 flights missed the step's 5 s or 0.2 m. On
+//! SIH's GPS the same flights held 0.10-0.28 m RMS, and the bounds were
+//! 0.6 m, 2 m and 45°. The bounds say that each controller
 //! takes off, enters OFFBOARD, holds its hover, steps, descends without
 //! climbing away and turns, with no failsafe, on PX4's own estimator,
 //! attitude loop and mixer, and that the hover thrust it sends is PX4's
@@ -174,8 +176,11 @@ fn flight_misses(f: &Value) -> Vec<String> {
             x("offboard_heartbeat_s") <= 3.0,
             "a heartbeat says so within 3 s",
         ),
-        (x("hover_rms_m") <= 0.25, "hover RMS at most 0.25 m"),
-        (x("hover_max_m") <= 0.75, "hover max at most 0.75 m"),
+        // The real-PX4 issue's hover targets: 0.047-0.070 m RMS and
+        // 0.094-0.190 m at worst in 65 flights on the motion-capture feed
+        // (2026-12-25, docs/src/flying.md).
+        (x("hover_rms_m") <= 0.10, "hover RMS at most 0.10 m"),
+        (x("hover_max_m") <= 0.25, "hover max at most 0.25 m"),
         // 4.5-8.2° in 65 flights of 2026-12-25 with the telemetry at the
         // loop's rates; 10.3-12.9° for four controllers at PX4's default
         // 50 Hz accelerometer (docs/src/flying.md).
