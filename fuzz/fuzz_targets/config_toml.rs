@@ -4,10 +4,16 @@
 //! controller whose effective TOML round-trips and whose hover step passes
 //! the invariant or is a typed error; no panic on any text.
 //!
-//! The first byte picks the text: the rest of the bytes as UTF-8 (high bit
+//! The first byte picks the entry (its low seven bits, modulo the
+//! registry's size) and the text: the rest of the bytes as UTF-8 (high bit
 //! clear; input that is not UTF-8 is skipped, the loader takes `&str`), or
-//! an entry's default configuration (low bits) with a few lines edited from
-//! the bytes (`apm_tests::replies::mutate_config`, high bit set).
+//! that entry's default configuration with a few lines edited from the
+//! bytes (`apm_tests::replies::mutate_config`, high bit set). One entry per
+//! input: building all 13 from each text (as until 2026-12-25) ran 220-640
+//! inputs a second, the three QP controllers' set-up (the workspace sweep)
+//! most of it; the text mode still feeds any family's configuration to any
+//! entry, and the proptest twin in the test command checks every entry on
+//! each text.
 
 #![no_main]
 
@@ -25,6 +31,7 @@ fuzz_target!(|data: &[u8]| {
         return;
     };
     let entries = registry::all();
+    let pick = usize::from(selector & 0x7F) % entries.len();
     let text = if selector & 0x80 == 0 {
         match std::str::from_utf8(rest) {
             Ok(t) => t.to_string(),
@@ -37,10 +44,9 @@ fuzz_target!(|data: &[u8]| {
                 .map(|e| e.default_config_toml().expect("default configuration"))
                 .collect()
         });
-        let base = &defaults[usize::from(selector & 0x7F) % defaults.len()];
-        mutate_config(base, &mut ByteStream::new(rest))
+        mutate_config(&defaults[pick], &mut ByteStream::new(rest))
     };
-    if let Err(v) = check_config(entries, &text) {
+    if let Err(v) = check_config(&entries[pick..=pick], &text) {
         panic!("{v}\nconfiguration:\n{text}");
     }
 });
