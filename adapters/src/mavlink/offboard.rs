@@ -36,10 +36,7 @@ use ::mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, COMMAND_LONG_DATA,
     HEARTBEAT_DATA,
 };
-use ::mavlink::dialects::common::{
-    ATTITUDE_QUATERNION_DATA, HIGHRES_IMU_DATA, LOCAL_POSITION_NED_DATA,
-};
-use ::mavlink::{MavHeader, MessageData};
+use ::mavlink::MavHeader;
 use apm_core::interface::{Command, Measurements};
 use std::io;
 use std::path::Path;
@@ -106,14 +103,11 @@ impl StreamRates {
         }
     }
 
-    /// (message id, interval in µs) of each request, in the order sent.
+    /// (message id, interval in µs) of each request, in the order sent:
+    /// [`super::vehicle::TELEMETRY_IDS`]'s, the messages the tracker reads.
     pub fn intervals_us(&self) -> [(u32, f32); 3] {
-        let us = |hz: f64| (1e6 / hz) as f32;
-        [
-            (ATTITUDE_QUATERNION_DATA::ID, us(self.attitude_hz)),
-            (LOCAL_POSITION_NED_DATA::ID, us(self.position_hz)),
-            (HIGHRES_IMU_DATA::ID, us(self.imu_hz)),
-        ]
+        let hz = [self.attitude_hz, self.position_hz, self.imu_hz];
+        core::array::from_fn(|i| (super::vehicle::TELEMETRY_IDS[i], (1e6 / hz[i]) as f32))
     }
 
     /// Every rate finite and in (0, 1000] Hz.
