@@ -67,17 +67,6 @@ TOLERANCE = 1e-6
 OVERLOAD = 0.9
 
 
-def sent_setpoints(tlog):
-    """The SET_ATTITUDE_TARGETs in `tlog` that PX4 received (sent by apm)."""
-    log = mavutil.mavlink_connection(tlog, dialect="common")
-    out = []
-    while True:
-        msg = log.recv_match(type="SET_ATTITUDE_TARGET")
-        if msg is None:
-            return out
-        out.append((list(msg.q), msg.thrust))
-
-
 STREAMS = {
     "ATTITUDE_QUATERNION": lambda m: m.time_boot_ms * 1000,
     "LOCAL_POSITION_NED": lambda m: m.time_boot_ms * 1000,
@@ -85,23 +74,28 @@ STREAMS = {
 }
 
 
-def telemetry_hz(tlog):
-    """PX4's rate of each telemetry stream `apm fly` received (its .tlog,
-    by the messages' own time stamps, over the middle half of the flight)."""
+def read_tlog(tlog):
+    """One pass over `apm fly`'s .tlog: the SET_ATTITUDE_TARGETs it sent
+    (which PX4 received), and PX4's rate of each telemetry stream, by the
+    messages' own time stamps over the middle half of the flight."""
     log = mavutil.mavlink_connection(tlog, dialect="common")
+    sent = []
     stamps = {name: [] for name in STREAMS}
     while True:
-        msg = log.recv_match(type=list(STREAMS))
+        msg = log.recv_match(type=["SET_ATTITUDE_TARGET", *STREAMS])
         if msg is None:
             break
-        if msg.get_srcComponent() == 1:
-            stamps[msg.get_type()].append(STREAMS[msg.get_type()](msg))
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            sent.append((list(msg.q), msg.thrust))
+        elif msg.get_srcComponent() == 1:
+            stamps[kind].append(STREAMS[kind](msg))
     rates = {}
     for name, t in stamps.items():
         mid = t[len(t) // 4:3 * len(t) // 4]
         span = (mid[-1] - mid[0]) * 1e-6 if len(mid) > 1 else 0.0
         rates[name] = (len(mid) - 1) / span if span > 0 else None
-    return rates
+    return sent, rates
 
 
 def series(ulog, name):
@@ -158,7 +152,7 @@ def main(flight_dir):
         if in_offboard(t):
             q = [float(att_sp[f"q_d[{k}]"][i]) for k in range(4)]
             px4_sp.append((t, q, -float(att_sp["thrust_body[2]"][i])))
-    sent = sent_setpoints(os.path.join(flight_dir, "fly.tlog"))
+    sent, rates = read_tlog(os.path.join(flight_dir, "fly.tlog"))
     matched, j, q_diff, u_diff = 0, 0, 0.0, 0.0
     last_matched = -1
     for i, (_, q, u) in enumerate(px4_sp):
@@ -240,7 +234,7 @@ def main(flight_dir):
         "ground_truth_final_z_m": final_z,
         "cpu_load_max": max(x for x, _ in loads) if loads else None,
         "cpu_overload_s": sum(h for x, h in loads if x >= OVERLOAD),
-        "telemetry_hz": telemetry_hz(os.path.join(flight_dir, "fly.tlog")),
+        "telemetry_hz": rates,
     }))
 
 
