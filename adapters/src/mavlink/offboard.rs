@@ -104,10 +104,10 @@ impl StreamRates {
     }
 
     /// (message id, interval in µs) of each request, in the order sent:
-    /// [`super::vehicle::TELEMETRY_IDS`]'s, the messages the tracker reads.
+    /// [`super::telemetry::TELEMETRY_IDS`]'s, the messages the tracker reads.
     pub fn intervals_us(&self) -> [(u32, f32); 3] {
         let hz = [self.attitude_hz, self.position_hz, self.imu_hz];
-        core::array::from_fn(|i| (super::vehicle::TELEMETRY_IDS[i], (1e6 / hz[i]) as f32))
+        core::array::from_fn(|i| (super::telemetry::TELEMETRY_IDS[i], (1e6 / hz[i]) as f32))
     }
 
     /// Every rate finite and in (0, 1000] Hz.

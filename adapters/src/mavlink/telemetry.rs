@@ -228,6 +228,15 @@ pub fn px4_main_mode(custom_mode: u32) -> u8 {
 /// PX4's OFFBOARD main mode ([`px4_main_mode`]).
 pub const PX4_MAIN_MODE_OFFBOARD: u8 = 6;
 
+/// The message ids of ATTITUDE_QUATERNION, LOCAL_POSITION_NED and
+/// HIGHRES_IMU, the three streams' messages, in that order (the order of
+/// `apm vehicle`'s telemetry and of the stream-rate requests).
+pub const TELEMETRY_IDS: [u32; 3] = [
+    <::mavlink::dialects::common::ATTITUDE_QUATERNION_DATA as ::mavlink::MessageData>::ID,
+    <::mavlink::dialects::common::LOCAL_POSITION_NED_DATA as ::mavlink::MessageData>::ID,
+    <::mavlink::dialects::common::HIGHRES_IMU_DATA as ::mavlink::MessageData>::ID,
+];
+
 /// A reboot is assumed after this many out-of-order samples in a row.
 const RESYNC_AFTER: u32 = 50;
 

@@ -12,12 +12,9 @@ use ::mavlink::dialects::common::{
 use apm_core::interface::Measurements;
 use nalgebra::{Unit, Vector3};
 
-/// The message ids of [`telemetry`]'s messages, in its order.
-pub const TELEMETRY_IDS: [u32; 3] = [
-    <ATTITUDE_QUATERNION_DATA as ::mavlink::MessageData>::ID,
-    <LOCAL_POSITION_NED_DATA as ::mavlink::MessageData>::ID,
-    <HIGHRES_IMU_DATA as ::mavlink::MessageData>::ID,
-];
+/// The message ids of [`telemetry`]'s messages, in its order (those the
+/// companion's tracker reads).
+pub use super::telemetry::TELEMETRY_IDS;
 
 /// ATTITUDE_QUATERNION, LOCAL_POSITION_NED and HIGHRES_IMU of `m` at
 /// autopilot time `time_boot_us` (µs since its boot).
