@@ -75,12 +75,45 @@
 //! | --- | --- | --- |
 //! | `position_pd` | `position`: ω_n, ζ, approach speed | `K_p = m ω_n²`, `K_d = 2 ζ m ω_n` |
 //! | `thrust` | `thrust` | as Lee's |
-//! | `set_force_n` | `set_force_fraction_of_weight` | `F_d = φ_F W` |
-//! | `contact_on_n`, `contact_off_n` | `contact_on_fraction_of_weight`, `contact_off_fraction_of_weight` | `φ W` |
-//! | `force_integral_limit_n` | `force_integral_limit_fraction_of_weight` | `I_max = φ_I W` |
+//! | `set_force_n` | `set_force_fraction_of_weight` | `F_d = φ_F W s` |
+//! | `contact_on_n`, `contact_off_n` | `contact_on_fraction_of_weight`, `contact_off_fraction_of_weight` | `φ W s` |
+//! | `force_integral_limit_n` | `force_integral_limit_fraction_of_weight` | `I_max = φ_I W s` |
 //! | `force_kp`, `force_ki`, `force_estimator_alpha` | themselves (1, 1/s, per step) | |
 //! | `contact_normal_world`, `contact_max_speed_mps` | themselves | |
 //! | `manipulator.torque_cap_nm` | `torque_cap_nm` | |
+//!
+//! ## The force floor `s`
+//!
+//! A share of the weight is not enough where the force estimate is
+//! noisier, or the air drags harder, than the weight suggests. On PX4's
+//! SIH (1 kg) the paper's shares gave contact at 0.28 N, while SIH's
+//! accelerometer noise put 0.14-0.18 N (1σ) on the estimate and its drag
+//! (`SIH_KDV` = 1 N per m/s) read 0.5 N at the 0.5 m/s contact speed
+//! gate: force-pi took both for contact in free flight. Pressing its
+//! 0.85 N set force into air, it drifted at about 0.4 m/s, under the gate
+//! and with the drag holding `f_c` above the leave threshold: 5.5 m off
+//! its goal in one CI flight, 0.45 m of step overshoot in another. So the
+//! enter threshold must stay above what free flight reads below the gate:
+//!
+//! ```text
+//! F_floor = c_d v_max + k σ_a m √(α / (2 − α))
+//! s       = max(1, F_floor / (φ_on W))
+//! ```
+//!
+//! `c_d` is the vehicle's [`drag_n_s_per_m`](VehicleDescription::drag_n_s_per_m),
+//! `v_max` the speed gate `contact_max_speed_mps`, `σ_a` the vehicle's
+//! [`accel_noise_mps2`](VehicleDescription::accel_noise_mps2) (1σ of one
+//! step's reading), `m σ_a √(α/(2−α))` the 1σ of the estimate after the
+//! estimator's low-pass `y ← y + α (x − y)` (white input), and `k` the
+//! design's [`contact_noise_sigmas`](ForcePiDesign::contact_noise_sigmas)
+//! (4). All four forces scale by the same `s`, so their ratios (and the
+//! hysteresis `off < on < F_d`) stay the paper's. Since `F_d = 3 F_on >
+//! c_d v_max`, a contact taken in error also ends: pressing `F_d` into air
+//! settles where the drag balances it, at `F_d / c_d`, past the gate. A
+//! vehicle that gives neither figure gets `s = 1`, as before (the paper
+//! gives none; its plant's drag and noise are lab-realism assumptions, not
+//! the vehicle's). On `px4-sih` (`σ_a` 0.6 m/s², `c_d` 1 N·s/m): `F_floor
+//! = 1.05 N`, `s = 3.71`, contact at 1.05 / 0.53 N, `F_d = 3.15 N`.
 //!
 //! # The paper's vehicle is a fixed point
 //!
@@ -381,6 +414,14 @@ pub struct ForcePiDesign<T> {
     pub contact_off_fraction_of_weight: T,
     /// The largest speed along `n` that still counts as contact, m/s.
     pub contact_max_speed_mps: T,
+    /// How many standard deviations of the force estimate's noise the
+    /// enter threshold keeps above it ([module docs](self), "The force
+    /// floor"); 4 when missing.
+    #[serde(
+        default = "default_contact_noise_sigmas",
+        bound(deserialize = "T: Real + serde::Deserialize<'de>")
+    )]
+    pub contact_noise_sigmas: T,
     /// Proportional gain on the force error, N/N.
     pub force_kp: T,
     /// Integral gain on the force error, 1/s.
@@ -408,6 +449,7 @@ impl<T: Real> ForcePiDesign<T> {
             contact_on_fraction_of_weight: l(0.028_877_280_222_239_548),
             contact_off_fraction_of_weight: l(0.014_438_640_111_119_774),
             contact_max_speed_mps: l(0.5),
+            contact_noise_sigmas: default_contact_noise_sigmas(),
             force_kp: l(0.5),
             force_ki: l(2.0),
             force_integral_limit_fraction_of_weight: l(0.144_386_401_111_197_74),
@@ -428,11 +470,45 @@ impl<T: Real> Default for ForcePiDesign<T> {
     }
 }
 
+/// [`ForcePiDesign::contact_noise_sigmas`]'s default, 4.
+fn default_contact_noise_sigmas<T: Real>() -> T {
+    lit(4.0)
+}
+
+impl<T: Real> ForcePiDesign<T> {
+    /// The smallest enter threshold free flight on `vehicle` stays below,
+    /// `F_floor = c_d v_max + k σ_a m √(α/(2−α))`, N; 0 when the vehicle
+    /// gives neither its drag nor its accelerometer noise ([module
+    /// docs](self), "The force floor").
+    pub fn contact_floor_n(&self, vehicle: &VehicleDescription<T>) -> T {
+        let a = self.force_estimator_alpha;
+        let drag = vehicle.drag_n_s_per_m.unwrap_or_else(T::zero) * self.contact_max_speed_mps;
+        let estimate_sigma = vehicle.accel_noise_mps2.unwrap_or_else(T::zero)
+            * vehicle.mass_kg
+            * (a / (lit::<T>(2.0) - a)).sqrt();
+        drag + self.contact_noise_sigmas * estimate_sigma
+    }
+
+    /// The force scale `s = max(1, F_floor / (φ_on W))` that lifts the
+    /// weight-share forces above [`Self::contact_floor_n`]; exactly 1 where
+    /// the shares clear the floor already.
+    pub fn force_scale(&self, vehicle: &VehicleDescription<T>) -> T {
+        let on = self.contact_on_fraction_of_weight * vehicle.weight_n();
+        let floor = self.contact_floor_n(vehicle);
+        if floor > on {
+            floor / on
+        } else {
+            T::one()
+        }
+    }
+}
+
 impl<T: Real> ForcePiConfig<T> {
     /// The config `design` gives on `vehicle` ([module docs](crate::design)
     /// for every formula). Validate it with [`ForcePi::new`](crate::ForcePi::new).
     pub fn for_vehicle(vehicle: &VehicleDescription<T>, design: &ForcePiDesign<T>) -> Self {
-        let weight = vehicle.weight_n();
+        // Forces are shares of the weight, lifted above the floor.
+        let force_unit = vehicle.weight_n() * design.force_scale(vehicle);
         Self {
             mass_kg: vehicle.mass_kg,
             gravity_mps2: lit(GRAVITY_MPS2),
@@ -445,13 +521,13 @@ impl<T: Real> ForcePiConfig<T> {
             thrust: design.thrust.limits(vehicle),
             force_estimator_alpha: design.force_estimator_alpha,
             contact_normal_world: design.contact_normal_world,
-            set_force_n: design.set_force_fraction_of_weight * weight,
-            contact_on_n: design.contact_on_fraction_of_weight * weight,
-            contact_off_n: design.contact_off_fraction_of_weight * weight,
+            set_force_n: design.set_force_fraction_of_weight * force_unit,
+            contact_on_n: design.contact_on_fraction_of_weight * force_unit,
+            contact_off_n: design.contact_off_fraction_of_weight * force_unit,
             contact_max_speed_mps: design.contact_max_speed_mps,
             force_kp: design.force_kp,
             force_ki: design.force_ki,
-            force_integral_limit_n: design.force_integral_limit_fraction_of_weight * weight,
+            force_integral_limit_n: design.force_integral_limit_fraction_of_weight * force_unit,
             manipulator: default_arm(design.torque_cap_nm),
         }
     }
@@ -722,8 +798,11 @@ mod tests {
                 assert!(rel(c.position_pd.kp[i][i], paper.position_pd.kp[i][i] * r) < 1e-14);
                 assert!(rel(c.position_pd.kd[i][i], paper.position_pd.kd[i][i] * r) < 1e-14);
             }
-            // Forces as shares of the weight: 3, 1, 0.5 and 5 N on 34.63 N.
-            let w = d.weight_n();
+            // Forces as shares of the weight (3, 1, 0.5 and 5 N on 34.63 N),
+            // times the floor's scale: 1 but on px4-sih.
+            let scale = design.force_scale(&d);
+            assert_eq!(scale == 1.0, v != Vehicle::Px4Sih, "{v}: {scale}");
+            let w = d.weight_n() * scale;
             for (got, today) in [
                 (c.set_force_n, paper.set_force_n),
                 (c.contact_on_n, paper.contact_on_n),
@@ -890,6 +969,132 @@ mod tests {
                 c.set_force_n
             );
         }
+    }
+
+    #[test]
+    fn force_pi_keeps_contact_above_the_floor_on_px4_sih() {
+        let design = ForcePiDesign::<f64>::paper();
+        let d = Vehicle::Px4Sih.description::<f64>();
+        // 1 N·s/m × 0.5 m/s + 4 × 0.6 m/s² × 1 kg × √(0.1 / 1.9).
+        let floor = design.contact_floor_n(&d);
+        assert!((floor - 1.050_598).abs() < 1e-6, "{floor}");
+        let c = ForcePiConfig::for_vehicle(&d, &design);
+        assert!(rel(c.contact_on_n, floor) < 1e-15, "{}", c.contact_on_n);
+        assert!(
+            (c.set_force_n - 3.151_794).abs() < 1e-6,
+            "{}",
+            c.set_force_n
+        );
+        assert!(
+            (c.contact_off_n - 0.525_299).abs() < 1e-6,
+            "{}",
+            c.contact_off_n
+        );
+        // Without the two figures, the paper's shares: 0.28 N, as before.
+        let bare = VehicleDescription {
+            accel_noise_mps2: None,
+            drag_n_s_per_m: None,
+            ..d
+        };
+        assert_eq!(design.force_scale(&bare), 1.0);
+        let c = ForcePiConfig::for_vehicle(&bare, &design);
+        assert!((c.contact_on_n - 0.283_286).abs() < 1e-6);
+        // On every preset a contact taken in error ends: pressing F_d into
+        // air settles at F_d / c_d, past the speed gate.
+        for (v, d) in presets() {
+            let c = ForcePiConfig::for_vehicle(&d, &design);
+            if let Some(drag) = d.drag_n_s_per_m {
+                assert!(c.set_force_n / drag > 2.0 * c.contact_max_speed_mps, "{v}");
+            }
+            assert!(c.contact_on_n >= design.contact_floor_n(&d), "{v}");
+        }
+    }
+
+    /// 20 s of hover at [`START`], then a 1 m step in x (along the contact
+    /// normal) held 10 s, on a 1 kg point mass with linear drag `drag` and
+    /// white accelerometer noise `noise` (1σ per axis per step), with an
+    /// external force `gust(t)` on top; gives the steps in contact, the
+    /// step's overshoot and the final error, m.
+    fn fly_with_air(
+        c: ForcePiConfig<f64>,
+        drag: f64,
+        noise: f64,
+        seed: u64,
+        gust: impl Fn(f64) -> Vector3<f64>,
+    ) -> (usize, f64, f64) {
+        let mut fpi = ForcePi::new(c).unwrap();
+        let mut plant = PointMass::with_mass(START, c.mass_kg);
+        let mut rng = apm_core::rng::Rng::new(seed);
+        let dt = c.nominal_dt_s;
+        let (mut in_contact, mut overshoot) = (0, 0.0f64);
+        for k in 0..3000 {
+            let t = k as f64 * dt;
+            let goal = if t < 20.0 { START } else { GOAL };
+            let v = plant.velocity;
+            plant.external_force = Vector3::new(-drag * v.x, -drag * v.y, 0.0) + gust(t);
+            let mut m = plant.measurements();
+            m.specific_force_body += Vector3::from_fn(|_, _| rng.gaussian(noise));
+            let cmd = fpi.step(&m, &Setpoint::hover(goal, 0.0), dt).unwrap();
+            plant.apply(&cmd, dt);
+            in_contact += usize::from(fpi.in_contact());
+            if t >= 20.0 {
+                overshoot = overshoot.max(plant.position.x - GOAL.x);
+            }
+        }
+        (in_contact, overshoot, (plant.position - GOAL).norm())
+    }
+
+    /// SIH's air on the 1 kg point mass: the paper's shares (0.28 N) take
+    /// the drag and the noise for contact; the floor's 1.05 N does not.
+    #[test]
+    fn force_pi_takes_neither_drag_nor_noise_for_contact_on_px4_sih() {
+        let design = ForcePiDesign::<f64>::paper();
+        let d = Vehicle::Px4Sih.description::<f64>();
+        let (drag, noise) = (d.drag_n_s_per_m.unwrap(), d.accel_noise_mps2.unwrap());
+        let calm = |_| Vector3::zeros();
+        let bare = VehicleDescription {
+            accel_noise_mps2: None,
+            drag_n_s_per_m: None,
+            ..d
+        };
+        let (steps, _, _) = fly_with_air(
+            ForcePiConfig::for_vehicle(&bare, &design),
+            drag,
+            noise,
+            1,
+            calm,
+        );
+        assert!(steps > 0, "the paper's shares held out of contact");
+        for seed in 1..=5 {
+            let c = ForcePiConfig::for_vehicle(&d, &design);
+            let (steps, overshoot, error) = fly_with_air(c, drag, noise, seed, calm);
+            assert_eq!(steps, 0, "seed {seed}: {steps} steps in contact");
+            assert!(
+                overshoot < 0.2 && error < 0.1,
+                "seed {seed}: {overshoot} {error}"
+            );
+        }
+    }
+
+    /// A push against the normal (2 N, 0.5 s, as a surface would) while
+    /// hovering enters contact; once it ends, force-pi presses its set
+    /// force into air, passes the speed gate and leaves, and the PD brings
+    /// it back: no drift.
+    #[test]
+    fn a_contact_taken_in_error_ends_on_px4_sih() {
+        let d = Vehicle::Px4Sih.description::<f64>();
+        let c = ForcePiConfig::for_vehicle(&d, &ForcePiDesign::paper());
+        let push = |t: f64| {
+            if (10.0..10.5).contains(&t) {
+                Vector3::new(-2.0, 0.0, 0.0)
+            } else {
+                Vector3::zeros()
+            }
+        };
+        let (steps, overshoot, error) = fly_with_air(c, d.drag_n_s_per_m.unwrap(), 0.0, 1, push);
+        // In contact from the push's first steps to at most 1 s after it.
+        assert!((20..=150).contains(&steps), "{steps} steps in contact");
+        assert!(overshoot < 0.2 && error < 0.1, "{overshoot} {error}");
     }
 
     #[test]

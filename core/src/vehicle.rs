@@ -22,6 +22,9 @@
 //! | `outer_loop_hz`, `attitude_loop_hz` | Hz | |
 //! | `accel_full_scale_mps2` | m/s², specific force | body |
 //! | `gyro_full_scale_radps` | rad/s | body |
+//! | `tilt_bandwidth_radps` (optional) | rad/s | |
+//! | `accel_noise_mps2` (optional) | m/s², 1σ per outer step | body, noisiest axis |
+//! | `drag_n_s_per_m` (optional) | N per m/s of airspeed | rotor plane |
 
 use crate::scalar::{lit, Real};
 use core::fmt;
@@ -67,6 +70,21 @@ pub struct VehicleDescription<T: Real> {
     /// ([`crate::design::LateralLoop::check`]) uses it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tilt_bandwidth_radps: Option<T>,
+    /// The accelerometer's noise as one outer-loop step reads it: 1σ of
+    /// the specific force the controller gets per step (the mean of the
+    /// IMU's samples over the step), on its noisiest axis, m/s². Optional;
+    /// missing, unknown: no design takes a noise floor from it. Given,
+    /// force-pi keeps its contact thresholds above the force estimate's
+    /// noise (`apm_baselines::design`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accel_noise_mps2: Option<T>,
+    /// The airframe's linear air drag in the rotor plane, N per m/s of
+    /// airspeed (PX4 SIH's `SIH_KDV`). Optional; missing, unknown: no
+    /// design takes a drag floor from it. Given, force-pi keeps its
+    /// contact threshold above the drag at its contact speed gate, and the
+    /// SIH harness sets `SIH_KDV` to it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drag_n_s_per_m: Option<T>,
 }
 
 /// PX4's default attitude P gain (`MC_ROLL_P`, `MC_PITCH_P`), 1/s: the
@@ -153,6 +171,8 @@ impl Vehicle {
                 accel_full_scale_mps2: l(160.0),
                 gyro_full_scale_radps: l(35.0),
                 tilt_bandwidth_radps: None,
+                accel_noise_mps2: None,
+                drag_n_s_per_m: None,
             },
             // RotorPy 3.0.0 (PyPI), rotorpy/vehicles/hummingbird_params.py:
             // mass 0.500 kg; Ixx 3.65e-3, Iyy 3.68e-3, Izz 7.03e-3 kg·m²;
@@ -175,6 +195,8 @@ impl Vehicle {
                 accel_full_scale_mps2: l(160.0),
                 gyro_full_scale_radps: l(35.0),
                 tilt_bandwidth_radps: None,
+                accel_noise_mps2: None,
+                drag_n_s_per_m: None,
             },
             // RotorPy 3.0.0, rotorpy/vehicles/crazyflie_params.py: mass
             // 0.03 kg; Ixx = Iyy 1.43e-5, Izz 2.89e-5 kg·m²; num_rotors 4;
@@ -199,6 +221,8 @@ impl Vehicle {
                 accel_full_scale_mps2: l(235.0),
                 gyro_full_scale_radps: l(35.0),
                 tilt_bandwidth_radps: None,
+                accel_noise_mps2: None,
+                drag_n_s_per_m: None,
             },
             // PX4 v1.16.2's SIH quadrotor as shipped in the SITL build
             // (parameters.xml): SIH_MASS 1 kg; SIH_IXX = SIH_IYY 0.025,
@@ -207,7 +231,14 @@ impl Vehicle {
             // radius 0.1 m (SIH models none), tilt 0.6 rad (below PX4's
             // MPC_TILTMAX_AIR 45°), 100 Hz offboard setpoints over
             // MAVLink, PX4's 400 Hz rate loop (IMU_GYRO_RATEMAX), and PX4's
-            // 16 g / 2000 °/s sensor ranges.
+            // 16 g / 2000 °/s sensor ranges. The drag is SIH_KDV as
+            // shipped, 1.0 N/(m/s) (SIH's `-KDV v`; a fit of the force
+            // estimate against the velocity over five flights gave
+            // 0.84-0.97). The accelerometer noise is measured: SIH v1.16
+            // adds white noise to each sample while armed
+            // (`reconstruct_sensors_signals`); HIGHRES_IMU at 200 Hz in
+            // hover, the mean of a 100 Hz step's two samples, read 0.18,
+            // 0.60 and 0.50 m/s² (1σ, body x, y, z) in a paper-stiff flight.
             Vehicle::Px4Sih => VehicleDescription {
                 mass_kg: l(1.0),
                 inertia_kg_m2: [l(0.025), l(0.025), l(0.030)],
@@ -221,6 +252,8 @@ impl Vehicle {
                 accel_full_scale_mps2: l(160.0),
                 gyro_full_scale_radps: l(35.0),
                 tilt_bandwidth_radps: None,
+                accel_noise_mps2: Some(l(0.6)),
+                drag_n_s_per_m: Some(l(1.0)),
             },
         }
     }
@@ -260,6 +293,14 @@ pub enum VehicleError<T> {
         /// The value, rad.
         value: T,
     },
+    /// An optional figure that must be zero or more and finite (a noise,
+    /// a drag) is not.
+    Negative {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: T,
+    },
     /// The attitude loop is not faster than the outer loop.
     LoopRates {
         /// Outer loop, Hz.
@@ -275,7 +316,7 @@ impl<T> VehicleError<T> {
     /// [`LoopRates`](Self::LoopRates), the attitude loop's rate).
     pub fn field(&self) -> &'static str {
         match self {
-            VehicleError::NotPositive { field, .. } => field,
+            VehicleError::NotPositive { field, .. } | VehicleError::Negative { field, .. } => field,
             VehicleError::RotorCount { .. } => "rotor_count",
             VehicleError::CannotHover { .. } => "max_thrust_per_rotor_n",
             VehicleError::Tilt { .. } => "max_tilt_rad",
@@ -289,6 +330,9 @@ impl<T: fmt::Display> fmt::Display for VehicleError<T> {
         match self {
             VehicleError::NotPositive { field, value } => {
                 write!(f, "{field} = {value}: must be positive and finite")
+            }
+            VehicleError::Negative { field, value } => {
+                write!(f, "{field} = {value}: must be zero or more and finite")
             }
             VehicleError::RotorCount { count } => {
                 write!(f, "rotor_count = {count}: at least 3 rotors")
@@ -364,6 +408,17 @@ impl<T: Real> VehicleDescription<T> {
         for (field, value) in positive {
             if !(value > T::zero() && value.is_finite()) {
                 return Err(VehicleError::NotPositive { field, value });
+            }
+        }
+        let optional = [
+            ("accel_noise_mps2", self.accel_noise_mps2),
+            ("drag_n_s_per_m", self.drag_n_s_per_m),
+        ];
+        for (field, value) in optional {
+            if let Some(value) = value {
+                if !(value >= T::zero() && value.is_finite()) {
+                    return Err(VehicleError::Negative { field, value });
+                }
             }
         }
         if self.rotor_count < 3 {
@@ -449,6 +504,27 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "attitude_loop_hz = 50 is not above outer_loop_hz = 100"
+        );
+        // The optional noise and drag may be zero, not negative or NaN.
+        let mut d = good;
+        d.drag_n_s_per_m = Some(0.0);
+        d.accel_noise_mps2 = Some(0.0);
+        assert_eq!(d.validate(), Ok(()));
+        d.drag_n_s_per_m = Some(-1.0);
+        assert_eq!(
+            d.validate(),
+            Err(VehicleError::Negative {
+                field: "drag_n_s_per_m",
+                value: -1.0
+            })
+        );
+        d.drag_n_s_per_m = None;
+        d.accel_noise_mps2 = Some(f64::NAN);
+        let e = d.validate().unwrap_err();
+        assert_eq!(e.field(), "accel_noise_mps2");
+        assert_eq!(
+            e.to_string(),
+            "accel_noise_mps2 = NaN: must be zero or more and finite"
         );
         // Each refusal names the key that sets the figure at fault.
         let field = |change: fn(&mut VehicleDescription<f64>)| {

@@ -23,6 +23,7 @@
 //! | `accel_full_scale_mps2` | [`AccelerometerParams::full_scale_mps2`], as the nearest whole g |
 //! | `gyro_full_scale_radps` | nothing: the plant's gyro does not clip ([`crate::sensors::Gyroscope`]) |
 //! | `tilt_bandwidth_radps` (optional) | roll and pitch [`AttitudeGains::attitude_p`]; their rate P and I scaled up with a tilt loop faster than PX4's 6.5 /s (never down); missing, the paper's gains |
+//! | `accel_noise_mps2`, `drag_n_s_per_m` (optional) | nothing: the lab's vibration and rotor drag are [`LabParams`]' own, sized from the paper's plant; these two tell the controllers' designs what the real airframe reads (force-pi's contact floor) |
 
 use crate::attitude::AttitudeGains;
 use crate::crash::CrashLimits;

@@ -11,7 +11,8 @@
 //!
 //! **SIH from a description** ([`sih_parameters`]): `SIH_MASS`, `SIH_IXX`,
 //! `SIH_IYY`, `SIH_IZZ`, `SIH_T_MAX` (per rotor), `SIH_L_ROLL` and
-//! `SIH_L_PITCH` (the arm length), and `MPC_THR_HOVER`, the normalised
+//! `SIH_L_PITCH` (the arm length), `SIH_KDV` (the linear drag, when the
+//! description gives it), and `MPC_THR_HOVER`, the normalised
 //! thrust that holds the vehicle. SIH's rotors give `SIH_T_MAX · u` each,
 //! linear in the actuator output `u` (`simulator_sih/sih.cpp`), so four of
 //! them hold `m g₀` at `u_h = m g₀ / (4 SIH_T_MAX)`: that is PX4's
@@ -114,6 +115,7 @@ pub fn sih_parameters(
         return Err(Px4Error::HoverThrust(u_h));
     }
     let [ixx, iyy, izz] = vehicle.inertia_kg_m2;
+    let drag = vehicle.drag_n_s_per_m.map(|d| ("SIH_KDV", d));
     Ok([
         ("SIH_MASS", vehicle.mass_kg),
         ("SIH_IXX", ixx),
@@ -125,6 +127,7 @@ pub fn sih_parameters(
         ("MPC_THR_HOVER", u_h),
     ]
     .into_iter()
+    .chain(drag)
     .map(|(k, v)| (k.to_string(), format!("{v}")))
     .collect())
 }
@@ -286,6 +289,7 @@ mod tests {
         assert_eq!(get("SIH_IXX"), 0.025);
         assert_eq!(get("SIH_IZZ"), 0.030);
         assert_eq!(get("SIH_L_ROLL"), 0.2);
+        assert_eq!(get("SIH_KDV"), 1.0);
         // m g₀ / (4 T_max) = 9.80665 / 20: MPC_THR_HOVER 0.5 ± 0.05.
         assert!((get("MPC_THR_HOVER") - 0.490_332_5).abs() < 1e-12);
         assert!((get("MPC_THR_HOVER") - 0.5).abs() < 0.05);
@@ -313,6 +317,13 @@ mod tests {
             sih_parameters(&weak),
             Err(Px4Error::HoverThrust(_))
         ));
+        // No drag given: SIH keeps its own SIH_KDV.
+        let no_drag = VehicleDescription {
+            drag_n_s_per_m: None,
+            ..v
+        };
+        let p = sih_parameters(&no_drag).unwrap();
+        assert!(p.iter().all(|(k, _)| k != "SIH_KDV"), "{p:?}");
     }
 
     #[test]
