@@ -706,11 +706,38 @@ fn command_dict<'py>(
 // ---------------------------------------------------------------------------
 // Configurations
 
-/// The TOML text of a `config=` argument: the text itself, or a dict
-/// (as `Controller.config()` returns it) written as TOML.
-fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
+/// A `config=` argument as the registry takes it: TOML text as it is
+/// (the command line's `--config` path, with its lines), or a dict (as
+/// `Controller.config()` returns it, or an `apm.Config`'s values) as a
+/// table, converted from the Python objects with no text in between.
+#[derive(Clone)]
+enum GivenConfig {
+    Text(String),
+    Table(toml::Table),
+}
+
+impl GivenConfig {
+    /// Sets `options`' configuration to this one.
+    fn apply(&self, config_toml: &mut Option<String>, config_table: &mut Option<toml::Table>) {
+        match self {
+            GivenConfig::Text(t) => *config_toml = Some(t.clone()),
+            GivenConfig::Table(t) => *config_table = Some(t.clone()),
+        }
+    }
+
+    /// The configuration as a table, where it is one (TOML text that
+    /// parses).
+    fn table(&self) -> Option<std::borrow::Cow<'_, toml::Table>> {
+        match self {
+            GivenConfig::Table(t) => Some(std::borrow::Cow::Borrowed(t)),
+            GivenConfig::Text(text) => toml::from_str(text).ok().map(std::borrow::Cow::Owned),
+        }
+    }
+}
+
+fn config_arg(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<GivenConfig> {
     if let Ok(s) = config.cast::<PyString>() {
-        return Ok(s.to_cow()?.into_owned());
+        return Ok(GivenConfig::Text(s.to_cow()?.into_owned()));
     }
     // An `apm.Config`: its values.
     let owned;
@@ -725,7 +752,16 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
             "config must be a dict, an apm.Config or TOML text (str)",
         ));
     }
-    let table = py_to_toml(config).map_err(|f| {
+    match config_table(py, config)? {
+        toml::Value::Table(t) => Ok(GivenConfig::Table(t)),
+        _ => Err(PyTypeError::new_err("config must be a dict")),
+    }
+}
+
+/// A dict as a TOML table ([`py_to_toml`]); an entry that has no TOML form
+/// is an `apm.ConfigError` naming it and its value.
+fn config_table(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
+    py_to_toml(config).map_err(|f| {
         let u = f.finish();
         config_error(
             py,
@@ -733,10 +769,7 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
             Some(&u.path),
             given_at(config, &u.path),
         )
-    })?;
-    // The registry takes the layers of a configuration as text (the
-    // command line's `--config` and `--set` alike).
-    toml::to_string(&table).map_err(|e| config_error(py, &format!("config: {e}"), None, None))
+    })
 }
 
 /// The entry of a (nested) dict at the dotted `path` (`a.b[1]`).
@@ -845,25 +878,27 @@ fn vehicle_option(py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<VehicleDescr
             "vehicle must be a preset name or a path (str), or a description (dict)",
         ));
     }
-    let text = config_text(py, v)?;
-    apm_sim::vehicle::parse(&text, std::path::Path::new("vehicle=")).map_err(refuse)
+    match config_table(py, v)? {
+        toml::Value::Table(t) => apm_sim::vehicle::from_table(t, "vehicle=").map_err(refuse),
+        _ => Err(PyTypeError::new_err("vehicle must be a description (dict)")),
+    }
 }
 
 /// The configuration key a [`BuildError`] is about, as a dotted path
 /// (`translational_admittance.params.stiffness`), where it can be told:
 /// for a TOML error, the key the error names
 /// ([`apm_sim::config_text::ConfigError::field`]); for a refused
-/// configuration, the first key of `text` that its message names.
-fn config_field(e: &BuildError, text: &str) -> Option<String> {
+/// configuration, the first key of the given `table` that its message
+/// names.
+fn config_field(e: &BuildError, table: Option<&toml::Table>) -> Option<String> {
     match e {
         BuildError::Config(e) => e.field(),
         BuildError::Invalid(message) => {
+            let table = table?;
             // A dotted key the message names (`thrust.min_thrust_n = 1 N
-            // is not below ...`) that the text sets.
+            // is not below ...`) that the configuration sets.
             let mut dotted = Vec::new();
-            if let Ok(table) = toml::from_str::<toml::Table>(text) {
-                flatten("", &table, &mut dotted);
-            }
+            flatten("", table, &mut dotted);
             let named = message
                 .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.'))
                 .map(|w| w.trim_matches('.'))
@@ -871,22 +906,38 @@ fn config_field(e: &BuildError, text: &str) -> Option<String> {
             if let Some(key) = named {
                 return Some(key.to_string());
             }
-            let keys: Vec<&str> = text
-                .lines()
-                .filter_map(|l| {
-                    let t = l.trim();
-                    match t.strip_prefix('[') {
-                        Some(h) => h.trim_matches(|c| c == '[' || c == ']').split('.').next(),
-                        None => t.split_once('=').map(|(k, _)| k.trim()),
-                    }
-                })
-                .collect();
+            // Else a key's own name: a top-level key, or a key of a value
+            // anywhere below.
+            let mut keys = Vec::new();
+            key_names(table, true, &mut keys);
             message
                 .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
                 .find(|w| !w.is_empty() && keys.contains(w))
                 .map(str::to_string)
         }
         BuildError::Unsupported { option, .. } => Some((*option).to_string()),
+    }
+}
+
+/// The names of the top-level keys of `table` (with `top`) and of every
+/// key below that holds a value rather than a table (in arrays of tables
+/// too).
+fn key_names<'a>(table: &'a toml::Table, top: bool, out: &mut Vec<&'a str>) {
+    for (k, v) in table {
+        if top || !v.is_table() {
+            out.push(k);
+        }
+        match v {
+            toml::Value::Table(t) => key_names(t, false, out),
+            toml::Value::Array(items) => {
+                for item in items {
+                    if let toml::Value::Table(t) = item {
+                        key_names(t, false, out);
+                    }
+                }
+            }
+            _ => {}
+        }
     }
 }
 
@@ -984,25 +1035,9 @@ fn config_message(e: &apm_sim::config_text::ConfigError) -> String {
     }
 }
 
-/// The value at the dotted `key` of the TOML `text`, as Python objects.
-fn given_value<'py>(py: Python<'py>, text: &str, key: &str) -> Option<Bound<'py, PyAny>> {
-    let table: toml::Table = toml::from_str(text).ok()?;
-    let mut v = &toml::Value::Table(table);
-    for segment in key.split('.') {
-        let (name, index) = match segment.find('[') {
-            Some(i) => segment.split_at(i),
-            None => (segment, ""),
-        };
-        v = v.as_table()?.get(name)?;
-        for i in index.split(['[', ']']).filter(|s| !s.is_empty()) {
-            v = v.as_array()?.get(i.parse::<usize>().ok()?)?;
-        }
-    }
-    toml_to_py(py, v).ok()
-}
-
-fn build_error(py: Python<'_>, e: &BuildError, text: Option<&str>) -> PyErr {
-    let key = text.and_then(|t| config_field(e, t));
+fn build_error(py: Python<'_>, e: &BuildError, given: Option<&GivenConfig>) -> PyErr {
+    let table = given.and_then(GivenConfig::table);
+    let key = given.and_then(|_| config_field(e, table.as_deref()));
     let message = match (e, &key) {
         (BuildError::Config(c), _) => config_message(c),
         (BuildError::Invalid(m), Some(k)) => {
@@ -1011,8 +1046,11 @@ fn build_error(py: Python<'_>, e: &BuildError, text: Option<&str>) -> PyErr {
         (BuildError::Invalid(m), None) => format!("invalid config: {m}"),
         (BuildError::Unsupported { .. }, _) => e.to_string(),
     };
-    let value = match (&key, text) {
-        (Some(k), Some(t)) => given_value(py, t, k),
+    // The value given at the key, as Python objects.
+    let value = match (&key, &table) {
+        (Some(k), Some(t)) => {
+            apm_sim::config_text::value_at(t, k).and_then(|v| toml_to_py(py, v).ok())
+        }
         _ => None,
     };
     config_error(py, &message, key.as_deref(), value)
@@ -1049,7 +1087,7 @@ fn unknown_controller(py: Python<'_>, name: &str, field: &str) -> PyErr {
 struct Controller {
     entry: &'static registry::Entry,
     config_toml: String,
-    given_config: Option<String>,
+    given_config: Option<GivenConfig>,
     /// The `vehicle=` it was derived for (`apm.scenario` flies it too).
     vehicle: Option<VehicleDescription<f64>>,
     inner: Mutex<BoxedController>,
@@ -1116,15 +1154,17 @@ impl Controller {
         vehicle: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let entry = registry::find(name).ok_or_else(|| unknown_controller(py, name, "name"))?;
-        let given_config = config.map(|c| config_text(py, c)).transpose()?;
-        let options = BuildOptions {
-            config_toml: given_config.clone(),
+        let given_config = config.map(|c| config_arg(py, c)).transpose()?;
+        let mut options = BuildOptions {
             vehicle: vehicle.map(|v| vehicle_option(py, v)).transpose()?,
             ..BuildOptions::default()
         };
+        if let Some(c) = &given_config {
+            c.apply(&mut options.config_toml, &mut options.config_table);
+        }
         let built = entry
             .build(&options)
-            .map_err(|e| build_error(py, &e, given_config.as_deref()))?;
+            .map_err(|e| build_error(py, &e, given_config.as_ref()))?;
         warn(py, &built.warnings)?;
         Ok(Self {
             entry,
@@ -1437,15 +1477,16 @@ fn number_option(py: Python<'_>, key: &str, v: &Bound<'_, PyAny>) -> PyResult<f6
 /// keyword option sets its field of [`ScenarioRequest`] (`None` or `False`
 /// leaves it at its default); an unknown keyword or a value of the wrong kind is a
 /// `ScenarioError` naming the keyword. `config` (a dict or TOML text)
-/// replaces `config`, the configuration of the controller passed.
+/// replaces `config`, the configuration of the controller passed; the
+/// configuration used is returned beside the request (for its errors).
 fn scenario_request(
     py: Python<'_>,
     name: &str,
     controller: &str,
     seed: u64,
     options: Option<&Bound<'_, PyDict>>,
-    mut config: Option<String>,
-) -> PyResult<ScenarioRequest> {
+    mut config: Option<GivenConfig>,
+) -> PyResult<(ScenarioRequest, Option<GivenConfig>)> {
     let mut request = ScenarioRequest::new(name, controller);
     request.seed = seed;
     for (k, v) in options.into_iter().flat_map(|o| o.iter()) {
@@ -1474,11 +1515,13 @@ fn scenario_request(
             "fault_at" => request.fault_at = Some(number_option(py, &key, &v)?),
             "move" => request.motion = Some(named_option(py, &key, &v, Move::parse)?),
             "vehicle" => request.vehicle = Some(vehicle_option(py, &v)?),
-            _ => config = Some(config_text(py, &v)?),
+            _ => config = Some(config_arg(py, &v)?),
         }
     }
-    request.config_toml = config;
-    Ok(request)
+    if let Some(c) = &config {
+        c.apply(&mut request.config_toml, &mut request.config_table);
+    }
+    Ok((request, config))
 }
 
 /// The keyword option a refused request is about, where one is.
@@ -1525,7 +1568,8 @@ fn scenario<'py>(
             None,
         ),
     };
-    let mut request = scenario_request(py, name, &controller_name, seed, options, config)?;
+    let (mut request, config) =
+        scenario_request(py, name, &controller_name, seed, options, config)?;
     // A Controller's vehicle, unless `vehicle=` names another.
     if request.vehicle.is_none() {
         request.vehicle = vehicle;
@@ -1538,7 +1582,7 @@ fn scenario<'py>(
     match entry.build(&request.controller_options()) {
         Ok(built) => warn(py, &built.warnings)?,
         Err(BuildError::Unsupported { .. }) => {}
-        Err(e) => return Err(build_error(py, &e, request.config_toml.as_deref())),
+        Err(e) => return Err(build_error(py, &e, config.as_ref())),
     }
     let outcome = py
         .detach(|| request.run())

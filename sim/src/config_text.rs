@@ -7,9 +7,12 @@
 //! Every front end parses user TOML through [`parse`]: `apm --config FILE`
 //! (through [`crate::registry::parse_config`]), the thrust curve and servo
 //! configuration of `apm fly` and `apm vehicle`, and Python's `config=`
-//! argument. The configuration types refuse unknown keys
-//! (`#[serde(deny_unknown_fields)]` on each of their tables), so a misspelt
-//! key cannot be silently ignored.
+//! argument when it is TOML text. A configuration that is already a table
+//! (Python's `config=` and `vehicle=` dicts) is read with no text in
+//! between, by [`from_table`] and [`table_over`]: the same merge, the same
+//! refusals and suggestions, without a file or line. The configuration
+//! types refuse unknown keys (`#[serde(deny_unknown_fields)]` on each of
+//! their tables), so a misspelt key cannot be silently ignored.
 
 use core::fmt;
 use serde::de::DeserializeOwned;
@@ -346,24 +349,107 @@ pub fn parse<C: DeserializeOwned + Serialize>(
         }))
     })?;
     serde_path_to_error::deserialize(de).map_err(|e| {
-        // Keys from the top down, an array's index on its key
-        // (`servos[1]`, `kp[0][2]`).
-        let mut path: Vec<String> = Vec::new();
-        for s in e.path().iter() {
-            match s {
-                serde_path_to_error::Segment::Map { key } => path.push(key.clone()),
-                serde_path_to_error::Segment::Enum { variant } => path.push(variant.clone()),
-                serde_path_to_error::Segment::Seq { index } => match path.last_mut() {
-                    Some(last) => last.push_str(&format!("[{index}]")),
-                    None => path.push(format!("[{index}]")),
-                },
-                serde_path_to_error::Segment::Unknown => path.push("?".into()),
-            }
-        }
-        Box::new(describe(e.inner(), text, file, path, || {
+        Box::new(describe(e.inner(), text, file, keys_of(e.path()), || {
             toml::Value::try_from(reference).ok()
         }))
     })
+}
+
+/// serde's path to an error as keys from the top down, an array's index
+/// on its key (`servos[1]`, `kp[0][2]`).
+fn keys_of(at: &serde_path_to_error::Path) -> Vec<String> {
+    let mut path: Vec<String> = Vec::new();
+    for s in at.iter() {
+        match s {
+            serde_path_to_error::Segment::Map { key } => path.push(key.clone()),
+            serde_path_to_error::Segment::Enum { variant } => path.push(variant.clone()),
+            serde_path_to_error::Segment::Seq { index } => match path.last_mut() {
+                Some(last) => last.push_str(&format!("[{index}]")),
+                None => path.push(format!("[{index}]")),
+            },
+            serde_path_to_error::Segment::Unknown => path.push("?".into()),
+        }
+    }
+    path
+}
+
+/// Reads the configuration `table` into `C` as it is, with no text in
+/// between: the typed twin of [`parse`] for a configuration that is
+/// already a table (Python's `config=` dict, a `vehicle=` dict). The
+/// errors are [`parse`]'s for the same keys (the table and key at fault,
+/// the nearest known key, `reference`'s keys among the known ones), with
+/// no file, line or column: there is no text to point into.
+pub fn from_table<C: DeserializeOwned + Serialize>(
+    table: toml::Table,
+    reference: &C,
+) -> Result<C, Box<ConfigError>> {
+    serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+        Box::new(describe(e.inner(), "", None, keys_of(e.path()), || {
+            toml::Value::try_from(reference).ok()
+        }))
+    })
+}
+
+/// `base` as the table `apm config` prints.
+fn base_table<C: Serialize>(base: &C) -> Result<toml::Table, Box<ConfigError>> {
+    match toml::Value::try_from(base) {
+        Ok(toml::Value::Table(t)) => Ok(t),
+        _ => Err(Box::new(ConfigError::other(
+            "the base configuration is not a TOML table",
+        ))),
+    }
+}
+
+/// `layers` laid over `base` in order ([`merge`]) and read as a whole
+/// ([`from_table`]): the core of [`parse_over`] and [`table_over`].
+fn merged_over<C: DeserializeOwned + Serialize>(
+    base: &C,
+    layers: impl IntoIterator<Item = toml::Table>,
+) -> Result<C, Box<ConfigError>> {
+    let mut merged = base_table(base)?;
+    for layer in layers {
+        merge(&mut merged, layer);
+    }
+    from_table(merged, base)
+}
+
+/// The partial configuration `table` laid over `base` into `C`, with no
+/// text in between: the typed twin of [`parse_over`] for one layer that is
+/// already a table (Python's `config=` dict). The same rules: a table
+/// that reads alone as a full configuration is that configuration;
+/// otherwise its tables merge key by key into `base` ([`merge`]), and the
+/// result is read as a whole, so an unknown key (with the nearest known
+/// one), a wrong type (with the value given) or a solver kind without its
+/// keys is refused as [`parse_over`] refuses it, with no file or line.
+pub fn table_over<C: DeserializeOwned + Serialize>(
+    base: &C,
+    table: &toml::Table,
+) -> Result<C, Box<ConfigError>> {
+    match from_table(table.clone(), base) {
+        Err(e) if e.problem == Problem::MissingField => {}
+        done => return done,
+    }
+    merged_over(base, [table.clone()])
+}
+
+/// The value at the dotted `key` of `table` (`position_pd.kp`,
+/// `servos[1].id`, `kp[0][2]`), as [`ConfigError::field`] and
+/// [`ConfigError::index`] name it.
+pub fn value_at<'a>(table: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
+    let mut v: Option<&toml::Value> = None;
+    for segment in key.split('.') {
+        let (name, index) = segment.split_at(segment.find('[').unwrap_or(segment.len()));
+        let within = match v {
+            None => table,
+            Some(v) => v.as_table()?,
+        };
+        let mut here = within.get(name)?;
+        for i in index.split(['[', ']']).filter(|s| !s.is_empty()) {
+            here = here.as_array()?.get(i.parse::<usize>().ok()?)?;
+        }
+        v = Some(here);
+    }
+    v
 }
 
 /// One layer of a partial configuration ([`parse_over`]): a TOML text
@@ -528,23 +614,13 @@ pub fn parse_over<C: DeserializeOwned + Serialize>(
             done => return done,
         }
     }
-    let mut merged = match toml::Value::try_from(base) {
-        Ok(toml::Value::Table(t)) => t,
-        _ => {
-            return Err(Box::new(ConfigError::other(
-                "the base configuration is not a TOML table",
-            )))
-        }
-    };
     let mut tables = Vec::with_capacity(layers.len());
     for layer in layers {
         let table: toml::Table = toml::from_str(layer.text)
             .map_err(|e| Box::new(describe(&e, layer.text, layer.source, Vec::new(), || None)))?;
-        merge(&mut merged, table.clone());
         tables.push(table);
     }
-    let text = toml::to_string(&merged).map_err(|e| Box::new(ConfigError::other(e.to_string())))?;
-    parse(&text, None, base).map_err(|mut e| {
+    merged_over(base, tables.iter().cloned()).map_err(|mut e| {
         // Name the last layer that set the key at fault, and its line.
         let mut path = e.table.clone();
         path.extend(e.key.clone());

@@ -47,6 +47,10 @@ pub struct ScenarioRequest {
     /// `KEY=VALUE` assignments laid over the configuration
     /// ([`BuildOptions::config_set`]).
     pub config_set: Vec<String>,
+    /// The controller's configuration as a table (Python's `config=`
+    /// dict), full or partial, laid over the rest with no text in between
+    /// ([`BuildOptions::config_table`]).
+    pub config_table: Option<toml::Table>,
 }
 
 impl ScenarioRequest {
@@ -67,6 +71,7 @@ impl ScenarioRequest {
             vehicle: None,
             config_file: None,
             config_set: Vec::new(),
+            config_table: None,
         }
     }
 
@@ -100,6 +105,7 @@ impl ScenarioRequest {
             config_toml: self.config_toml.clone(),
             config_file: self.config_file.clone(),
             config_set: self.config_set.clone(),
+            config_table: self.config_table.clone(),
             base: self.base,
             arm: self.arm,
             vehicle: self.vehicle,
@@ -139,6 +145,7 @@ impl ScenarioRequest {
             config_toml: self.config_toml.clone(),
             config_file: self.config_file.clone(),
             config_set: self.config_set.clone(),
+            config_table: self.config_table.clone(),
             yaw_shaping_stiffness: self.k_psi,
             fault,
             stop_s: None,

@@ -62,6 +62,11 @@ pub struct BuildOptions {
     /// in order (`apm --set position_pd.kp=[30,30,40]`;
     /// [`crate::config_text::set_text`]).
     pub config_set: Vec<String>,
+    /// A configuration that is already a table (Python's `config=` dict),
+    /// full or partial, laid over the default (and `config_toml`,
+    /// `config_set`) last, with no text in between
+    /// ([`crate::config_text::table_over`]).
+    pub config_table: Option<toml::Table>,
     /// Base compliance (paper controllers: admittance off/on).
     pub base: Option<Compliance>,
     /// Arm compliance (torque caps).
@@ -210,10 +215,24 @@ impl Entry {
 
 /// `default` with `options.config_toml` (errors naming
 /// `options.config_file`) and then each of `options.config_set` laid over
-/// it ([`crate::config_text::parse_over`]): a full configuration replaces
-/// `default`, a partial one sets its keys over it, and the result is
-/// parsed as a whole.
+/// it ([`crate::config_text::parse_over`]), then `options.config_table`
+/// ([`crate::config_text::table_over`]): a full configuration replaces
+/// what it is laid over, a partial one sets its keys over it, and the
+/// result is read as a whole.
 pub fn parse_config<C: serde::de::DeserializeOwned + serde::Serialize>(
+    options: &BuildOptions,
+    default: C,
+) -> Result<C, BuildError> {
+    let layered = parse_text_layers(options, default)?;
+    match &options.config_table {
+        Some(table) => crate::config_text::table_over(&layered, table).map_err(BuildError::Config),
+        None => Ok(layered),
+    }
+}
+
+/// `default` with the text layers of `options` (`config_toml`, then each
+/// `config_set`) laid over it.
+fn parse_text_layers<C: serde::de::DeserializeOwned + serde::Serialize>(
     options: &BuildOptions,
     default: C,
 ) -> Result<C, BuildError> {

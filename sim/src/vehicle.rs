@@ -97,6 +97,31 @@ pub fn parse(text: &str, path: &Path) -> Result<VehicleDescription<f64>, Vehicle
     Ok(d)
 }
 
+/// A description that is already a table (Python's `vehicle=` dict),
+/// read with no text in between ([`crate::config_text::from_table`]) and
+/// validated; `name` (`vehicle=`) names it in errors, which have no line.
+pub fn from_table(
+    table: toml::Table,
+    name: &str,
+) -> Result<VehicleDescription<f64>, VehicleArgError> {
+    let reference = Vehicle::Paper.description::<f64>();
+    let path = Path::new(name);
+    let d: VehicleDescription<f64> =
+        crate::config_text::from_table(table, &reference).map_err(|mut error| {
+            error.file = Some(name.to_string());
+            VehicleArgError::Parse {
+                path: path.to_path_buf(),
+                error,
+            }
+        })?;
+    d.validate().map_err(|error| VehicleArgError::Invalid {
+        path: path.to_path_buf(),
+        at: None,
+        error,
+    })?;
+    Ok(d)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

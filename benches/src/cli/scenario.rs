@@ -184,6 +184,7 @@ impl ScenarioArgs {
             vehicle: None,
             config_file: None,
             config_set: Vec::new(),
+            config_table: None,
         }
     }
 }

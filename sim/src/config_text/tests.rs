@@ -503,3 +503,224 @@ fn a_partial_configuration_is_refused_naming_the_layer_line_and_key() {
         Err(BuildError::Invalid(_))
     ));
 }
+
+fn table(text: &str) -> toml::Table {
+    toml::from_str(text).unwrap()
+}
+
+fn with_table(t: &toml::Table) -> BuildOptions {
+    BuildOptions {
+        config_table: Some(t.clone()),
+        ..BuildOptions::default()
+    }
+}
+
+/// The same partial configuration as a table (Python's dict) and as the
+/// text it writes: `table_over` builds what `parse_over` does, key for key,
+/// over the preset and over a vehicle; a full table is that configuration.
+#[test]
+fn a_table_is_laid_over_the_preset_as_its_text_is() {
+    use apm_core::vehicle::Vehicle;
+    let cases = [
+        ("paper-compliant", "[position_pd]\nkp = [30, 30, 40]\n"),
+        (
+            "paper-compliant",
+            "[position_pd]\nkp = [30, 30, 40]\n[thrust]\nmax_tilt_rad = 0.5\n",
+        ),
+        (
+            "paper-soft",
+            "[translational_admittance.params]\nstiffness = [7.5, 7.5, 7.5]\n",
+        ),
+        (
+            "qp-clarabel",
+            "[paper.position_pd]\nkp = [30, 30, 40]\n[solver]\nkind = \"clarabel\"\nmax_iter = 7\n",
+        ),
+        ("px4-cascade", "position_p = [1.0, 1.0, 1.5]\n"),
+    ];
+    for (entry, text) in cases {
+        for vehicle in [None, Some(Vehicle::Crazyflie.description())] {
+            let by_text = built(
+                entry,
+                BuildOptions {
+                    vehicle,
+                    ..partial(text, &[])
+                },
+            );
+            let by_table = built(
+                entry,
+                BuildOptions {
+                    vehicle,
+                    ..with_table(&table(text))
+                },
+            );
+            // Over the Crazyflie some gains are refused whole (unstable
+            // at its mass): refused alike.
+            assert_eq!(by_table, by_text, "{entry}: {text}");
+            if vehicle.is_none() {
+                assert_ne!(by_table.unwrap(), default_table(entry, None));
+            }
+        }
+    }
+    // A full configuration, changed in one key: that configuration.
+    let mut full = default_table("paper-compliant", None);
+    full["mass_kg"] = toml::Value::Float(3.1);
+    let got = built("paper-compliant", with_table(&full)).unwrap();
+    assert_eq!(got, full);
+    // Directly: the same value as the text path, for the same input.
+    let base = apm_core::paper::PaperConfig::<f64>::compliant();
+    let text = "[position_pd]\nkd = [9, 9, 12]\n";
+    let layer = Layer { text, source: None };
+    assert_eq!(
+        table_over(&base, &table(text)).unwrap(),
+        parse_over(&base, &[layer]).unwrap()
+    );
+}
+
+/// The text path's error for `text` (laid over `entry`'s default as
+/// Python's text was, with no file), its line and column dropped: what the
+/// typed path must say of the same keys.
+fn text_error_without_line(entry: &str, text: &str) -> Box<ConfigError> {
+    let mut e = config_error(
+        entry,
+        BuildOptions {
+            config_toml: Some(text.to_string()),
+            ..BuildOptions::default()
+        },
+    );
+    assert!(e.line.is_some(), "{e}");
+    e.line = None;
+    e.column = None;
+    e
+}
+
+/// A table's unknown key is named with its table and the nearest known
+/// key, as in a text; a wrong type names the key, its index and the
+/// value given; a solver kind without its keys is a missing key. Each is
+/// the text path's error for the same input, without a line.
+#[test]
+fn a_table_is_refused_as_its_text_is_naming_the_key_and_value() {
+    let cases = [
+        ("paper-compliant", "[position_pd]\nkpp = [30, 30, 40]\n"),
+        ("paper-compliant", "mass = 3.0\n"),
+        ("paper-compliant", "[thrust]\nmax_tilt_deg = 0.4\n"),
+        ("paper-compliant", "[thrust]\nmax_tilt_rad = \"steep\"\n"),
+        (
+            "paper-compliant",
+            "[translational_admittance.params]\nstiffness = [\"stiff\", 25.0, 25.0]\n",
+        ),
+        ("qp-clarabel", "[solver]\nkind = \"osqp\"\n"),
+        (
+            "qp-clarabel",
+            "[solver]\nkind = \"clarabel\"\nmax_itr = 7\n",
+        ),
+        ("qp-clarabel", "[solver]\nkind = \"clarabl\"\n"),
+    ];
+    for (entry, text) in cases {
+        let typed = config_error(entry, with_table(&table(text)));
+        assert_eq!(typed, text_error_without_line(entry, text), "{text}");
+        assert_eq!((typed.file.as_deref(), typed.line), (None, None));
+        assert!(typed.to_string().starts_with("configuration: "), "{typed}");
+    }
+    let e = config_error(
+        "paper-compliant",
+        with_table(&table("[position_pd]\nkpp = [30, 30, 40]\n")),
+    );
+    assert_eq!(
+        e.to_string(),
+        "configuration: unknown field `kpp` in [position_pd]; did you mean `kp`?"
+    );
+    assert_eq!(e.field().as_deref(), Some("position_pd.kpp"));
+    assert_eq!(e.suggestion(), Some("kp"));
+    // A wrong type: the key, and the value in the message and at the key.
+    let t = table("[thrust]\nmax_tilt_rad = \"steep\"\n");
+    let e = config_error("paper-compliant", with_table(&t));
+    assert_eq!(e.field().as_deref(), Some("thrust.max_tilt_rad"));
+    assert!(
+        e.to_string()
+            .starts_with("configuration: invalid type: string \"steep\", expected"),
+        "{e}"
+    );
+    assert!(e.to_string().ends_with(" at `thrust.max_tilt_rad`"), "{e}");
+    assert_eq!(
+        value_at(&t, &e.field().unwrap()).and_then(|v| v.as_str()),
+        Some("steep")
+    );
+    let t = table("[translational_admittance.params]\nstiffness = [\"stiff\", 25.0, 25.0]\n");
+    let e = config_error("paper-compliant", with_table(&t));
+    assert_eq!(
+        (e.field().as_deref(), e.index.as_str()),
+        (Some("translational_admittance.params.stiffness"), "[0]")
+    );
+    let at = format!("{}{}", e.field().unwrap(), e.index);
+    assert_eq!(value_at(&t, &at).and_then(|v| v.as_str()), Some("stiff"));
+    // Another solver kind replaces the table: its keys are needed.
+    let e = config_error(
+        "qp-clarabel",
+        with_table(&table("[solver]\nkind = \"osqp\"\n")),
+    );
+    assert_eq!(
+        (e.problem.clone(), e.table.clone()),
+        (Problem::MissingField, vec!["solver".to_string()])
+    );
+    // Validated whole: each key fine, the whole refused.
+    let Err(BuildError::Invalid(why)) = built(
+        "paper-compliant",
+        BuildOptions {
+            vehicle: Some(apm_core::vehicle::Vehicle::Crazyflie.description()),
+            ..with_table(&table("[thrust]\nmin_thrust_n = 1.0\n"))
+        },
+    ) else {
+        panic!("accepted");
+    };
+    assert!(
+        why.starts_with("thrust.min_thrust_n = 1 N is not below"),
+        "{why}"
+    );
+}
+
+/// A vehicle description as a table: read with no text, its misspelt key
+/// suggested, its figures validated.
+#[test]
+fn a_vehicle_table_is_read_and_refused_without_text() {
+    use apm_core::vehicle::Vehicle;
+    let d = Vehicle::Px4Sih.description::<f64>();
+    let t = match toml::Value::try_from(d).unwrap() {
+        toml::Value::Table(t) => t,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(
+        crate::vehicle::from_table(t.clone(), "vehicle=").unwrap(),
+        d
+    );
+    let mut bad = t.clone();
+    let mass = bad.remove("mass_kg").unwrap();
+    bad.insert("mass".into(), mass);
+    assert_eq!(
+        crate::vehicle::from_table(bad, "vehicle=")
+            .unwrap_err()
+            .to_string(),
+        "vehicle=: unknown field `mass` at the top level; did you mean `mass_kg`?"
+    );
+    let mut bad = t;
+    bad["mass_kg"] = toml::Value::Float(-1.0);
+    let e = crate::vehicle::from_table(bad, "vehicle=")
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("vehicle=: "), "{e}");
+    assert!(e.contains("mass_kg"), "{e}");
+}
+
+/// `value_at` reads dotted keys and indices.
+#[test]
+fn value_at_reads_dotted_keys_and_indices() {
+    let t = table("a = 1\n[b]\nc = [[1, 2], [3, 4]]\n[[d]]\ne = \"x\"\n[[d]]\ne = \"y\"\n");
+    assert_eq!(value_at(&t, "a").and_then(|v| v.as_integer()), Some(1));
+    assert_eq!(
+        value_at(&t, "b.c[1][0]").and_then(|v| v.as_integer()),
+        Some(3)
+    );
+    assert_eq!(value_at(&t, "d[1].e").and_then(|v| v.as_str()), Some("y"));
+    assert!(value_at(&t, "b.x").is_none());
+    assert!(value_at(&t, "a.b").is_none());
+    assert!(value_at(&t, "b.c[9]").is_none());
+}

@@ -118,7 +118,11 @@ pub fn has_yaw_shaping(entry: &'static Entry) -> bool {
 /// (module docs).
 pub fn build_options(options: &ScenarioOptions) -> ScenarioOptions {
     let mut o = options.clone();
-    if o.arm.is_none() && o.config_toml.is_none() && o.config_set.is_empty() {
+    if o.arm.is_none()
+        && o.config_toml.is_none()
+        && o.config_set.is_empty()
+        && o.config_table.is_none()
+    {
         o.arm = Some(Compliance::Stiff);
     }
     o

@@ -45,6 +45,9 @@ pub struct ScenarioOptions {
     /// `KEY=VALUE` assignments laid over the configuration
     /// ([`BuildOptions::config_set`]).
     pub config_set: Vec<String>,
+    /// A configuration that is already a table (Python's `config=` dict)
+    /// ([`BuildOptions::config_table`]).
+    pub config_table: Option<toml::Table>,
     /// Yaw-shaping stiffness K_ψ override (turns shaping on).
     pub yaw_shaping_stiffness: Option<f64>,
     /// A fault armed in the plant of every run (`apm scenario --fault`).
@@ -109,6 +112,7 @@ impl ScenarioOptions {
             config_toml: self.config_toml.clone(),
             config_file: self.config_file.clone(),
             config_set: self.config_set.clone(),
+            config_table: self.config_table.clone(),
             base: self.base,
             arm: self.arm,
             yaw_shaping: self.yaw_shaping_stiffness.map(|_| true),
