@@ -10,11 +10,15 @@
 //! | Python | `apm` | library function |
 //! | --- | --- | --- |
 //! | `apm.controllers()`, `scenarios()`, `faults()`, `presets()` | `apm list` | [`experiment::list_sections`] |
-//! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] |
+//! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] (a dict as a table, [`BuildOptions::config_table`], no text) |
 //! | `Controller.step(frame)` | one `apm step` line | [`protocol::frame_inputs`] (a frame `apm step` would refuse: [`protocol::parse_frame`] of its line), [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik`], [`kinematics::fk`], [`kinematics::IkReport::to_json`], [`kinematics::FkReport::to_json`] |
 //! | `apm.scenario(name, controller, seed, **options)` | `apm scenario --json` | [`experiment::ScenarioRequest::run`] (the keyword options are its fields), [`Outcome::to_json`](apm_sim::scenarios::Outcome::to_json) |
+//!
+//! The frame and reply of `step` and `step_arrays` are read and made on
+//! CPython's and numpy's C API where that is what costs (`fast.rs`, the
+//! crate's one module with `unsafe`).
 //!
 //! The exceptions (`apm.StepRejected`, `apm.ConfigError`, `apm.ScenarioError`,
 //! `apm.KinematicsError`) are defined in Python (`apm/_errors.py`); each
@@ -43,6 +47,8 @@ use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use serde_json::Value;
 use std::sync::{Mutex, MutexGuard};
+
+mod fast;
 
 // ---------------------------------------------------------------------------
 // Errors
@@ -441,9 +447,10 @@ fn frame_vector<const N: usize>(obj: &Bound<'_, PyAny>) -> Option<[f64; N]> {
         if list.len() != N {
             return None;
         }
-        // By index: the list's iterator asks its length at every item.
+        // By index, borrowed (no reference counting per item): the
+        // list's iterator asks its length at every item.
         for (i, o) in out.iter_mut().enumerate() {
-            *o = frame_number(&list.get_item(i).ok()?)?;
+            *o = frame_number(&*fast::list_item(list, i)?)?;
         }
         return Some(out);
     }
@@ -452,11 +459,14 @@ fn frame_vector<const N: usize>(obj: &Bound<'_, PyAny>) -> Option<[f64; N]> {
             return None;
         }
         for (i, o) in out.iter_mut().enumerate() {
-            *o = frame_number(&t.get_item(i).ok()?)?;
+            *o = frame_number(&*fast::tuple_item(t, i)?)?;
         }
         return Some(out);
     }
-    let out = array_numbers::<N>(obj.cast::<PyArray1<f64>>().ok()?)?;
+    let out = match fast::plain_array::<N>(obj) {
+        Some(out) => out,
+        None => array_numbers::<N>(obj.cast::<PyArray1<f64>>().ok()?)?,
+    };
     out.iter().all(|x| x.is_finite()).then_some(out)
 }
 
@@ -474,22 +484,6 @@ fn array_numbers<const N: usize>(a: &Bound<'_, PyArray1<f64>>) -> Option<[f64; N
     Some(out)
 }
 
-/// The entries `keys` of `d` (`None` for an absent one), or `None` if `d`
-/// has a key that is not among them.
-#[inline]
-fn entries<'py, const N: usize>(
-    d: &Bound<'py, PyDict>,
-    keys: [&Bound<'py, PyString>; N],
-) -> Option<[Option<Bound<'py, PyAny>>; N]> {
-    let mut found = 0;
-    let out = keys.map(|k| {
-        let v = d.get_item(k).ok().flatten();
-        found += usize::from(v.is_some());
-        v
-    });
-    (found == d.len()).then_some(out)
-}
-
 /// A frame dict read straight into the controller's inputs: the same
 /// numbers `apm step` reads from the frame's line (the same defaults: an
 /// absent `reference.v` / `a` is zero, an absent yaw 0, a `None` yaw holds
@@ -498,7 +492,7 @@ fn entries<'py, const N: usize>(
 fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f64; 3]>)> {
     let py = frame.py();
     let d = frame.cast_exact::<PyDict>().ok()?;
-    let [dt, state, accel, reference, ee, torques] = entries(
+    let [dt, state, accel, reference, ee, torques] = fast::entries(
         d,
         [
             intern!(py, "dt"),
@@ -509,11 +503,11 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
             intern!(py, "servo_torques_nm"),
         ],
     )?;
-    let dt = frame_number(&dt?)?;
+    let dt = frame_number(&*dt?)?;
     let state = state?;
     let state = state.cast_exact::<PyDict>().ok()?;
-    let [p, v, q, omega] = entries(
-        state,
+    let [p, v, q, omega] = fast::entries(
+        &state,
         [
             intern!(py, "p"),
             intern!(py, "v"),
@@ -523,8 +517,8 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
     )?;
     let reference = reference?;
     let reference = reference.cast_exact::<PyDict>().ok()?;
-    let [ref_p, ref_v, ref_a, yaw] = entries(
-        reference,
+    let [ref_p, ref_v, ref_a, yaw] = fast::entries(
+        &reference,
         [
             intern!(py, "p"),
             intern!(py, "v"),
@@ -542,8 +536,8 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
         Some(e) if e.is_none() => None,
         Some(e) => {
             let e = e.cast_exact::<PyDict>().ok()?;
-            let [z_e, theta_e, psi_e] = entries(
-                e,
+            let [z_e, theta_e, psi_e] = fast::entries(
+                &e,
                 [
                     intern!(py, "z_e"),
                     intern!(py, "theta_e"),
@@ -551,9 +545,9 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
                 ],
             )?;
             Some([
-                frame_number(&z_e?)?,
-                frame_number(&theta_e?)?,
-                frame_number(&psi_e?)?,
+                frame_number(&*z_e?)?,
+                frame_number(&*theta_e?)?,
+                frame_number(&*psi_e?)?,
             ])
         }
     };
@@ -562,18 +556,18 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
         Some(t) if t.is_none() => None,
         Some(t) => Some(frame_vector::<3>(&t)?),
     };
-    let zero = |v: Option<Bound<'_, PyAny>>| match v {
+    let zero = |v: Option<Borrowed<'_, '_, PyAny>>| match v {
         None => Some([0.0; 3]),
         Some(v) => frame_vector::<3>(&v),
     };
     Some((
         FrameArrays {
-            p: frame_vector(&p?)?,
-            v: frame_vector(&v?)?,
-            q: frame_vector(&q?)?,
-            omega: frame_vector(&omega?)?,
-            accel_body: frame_vector(&accel?)?,
-            ref_p: frame_vector(&ref_p?)?,
+            p: frame_vector(&*p?)?,
+            v: frame_vector(&*v?)?,
+            q: frame_vector(&*q?)?,
+            omega: frame_vector(&*omega?)?,
+            accel_body: frame_vector(&*accel?)?,
+            ref_p: frame_vector(&*ref_p?)?,
             ref_v: zero(ref_v)?,
             ref_a: zero(ref_a)?,
             ref_yaw,
@@ -608,15 +602,39 @@ fn status_name(py: Python<'_>, status: Status) -> Bound<'_, PyString> {
     made.clone()
 }
 
-/// The names of the bits of `set` among `names`, as a list of str.
-fn bit_names<'py>(py: Python<'py>, names: &[&str], bits: u32) -> PyResult<Bound<'py, PyAny>> {
+/// The names of the bits of `bits` among `names` (made once, in
+/// `cache`), as a list of str.
+fn bit_names<'py>(
+    py: Python<'py>,
+    cache: &'static PyOnceLock<Vec<Py<PyString>>>,
+    names: &[&str],
+    bits: u32,
+) -> PyResult<Bound<'py, PyAny>> {
     let list = PyList::empty(py);
-    for (i, n) in names.iter().enumerate() {
+    fill_bit_names(py, &list, cache, names, bits)?;
+    Ok(list.into_any())
+}
+
+/// Appends to `list` the names of the bits of `bits` among `names`.
+fn fill_bit_names(
+    py: Python<'_>,
+    list: &Bound<'_, PyList>,
+    cache: &'static PyOnceLock<Vec<Py<PyString>>>,
+    names: &[&str],
+    bits: u32,
+) -> PyResult<()> {
+    let made = cache.get_or_init(py, || {
+        names
+            .iter()
+            .map(|n| PyString::intern(py, n).unbind())
+            .collect()
+    });
+    for (i, n) in made.iter().enumerate() {
         if bits & (1 << i) != 0 {
-            list.append(PyString::intern(py, n))?;
+            list.append(n.bind(py))?;
         }
     }
-    Ok(list.into_any())
+    Ok(())
 }
 
 /// The keys of a reply, sorted: the order `apm step` prints them in
@@ -640,66 +658,109 @@ const REPLY_KEYS: [&str; 13] = [
 /// The reply dict of one command: [`protocol::command_json`]'s object,
 /// key for key and in its order (sorted, as `apm step` prints it), built
 /// without the JSON value; with `arrays`, every vector a numpy array.
+/// With `pool`, the vectors are the last replies' lists or arrays written
+/// again where the caller has dropped them ([`fast::ReplyPool`]).
 fn command_dict<'py>(
     py: Python<'py>,
     cmd: &Command<f64>,
     arrays: bool,
+    pool: Option<&mut fast::ReplyPool>,
 ) -> PyResult<Bound<'py, PyAny>> {
     fn v3(x: impl Into<[f64; 3]>) -> [f64; 3] {
         x.into()
     }
+    static KEYS: PyOnceLock<Vec<Py<PyString>>> = PyOnceLock::new();
+    let keys = KEYS.get_or_init(py, || {
+        REPLY_KEYS
+            .iter()
+            .map(|k| PyString::intern(py, k).unbind())
+            .collect()
+    });
     // A copy of a dict with the keys already in place: no resizing as the
     // items are set.
     static TEMPLATE: PyOnceLock<Py<PyDict>> = PyOnceLock::new();
     let template = TEMPLATE.get_or_try_init(py, || -> PyResult<Py<PyDict>> {
         let t = PyDict::new(py);
-        for key in REPLY_KEYS {
-            t.set_item(PyString::intern(py, key), py.None())?;
+        for key in keys {
+            t.set_item(key.bind(py), py.None())?;
         }
         Ok(t.unbind())
     })?;
-    let d = template.bind(py).copy()?;
-    d.set_item(
-        intern!(py, "active"),
-        bit_names(py, &ActiveSet::NAMES, cmd.active.0.into())?,
-    )?;
+    let mut slot = pool.map(|p| if arrays { &mut p.arrays } else { &mut p.lists });
+    // The last reply, if the pool's is its only reference and it still has
+    // its keys alone (a dict of 13 keys among which a reply's are found is
+    // exactly them).
+    let reused = slot
+        .as_deref()
+        .and_then(Option::as_ref)
+        .map(|d| d.bind(py).clone())
+        // Two references: the pool's and this clone.
+        .filter(|d| fast::refcount(d.as_any()) == 2 && d.len() == REPLY_KEYS.len());
+    let reusing = reused.is_some();
+    let d = match reused {
+        Some(d) => d,
+        None => template.bind(py).copy()?,
+    };
+    let key = |i: usize| keys[i].bind(py);
+    // The value at key `i` of a reused reply that no one else holds.
+    let spare = |i: usize| {
+        reusing
+            .then(|| fast::entry(&d, key(i)))
+            .flatten()
+            .filter(|v| fast::alone(v))
+    };
+    let vector = |i: usize, xs: &[f64]| -> PyResult<()> {
+        if let Some(v) = spare(i) {
+            let refilled = if arrays {
+                fast::refill_array(&v, xs)
+            } else {
+                fast::refill_list(&v, xs)?
+            };
+            if refilled {
+                return Ok(());
+            }
+        }
+        d.set_item(key(i), numbers(py, xs, arrays)?)
+    };
+    static ACTIVE: PyOnceLock<Vec<Py<PyString>>> = PyOnceLock::new();
+    static FAULTS: PyOnceLock<Vec<Py<PyString>>> = PyOnceLock::new();
+    let names = |i: usize,
+                 cache: &'static PyOnceLock<Vec<Py<PyString>>>,
+                 all: &[&str],
+                 bits: u32|
+     -> PyResult<()> {
+        if let Some(v) = spare(i) {
+            if let Ok(list) = v.cast_exact::<PyList>() {
+                list.del_slice(0, list.len())?;
+                return fill_bit_names(py, &list, cache, all, bits);
+            }
+        }
+        d.set_item(key(i), bit_names(py, cache, all, bits)?)
+    };
+    names(0, &ACTIVE, &ActiveSet::NAMES, cmd.active.0.into())?;
     let arm = [cmd.arm_pose.z_e, cmd.arm_pose.theta_e, cmd.arm_pose.psi_e];
-    d.set_item(intern!(py, "arm_pose"), numbers(py, &arm, arrays)?)?;
-    d.set_item(
-        intern!(py, "attitude_rpy"),
-        numbers(py, &cmd.attitude_rpy, arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "faults"),
-        bit_names(py, &Faults::NAMES, cmd.faults.0.into())?,
-    )?;
-    d.set_item(
-        intern!(py, "force_estimate"),
-        numbers(py, &v3(cmd.force_estimate_world), arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "reference_p"),
-        numbers(py, &v3(cmd.reference_position_world), arrays)?,
-    )?;
-    d.set_item(intern!(py, "reference_yaw"), cmd.reference_yaw)?;
-    d.set_item(
-        intern!(py, "servo_angles_rad"),
-        numbers(py, &cmd.servo_angles_rad, arrays)?,
-    )?;
-    d.set_item(intern!(py, "status"), status_name(py, cmd.status))?;
-    d.set_item(intern!(py, "thrust_n"), cmd.thrust_n)?;
-    d.set_item(
-        intern!(py, "thrust_vector"),
-        numbers(py, &v3(cmd.thrust_vector_world), arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "torque_caps_nm"),
-        numbers(py, &cmd.torque_caps_nm, arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "torque_estimate"),
-        numbers(py, &v3(cmd.torque_estimate_world), arrays)?,
-    )?;
+    vector(1, &arm)?;
+    vector(2, &cmd.attitude_rpy)?;
+    names(3, &FAULTS, &Faults::NAMES, cmd.faults.0.into())?;
+    vector(4, &v3(cmd.force_estimate_world))?;
+    vector(5, &v3(cmd.reference_position_world))?;
+    d.set_item(key(6), cmd.reference_yaw)?;
+    vector(7, &cmd.servo_angles_rad)?;
+    d.set_item(key(8), status_name(py, cmd.status))?;
+    d.set_item(key(9), cmd.thrust_n)?;
+    vector(10, &v3(cmd.thrust_vector_world))?;
+    vector(11, &cmd.torque_caps_nm)?;
+    vector(12, &v3(cmd.torque_estimate_world))?;
+    if reusing && d.len() != REPLY_KEYS.len() {
+        // Keys of the caller's own among a reused reply's: a fresh one.
+        if let Some(slot) = slot.as_deref_mut() {
+            *slot = None;
+        }
+        return command_dict(py, cmd, arrays, None);
+    }
+    if let Some(slot) = slot {
+        *slot = Some(d.clone().unbind());
+    }
     Ok(d.into_any())
 }
 
@@ -1091,6 +1152,9 @@ struct Controller {
     /// The `vehicle=` it was derived for (`apm.scenario` flies it too).
     vehicle: Option<VehicleDescription<f64>>,
     inner: Mutex<BoxedController>,
+    /// The vectors of the last replies, written again once the caller
+    /// has dropped them ([`fast::ReplyPool`]).
+    reply_pool: Mutex<fast::ReplyPool>,
 }
 
 /// `warnings` (a build's start warnings) as Python `UserWarning`s.
@@ -1107,6 +1171,10 @@ fn warn(py: Python<'_>, warnings: &[String]) -> PyResult<()> {
 /// The numbers of one argument of `step_arrays`: a float64 numpy array of
 /// length `N`, or any sequence of `N` floats.
 fn fixed<const N: usize>(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; N]> {
+    // A plain float64 array of `N`: read in place.
+    if let Some(out) = fast::plain_array::<N>(obj) {
+        return Ok(out);
+    }
     if let Ok(a) = obj.cast::<PyArray1<f64>>() {
         // Copied out at once (no borrow of the array to track); any
         // stride (a column of a matrix, a[::2]) through an owned copy.
@@ -1172,6 +1240,7 @@ impl Controller {
             given_config,
             vehicle: options.vehicle,
             inner: Mutex::new(built.controller),
+            reply_pool: Mutex::new(Default::default()),
         })
     }
 
@@ -1213,7 +1282,9 @@ impl Controller {
             protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        command_dict(py, &cmd, false)
+        // The reply's lists from the pool, unless another call holds it.
+        let mut pool = self.reply_pool.try_lock().ok();
+        command_dict(py, &cmd, false, pool.as_deref_mut())
     }
 
     /// One control step from numbers: positions m, velocities m/s, `q` the
@@ -1261,7 +1332,10 @@ impl Controller {
             protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        command_dict(py, &cmd, true)
+        // The reply's arrays from the pool, unless another call holds it
+        // (a step from a finaliser run while this one makes its reply).
+        let mut pool = self.reply_pool.try_lock().ok();
+        command_dict(py, &cmd, true, pool.as_deref_mut())
     }
 
     /// Back to the state of a freshly built controller.

@@ -224,6 +224,80 @@ def test_ints_tuples_numpy_and_absent_keys_step_as_apm_step_reads_them():
     assert [c.step(f) for f in frames] == cli
 
 
+def _arrays(f: dict) -> tuple:
+    st, r = f["state"], f["reference"]
+    a = lambda x: np.array(x, dtype=np.float64)  # noqa: E731
+    return (a(st["p"]), a(st["v"]), a(st["q"]), a(st["omega"]), a(f["accel_body"]),
+            a(r["p"]), a(r.get("v", [0, 0, 0])), a(r.get("a", [0, 0, 0])), r.get("yaw", 0.0))
+
+
+def test_a_reply_kept_is_never_written_by_a_later_step():
+    """The reply's lists and arrays are those of an earlier reply written
+    again only when the caller has dropped them: a reply, or any vector,
+    view or weak reference of one that is kept, never changes."""
+    import weakref
+    frames = [hover(reference={"p": [0.0, 0.1 * i, 1.0]}) for i in range(8)]
+    keep = apm.Controller("paper-compliant")
+    kept = [keep.step(f) for f in frames]
+    snapshot = copy.deepcopy(kept)
+    c = apm.Controller("paper-compliant")
+    r = c.step(frames[0])
+    vector = r["thrust_vector"]
+    del r
+    assert c.step(frames[1]) == snapshot[1]  # its lists may be the dropped reply's
+    assert vector == snapshot[0]["thrust_vector"]
+    assert [c.step(f) for f in frames[2:]] == snapshot[2:]
+    assert kept == snapshot
+    # A dropped reply the caller changed (a key added, one removed, a
+    # vector replaced or grown): the next one is whole all the same.
+    for change in (lambda r: r.update(extra=1), lambda r: r.pop("status"),
+                   lambda r: (r.pop("status"), r.update(extra=1)),
+                   lambda r: r.update(arm_pose="x"), lambda r: r["thrust_vector"].append(0.0),
+                   lambda r: r["active"].append("x")):
+        c = apm.Controller("paper-compliant")
+        r = c.step(frames[0])
+        change(r)
+        del r
+        assert c.step(frames[1]) == snapshot[1]
+    # The keys of a dict read back from JSON are no interned strs.
+    again = apm.Controller("paper-compliant")
+    assert [again.step(json.loads(json.dumps(f))) for f in frames] == snapshot
+
+    def same(reply, reference):
+        return all(np.array_equal(reply[k], reference[k]) if isinstance(reference[k], np.ndarray)
+                   else reply[k] == reference[k] for k in reference)
+
+    keep = apm.Controller("paper-compliant")
+    kept = [keep.step_arrays(*_arrays(f)) for f in frames]
+    snapshot = copy.deepcopy(kept)
+    c = apm.Controller("paper-compliant")
+    r = c.step_arrays(*_arrays(frames[0]))
+    array, view, weak = r["thrust_vector"], r["attitude_rpy"][:2], weakref.ref(r["arm_pose"])
+    reshaped = r["reference_p"]
+    reshaped.shape = (1, 3)
+    r["torque_caps_nm"].flags.writeable = False
+    del r, reshaped
+    for f, reference in zip(frames[1:], snapshot[1:]):
+        reply = c.step_arrays(*_arrays(f))
+        assert same(reply, reference)
+        assert all(reply[k].shape == (3,) and reply[k].dtype == np.float64 and reply[k].flags.writeable
+                   for k in reference if isinstance(reference[k], np.ndarray))
+        del reply
+    assert np.array_equal(array, snapshot[0]["thrust_vector"])
+    assert np.array_equal(view, snapshot[0]["attitude_rpy"][:2])
+    # Gone with the pool's reference, or as it was.
+    assert weak() is None or np.array_equal(weak(), snapshot[0]["arm_pose"])
+    assert all(same(k, s) for k, s in zip(kept, snapshot))
+    # Arguments that are no plain float64 vector (a strided column, a
+    # view, a big-endian array, a list) step as the plain ones do.
+    m = np.stack([_arrays(frames[3])[0]] * 2, axis=1)
+    args = list(_arrays(frames[3]))
+    args[0], args[1] = m[:, 0], np.concatenate([args[1], [9.0]])[:3]
+    args[2], args[3] = list(args[2]), args[3].astype(">f8")
+    assert same(apm.Controller("paper-compliant").step_arrays(*args),
+                apm.Controller("paper-compliant").step_arrays(*_arrays(frames[3])))
+
+
 # --- stubs and installation -------------------------------------------------
 
 def test_the_stubs_match_the_module(tmp_path):
