@@ -731,7 +731,10 @@ fn command_dict<'py>(
      -> PyResult<()> {
         if let Some(v) = spare(i) {
             if let Ok(list) = v.cast_exact::<PyList>() {
-                list.del_slice(0, list.len())?;
+                // (Most replies name no bit: nothing to clear.)
+                if !list.is_empty() {
+                    list.del_slice(0, list.len())?;
+                }
                 return fill_bit_names(py, &list, cache, all, bits);
             }
         }
