@@ -10,11 +10,15 @@
 //! | Python | `apm` | library function |
 //! | --- | --- | --- |
 //! | `apm.controllers()`, `scenarios()`, `faults()`, `presets()` | `apm list` | [`experiment::list_sections`] |
-//! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] |
+//! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] (a dict as a table, [`BuildOptions::config_table`], no text) |
 //! | `Controller.step(frame)` | one `apm step` line | [`protocol::frame_inputs`] (a frame `apm step` would refuse: [`protocol::parse_frame`] of its line), [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik`], [`kinematics::fk`], [`kinematics::IkReport::to_json`], [`kinematics::FkReport::to_json`] |
 //! | `apm.scenario(name, controller, seed, **options)` | `apm scenario --json` | [`experiment::ScenarioRequest::run`] (the keyword options are its fields), [`Outcome::to_json`](apm_sim::scenarios::Outcome::to_json) |
+//!
+//! The frame and reply of `step` and `step_arrays` are read and made on
+//! CPython's and numpy's C API where that is what costs (`fast.rs`, the
+//! crate's one module with `unsafe`).
 //!
 //! The exceptions (`apm.StepRejected`, `apm.ConfigError`, `apm.ScenarioError`,
 //! `apm.KinematicsError`) are defined in Python (`apm/_errors.py`); each
@@ -43,6 +47,8 @@ use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use serde_json::Value;
 use std::sync::{Mutex, MutexGuard};
+
+mod fast;
 
 // ---------------------------------------------------------------------------
 // Errors
@@ -441,9 +447,10 @@ fn frame_vector<const N: usize>(obj: &Bound<'_, PyAny>) -> Option<[f64; N]> {
         if list.len() != N {
             return None;
         }
-        // By index: the list's iterator asks its length at every item.
+        // By index, borrowed (no reference counting per item): the
+        // list's iterator asks its length at every item.
         for (i, o) in out.iter_mut().enumerate() {
-            *o = frame_number(&list.get_item(i).ok()?)?;
+            *o = frame_number(&*fast::list_item(list, i)?)?;
         }
         return Some(out);
     }
@@ -452,11 +459,14 @@ fn frame_vector<const N: usize>(obj: &Bound<'_, PyAny>) -> Option<[f64; N]> {
             return None;
         }
         for (i, o) in out.iter_mut().enumerate() {
-            *o = frame_number(&t.get_item(i).ok()?)?;
+            *o = frame_number(&*fast::tuple_item(t, i)?)?;
         }
         return Some(out);
     }
-    let out = array_numbers::<N>(obj.cast::<PyArray1<f64>>().ok()?)?;
+    let out = match fast::plain_array::<N>(obj) {
+        Some(out) => out,
+        None => array_numbers::<N>(obj.cast::<PyArray1<f64>>().ok()?)?,
+    };
     out.iter().all(|x| x.is_finite()).then_some(out)
 }
 
@@ -474,22 +484,6 @@ fn array_numbers<const N: usize>(a: &Bound<'_, PyArray1<f64>>) -> Option<[f64; N
     Some(out)
 }
 
-/// The entries `keys` of `d` (`None` for an absent one), or `None` if `d`
-/// has a key that is not among them.
-#[inline]
-fn entries<'py, const N: usize>(
-    d: &Bound<'py, PyDict>,
-    keys: [&Bound<'py, PyString>; N],
-) -> Option<[Option<Bound<'py, PyAny>>; N]> {
-    let mut found = 0;
-    let out = keys.map(|k| {
-        let v = d.get_item(k).ok().flatten();
-        found += usize::from(v.is_some());
-        v
-    });
-    (found == d.len()).then_some(out)
-}
-
 /// A frame dict read straight into the controller's inputs: the same
 /// numbers `apm step` reads from the frame's line (the same defaults: an
 /// absent `reference.v` / `a` is zero, an absent yaw 0, a `None` yaw holds
@@ -498,7 +492,7 @@ fn entries<'py, const N: usize>(
 fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f64; 3]>)> {
     let py = frame.py();
     let d = frame.cast_exact::<PyDict>().ok()?;
-    let [dt, state, accel, reference, ee, torques] = entries(
+    let [dt, state, accel, reference, ee, torques] = fast::entries(
         d,
         [
             intern!(py, "dt"),
@@ -509,11 +503,11 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
             intern!(py, "servo_torques_nm"),
         ],
     )?;
-    let dt = frame_number(&dt?)?;
+    let dt = frame_number(&*dt?)?;
     let state = state?;
     let state = state.cast_exact::<PyDict>().ok()?;
-    let [p, v, q, omega] = entries(
-        state,
+    let [p, v, q, omega] = fast::entries(
+        &state,
         [
             intern!(py, "p"),
             intern!(py, "v"),
@@ -523,8 +517,8 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
     )?;
     let reference = reference?;
     let reference = reference.cast_exact::<PyDict>().ok()?;
-    let [ref_p, ref_v, ref_a, yaw] = entries(
-        reference,
+    let [ref_p, ref_v, ref_a, yaw] = fast::entries(
+        &reference,
         [
             intern!(py, "p"),
             intern!(py, "v"),
@@ -542,8 +536,8 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
         Some(e) if e.is_none() => None,
         Some(e) => {
             let e = e.cast_exact::<PyDict>().ok()?;
-            let [z_e, theta_e, psi_e] = entries(
-                e,
+            let [z_e, theta_e, psi_e] = fast::entries(
+                &e,
                 [
                     intern!(py, "z_e"),
                     intern!(py, "theta_e"),
@@ -551,9 +545,9 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
                 ],
             )?;
             Some([
-                frame_number(&z_e?)?,
-                frame_number(&theta_e?)?,
-                frame_number(&psi_e?)?,
+                frame_number(&*z_e?)?,
+                frame_number(&*theta_e?)?,
+                frame_number(&*psi_e?)?,
             ])
         }
     };
@@ -562,18 +556,18 @@ fn native_frame(frame: &Bound<'_, PyAny>) -> Option<(FrameArrays, f64, Option<[f
         Some(t) if t.is_none() => None,
         Some(t) => Some(frame_vector::<3>(&t)?),
     };
-    let zero = |v: Option<Bound<'_, PyAny>>| match v {
+    let zero = |v: Option<Borrowed<'_, '_, PyAny>>| match v {
         None => Some([0.0; 3]),
         Some(v) => frame_vector::<3>(&v),
     };
     Some((
         FrameArrays {
-            p: frame_vector(&p?)?,
-            v: frame_vector(&v?)?,
-            q: frame_vector(&q?)?,
-            omega: frame_vector(&omega?)?,
-            accel_body: frame_vector(&accel?)?,
-            ref_p: frame_vector(&ref_p?)?,
+            p: frame_vector(&*p?)?,
+            v: frame_vector(&*v?)?,
+            q: frame_vector(&*q?)?,
+            omega: frame_vector(&*omega?)?,
+            accel_body: frame_vector(&*accel?)?,
+            ref_p: frame_vector(&*ref_p?)?,
             ref_v: zero(ref_v)?,
             ref_a: zero(ref_a)?,
             ref_yaw,
@@ -608,15 +602,39 @@ fn status_name(py: Python<'_>, status: Status) -> Bound<'_, PyString> {
     made.clone()
 }
 
-/// The names of the bits of `set` among `names`, as a list of str.
-fn bit_names<'py>(py: Python<'py>, names: &[&str], bits: u32) -> PyResult<Bound<'py, PyAny>> {
+/// The names of the bits of `bits` among `names` (made once, in
+/// `cache`), as a list of str.
+fn bit_names<'py>(
+    py: Python<'py>,
+    cache: &'static PyOnceLock<Vec<Py<PyString>>>,
+    names: &[&str],
+    bits: u32,
+) -> PyResult<Bound<'py, PyAny>> {
     let list = PyList::empty(py);
-    for (i, n) in names.iter().enumerate() {
+    fill_bit_names(py, &list, cache, names, bits)?;
+    Ok(list.into_any())
+}
+
+/// Appends to `list` the names of the bits of `bits` among `names`.
+fn fill_bit_names(
+    py: Python<'_>,
+    list: &Bound<'_, PyList>,
+    cache: &'static PyOnceLock<Vec<Py<PyString>>>,
+    names: &[&str],
+    bits: u32,
+) -> PyResult<()> {
+    let made = cache.get_or_init(py, || {
+        names
+            .iter()
+            .map(|n| PyString::intern(py, n).unbind())
+            .collect()
+    });
+    for (i, n) in made.iter().enumerate() {
         if bits & (1 << i) != 0 {
-            list.append(PyString::intern(py, n))?;
+            list.append(n.bind(py))?;
         }
     }
-    Ok(list.into_any())
+    Ok(())
 }
 
 /// The keys of a reply, sorted: the order `apm step` prints them in
@@ -640,77 +658,150 @@ const REPLY_KEYS: [&str; 13] = [
 /// The reply dict of one command: [`protocol::command_json`]'s object,
 /// key for key and in its order (sorted, as `apm step` prints it), built
 /// without the JSON value; with `arrays`, every vector a numpy array.
+/// With `pool`, the vectors are the last replies' lists or arrays written
+/// again where the caller has dropped them ([`fast::ReplyPool`]).
 fn command_dict<'py>(
     py: Python<'py>,
     cmd: &Command<f64>,
     arrays: bool,
+    pool: Option<&mut fast::ReplyPool>,
 ) -> PyResult<Bound<'py, PyAny>> {
     fn v3(x: impl Into<[f64; 3]>) -> [f64; 3] {
         x.into()
     }
+    static KEYS: PyOnceLock<Vec<Py<PyString>>> = PyOnceLock::new();
+    let keys = KEYS.get_or_init(py, || {
+        REPLY_KEYS
+            .iter()
+            .map(|k| PyString::intern(py, k).unbind())
+            .collect()
+    });
     // A copy of a dict with the keys already in place: no resizing as the
     // items are set.
     static TEMPLATE: PyOnceLock<Py<PyDict>> = PyOnceLock::new();
     let template = TEMPLATE.get_or_try_init(py, || -> PyResult<Py<PyDict>> {
         let t = PyDict::new(py);
-        for key in REPLY_KEYS {
-            t.set_item(PyString::intern(py, key), py.None())?;
+        for key in keys {
+            t.set_item(key.bind(py), py.None())?;
         }
         Ok(t.unbind())
     })?;
-    let d = template.bind(py).copy()?;
-    d.set_item(
-        intern!(py, "active"),
-        bit_names(py, &ActiveSet::NAMES, cmd.active.0.into())?,
-    )?;
+    let mut slot = pool.map(|p| if arrays { &mut p.arrays } else { &mut p.lists });
+    // The last reply, if the pool's is its only reference and it still has
+    // its keys alone (a dict of 13 keys among which a reply's are found is
+    // exactly them).
+    let reused = slot
+        .as_deref()
+        .and_then(Option::as_ref)
+        .map(|d| d.bind(py).clone())
+        // Two references: the pool's and this clone.
+        .filter(|d| fast::refcount(d.as_any()) == 2 && d.len() == REPLY_KEYS.len());
+    let reusing = reused.is_some();
+    let d = match reused {
+        Some(d) => d,
+        None => template.bind(py).copy()?,
+    };
+    let key = |i: usize| keys[i].bind(py);
+    // The value at key `i` of a reused reply that no one else holds.
+    let spare = |i: usize| {
+        reusing
+            .then(|| fast::entry(&d, key(i)))
+            .flatten()
+            .filter(|v| fast::alone(v))
+    };
+    let vector = |i: usize, xs: &[f64]| -> PyResult<()> {
+        if let Some(v) = spare(i) {
+            let refilled = if arrays {
+                fast::refill_array(&v, xs)
+            } else {
+                fast::refill_list(&v, xs)?
+            };
+            if refilled {
+                return Ok(());
+            }
+        }
+        d.set_item(key(i), numbers(py, xs, arrays)?)
+    };
+    static ACTIVE: PyOnceLock<Vec<Py<PyString>>> = PyOnceLock::new();
+    static FAULTS: PyOnceLock<Vec<Py<PyString>>> = PyOnceLock::new();
+    let names = |i: usize,
+                 cache: &'static PyOnceLock<Vec<Py<PyString>>>,
+                 all: &[&str],
+                 bits: u32|
+     -> PyResult<()> {
+        if let Some(v) = spare(i) {
+            if let Ok(list) = v.cast_exact::<PyList>() {
+                // (Most replies name no bit: nothing to clear.)
+                if !list.is_empty() {
+                    list.del_slice(0, list.len())?;
+                }
+                return fill_bit_names(py, &list, cache, all, bits);
+            }
+        }
+        d.set_item(key(i), bit_names(py, cache, all, bits)?)
+    };
+    names(0, &ACTIVE, &ActiveSet::NAMES, cmd.active.0.into())?;
     let arm = [cmd.arm_pose.z_e, cmd.arm_pose.theta_e, cmd.arm_pose.psi_e];
-    d.set_item(intern!(py, "arm_pose"), numbers(py, &arm, arrays)?)?;
-    d.set_item(
-        intern!(py, "attitude_rpy"),
-        numbers(py, &cmd.attitude_rpy, arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "faults"),
-        bit_names(py, &Faults::NAMES, cmd.faults.0.into())?,
-    )?;
-    d.set_item(
-        intern!(py, "force_estimate"),
-        numbers(py, &v3(cmd.force_estimate_world), arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "reference_p"),
-        numbers(py, &v3(cmd.reference_position_world), arrays)?,
-    )?;
-    d.set_item(intern!(py, "reference_yaw"), cmd.reference_yaw)?;
-    d.set_item(
-        intern!(py, "servo_angles_rad"),
-        numbers(py, &cmd.servo_angles_rad, arrays)?,
-    )?;
-    d.set_item(intern!(py, "status"), status_name(py, cmd.status))?;
-    d.set_item(intern!(py, "thrust_n"), cmd.thrust_n)?;
-    d.set_item(
-        intern!(py, "thrust_vector"),
-        numbers(py, &v3(cmd.thrust_vector_world), arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "torque_caps_nm"),
-        numbers(py, &cmd.torque_caps_nm, arrays)?,
-    )?;
-    d.set_item(
-        intern!(py, "torque_estimate"),
-        numbers(py, &v3(cmd.torque_estimate_world), arrays)?,
-    )?;
+    vector(1, &arm)?;
+    vector(2, &cmd.attitude_rpy)?;
+    names(3, &FAULTS, &Faults::NAMES, cmd.faults.0.into())?;
+    vector(4, &v3(cmd.force_estimate_world))?;
+    vector(5, &v3(cmd.reference_position_world))?;
+    d.set_item(key(6), cmd.reference_yaw)?;
+    vector(7, &cmd.servo_angles_rad)?;
+    d.set_item(key(8), status_name(py, cmd.status))?;
+    d.set_item(key(9), cmd.thrust_n)?;
+    vector(10, &v3(cmd.thrust_vector_world))?;
+    vector(11, &cmd.torque_caps_nm)?;
+    vector(12, &v3(cmd.torque_estimate_world))?;
+    if reusing && d.len() != REPLY_KEYS.len() {
+        // Keys of the caller's own among a reused reply's: a fresh one.
+        if let Some(slot) = slot.as_deref_mut() {
+            *slot = None;
+        }
+        return command_dict(py, cmd, arrays, None);
+    }
+    if let Some(slot) = slot {
+        *slot = Some(d.clone().unbind());
+    }
     Ok(d.into_any())
 }
 
 // ---------------------------------------------------------------------------
 // Configurations
 
-/// The TOML text of a `config=` argument: the text itself, or a dict
-/// (as `Controller.config()` returns it) written as TOML.
-fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
+/// A `config=` argument as the registry takes it: TOML text as it is
+/// (the command line's `--config` path, with its lines), or a dict (as
+/// `Controller.config()` returns it, or an `apm.Config`'s values) as a
+/// table, converted from the Python objects with no text in between.
+#[derive(Clone)]
+enum GivenConfig {
+    Text(String),
+    Table(toml::Table),
+}
+
+impl GivenConfig {
+    /// Sets `options`' configuration to this one.
+    fn apply(&self, config_toml: &mut Option<String>, config_table: &mut Option<toml::Table>) {
+        match self {
+            GivenConfig::Text(t) => *config_toml = Some(t.clone()),
+            GivenConfig::Table(t) => *config_table = Some(t.clone()),
+        }
+    }
+
+    /// The configuration as a table, where it is one (TOML text that
+    /// parses).
+    fn table(&self) -> Option<std::borrow::Cow<'_, toml::Table>> {
+        match self {
+            GivenConfig::Table(t) => Some(std::borrow::Cow::Borrowed(t)),
+            GivenConfig::Text(text) => toml::from_str(text).ok().map(std::borrow::Cow::Owned),
+        }
+    }
+}
+
+fn config_arg(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<GivenConfig> {
     if let Ok(s) = config.cast::<PyString>() {
-        return Ok(s.to_cow()?.into_owned());
+        return Ok(GivenConfig::Text(s.to_cow()?.into_owned()));
     }
     // An `apm.Config`: its values.
     let owned;
@@ -725,7 +816,16 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
             "config must be a dict, an apm.Config or TOML text (str)",
         ));
     }
-    let table = py_to_toml(config).map_err(|f| {
+    match config_table(py, config)? {
+        toml::Value::Table(t) => Ok(GivenConfig::Table(t)),
+        _ => Err(PyTypeError::new_err("config must be a dict")),
+    }
+}
+
+/// A dict as a TOML table ([`py_to_toml`]); an entry that has no TOML form
+/// is an `apm.ConfigError` naming it and its value.
+fn config_table(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
+    py_to_toml(config).map_err(|f| {
         let u = f.finish();
         config_error(
             py,
@@ -733,10 +833,7 @@ fn config_text(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<String> {
             Some(&u.path),
             given_at(config, &u.path),
         )
-    })?;
-    // The registry takes the layers of a configuration as text (the
-    // command line's `--config` and `--set` alike).
-    toml::to_string(&table).map_err(|e| config_error(py, &format!("config: {e}"), None, None))
+    })
 }
 
 /// The entry of a (nested) dict at the dotted `path` (`a.b[1]`).
@@ -845,25 +942,27 @@ fn vehicle_option(py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<VehicleDescr
             "vehicle must be a preset name or a path (str), or a description (dict)",
         ));
     }
-    let text = config_text(py, v)?;
-    apm_sim::vehicle::parse(&text, std::path::Path::new("vehicle=")).map_err(refuse)
+    match config_table(py, v)? {
+        toml::Value::Table(t) => apm_sim::vehicle::from_table(t, "vehicle=").map_err(refuse),
+        _ => Err(PyTypeError::new_err("vehicle must be a description (dict)")),
+    }
 }
 
 /// The configuration key a [`BuildError`] is about, as a dotted path
 /// (`translational_admittance.params.stiffness`), where it can be told:
 /// for a TOML error, the key the error names
 /// ([`apm_sim::config_text::ConfigError::field`]); for a refused
-/// configuration, the first key of `text` that its message names.
-fn config_field(e: &BuildError, text: &str) -> Option<String> {
+/// configuration, the first key of the given `table` that its message
+/// names.
+fn config_field(e: &BuildError, table: Option<&toml::Table>) -> Option<String> {
     match e {
         BuildError::Config(e) => e.field(),
         BuildError::Invalid(message) => {
+            let table = table?;
             // A dotted key the message names (`thrust.min_thrust_n = 1 N
-            // is not below ...`) that the text sets.
+            // is not below ...`) that the configuration sets.
             let mut dotted = Vec::new();
-            if let Ok(table) = toml::from_str::<toml::Table>(text) {
-                flatten("", &table, &mut dotted);
-            }
+            flatten("", table, &mut dotted);
             let named = message
                 .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.'))
                 .map(|w| w.trim_matches('.'))
@@ -871,22 +970,38 @@ fn config_field(e: &BuildError, text: &str) -> Option<String> {
             if let Some(key) = named {
                 return Some(key.to_string());
             }
-            let keys: Vec<&str> = text
-                .lines()
-                .filter_map(|l| {
-                    let t = l.trim();
-                    match t.strip_prefix('[') {
-                        Some(h) => h.trim_matches(|c| c == '[' || c == ']').split('.').next(),
-                        None => t.split_once('=').map(|(k, _)| k.trim()),
-                    }
-                })
-                .collect();
+            // Else a key's own name: a top-level key, or a key of a value
+            // anywhere below.
+            let mut keys = Vec::new();
+            key_names(table, true, &mut keys);
             message
                 .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
                 .find(|w| !w.is_empty() && keys.contains(w))
                 .map(str::to_string)
         }
         BuildError::Unsupported { option, .. } => Some((*option).to_string()),
+    }
+}
+
+/// The names of the top-level keys of `table` (with `top`) and of every
+/// key below that holds a value rather than a table (in arrays of tables
+/// too).
+fn key_names<'a>(table: &'a toml::Table, top: bool, out: &mut Vec<&'a str>) {
+    for (k, v) in table {
+        if top || !v.is_table() {
+            out.push(k);
+        }
+        match v {
+            toml::Value::Table(t) => key_names(t, false, out),
+            toml::Value::Array(items) => {
+                for item in items {
+                    if let toml::Value::Table(t) = item {
+                        key_names(t, false, out);
+                    }
+                }
+            }
+            _ => {}
+        }
     }
 }
 
@@ -984,25 +1099,9 @@ fn config_message(e: &apm_sim::config_text::ConfigError) -> String {
     }
 }
 
-/// The value at the dotted `key` of the TOML `text`, as Python objects.
-fn given_value<'py>(py: Python<'py>, text: &str, key: &str) -> Option<Bound<'py, PyAny>> {
-    let table: toml::Table = toml::from_str(text).ok()?;
-    let mut v = &toml::Value::Table(table);
-    for segment in key.split('.') {
-        let (name, index) = match segment.find('[') {
-            Some(i) => segment.split_at(i),
-            None => (segment, ""),
-        };
-        v = v.as_table()?.get(name)?;
-        for i in index.split(['[', ']']).filter(|s| !s.is_empty()) {
-            v = v.as_array()?.get(i.parse::<usize>().ok()?)?;
-        }
-    }
-    toml_to_py(py, v).ok()
-}
-
-fn build_error(py: Python<'_>, e: &BuildError, text: Option<&str>) -> PyErr {
-    let key = text.and_then(|t| config_field(e, t));
+fn build_error(py: Python<'_>, e: &BuildError, given: Option<&GivenConfig>) -> PyErr {
+    let table = given.and_then(GivenConfig::table);
+    let key = given.and_then(|_| config_field(e, table.as_deref()));
     let message = match (e, &key) {
         (BuildError::Config(c), _) => config_message(c),
         (BuildError::Invalid(m), Some(k)) => {
@@ -1011,8 +1110,11 @@ fn build_error(py: Python<'_>, e: &BuildError, text: Option<&str>) -> PyErr {
         (BuildError::Invalid(m), None) => format!("invalid config: {m}"),
         (BuildError::Unsupported { .. }, _) => e.to_string(),
     };
-    let value = match (&key, text) {
-        (Some(k), Some(t)) => given_value(py, t, k),
+    // The value given at the key, as Python objects.
+    let value = match (&key, &table) {
+        (Some(k), Some(t)) => {
+            apm_sim::config_text::value_at(t, k).and_then(|v| toml_to_py(py, v).ok())
+        }
         _ => None,
     };
     config_error(py, &message, key.as_deref(), value)
@@ -1049,10 +1151,13 @@ fn unknown_controller(py: Python<'_>, name: &str, field: &str) -> PyErr {
 struct Controller {
     entry: &'static registry::Entry,
     config_toml: String,
-    given_config: Option<String>,
+    given_config: Option<GivenConfig>,
     /// The `vehicle=` it was derived for (`apm.scenario` flies it too).
     vehicle: Option<VehicleDescription<f64>>,
     inner: Mutex<BoxedController>,
+    /// The vectors of the last replies, written again once the caller
+    /// has dropped them ([`fast::ReplyPool`]).
+    reply_pool: Mutex<fast::ReplyPool>,
 }
 
 /// `warnings` (a build's start warnings) as Python `UserWarning`s.
@@ -1069,6 +1174,10 @@ fn warn(py: Python<'_>, warnings: &[String]) -> PyResult<()> {
 /// The numbers of one argument of `step_arrays`: a float64 numpy array of
 /// length `N`, or any sequence of `N` floats.
 fn fixed<const N: usize>(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; N]> {
+    // A plain float64 array of `N`: read in place.
+    if let Some(out) = fast::plain_array::<N>(obj) {
+        return Ok(out);
+    }
     if let Ok(a) = obj.cast::<PyArray1<f64>>() {
         // Copied out at once (no borrow of the array to track); any
         // stride (a column of a matrix, a[::2]) through an owned copy.
@@ -1116,15 +1225,17 @@ impl Controller {
         vehicle: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let entry = registry::find(name).ok_or_else(|| unknown_controller(py, name, "name"))?;
-        let given_config = config.map(|c| config_text(py, c)).transpose()?;
-        let options = BuildOptions {
-            config_toml: given_config.clone(),
+        let given_config = config.map(|c| config_arg(py, c)).transpose()?;
+        let mut options = BuildOptions {
             vehicle: vehicle.map(|v| vehicle_option(py, v)).transpose()?,
             ..BuildOptions::default()
         };
+        if let Some(c) = &given_config {
+            c.apply(&mut options.config_toml, &mut options.config_table);
+        }
         let built = entry
             .build(&options)
-            .map_err(|e| build_error(py, &e, given_config.as_deref()))?;
+            .map_err(|e| build_error(py, &e, given_config.as_ref()))?;
         warn(py, &built.warnings)?;
         Ok(Self {
             entry,
@@ -1132,6 +1243,7 @@ impl Controller {
             given_config,
             vehicle: options.vehicle,
             inner: Mutex::new(built.controller),
+            reply_pool: Mutex::new(Default::default()),
         })
     }
 
@@ -1173,7 +1285,9 @@ impl Controller {
             protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        command_dict(py, &cmd, false)
+        // The reply's lists from the pool, unless another call holds it.
+        let mut pool = self.reply_pool.try_lock().ok();
+        command_dict(py, &cmd, false, pool.as_deref_mut())
     }
 
     /// One control step from numbers: positions m, velocities m/s, `q` the
@@ -1221,7 +1335,10 @@ impl Controller {
             protocol::step_inputs(c.as_mut(), &m, &sp, dt)
         }
         .map_err(|r| step_error(py, &r))?;
-        command_dict(py, &cmd, true)
+        // The reply's arrays from the pool, unless another call holds it
+        // (a step from a finaliser run while this one makes its reply).
+        let mut pool = self.reply_pool.try_lock().ok();
+        command_dict(py, &cmd, true, pool.as_deref_mut())
     }
 
     /// Back to the state of a freshly built controller.
@@ -1437,15 +1554,16 @@ fn number_option(py: Python<'_>, key: &str, v: &Bound<'_, PyAny>) -> PyResult<f6
 /// keyword option sets its field of [`ScenarioRequest`] (`None` or `False`
 /// leaves it at its default); an unknown keyword or a value of the wrong kind is a
 /// `ScenarioError` naming the keyword. `config` (a dict or TOML text)
-/// replaces `config`, the configuration of the controller passed.
+/// replaces `config`, the configuration of the controller passed; the
+/// configuration used is returned beside the request (for its errors).
 fn scenario_request(
     py: Python<'_>,
     name: &str,
     controller: &str,
     seed: u64,
     options: Option<&Bound<'_, PyDict>>,
-    mut config: Option<String>,
-) -> PyResult<ScenarioRequest> {
+    mut config: Option<GivenConfig>,
+) -> PyResult<(ScenarioRequest, Option<GivenConfig>)> {
     let mut request = ScenarioRequest::new(name, controller);
     request.seed = seed;
     for (k, v) in options.into_iter().flat_map(|o| o.iter()) {
@@ -1474,11 +1592,13 @@ fn scenario_request(
             "fault_at" => request.fault_at = Some(number_option(py, &key, &v)?),
             "move" => request.motion = Some(named_option(py, &key, &v, Move::parse)?),
             "vehicle" => request.vehicle = Some(vehicle_option(py, &v)?),
-            _ => config = Some(config_text(py, &v)?),
+            _ => config = Some(config_arg(py, &v)?),
         }
     }
-    request.config_toml = config;
-    Ok(request)
+    if let Some(c) = &config {
+        c.apply(&mut request.config_toml, &mut request.config_table);
+    }
+    Ok((request, config))
 }
 
 /// The keyword option a refused request is about, where one is.
@@ -1525,7 +1645,8 @@ fn scenario<'py>(
             None,
         ),
     };
-    let mut request = scenario_request(py, name, &controller_name, seed, options, config)?;
+    let (mut request, config) =
+        scenario_request(py, name, &controller_name, seed, options, config)?;
     // A Controller's vehicle, unless `vehicle=` names another.
     if request.vehicle.is_none() {
         request.vehicle = vehicle;
@@ -1538,7 +1659,7 @@ fn scenario<'py>(
     match entry.build(&request.controller_options()) {
         Ok(built) => warn(py, &built.warnings)?,
         Err(BuildError::Unsupported { .. }) => {}
-        Err(e) => return Err(build_error(py, &e, request.config_toml.as_deref())),
+        Err(e) => return Err(build_error(py, &e, config.as_ref())),
     }
     let outcome = py
         .detach(|| request.run())
