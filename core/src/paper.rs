@@ -544,6 +544,25 @@ impl<T: Real> PaperController<T> {
         self.finish_with_arm(plan, thrust_vector, &arm)
     }
 
+    /// [`Self::finish`] for a pose that must be reachable: where `arm_pose`
+    /// has no inverse kinematics (where [`Self::finish`] would hold the last
+    /// angles, [`Status::ArmHeld`]) it returns `Ok(None)` and commits
+    /// nothing, so that the caller can fall back. For a constraint layer
+    /// that would otherwise solve the pose's IK twice, once to check it and
+    /// once here.
+    pub fn finish_reachable(
+        &mut self,
+        plan: &Plan<T>,
+        thrust_vector: &Vector3<T>,
+        arm_pose: &ArmPose<T>,
+    ) -> Result<Option<Command<T>>, StepError<T>> {
+        let arm = self.arm.command(Some(arm_pose));
+        if arm.held {
+            return Ok(None);
+        }
+        self.finish_with_arm(plan, thrust_vector, &arm).map(Some)
+    }
+
     /// [`Self::finish`] with the arm stage already evaluated (it is pure:
     /// [`ManipulatorCommand::command`] commits nothing). Inlined like
     /// [`Self::plan`].

@@ -736,9 +736,8 @@ impl<T: Real> EmbeddedQp<T> {
         }
         let raw = Vector3::new(x_thrust[0], x_thrust[1], x_thrust[2]) * lh;
         let lam = c.thrust.saturate(&raw).0;
-        if geometry.inverse(&ArmPose::from_vector(&q)).is_err() {
-            return Err(EmbeddedFailure::Unreachable);
-        }
+        // The pose's reachability is checked by the finish (one IK, not
+        // two: `PaperController::finish_reachable`).
         Ok((lam, q, ev.active))
     }
 
@@ -985,18 +984,31 @@ impl<T: Real> Controller<T> for EmbeddedQp<T> {
     ) -> Result<Command<T>, StepError<T>> {
         let plan = self.paper.plan(m, sp, dt)?;
         let mut trace = EmbeddedTrace::default();
-        let (lam, q, active, status) = match self.solve(&plan, m, dt, &mut trace) {
+        let solved = match self.solve(&plan, m, dt, &mut trace) {
             Ok((lam, q, active)) => {
-                let status = (!active.is_empty()).then_some(Status::Constrained);
-                (lam, q, active, status)
+                // An unreachable solved pose falls back, committing nothing.
+                match self
+                    .paper
+                    .finish_reachable(&plan, &lam, &ArmPose::from_vector(&q))?
+                {
+                    Some(cmd) => {
+                        let status = (!active.is_empty()).then_some(Status::Constrained);
+                        Ok((cmd, active, status))
+                    }
+                    None => Err(EmbeddedFailure::Unreachable),
+                }
             }
+            Err(f) => Err(f),
+        };
+        let (mut cmd, active, status) = match solved {
+            Ok(done) => done,
             Err(f) => {
                 trace.failure = Some(f);
                 let (lam, q, active) = self.fallback(&plan, dt);
-                (lam, q, active, Some(Status::Fallback))
+                let cmd = self.paper.finish(&plan, &lam, &ArmPose::from_vector(&q))?;
+                (cmd, active, Some(Status::Fallback))
             }
         };
-        let mut cmd = self.paper.finish(&plan, &lam, &ArmPose::from_vector(&q))?;
         if let Some(s) = status {
             cmd.status = s;
         }
