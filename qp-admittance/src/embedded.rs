@@ -293,7 +293,6 @@ struct ArmRow<T> {
 struct Evaluation<T> {
     max_violation: T,
     active: ActiveSet,
-    clear: (bool, bool),
 }
 
 /// The arm linearised at `q_p` ([`crate::linearise::ArmLinearisation`]).
@@ -698,11 +697,11 @@ impl<T: Real> EmbeddedQp<T> {
         for k in 0..3 {
             x_arm[k] = q_des[k] / e[k];
         }
-        let at_nominal = self.evaluate(&x_thrust, &x_arm, vertical, vertical_tag, &rows);
         let (solve_thrust, solve_arm) = if c.always_solve {
             (true, true)
         } else {
-            (!at_nominal.clear.0, !at_nominal.clear.1)
+            let clear = self.clear_at(&x_thrust, &x_arm, vertical, vertical_tag, &rows);
+            (!clear.0, !clear.1)
         };
         trace.solved = (solve_thrust, solve_arm);
         if !solve_thrust && !solve_arm {
@@ -876,19 +875,11 @@ impl<T: Real> EmbeddedQp<T> {
         let mut out = Evaluation {
             max_violation: T::zero(),
             active: ActiveSet::default(),
-            clear: (true, true),
         };
-        let margin = |m: T, tag: u16, is_arm: bool, out: &mut Evaluation<T>| {
+        let margin = |m: T, tag: u16, out: &mut Evaluation<T>| {
             let v = if is_nan(m) { infinity::<T>() } else { -m };
             if !(m >= -out.max_violation) {
                 out.max_violation = v;
-            }
-            if !(m >= T::zero()) || (m <= tol && tag != 0) {
-                if is_arm {
-                    out.clear.1 = false;
-                } else {
-                    out.clear.0 = false;
-                }
             }
             if m <= tol && tag != 0 {
                 out.active.insert(tag);
@@ -899,9 +890,6 @@ impl<T: Real> EmbeddedQp<T> {
         let dv = if is_nan(dev) { infinity::<T>() } else { dev };
         if !(dev <= out.max_violation) {
             out.max_violation = dv;
-        }
-        if !(dev <= tol) || vertical_tag != 0 {
-            out.clear.0 = false;
         }
         if vertical_tag != 0 {
             out.active.insert(vertical_tag);
@@ -914,19 +902,56 @@ impl<T: Real> EmbeddedQp<T> {
                 v += row.pose[k] * arm[k];
             }
             if row.lower.is_finite() {
-                margin((v - row.lower) / row.scale, row.tag_lower, true, &mut out);
+                margin((v - row.lower) / row.scale, row.tag_lower, &mut out);
             }
             if row.upper.is_finite() {
-                margin((row.upper - v) / row.scale, row.tag_upper, true, &mut out);
+                margin((row.upper - v) / row.scale, row.tag_upper, &mut out);
             }
         }
         // The cones: ‖Λ̃‖ <= λ_max / λ_h and ‖Λ̃_xy‖ <= tan α Λ̃_z.
         let [x, y, z] = *thrust;
         let ball = self.thrust.max_magnitude - (x * x + y * y + z * z).sqrt();
-        margin(ball, ActiveSet::THRUST_MAGNITUDE, false, &mut out);
+        margin(ball, ActiveSet::THRUST_MAGNITUDE, &mut out);
         let tilt = self.thrust.tan_max_tilt * z - (x * x + y * y).sqrt();
-        margin(tilt, ActiveSet::THRUST_TILT, false, &mut out);
+        margin(tilt, ActiveSet::THRUST_TILT, &mut out);
         out
+    }
+
+    /// Whether each block (thrust, arm) is clear at (Λ̃, x_arm):
+    /// [`Self::evaluate`]'s `clear`, which is all the nominal point's
+    /// evaluation is used for, so the arm rows end at the first one that is
+    /// not clear (each margin is the same number, tested the same way).
+    fn clear_at(
+        &self,
+        thrust: &[T; 3],
+        arm: &[T; 6],
+        vertical: T,
+        vertical_tag: u16,
+        rows: &[ArmRow<T>; ARM_ROWS],
+    ) -> (bool, bool) {
+        let tol = self.config.active_tolerance;
+        let not_clear = |m: T, tag: u16| !(m >= T::zero()) || (m <= tol && tag != 0);
+        // The vertical row, an equality, and the cones.
+        let dev = (thrust[2] - vertical).abs();
+        let [x, y, z] = *thrust;
+        let ball = self.thrust.max_magnitude - (x * x + y * y + z * z).sqrt();
+        let tilt = self.thrust.tan_max_tilt * z - (x * x + y * y).sqrt();
+        let thrust_clear = dev <= tol
+            && vertical_tag == 0
+            && !not_clear(ball, ActiveSet::THRUST_MAGNITUDE)
+            && !not_clear(tilt, ActiveSet::THRUST_TILT);
+        for (r, row) in rows.iter().enumerate() {
+            let mut v = row.slack * arm[3 + r % 3];
+            for k in 0..3 {
+                v += row.pose[k] * arm[k];
+            }
+            if (row.lower.is_finite() && not_clear((v - row.lower) / row.scale, row.tag_lower))
+                || (row.upper.is_finite() && not_clear((row.upper - v) / row.scale, row.tag_upper))
+            {
+                return (thrust_clear, false);
+            }
+        }
+        (thrust_clear, true)
     }
 
     /// The saturated analytic command ([`crate::controller`], "Fallback").
