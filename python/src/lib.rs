@@ -391,6 +391,15 @@ fn write_json(obj: &Bound<'_, PyAny>, out: &mut Vec<u8>) -> Result<(), Failure> 
     write_scalar(&value, out)
 }
 
+/// A TOML table as a Python dict, its keys in the table's order.
+fn table_to_py<'py>(py: Python<'py>, t: &toml::Table) -> PyResult<Bound<'py, PyAny>> {
+    let dict = PyDict::new(py);
+    for (k, item) in t {
+        dict.set_item(k, toml_to_py(py, item)?)?;
+    }
+    Ok(dict.into_any())
+}
+
 /// A TOML value as Python objects (a controller's configuration).
 fn toml_to_py<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAny>> {
     Ok(match v {
@@ -406,13 +415,7 @@ fn toml_to_py<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAn
             }
             list.into_any()
         }
-        toml::Value::Table(t) => {
-            let dict = PyDict::new(py);
-            for (k, item) in t {
-                dict.set_item(k, toml_to_py(py, item)?)?;
-            }
-            dict.into_any()
-        }
+        toml::Value::Table(t) => table_to_py(py, t)?,
     })
 }
 
@@ -1151,6 +1154,9 @@ fn unknown_controller(py: Python<'_>, name: &str, field: &str) -> PyErr {
 struct Controller {
     entry: &'static registry::Entry,
     config_toml: String,
+    /// The same configuration as a table, serialised with no text in
+    /// between ([`registry::Built::config`]).
+    config: toml::Table,
     given_config: Option<GivenConfig>,
     /// The `vehicle=` it was derived for (`apm.scenario` flies it too).
     vehicle: Option<VehicleDescription<f64>>,
@@ -1240,6 +1246,7 @@ impl Controller {
         Ok(Self {
             entry,
             config_toml: built.config_toml,
+            config: built.config,
             given_config,
             vehicle: options.vehicle,
             inner: Mutex::new(built.controller),
@@ -1349,10 +1356,10 @@ impl Controller {
 
     /// The full effective configuration as a dict (`Controller(name,
     /// config=c.config())` builds the same controller).
+    /// Converted from the serialised table ([`registry::Built::config`]),
+    /// with no text in between.
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let table: toml::Table = toml::from_str(&self.config_toml)
-            .map_err(|e| PyRuntimeError::new_err(format!("effective configuration: {e}")))?;
-        toml_to_py(py, &toml::Value::Table(table))
+        table_to_py(py, &self.config)
     }
 
     /// The full effective configuration as TOML, as `apm config` prints it.

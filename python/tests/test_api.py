@@ -121,6 +121,47 @@ def test_no_message_names_a_command_line_flag():
 
 # --- partial configurations ----------------------------------------------
 
+def _shape(x):
+    """A parsed configuration as nested tuples of its keys in order, its
+    types and its values (floats to the bit, NaN included)."""
+    if isinstance(x, dict):
+        return ("dict", tuple((k, _shape(v)) for k, v in x.items()))
+    if isinstance(x, list):
+        return ("list", tuple(_shape(v) for v in x))
+    if isinstance(x, float):
+        return ("float", x.hex())
+    return (type(x).__name__, x)
+
+
+def _sorted(x):
+    """tomllib's dict in the toml crate's order (a table's keys sorted), as
+    the text path of ``config()`` returned it."""
+    if isinstance(x, dict):
+        return {k: _sorted(x[k]) for k in sorted(x)}
+    if isinstance(x, list):
+        return [_sorted(v) for v in x]
+    return x
+
+
+def test_config_is_the_config_toml_parsed_for_every_controller():
+    """``config()`` is serialised natively, with no text in between: the
+    dict equals the TOML text's parse (keys, order, types, values) for
+    every registered controller, over a vehicle and a partial config too."""
+    import tomllib
+    cases = [(name, {}) for name in apm.controllers()]
+    cases.append(("paper-compliant", {"vehicle": "crazyflie"}))
+    cases.append(("paper-soft", {"config": {"position_pd": {"kp": [30, 30, 40]}, "mass_kg": 3.53}}))
+    for name, kw in cases:
+        c = apm.Controller(name, **kw)
+        d = c.config()
+        old = _sorted(tomllib.loads(c.config_toml()))
+        assert _shape(d) == _shape(old), (name, kw)
+        # Built back from its dict, the same configuration.
+        again = apm.Controller(name, vehicle=kw.get("vehicle"), config=d)
+        assert again.config_toml() == c.config_toml(), (name, kw)
+    assert len(cases) == len(apm.controllers()) + 2
+
+
 def test_a_partial_config_changes_exactly_its_gain_and_the_behaviour_with_it():
     base = apm.Controller("paper-compliant")
     c = apm.Controller("paper-compliant", config={"position_pd": {"kp": [30, 30, 40]}})

@@ -145,6 +145,10 @@ pub struct Built {
     pub controller: BoxedController,
     /// Its configuration as TOML (`--config` accepts it back unchanged).
     pub config_toml: String,
+    /// The same configuration as a table, serialised with no text in
+    /// between ([`to_table`]): `config_toml` is its text, and parsing that
+    /// text gives this table back (Python's `Controller.config()`).
+    pub config: toml::Table,
     /// What the start checks found worth saying that does not stop it,
     /// one line each (a position loop faster than the vehicle's attitude
     /// loop can follow: [`lateral_warnings`]). The CLI prints them on
@@ -269,6 +273,20 @@ pub fn to_toml<C: serde::Serialize>(config: &C) -> Result<String, BuildError> {
     })
 }
 
+/// `config` serialised to the table `apm config` prints, with no text in
+/// between (the table [`to_toml`]'s text parses back to).
+pub fn to_table<C: serde::Serialize>(config: &C) -> Result<toml::Table, BuildError> {
+    match toml::Value::try_from(config) {
+        Ok(toml::Value::Table(t)) => Ok(t),
+        Ok(_) => Err(BuildError::Config(Box::new(
+            crate::config_text::ConfigError::other("the configuration is not a TOML table"),
+        ))),
+        Err(e) => Err(BuildError::Config(Box::new(
+            crate::config_text::ConfigError::other(e.to_string()),
+        ))),
+    }
+}
+
 /// Applies the paper-level options (base, arm, yaw) to a paper config. Used
 /// by every controller whose configuration embeds a [`PaperConfig`].
 pub fn apply_paper_options(mut c: PaperConfig<f64>, o: &BuildOptions) -> PaperConfig<f64> {
@@ -316,6 +334,7 @@ fn paper_with(
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        config: to_table(&config)?,
         warnings: lateral_warnings(
             pd_lateral(&config.position_pd, config.mass_kg),
             &o.vehicle(),
@@ -411,6 +430,7 @@ fn px4_cascade(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        config: to_table(&config)?,
         warnings: lateral_warnings(lateral, &o.vehicle()),
     })
 }
@@ -428,6 +448,7 @@ fn lee_se3(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        config: to_table(&config)?,
         warnings: lateral_warnings(
             pd_lateral(&config.position_pd, config.mass_kg),
             &o.vehicle(),
@@ -448,6 +469,7 @@ fn force_pi(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        config: to_table(&config)?,
         warnings: lateral_warnings(
             pd_lateral(&config.position_pd, config.mass_kg),
             &o.vehicle(),
@@ -489,6 +511,7 @@ fn qp_with(
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        config: to_table(&config)?,
         warnings: lateral_warnings(pd_lateral(&paper.position_pd, paper.mass_kg), &o.vehicle()),
     })
 }
@@ -527,6 +550,7 @@ fn qp_dense(name: &'static str, o: &BuildOptions) -> Result<Built, BuildError> {
     Ok(Built {
         controller: Box::new(controller),
         config_toml: to_toml(&config)?,
+        config: to_table(&config)?,
         warnings: lateral_warnings(pd_lateral(&paper.position_pd, paper.mass_kg), &o.vehicle()),
     })
 }
@@ -648,4 +672,35 @@ pub fn find(name: &str) -> Option<&'static Entry> {
 /// The names, for error messages.
 pub fn names() -> Vec<&'static str> {
     ENTRIES.iter().map(|e| e.name).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The serialised table is the table the text parses back to, for
+    /// every controller (keys, order, types and values), and for a
+    /// partial configuration over one.
+    #[test]
+    fn the_config_table_is_the_config_text_parsed() {
+        for entry in all() {
+            let built = entry.build(&BuildOptions::default()).unwrap();
+            let parsed: toml::Table = toml::from_str(&built.config_toml).unwrap();
+            assert!(!built.config.is_empty(), "{}", entry.name);
+            assert_eq!(built.config, parsed, "{}", entry.name);
+            let a: Vec<_> = built.config.keys().collect();
+            let b: Vec<_> = parsed.keys().collect();
+            assert_eq!(a, b, "{}", entry.name);
+        }
+        let options = BuildOptions {
+            config_set: vec!["mass_kg=3.53".into()],
+            ..BuildOptions::default()
+        };
+        let built = find("paper-compliant").unwrap().build(&options).unwrap();
+        assert_eq!(built.config["mass_kg"].as_float(), Some(3.53));
+        assert_eq!(
+            built.config,
+            toml::from_str::<toml::Table>(&built.config_toml).unwrap()
+        );
+    }
 }

@@ -333,6 +333,7 @@ fn lockstep_build(_: &'static str, o: &BuildOptions) -> Result<Built, BuildError
             f32s,
         }),
         config_toml: String::new(),
+        config: toml::Table::new(),
         warnings: Vec::new(),
     })
 }
