@@ -1794,8 +1794,17 @@ fn sweep_realism(py: Python<'_>, realism: &str) -> PyResult<Realism> {
     })
 }
 
-/// One run as plain data: `(index, controller, set, levels, seed)`.
-type RunTuple = (usize, String, Vec<String>, Vec<usize>, u64);
+/// One run as plain data: `(index, controller, set, levels, seed)`, `set`
+/// the run's `(grid key, level)` pairs with each level a plain Python value
+/// (int, float, bool, str, list), converted natively on either side
+/// ([`Run::set`]): it pickles, and no text stands in between.
+type RunTuple<'py> = (
+    usize,
+    String,
+    Vec<(String, Bound<'py, PyAny>)>,
+    Vec<usize>,
+    u64,
+);
 
 /// The plan of `apm.sweep` ([`Grid::plan`]): every name and every level
 /// checked against every controller, nothing run. `grid` is a list of
@@ -1864,7 +1873,11 @@ fn sweep_plan<'py>(
     }
     let runs = PyList::empty(py);
     for r in &plan.runs {
-        runs.append((r.index, &r.controller, &r.set, &r.levels, r.seed))?;
+        let set = PyList::empty(py);
+        for (key, value) in &r.set {
+            set.append((key, toml_to_py(py, value)?))?;
+        }
+        runs.append((r.index, &r.controller, set, &r.levels, r.seed))?;
     }
     PyTuple::new(
         py,
@@ -1904,22 +1917,34 @@ fn sweep_rows<'py>(
     py: Python<'py>,
     scenario: &str,
     realism: &str,
-    runs: Vec<RunTuple>,
+    runs: Vec<RunTuple<'py>>,
     threads: usize,
 ) -> PyResult<Bound<'py, PyList>> {
     let realism = sweep_realism(py, realism)?;
     let runs: Vec<Run> = runs
         .into_iter()
-        .map(|(index, controller, set, levels, seed)| Run {
-            index,
-            scenario: scenario.to_string(),
-            controller,
-            set,
-            levels,
-            seed,
-            realism,
+        .map(|(index, controller, set, levels, seed)| {
+            let set = set
+                .into_iter()
+                .map(|(key, level)| match py_to_toml(&level) {
+                    Ok(value) => Ok((key, value)),
+                    Err(f) => Err(PyTypeError::new_err(format!(
+                        "run {index}: grid key {key:?}: {}",
+                        f.finish().reason
+                    ))),
+                })
+                .collect::<PyResult<Vec<_>>>()?;
+            Ok(Run {
+                index,
+                scenario: scenario.to_string(),
+                controller,
+                set,
+                levels,
+                seed,
+                realism,
+            })
         })
-        .collect();
+        .collect::<PyResult<_>>()?;
     let rows = py.detach(|| apm_sim::pool::map(&runs, threads, Run::execute));
     let out = PyList::empty(py);
     for row in &rows {

@@ -520,6 +520,13 @@ fn merge(base: &mut toml::Table, top: toml::Table) {
     }
 }
 
+/// `top` merged into `base` as one layer of a partial configuration is
+/// merged into the layers under it ([`parse_over`], [`table_over`]): tables
+/// key by key, anything else replaced, a table of another `kind` whole.
+pub fn merge_tables(base: &mut toml::Table, top: toml::Table) {
+    merge(base, top)
+}
+
 /// Whether the dotted `path` (tables, then the key) is set in `table`.
 fn sets(table: &toml::Table, path: &[String]) -> bool {
     let mut t = table;

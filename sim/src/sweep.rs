@@ -4,11 +4,11 @@
 //!
 //! A sweep is planned before anything runs: [`Grid::plan`] checks every
 //! name and every grid value against every controller (each value alone,
-//! laid over the controller's default configuration as `--set KEY=VALUE`
-//! is), so a misspelt key or a value a controller refuses is one
+//! laid over the controller's default configuration as a table, as
+//! `--set KEY=VALUE` would lay it), so a misspelt key or a value a controller refuses is one
 //! [`SweepError`] before the first simulation, not thousands of failed
 //! rows. The [`Plan`]'s runs are self-contained ([`Run`]: names, the
-//! assignments' text, the seed), so they can be shipped to another process
+//! levels as typed values, the seed), so they can be shipped to another process
 //! or machine (`apm.sweep` with a Dask client) and run there with
 //! [`Run::execute`]: a run's row depends on its run alone, never on where
 //! or beside what it ran, so it is bit-identical wherever it is computed.
@@ -106,9 +106,10 @@ pub struct Run {
     pub scenario: String,
     /// The controller.
     pub controller: String,
-    /// `KEY=VALUE` assignments laid over the controller's configuration,
-    /// one per grid key, in the grid's order.
-    pub set: Vec<String>,
+    /// The run's level of each grid key, in the grid's order: the dotted
+    /// key and its value, laid over the controller's configuration as one
+    /// table ([`Run::config_table`]), with no text in between.
+    pub set: Vec<(String, toml::Value)>,
     /// For each grid key, the index of its level.
     pub levels: Vec<usize>,
     /// The seed.
@@ -441,7 +442,7 @@ impl Grid {
             }
         }
         let mut columns = Vec::with_capacity(self.params.len());
-        let mut assignments: Vec<Vec<String>> = Vec::with_capacity(self.params.len());
+
         for (i, p) in self.params.iter().enumerate() {
             if self.params[..i].iter().any(|q| q.key == p.key) {
                 return Err(SweepError::Repeated {
@@ -450,15 +451,11 @@ impl Grid {
                 });
             }
             let (kind, levels) = column(p)?;
-            let texts: Vec<String> = p
-                .levels
-                .iter()
-                .map(|v| format!("{}={}", p.key, v))
-                .collect();
-            for (text, value) in texts.iter().zip(&p.levels) {
+            for value in &p.levels {
+                let table = level_table(&p.key, value);
                 for entry in &entries {
                     let options = BuildOptions {
-                        config_set: vec![text.clone()],
+                        config_table: Some(table.clone()),
                         ..BuildOptions::default()
                     };
                     if let Err(error) = entry.build(&options) {
@@ -472,7 +469,6 @@ impl Grid {
                 }
             }
             columns.push((p.key.clone(), kind, levels));
-            assignments.push(texts);
         }
         let combinations = self
             .params
@@ -495,8 +491,8 @@ impl Grid {
                         controller: entry.name.to_string(),
                         set: levels
                             .iter()
-                            .zip(&assignments)
-                            .map(|(&l, texts)| texts[l].clone())
+                            .zip(&self.params)
+                            .map(|(&l, p)| (p.key.clone(), p.levels[l].clone()))
                             .collect(),
                         levels: levels.clone(),
                         seed,
@@ -527,6 +523,21 @@ impl Grid {
             runs,
         })
     }
+}
+
+/// The table of one grid level: the dotted `key`
+/// (`translational_admittance.params.stiffness`) as nested tables, holding
+/// `value` (what `--set KEY=VALUE` reads its text into).
+pub fn level_table(key: &str, value: &toml::Value) -> toml::Table {
+    let mut parts = key.rsplit('.');
+    let mut table = toml::Table::new();
+    table.insert(parts.next().unwrap_or(key).to_string(), value.clone());
+    for part in parts {
+        let mut outer = toml::Table::new();
+        outer.insert(part.to_string(), toml::Value::Table(table));
+        table = outer;
+    }
+    table
 }
 
 /// A key's levels as a column: one kind (integers among floats are
@@ -569,15 +580,29 @@ fn column(p: &Param) -> Result<(LevelKind, Vec<Level>), SweepError> {
 }
 
 impl Run {
-    /// Runs it: the scenario for the controller with the run's
-    /// assignments over its configuration and the run's seed. A run that
+    /// The run's levels as one partial configuration: each key's
+    /// [`level_table`] merged in the grid's order
+    /// ([`config_text::merge_tables`], as successive `--set` layers merge).
+    pub fn config_table(&self) -> toml::Table {
+        let mut table = toml::Table::new();
+        for (key, value) in &self.set {
+            config_text::merge_tables(&mut table, level_table(key, value));
+        }
+        table
+    }
+
+    /// Runs it: the scenario for the controller with the run's levels
+    /// over its configuration ([`Run::config_table`], as a table) and the
+    /// run's seed. A run that
     /// fails gives a row with [`Row::error`] set, not an error: one run
     /// must not end a sweep of thousands.
     pub fn execute(&self) -> Row {
         let mut request = ScenarioRequest::new(self.scenario.clone(), self.controller.clone());
         request.seed = self.seed;
         request.realism = self.realism;
-        request.config_set = self.set.clone();
+        if !self.set.is_empty() {
+            request.config_table = Some(self.config_table());
+        }
         match request.run() {
             Ok(outcome) => Row {
                 index: self.index,
@@ -665,10 +690,20 @@ mod tests {
         assert_eq!(
             r.set,
             [
-                "translational_admittance.params.stiffness=[25.0, 25.0, 25.0]",
-                "force_estimator_alpha=0.1"
+                (
+                    "translational_admittance.params.stiffness".to_string(),
+                    toml::Value::try_from([25.0, 25.0, 25.0]).unwrap()
+                ),
+                ("force_estimator_alpha".to_string(), toml::Value::Float(0.1))
             ]
         );
+        let table = r.config_table();
+        assert_eq!(
+            table["translational_admittance"]["params"]["stiffness"],
+            toml::Value::try_from([25.0, 25.0, 25.0]).unwrap()
+        );
+        assert_eq!(table["force_estimator_alpha"], toml::Value::Float(0.1));
+        assert_eq!(table.len(), 2);
         assert_eq!(plan.runs[8].controller, "paper-soft");
         assert_eq!(plan.runs[8].levels, [0, 0]);
         // An integer among floats is a float column.
@@ -709,6 +744,110 @@ mod tests {
         assert_eq!(again[5], stiff);
         assert!(again.iter().enumerate().all(|(i, r)| r.index == i));
         assert_eq!(Plan::metric_names(&again)[0], soft.metrics[0].0);
+    }
+
+    /// A run as it was executed before the levels were typed: each level
+    /// as the text `--set KEY=VALUE`.
+    fn row_of_text(run: &Run) -> Row {
+        let mut request = ScenarioRequest::new(run.scenario.clone(), run.controller.clone());
+        request.seed = run.seed;
+        request.realism = run.realism;
+        request.config_set = run.set.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        let outcome = request.run().unwrap();
+        Row {
+            index: run.index,
+            crashed: outcome.crashed(),
+            rejected_steps: outcome.rejected_steps,
+            nonfinite_commands: outcome.nonfinite_commands,
+            sim_s: outcome.sim_s,
+            metrics: outcome.metrics,
+            error: None,
+        }
+    }
+
+    /// A row with its floats as bit patterns (NaN equal to itself).
+    fn bits(row: &Row) -> (Vec<(&'static str, u64)>, bool, u64, u64, u64) {
+        (
+            row.metrics.iter().map(|(n, v)| (*n, v.to_bits())).collect(),
+            row.crashed,
+            row.rejected_steps,
+            row.nonfinite_commands,
+            row.sim_s.to_bits(),
+        )
+    }
+
+    #[test]
+    fn typed_levels_give_the_rows_of_the_text_assignments_bit_for_bit() {
+        let mut g = grid();
+        g.params[0].levels.truncate(1);
+        g.params.push(Param {
+            key: "thrust.max_thrust_n".into(),
+            levels: vec![toml::Value::Float(60.0)],
+        });
+        g.seeds = vec![2];
+        let plan = g.plan().unwrap();
+        assert_eq!(plan.runs.len(), 4);
+        for (run, row) in plan.runs.iter().zip(plan.execute(2, &|_| {})) {
+            assert_eq!(row.error, None);
+            assert_eq!(bits(&row), bits(&row_of_text(run)), "run {}", run.index);
+        }
+    }
+
+    #[test]
+    fn a_bad_typed_key_is_refused_as_its_text_assignment_was() {
+        let mut g = grid();
+        g.params[1].key = "force_estimator_alpa".into();
+        g.params.push(Param {
+            key: "position_pd.kq".into(),
+            levels: vec![toml::Value::Float(1.0)],
+        });
+        let SweepError::Level {
+            error: BuildError::Config(typed),
+            ..
+        } = g.plan().unwrap_err()
+        else {
+            panic!("not a configuration refusal")
+        };
+        let entry = registry::find("paper-compliant").unwrap();
+        for (key, value, typed) in [
+            ("force_estimator_alpa", "0.1", Some(typed)),
+            ("position_pd.kq", "1.0", None),
+            ("force_estimator_alpha", "\"x\"", None),
+            (
+                "translational_admittance.params.stiffness",
+                "[5.0, 5.0]",
+                None,
+            ),
+        ] {
+            let text = entry.build(&BuildOptions {
+                config_set: vec![format!("{key}={value}")],
+                ..BuildOptions::default()
+            });
+            let Err(BuildError::Config(mut text)) = text else {
+                panic!("{key}: not refused")
+            };
+            let typed = typed.unwrap_or_else(|| {
+                let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+                    .unwrap()
+                    .remove("v")
+                    .unwrap();
+                match entry.build(&BuildOptions {
+                    config_table: Some(level_table(key, &value)),
+                    ..BuildOptions::default()
+                }) {
+                    Err(BuildError::Config(e)) => e,
+                    _ => panic!("{key}: not refused"),
+                }
+            });
+            // The same refusal, the key, the nearest known one, the
+            // value; only the `--set` text's name is gone.
+            assert_eq!(text.file.take(), Some(format!("--set {key}={value}")));
+            text.line = None;
+            text.column = None;
+            assert_eq!(typed.to_string(), text.to_string(), "{key}");
+            assert_eq!(typed.key, text.key);
+            assert_eq!(typed.table, text.table);
+        }
     }
 
     #[test]
