@@ -103,6 +103,28 @@ def test_a_local_sweep_is_one_typed_row_per_run_and_each_row_is_apm_scenario():
                        check_exact=True)
 
 
+def test_a_run_carries_its_levels_as_plain_python_values_not_text():
+    """A run's levels are the grid's values (no ``KEY=VALUE`` text), they
+    pickle, and a run sent through pickle gives the same row, bit for bit."""
+    import pickle
+    from apm import _apm
+    grid = [("force_estimator_alpha", [0.1, 1]), (STIFFNESS, [[5, 5, 5]]), ("mass_kg", [3.53])]
+    name, columns, runs = _apm.sweep_plan("string-pull", ["paper-soft"], grid, [2], "lab")
+    assert len(runs) == 2
+    index, controller, levels, picked, seed = runs[1]
+    assert (index, controller, picked, seed) == (1, "paper-soft", [1, 0, 0], 2)
+    assert levels == [("force_estimator_alpha", 1), (STIFFNESS, [5, 5, 5]), ("mass_kg", 3.53)]
+    assert [type(v) for _, v in levels] == [int, list, float]
+    back = pickle.loads(pickle.dumps(runs))
+    assert back == runs
+    here, there = _apm.sweep_rows(name, "lab", runs, 1), _apm.sweep_rows(name, "lab", back, 1)
+    assert [r[0] for r in here] == [0, 1] and all(r[6] is None for r in here)
+    assert [{m: np.float64(v).view(np.uint64) for m, v in r[1].items()} for r in here] == \
+        [{m: np.float64(v).view(np.uint64) for m, v in r[1].items()} for r in there]
+    with pytest.raises(TypeError):
+        _apm.sweep_rows(name, "lab", [(0, "paper-soft", [("mass_kg", object())], [0], 1)], 1)
+
+
 def test_a_run_refused_only_in_combination_is_a_row_with_its_error_and_nan_metrics(tmp_path):
     # mass_kg = 4 and max_thrust_n = 40 are each fine over the default;
     # together the hover thrust is outside the range.
