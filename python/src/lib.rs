@@ -11,6 +11,8 @@
 //! | --- | --- | --- |
 //! | `apm.controllers()`, `scenarios()`, `faults()`, `presets()` | `apm list` | [`experiment::list_sections`] |
 //! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] (a dict as a table, [`BuildOptions::config_table`], no text) |
+//! | `Controller.config()` | `apm config --controller` | [`registry::Built::config`] (the configuration serialised to a table, converted to a dict, no text) |
+//! | `apm.sweep(...)` | `apm sweep --grid` | [`Grid::plan`], [`Run::execute`] (each run's levels as typed values, laid over the configuration as a table, no text) |
 //! | `Controller.step(frame)` | one `apm step` line | [`protocol::frame_inputs`] (a frame `apm step` would refuse: [`protocol::parse_frame`] of its line), [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik`], [`kinematics::fk`], [`kinematics::IkReport::to_json`], [`kinematics::FkReport::to_json`] |
