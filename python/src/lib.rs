@@ -11,6 +11,8 @@
 //! | --- | --- | --- |
 //! | `apm.controllers()`, `scenarios()`, `faults()`, `presets()` | `apm list` | [`experiment::list_sections`] |
 //! | `apm.Controller(name, config)` | `apm config --controller --config` | [`registry::Entry::build`] (a dict as a table, [`BuildOptions::config_table`], no text) |
+//! | `Controller.config()` | `apm config --controller` | [`registry::Built::config`] (the configuration serialised to a table, converted to a dict, no text) |
+//! | `apm.sweep(...)` | `apm sweep --grid` | [`Grid::plan`], [`Run::execute`] (each run's levels as typed values, laid over the configuration as a table, no text) |
 //! | `Controller.step(frame)` | one `apm step` line | [`protocol::frame_inputs`] (a frame `apm step` would refuse: [`protocol::parse_frame`] of its line), [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `Controller.step_arrays(...)` | (the same numbers) | [`protocol::frame_inputs`], [`protocol::step_inputs`], the reply as [`protocol::command_json`] |
 //! | `apm.ik`, `apm.fk` | `apm ik --json`, `apm fk --json` | [`kinematics::ik`], [`kinematics::fk`], [`kinematics::IkReport::to_json`], [`kinematics::FkReport::to_json`] |
@@ -391,6 +393,15 @@ fn write_json(obj: &Bound<'_, PyAny>, out: &mut Vec<u8>) -> Result<(), Failure> 
     write_scalar(&value, out)
 }
 
+/// A TOML table as a Python dict, its keys in the table's order.
+fn table_to_py<'py>(py: Python<'py>, t: &toml::Table) -> PyResult<Bound<'py, PyAny>> {
+    let dict = PyDict::new(py);
+    for (k, item) in t {
+        dict.set_item(k, toml_to_py(py, item)?)?;
+    }
+    Ok(dict.into_any())
+}
+
 /// A TOML value as Python objects (a controller's configuration).
 fn toml_to_py<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAny>> {
     Ok(match v {
@@ -406,13 +417,7 @@ fn toml_to_py<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAn
             }
             list.into_any()
         }
-        toml::Value::Table(t) => {
-            let dict = PyDict::new(py);
-            for (k, item) in t {
-                dict.set_item(k, toml_to_py(py, item)?)?;
-            }
-            dict.into_any()
-        }
+        toml::Value::Table(t) => table_to_py(py, t)?,
     })
 }
 
@@ -1151,6 +1156,9 @@ fn unknown_controller(py: Python<'_>, name: &str, field: &str) -> PyErr {
 struct Controller {
     entry: &'static registry::Entry,
     config_toml: String,
+    /// The same configuration as a table, serialised with no text in
+    /// between ([`registry::Built::config`]).
+    config: toml::Table,
     given_config: Option<GivenConfig>,
     /// The `vehicle=` it was derived for (`apm.scenario` flies it too).
     vehicle: Option<VehicleDescription<f64>>,
@@ -1240,6 +1248,7 @@ impl Controller {
         Ok(Self {
             entry,
             config_toml: built.config_toml,
+            config: built.config,
             given_config,
             vehicle: options.vehicle,
             inner: Mutex::new(built.controller),
@@ -1349,10 +1358,10 @@ impl Controller {
 
     /// The full effective configuration as a dict (`Controller(name,
     /// config=c.config())` builds the same controller).
+    /// Converted from the serialised table ([`registry::Built::config`]),
+    /// with no text in between.
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let table: toml::Table = toml::from_str(&self.config_toml)
-            .map_err(|e| PyRuntimeError::new_err(format!("effective configuration: {e}")))?;
-        toml_to_py(py, &toml::Value::Table(table))
+        table_to_py(py, &self.config)
     }
 
     /// The full effective configuration as TOML, as `apm config` prints it.
@@ -1787,8 +1796,17 @@ fn sweep_realism(py: Python<'_>, realism: &str) -> PyResult<Realism> {
     })
 }
 
-/// One run as plain data: `(index, controller, set, levels, seed)`.
-type RunTuple = (usize, String, Vec<String>, Vec<usize>, u64);
+/// One run as plain data: `(index, controller, set, levels, seed)`, `set`
+/// the run's `(grid key, level)` pairs with each level a plain Python value
+/// (int, float, bool, str, list), converted natively on either side
+/// ([`Run::set`]): it pickles, and no text stands in between.
+type RunTuple<'py> = (
+    usize,
+    String,
+    Vec<(String, Bound<'py, PyAny>)>,
+    Vec<usize>,
+    u64,
+);
 
 /// The plan of `apm.sweep` ([`Grid::plan`]): every name and every level
 /// checked against every controller, nothing run. `grid` is a list of
@@ -1857,7 +1875,11 @@ fn sweep_plan<'py>(
     }
     let runs = PyList::empty(py);
     for r in &plan.runs {
-        runs.append((r.index, &r.controller, &r.set, &r.levels, r.seed))?;
+        let set = PyList::empty(py);
+        for (key, value) in &r.set {
+            set.append((key, toml_to_py(py, value)?))?;
+        }
+        runs.append((r.index, &r.controller, set, &r.levels, r.seed))?;
     }
     PyTuple::new(
         py,
@@ -1897,22 +1919,34 @@ fn sweep_rows<'py>(
     py: Python<'py>,
     scenario: &str,
     realism: &str,
-    runs: Vec<RunTuple>,
+    runs: Vec<RunTuple<'py>>,
     threads: usize,
 ) -> PyResult<Bound<'py, PyList>> {
     let realism = sweep_realism(py, realism)?;
     let runs: Vec<Run> = runs
         .into_iter()
-        .map(|(index, controller, set, levels, seed)| Run {
-            index,
-            scenario: scenario.to_string(),
-            controller,
-            set,
-            levels,
-            seed,
-            realism,
+        .map(|(index, controller, set, levels, seed)| {
+            let set = set
+                .into_iter()
+                .map(|(key, level)| match py_to_toml(&level) {
+                    Ok(value) => Ok((key, value)),
+                    Err(f) => Err(PyTypeError::new_err(format!(
+                        "run {index}: grid key {key:?}: {}",
+                        f.finish().reason
+                    ))),
+                })
+                .collect::<PyResult<Vec<_>>>()?;
+            Ok(Run {
+                index,
+                scenario: scenario.to_string(),
+                controller,
+                set,
+                levels,
+                seed,
+                realism,
+            })
         })
-        .collect();
+        .collect::<PyResult<_>>()?;
     let rows = py.detach(|| apm_sim::pool::map(&runs, threads, Run::execute));
     let out = PyList::empty(py);
     for row in &rows {
