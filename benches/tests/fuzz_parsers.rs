@@ -212,7 +212,7 @@ fn seeds_pass_their_checks() {
         assert_eq!(
             std::fs::read(&f).ok().as_deref(),
             Some(&s.bytes[..]),
-            "{} is not what seeds() makes (APM_WRITE_SEEDS rewrites it)",
+            "{} is not what seeds() makes (APM_WRITE_SEEDS=$PWD/fuzz/seeds rewrites it, from the workspace root)",
             f.display()
         );
     }
