@@ -151,6 +151,21 @@ pub struct Row {
     pub error: Option<String>,
 }
 
+impl Row {
+    /// The row of run `index` that ran to `outcome`.
+    fn of_outcome(index: usize, outcome: scenarios::Outcome) -> Self {
+        Self {
+            index,
+            crashed: outcome.crashed(),
+            rejected_steps: outcome.rejected_steps,
+            nonfinite_commands: outcome.nonfinite_commands,
+            sim_s: outcome.sim_s,
+            metrics: outcome.metrics,
+            error: None,
+        }
+    }
+}
+
 /// Why a sweep cannot be planned. Nothing has run when one is returned.
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
@@ -604,15 +619,7 @@ impl Run {
             request.config_table = Some(self.config_table());
         }
         match request.run() {
-            Ok(outcome) => Row {
-                index: self.index,
-                crashed: outcome.crashed(),
-                rejected_steps: outcome.rejected_steps,
-                nonfinite_commands: outcome.nonfinite_commands,
-                sim_s: outcome.sim_s,
-                metrics: outcome.metrics,
-                error: None,
-            },
+            Ok(outcome) => Row::of_outcome(self.index, outcome),
             Err(e) => Row {
                 index: self.index,
                 metrics: Vec::new(),
@@ -753,16 +760,7 @@ mod tests {
         request.seed = run.seed;
         request.realism = run.realism;
         request.config_set = run.set.iter().map(|(k, v)| format!("{k}={v}")).collect();
-        let outcome = request.run().unwrap();
-        Row {
-            index: run.index,
-            crashed: outcome.crashed(),
-            rejected_steps: outcome.rejected_steps,
-            nonfinite_commands: outcome.nonfinite_commands,
-            sim_s: outcome.sim_s,
-            metrics: outcome.metrics,
-            error: None,
-        }
+        Row::of_outcome(run.index, request.run().unwrap())
     }
 
     /// A row with its floats as bit patterns (NaN equal to itself).
