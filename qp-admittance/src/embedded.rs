@@ -895,12 +895,7 @@ impl<T: Real> EmbeddedQp<T> {
             out.active.insert(vertical_tag);
         }
         for (r, row) in rows.iter().enumerate() {
-            // A row's slack, if any, is that of servo `r mod 3` (rows come
-            // in groups of three, one per servo).
-            let mut v = row.slack * arm[3 + r % 3];
-            for k in 0..3 {
-                v += row.pose[k] * arm[k];
-            }
+            let v = row_value(row, r, arm);
             if row.lower.is_finite() {
                 margin((v - row.lower) / row.scale, row.tag_lower, &mut out);
             }
@@ -909,12 +904,20 @@ impl<T: Real> EmbeddedQp<T> {
             }
         }
         // The cones: ‖Λ̃‖ <= λ_max / λ_h and ‖Λ̃_xy‖ <= tan α Λ̃_z.
-        let [x, y, z] = *thrust;
-        let ball = self.thrust.max_magnitude - (x * x + y * y + z * z).sqrt();
+        let (ball, tilt) = self.cone_margins(thrust);
         margin(ball, ActiveSet::THRUST_MAGNITUDE, &mut out);
-        let tilt = self.thrust.tan_max_tilt * z - (x * x + y * y).sqrt();
         margin(tilt, ActiveSet::THRUST_TILT, &mut out);
         out
+    }
+
+    /// The cones' margins at Λ̃: `λ_max / λ_h − ‖Λ̃‖` and `tan α Λ̃_z −
+    /// ‖Λ̃_xy‖` ([`Self::evaluate`] and [`Self::clear_at`]).
+    #[inline]
+    fn cone_margins(&self, thrust: &[T; 3]) -> (T, T) {
+        let [x, y, z] = *thrust;
+        let ball = self.thrust.max_magnitude - (x * x + y * y + z * z).sqrt();
+        let tilt = self.thrust.tan_max_tilt * z - (x * x + y * y).sqrt();
+        (ball, tilt)
     }
 
     /// Whether each block (thrust, arm) is clear at (Λ̃, x_arm):
@@ -933,18 +936,13 @@ impl<T: Real> EmbeddedQp<T> {
         let not_clear = |m: T, tag: u16| !(m >= T::zero()) || (m <= tol && tag != 0);
         // The vertical row, an equality, and the cones.
         let dev = (thrust[2] - vertical).abs();
-        let [x, y, z] = *thrust;
-        let ball = self.thrust.max_magnitude - (x * x + y * y + z * z).sqrt();
-        let tilt = self.thrust.tan_max_tilt * z - (x * x + y * y).sqrt();
+        let (ball, tilt) = self.cone_margins(thrust);
         let thrust_clear = dev <= tol
             && vertical_tag == 0
             && !not_clear(ball, ActiveSet::THRUST_MAGNITUDE)
             && !not_clear(tilt, ActiveSet::THRUST_TILT);
         for (r, row) in rows.iter().enumerate() {
-            let mut v = row.slack * arm[3 + r % 3];
-            for k in 0..3 {
-                v += row.pose[k] * arm[k];
-            }
+            let v = row_value(row, r, arm);
             if (row.lower.is_finite() && not_clear((v - row.lower) / row.scale, row.tag_lower))
                 || (row.upper.is_finite() && not_clear((row.upper - v) / row.scale, row.tag_upper))
             {
@@ -962,6 +960,17 @@ impl<T: Real> EmbeddedQp<T> {
         let q = fallback_pose(plan, &c.workspace, &c.max_rate, step_dt, &mut active);
         (lam, q, active)
     }
+}
+
+/// Row `r`'s value at x_arm: its pose part plus its slack, which, if any,
+/// is that of servo `r mod 3` (rows come in groups of three, one per servo).
+#[inline]
+fn row_value<T: Real>(row: &ArmRow<T>, r: usize, arm: &[T; 6]) -> T {
+    let mut v = row.slack * arm[3 + r % 3];
+    for k in 0..3 {
+        v += row.pose[k] * arm[k];
+    }
+    v
 }
 
 /// The fallback's arm pose, shared with [`crate::QpController`]: the
