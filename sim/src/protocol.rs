@@ -57,7 +57,7 @@ struct FrameArm {
     psi_e: f64,
 }
 
-/// One `apm step` input line (README, "`apm step` frame format").
+/// One `apm step` input line (docs/src/cli.md, "`apm step` frame format").
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Frame {
@@ -255,7 +255,7 @@ pub fn frame_field(input: &str) -> &str {
     }
 }
 
-/// Parses one `apm step` line (README, "`apm step` frame format") into the
+/// Parses one `apm step` line (docs/src/cli.md, "`apm step` frame format") into the
 /// controller's inputs and `dt` (s). A line that is not a frame is
 /// [`Rejected`] with `bad frame: ...` and the path of the offending key.
 pub fn parse_frame(line: &str) -> Result<(Measurements<f64>, Setpoint<f64>, f64), Rejected> {
@@ -345,7 +345,7 @@ pub fn reply_json(result: Result<Command<f64>, apm_core::StepError<f64>>) -> ser
     }
 }
 
-/// The JSON object of one command (README); see [`reply_json`] for the
+/// The JSON object of one command (docs/src/cli.md); see [`reply_json`] for the
 /// line `apm step` prints.
 pub fn command_json(cmd: &Command<f64>) -> serde_json::Value {
     let v = |x: &Vector3<f64>| [x.x, x.y, x.z];

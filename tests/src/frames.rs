@@ -124,7 +124,7 @@ impl Frame {
         }
     }
 
-    /// The frame as one `apm step` input line (README, "`apm step` frame
+    /// The frame as one `apm step` input line (docs/src/cli.md, "`apm step` frame
     /// format"). Numbers are written with Rust's shortest round-trip
     /// formatting, so a finite frame parses back to the same bits; NaN and
     /// ±∞ come out as `NaN` / `inf` / `-inf`, which are not JSON, so such a

@@ -3,7 +3,8 @@
 //! plant is built from the same description (apm_plant::vehicle), and the
 //! `manoeuvres` scenario flies a hover, a 1 m step and a 1 m-diameter
 //! circle at 0.5 Hz on the lab plant, seed 1. Every controller hovers and
-//! steps on every vehicle; the README's vehicle table is this run's
+//! steps on every vehicle; the porting guide's table of them
+//! (docs/src/porting.md, "Every controller on every preset") is this run's
 //! (`APM_BLESS=1 cargo test --release -p apm-tests --test vehicles`
 //! rewrites it).
 
@@ -14,7 +15,7 @@ const BEGIN: &str = "<!-- BEGIN vehicles: tests/tests/vehicles.rs -->\n";
 const END: &str = "<!-- END vehicles -->";
 
 #[test]
-fn every_controller_hovers_and_steps_on_every_preset_vehicle_and_the_readme_says_so() {
+fn every_controller_hovers_and_steps_on_every_preset_vehicle_and_the_guide_says_so() {
     let rows = every_vehicle(1, 2).expect("every run builds and flies");
     assert_eq!(rows.len(), 4 * 13);
     let mut failed = Vec::new();
@@ -49,25 +50,25 @@ fn every_controller_hovers_and_steps_on_every_preset_vehicle_and_the_readme_says
     }
     assert!(failed.is_empty(), "{}", failed.join("\n"));
     let table = vehicle_table_markdown(&rows);
-    let readme_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md");
-    let readme = std::fs::read_to_string(&readme_path).unwrap();
+    let guide_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/src/porting.md");
+    let guide = std::fs::read_to_string(&guide_path).unwrap();
     let (start, end) = (
-        readme
+        guide
             .find(BEGIN)
-            .expect("README has the vehicle table's markers")
+            .expect("docs/src/porting.md has the vehicle table's markers")
             + BEGIN.len(),
-        readme
+        guide
             .find(END)
-            .expect("README has the vehicle table's end marker"),
+            .expect("docs/src/porting.md has the vehicle table's end marker"),
     );
     if std::env::var_os("APM_BLESS").is_some() {
-        let text = format!("{}{table}{}", &readme[..start], &readme[end..]);
-        std::fs::write(&readme_path, text).unwrap();
+        let text = format!("{}{table}{}", &guide[..start], &guide[end..]);
+        std::fs::write(&guide_path, text).unwrap();
         return;
     }
     assert!(
-        readme[start..end] == table,
-        "README.md's vehicle table is not this run's: APM_BLESS=1 cargo test --release -p apm-tests --test vehicles\n{table}"
+        guide[start..end] == table,
+        "docs/src/porting.md's vehicle table is not this run's: APM_BLESS=1 cargo test --release -p apm-tests --test vehicles\n{table}"
     );
 }
 

@@ -69,7 +69,7 @@ pub struct FlyArgs {
     #[arg(long, value_parser = ServoPort::parse)]
     pub servos: Option<ServoPort>,
     /// The servo bus configuration, TOML (IDs, offsets, directions, ranges,
-    /// current fit; README "Dynamixel wiring and calibration").
+    /// current fit; the book, docs/src/flying.md, "The Dynamixel servo bus").
     #[arg(long)]
     pub servo_config: Option<PathBuf>,
     /// Control rate, Hz, in [25, 500] (the controllers take 2-40 ms steps).

@@ -36,7 +36,7 @@
 //!   - torque caps, 1e-9 N·m: configured constants (their `f32` rounding
 //!     is inside the relative part).
 //!
-//! The measured deviations (README, "firmware example") use a fraction of
+//! The measured deviations (docs/src/flying.md, "On a microcontroller") use a fraction of
 //! this allowance, and it is tight enough to catch a modelling error: a
 //! test changes the mass by 0.01 % (3.5 mN of hover thrust) and sees the
 //! comparison fail.

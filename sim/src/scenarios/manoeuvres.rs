@@ -1,7 +1,7 @@
 //! `manoeuvres`: the three flights a porting engineer tries first on a new
 //! vehicle (`--vehicle`), free of contact: a hover, a 1 m step and a
 //! circle. Not one of the paper's experiments (it is not in `apm
-//! reproduce`'s report); the README's vehicle table runs it for every
+//! reproduce`'s report); the porting guide's vehicle table runs it for every
 //! controller on every preset vehicle.
 //!
 //! Timeline (each a run of its own, from a hover at (0, 0, 1.5) m, arm at
@@ -171,7 +171,7 @@ mod tests {
     }
 }
 
-/// One controller on one vehicle: the figures of the README's vehicle
+/// One controller on one vehicle: the figures of the porting guide's vehicle
 /// table.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VehicleRow {
@@ -222,7 +222,7 @@ pub fn every_vehicle(seed: u64, threads: usize) -> Result<Vec<VehicleRow>, Scena
     .collect()
 }
 
-/// The README's table of [`every_vehicle`]: position error RMS (m) and
+/// The porting guide's table of [`every_vehicle`]: position error RMS (m) and
 /// peak tilt (°) of each flight, one row per controller and vehicle.
 pub fn vehicle_table_markdown(rows: &[VehicleRow]) -> String {
     use std::fmt::Write as _;
