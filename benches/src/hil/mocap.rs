@@ -4,9 +4,11 @@
 //! streams as HIL_STATE_QUATERNION on its SIH display link (UDP
 //! 19450+N → 19410+N, `px4-rc.mavlink`), at [`RATE_HZ`] (asked with
 //! MAV_CMD_SET_MESSAGE_INTERVAL), and sends each sample straight back on
-//! that link as an ODOMETRY pose (local NED about the first sample, body
-//! FRD), which EKF2 fuses as external vision ([`parameters`]: vision
-//! position and yaw, no GPS, no barometer, no magnetometer).
+//! that link as an ODOMETRY pose and velocity (position local NED about
+//! the first sample; velocity in body FRD, as its `child_frame_id`
+//! MAV_FRAME_BODY_FRD declares), which EKF2 fuses as external vision
+//! ([`parameters`]: vision position, velocity and yaw, no GPS, no
+//! barometer, no magnetometer).
 //!
 //! Without it PX4 SIH navigates on its simulated GPS and barometer, and
 //! EKF2's position wanders 0.12-0.19 m from SIH's truth with a period of
@@ -17,6 +19,36 @@
 //! delay compensation (`EKF2_EV_DELAY`), quantised as HIL_STATE_QUATERNION
 //! carries them (1e-7° of latitude and longitude, about 1.1 cm and 0.8 cm
 //! here, and 1 mm of altitude; a Vicon's noise is under 1 mm).
+//!
+//! **Velocity.** The feed sent the pose alone until 2026-12-25
+//! (`EKF2_EV_CTRL` 11). EKF2's roll estimate then sat 0.03-1.68° off SIH's
+//! truth on average over a hover (0.56° over 12 flights), and moved with
+//! its accelerometer-bias estimate (correlation 0.53-0.96 in px4-cascade's
+//! flights). SIH adds noise but no bias to its accelerometer, and the pose
+//! alone barely tells a tilt from a bias. The truth's velocity is now sent
+//! too, in the body frame the message declares (HIL_STATE_QUATERNION's
+//! NED velocity, 1 cm/s steps, turned by the truth's attitude; PX4 turns
+//! it back with its own), and fused with 0.02 m/s of noise
+//! (`EKF2_EV_CTRL` 15). EKF2 fuses it throughout (`cs_ev_vel` in its
+//! ULog), its innovations 0.013-0.020 m/s RMS before and after the 90°
+//! yaw step alike, so the frame is the one PX4 reads. Three flights each
+//! of px4-cascade, paper-stiff, qp-osqp and paper-soft, the two settings
+//! interleaved on one busy machine (load average 8): the mean roll error
+//! fell from 0.56° to 0.13° (0.47° to 0.36° one standard deviation), the
+//! true east wander from 0.056 m to 0.043 m (1σ; north 0.025 to
+//! 0.020 m), the hover RMS from 0.059 m to 0.042 m, and the 1 m step
+//! settled into 0.1 m in 1.27-3.20 s (mean 1.62 s) against 1.38-4.75 s
+//! (mean 2.89 s) and once never. One of the twelve flights with velocity
+//! did not arm: PX4 refused ("vertical velocity unstable", its
+//! velocity-innovation preflight check). On the ground, with the truth at rest, EKF2's vertical-velocity
+//! innovation jumped to 0.10-0.18 m/s three times in the minute, once as
+//! `apm fly` asked to arm.
+//!
+//! `EKF2_EV_DELAY` stays 5 ms. PX4 stamps each pose with its arrival (the
+//! feed does not answer TIMESYNC, so `Timesync::sync_stamp` gives the time
+//! of receipt), and the poses arrive 1.0-1.5 ms after SIH took them
+//! (fitted from the ULog against SIH's truth); 1 ms changed nothing
+//! measurable in six flights.
 
 use apm_adapters::mavlink::codec::{encode, FrameScanner};
 use apm_adapters::mavlink::messages::{
@@ -53,14 +85,14 @@ pub fn port(instance: u8) -> u16 {
 }
 
 /// The EKF2 parameters of a flight on the feed: external-vision position
-/// (horizontal and vertical) and yaw fused, height from vision, no GPS, no
-/// barometer, no magnetometer; the vision noise given here (1 cm, 0.02
-/// rad: the quantisation above, not the message's covariance, which is
-/// NaN); 5 ms of delay (the round trip through the feed on loopback);
-/// arming allowed without GPS.
+/// (horizontal and vertical), 3D velocity and yaw fused, height from
+/// vision, no GPS, no barometer, no magnetometer; the vision noise given
+/// here (1 cm, 0.02 m/s, 0.02 rad: about the quantisation above, not the
+/// message's covariance, which is NaN); 5 ms of delay; arming allowed
+/// without GPS.
 pub fn parameters() -> Vec<(String, String)> {
     [
-        ("EKF2_EV_CTRL", "11"),
+        ("EKF2_EV_CTRL", "15"),
         ("EKF2_GPS_CTRL", "0"),
         ("EKF2_HGT_REF", "3"),
         ("EKF2_BARO_CTRL", "0"),
@@ -68,6 +100,7 @@ pub fn parameters() -> Vec<(String, String)> {
         ("EKF2_EV_NOISE_MD", "1"),
         ("EKF2_EVP_NOISE", "0.01"),
         ("EKF2_EVA_NOISE", "0.02"),
+        ("EKF2_EVV_NOISE", "0.02"),
         ("EKF2_EV_DELAY", "5"),
         ("COM_ARM_WO_GPS", "1"),
     ]
@@ -159,10 +192,10 @@ impl Drop for Feed {
     }
 }
 
-/// The pose of one ground-truth sample, as ODOMETRY: position NED about
-/// `origin`, the attitude quaternion as it came (PX4's NED/FRD, w first),
-/// velocities and covariances unknown (NaN: EKF2 takes its parameters'
-/// noise).
+/// One ground-truth sample as ODOMETRY: position NED about `origin`, the
+/// attitude quaternion as it came (PX4's NED/FRD, w first), the velocity
+/// in body FRD ([`to_body`] of the sample's NED velocity), angular rates
+/// and covariances unknown (NaN: EKF2 takes its parameters' noise).
 pub fn odometry(origin: (f64, f64, f64), h: &HIL_STATE_QUATERNION_DATA) -> ODOMETRY_DATA {
     let [x, y, z] = ned_of(
         origin,
@@ -172,15 +205,21 @@ pub fn odometry(origin: (f64, f64, f64), h: &HIL_STATE_QUATERNION_DATA) -> ODOME
     );
     let mut covariance = [0.0f32; 21];
     covariance[0] = f32::NAN;
+    let vn = [
+        f64::from(h.vx) * 1e-2,
+        f64::from(h.vy) * 1e-2,
+        f64::from(h.vz) * 1e-2,
+    ];
+    let vb = to_body(h.attitude_quaternion, vn);
     ODOMETRY_DATA {
         time_usec: h.time_usec,
         x: x as f32,
         y: y as f32,
         z: z as f32,
         q: h.attitude_quaternion,
-        vx: f32::NAN,
-        vy: f32::NAN,
-        vz: f32::NAN,
+        vx: vb[0] as f32,
+        vy: vb[1] as f32,
+        vz: vb[2] as f32,
         rollspeed: f32::NAN,
         pitchspeed: f32::NAN,
         yawspeed: f32::NAN,
@@ -189,6 +228,31 @@ pub fn odometry(origin: (f64, f64, f64), h: &HIL_STATE_QUATERNION_DATA) -> ODOME
         frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
         child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
     }
+}
+
+/// `v`, a vector in NED, in the body FRD frame of the attitude `q` (w
+/// first, body to NED, as HIL_STATE_QUATERNION carries it): `Rᵀ v`.
+pub fn to_body(q: [f32; 4], v: [f64; 3]) -> [f64; 3] {
+    let n = q.iter().map(|c| f64::from(*c).powi(2)).sum::<f64>().sqrt();
+    let [w, x, y, z] = q.map(|c| f64::from(c) / n);
+    let r = [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ];
+    std::array::from_fn(|i| (0..3).map(|j| r[j][i] * v[j]).sum())
 }
 
 fn run(socket: &UdpSocket, system_id: u8, stop: &AtomicBool) -> io::Result<Counts> {
@@ -280,6 +344,40 @@ mod tests {
         );
     }
 
+    /// Heading east (90° of yaw), flying north at 1 m/s and climbing at
+    /// 0.5 m/s: the body's forward axis points east, so north is its left
+    /// (-y) and up its -z.
+    #[test]
+    fn the_velocity_goes_out_in_body_frd() {
+        let h = std::f32::consts::FRAC_PI_4;
+        let truth = HIL_STATE_QUATERNION_DATA {
+            attitude_quaternion: [h.cos(), 0.0, 0.0, h.sin()],
+            lat: 473_977_420,
+            lon: 85_455_940,
+            alt: 488_000,
+            vx: 100,
+            vy: 0,
+            vz: -50,
+            ..HIL_STATE_QUATERNION_DATA::DEFAULT
+        };
+        let o = odometry((47.397742, 8.545594, 488.0), &truth);
+        assert_eq!(o.child_frame_id, MavFrame::MAV_FRAME_BODY_FRD);
+        assert!(o.vx.abs() < 1e-6, "{}", o.vx);
+        assert!((o.vy + 1.0).abs() < 1e-6, "{}", o.vy);
+        assert!((o.vz + 0.5).abs() < 1e-6, "{}", o.vz);
+        // Rolled 90° right (body y down): east is the body's -z.
+        let r = std::f32::consts::FRAC_PI_4;
+        let rolled = to_body([r.cos(), r.sin(), 0.0, 0.0], [0.0, 2.0, 0.0]);
+        assert!(
+            rolled[0].abs() < 1e-6 && rolled[1].abs() < 1e-6,
+            "{rolled:?}"
+        );
+        assert!((rolled[2] + 2.0).abs() < 1e-6, "{rolled:?}");
+        // A quaternion off unit length is normalised first.
+        let scaled = to_body([2.0 * h.cos(), 0.0, 0.0, 2.0 * h.sin()], [1.0, 0.0, 0.0]);
+        assert!((scaled[1] + 1.0).abs() < 1e-6, "{scaled:?}");
+    }
+
     /// A stand-in for PX4's SIH display link: ground truth in, poses and
     /// the rate request out, in MAVLink as the adapters' codec reads it.
     #[test]
@@ -350,7 +448,10 @@ mod tests {
         assert_eq!(last.time_usec, 1_040_000);
         assert_eq!(last.q, [0.0, 0.0, 0.0, 1.0]);
         assert_eq!(last.frame_id, MavFrame::MAV_FRAME_LOCAL_NED);
-        assert!(last.vx.is_nan() && last.pose_covariance[0].is_nan());
+        // The truth's velocity (zero here), in body FRD.
+        assert_eq!(last.child_frame_id, MavFrame::MAV_FRAME_BODY_FRD);
+        assert_eq!([last.vx, last.vy, last.vz], [0.0; 3]);
+        assert!(last.pose_covariance[0].is_nan() && last.velocity_covariance[0].is_nan());
         assert_eq!(poses[0].x, 0.0);
     }
 }
