@@ -743,6 +743,87 @@ fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// PX4 refuses to arm while a preflight check fails (on SIH, once in 113
+/// flights, "vertical velocity unstable"): `apm fly` asks for OFFBOARD and
+/// arming again a second after each refusal, and the vehicle that refused
+/// twice is armed by the third request.
+#[test]
+fn a_refused_arming_is_requested_again_a_second_later() {
+    use apm_adapters::mavlink::messages::{MavCmd, MavResult};
+    let port = free_udp_port();
+    let dir = temp_dir("arm-retry");
+    let tlog = dir.join("fly.tlog");
+    let vehicle = Proc::spawn(&[
+        "vehicle",
+        "--mavlink",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--duration",
+        "12",
+        "--deny-arming",
+        "2",
+    ]);
+    let out = Command::new(APM)
+        .args(["fly", "--mavlink", &format!("udpout:127.0.0.1:{port}")])
+        // The first request 1 s after the first setpoint, the two retries
+        // about 1 s after each refusal: 6 s leaves a loaded machine room.
+        .args(["--duration", "6.0", "--offboard-mode", "--record"])
+        .arg(&tlog)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run apm fly");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let entries = read_tlog(&std::fs::read(&tlog).unwrap()).expect("a whole log");
+    let arms: Vec<u64> = entries
+        .iter()
+        .filter_map(|(t, fr)| match &fr.message {
+            MavMessage::COMMAND_LONG(c)
+                if c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && c.param1 == 1.0 =>
+            {
+                Some(*t)
+            }
+            _ => None,
+        })
+        .collect();
+    let acks: Vec<MavResult> = entries
+        .iter()
+        .filter_map(|(_, fr)| match &fr.message {
+            MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                Some(a.result)
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(arms.len(), 3, "arming requests at {arms:?}\n{err}");
+    assert_eq!(
+        acks,
+        [
+            MavResult::MAV_RESULT_DENIED,
+            MavResult::MAV_RESULT_DENIED,
+            MavResult::MAV_RESULT_ACCEPTED
+        ],
+        "{err}"
+    );
+    for w in arms.windows(2) {
+        let gap_s = (w[1] - w[0]) as f64 * 1e-6;
+        assert!(
+            (1.0..1.5).contains(&gap_s),
+            "retry {gap_s} s after the request before it\n{err}"
+        );
+    }
+    assert!(err.contains("retry 2 of 10"), "{err}");
+    assert!(!err.contains("retry 3 of"), "{err}");
+    assert!(
+        vehicle
+            .stderr()
+            .contains("arming denied: preflight check (--deny-arming, 2 of 2)"),
+        "{}",
+        vehicle.stderr()
+    );
+    drop(vehicle);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The vehicle's estimate diverges (80 m/s in x, outside every
 /// controller's envelope) 4 s in: `apm fly`'s controller refuses every
 /// step, and after 0.2 s of them `apm fly` stops streaming, commands LAND,

@@ -417,7 +417,7 @@ fn merged_over<C: DeserializeOwned + Serialize>(
 /// text in between: the typed twin of [`parse_over`] for one layer that is
 /// already a table (Python's `config=` dict). The same rules: a table
 /// that reads alone as a full configuration is that configuration;
-/// otherwise its tables merge key by key into `base` ([`merge`]), and the
+/// otherwise its tables merge key by key into `base` ([`merge_tables`]), and the
 /// result is read as a whole, so an unknown key (with the nearest known
 /// one), a wrong type (with the value given) or a solver kind without its
 /// keys is refused as [`parse_over`] refuses it, with no file or line.
@@ -596,7 +596,7 @@ pub fn key_position(text: &str, table: &[String], key: &str) -> Option<(usize, u
 /// that sets some keys over a preset or a vehicle's derived one (`apm
 /// --config FILE`, then each `--set`, then Python's dict). Each layer's
 /// tables merge key by key into `base` (as `apm config` prints it), the
-/// rest replaces ([`merge`]); the result is parsed as a whole, so an
+/// rest replaces ([`merge_tables`]); the result is parsed as a whole, so an
 /// unknown key, a wrong type or a solver kind without its keys is refused
 /// as from a full text, naming the layer that set it and its line.
 ///

@@ -26,7 +26,7 @@
 //!   `apm.sweep`).
 //! - [`kinematics`]: the arm's inverse and forward kinematics queries
 //!   (`apm ik`, `apm fk`, `apm.ik`, `apm.fk`) and their JSON.
-//! - [`format`], [`stats`], [`lateness`], [`seeded`], [`pool`]: number
+//! - [`format`](mod@format), [`stats`], [`lateness`], [`seeded`], [`pool`]: number
 //!   formatting, means with confidence intervals, loop lateness, seeded
 //!   inputs and the one thread pool.
 

@@ -181,6 +181,9 @@ pub enum Event {
     Frame(FrameError),
     /// Offboard mode and arming were requested.
     OffboardRequested,
+    /// Offboard mode and arming were requested again after the autopilot
+    /// refused to arm (the n-th retry, [`ARM_REQUESTS_MAX`]).
+    ArmRetried(u32),
     /// The stream rates were asked for (this many times so far).
     StreamRatesRequested(u32),
     /// The autopilot answered a command.
@@ -216,6 +219,10 @@ pub struct Offboard {
     next_land_request: Option<Instant>,
     land_requests: u32,
     land_accepted: bool,
+    /// When to ask for OFFBOARD and arming again, after the autopilot
+    /// refused to arm (its preflight checks, [`ARM_REQUESTS_MAX`]).
+    next_arm_request: Option<Instant>,
+    arm_retries: u32,
     /// When to ask for the stream rates again (until each is answered).
     next_rate_request: Option<Instant>,
     rate_requests: u32,
@@ -226,6 +233,22 @@ pub struct Offboard {
 /// MAV_CMD_NAV_LAND is sent again each second until acknowledged, at most
 /// this many times.
 pub const LAND_REQUESTS_MAX: u32 = 10;
+
+/// An arming request the autopilot refuses (MAV_RESULT_DENIED,
+/// TEMPORARILY_REJECTED or FAILED) is made again, with the OFFBOARD mode
+/// request, [`ARM_RETRY_S`] later, at most this many times in one stream.
+///
+/// PX4 refuses to arm while a preflight check fails, and some clear by
+/// themselves within seconds: on SIH, with the motion-capture velocity
+/// fused, EKF2's vertical-velocity innovation spiked on the ground in one
+/// flight of 113, PX4 answered "Preflight Fail: vertical velocity
+/// unstable", and a single request left the vehicle on the ground for the
+/// whole flight. Ten retries a second apart outlast PX4's 5 s innovation
+/// filter twice; a check that still fails then is not a transient.
+pub const ARM_REQUESTS_MAX: u32 = 10;
+
+/// Seconds between a refused arming request and the next.
+pub const ARM_RETRY_S: f64 = 1.0;
 
 impl Offboard {
     /// Opens `address` (a `mavlink` connection string, see
@@ -263,6 +286,8 @@ impl Offboard {
             next_land_request: None,
             land_requests: 0,
             land_accepted: false,
+            next_arm_request: None,
+            arm_retries: 0,
             next_rate_request: None,
             rate_requests: 0,
             rate_results: [None; 3],
@@ -418,6 +443,19 @@ impl Offboard {
                     {
                         self.land_accepted = true;
                     }
+                    if a.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                        && matches!(
+                            a.result,
+                            MavResult::MAV_RESULT_DENIED
+                                | MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+                                | MavResult::MAV_RESULT_FAILED
+                        )
+                        && self.offboard_requested
+                        && self.handed_over.is_none()
+                        && self.arm_retries < ARM_REQUESTS_MAX
+                    {
+                        self.next_arm_request = Some(now + Duration::from_secs_f64(ARM_RETRY_S));
+                    }
                     // The answers come in the order asked (an ACK names
                     // the command, not the message): the first unanswered.
                     if a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
@@ -463,6 +501,16 @@ impl Offboard {
                 self.offboard_requested = true;
                 events.push(Event::OffboardRequested);
             }
+            if self.next_arm_request.is_some_and(|t| now >= t)
+                && self.offboard_requested
+                && self.handed_over.is_none()
+                && self.gate.streaming()
+            {
+                self.next_arm_request = None;
+                self.arm_retries += 1;
+                self.request_offboard()?;
+                events.push(Event::ArmRetried(self.arm_retries));
+            }
             if now >= deadline {
                 // One write per control period: a log cut by a crash or a
                 // kill keeps all but the last period.
@@ -477,6 +525,8 @@ impl Offboard {
             if matches!(e, GateEvent::Stopped(_)) {
                 self.offboard_requested = false;
                 self.first_setpoint = None;
+                self.next_arm_request = None;
+                self.arm_retries = 0;
             }
             events.push(Event::Gate(e));
         }

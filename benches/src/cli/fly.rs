@@ -64,7 +64,7 @@ pub struct FlyArgs {
     /// serial:PATH:BAUD.
     #[arg(long)]
     pub mavlink: String,
-    /// The arm's Dynamixel bus: PATH[:BAUD] (the servo configuration's baud
+    /// The arm's Dynamixel bus: PATH or PATH:BAUD (the servo configuration's baud
     /// rate by default, 57600).
     #[arg(long, value_parser = ServoPort::parse)]
     pub servos: Option<ServoPort>,
@@ -405,6 +405,10 @@ pub fn log_event(start: Instant, e: &Event, refusals: &mut RefusalLog) {
         }
         Event::Skipped(s) => format!("telemetry skipped: {s:?}"),
         Event::OffboardRequested => "requested OFFBOARD mode and arming".into(),
+        Event::ArmRetried(n) => format!(
+            "arming refused: requested OFFBOARD mode and arming again (retry {n} of {})",
+            apm_adapters::mavlink::offboard::ARM_REQUESTS_MAX
+        ),
         Event::StreamRatesRequested(n) => {
             format!("asked for the telemetry rates (MAV_CMD_SET_MESSAGE_INTERVAL, request {n})")
         }

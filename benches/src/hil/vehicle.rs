@@ -32,6 +32,8 @@
 //!   `--offboard-loss`, and it reports the new state in its next 1 Hz
 //!   heartbeat only (PX4's onboard link: up to 1 s after the COMMAND_ACK),
 //!   EXTENDED_SYS_STATE on each change.
+//!   `--deny-arming N` refuses the first N arming requests
+//!   (MAV_RESULT_DENIED), as PX4 does while a preflight check fails.
 //!
 //! - MAV_CMD_NAV_LAND switches it to a land mode, as PX4's AUTO.LAND: it
 //!   stops following setpoints, holds the horizontal position where the
@@ -119,6 +121,11 @@ pub struct VehicleArgs {
     /// failsafe engages (PX4's COM_OF_LOSS_T).
     #[arg(long, default_value_t = 1.0)]
     pub offboard_loss: f64,
+    /// Refuse the first N requests to arm (MAV_RESULT_DENIED), as PX4 does
+    /// while a preflight check fails ("Preflight Fail: vertical velocity
+    /// unstable", seen on its SITL), to exercise `apm fly`'s retry.
+    #[arg(long, default_value_t = 0)]
+    pub deny_arming: u32,
     /// What the offboard-loss failsafe does: `land` (PX4 with
     /// COM_OBL_RC_ACT 4, as `apm sitl` sets it: its land mode) or `hold`
     /// (level at hover thrust, where it is).
@@ -461,6 +468,7 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
     let mut following = false;
     let mut heard = false;
     let mut refused = 0u64;
+    let mut arming_denied = 0u32;
     let mut lateness = Lateness::default();
     let mut frames: Vec<Frame> = Vec::new();
     let mut errors: Vec<FrameError> = Vec::new();
@@ -537,6 +545,16 @@ pub fn vehicle(args: &VehicleArgs, mut out: impl Write) -> Result<(), FlyError> 
                         {
                             eprintln!("apm vehicle: arming denied: no setpoint stream in OFFBOARD");
                             MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+                        }
+                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                            if c.param1 == 1.0 && arming_denied < args.deny_arming =>
+                        {
+                            arming_denied += 1;
+                            eprintln!(
+                                "apm vehicle: arming denied: preflight check (--deny-arming, {arming_denied} of {})",
+                                args.deny_arming
+                            );
+                            MavResult::MAV_RESULT_DENIED
                         }
                         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                             armed = c.param1 == 1.0;

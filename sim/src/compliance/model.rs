@@ -46,7 +46,7 @@
 //!
 //! so `δ̇ = (k_a (p − δ) + c_a ṗ − k_c δ) / (c_a + c_c)`. A rigid arm drops
 //! `δ` and gives `F_x = −(k_c p + c_c ṗ)`; a yielded arm (servo load at its
-//! cap, see [`ArmSpring::at_operating_point`]) has `k_a = 0`.
+//! cap, see [`ArmAlongNormal::at_operating_point`](super::ArmAlongNormal::at_operating_point)) has `k_a = 0`.
 //!
 //! Lateral channel, states `y, v_y, φ, p_φ, η_φ, a_φ, w_φ, ψ, r, η_ψ, a_ψ,
 //! w_ψ, I_Fy`, the same inner loop per axis, with roll's sign
