@@ -15,7 +15,7 @@
 //! | `gravity_mps2` | [`GRAVITY_MPS2`] (9.81) |
 //! | `nominal_dt_s` | `1 / outer_loop_hz` |
 //! | `max_dt_s` | [`MAX_DT_S`] = 0.04 s (PX4's position-loop clamp; fixed, as in core) |
-//! | `input_limits` | [`InputLimits::px4_class`] with the accelerometer's and gyro's full scales |
+//! | `input_limits` | [`InputLimits::px4_class`](apm_core::safety::InputLimits::px4_class) with the accelerometer's and gyro's full scales |
 //! | `monitor`, `envelope` | their defaults (kinematic thresholds: m/s, m/s², steps, Hz) |
 //! | `thrust.max_tilt_rad` | the vehicle's `max_tilt_rad` |
 //! | `manipulator` | the default arm geometry at the workspace centre, the design's torque caps |

@@ -7,7 +7,7 @@
 //! flight-stack adapter (thrust and attitude setpoint, paper section IV-A) and
 //! for the servo adapter (servo angles and torque caps, section IV-B). Bad
 //! input is a [`StepError`] and leaves the controller exactly as it was; how a
-//! step ended (nominal, saturated, constrained, fallback) is a [`Status`].
+//! step ended (nominal, saturated, constrained, fallback) is a [`Status`](crate::interface::Status).
 
 use crate::interface::{Command, Measurements, Setpoint, StepError};
 use crate::safety::CommandLimits;

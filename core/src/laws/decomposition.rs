@@ -1,5 +1,5 @@
 //! Thrust-vector decomposition (paper section IV-A, after eq. 9, following
-//! its ref. [29]):
+//! its ref. \[29\]):
 //!
 //! ```text
 //! λ = ‖Λ‖,   Λ̂ = R_z(ψ_d)ᵀ Λ / λ,   φ_d = -asin(Λ̂₂),   θ_d = atan2(Λ̂₁, Λ̂₃)
