@@ -104,11 +104,34 @@ impl<T: RealField + Copy> Active<T> {
     }
 }
 
+/// `Σ_{i<n} a_i b_i`, summed in index order. The two sizes the program
+/// poses (3: q alone, 6: q and σ) take a loop of fixed length, which the
+/// compiler unrolls (no counter, no bounds checks); the same products are
+/// added in the same order, so every size gives the same bits as the
+/// general loop. Most of a solve's flops are these dots (the violation
+/// scan alone is one per row per full step).
+#[inline(always)]
 fn dot<T: RealField + Copy>(a: &Vector<T>, b: &Vector<T>, n: usize) -> T {
-    let n = n.min(MAX_VARS);
+    match n {
+        MAX_VARS => dot_fixed::<T, MAX_VARS>(a, b),
+        3 => dot_fixed::<T, 3>(a, b),
+        _ => {
+            let n = n.min(MAX_VARS);
+            let mut s = T::zero();
+            for (x, y) in a[..n].iter().zip(&b[..n]) {
+                s += *x * *y;
+            }
+            s
+        }
+    }
+}
+
+/// [`dot`] of the first `N <= MAX_VARS` entries.
+#[inline(always)]
+fn dot_fixed<T: RealField + Copy, const N: usize>(a: &Vector<T>, b: &Vector<T>) -> T {
     let mut s = T::zero();
-    for (x, y) in a[..n].iter().zip(&b[..n]) {
-        s += *x * *y;
+    for i in 0..N.min(MAX_VARS) {
+        s += a[i] * b[i];
     }
     s
 }
@@ -352,7 +375,8 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 }
                 l[i][j] = v / l[j][j];
             }
-            let mut diag = dot(di, di, n);
+            // `‖d_i‖²`, formed by the same dot at the start of the solve.
+            let mut diag = self.d_norm2[a.rows[i]];
             let scale = diag;
             for q in 0..i {
                 diag -= l[i][q] * l[i][q];
@@ -900,6 +924,7 @@ mod tests {
         }
         for r in 0..q.m {
             q.d[r] = q.forward(&q.normals[r]);
+            q.d_norm2[r] = dot(&q.d[r], &q.d[r], n);
         }
         let tol = Tolerances::default();
         let set = |rows: &[usize]| {
