@@ -19,7 +19,7 @@ use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 pub struct ProgramConfig {
     /// `W_Λ` (row-major), 1/N², symmetric positive definite.
     pub thrust_weight: [[f64; 3]; 3],
-    /// `W_q` on (z_e [m], θ_e [rad], ψ_e [rad]) (row-major), symmetric
+    /// `W_q` on (z_e \[m\], θ_e \[rad\], ψ_e \[rad\]) (row-major), symmetric
     /// positive definite.
     pub pose_weight: [[f64; 3]; 3],
     /// The program's thrust limits: `Λ_z >= min_thrust_n`, `‖Λ‖ <=

@@ -63,7 +63,7 @@ const TORQUE: u8 = 4;
 pub struct EmbeddedConfig<T: Real> {
     /// The paper's controller.
     pub paper: PaperConfig<T>,
-    /// `W_q` on (z_e [m], θ_e [rad], ψ_e [rad]), symmetric positive definite.
+    /// `W_q` on (z_e \[m\], θ_e \[rad\], ψ_e \[rad\]), symmetric positive definite.
     pub pose_weight: [[T; 3]; 3],
     /// The program's thrust limits (inside the decomposition's).
     pub thrust: ThrustLimits<T>,

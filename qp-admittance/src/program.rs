@@ -226,7 +226,7 @@ pub enum ConeModel {
 pub struct ProgramSpec {
     /// `W_Λ`, 1/N², symmetric positive definite.
     pub thrust_weight: [[f64; 3]; 3],
-    /// `W_q` on (z_e [m], θ_e [rad], ψ_e [rad]), symmetric positive definite.
+    /// `W_q` on (z_e \[m\], θ_e \[rad\], ψ_e \[rad\]), symmetric positive definite.
     pub pose_weight: [[f64; 3]; 3],
     /// `λ_h`, the thrust scale, N (the hover thrust m g).
     pub thrust_scale_n: f64,
@@ -1033,7 +1033,7 @@ impl Program {
         }
     }
 
-    /// `x` (the solver's variables) as (Λ [N], q, s [N·m]).
+    /// `x` (the solver's variables) as (Λ \[N\], q, s [N·m]).
     pub fn unscale(&self, x: &[f64]) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
         let lh = self.spec.thrust_scale_n;
         let c = &self.spec.torque_cap_nm;
@@ -1045,7 +1045,7 @@ impl Program {
         )
     }
 
-    /// The solver's variables of (Λ [N], q, s [N·m]).
+    /// The solver's variables of (Λ \[N\], q, s [N·m]).
     pub fn scale(
         &self,
         thrust_n: &Vector3<f64>,
