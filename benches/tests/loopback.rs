@@ -658,32 +658,47 @@ fn fly_without_an_autopilot_sends_nothing_and_exits_0_at_duration() {
     assert!(wall >= Duration::from_millis(500), "{wall:?}");
 }
 
-#[test]
-fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
-    use apm_adapters::mavlink::messages::MavCmd;
+/// `apm fly --offboard-mode --record` for `fly_s` seconds against an `apm
+/// vehicle` given `vehicle_args` after its link; `apm fly` must exit 0.
+/// The vehicle (still running), the test's folder, `apm fly`'s stderr and
+/// its whole log.
+fn offboard_flight(
+    name: &str,
+    vehicle_args: &[&str],
+    fly_s: &str,
+) -> (
+    Proc,
+    PathBuf,
+    String,
+    Vec<(u64, apm_adapters::mavlink::codec::Frame)>,
+) {
     let port = free_udp_port();
-    let dir = temp_dir("offboard");
+    let dir = temp_dir(name);
     let tlog = dir.join("fly.tlog");
-    let vehicle = Proc::spawn(&[
-        "vehicle",
-        "--mavlink",
-        &format!("udpin:127.0.0.1:{port}"),
-        "--duration",
-        "10",
-    ]);
+    let link = format!("udpin:127.0.0.1:{port}");
+    let mut args = vec!["vehicle", "--mavlink", &link];
+    args.extend_from_slice(vehicle_args);
+    let vehicle = Proc::spawn(&args);
     let out = Command::new(APM)
         .args(["fly", "--mavlink", &format!("udpout:127.0.0.1:{port}")])
-        // 4 s: the request comes 1-1.25 s after the first setpoint, and the
-        // vehicle's 1 Hz heartbeat must follow it (3 s left one beat of
-        // margin, which a loaded CI run missed).
-        .args(["--duration", "4.0", "--offboard-mode", "--record"])
+        .args(["--duration", fly_s, "--offboard-mode", "--record"])
         .arg(&tlog)
         .stdin(Stdio::null())
         .output()
         .expect("run apm fly");
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(0), "{err}");
     let entries = read_tlog(&std::fs::read(&tlog).unwrap()).expect("a whole log");
+    (vehicle, dir, err, entries)
+}
+
+#[test]
+fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
+    use apm_adapters::mavlink::messages::MavCmd;
+    // 4 s: the request comes 1-1.25 s after the first setpoint, and the
+    // vehicle's 1 Hz heartbeat must follow it (3 s left one beat of
+    // margin, which a loaded CI run missed).
+    let (vehicle, dir, err, entries) = offboard_flight("offboard", &["--duration", "10"], "4.0");
     let first_setpoint = entries
         .iter()
         .find(|(_, fr)| matches!(fr.message, MavMessage::SET_ATTITUDE_TARGET(_)))
@@ -750,30 +765,13 @@ fn offboard_mode_is_requested_only_after_a_second_of_streaming() {
 #[test]
 fn a_refused_arming_is_requested_again_a_second_later() {
     use apm_adapters::mavlink::messages::{MavCmd, MavResult};
-    let port = free_udp_port();
-    let dir = temp_dir("arm-retry");
-    let tlog = dir.join("fly.tlog");
-    let vehicle = Proc::spawn(&[
-        "vehicle",
-        "--mavlink",
-        &format!("udpin:127.0.0.1:{port}"),
-        "--duration",
-        "12",
-        "--deny-arming",
-        "2",
-    ]);
-    let out = Command::new(APM)
-        .args(["fly", "--mavlink", &format!("udpout:127.0.0.1:{port}")])
-        // The first request 1 s after the first setpoint, the two retries
-        // about 1 s after each refusal: 6 s leaves a loaded machine room.
-        .args(["--duration", "6.0", "--offboard-mode", "--record"])
-        .arg(&tlog)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run apm fly");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{err}");
-    let entries = read_tlog(&std::fs::read(&tlog).unwrap()).expect("a whole log");
+    // The first request 1 s after the first setpoint, the two retries
+    // about 1 s after each refusal: 6 s leaves a loaded machine room.
+    let (vehicle, dir, err, entries) = offboard_flight(
+        "arm-retry",
+        &["--duration", "12", "--deny-arming", "2"],
+        "6.0",
+    );
     let arms: Vec<u64> = entries
         .iter()
         .filter_map(|(t, fr)| match &fr.message {
