@@ -55,6 +55,7 @@ use apm_adapters::mavlink::messages::{
     MavCmd, MavFrame, MavMessage, COMMAND_LONG_DATA, HIL_STATE_QUATERNION_DATA, ODOMETRY_DATA,
 };
 use apm_adapters::mavlink::MavHeader;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -233,26 +234,11 @@ pub fn odometry(origin: (f64, f64, f64), h: &HIL_STATE_QUATERNION_DATA) -> ODOME
 /// `v`, a vector in NED, in the body FRD frame of the attitude `q` (w
 /// first, body to NED, as HIL_STATE_QUATERNION carries it): `Rᵀ v`.
 pub fn to_body(q: [f32; 4], v: [f64; 3]) -> [f64; 3] {
-    let n = q.iter().map(|c| f64::from(*c).powi(2)).sum::<f64>().sqrt();
-    let [w, x, y, z] = q.map(|c| f64::from(c) / n);
-    let r = [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ];
-    std::array::from_fn(|i| (0..3).map(|j| r[j][i] * v[j]).sum())
+    let [w, x, y, z] = q.map(f64::from);
+    let body_to_ned = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+    body_to_ned
+        .inverse_transform_vector(&Vector3::from(v))
+        .into()
 }
 
 fn run(socket: &UdpSocket, system_id: u8, stop: &AtomicBool) -> io::Result<Counts> {
