@@ -136,6 +136,116 @@ fn dot_fixed<T: RealField + Copy, const N: usize>(a: &Vector<T>, b: &Vector<T>) 
     s
 }
 
+/// `s − Σ_{q<len} a_q b_q`, the products subtracted one by one in index
+/// order: the triangular loops of the Gram factor and of its forward
+/// substitution, whose length (0 to [`MAX_VARS`]) is the row's index.
+/// Each length has a loop of its own, which the compiler unrolls: a
+/// loop counter and its test per term cost as much as the term on these
+/// short rows. The same operations in the same order as the plain loop,
+/// so the same bits.
+#[inline(always)]
+fn minus_dot<T: RealField + Copy>(s: T, a: &Vector<T>, b: &Vector<T>, len: usize) -> T {
+    match len {
+        0 => s,
+        1 => minus_dot_fixed::<T, 1>(s, a, b),
+        2 => minus_dot_fixed::<T, 2>(s, a, b),
+        3 => minus_dot_fixed::<T, 3>(s, a, b),
+        4 => minus_dot_fixed::<T, 4>(s, a, b),
+        5 => minus_dot_fixed::<T, 5>(s, a, b),
+        _ => minus_dot_fixed::<T, MAX_VARS>(s, a, b),
+    }
+}
+
+/// [`minus_dot`] of the first `N <= MAX_VARS` entries.
+#[inline(always)]
+fn minus_dot_fixed<T: RealField + Copy, const N: usize>(
+    mut s: T,
+    a: &Vector<T>,
+    b: &Vector<T>,
+) -> T {
+    for q in 0..N.min(MAX_VARS) {
+        s -= a[q] * b[q];
+    }
+    s
+}
+
+/// `s + Σ_{i<n} a_i b_i`, the products added one by one to `s` in index
+/// order ([`dot`]'s two fixed sizes).
+#[inline(always)]
+fn plus_dot<T: RealField + Copy>(s: T, a: &Vector<T>, b: &Vector<T>, n: usize) -> T {
+    match n {
+        MAX_VARS => plus_dot_fixed::<T, MAX_VARS>(s, a, b),
+        3 => plus_dot_fixed::<T, 3>(s, a, b),
+        _ => {
+            let mut s = s;
+            for i in 0..n.min(MAX_VARS) {
+                s += a[i] * b[i];
+            }
+            s
+        }
+    }
+}
+
+/// [`plus_dot`] of the first `N <= MAX_VARS` entries.
+#[inline(always)]
+fn plus_dot_fixed<T: RealField + Copy, const N: usize>(
+    mut s: T,
+    a: &Vector<T>,
+    b: &Vector<T>,
+) -> T {
+    for i in 0..N.min(MAX_VARS) {
+        s += a[i] * b[i];
+    }
+    s
+}
+
+/// `x_i += a y_i` for `i < n` ([`dot`]'s two fixed sizes). Each entry
+/// takes one product and one sum, so accumulating a combination of rows
+/// row by row (this, once per row) adds every entry's terms in the same
+/// order as a sum over the rows per entry.
+#[inline(always)]
+fn add_scaled<T: RealField + Copy>(x: &mut Vector<T>, a: T, y: &Vector<T>, n: usize) {
+    match n {
+        MAX_VARS => add_scaled_fixed::<T, MAX_VARS>(x, a, y),
+        3 => add_scaled_fixed::<T, 3>(x, a, y),
+        _ => {
+            for i in 0..n.min(MAX_VARS) {
+                x[i] += a * y[i];
+            }
+        }
+    }
+}
+
+/// [`add_scaled`] of the first `N <= MAX_VARS` entries.
+#[inline(always)]
+fn add_scaled_fixed<T: RealField + Copy, const N: usize>(x: &mut Vector<T>, a: T, y: &Vector<T>) {
+    for i in 0..N.min(MAX_VARS) {
+        x[i] += a * y[i];
+    }
+}
+
+/// `x_i −= a y_i` for `i < n`: [`add_scaled`] with a difference.
+#[inline(always)]
+fn sub_scaled<T: RealField + Copy>(x: &mut Vector<T>, a: T, y: &Vector<T>, n: usize) {
+    match n {
+        MAX_VARS => sub_scaled_fixed::<T, MAX_VARS>(x, a, y),
+        3 => sub_scaled_fixed::<T, 3>(x, a, y),
+        _ => {
+            for i in 0..n.min(MAX_VARS) {
+                x[i] -= a * y[i];
+            }
+        }
+    }
+}
+
+/// [`sub_scaled`] of the first `N <= MAX_VARS` entries.
+#[inline(always)]
+fn sub_scaled_fixed<T: RealField + Copy, const N: usize>(x: &mut Vector<T>, a: T, y: &Vector<T>) {
+    for i in 0..N.min(MAX_VARS) {
+        x[i] -= a * y[i];
+    }
+}
+
 impl<T: RealField + Copy> Default for ActiveSetQp<T> {
     fn default() -> Self {
         Self::new()
@@ -369,18 +479,12 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         for i in first..k {
             let di = &self.d[a.rows[i]];
             for j in 0..i {
-                let mut v = dot(di, &self.d[a.rows[j]], n);
-                for q in 0..j {
-                    v -= l[i][q] * l[j][q];
-                }
+                let v = minus_dot(dot(di, &self.d[a.rows[j]], n), &l[i], &l[j], j);
                 l[i][j] = v / l[j][j];
             }
             // `‖d_i‖²`, formed by the same dot at the start of the solve.
-            let mut diag = self.d_norm2[a.rows[i]];
-            let scale = diag;
-            for q in 0..i {
-                diag -= l[i][q] * l[i][q];
-            }
+            let scale = self.d_norm2[a.rows[i]];
+            let diag = minus_dot(scale, &l[i], &l[i], i);
             if !(diag > tol.dependence * scale) {
                 self.gram_k = i;
                 return None;
@@ -391,11 +495,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         self.gram_k = k;
         let mut y = [z; MAX_VARS];
         for i in 0..k {
-            let mut s = rhs[i];
-            for q in 0..i {
-                s -= l[i][q] * y[q];
-            }
-            y[i] = s / l[i][i];
+            y[i] = minus_dot(rhs[i], &l[i], &y, i) / l[i][i];
         }
         for i in (0..k).rev() {
             let mut s = y[i];
@@ -425,10 +525,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         let mut w = *w0;
         for j in 0..a.k.min(MAX_VARS) {
             a.u[j] = u[j];
-            let dj = &self.d[a.rows[j]];
-            for i in 0..n {
-                w[i] -= u[j] * dj[i];
-            }
+            sub_scaled(&mut w, u[j], &self.d[a.rows[j]], n);
         }
         Some(w)
     }
@@ -514,13 +611,14 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                     self.gram_solve(&a, &rhs, tol)
                         .ok_or(DenseFailure::Inconsistent { row: self.ids[p] })?
                 };
+                // Row by row: each entry's terms in the order of the sum
+                // over j (add_scaled).
                 let mut step = [z; MAX_VARS];
                 for i in 0..n {
-                    let mut s = -dp[i];
-                    for j in 0..a.k.min(MAX_VARS) {
-                        s += y[j] * self.d[a.rows[j]][i];
-                    }
-                    step[i] = s;
+                    step[i] = -dp[i];
+                }
+                for j in 0..a.k.min(MAX_VARS) {
+                    add_scaled(&mut step, y[j], &self.d[a.rows[j]], n);
                 }
                 let zz = dot(&step, &step, n);
                 let vp = dot(&dp, &w, n) - self.bounds[p];
@@ -556,9 +654,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                     }
                 };
                 let t = max_num(t, z);
-                for i in 0..n {
-                    w[i] += t * step[i];
-                }
+                add_scaled(&mut w, t, &step, n);
                 for j in 0..a.k.min(MAX_VARS) {
                     a.u[j] -= t * y[j];
                 }
@@ -723,16 +819,18 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         let z = T::zero();
         let x = self.backward(w);
         // Stationarity P x + c + Σ u_j n_j.
-        let mut stat = z;
+        // Entry by entry c_i, then P's terms, then the rows' (row by row,
+        // add_scaled: the same order).
+        let mut g = [z; MAX_VARS];
         for i in 0..n {
-            let mut g = self.linear[i];
-            for k in 0..n {
-                g += self.hessian[i][k] * x[k];
-            }
-            for j in 0..a.k.min(MAX_VARS) {
-                g += a.u[j] * self.normals[a.rows[j]][i];
-            }
-            stat = max_num(stat, g.abs());
+            g[i] = plus_dot(self.linear[i], &self.hessian[i], &x, n);
+        }
+        for j in 0..a.k.min(MAX_VARS) {
+            add_scaled(&mut g, a.u[j], &self.normals[a.rows[j]], n);
+        }
+        let mut stat = z;
+        for gi in &g[..n] {
+            stat = max_num(stat, gi.abs());
         }
         let mut primal = z;
         for r in 0..m {
