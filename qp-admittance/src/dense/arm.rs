@@ -54,6 +54,13 @@ pub struct ActiveSetQp<T> {
     gram: [Vector<T>; MAX_VARS],
     gram_rows: [usize; MAX_VARS],
     gram_k: usize,
+    /// `1 / L_ii` of that factor, one division per factor row: both
+    /// substitutions multiply by it, so no division sits on their chains
+    /// of dependent operations (each unknown waits for the ones before
+    /// it). The factor's own entries keep the division: with the
+    /// reciprocal there too, a point of the Clarabel agreement test
+    /// violated a row by 1.04e-12, past its 1e-12.
+    gram_inv_diag: Vector<T>,
 }
 
 /// A verified solution of the arm part.
@@ -273,6 +280,7 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
             gram: [[z; MAX_VARS]; MAX_VARS],
             gram_rows: [0; MAX_VARS],
             gram_k: 0,
+            gram_inv_diag: [z; MAX_VARS],
         }
     }
 
@@ -462,7 +470,12 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
     /// longest common prefix of the two active sets are formed again (an
     /// added row costs one new row, a partial step none); every entry is
     /// computed by the same formula in the same order as a full
-    /// factorisation, so the result is bit for bit the same.
+    /// factorisation, so the result is bit for bit the same. The
+    /// substitutions multiply by the pivots' reciprocals
+    /// (`gram_inv_diag`) instead of dividing: on `apm bench-step`, 10
+    /// interleaved pairs of binaries, p99 4,059 → 3,905 ns (lower in 8 of
+    /// 10); the point moves by round-off only, and the verification
+    /// bounds it as before.
     fn gram_solve(
         &mut self,
         a: &Active<T>,
@@ -490,19 +503,20 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
                 return None;
             }
             l[i][i] = diag.sqrt();
+            self.gram_inv_diag[i] = T::one() / l[i][i];
             self.gram_rows[i] = a.rows[i];
         }
         self.gram_k = k;
         let mut y = [z; MAX_VARS];
         for i in 0..k {
-            y[i] = minus_dot(rhs[i], &l[i], &y, i) / l[i][i];
+            y[i] = minus_dot(rhs[i], &l[i], &y, i) * self.gram_inv_diag[i];
         }
         for i in (0..k).rev() {
             let mut s = y[i];
             for q in i + 1..k {
                 s -= l[q][i] * y[q];
             }
-            y[i] = s / l[i][i];
+            y[i] = s * self.gram_inv_diag[i];
         }
         Some(y)
     }
