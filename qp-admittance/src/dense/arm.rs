@@ -119,28 +119,8 @@ impl<T: RealField + Copy> Active<T> {
 /// scan alone is one per row per full step).
 #[inline(always)]
 fn dot<T: RealField + Copy>(a: &Vector<T>, b: &Vector<T>, n: usize) -> T {
-    match n {
-        MAX_VARS => dot_fixed::<T, MAX_VARS>(a, b),
-        3 => dot_fixed::<T, 3>(a, b),
-        _ => {
-            let n = n.min(MAX_VARS);
-            let mut s = T::zero();
-            for (x, y) in a[..n].iter().zip(&b[..n]) {
-                s += *x * *y;
-            }
-            s
-        }
-    }
-}
-
-/// [`dot`] of the first `N <= MAX_VARS` entries.
-#[inline(always)]
-fn dot_fixed<T: RealField + Copy, const N: usize>(a: &Vector<T>, b: &Vector<T>) -> T {
-    let mut s = T::zero();
-    for i in 0..N.min(MAX_VARS) {
-        s += a[i] * b[i];
-    }
-    s
+    // The sum from zero, term by term: the operations of a plain loop.
+    plus_dot(T::zero(), a, b, n)
 }
 
 /// `s − Σ_{q<len} a_q b_q`, the products subtracted one by one in index
@@ -228,28 +208,6 @@ fn add_scaled<T: RealField + Copy>(x: &mut Vector<T>, a: T, y: &Vector<T>, n: us
 fn add_scaled_fixed<T: RealField + Copy, const N: usize>(x: &mut Vector<T>, a: T, y: &Vector<T>) {
     for i in 0..N.min(MAX_VARS) {
         x[i] += a * y[i];
-    }
-}
-
-/// `x_i −= a y_i` for `i < n`: [`add_scaled`] with a difference.
-#[inline(always)]
-fn sub_scaled<T: RealField + Copy>(x: &mut Vector<T>, a: T, y: &Vector<T>, n: usize) {
-    match n {
-        MAX_VARS => sub_scaled_fixed::<T, MAX_VARS>(x, a, y),
-        3 => sub_scaled_fixed::<T, 3>(x, a, y),
-        _ => {
-            for i in 0..n.min(MAX_VARS) {
-                x[i] -= a * y[i];
-            }
-        }
-    }
-}
-
-/// [`sub_scaled`] of the first `N <= MAX_VARS` entries.
-#[inline(always)]
-fn sub_scaled_fixed<T: RealField + Copy, const N: usize>(x: &mut Vector<T>, a: T, y: &Vector<T>) {
-    for i in 0..N.min(MAX_VARS) {
-        x[i] -= a * y[i];
     }
 }
 
@@ -539,7 +497,8 @@ impl<T: RealField + Copy> ActiveSetQp<T> {
         let mut w = *w0;
         for j in 0..a.k.min(MAX_VARS) {
             a.u[j] = u[j];
-            sub_scaled(&mut w, u[j], &self.d[a.rows[j]], n);
+            // `x − p` is `x + (−p)` exactly.
+            add_scaled(&mut w, -u[j], &self.d[a.rows[j]], n);
         }
         Some(w)
     }
