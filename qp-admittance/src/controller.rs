@@ -98,7 +98,7 @@ pub struct StepTrace {
     pub thrust_nominal_n: Vector3<f64>,
     /// q_des.
     pub pose_desired: Vector3<f64>,
-    /// The solver's point (unscaled Λ \[N\], q, s [N·m]) before snapping;
+    /// The solver's point (unscaled Λ \[N\], q, s \[N·m\]) before snapping;
     /// `None` when the step fell back before a point existed.
     pub raw_solution: Option<(Vector3<f64>, Vector3<f64>, Vector3<f64>)>,
     /// The thrust vector and pose handed to `finish`.

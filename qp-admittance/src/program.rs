@@ -1033,7 +1033,7 @@ impl Program {
         }
     }
 
-    /// `x` (the solver's variables) as (Λ \[N\], q, s [N·m]).
+    /// `x` (the solver's variables) as (Λ \[N\], q, s \[N·m\]).
     pub fn unscale(&self, x: &[f64]) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
         let lh = self.spec.thrust_scale_n;
         let c = &self.spec.torque_cap_nm;
@@ -1045,7 +1045,7 @@ impl Program {
         )
     }
 
-    /// The solver's variables of (Λ \[N\], q, s [N·m]).
+    /// The solver's variables of (Λ \[N\], q, s \[N·m\]).
     pub fn scale(
         &self,
         thrust_n: &Vector3<f64>,
